@@ -1,0 +1,90 @@
+"""``graspdb build``: the offline builder."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from cli.main import db_option, json_option
+from cli.output import echo_json
+from graspdb.build import BuildParams, BuildReport, build_parts, load_parts
+from graspdb.store import Database
+
+
+class _Bars:
+    """One progress bar per part on stderr (silent when stderr is not a terminal)."""
+
+    def __init__(self) -> None:
+        self.bar = None
+        self.name = None
+
+    def __call__(self, name: str, stage: str, frac: float) -> None:
+        from tqdm import tqdm
+
+        if name != self.name:
+            self.close()
+            self.name = name
+            self.bar = tqdm(total=100, desc=name, file=sys.stderr, leave=False, disable=None,
+                            bar_format="{desc}: {bar} {postfix}")
+        self.bar.set_postfix_str(stage)
+        self.bar.update(int(frac * 100) - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def summary(rep: BuildReport) -> str:
+    counts = f"{rep.n_grasps} grasps, {rep.n_placements} placements"
+    if rep.status == "unchanged":
+        return f"{rep.name}: unchanged ({counts}); nothing to do (--force rebuilds)"
+    fixed = f"; repaired: {', '.join(rep.repaired)}" if rep.repaired else ""
+    return f"{rep.name}: {rep.status}: {counts} in {rep.seconds:.2f} s{fixed}"
+
+
+@click.command("build")
+@click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
+@click.option("--name", "names", multiple=True, help="Part name (once per mesh; default: file stem).")
+@db_option
+@click.option("--mu", type=float, default=None, help="Friction coefficient [default 0.3].")
+@click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
+@click.option("--scale", type=float, default=1.0, show_default=True,
+              help="Multiply vertices by this (0.001 for a mesh in millimetres).")
+@click.option("--samples", type=int, default=None, help="Surface samples per part [default 2000].")
+@click.option("--force", is_flag=True, help="Rebuild parts that are unchanged.")
+@json_option
+def build_cmd(meshes, names, db, mu, seed, scale, samples, force, as_json) -> None:
+    """Build force-closure grasps and stable placements for each MESH."""
+    if not meshes:
+        raise click.UsageError("give at least one MESH")
+    kw = dict(seed=seed)
+    if mu is not None:
+        kw["mu"] = mu
+    if samples is not None:
+        kw["n_samples"] = samples
+    params = BuildParams(**kw)
+    parts = load_parts(list(meshes), list(names) if names else None, scale=scale)
+    bars = _Bars()
+    out = [] if as_json else None
+
+    def on_report(rep: BuildReport) -> None:
+        bars.close()
+        if out is None:
+            click.echo(summary(rep))
+        else:
+            out.append(dict(name=rep.name, status=rep.status, grasps=rep.n_grasps,
+                            placements=rep.n_placements, seconds=round(rep.seconds, 3),
+                            repaired=list(rep.repaired), timings=rep.timings))
+
+    with Database(db, create=True) as database:
+        try:
+            build_parts(database, parts, params, force=force, progress=bars, on_report=on_report)
+        finally:
+            bars.close()
+    if out is not None:
+        echo_json(out)
+
+
+COMMANDS = [build_cmd]

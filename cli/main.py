@@ -1,0 +1,64 @@
+"""The ``graspdb`` command: a click group; each subcommand parses, calls one library
+function and formats the result. Errors from the library (GraspdbError) become one
+line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from graspdb.errors import GraspdbError
+
+
+class GraspdbGroup(click.Group):
+    """Turns library errors into a one-line message and the error's exit status."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except GraspdbError as exc:
+            click.echo(f"error: {exc}", err=True)
+            ctx.exit(exc.exit_code)
+
+
+db_option = click.option(
+    "--db",
+    "db",
+    envvar="GRASPDB_DB",
+    default=None,
+    metavar="URL",
+    help="Database URL or SQLite path [env GRASPDB_DB; default ./graspdb.sqlite].",
+)
+json_option = click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+
+
+@click.group(cls=GraspdbGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="graspdb")
+def cli() -> None:
+    """graspdb: grasp/placement database and regrasp planner for single-arm assembly."""
+
+
+def _register() -> None:
+    from cli import build, db, show
+
+    for mod in (build, db, show):
+        for command in mod.COMMANDS:
+            cli.add_command(command)
+    try:
+        from cli import plan
+    except ImportError:  # the planner is optional for offline-only installs
+        return
+    for command in plan.COMMANDS:
+        cli.add_command(command)
+
+
+_register()
+
+
+def main() -> None:
+    cli(prog_name="graspdb")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

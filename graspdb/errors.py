@@ -1,0 +1,51 @@
+"""One exception hierarchy for graspdb and the planner.
+
+Every message is one line that names the problem and, where there is a choice,
+lists the valid ones. The CLI prints ``str(exc)`` and exits with ``exc.exit_code``.
+"""
+
+from __future__ import annotations
+
+
+class GraspdbError(Exception):
+    """Base class: a problem the user can act on (exit status 2 in the CLI)."""
+
+    exit_code = 2
+
+
+class MeshError(GraspdbError):
+    """A mesh file that cannot be used: unreadable, empty, degenerate, not watertight, wrong scale."""
+
+
+class PoseError(GraspdbError):
+    """A pose with NaN/inf entries, a non-orthonormal rotation, or a malformed spec."""
+
+
+class TaskError(GraspdbError):
+    """A task file that is malformed, of an unknown format version, or physically wrong."""
+
+
+class NotFoundError(GraspdbError):
+    """A part, assembly or gripper that is not in the database (the message lists what is)."""
+
+
+class SchemaError(GraspdbError):
+    """A database whose schema is newer than this code, or that is not a graspdb database."""
+
+
+class BuildError(GraspdbError):
+    """The offline builder could not produce rows for a part or pair."""
+
+
+class PlanningError(GraspdbError):
+    """The online planner could not run (not: found no plan; that is an infeasible plan)."""
+
+
+def choices(values) -> str:
+    """Format the valid choices for an error message: ``'a', 'b' or 'c'``."""
+    vals = [repr(str(v)) for v in values]
+    if not vals:
+        return "(none)"
+    if len(vals) == 1:
+        return vals[0]
+    return ", ".join(vals[:-1]) + " or " + vals[-1]

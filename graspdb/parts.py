@@ -1,0 +1,230 @@
+"""Parts: loading and validating meshes, hashing, mass properties, convex pieces.
+
+A part is identified by the sha256 of its geometry (the float64 vertices and
+int64 faces after scaling and repair), so the same shape found through another
+file name or format is the same part. The sha256 of the file's bytes is kept too:
+plans report it (``../shared/formats/README.md``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from graspdb import tolerances as tol
+from graspdb.errors import MeshError
+
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
+
+
+@dataclass(frozen=True, eq=False)
+class Part:
+    """A validated rigid part.
+
+    vertices : (n, 3) float64, part frame [m]
+    faces : (m, 3) int64, outward-wound triangles
+    com : (3,) float64, centre of mass (uniform density) [m]
+    inertia : (3, 3) float64, inertia about the com per unit density [m^5]
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    file_sha256: str
+    source_name: str
+    scale: float = 1.0
+    repaired: tuple[str, ...] = ()
+    _mesh: trimesh.Trimesh | None = field(default=None, repr=False)
+
+    @property
+    def mesh(self) -> trimesh.Trimesh:
+        if self._mesh is None:
+            object.__setattr__(self, "_mesh", _trimesh(self.vertices, self.faces))
+        return self._mesh
+
+    @property
+    def geometry_sha256(self) -> str:
+        return geometry_sha256(self.vertices, self.faces)
+
+    @property
+    def volume(self) -> float:
+        return float(self.mesh.volume)
+
+    @property
+    def com(self) -> np.ndarray:
+        return np.asarray(self.mesh.center_mass, dtype=np.float64)
+
+    @property
+    def inertia(self) -> np.ndarray:
+        return np.asarray(self.mesh.moment_inertia, dtype=np.float64)
+
+    @property
+    def extents(self) -> np.ndarray:
+        return self.vertices.max(axis=0) - self.vertices.min(axis=0)
+
+
+def _trimesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    return trimesh.Trimesh(vertices, faces, process=False, validate=False)
+
+
+def geometry_sha256(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """sha256 of the canonical geometry bytes: '<f8' vertices then '<i8' faces."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(vertices, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    return h.hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def default_name(path: str | Path) -> str:
+    """The part name for a mesh file: its stem (``parts/l_block.stl`` -> ``l_block``)."""
+    return Path(path).stem
+
+
+def load_part(path: str | Path, name: str | None = None, scale: float = 1.0) -> Part:
+    """Load, validate and (where trimesh can) repair a mesh file.
+
+    Raises MeshError, with one line naming the file and the problem, for a file
+    that cannot be read or is not a mesh, an empty or degenerate mesh, NaN or
+    infinite vertices, a mesh that is not watertight and cannot be repaired, and
+    one whose size suggests the wrong unit (suggesting ``--scale``).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MeshError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    return parse_part(data, path.name, name or default_name(path), scale)
+
+
+def parse_part(data: bytes, source_name: str, name: str, scale: float = 1.0) -> Part:
+    """Like :func:`load_part` for a mesh file's bytes (``source_name`` gives its format)."""
+    where = source_name
+    if not np.isfinite(scale) or scale <= 0:
+        raise MeshError(f"{where}: --scale must be a positive number, got {scale}")
+    suffix = Path(source_name).suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise MeshError(
+            f"{where}: not a mesh file (suffix {suffix or 'none'!r}; "
+            f"expected one of {', '.join(MESH_SUFFIXES)})"
+        )
+    if not data:
+        raise MeshError(f"{where}: the file is empty")
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=suffix[1:], force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise MeshError(f"{where}: not a readable {suffix[1:]} mesh ({_short(exc)})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError(f"{where}: the mesh has no triangles")
+    vertices = np.asarray(loaded.vertices, dtype=np.float64)
+    if not np.isfinite(vertices).all():
+        bad = int((~np.isfinite(vertices)).any(axis=1).sum())
+        raise MeshError(f"{where}: {bad} vertices are NaN or infinite")
+    vertices = vertices * scale
+    mesh = trimesh.Trimesh(vertices, np.asarray(loaded.faces), process=True, validate=True)
+    if len(mesh.faces) == 0:
+        raise MeshError(f"{where}: the mesh is degenerate (no triangle has a non-zero area)")
+
+    extent = float(mesh.extents.max())
+    if extent > tol.MESH_MAX_EXTENT:
+        raise MeshError(
+            f"{where}: largest extent {extent:.4g} m is over {tol.MESH_MAX_EXTENT:g} m; the mesh "
+            "looks like millimetres: rebuild with --scale 0.001"
+        )
+    if extent < tol.MESH_MIN_EXTENT:
+        raise MeshError(
+            f"{where}: largest extent {extent * 1e3:.3g} mm is under "
+            f"{tol.MESH_MIN_EXTENT * 1e3:g} mm; is it in another unit? set --scale"
+        )
+
+    repaired: list[str] = []
+    if not mesh.is_watertight:
+        n_before = len(mesh.faces)
+        mesh.merge_vertices()
+        trimesh.repair.fill_holes(mesh)
+        trimesh.repair.fix_winding(mesh)
+        if not mesh.is_watertight:
+            raise MeshError(
+                f"{where}: the mesh is not watertight and could not be repaired "
+                f"({_open_edges(mesh)} open edges); close it in a mesh editor"
+            )
+        repaired.append(f"closed holes ({len(mesh.faces) - n_before:+d} faces)")
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        repaired.append("made the winding consistent")
+    if mesh.volume < 0:
+        mesh.invert()
+        repaired.append("inverted inward-facing normals")
+    if mesh.volume < tol.MESH_MIN_VOLUME:
+        raise MeshError(f"{where}: the mesh is degenerate (volume {mesh.volume:.3g} m^3)")
+    extents = mesh.extents
+    if extents.min() < 1e-4:
+        raise MeshError(f"{where}: the mesh is degenerate (flat: extents {extents.round(5)} m)")
+    return Part(
+        name=name,
+        vertices=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        faces=np.ascontiguousarray(mesh.faces, dtype=np.int64),
+        file_sha256=hashlib.sha256(data).hexdigest(),
+        source_name=source_name,
+        scale=float(scale),
+        repaired=tuple(repaired),
+    )
+
+
+def _short(exc: Exception) -> str:
+    msg = str(exc).strip().splitlines()
+    return (msg[0] if msg else type(exc).__name__)[:160]
+
+
+def _open_edges(mesh: trimesh.Trimesh) -> int:
+    edges = mesh.edges_sorted
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int((counts != 2).sum())
+
+
+def convex_pieces(
+    part: Part, seed: int = 0, threshold: float = tol.COACD_THRESHOLD
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The part's collision geometry as convex pieces [(vertices (k, 3) f8, faces (l, 3) i8)].
+
+    A convex part is its own hull; otherwise coacd (deterministic for a seed)
+    with each piece replaced by its convex hull.
+    """
+    mesh = part.mesh
+    if mesh.is_convex:
+        hulls = [mesh.convex_hull]
+    else:
+        import coacd
+
+        coacd.set_log_level("error")
+        res = coacd.run_coacd(
+            coacd.Mesh(part.vertices, part.faces),
+            threshold=threshold,
+            max_convex_hull=tol.COACD_MAX_PIECES,
+            seed=seed,
+        )
+        hulls = [trimesh.Trimesh(v, f).convex_hull for v, f in res]
+        # A stable order independent of coacd's internal traversal.
+        hulls.sort(key=lambda h: tuple(np.round(h.centroid, 9)))
+    return [
+        (np.ascontiguousarray(h.vertices, np.float64), np.ascontiguousarray(h.faces, np.int64))
+        for h in hulls
+    ]
+
+
+def pieces_excess(part: Part, pieces: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """Largest distance [m] by which the convex pieces stick out of the part's mesh."""
+    worst = 0.0
+    for v, f in pieces:
+        hull = trimesh.Trimesh(v, f, process=False)
+        pts = np.vstack([hull.sample(500, seed=0), v])
+        worst = max(worst, float(-trimesh.proximity.signed_distance(part.mesh, pts).min()))
+    return max(worst, 0.0)

@@ -1,0 +1,294 @@
+"""The store's typed API: write one part's rows in a transaction, read arrays back.
+
+Bulk rows go through SQLAlchemy Core ``insert`` with executemany (stack.md: 5x
+faster than ORM bulk, 20x faster than ``add_all``). Readers convert rows to
+tuples before building arrays (7x faster than ``np.array(list_of_Row)``).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from sqlalchemy import delete, func, insert, select
+from sqlalchemy.orm import Session
+
+from graspdb.errors import NotFoundError, choices
+from graspdb.store import models as m
+from graspdb.store.arrays import pack, unpack, unpack_many
+from graspdb.store.records import (
+    GraspArrays,
+    GripperRow,
+    PartRecord,
+    PartRows,
+    PlacementArrays,
+)
+
+F8, I4 = "<f8", "<i4"
+
+
+def _gripper_id(session: Session, gripper: GripperRow) -> int:
+    gid = session.scalar(select(m.Gripper.id).where(m.Gripper.digest == gripper.digest))
+    if gid is None:
+        row = m.Gripper(
+            name=gripper.name, digest=gripper.digest, spec_json=json.dumps(gripper.spec)
+        )
+        session.add(row)
+        session.flush()
+        gid = row.id
+    return gid
+
+
+def delete_part(session: Session, name: str) -> bool:
+    """Delete a part and everything that depends on it (cascades). True if it existed."""
+    pid = session.scalar(select(m.Part.id).where(m.Part.name == name))
+    if pid is None:
+        return False
+    session.execute(delete(m.Part).where(m.Part.id == pid))
+    return True
+
+
+def write_part(session: Session, rows: PartRows) -> int:
+    """Insert one part's rows (call inside a transaction). Returns the part id.
+
+    Replaces a stored part of the same name; a different name with the same
+    geometry is refused by the unique constraint (checked first for a clear message).
+    """
+    other = session.scalar(
+        select(m.Part.name).where(
+            m.Part.geometry_sha256 == rows.geometry_sha256, m.Part.name != rows.name
+        )
+    )
+    if other is not None:
+        from graspdb.errors import BuildError
+
+        raise BuildError(
+            f"{rows.source_name}: the same geometry is already stored as part {other!r}; "
+            f"use that name or remove it first"
+        )
+    delete_part(session, rows.name)
+    gid = _gripper_id(session, rows.gripper)
+    part = m.Part(
+        name=rows.name,
+        geometry_sha256=rows.geometry_sha256,
+        file_sha256=rows.file_sha256,
+        source_name=rows.source_name,
+        scale=rows.scale,
+        n_vertices=len(rows.vertices),
+        vertices=pack(rows.vertices, F8),
+        n_faces=len(rows.faces),
+        faces=pack(rows.faces, I4),
+        volume=float(rows.volume),
+        com_x=float(rows.com[0]),
+        com_y=float(rows.com[1]),
+        com_z=float(rows.com[2]),
+        inertia=pack(rows.inertia, F8),
+        gripper_id=gid,
+        params_json=json.dumps(rows.params, sort_keys=True),
+        build_key=rows.build_key,
+        repaired=rows.repaired,
+        n_grasps=len(rows.grasp_width),
+        n_placements=len(rows.placement_margin),
+        build_seconds=float(rows.build_seconds),
+    )
+    session.add(part)
+    session.flush()
+    pid = part.id
+    if rows.pieces:
+        session.execute(
+            insert(m.ConvexPiece),
+            [
+                dict(
+                    part_id=pid,
+                    idx=i,
+                    n_vertices=len(v),
+                    vertices=pack(v, F8),
+                    n_faces=len(f),
+                    faces=pack(f, I4),
+                )
+                for i, (v, f) in enumerate(rows.pieces)
+            ],
+        )
+    n = len(rows.grasp_width)
+    if n:
+        p0, p1 = rows.grasp_p0.tolist(), rows.grasp_p1.tolist()
+        width, quality = rows.grasp_width.tolist(), rows.grasp_quality.tolist()
+        session.execute(
+            insert(m.Grasp),
+            [
+                dict(
+                    part_id=pid,
+                    gripper_id=gid,
+                    idx=i,
+                    p0_x=p0[i][0],
+                    p0_y=p0[i][1],
+                    p0_z=p0[i][2],
+                    p1_x=p1[i][0],
+                    p1_y=p1[i][1],
+                    p1_z=p1[i][2],
+                    width=width[i],
+                    quality=quality[i],
+                    hand_in_part=pack(rows.grasp_hand_in_part[i], F8),
+                )
+                for i in range(n)
+            ],
+        )
+    grasp_ids = np.array(
+        session.scalars(
+            select(m.Grasp.id).where(m.Grasp.part_id == pid).order_by(m.Grasp.idx)
+        ).all(),
+        dtype=np.int64,
+    )
+    for k in range(len(rows.placement_margin)):
+        pl = m.Placement(
+            part_id=pid,
+            idx=k,
+            part_in_table=pack(rows.placement_part_in_table[k], F8),
+            margin=float(rows.placement_margin[k]),
+            n_grasps=len(rows.placement_grasps[k]),
+        )
+        session.add(pl)
+        session.flush()
+        links = grasp_ids[np.asarray(rows.placement_grasps[k], dtype=np.int64)]
+        if len(links):
+            session.execute(
+                insert(m.PlacementGrasp),
+                [dict(placement_id=pl.id, grasp_id=int(g)) for g in links],
+            )
+    return pid
+
+
+def _record(row: m.Part, gripper: m.Gripper) -> PartRecord:
+    return PartRecord(
+        id=row.id,
+        name=row.name,
+        geometry_sha256=row.geometry_sha256,
+        file_sha256=row.file_sha256,
+        source_name=row.source_name,
+        scale=row.scale,
+        vertices=unpack(row.vertices, F8, (row.n_vertices, 3)),
+        faces=unpack(row.faces, I4, (row.n_faces, 3)).astype(np.int64),
+        volume=row.volume,
+        com=np.array([row.com_x, row.com_y, row.com_z]),
+        inertia=unpack(row.inertia, F8, (3, 3)),
+        gripper_name=gripper.name,
+        gripper_digest=gripper.digest,
+        params=json.loads(row.params_json),
+        build_key=row.build_key,
+        repaired=row.repaired,
+        n_grasps=row.n_grasps,
+        n_placements=row.n_placements,
+        build_seconds=row.build_seconds,
+    )
+
+
+def part_names(session: Session) -> list[str]:
+    return list(session.scalars(select(m.Part.name).order_by(m.Part.name)).all())
+
+
+def list_parts(session: Session) -> list[PartRecord]:
+    rows = session.execute(
+        select(m.Part, m.Gripper).join(m.Gripper).order_by(m.Part.name)
+    ).all()
+    return [_record(p, g) for p, g in rows]
+
+
+def find_part(session: Session, name: str | None = None, sha256: str | None = None):
+    """A part by name or by geometry sha256 (a unique prefix of 8+ hex digits works)."""
+    q = select(m.Part, m.Gripper).join(m.Gripper)
+    if name is not None:
+        row = session.execute(q.where(m.Part.name == name)).first()
+    elif sha256 is not None:
+        rows = session.execute(
+            q.where(m.Part.geometry_sha256.startswith(sha256.lower()))
+        ).all()
+        row = rows[0] if len(rows) == 1 and len(sha256) >= 8 else None
+    else:
+        raise ValueError("find_part needs a name or a sha256")
+    return None if row is None else _record(*row)
+
+
+def get_part(session: Session, key: str) -> PartRecord:
+    """A part by name, else by geometry sha256 (prefix); NotFoundError lists the stored ones."""
+    rec = find_part(session, name=key)
+    if rec is None and len(key) >= 8 and all(c in "0123456789abcdef" for c in key.lower()):
+        rec = find_part(session, sha256=key)
+    if rec is None:
+        names = part_names(session)
+        raise NotFoundError(
+            f"no part {key!r} in the database; stored parts: {choices(names)}"
+            if names
+            else f"no part {key!r}: the database has no parts (graspdb build MESH...)"
+        )
+    return rec
+
+
+def part_by_geometry(session: Session, geometry_sha256: str) -> PartRecord | None:
+    return find_part(session, sha256=geometry_sha256) if geometry_sha256 else None
+
+
+def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    rows = session.execute(
+        select(m.ConvexPiece.n_vertices, m.ConvexPiece.vertices, m.ConvexPiece.n_faces,
+               m.ConvexPiece.faces)
+        .where(m.ConvexPiece.part_id == part_id)
+        .order_by(m.ConvexPiece.idx)
+    ).all()
+    return [
+        (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64))
+        for nv, v, nf, f in rows
+    ]
+
+
+def read_grasps(session: Session, part_id: int) -> GraspArrays:
+    cols = [m.Grasp.id, m.Grasp.p0_x, m.Grasp.p0_y, m.Grasp.p0_z, m.Grasp.p1_x, m.Grasp.p1_y,
+            m.Grasp.p1_z, m.Grasp.width, m.Grasp.quality]
+    rows = session.execute(
+        select(*cols, m.Grasp.hand_in_part).where(m.Grasp.part_id == part_id)
+        .order_by(m.Grasp.idx)
+    ).all()
+    num = np.array([tuple(r[:-1]) for r in rows], dtype=np.float64).reshape(-1, len(cols))
+    return GraspArrays(
+        ids=num[:, 0].astype(np.int64),
+        p0=num[:, 1:4].copy(),
+        p1=num[:, 4:7].copy(),
+        width=num[:, 7].copy(),
+        quality=num[:, 8].copy(),
+        hand_in_part=unpack_many([r[-1] for r in rows], F8, (4, 4)),
+    )
+
+
+def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
+    """A part's placements; ``grasps`` (if already read) maps grasp ids to positions."""
+    if grasps is None:
+        grasps = read_grasps(session, part_id)
+    rows = session.execute(
+        select(m.Placement.id, m.Placement.margin, m.Placement.part_in_table)
+        .where(m.Placement.part_id == part_id)
+        .order_by(m.Placement.idx)
+    ).all()
+    ids = np.array([r[0] for r in rows], dtype=np.int64)
+    links = session.execute(
+        select(m.PlacementGrasp.placement_id, m.PlacementGrasp.grasp_id)
+        .join(m.Placement)
+        .where(m.Placement.part_id == part_id)
+    ).all()
+    link = np.array([tuple(r) for r in links], dtype=np.int64).reshape(-1, 2)
+    per = []
+    for pid in ids:
+        gids = np.sort(link[link[:, 0] == pid, 1])
+        per.append(np.sort(grasps.index_of(gids)) if len(gids) else np.zeros(0, np.int64))
+    return PlacementArrays(
+        ids=ids,
+        part_in_table=unpack_many([r[2] for r in rows], F8, (4, 4)),
+        margin=np.array([r[1] for r in rows], dtype=np.float64),
+        grasps=per,
+    )
+
+
+def count_rows(session: Session) -> dict[str, int]:
+    """Row counts per table (for summaries and consistency tests)."""
+    return {
+        t.__tablename__: session.scalar(select(func.count()).select_from(t))
+        for t in (m.Gripper, m.Part, m.ConvexPiece, m.Grasp, m.Placement, m.PlacementGrasp)
+    }

@@ -1,0 +1,41 @@
+"""Arrays in the database as raw bytes with an explicit dtype and shape.
+
+Every BLOB column that holds an array documents its dtype (always little-endian)
+and shape in the model; the variable dimension is stored in a sibling count
+column. ``unpack`` checks the byte length so a corrupt row raises instead of
+producing garbage. Nothing is ever pickled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from graspdb.errors import SchemaError
+
+
+def pack(array: np.ndarray, dtype: str) -> bytes:
+    """Raw bytes of ``array`` cast to ``dtype`` (e.g. ``'<f8'``), C order."""
+    return np.ascontiguousarray(array, dtype=np.dtype(dtype)).tobytes()
+
+
+def unpack(blob: bytes, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+    """The array stored by :func:`pack`; raises SchemaError if the size does not match."""
+    dt = np.dtype(dtype)
+    expected = int(np.prod(shape)) * dt.itemsize
+    if blob is None or len(blob) != expected:
+        got = "NULL" if blob is None else f"{len(blob)} bytes"
+        raise SchemaError(
+            f"corrupt array column: expected {expected} bytes of {dtype} {shape}, got {got}"
+        )
+    # Copy so the array is writable and owns its memory (frombuffer views are read-only).
+    return np.frombuffer(blob, dtype=dt).reshape(shape).astype(dt.newbyteorder("="), copy=True)
+
+
+def unpack_many(blobs: list[bytes], dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+    """Stack equal-shaped arrays: ``(len(blobs),) + shape``; one join, one copy."""
+    dt = np.dtype(dtype)
+    item = int(np.prod(shape)) * dt.itemsize
+    if any(b is None or len(b) != item for b in blobs):
+        raise SchemaError(f"corrupt array column: expected {item} bytes of {dtype} {shape}")
+    flat = np.frombuffer(b"".join(blobs), dtype=dt)
+    return flat.reshape((len(blobs),) + tuple(shape)).astype(dt.newbyteorder("="), copy=True)

@@ -1,0 +1,201 @@
+"""Opening a graspdb database: URL resolution, SQLite pragmas, schema version guard.
+
+The schema is owned by the Alembic migrations in ``migrations/``. A new database
+is created by running them to head; an older one must be migrated explicitly
+(``graspdb db upgrade``); a newer one (written by a later graspdb) is refused.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from sqlalchemy import create_engine, event, inspect, text
+from sqlalchemy.engine import Engine
+from sqlalchemy.exc import DatabaseError, OperationalError
+from sqlalchemy.orm import Session, sessionmaker
+
+from graspdb.errors import SchemaError
+
+DEFAULT_URL = "sqlite:///graspdb.sqlite"
+ENV_VAR = "GRASPDB_DB"
+
+
+def resolve_url(db: str | None) -> str:
+    """The database URL: ``db`` (a URL or a file path), else $GRASPDB_DB, else ./graspdb.sqlite."""
+    value = db or os.environ.get(ENV_VAR) or DEFAULT_URL
+    if "://" not in value:  # a plain path
+        value = f"sqlite:///{Path(value).expanduser()}"
+    return value
+
+
+def _sqlite_pragmas(dbapi_conn, _record) -> None:
+    cur = dbapi_conn.cursor()
+    # SQLite enforces foreign keys only when asked, per connection.
+    cur.execute("PRAGMA foreign_keys=ON")
+    cur.execute("PRAGMA busy_timeout=30000")
+    cur.close()
+
+
+def make_engine(url: str) -> Engine:
+    """An engine with foreign keys on; SQLite files use the WAL journal."""
+    engine = create_engine(url)
+    if engine.dialect.name == "sqlite":
+        event.listen(engine, "connect", _sqlite_pragmas)
+        if engine.url.database not in (None, "", ":memory:"):
+            try:
+                with engine.connect() as conn:
+                    conn.exec_driver_sql("PRAGMA journal_mode=WAL")
+            except DatabaseError as exc:
+                raise SchemaError(
+                    f"{engine.url.database} is not a SQLite database ({_first_line(exc)})"
+                ) from None
+    return engine
+
+
+def _first_line(exc: Exception) -> str:
+    msg = str(getattr(exc, "orig", exc)) or type(exc).__name__
+    return msg.splitlines()[0]
+
+
+def _alembic_config(engine: Engine):
+    from alembic.config import Config
+
+    import migrations
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(Path(migrations.__file__).parent))
+    cfg.set_main_option("sqlalchemy.url", engine.url.render_as_string(hide_password=False))
+    return cfg
+
+
+def known_revisions(engine: Engine) -> tuple[list[str], str]:
+    """(all revision ids this code knows, the head revision)."""
+    from alembic.script import ScriptDirectory
+
+    script = ScriptDirectory.from_config(_alembic_config(engine))
+    return [r.revision for r in script.walk_revisions()], script.get_current_head()
+
+
+def current_revision(engine: Engine) -> str | None:
+    """The database's Alembic revision, None for an empty database.
+
+    Raises SchemaError for a file that is not a database, or a database that has
+    tables but is not graspdb's.
+    """
+    try:
+        with engine.connect() as conn:
+            tables = inspect(conn).get_table_names()
+            if "alembic_version" not in tables:
+                if tables:
+                    raise SchemaError(
+                        f"{engine.url.database or engine.url} is not a graspdb database "
+                        f"(it has tables {', '.join(sorted(tables)[:5])} but no alembic_version)"
+                    )
+                return None
+            rows = conn.execute(text("SELECT version_num FROM alembic_version")).all()
+    except (DatabaseError, OperationalError) as exc:
+        raise SchemaError(f"cannot read the database: {_first_line(exc)}") from None
+    return rows[0][0] if rows else None
+
+
+def upgrade(engine: Engine) -> tuple[str | None, str]:
+    """Migrate the database to the head revision. Returns (from revision, to revision)."""
+    from alembic import command
+
+    before = current_revision(engine)
+    known, head = known_revisions(engine)
+    if before is not None and before not in known:
+        raise _newer(before, head)
+    cfg = _alembic_config(engine)
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, "head")
+    return before, head
+
+
+def _newer(rev: str, head: str) -> SchemaError:
+    return SchemaError(
+        f"the database schema ({rev}) is newer than this graspdb knows (head {head}): "
+        "upgrade graspdb to use it"
+    )
+
+
+def check_schema(engine: Engine, create: bool) -> None:
+    """Ensure the database is at the head revision.
+
+    An empty database is created when ``create``; an older one is refused with
+    the command that migrates it; a newer one is refused.
+    """
+    rev = current_revision(engine)
+    known, head = known_revisions(engine)
+    if rev == head:
+        return
+    if rev is None:
+        if not create:
+            raise SchemaError(
+                f"{engine.url.database or engine.url} is empty: build parts first "
+                "(graspdb build MESH...)"
+            )
+        upgrade(engine)
+        return
+    if rev not in known:
+        raise _newer(rev, head)
+    raise SchemaError(
+        f"the database schema ({rev}) is older than this graspdb's ({head}): "
+        "run 'graspdb db upgrade' to migrate it"
+    )
+
+
+class Database:
+    """An open graspdb database: an engine and a session factory.
+
+    ``create=True`` creates a missing SQLite file (building does); readers pass
+    False so that a mistyped path is an error, not a new empty database.
+    """
+
+    def __init__(self, db: str | None = None, *, create: bool = False, check: bool = True):
+        self.url = resolve_url(db)
+        path = _sqlite_path(self.url)
+        if path is not None and not create and not path.exists():
+            raise SchemaError(f"no database at {path} (build one with 'graspdb build MESH...')")
+        if path is not None and create:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        self.engine = make_engine(self.url)
+        if check:
+            check_schema(self.engine, create=create)
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+
+    @contextmanager
+    def session(self) -> Iterator[Session]:
+        """A session for reading (no transaction held open longer than the block)."""
+        with self._sessions() as s:
+            yield s
+
+    @contextmanager
+    def transaction(self) -> Iterator[Session]:
+        """One transaction: committed at the end of the block, rolled back on any error."""
+        with self._sessions() as s, s.begin():
+            yield s
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def __enter__(self) -> Database:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _sqlite_path(url: str) -> Path | None:
+    if not url.startswith("sqlite"):
+        return None
+    from sqlalchemy.engine import make_url
+
+    database = make_url(url).database
+    if database in (None, "", ":memory:"):
+        return None
+    return Path(database)

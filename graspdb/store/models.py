@@ -1,0 +1,143 @@
+"""SQLAlchemy 2 typed models: the graspdb schema.
+
+Array columns are raw little-endian bytes (see ``arrays.py``); each says its dtype
+and shape here. The schema itself is created and changed only by the Alembic
+migrations in ``migrations/``; ``tests/test_migrations.py`` asserts that these
+models and the migrations agree.
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import (
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+# Deterministic constraint names, so that batch migrations on SQLite can find them.
+NAMING = {
+    "ix": "ix_%(table_name)s_%(column_0_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+
+
+class Gripper(Base):
+    """A parallel-jaw gripper as data (``graspdb.gripper.Gripper.to_dict`` as JSON)."""
+
+    __tablename__ = "grippers"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64))
+    digest: Mapped[str] = mapped_column(String(64), unique=True)  # sha256 of the spec
+    spec_json: Mapped[str] = mapped_column(Text)
+
+
+class Part(Base):
+    """A rigid part: its mesh, mass properties and how it was built."""
+
+    __tablename__ = "parts"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(128), unique=True)
+    geometry_sha256: Mapped[str] = mapped_column(String(64), unique=True)  # of vertices + faces
+    file_sha256: Mapped[str] = mapped_column(String(64))  # of the source file's bytes
+    source_name: Mapped[str] = mapped_column(String(512))  # file name it was built from
+    scale: Mapped[float] = mapped_column(Float)
+    n_vertices: Mapped[int] = mapped_column(Integer)
+    vertices: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (n_vertices, 3) [m]
+    n_faces: Mapped[int] = mapped_column(Integer)
+    faces: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_faces, 3)
+    volume: Mapped[float] = mapped_column(Float)  # [m^3]
+    com_x: Mapped[float] = mapped_column(Float)  # centre of mass, part frame [m]
+    com_y: Mapped[float] = mapped_column(Float)
+    com_z: Mapped[float] = mapped_column(Float)
+    inertia: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (3, 3) per unit density, at com
+    gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
+    params_json: Mapped[str] = mapped_column(Text)  # build parameters (mu, seed, ...)
+    build_key: Mapped[str] = mapped_column(String(64))  # sha256(geometry, gripper, params, code)
+    repaired: Mapped[str] = mapped_column(Text, default="")  # what the loader repaired, if anything
+    n_grasps: Mapped[int] = mapped_column(Integer)
+    n_placements: Mapped[int] = mapped_column(Integer)
+    build_seconds: Mapped[float] = mapped_column(Float)  # wall time (not part of row identity)
+
+    pieces: Mapped[list[ConvexPiece]] = relationship(
+        back_populates="part", cascade="all, delete-orphan", passive_deletes=True
+    )
+
+
+class ConvexPiece(Base):
+    """One convex piece of a part's collision geometry (hull or coacd piece)."""
+
+    __tablename__ = "convex_pieces"
+    __table_args__ = (UniqueConstraint("part_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    idx: Mapped[int] = mapped_column(Integer)
+    n_vertices: Mapped[int] = mapped_column(Integer)
+    vertices: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (n_vertices, 3) [m]
+    n_faces: Mapped[int] = mapped_column(Integer)
+    faces: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_faces, 3)
+
+    part: Mapped[Part] = relationship(back_populates="pieces")
+
+
+class Grasp(Base):
+    """A force-closure grasp of the free part (the paper's g_f)."""
+
+    __tablename__ = "grasps"
+    __table_args__ = (UniqueConstraint("part_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
+    idx: Mapped[int] = mapped_column(Integer)  # rank within the part (0 = best quality)
+    p0_x: Mapped[float] = mapped_column(Float)  # contact on the -y finger, part frame [m]
+    p0_y: Mapped[float] = mapped_column(Float)
+    p0_z: Mapped[float] = mapped_column(Float)
+    p1_x: Mapped[float] = mapped_column(Float)  # contact on the +y finger, part frame [m]
+    p1_y: Mapped[float] = mapped_column(Float)
+    p1_z: Mapped[float] = mapped_column(Float)
+    width: Mapped[float] = mapped_column(Float)  # jaw gap at the contacts [m]
+    quality: Mapped[float] = mapped_column(Float)  # in [0, 1], higher is better
+    hand_in_part: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4) hand frame in part
+
+
+class Placement(Base):
+    """A stable resting pose of the part on the table (the paper's (p_Ap, R_Ap))."""
+
+    __tablename__ = "placements"
+    __table_args__ = (UniqueConstraint("part_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    idx: Mapped[int] = mapped_column(Integer)
+    part_in_table: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4), translation (0,0,tz)
+    margin: Mapped[float] = mapped_column(Float)  # com inside the support polygon [m]
+    n_grasps: Mapped[int] = mapped_column(Integer)  # grasps whose open hand clears the table
+
+
+class PlacementGrasp(Base):
+    """Grasps on the table (the paper's g_p): grasp usable with the part in the placement."""
+
+    __tablename__ = "placement_grasps"
+    placement_id: Mapped[int] = mapped_column(
+        ForeignKey("placements.id", ondelete="CASCADE"), primary_key=True
+    )
+    grasp_id: Mapped[int] = mapped_column(
+        ForeignKey("grasps.id", ondelete="CASCADE"), primary_key=True
+    )
+
+
+Index("ix_grasps_part_id", Grasp.part_id)
+Index("ix_placements_part_id", Placement.part_id)
+Index("ix_placement_grasps_grasp_id", PlacementGrasp.grasp_id)
+Index("ix_convex_pieces_part_id", ConvexPiece.part_id)

@@ -1,0 +1,126 @@
+"""Plain records that cross the store boundary: numpy arrays and builtins only.
+
+The builder produces ``PartRows`` (a pure function of its inputs); the store
+writes them in one transaction. Readers get ``PartRecord``, ``GraspArrays`` and
+``PlacementArrays`` back. Nothing here knows about SQL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class GripperRow:
+    name: str
+    digest: str
+    spec: dict
+
+
+@dataclass(eq=False)
+class PartRows:
+    """Everything stored for one part.
+
+    vertices : (n, 3) float64 [m];  faces : (m, 3) int64
+    com : (3,) [m];  inertia : (3, 3) per unit density
+    pieces : [(vertices (k, 3) float64, faces (l, 3) int64)], part frame
+    grasp_hand_in_part : (g, 4, 4);  grasp_p0, grasp_p1 : (g, 3) [m]
+    grasp_width : (g,) jaw gap at the contacts [m];  grasp_quality : (g,)
+    placement_part_in_table : (k, 4, 4);  placement_margin : (k,) [m]
+    placement_grasps : k arrays of grasp indices (into the grasp arrays)
+    """
+
+    name: str
+    geometry_sha256: str
+    file_sha256: str
+    source_name: str
+    scale: float
+    vertices: np.ndarray
+    faces: np.ndarray
+    volume: float
+    com: np.ndarray
+    inertia: np.ndarray
+    gripper: GripperRow
+    params: dict
+    build_key: str
+    repaired: str
+    pieces: list[tuple[np.ndarray, np.ndarray]]
+    grasp_hand_in_part: np.ndarray
+    grasp_p0: np.ndarray
+    grasp_p1: np.ndarray
+    grasp_width: np.ndarray
+    grasp_quality: np.ndarray
+    placement_part_in_table: np.ndarray
+    placement_margin: np.ndarray
+    placement_grasps: list[np.ndarray]
+    build_seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class PartRecord:
+    """A stored part (without its grasps and placements; read those separately)."""
+
+    id: int
+    name: str
+    geometry_sha256: str
+    file_sha256: str
+    source_name: str
+    scale: float
+    vertices: np.ndarray
+    faces: np.ndarray
+    volume: float
+    com: np.ndarray
+    inertia: np.ndarray
+    gripper_name: str
+    gripper_digest: str
+    params: dict
+    build_key: str
+    repaired: str
+    n_grasps: int
+    n_placements: int
+    build_seconds: float
+
+
+@dataclass(frozen=True, eq=False)
+class GraspArrays:
+    """A part's grasps, ordered by idx (best quality first).
+
+    ids : (g,) int64 database ids;  hand_in_part : (g, 4, 4)
+    p0, p1 : (g, 3) contacts [m];  width : (g,) [m];  quality : (g,)
+    """
+
+    ids: np.ndarray
+    hand_in_part: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    width: np.ndarray
+    quality: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def index_of(self, grasp_ids: np.ndarray) -> np.ndarray:
+        """Positions in these arrays of the given database ids: (m,) int64."""
+        order = np.argsort(self.ids)
+        pos = np.searchsorted(self.ids, grasp_ids, sorter=order)
+        return order[pos]
+
+
+@dataclass(frozen=True, eq=False)
+class PlacementArrays:
+    """A part's stable placements, ordered by idx.
+
+    ids : (k,) int64;  part_in_table : (k, 4, 4);  margin : (k,) [m]
+    grasps : k arrays of positions into the part's GraspArrays
+    """
+
+    ids: np.ndarray
+    part_in_table: np.ndarray
+    margin: np.ndarray
+    grasps: list[np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.ids)

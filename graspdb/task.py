@@ -1,0 +1,302 @@
+"""Reading and validating ``graspdb-task/1`` tasks (../shared/formats/README.md).
+
+The offline builder needs the task's parts and pair (``graspdb build --task``)
+and the planner needs all of it, so the reader lives here, below both. Every
+problem is a one-line TaskError or PoseError naming the key and the value.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from graspdb.errors import PoseError, TaskError
+
+TASK_FORMAT = "graspdb-task/1"
+ORTHONORMAL_TOL = 1e-6  # |R^T R - I| for a rotation given as a matrix
+QUAT_NORM_TOL = 1e-3  # a quaternion further than this from unit norm is refused
+REST_TOL = 1e-3  # [m] lowest point within this of the table (the checker's)
+REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the checker's)
+
+
+def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
+    """URDF convention: R = Rz(y) Ry(p) Rx(r). Returns (3, 3)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                              math.cos(y), math.sin(y))
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) -> (3, 3) rotation."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _numbers(value, n: int, where: str) -> np.ndarray:
+    if not isinstance(value, list | tuple) or len(value) != n:
+        raise PoseError(f"{where}: expected a list of {n} numbers, got {value!r}")
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise PoseError(f"{where}: expected numbers, got {v!r}")
+        if not math.isfinite(v):
+            raise PoseError(f"{where}: {v} is not a finite number")
+        out.append(float(v))
+    return np.array(out)
+
+
+def parse_pose(spec, where: str) -> np.ndarray:
+    """``{xyz, rpy}`` or ``{xyz, quat = [w, x, y, z]}`` (or ``{matrix}``, 4x4) -> (4, 4)."""
+    if not isinstance(spec, dict):
+        raise PoseError(f"{where}: expected a pose {{xyz = [...], rpy = [...]}}, got {spec!r}")
+    if "matrix" in spec:
+        rows = spec["matrix"]
+        if not isinstance(rows, list) or len(rows) != 4:
+            raise PoseError(f"{where}.matrix: expected 4 rows of 4 numbers")
+        T = np.array([_numbers(r, 4, f"{where}.matrix") for r in rows])
+        check_rigid(T, where)
+        return T
+    keys = set(spec)
+    if "xyz" not in keys or len(keys & {"rpy", "quat"}) != 1 or keys - {"xyz", "rpy", "quat"}:
+        raise PoseError(
+            f"{where}: a pose needs 'xyz' and exactly one of 'rpy' or 'quat', got keys "
+            f"{sorted(keys)}"
+        )
+    T = np.eye(4)
+    T[:3, 3] = _numbers(spec["xyz"], 3, f"{where}.xyz")
+    if "rpy" in spec:
+        T[:3, :3] = rpy_matrix(*_numbers(spec["rpy"], 3, f"{where}.rpy"))
+    else:
+        q = _numbers(spec["quat"], 4, f"{where}.quat")
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            raise PoseError(f"{where}.quat: norm is {norm:.6g}, not 1 (give a unit quaternion)")
+        T[:3, :3] = quat_matrix(*(q / norm))
+    return T
+
+
+def check_rigid(T: np.ndarray, where: str) -> None:
+    """Raise PoseError unless T is a finite 4x4 rigid transform."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise PoseError(f"{where}: not a finite 4x4 matrix")
+    R = T[:3, :3]
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    if err > ORTHONORMAL_TOL or abs(np.linalg.det(R) - 1.0) > ORTHONORMAL_TOL:
+        raise PoseError(
+            f"{where}: rotation is not orthonormal with det +1 (|RtR-I| = {err:.2e}, "
+            f"det = {np.linalg.det(R):.6f})"
+        )
+    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
+        raise PoseError(f"{where}: last row is {T[3].tolist()}, not [0, 0, 0, 1]")
+
+
+def pose_spec(T: np.ndarray) -> dict:
+    """A (4, 4) pose as the task format's ``{xyz, quat}``."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    return dict(xyz=[float(v) for v in T[:3, 3]], quat=[float(w), float(x), float(y), float(z)])
+
+
+@dataclass(frozen=True)
+class Table:
+    """The supporting plane. height [m], center (2,) [m], size (2,) [m]."""
+
+    height: float
+    center: np.ndarray
+    size: np.ndarray
+
+    @property
+    def lo(self) -> np.ndarray:
+        return self.center - self.size / 2
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.center + self.size / 2
+
+
+@dataclass(frozen=True)
+class TaskPart:
+    """name; mesh: absolute path (None for a part named by the service); initial (4, 4)."""
+
+    name: str
+    mesh: Path | None
+    initial: np.ndarray
+    stored: str | None = None  # a stored part's name or sha256 (service requests)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static box: size (3,) [m], pose (4, 4) of its centre."""
+
+    size: np.ndarray
+    pose: np.ndarray
+
+
+@dataclass(frozen=True)
+class Task:
+    """A parsed task. ``parts`` is ordered [A, B]; ``relative`` is B's frame in A's."""
+
+    robot_model: str
+    robot_base: np.ndarray
+    robot_start: np.ndarray | None
+    table: Table
+    parts: list[TaskPart]
+    relative: np.ndarray
+    at: np.ndarray
+    obstacles: list[Obstacle] = field(default_factory=list)
+    raw: dict = field(default_factory=dict)  # the task as read, mesh paths absolute
+    source: str = "<task>"
+
+    def part(self, name: str) -> TaskPart:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise TaskError(f"no part {name!r} in the task; parts: {[p.name for p in self.parts]}")
+
+
+def load_task(path: str | Path) -> Task:
+    """Read a TOML task file; mesh paths are resolved relative to it."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise TaskError(f"{path}: cannot read the task ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskError(f"{path}: not valid TOML ({exc})") from None
+    return parse_task(data, base_dir=path.resolve().parent, source=str(path))
+
+
+def _section(data: dict, key: str, where: str) -> dict:
+    value = data.get(key)
+    if not isinstance(value, dict):
+        raise TaskError(f"{where}: missing [{key}] table")
+    return value
+
+
+def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>") -> Task:
+    """Validate a task's structure (a dict from TOML or JSON).
+
+    With ``base_dir`` every part needs ``mesh`` (a path relative to it); without
+    it (service requests) every part names a stored part with ``part``.
+    """
+    if not isinstance(data, dict):
+        raise TaskError(f"{source}: a task is a table/object, got {type(data).__name__}")
+    fmt = data.get("format")
+    if fmt != TASK_FORMAT:
+        raise TaskError(
+            f"{source}: unknown task format {fmt!r}; this graspdb reads {TASK_FORMAT!r}"
+        )
+    raw = {k: v for k, v in data.items()}
+    robot = data.get("robot", {})
+    if not isinstance(robot, dict):
+        raise TaskError(f"{source}: [robot] must be a table")
+    model = robot.get("model", "panda")
+    if not isinstance(model, str):
+        raise TaskError(f"{source}: robot.model must be a name, got {model!r}")
+    base = parse_pose(robot["base"], "robot.base") if "base" in robot else np.eye(4)
+    start = None
+    if "start" in robot:
+        vals = robot["start"]
+        if not isinstance(vals, list) or not vals:
+            raise TaskError(f"{source}: robot.start must be a list of joint values")
+        start = _numbers(vals, len(vals), "robot.start")
+
+    t = _section(data, "table", source)
+    try:
+        height = float(_numbers([t.get("height")], 1, "table.height")[0])
+    except PoseError as exc:
+        raise TaskError(str(exc)) from None
+    table = Table(height, _numbers(t.get("center"), 2, "table.center"),
+                  _numbers(t.get("size"), 2, "table.size"))
+    if (table.size <= 0).any():
+        raise TaskError(f"{source}: table.size must be positive, got {table.size.tolist()}")
+
+    parts_in = data.get("parts")
+    if not isinstance(parts_in, dict) or len(parts_in) != 2:
+        n = len(parts_in) if isinstance(parts_in, dict) else 0
+        raise TaskError(f"{source}: a task has exactly two [parts.NAME] tables, got {n}")
+    parts = []
+    raw_parts = {}
+    names = ["A", "B"] if set(parts_in) == {"A", "B"} else list(parts_in)
+    for name in names:
+        spec = parts_in[name]
+        if not isinstance(spec, dict):
+            raise TaskError(f"{source}: parts.{name} must be a table")
+        initial = parse_pose(spec.get("initial"), f"parts.{name}.initial")
+        mesh = stored = None
+        if base_dir is not None:
+            if not isinstance(spec.get("mesh"), str):
+                raise TaskError(f"{source}: parts.{name}.mesh must be a path to a mesh file")
+            mesh = (base_dir / spec["mesh"]).resolve()
+            if not mesh.is_file():
+                raise TaskError(f"{source}: parts.{name}.mesh: no file {mesh}")
+        else:
+            stored = spec.get("part")
+            if not isinstance(stored, str) or not stored:
+                raise TaskError(
+                    f"{source}: parts.{name}.part must name a stored part (name or sha256)"
+                )
+        parts.append(TaskPart(name, mesh, initial, stored))
+        raw_parts[name] = dict(spec, **({"mesh": str(mesh)} if mesh else {}))
+    raw["parts"] = raw_parts
+
+    asm = _section(data, "assembly", source)
+    relative = parse_pose(asm.get("relative"), "assembly.relative")
+    at = _numbers(asm.get("at"), 2, "assembly.at")
+
+    obstacles = []
+    obs = data.get("obstacles", [])
+    if not isinstance(obs, list):
+        raise TaskError(f"{source}: obstacles must be an array of tables [[obstacles]]")
+    for i, o in enumerate(obs):
+        if not isinstance(o, dict):
+            raise TaskError(f"{source}: obstacles[{i}] must be a table")
+        size = _numbers(o.get("size"), 3, f"obstacles[{i}].size")
+        if (size <= 0).any():
+            raise TaskError(f"{source}: obstacles[{i}].size must be positive")
+        obstacles.append(Obstacle(size, parse_pose(o.get("pose"), f"obstacles[{i}].pose")))
+    return Task(model, base, start, table, parts, relative, at, obstacles, raw, source)
+
+
+def resting_error(
+    vertices: np.ndarray, com: np.ndarray, pose: np.ndarray, table: Table
+) -> str | None:
+    """None if a part at ``pose`` rests stably on the table, else why not (with numbers).
+
+    vertices : (n, 3) part frame;  com : (3,) part frame;  pose : (4, 4) world.
+    The rule is the plan checker's: lowest point within 1 mm of the table top,
+    centre of mass inside the support polygon (clipped to the table) by 1 mm.
+    """
+    from shapely.geometry import MultiPoint, Point, box
+
+    v = vertices @ pose[:3, :3].T + pose[:3, 3]
+    gap = float(v[:, 2].min() - table.height)
+    if abs(gap) > REST_TOL:
+        where = "above" if gap > 0 else "below"
+        return f"its lowest point is {abs(gap) * 1e3:.2f} mm {where} the table top"
+    support = MultiPoint(v[v[:, 2] <= table.height + REST_TOL, :2]).convex_hull
+    support = support.intersection(box(*table.lo, *table.hi))
+    c = pose[:3, :3] @ com + pose[:3, 3]
+    if support.is_empty or support.area <= 0:
+        return "its support on the table is degenerate (off the table or on an edge)"
+    pt = Point(c[:2])
+    margin = support.exterior.distance(pt) * (1 if support.contains(pt) else -1)
+    if margin < REST_MARGIN:
+        return (f"its centre of mass is {margin * 1e3:.2f} mm inside the support polygon "
+                f"(needs {REST_MARGIN * 1e3:.0f} mm): it would tip over")
+    return None

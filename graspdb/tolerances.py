@@ -1,0 +1,52 @@
+"""Every tolerance and default parameter of graspdb and the planner, in one place.
+
+Units: metres, radians, seconds. The plan checker (../shared/tools/check_plan.py)
+allows 1 mm of penetration, 1 mm / 0.01 rad on poses and friction mu = 0.5; our
+defaults are stricter so that what we call valid passes it with room to spare.
+"""
+
+from __future__ import annotations
+
+# --- meshes
+MESH_MAX_EXTENT = 1.0  # [m] larger than this: probably millimetres -> suggest --scale 0.001
+MESH_MIN_EXTENT = 0.005  # [m] smaller than this: probably wrong units
+MESH_MIN_VOLUME = 1e-9  # [m^3] degenerate below this
+MESH_ON_TABLE_TOL = 1e-6  # [m] the lowest vertex of a bundled asset is at z = 0
+
+# --- grasps
+FRICTION_MU = 0.3  # Coulomb friction coefficient used when sampling (checker uses 0.5)
+GRASP_SAMPLES = 2000  # surface points sampled per part (by area)
+GRASP_ROLLS = 8  # palm orientations per contact pair (rotations about the contact line)
+JAW_CLEARANCE = 0.01  # [m] per side: pre-grasp opening = contact width + 2 * this (capped)
+JAW_MIN_WIDTH = 0.004  # [m] narrowest contact width we accept
+CONTACT_SURFACE_TOL = 1e-6  # [m]
+GRASP_DEDUP_POS = 0.004  # [m] two grasps closer than this in hand position ...
+GRASP_DEDUP_ANG = 0.15  # [rad] ... and this in hand orientation are near-duplicates
+
+# --- placements
+PLACEMENT_MIN_MARGIN = 0.003  # [m] centre of mass at least this far inside the support polygon
+TABLE_CLEARANCE = 0.002  # [m] open hand must stay this far above the table plane
+
+# --- assembly
+INTERPENETRATION_MAX = 0.001  # [m] deeper assembled overlap between parts is refused
+RETRACT_DISTANCE = 0.05  # [m] retracted pose = assembled pose + k * direction
+RETRACT_MIN_CLEAR = 0.005  # [m] extra sweep beyond the contact-free distance
+SWEEP_STEP = 0.001  # [m] step of the insertion sweep check
+INSERTION_DIRECTIONS = 64  # candidate directions sampled on the sphere (plus the 6 axes)
+
+# --- planning (robot side)
+PLANNING_MARGIN = 0.01  # [m] safety margin for sampled motions (see stack.md: shortcut grazing)
+CARTESIAN_MARGIN = 0.0  # [m] straight moves near contact (approach, insert) use no extra margin
+CHECK_STEP = 0.01  # [rad] joint-space resolution of every segment check (the checker's)
+MAX_JOINT_JUMP = 0.1  # [rad] largest joint change between consecutive Cartesian waypoints
+CARTESIAN_STEP = 0.005  # [m] spacing of IK waypoints along a straight move
+IK_POS_TOL = 1e-4  # [m]
+IK_ROT_TOL = 1e-3  # [rad]
+APPROACH_DISTANCE = 0.08  # [m] pre-grasp standoff along the hand's approach (z) axis
+LIFT_DISTANCE = 0.06  # [m] lift / lower along the table normal when carrying
+PLACEMENT_ROTATIONS = 8  # middle-layer rotations about the vertical per placement
+
+# --- convex decomposition (coacd)
+COACD_THRESHOLD = 0.02  # concavity threshold; lower = tighter pieces, more of them
+COACD_MAX_PIECES = 24  # cap on the number of pieces
+CONTACT_TOL = 2e-4  # [m] penetration tolerated by the planner's collision world at margin 0
