@@ -8,7 +8,7 @@ import click
 
 from cli.main import db_option, json_option
 from cli.output import echo_json
-from graspdb.build import BuildParams, BuildReport, build_parts, load_parts
+from graspdb.build import BuildParams, BuildReport, PairReport, build_parts, build_task, load_parts
 from graspdb.store import Database
 
 
@@ -25,8 +25,14 @@ class _Bars:
         if name != self.name:
             self.close()
             self.name = name
-            self.bar = tqdm(total=100, desc=name, file=sys.stderr, leave=False, disable=None,
-                            bar_format="{desc}: {bar} {postfix}")
+            self.bar = tqdm(
+                total=100,
+                desc=name,
+                file=sys.stderr,
+                leave=False,
+                disable=None,
+                bar_format="{desc}: {bar} {postfix}",
+            )
         self.bar.set_postfix_str(stage)
         self.bar.update(int(frac * 100) - self.bar.n)
 
@@ -44,28 +50,56 @@ def summary(rep: BuildReport) -> str:
     return f"{rep.name}: {rep.status}: {counts} in {rep.seconds:.2f} s{fixed}"
 
 
+def pair_summary(rep: PairReport) -> str:
+    counts = f"{rep.accepted} candidates, {rep.rejected} rejected"
+    if rep.status == "unchanged":
+        return f"{rep.part_a}+{rep.part_b}: unchanged ({counts}); nothing to do (--force rebuilds)"
+    return f"{rep.part_a}+{rep.part_b}: {rep.status}: {counts} in {rep.seconds:.2f} s"
+
+
 @click.command("build")
 @click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
-@click.option("--name", "names", multiple=True, help="Part name (once per mesh; default: file stem).")
+@click.option(
+    "--name", "names", multiple=True, help="Part name (once per mesh; default: file stem)."
+)
 @db_option
 @click.option("--mu", type=float, default=None, help="Friction coefficient [default 0.3].")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
-@click.option("--scale", type=float, default=1.0, show_default=True,
-              help="Multiply vertices by this (0.001 for a mesh in millimetres).")
+@click.option(
+    "--scale",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Multiply vertices by this (0.001 for a mesh in millimetres).",
+)
 @click.option("--samples", type=int, default=None, help="Surface samples per part [default 2000].")
 @click.option("--force", is_flag=True, help="Rebuild parts that are unchanged.")
+@click.option(
+    "--task",
+    "task",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Build what this task needs: its two parts and their pair.",
+)
 @json_option
-def build_cmd(meshes, names, db, mu, seed, scale, samples, force, as_json) -> None:
-    """Build force-closure grasps and stable placements for each MESH."""
-    if not meshes:
-        raise click.UsageError("give at least one MESH")
+def build_cmd(meshes, names, db, mu, seed, scale, samples, force, task, as_json) -> None:
+    """Build force-closure grasps and stable placements for each MESH.
+
+    With --task TASK.toml: build the task's parts (named by their file stems) and
+    the assembly candidates of the pair at the task's relative pose.
+    """
+    if task is not None and (meshes or names or scale != 1.0):
+        raise click.UsageError(
+            "--task builds the task's own meshes: give no MESH, --name or --scale"
+        )
+    if task is None and not meshes:
+        raise click.UsageError("give at least one MESH (or --task TASK.toml)")
     kw = dict(seed=seed)
     if mu is not None:
         kw["mu"] = mu
     if samples is not None:
         kw["n_samples"] = samples
     params = BuildParams(**kw)
-    parts = load_parts(list(meshes), list(names) if names else None, scale=scale)
     bars = _Bars()
     out = [] if as_json else None
 
@@ -74,10 +108,41 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, force, as_json) -> No
         if out is None:
             click.echo(summary(rep))
         else:
-            out.append(dict(name=rep.name, status=rep.status, grasps=rep.n_grasps,
-                            placements=rep.n_placements, seconds=round(rep.seconds, 3),
-                            repaired=list(rep.repaired), timings=rep.timings))
+            out.append(
+                dict(
+                    name=rep.name,
+                    status=rep.status,
+                    grasps=rep.n_grasps,
+                    placements=rep.n_placements,
+                    seconds=round(rep.seconds, 3),
+                    repaired=list(rep.repaired),
+                    timings=rep.timings,
+                )
+            )
 
+    if task is not None:
+        with Database(db, create=True) as database:
+            try:
+                rep = build_task(
+                    database, task, params, force=force, progress=bars, on_report=on_report
+                )
+            finally:
+                bars.close()
+        if out is None:
+            click.echo(pair_summary(rep.pair))
+        else:
+            out.append(
+                dict(
+                    pair=[rep.pair.part_a, rep.pair.part_b],
+                    status=rep.pair.status,
+                    accepted=rep.pair.accepted,
+                    rejected=rep.pair.rejected,
+                    seconds=round(rep.pair.seconds, 3),
+                )
+            )
+            echo_json(out)
+        return
+    parts = load_parts(list(meshes), list(names) if names else None, scale=scale)
     with Database(db, create=True) as database:
         try:
             build_parts(database, parts, params, force=force, progress=bars, on_report=on_report)

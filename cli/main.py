@@ -4,8 +4,6 @@ line on stderr and exit status 2."""
 
 from __future__ import annotations
 
-import sys
-
 import click
 
 from graspdb.errors import GraspdbError
@@ -58,7 +56,3 @@ _register()
 
 def main() -> None:
     cli(prog_name="graspdb")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -23,19 +23,27 @@ def parts_cmd(db, as_json) -> None:
     if not rows:
         click.echo("no parts (graspdb build MESH...)")
         return
-    click.echo(table(
-        ["name", "sha256", "grasps", "placements", "build s"],
-        [[r["name"], r["sha256"][:12], r["grasps"], r["placements"], r["build_seconds"]]
-         for r in rows],
-    ))
+    click.echo(
+        table(
+            ["name", "sha256", "grasps", "placements", "build s"],
+            [
+                [r["name"], r["sha256"][:12], r["grasps"], r["placements"], r["build_seconds"]]
+                for r in rows
+            ],
+        )
+    )
 
 
 @click.command("show")
 @click.argument("key")
 @db_option
 @json_option
-@click.option("--all", "include_all", is_flag=True,
-              help="Every grasp and placement (with --json: full transforms).")
+@click.option(
+    "--all",
+    "include_all",
+    is_flag=True,
+    help="Every grasp and placement (with --json: full transforms).",
+)
 def show_cmd(key, db, as_json, include_all) -> None:
     """Show a part (by name or sha256 prefix)."""
     with Database(db) as database:
@@ -44,25 +52,48 @@ def show_cmd(key, db, as_json, include_all) -> None:
         echo_json(d)
         return
     click.echo(f"{d['name']}  sha256 {d['sha256'][:16]}  ({d['source']}, scale {d['scale']:g})")
-    click.echo(f"  mesh: {d['vertices']} vertices, {d['faces']} faces, extents {d['extents']} m, "
-               f"{d['convex_pieces']} convex pieces")
+    click.echo(
+        f"  mesh: {d['vertices']} vertices, {d['faces']} faces, extents {d['extents']} m, "
+        f"{d['convex_pieces']} convex pieces"
+    )
     click.echo(f"  volume {d['volume'] * 1e6:.2f} cm^3, com {d['com']} m")
     params = d["params"]
-    click.echo(f"  built in {d['build_seconds']:.2f} s for {d['gripper']} "
-               f"(mu {params['mu']}, seed {params['seed']}, {params['n_samples']} samples)")
+    click.echo(
+        f"  built in {d['build_seconds']:.2f} s for {d['gripper']} "
+        f"(mu {params['mu']}, seed {params['seed']}, {params['n_samples']} samples)"
+    )
     if d["repaired"]:
         click.echo(f"  repaired: {d['repaired']}")
     q = d["quality"]
-    click.echo(f"  grasps: {d['grasps']}" + (
-        f" (quality best {q['best']:.3f}, median {q['median']:.3f})" if d["grasps"] else ""))
-    click.echo(table(["placement", "margin mm", "grasps on table"],
-                     [[p["idx"], p["margin"] * 1e3, p.get("grasps", len(p.get("grasp_ids", [])))]
-                      for p in d["placements"]]))
+    click.echo(
+        f"  grasps: {d['grasps']}"
+        + (f" (quality best {q['best']:.3f}, median {q['median']:.3f})" if d["grasps"] else "")
+    )
+    click.echo(
+        table(
+            ["placement", "margin mm", "grasps on table"],
+            [
+                [p["idx"], p["margin"] * 1e3, p.get("grasps", len(p.get("grasp_ids", [])))]
+                for p in d["placements"]
+            ],
+        )
+    )
     if include_all:
-        click.echo(table(["grasp", "width mm", "quality", "p0", "p1"],
-                         [[g["id"], g["width"] * 1e3, g["quality"],
-                           [round(v, 4) for v in g["p0"]], [round(v, 4) for v in g["p1"]]]
-                          for g in d["all_grasps"]]))
+        click.echo(
+            table(
+                ["grasp", "width mm", "quality", "p0", "p1"],
+                [
+                    [
+                        g["id"],
+                        g["width"] * 1e3,
+                        g["quality"],
+                        [round(v, 4) for v in g["p0"]],
+                        [round(v, 4) for v in g["p1"]],
+                    ]
+                    for g in d["all_grasps"]
+                ],
+            )
+        )
 
 
 COMMANDS = [parts_cmd, show_cmd]

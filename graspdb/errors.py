@@ -14,7 +14,7 @@ class GraspdbError(Exception):
 
 
 class MeshError(GraspdbError):
-    """A mesh file that cannot be used: unreadable, empty, degenerate, not watertight, wrong scale."""
+    """A mesh that cannot be used: unreadable, empty, degenerate, leaky or of the wrong scale."""
 
 
 class PoseError(GraspdbError):
@@ -49,3 +49,8 @@ def choices(values) -> str:
     if len(vals) == 1:
         return vals[0]
     return ", ".join(vals[:-1]) + " or " + vals[-1]
+
+
+class MotionError(PlanningError):
+    """A motion the planner asked for cannot be made: no collision-free path within the time
+    budget, a straight line the arm cannot follow (IK, joint jump) or that collides."""

@@ -73,10 +73,23 @@ def _trimesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
 
 
 def geometry_sha256(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """sha256 of the canonical geometry bytes: '<f8' vertices then '<i8' faces."""
+    """sha256 of the canonical geometry, independent of file format and element order.
+
+    Vertices are rounded to GEOMETRY_HASH_QUANTUM (float32 STL and decimal OBJ
+    of the same mesh agree), sorted, and the faces remapped, each rotated so
+    its smallest vertex comes first (winding kept) and the faces sorted.
+    """
+    q = np.round(np.asarray(vertices, dtype=np.float64) / tol.GEOMETRY_HASH_QUANTUM).astype("<i8")
+    order = np.lexsort(q.T[::-1])
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    f = rank[np.asarray(faces, dtype=np.int64)].reshape(-1, 3)
+    rows = np.arange(len(f))[:, None]
+    f = f[rows, (f.argmin(axis=1)[:, None] + np.arange(3)) % 3]
+    f = f[np.lexsort(f.T[::-1])]
     h = hashlib.sha256()
-    h.update(np.ascontiguousarray(vertices, dtype="<f8").tobytes())
-    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(q[order]).tobytes())
+    h.update(np.ascontiguousarray(f, dtype="<i8").tobytes())
     return h.hexdigest()
 
 

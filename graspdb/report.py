@@ -59,7 +59,7 @@ def part_detail(db: Database, key: str, include_all: bool = False) -> dict:
     if include_all:
         out["all_grasps"] = [
             dict(
-                id=int(i),
+                id=int(grasps.ids[i]),
                 p0=grasps.p0[i].tolist(),
                 p1=grasps.p1[i].tolist(),
                 hand_in_part=grasps.hand_in_part[i].tolist(),

@@ -25,22 +25,32 @@ REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the
 
 def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
     """URDF convention: R = Rz(y) Ry(p) Rx(r). Returns (3, 3)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
-                              math.cos(y), math.sin(y))
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
     """Unit quaternion (w, x, y, z) -> (3, 3) rotation."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _numbers(value, n: int, where: str) -> np.ndarray:
@@ -221,8 +231,11 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
         height = float(_numbers([t.get("height")], 1, "table.height")[0])
     except PoseError as exc:
         raise TaskError(str(exc)) from None
-    table = Table(height, _numbers(t.get("center"), 2, "table.center"),
-                  _numbers(t.get("size"), 2, "table.size"))
+    table = Table(
+        height,
+        _numbers(t.get("center"), 2, "table.center"),
+        _numbers(t.get("size"), 2, "table.size"),
+    )
     if (table.size <= 0).any():
         raise TaskError(f"{source}: table.size must be positive, got {table.size.tolist()}")
 
@@ -297,6 +310,8 @@ def resting_error(
     pt = Point(c[:2])
     margin = support.exterior.distance(pt) * (1 if support.contains(pt) else -1)
     if margin < REST_MARGIN:
-        return (f"its centre of mass is {margin * 1e3:.2f} mm inside the support polygon "
-                f"(needs {REST_MARGIN * 1e3:.0f} mm): it would tip over")
+        return (
+            f"its centre of mass is {margin * 1e3:.2f} mm inside the support polygon "
+            f"(needs {REST_MARGIN * 1e3:.0f} mm): it would tip over"
+        )
     return None

@@ -46,7 +46,9 @@ def make_parts() -> dict[str, trimesh.Trimesh]:
     socket = _box([-0.03, -0.03, 0.0], [0.03, 0.03, 0.04]) - _box(
         [-0.011, -0.011, -0.01], [0.011, 0.011, 0.05]
     )
-    return {n: _mesh(m) for n, m in dict(l_block=l_block, block=block, peg=peg, socket=socket).items()}
+    return {
+        n: _mesh(m) for n, m in dict(l_block=l_block, block=block, peg=peg, socket=socket).items()
+    }
 
 
 def main(argv: list[str] | None = None) -> None:

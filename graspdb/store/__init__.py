@@ -1,22 +1,45 @@
 """The graspdb store: SQLAlchemy models, the database handle and a typed read/write API."""
 
 from graspdb.store.api import (
+    AssemblyRecord,
     count_rows,
+    delete_assembly,
     delete_part,
+    find_assembly,
     find_part,
+    get_assembly,
     get_part,
+    list_assemblies,
     list_parts,
     part_by_geometry,
     part_names,
+    read_candidates,
     read_grasps,
     read_pieces,
     read_placements,
+    write_assembly,
     write_part,
 )
 from graspdb.store.db import Database, resolve_url, upgrade
-from graspdb.store.records import GraspArrays, GripperRow, PartRecord, PartRows, PlacementArrays
+from graspdb.store.records import (
+    AssemblyRows,
+    CandidateRow,
+    GraspArrays,
+    GripperRow,
+    PartRecord,
+    PartRows,
+    PlacementArrays,
+)
 
 __all__ = [
+    "AssemblyRecord",
+    "AssemblyRows",
+    "CandidateRow",
+    "find_assembly",
+    "get_assembly",
+    "list_assemblies",
+    "read_candidates",
+    "write_assembly",
     "Database",
     "GraspArrays",
     "GripperRow",
@@ -24,6 +47,7 @@ __all__ = [
     "PartRows",
     "PlacementArrays",
     "count_rows",
+    "delete_assembly",
     "delete_part",
     "find_part",
     "get_part",

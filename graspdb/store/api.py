@@ -8,6 +8,7 @@ tuples before building arrays (7x faster than ``np.array(list_of_Row)``).
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import delete, func, insert, select
@@ -17,6 +18,8 @@ from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack, unpack_many
 from graspdb.store.records import (
+    AssemblyRows,
+    CandidateRow,
     GraspArrays,
     GripperRow,
     PartRecord,
@@ -187,9 +190,7 @@ def part_names(session: Session) -> list[str]:
 
 
 def list_parts(session: Session) -> list[PartRecord]:
-    rows = session.execute(
-        select(m.Part, m.Gripper).join(m.Gripper).order_by(m.Part.name)
-    ).all()
+    rows = session.execute(select(m.Part, m.Gripper).join(m.Gripper).order_by(m.Part.name)).all()
     return [_record(p, g) for p, g in rows]
 
 
@@ -199,9 +200,7 @@ def find_part(session: Session, name: str | None = None, sha256: str | None = No
     if name is not None:
         row = session.execute(q.where(m.Part.name == name)).first()
     elif sha256 is not None:
-        rows = session.execute(
-            q.where(m.Part.geometry_sha256.startswith(sha256.lower()))
-        ).all()
+        rows = session.execute(q.where(m.Part.geometry_sha256.startswith(sha256.lower()))).all()
         row = rows[0] if len(rows) == 1 and len(sha256) >= 8 else None
     else:
         raise ValueError("find_part needs a name or a sha256")
@@ -229,23 +228,34 @@ def part_by_geometry(session: Session, geometry_sha256: str) -> PartRecord | Non
 
 def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
     rows = session.execute(
-        select(m.ConvexPiece.n_vertices, m.ConvexPiece.vertices, m.ConvexPiece.n_faces,
-               m.ConvexPiece.faces)
+        select(
+            m.ConvexPiece.n_vertices,
+            m.ConvexPiece.vertices,
+            m.ConvexPiece.n_faces,
+            m.ConvexPiece.faces,
+        )
         .where(m.ConvexPiece.part_id == part_id)
         .order_by(m.ConvexPiece.idx)
     ).all()
     return [
-        (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64))
-        for nv, v, nf, f in rows
+        (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64)) for nv, v, nf, f in rows
     ]
 
 
 def read_grasps(session: Session, part_id: int) -> GraspArrays:
-    cols = [m.Grasp.id, m.Grasp.p0_x, m.Grasp.p0_y, m.Grasp.p0_z, m.Grasp.p1_x, m.Grasp.p1_y,
-            m.Grasp.p1_z, m.Grasp.width, m.Grasp.quality]
+    cols = [
+        m.Grasp.id,
+        m.Grasp.p0_x,
+        m.Grasp.p0_y,
+        m.Grasp.p0_z,
+        m.Grasp.p1_x,
+        m.Grasp.p1_y,
+        m.Grasp.p1_z,
+        m.Grasp.width,
+        m.Grasp.quality,
+    ]
     rows = session.execute(
-        select(*cols, m.Grasp.hand_in_part).where(m.Grasp.part_id == part_id)
-        .order_by(m.Grasp.idx)
+        select(*cols, m.Grasp.hand_in_part).where(m.Grasp.part_id == part_id).order_by(m.Grasp.idx)
     ).all()
     num = np.array([tuple(r[:-1]) for r in rows], dtype=np.float64).reshape(-1, len(cols))
     return GraspArrays(
@@ -290,5 +300,206 @@ def count_rows(session: Session) -> dict[str, int]:
     """Row counts per table (for summaries and consistency tests)."""
     return {
         t.__tablename__: session.scalar(select(func.count()).select_from(t))
-        for t in (m.Gripper, m.Part, m.ConvexPiece, m.Grasp, m.Placement, m.PlacementGrasp)
+        for t in (
+            m.Gripper,
+            m.Part,
+            m.ConvexPiece,
+            m.Grasp,
+            m.Placement,
+            m.PlacementGrasp,
+            m.Assembly,
+            m.AssemblyCandidate,
+            m.CandidateGrasp,
+        )
     }
+
+
+# ------------------------------------------------------------------ assemblies
+
+
+def _part_id(session: Session, name: str) -> int:
+    pid = session.scalar(select(m.Part.id).where(m.Part.name == name))
+    if pid is None:
+        get_part(session, name)  # raises NotFoundError listing the stored parts
+    return pid
+
+
+def write_assembly(session: Session, rows: AssemblyRows) -> int:
+    """Insert one pair's rows (inside a transaction), replacing the same key. Returns its id."""
+    old = session.scalar(select(m.Assembly.id).where(m.Assembly.key == rows.key))
+    if old is not None:
+        session.execute(delete(m.Assembly).where(m.Assembly.id == old))
+    ids = {"A": _part_id(session, rows.part_a), "B": _part_id(session, rows.part_b)}
+    asm = m.Assembly(
+        part_a_id=ids["A"],
+        part_b_id=ids["B"],
+        relative=pack(rows.relative, F8),
+        key=rows.key,
+        params_json=json.dumps(rows.params, sort_keys=True),
+        penetration=float(rows.penetration),
+        n_candidates=len(rows.candidates),
+        n_accepted=sum(c.status == "ok" for c in rows.candidates),
+        build_seconds=float(rows.build_seconds),
+    )
+    session.add(asm)
+    session.flush()
+    # Positions -> database ids, per part.
+    placement_ids, grasp_ids = {}, {}
+    for role, pid in ids.items():
+        placement_ids[role] = np.array(
+            session.scalars(
+                select(m.Placement.id).where(m.Placement.part_id == pid).order_by(m.Placement.idx)
+            ).all(),
+            dtype=np.int64,
+        )
+        grasp_ids[role] = np.array(
+            session.scalars(
+                select(m.Grasp.id).where(m.Grasp.part_id == pid).order_by(m.Grasp.idx)
+            ).all(),
+            dtype=np.int64,
+        )
+    for k, c in enumerate(rows.candidates):
+        other = "B" if c.base == "A" else "A"
+        cand = m.AssemblyCandidate(
+            assembly_id=asm.id,
+            idx=k,
+            base=c.base,
+            placement_id=int(placement_ids[c.base][c.placement_idx]),
+            status=c.status,
+            reason=c.reason,
+            dir_x=float(c.direction[0]),
+            dir_y=float(c.direction[1]),
+            dir_z=float(c.direction[2]),
+            retract_distance=float(c.retract_distance),
+            score=float(c.score),
+            base_pose=pack(c.base_pose, F8),
+            assembled_pose=pack(c.assembled_pose, F8),
+            retracted_pose=pack(c.retracted_pose, F8),
+            n_other_grasps=len(c.other_grasps),
+            n_base_grasps=len(c.base_grasps),
+        )
+        session.add(cand)
+        session.flush()
+        links = [
+            dict(candidate_id=cand.id, role="other", grasp_id=int(g))
+            for g in grasp_ids[other][np.asarray(c.other_grasps, dtype=np.int64)]
+        ] + [
+            dict(candidate_id=cand.id, role="base", grasp_id=int(g))
+            for g in grasp_ids[c.base][np.asarray(c.base_grasps, dtype=np.int64)]
+        ]
+        if links:
+            session.execute(insert(m.CandidateGrasp), links)
+    return asm.id
+
+
+@dataclass(frozen=True, eq=False)
+class AssemblyRecord:
+    id: int
+    part_a: str
+    part_b: str
+    relative: np.ndarray
+    key: str
+    params: dict
+    penetration: float
+    n_candidates: int
+    n_accepted: int
+    build_seconds: float
+
+
+def _assembly_record(row: m.Assembly, a: str, b: str) -> AssemblyRecord:
+    return AssemblyRecord(
+        id=row.id,
+        part_a=a,
+        part_b=b,
+        relative=unpack(row.relative, F8, (4, 4)),
+        key=row.key,
+        params=json.loads(row.params_json),
+        penetration=row.penetration,
+        n_candidates=row.n_candidates,
+        n_accepted=row.n_accepted,
+        build_seconds=row.build_seconds,
+    )
+
+
+def list_assemblies(session: Session) -> list[AssemblyRecord]:
+    pa, pb = m.Part.__table__.alias("pa"), m.Part.__table__.alias("pb")
+    rows = session.execute(
+        select(m.Assembly, pa.c.name, pb.c.name)
+        .join(pa, pa.c.id == m.Assembly.part_a_id)
+        .join(pb, pb.c.id == m.Assembly.part_b_id)
+        .order_by(pa.c.name, pb.c.name, m.Assembly.id)
+    ).all()
+    return [_assembly_record(r, a, b) for r, a, b in rows]
+
+
+def find_assembly(
+    session: Session,
+    part_a: str,
+    part_b: str,
+    relative: np.ndarray | None = None,
+    pos_tol: float = 1e-6,
+    rot_tol: float = 1e-6,
+) -> AssemblyRecord | None:
+    """The stored assembly of (part_a, part_b) whose relative pose matches (the first if None)."""
+    for rec in list_assemblies(session):
+        if rec.part_a != part_a or rec.part_b != part_b:
+            continue
+        if relative is None:
+            return rec
+        d = np.abs(rec.relative - relative)
+        if d[:3, 3].max() <= pos_tol and d[:3, :3].max() <= rot_tol:
+            return rec
+    return None
+
+
+def get_assembly(session: Session, part_a: str, part_b: str) -> AssemblyRecord:
+    rec = find_assembly(session, part_a, part_b)
+    if rec is None:
+        pairs = [f"{r.part_a}+{r.part_b}" for r in list_assemblies(session)]
+        raise NotFoundError(
+            f"no assembly of {part_a!r} and {part_b!r} in the database; stored pairs: "
+            f"{choices(pairs)}"
+        )
+    return rec
+
+
+def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
+    """The candidates in their stored order; grasp arrays are positions (Grasp.idx)."""
+    rows = session.execute(
+        select(m.AssemblyCandidate, m.Placement.idx)
+        .join(m.Placement, m.Placement.id == m.AssemblyCandidate.placement_id)
+        .where(m.AssemblyCandidate.assembly_id == assembly_id)
+        .order_by(m.AssemblyCandidate.idx)
+    ).all()
+    links = session.execute(
+        select(m.CandidateGrasp.candidate_id, m.CandidateGrasp.role, m.Grasp.idx)
+        .join(m.Grasp, m.Grasp.id == m.CandidateGrasp.grasp_id)
+        .join(m.AssemblyCandidate, m.AssemblyCandidate.id == m.CandidateGrasp.candidate_id)
+        .where(m.AssemblyCandidate.assembly_id == assembly_id)
+    ).all()
+    per: dict[tuple[int, str], list[int]] = {}
+    for cid, role, idx in links:
+        per.setdefault((cid, role), []).append(idx)
+    out = []
+    for c, pidx in rows:
+        out.append(
+            CandidateRow(
+                base=c.base,
+                placement_idx=pidx,
+                status=c.status,
+                reason=c.reason,
+                direction=np.array([c.dir_x, c.dir_y, c.dir_z]),
+                retract_distance=c.retract_distance,
+                base_pose=unpack(c.base_pose, F8, (4, 4)),
+                assembled_pose=unpack(c.assembled_pose, F8, (4, 4)),
+                retracted_pose=unpack(c.retracted_pose, F8, (4, 4)),
+                other_grasps=np.sort(np.array(per.get((c.id, "other"), []), dtype=np.int64)),
+                base_grasps=np.sort(np.array(per.get((c.id, "base"), []), dtype=np.int64)),
+                score=c.score,
+            )
+        )
+    return out
+
+
+def delete_assembly(session: Session, assembly_id: int) -> None:
+    session.execute(delete(m.Assembly).where(m.Assembly.id == assembly_id))

@@ -23,9 +23,9 @@ DEFAULT_URL = "sqlite:///graspdb.sqlite"
 ENV_VAR = "GRASPDB_DB"
 
 
-def resolve_url(db: str | None) -> str:
+def resolve_url(db: str | os.PathLike | None) -> str:
     """The database URL: ``db`` (a URL or a file path), else $GRASPDB_DB, else ./graspdb.sqlite."""
-    value = db or os.environ.get(ENV_VAR) or DEFAULT_URL
+    value = str(db) if db else os.environ.get(ENV_VAR) or DEFAULT_URL
     if "://" not in value:  # a plain path
         value = f"sqlite:///{Path(value).expanduser()}"
     return value

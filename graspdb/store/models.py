@@ -137,7 +137,68 @@ class PlacementGrasp(Base):
     )
 
 
+class Assembly(Base):
+    """An ordered pair (A, B) of stored parts and B's pose in A's frame."""
+
+    __tablename__ = "assemblies"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_a_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    part_b_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    relative: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4) B's frame in A's
+    key: Mapped[str] = mapped_column(String(64), unique=True)  # sha256(parts, relative, params)
+    params_json: Mapped[str] = mapped_column(Text)
+    penetration: Mapped[float] = mapped_column(Float)  # [m] deepest A/B overlap, assembled
+    n_candidates: Mapped[int] = mapped_column(Integer)
+    n_accepted: Mapped[int] = mapped_column(Integer)
+    build_seconds: Mapped[float] = mapped_column(Float)
+
+
+class AssemblyCandidate(Base):
+    """A candidate (base placement, assembled pose, retracted pose), accepted or rejected.
+
+    Poses are in the goal's table frame (see ``records.CandidateRow``).
+    """
+
+    __tablename__ = "assembly_candidates"
+    __table_args__ = (UniqueConstraint("assembly_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    assembly_id: Mapped[int] = mapped_column(ForeignKey("assemblies.id", ondelete="CASCADE"))
+    idx: Mapped[int] = mapped_column(Integer)  # the order to try them in
+    base: Mapped[str] = mapped_column(String(1))  # 'A' or 'B'
+    placement_id: Mapped[int] = mapped_column(ForeignKey("placements.id", ondelete="CASCADE"))
+    status: Mapped[str] = mapped_column(String(16))  # 'ok' or 'rejected'
+    reason: Mapped[str] = mapped_column(Text)
+    dir_x: Mapped[float] = mapped_column(Float)  # unit retraction direction, table frame
+    dir_y: Mapped[float] = mapped_column(Float)
+    dir_z: Mapped[float] = mapped_column(Float)
+    retract_distance: Mapped[float] = mapped_column(Float)  # [m]
+    score: Mapped[float] = mapped_column(Float)
+    base_pose: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4)
+    assembled_pose: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4)
+    retracted_pose: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4)
+    n_other_grasps: Mapped[int] = mapped_column(Integer)
+    n_base_grasps: Mapped[int] = mapped_column(Integer)
+
+
+class CandidateGrasp(Base):
+    """Grasps valid for a candidate: role 'other' (at the retracted and assembled pose)
+    or 'base' (in the base's goal placement)."""
+
+    __tablename__ = "candidate_grasps"
+    candidate_id: Mapped[int] = mapped_column(
+        ForeignKey("assembly_candidates.id", ondelete="CASCADE"), primary_key=True
+    )
+    role: Mapped[str] = mapped_column(String(8), primary_key=True)
+    grasp_id: Mapped[int] = mapped_column(
+        ForeignKey("grasps.id", ondelete="CASCADE"), primary_key=True
+    )
+
+
 Index("ix_grasps_part_id", Grasp.part_id)
 Index("ix_placements_part_id", Placement.part_id)
 Index("ix_placement_grasps_grasp_id", PlacementGrasp.grasp_id)
 Index("ix_convex_pieces_part_id", ConvexPiece.part_id)
+Index("ix_assemblies_part_a_id", Assembly.part_a_id)
+Index("ix_assemblies_part_b_id", Assembly.part_b_id)
+Index("ix_assembly_candidates_assembly_id", AssemblyCandidate.assembly_id)
+Index("ix_candidate_grasps_grasp_id", CandidateGrasp.grasp_id)

@@ -124,3 +124,51 @@ class PlacementArrays:
 
     def __len__(self) -> int:
         return len(self.ids)
+
+
+@dataclass(eq=False)
+class CandidateRow:
+    """One assembly candidate: a base choice, a base placement and an insertion direction.
+
+    All poses are in the *table frame* of the goal: z up, origin on the table top
+    directly below the base's mesh origin (the query adds a yaw and the (x_a, y_a)
+    translation). ``direction`` (3,) is the unit retraction direction: the other
+    part's retracted pose is its assembled pose translated by
+    ``retract_distance * direction``; it is inserted along ``-direction``.
+
+    status : 'ok' or 'rejected' (then ``reason`` says why, and the grasp arrays
+    may be empty). other_grasps : indices into the other part's grasps valid at
+    both the retracted and assembled pose; base_grasps : indices into the base's
+    grasps usable in its goal placement.
+    """
+
+    base: str  # 'A' or 'B': which part of the pair is the base
+    placement_idx: int  # index into the base part's placements
+    status: str
+    reason: str
+    direction: np.ndarray  # (3,)
+    retract_distance: float  # [m]
+    base_pose: np.ndarray  # (4, 4)
+    assembled_pose: np.ndarray  # (4, 4) the other part, assembled
+    retracted_pose: np.ndarray  # (4, 4) the other part, retracted
+    other_grasps: np.ndarray  # (m,) int64
+    base_grasps: np.ndarray  # (n,) int64
+    score: float = 0.0  # ordering heuristic (higher first), see graspdb/assembly.py
+
+
+@dataclass(eq=False)
+class AssemblyRows:
+    """Everything stored for one ordered pair (A, B) and relative pose.
+
+    relative : (4, 4) pose of B's mesh frame in A's. ``candidates`` are in the
+    order the planner should try them: accepted first (by score), then rejected.
+    """
+
+    part_a: str
+    part_b: str
+    relative: np.ndarray
+    key: str
+    params: dict
+    candidates: list[CandidateRow]
+    penetration: float = 0.0  # [m] deepest overlap of A and B at the relative pose
+    build_seconds: float = 0.0

@@ -67,7 +67,9 @@ def upgrade() -> None:
         sa.Column("n_faces", sa.Integer(), nullable=False),
         sa.Column("faces", sa.LargeBinary(), nullable=False),
         sa.ForeignKeyConstraint(
-            ["part_id"], ["parts.id"], name=op.f("fk_convex_pieces_part_id_parts"),
+            ["part_id"],
+            ["parts.id"],
+            name=op.f("fk_convex_pieces_part_id_parts"),
             ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("id", name=op.f("pk_convex_pieces")),
@@ -103,7 +105,9 @@ def upgrade() -> None:
         sa.Column("margin", sa.Float(), nullable=False),
         sa.Column("n_grasps", sa.Integer(), nullable=False),
         sa.ForeignKeyConstraint(
-            ["part_id"], ["parts.id"], name=op.f("fk_placements_part_id_parts"),
+            ["part_id"],
+            ["parts.id"],
+            name=op.f("fk_placements_part_id_parts"),
             ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("id", name=op.f("pk_placements")),
@@ -115,12 +119,16 @@ def upgrade() -> None:
         sa.Column("placement_id", sa.Integer(), nullable=False),
         sa.Column("grasp_id", sa.Integer(), nullable=False),
         sa.ForeignKeyConstraint(
-            ["grasp_id"], ["grasps.id"], name=op.f("fk_placement_grasps_grasp_id_grasps"),
+            ["grasp_id"],
+            ["grasps.id"],
+            name=op.f("fk_placement_grasps_grasp_id_grasps"),
             ondelete="CASCADE",
         ),
         sa.ForeignKeyConstraint(
-            ["placement_id"], ["placements.id"],
-            name=op.f("fk_placement_grasps_placement_id_placements"), ondelete="CASCADE",
+            ["placement_id"],
+            ["placements.id"],
+            name=op.f("fk_placement_grasps_placement_id_placements"),
+            ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("placement_id", "grasp_id", name=op.f("pk_placement_grasps")),
     )

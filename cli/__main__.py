@@ -1,0 +1,5 @@
+"""python -m cli: the graspdb command."""
+
+from cli.main import main
+
+main()

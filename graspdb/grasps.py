@@ -1,0 +1,611 @@
+"""Force-closure grasps of a free part, and hand collision checks (coal).
+
+Conventions are those of docs/internals.md: a grasp is ``hand_in_part (4, 4)`` with the
+contact midpoint at the pad centre ``(0, 0, gripper.pad_center_z)`` of the hand frame and
+the contact segment along the hand's y axis; ``p0`` is the contact on the -y finger.
+
+The sampler (:func:`plan_grasps`)
+---------------------------------
+1. ``n_samples`` surface points, chosen by area with ``numpy.random.default_rng(seed)``.
+2. The closing line through each sample along its inward normal is intersected with
+   every triangle of the mesh (one vectorised Moeller-Trumbore pass, no Python loop per
+   ray). The fingers close from outside, so the contacts are the outermost hits on the
+   line: the sample must itself be the outermost hit on its side (else material lies
+   between it and its finger: disqualified) and ``p1`` is the outermost hit on the far
+   side. ``p0`` is the sample.
+3. Force closure with Coulomb friction ``mu``: both contact normals within
+   ``atan(mu)`` of the line (at ``p0`` the line *is* the normal). The jaw must open to
+   ``width + 2 * JAW_CLEARANCE <= gripper.jaw_max``, and ``width >= max(JAW_MIN_WIDTH,
+   gripper.jaw_min)``.
+4. ``n_rolls`` palm orientations per pair: rotations about the contact line by
+   ``2 pi k / n_rolls``, starting from the part-frame axis most perpendicular to the line
+   (so box-like parts get palm directions along their faces).
+5. Collision-free against the part's convex pieces (coal): the palm, and each finger
+   over its whole closing stroke, from the pre-grasp finger ``width / 2 + JAW_CLEARANCE``
+   down to ``width / 2 + GRASP_CLOSED_EPS`` (the pads touch the part at the contacts by
+   construction, so they stop GRASP_CLOSED_EPS short). The closed end is what makes "the
+   contacts fit the pads": a flat pad closing on the part must meet it at the contact,
+   not first somewhere else (on a tilted or curved face, or a neighbouring feature); the
+   stroke is what the plan checker's finger sweep tests.
+6. Quality in [0, 1] (see :func:`grasp_quality`), order by descending quality (ties: by
+   sample then roll index), then greedy removal of near-duplicates (see :func:`dedup`).
+Same inputs and seed give bit-identical arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import coal
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, cKDTree
+
+from graspdb.errors import BuildError, MeshError
+from graspdb.gripper import PALM, Gripper
+from graspdb.tolerances import (
+    FRICTION_MU,
+    GRASP_CLOSED_EPS,
+    GRASP_DEDUP_ANG,
+    GRASP_DEDUP_POS,
+    GRASP_ROLLS,
+    GRASP_SAMPLES,
+    JAW_CLEARANCE,
+    JAW_MIN_WIDTH,
+)
+
+Piece = tuple[np.ndarray, np.ndarray]  # (vertices (k, 3) float64, faces (l, 3) int64)
+
+# Hits closer than this behind a sample (towards its own finger) are the sample's own
+# face (or its neighbour across an edge) seen with rounding error, not material.
+_SELF_HIT = 1e-7  # [m]
+# Barycentric slack so that a line through an edge or a vertex is not lost between faces.
+_BARY_EPS = 1e-9
+_RAY_BLOCK = 400_000  # rays x triangles per vectorised block (memory ~ 10 arrays x 8 B x this)
+_CHECK_BLOCK = 4096  # poses per vectorised collision prefilter block
+
+
+# ---------------------------------------------------------------------- collision
+
+
+def _coal_convex(vertices: np.ndarray, faces: np.ndarray | None = None) -> coal.Convex:
+    """coal.Convex of the convex hull of ``vertices (k, 3)`` (faces computed if None)."""
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    if faces is None:
+        faces = ConvexHull(v).simplices
+    pts = coal.StdVec_Vec3s()
+    pts.extend(list(v))
+    tris = coal.StdVec_Triangle()
+    tris.extend([coal.Triangle(int(a), int(b), int(c)) for a, b, c in np.asarray(faces)])
+    return coal.Convex(pts, tris)
+
+
+class HandCollision:
+    """Hand-vs-obstacles collision checker, built once per set of obstacles.
+
+    gripper : the hand.
+    obstacles : convex pieces ``[(V (k, 3), F (l, 3))]`` [m], all in one frame W (e.g. a
+        part frame); hand poses passed to :meth:`collides` are hand frames in W.
+    margin : [m] objects closer than this count as colliding (coal security margin).
+    sweep : [m] >= 0: each finger is tested over the whole stroke from ``finger`` to
+        ``finger + sweep`` (the convex hull of its boxes at both ends, exact for a
+        translation), e.g. the closing motion from the pre-grasp opening. 0: at finger.
+
+    A cheap vectorised prefilter (axis-aligned boxes of each hand piece and each obstacle
+    piece must overlap both in the hand frame and in W) leaves coal GJK calls only for
+    pairs that may touch; coal's ``ComputeCollision`` functors are built once per
+    (hand piece, obstacle piece).
+    """
+
+    def __init__(
+        self,
+        gripper: Gripper,
+        obstacles: Sequence[Piece],
+        *,
+        margin: float = 0.0,
+        sweep: float = 0.0,
+    ):
+        if not sweep >= 0.0:
+            raise BuildError(f"the finger sweep must be >= 0 (got {sweep})")
+        self.gripper = gripper
+        self.margin = float(margin)
+        self.sweep = float(sweep)
+        sides = gripper.piece_sides()
+        hand = [
+            v if s == PALM or sweep == 0.0 else np.vstack([v, v + [0.0, s * self.sweep, 0.0]])
+            for v, s in zip(gripper.pieces_at_zero(), sides, strict=True)
+        ]
+        self._sides = gripper.piece_sides().astype(np.float64)
+        self._hand_lo = np.array([v.min(axis=0) for v in hand])  # (p, 3) at finger 0
+        self._hand_hi = np.array([v.max(axis=0) for v in hand])
+        # the functors keep raw pointers to the geometries: hold on to them
+        self._hand_geoms = hand_geoms = [_coal_convex(v) for v in hand]
+        obs = [
+            (np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)) for v, f in obstacles
+        ]
+        if any(len(v) < 4 for v, _ in obs):
+            raise BuildError("an obstacle convex piece has fewer than 4 vertices")
+        self._obs_geoms = [_coal_convex(v, f) for v, f in obs]
+        # vertices stacked, with per-piece start offsets, for vectorised bounding boxes
+        self._hand_v = np.vstack(hand)
+        self._hand_start = np.cumsum([0] + [len(v) for v in hand[:-1]])
+        self._obs_v = np.vstack([v for v, _ in obs]) if obs else np.zeros((0, 3))
+        self._obs_start = (
+            np.cumsum([0] + [len(v) for v, _ in obs[:-1]]) if obs else np.zeros(0, int)
+        )
+        self._obs_lo = np.array([v.min(axis=0) for v, _ in obs]).reshape(-1, 3)
+        self._obs_hi = np.array([v.max(axis=0) for v, _ in obs]).reshape(-1, 3)
+        self._fns = [[coal.ComputeCollision(h, o) for o in self._obs_geoms] for h in hand_geoms]
+        self._req = coal.CollisionRequest()
+        # Keep enable_contact = True: in coal 3.0.3 the collision-only path (False) misses
+        # some deep overlaps (a pad 1.8 mm into a tilted face, about 1 in 3000 near-contact
+        # poses; tests/test_grasps.py::test_closed_pads_meet_the_contacts). EPA only runs
+        # on collision, so the cost is the same.
+        self._req.enable_contact = True
+        self._req.num_max_contacts = 1
+        self._req.security_margin = self.margin
+        self._res = coal.CollisionResult()
+        self._eye = coal.Transform3s()
+        self.gjk_calls = 0  # statistics, for benchmarks
+
+    def _candidates(self, poses: np.ndarray, finger: np.ndarray, use: np.ndarray) -> np.ndarray:
+        """(c, 3) int rows (pose, hand piece, obstacle piece) that may touch, sorted.
+
+        Two necessary conditions (six of the separating axes of a box pair): the axis-
+        aligned boxes overlap both in the hand frame and in the obstacles' frame.
+        """
+        R, t = poses[:, :3, :3], poses[:, :3, 3]
+        sy = finger[:, None] * self._sides[None, :]  # (n, p) finger shift along hand y
+        g = self.margin + 1e-9
+        # obstacle vertices in each hand frame, R^T (v - t): boxes vs the hand pieces' boxes
+        ov = (self._obs_v[None] - t[:, None, :]) @ R  # row vectors: (v - t)^T R
+        olo = np.minimum.reduceat(ov, self._obs_start, axis=1)  # (n, o, 3)
+        ohi = np.maximum.reduceat(ov, self._obs_start, axis=1)
+        hlo = np.repeat(self._hand_lo[None], len(poses), axis=0)
+        hhi = np.repeat(self._hand_hi[None], len(poses), axis=0)
+        hlo[:, :, 1] += sy
+        hhi[:, :, 1] += sy
+        near = np.all(
+            (hlo[:, :, None, :] <= ohi[:, None] + g) & (olo[:, None] <= hhi[:, :, None, :] + g),
+            axis=3,
+        )  # (n, p, o)
+        near &= use[None, :, None]
+        # hand vertices in the obstacles' frame, R v + t (+ finger shift along R's y column)
+        hv = self._hand_v[None] @ R.transpose(0, 2, 1) + t[:, None, :]
+        plo = np.minimum.reduceat(hv, self._hand_start, axis=1)  # (n, p, 3)
+        phi = np.maximum.reduceat(hv, self._hand_start, axis=1)
+        shift = sy[:, :, None] * R[:, None, :, 1]  # (n, p, 3)
+        plo += shift
+        phi += shift
+        near &= np.all(
+            (plo[:, :, None, :] <= self._obs_hi[None, None] + g)
+            & (self._obs_lo[None, None] <= phi[:, :, None, :] + g),
+            axis=3,
+        )
+        return np.argwhere(near)
+
+    def collides(
+        self,
+        hand_poses: np.ndarray,
+        finger: float | np.ndarray,
+        *,
+        palm: bool = True,
+        fingers: bool = True,
+    ) -> np.ndarray:
+        """Which hand poses collide with the obstacles.
+
+        hand_poses : (n, 4, 4) float64 hand frames in the obstacles' frame.
+        finger : half the jaw gap [m], a scalar or (n,) (with a sweep: the stroke's
+            closed end, the fingers being tested from finger to finger + sweep).
+        palm, fingers : which hand pieces to test (e.g. fingers only for a closed check
+            whose palm was already tested open).
+        Returns (n,) bool.
+        """
+        poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
+        n = len(poses)
+        f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
+        out = np.zeros(n, dtype=bool)
+        if n == 0 or not self._obs_geoms:
+            return out
+        use = np.where(self._sides == PALM, palm, fingers)
+        if not use.any():
+            return out
+        req, res, eye, fns = self._req, self._res, self._eye, self._fns
+        for s in range(0, n, _CHECK_BLOCK):
+            blk = slice(s, min(s + _CHECK_BLOCK, n))
+            cand = self._candidates(poses[blk], f[blk], use)
+            if not len(cand):
+                continue
+            cand[:, 0] += s
+            starts = np.flatnonzero(np.r_[True, cand[1:, 0] != cand[:-1, 0]])
+            ends = np.r_[starts[1:], len(cand)]
+            for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+                k = int(cand[a, 0])
+                T = poses[k]
+                Rt = T[:3, :3].T
+                tf_obs = coal.Transform3s(Rt, -Rt @ T[:3, 3])  # obstacle frame in the hand frame
+                fk = float(f[k])
+                tf_side = {
+                    0.0: eye,
+                    1.0: coal.Transform3s(np.array([0.0, fk, 0.0])),
+                    -1.0: coal.Transform3s(np.array([0.0, -fk, 0.0])),
+                }
+                for i, j in cand[a:b, 1:].tolist():
+                    res.clear()
+                    self.gjk_calls += 1
+                    if fns[i][j](tf_side[self._sides[i]], tf_obs, req, res):
+                        out[k] = True
+                        break
+        return out
+
+
+def hand_min_z(gripper: Gripper, hand_poses: np.ndarray, finger: float | np.ndarray) -> np.ndarray:
+    """Lowest z [m] of the hand geometry for each pose, (n,) float64.
+
+    hand_poses : (n, 4, 4) hand frames in a frame whose z = 0 is the plane of interest.
+    finger : half the jaw gap [m], scalar or (n,).
+    Exact for a plane: every piece is convex, so its lowest point is a vertex.
+    """
+    poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(poses)
+    f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
+    pcs = gripper.pieces_at_zero()
+    V = np.vstack(pcs)  # (K, 3) at finger 0
+    side = np.repeat(gripper.piece_sides().astype(np.float64), [len(v) for v in pcs])
+    rz = poses[:, 2, :3]  # (n, 3): z row of each rotation
+    z = rz @ V.T + poses[:, 2, 3:4] + (f * rz[:, 1])[:, None] * side[None, :]
+    return z.min(axis=1)
+
+
+# ---------------------------------------------------------------------- grasp set
+
+
+@dataclass
+class GraspSet:
+    """Grasps of one part, best first.
+
+    hand_in_part : (n, 4, 4) float64 hand frames in the part frame.
+    p0, p1 : (n, 3) float64 contacts [m] on the -y and +y finger sides.
+    width : (n,) float64 contact width |p1 - p0| [m] (finger = width / 2 when closed).
+    quality : (n,) float64 in [0, 1], see :func:`grasp_quality`.
+    cone_angle : (n,) float64 largest angle [rad] between a contact normal and the line.
+    arm : (n,) float64 distance [m] of the centre of mass from the contact line.
+    roll : (n,) int64 roll index k (rotation 2 pi k / n_rolls about the contact line).
+    sample : (n,) int64 index of the surface sample that produced the grasp.
+    gripper_digest : Gripper.digest() of the gripper the grasps are for.
+    params : the parameters used (mu, n_samples, n_rolls, seed, ...), JSON-safe.
+    """
+
+    hand_in_part: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    width: np.ndarray
+    quality: np.ndarray
+    cone_angle: np.ndarray
+    arm: np.ndarray
+    roll: np.ndarray
+    sample: np.ndarray
+    gripper_digest: str = ""
+    params: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.width)
+
+    @property
+    def finger(self) -> np.ndarray:
+        """(n,) finger value when closed on the part [m] (= width / 2)."""
+        return self.width / 2.0
+
+    def open_finger(self, gripper: Gripper) -> np.ndarray:
+        """(n,) pre-grasp finger value [m]: width / 2 + JAW_CLEARANCE, capped at the jaw."""
+        return open_finger(self.width, gripper)
+
+    def subset(self, idx: np.ndarray) -> GraspSet:
+        """The grasps at ``idx`` (int indices or bool mask), same order as given."""
+        return GraspSet(
+            **{k: getattr(self, k)[idx] for k in _ARRAY_FIELDS},
+            gripper_digest=self.gripper_digest,
+            params=dict(self.params),
+        )
+
+
+_ARRAY_FIELDS = (
+    "hand_in_part",
+    "p0",
+    "p1",
+    "width",
+    "quality",
+    "cone_angle",
+    "arm",
+    "roll",
+    "sample",
+)
+
+
+def open_finger(width: np.ndarray, gripper: Gripper) -> np.ndarray:
+    """(n,) pre-grasp finger value [m] for contact widths ``width (n,)`` [m]."""
+    return np.minimum(np.asarray(width, dtype=np.float64) / 2.0 + JAW_CLEARANCE, gripper.max_finger)
+
+
+def _empty(gripper: Gripper, params: dict) -> GraspSet:
+    z3 = np.zeros((0, 3))
+    z = np.zeros(0)
+    zi = np.zeros(0, dtype=np.int64)
+    return GraspSet(
+        np.zeros((0, 4, 4)),
+        z3,
+        z3.copy(),
+        z,
+        z.copy(),
+        z.copy(),
+        z.copy(),
+        zi,
+        zi.copy(),
+        gripper.digest(),
+        params,
+    )
+
+
+# ---------------------------------------------------------------------- geometry steps
+
+
+def sample_surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator):
+    """Area-uniform surface samples.
+
+    Returns points (n, 3) float64 [m] and face (n,) int64 (the face each lies on).
+    """
+    area = np.asarray(mesh.area_faces, dtype=np.float64)
+    cdf = np.cumsum(area)
+    face = np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right")
+    face = np.minimum(face, len(area) - 1).astype(np.int64)
+    uv = rng.random((n, 2))
+    flip = uv.sum(axis=1) > 1.0  # reflect into the triangle: uniform barycentrics
+    uv[flip] = 1.0 - uv[flip]
+    tri = np.asarray(mesh.triangles, dtype=np.float64)[face]
+    pts = tri[:, 0] + uv[:, :1] * (tri[:, 1] - tri[:, 0]) + uv[:, 1:] * (tri[:, 2] - tri[:, 0])
+    return pts, face
+
+
+def line_extremes(
+    triangles: np.ndarray, normals: np.ndarray, origins: np.ndarray, dirs: np.ndarray
+):
+    """Outermost intersections of infinite lines ``origins + t * dirs`` with a mesh.
+
+    triangles : (F, 3, 3) float64; normals : (F, 3) outward unit face normals.
+    origins, dirs : (n, 3) float64, dirs unit.
+    Returns tmin (n,), tmax (n,) [m] (+inf / -inf where the line misses) and
+    face_max (n,) int64: among the faces hit at tmax, the one whose outward normal is
+    best aligned with ``dirs`` (the face the far finger meets; -1 on a miss).
+    """
+    n, F = len(origins), len(triangles)
+    v0 = triangles[:, 0]
+    e1 = triangles[:, 1] - v0
+    e2 = triangles[:, 2] - v0
+    # relative threshold on the determinant: lines (nearly) parallel to a face never hit it
+    det_eps = 1e-12 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    tmin = np.full(n, np.inf)
+    tmax = np.full(n, -np.inf)
+    fmax = np.full(n, -1, dtype=np.int64)
+    step = max(1, _RAY_BLOCK // max(F, 1))
+    for s in range(0, n, step):
+        o, d = origins[s : s + step], dirs[s : s + step]
+        p = np.cross(d[:, None, :], e2[None])  # (c, F, 3)
+        det = np.einsum("fi,cfi->cf", e1, p)
+        ok = np.abs(det) > det_eps[None]
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        sv = o[:, None, :] - v0[None]
+        u = np.einsum("cfi,cfi->cf", sv, p) * inv
+        q = np.cross(sv, e1[None])
+        v = np.einsum("ci,cfi->cf", d, q) * inv
+        t = np.einsum("fi,cfi->cf", e2, q) * inv
+        hit = ok & (u >= -_BARY_EPS) & (v >= -_BARY_EPS) & (u + v <= 1.0 + _BARY_EPS)
+        th = np.where(hit, t, np.inf)
+        tmin[s : s + step] = th.min(axis=1)
+        tx = np.where(hit, t, -np.inf)
+        mx = tx.max(axis=1)
+        tmax[s : s + step] = mx
+        # faces hit at (numerically) the same tmax: an edge or vertex; take the best aligned
+        at = hit & (tx >= mx[:, None] - 1e-9)
+        align = np.where(at, d @ normals.T, -np.inf)
+        fm = np.argmax(align, axis=1)
+        fmax[s : s + step] = np.where(np.isfinite(mx), fm, -1)
+    return tmin, tmax, fmax
+
+
+def roll_frames(y: np.ndarray, n_rolls: int) -> np.ndarray:
+    """Hand rotations about the contact lines.
+
+    y : (m, 3) unit closing axes. Returns (m, n_rolls, 3, 3) rotations whose second
+    column is y and whose third (approach) column is ``cos(a) e + sin(a) (y x e)``,
+    a = 2 pi k / n_rolls, with e the part-frame axis most perpendicular to y (projected).
+    """
+    axis = np.argmin(np.abs(y), axis=1)  # ties -> lowest index: deterministic
+    e = np.zeros_like(y)
+    e[np.arange(len(y)), axis] = 1.0
+    e = e - np.sum(e * y, axis=1, keepdims=True) * y
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    b = np.cross(y, e)
+    ang = 2.0 * np.pi * np.arange(n_rolls) / n_rolls
+    ca, sa = np.cos(ang)[None, :, None], np.sin(ang)[None, :, None]
+    z = ca * e[:, None, :] + sa * b[:, None, :]  # (m, r, 3)
+    yy = np.broadcast_to(y[:, None, :], z.shape)
+    x = np.cross(yy, z)
+    return np.stack([x, yy, z], axis=-1)  # columns x, y, z
+
+
+def grasp_quality(cone_angle: np.ndarray, arm: np.ndarray, mu: float, radius: float) -> np.ndarray:
+    """Grasp quality in [0, 1], (n,) float64.
+
+    ``0.5 * (1 - cone_angle / atan(mu)) + 0.5 * (1 - min(arm / radius, 1))``:
+    the friction-cone margin (how far the worse contact is from slipping under the
+    squeeze alone) and the torque arm (distance of the centre of mass from the contact
+    line: gravity and inertial loads twist the part about that line, and the pads resist
+    only a limited torque), normalised by the part's radius about its centre of mass.
+    Equal weights: neither term dominates the other across the demo parts.
+    """
+    cone = 1.0 - np.asarray(cone_angle) / math.atan(mu)
+    torque = 1.0 - np.minimum(np.asarray(arm) / max(radius, 1e-12), 1.0)
+    return np.clip(0.5 * cone + 0.5 * torque, 0.0, 1.0)
+
+
+def dedup(centres: np.ndarray, rotations: np.ndarray, pos_tol: float, ang_tol: float) -> np.ndarray:
+    """Greedy near-duplicate removal, (m,) int64 indices kept (increasing).
+
+    centres : (n, 3) grasp centres (contact midpoints) [m]; rotations : (n, 3, 3); the
+    input is sorted best first. Grasp j is a near-duplicate of i < j when the centres
+    are closer than ``pos_tol`` AND the rotations differ by less than ``ang_tol`` [rad];
+    walking best first, each kept grasp removes its later near-duplicates.
+    """
+    n = len(centres)
+    if n < 2:
+        return np.arange(n, dtype=np.int64)
+    # Candidate pairs in a 6-d embedding (centre / pos_tol, approach axis / ang_tol): two
+    # rotations less than ang_tol apart have approach axes less than ang_tol apart, so
+    # every near-duplicate pair lies within sqrt(2) there; the exact test follows.
+    emb = np.hstack([centres / pos_tol, rotations[:, :, 2] / ang_tol])
+    pairs = cKDTree(emb, balanced_tree=False).query_pairs(
+        math.sqrt(2.0) * (1 + 1e-9), output_type="ndarray"
+    )
+    if not len(pairs):
+        return np.arange(n, dtype=np.int64)
+    pairs = np.sort(pairs, axis=1)
+    i, j = pairs[:, 0], pairs[:, 1]
+    near = np.einsum("ki,ki->k", centres[i] - centres[j], centres[i] - centres[j]) < pos_tol**2
+    i, j = i[near], j[near]
+    tr = np.einsum("kab,kab->k", rotations[i], rotations[j])  # trace(Ri^T Rj)
+    close = (tr - 1.0) / 2.0 > math.cos(ang_tol)
+    i, j = i[close], j[close]
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    starts = np.searchsorted(i, np.arange(n + 1))
+    removed = np.zeros(n, dtype=bool)
+    for a in np.unique(i).tolist():
+        if not removed[a]:
+            removed[j[starts[a] : starts[a + 1]]] = True
+    return np.flatnonzero(~removed).astype(np.int64)
+
+
+# ---------------------------------------------------------------------- the sampler
+
+
+def plan_grasps(
+    mesh: trimesh.Trimesh,
+    com: np.ndarray,
+    pieces: Sequence[Piece],
+    gripper: Gripper,
+    mu: float = FRICTION_MU,
+    n_samples: int = GRASP_SAMPLES,
+    n_rolls: int = GRASP_ROLLS,
+    seed: int = 0,
+    *,
+    collision: HandCollision | None = None,
+) -> GraspSet:
+    """Force-closure, collision-free grasps of a free part (algorithm: module docstring).
+
+    mesh : the part (watertight, part frame, metres). com : (3,) centre of mass [m].
+    pieces : the part's convex pieces [(V (k, 3), F (l, 3))] for hand collision.
+    gripper : the hand. mu : friction coefficient. n_samples : surface samples.
+    n_rolls : palm orientations per contact pair. seed : surface sampling seed.
+    collision : a prebuilt ``HandCollision(gripper, pieces, sweep=JAW_CLEARANCE -
+        GRASP_CLOSED_EPS)`` to reuse (built here if None).
+    Returns a GraspSet, best first (possibly empty). Raises MeshError, BuildError.
+    """
+    if mu <= 0 or n_samples < 1 or n_rolls < 1:
+        raise BuildError(
+            f"grasp sampling needs mu > 0, n_samples >= 1, n_rolls >= 1 (got {mu}, "
+            f"{n_samples}, {n_rolls})"
+        )
+    if len(mesh.faces) == 0:
+        raise MeshError("the mesh has no faces")
+    params = dict(
+        mu=float(mu),
+        n_samples=int(n_samples),
+        n_rolls=int(n_rolls),
+        seed=int(seed),
+        jaw_clearance=JAW_CLEARANCE,
+        closed_eps=GRASP_CLOSED_EPS,
+        dedup_pos=GRASP_DEDUP_POS,
+        dedup_ang=GRASP_DEDUP_ANG,
+    )
+    com = np.asarray(com, dtype=np.float64).reshape(3)
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)
+    if mesh.is_watertight and mesh.volume < 0:
+        normals = -normals  # inward-wound file: make the normals point out
+    rng = np.random.default_rng(seed)
+
+    # 1-2. samples and their closing lines
+    pts, face = sample_surface(mesh, int(n_samples), rng)
+    d = -normals[face]  # inward: the direction the sample's finger pushes
+    tmin, tmax, fmax = line_extremes(tri, normals, pts, d)
+    outermost = tmin >= -_SELF_HIT
+    # 3. width and jaw range: open width = width + 2 * clearance <= jaw_max
+    lo_w = max(JAW_MIN_WIDTH, gripper.jaw_min)
+    ok = outermost & (tmax >= lo_w) & (tmax + 2.0 * JAW_CLEARANCE <= gripper.jaw_max + 1e-12)
+    idx = np.flatnonzero(ok)
+    p0 = pts[idx]
+    w = tmax[idx]
+    y = d[idx]
+    p1 = p0 + w[:, None] * y
+    # friction cones: the far face's outward normal must oppose the squeeze within atan(mu)
+    cos1 = np.clip(np.sum(normals[fmax[idx]] * y, axis=1), -1.0, 1.0)
+    ang1 = np.arccos(cos1)
+    fc = ang1 <= math.atan(mu)
+    idx, p0, p1, w, y, ang1 = idx[fc], p0[fc], p1[fc], w[fc], y[fc], ang1[fc]
+    if not len(idx):
+        return _empty(gripper, params)
+
+    # 4. palm orientations about each contact line
+    R = roll_frames(y, n_rolls).reshape(-1, 3, 3)
+    m = len(idx)
+    pair = np.repeat(np.arange(m), n_rolls)
+    roll = np.tile(np.arange(n_rolls, dtype=np.int64), m)
+    mid = (p0 + p1) / 2.0
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = mid[pair] - R[:, :, 2] * gripper.pad_center_z
+
+    # 5. collisions: the palm, and the fingers over their whole closing stroke from the
+    # pre-grasp opening down to GRASP_CLOSED_EPS off the contacts (one swept check)
+    sweep = JAW_CLEARANCE - GRASP_CLOSED_EPS
+    hc = collision if collision is not None else HandCollision(gripper, pieces, sweep=sweep)
+    if abs(hc.sweep - sweep) > 1e-12 or hc.margin != 0.0:
+        raise BuildError(
+            "plan_grasps needs a HandCollision with margin 0 and sweep "
+            f"JAW_CLEARANCE - GRASP_CLOSED_EPS = {sweep} m"
+        )
+    wp = w[pair]
+    # an opening capped at the jaw (never with the width check above) only shortens it
+    keep = np.flatnonzero(~hc.collides(T, wp / 2.0 + GRASP_CLOSED_EPS))
+    if not len(keep):
+        return _empty(gripper, params)
+
+    # 6. quality, order, near-duplicates
+    pk = pair[keep]
+    line = y[pk]
+    rel = com - p0[pk]
+    arm = np.linalg.norm(rel - np.sum(rel * line, axis=1, keepdims=True) * line, axis=1)
+    radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
+    cone = ang1[pk]
+    qual = grasp_quality(cone, arm, mu, radius)
+    smp = idx[pk].astype(np.int64)
+    rl = roll[keep]
+    order = np.lexsort((rl, smp, -qual))
+    keep, pk, arm, cone, qual, smp, rl = (a[order] for a in (keep, pk, arm, cone, qual, smp, rl))
+    sel = dedup(mid[pk], T[keep, :3, :3], GRASP_DEDUP_POS, GRASP_DEDUP_ANG)
+    keep, pk = keep[sel], pk[sel]
+    return GraspSet(
+        hand_in_part=T[keep],
+        p0=p0[pk],
+        p1=p1[pk],
+        width=w[pk],
+        quality=qual[sel],
+        cone_angle=cone[sel],
+        arm=arm[sel],
+        roll=rl[sel],
+        sample=smp[sel],
+        gripper_digest=gripper.digest(),
+        params=params,
+    )

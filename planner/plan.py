@@ -1,0 +1,166 @@
+"""The ``graspdb-plan/1`` writer (../shared/formats/README.md) and the human summary.
+
+``StepRecorder`` keeps the hand's state (configuration, finger, held part) and
+refuses a step that does not continue from it, so a plan is consistent by
+construction: every move starts where the previous step ended and says what the
+hand holds.
+
+Move labels: the format's ``transit`` (empty hand), ``transfer`` (holding),
+``approach`` and ``retreat`` (straight along the hand's approach axis),
+``insert`` (straight along the insertion direction), and two of ours:
+``lift`` and ``lower`` (straight along the table normal while holding).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspdb.errors import PlanningError
+
+PLAN_FORMAT = "graspdb-plan/1"
+MOVE_LABELS = ("transit", "transfer", "approach", "retreat", "insert", "lift", "lower")
+JOINT_TOL = 1e-9  # [rad] path continuity (the checker allows 1e-6)
+
+
+def _mat(T: np.ndarray) -> list[list[float]]:
+    return [[float(v) for v in row] for row in np.asarray(T, dtype=float)]
+
+
+@dataclass
+class StepRecorder:
+    """Accumulates plan steps. q : (7,) current arm configuration [rad]; finger [m]."""
+
+    q: np.ndarray
+    finger: float
+    holding: str | None = None
+    steps: list[dict] = field(default_factory=list)
+
+    def copy(self) -> StepRecorder:
+        return StepRecorder(self.q.copy(), self.finger, self.holding, list(self.steps))
+
+    def move(self, label: str, path: np.ndarray) -> None:
+        """A joint path (n, 7) starting at the current configuration."""
+        if label not in MOVE_LABELS:
+            raise PlanningError(f"unknown move label {label!r}; valid: {', '.join(MOVE_LABELS)}")
+        path = np.asarray(path, dtype=float)
+        if path.ndim != 2 or path.shape[1] != len(self.q) or len(path) < 1:
+            raise PlanningError(f"a {label} path must be (n, {len(self.q)}), got {path.shape}")
+        jump = float(np.abs(path[0] - self.q).max())
+        if jump > JOINT_TOL:
+            raise PlanningError(
+                f"{label} path starts {jump:.2e} rad from the current configuration"
+            )
+        if len(path) == 1:
+            return  # nothing moves: no step
+        self.steps.append(
+            dict(
+                type="move",
+                label=label,
+                holding=self.holding,
+                finger=float(self.finger),
+                path=[[float(v) for v in q] for q in path],
+            )
+        )
+        self.q = path[-1].copy()
+
+    def grasp(self, part: str, finger: float, ee_in_part: np.ndarray, contacts) -> None:
+        if self.holding is not None:
+            raise PlanningError(f"grasp {part} while holding {self.holding}")
+        self.steps.append(
+            dict(
+                type="grasp",
+                part=part,
+                finger=float(finger),
+                ee_in_part=_mat(ee_in_part),
+                contacts=[[float(v) for v in c] for c in contacts],
+            )
+        )
+        self.holding, self.finger = part, float(finger)
+
+    def release(self, part: str, finger: float) -> None:
+        if self.holding != part:
+            raise PlanningError(f"release {part} but the hand holds {self.holding!r}")
+        self.steps.append(dict(type="release", part=part, finger=float(finger)))
+        self.holding, self.finger = None, float(finger)
+
+
+def plan_document(
+    *,
+    status: str,
+    task_raw: dict,
+    robot: dict,
+    parts: dict,
+    start: np.ndarray,
+    steps: list[dict] | None,
+    base_part: str | None,
+    search: dict,
+) -> dict:
+    """The plan as a JSON-ready dict. ``parts[name]``: mesh, sha256, initial, final (4x4)."""
+    if status not in ("found", "infeasible"):
+        raise PlanningError(f"plan status must be 'found' or 'infeasible', got {status!r}")
+    doc = dict(
+        format=PLAN_FORMAT,
+        status=status,
+        task=task_raw,
+        robot=robot,
+        parts={
+            name: {k: (_mat(v) if isinstance(v, np.ndarray) else v) for k, v in p.items()}
+            for name, p in parts.items()
+        },
+        base_part=base_part,
+        start=[float(v) for v in start],
+    )
+    if status == "found":
+        doc["steps"] = steps or []
+    doc["search"] = search
+    return jsonable(doc)
+
+
+def jsonable(x):
+    """numpy arrays and scalars inside nested dicts/lists -> plain Python (for json.dumps)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    return x
+
+
+def summary(doc: dict) -> str:
+    """A few lines for people: outcome, base and placement, regrasps, motions, time."""
+    s = doc.get("search", {})
+    secs = s.get("seconds", {}).get("total")
+    took = f" in {secs:.2f} s" if isinstance(secs, int | float) else ""
+    if doc["status"] != "found":
+        lines = [f"infeasible{took}: no candidate led to a plan"]
+        # Candidates that reached the online search first, then those rejected offline.
+        cands = sorted(s.get("candidates", []), key=lambda c: c.get("stage") == "offline")
+        for c in cands[:12]:
+            lines.append(f"  {c.get('label', '?')}: {c.get('outcome', '?')}")
+        if s.get("stopped"):
+            lines.append(f"  stopped: {s['stopped']}")
+        more = len(cands) - 12
+        if more > 0:
+            lines.append(f"  ... and {more} more (see search.candidates in the plan)")
+        return "\n".join(lines)
+    steps = doc.get("steps", [])
+    moves = sum(st["type"] == "move" for st in steps)
+    chosen = s.get("chosen", {})
+    regrasps = s.get("regrasps", {})
+    lines = [
+        f"found{took}: base {doc['base_part']} "
+        f"(placement {chosen.get('placement', '?')}, yaw {chosen.get('yaw_deg', '?')} deg, "
+        f"insert along {chosen.get('direction', '?')})",
+        "  regrasps: " + ", ".join(f"{k} {v}" for k, v in regrasps.items()),
+        f"  {len(steps)} steps, {moves} motions, candidates tried: {len(s.get('candidates', []))}",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,133 @@
+"""A task resolved against the database: the parts' stored grasps, placements and
+convex pieces, the pair's assembly candidates, and the robot.
+
+Parts are found by the sha256 of their geometry, so a task may name its mesh
+files anything. When something is missing the error gives the exact
+``graspdb build`` command that makes it (or ``graspdb plan --build`` does it).
+"""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspdb.errors import NotFoundError, TaskError, choices
+from graspdb.parts import load_part
+from graspdb.store import (
+    CandidateRow,
+    Database,
+    GraspArrays,
+    PartRecord,
+    PlacementArrays,
+    find_assembly,
+    part_by_geometry,
+    read_candidates,
+    read_grasps,
+    read_pieces,
+    read_placements,
+)
+from graspdb.task import Task, resting_error
+from planner.robot import RobotSpec
+
+ROBOTS = {"panda": RobotSpec.panda}
+
+
+@dataclass(eq=False)
+class PartData:
+    """One task part with everything stored about it.
+
+    name : the task's name ('A' or 'B');  record : the stored part
+    mesh_path : absolute path (None for service requests naming stored parts)
+    initial : (4, 4) world pose;  pieces : convex pieces in the part frame
+    """
+
+    name: str
+    record: PartRecord
+    mesh_path: Path | None
+    file_sha256: str
+    initial: np.ndarray
+    grasps: GraspArrays
+    placements: PlacementArrays
+    pieces: list[tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(eq=False)
+class Problem:
+    task: Task
+    spec: RobotSpec
+    parts: dict[str, PartData]  # by task name, A then B
+    candidates: list[CandidateRow]
+    assembly_id: int
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.parts)
+
+
+def robot_spec(model: str) -> RobotSpec:
+    if model not in ROBOTS:
+        raise TaskError(f"unknown robot.model {model!r}; known models: {choices(sorted(ROBOTS))}")
+    return ROBOTS[model]()
+
+
+def build_command(task: Task, db_url: str | None) -> str:
+    db = f" --db {shlex.quote(db_url)}" if db_url else ""
+    return f"graspdb build --task {shlex.quote(task.source)}{db}"
+
+
+def _load_stored(db: Database, task: Task, tp, db_hint: str | None):
+    """(record, file sha256) of a task part: by its mesh's geometry, or by stored name/sha."""
+    from graspdb.store import get_part
+
+    with db.session() as s:
+        if tp.mesh is None:
+            return get_part(s, tp.stored), None
+        part = load_part(tp.mesh)
+        rec = part_by_geometry(s, part.geometry_sha256)
+    if rec is None:
+        raise NotFoundError(
+            f"part {tp.name} ({tp.mesh.name}) is not in the database: run "
+            f"'{build_command(task, db_hint)}' (or plan with --build)"
+        )
+    return rec, part.file_sha256
+
+
+def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Problem:
+    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+    spec = robot_spec(task.robot_model)
+    if task.robot_start is not None and len(task.robot_start) != len(spec.arm_joints):
+        raise TaskError(
+            f"robot.start has {len(task.robot_start)} values; the {task.robot_model} arm has "
+            f"{len(spec.arm_joints)} joints ({', '.join(spec.arm_joints)})"
+        )
+    parts: dict[str, PartData] = {}
+    for tp in task.parts:
+        rec, file_sha = _load_stored(db, task, tp, db_hint)
+        why = resting_error(rec.vertices, rec.com, tp.initial, task.table)
+        if why:
+            raise TaskError(f"part {tp.name}'s initial pose does not rest on the table: {why}")
+        with db.session() as s:
+            grasps = read_grasps(s, rec.id)
+            parts[tp.name] = PartData(
+                name=tp.name,
+                record=rec,
+                mesh_path=tp.mesh,
+                file_sha256=file_sha or rec.file_sha256,
+                initial=tp.initial,
+                grasps=grasps,
+                placements=read_placements(s, rec.id, grasps),
+                pieces=read_pieces(s, rec.id),
+            )
+    a, b = (parts[tp.name].record.name for tp in task.parts)
+    with db.session() as s:
+        asm = find_assembly(s, a, b, task.relative)
+        if asm is None:
+            raise NotFoundError(
+                f"the assembly of {a} and {b} at this relative pose is not in the database: "
+                f"run '{build_command(task, db_hint)}' (or plan with --build)"
+            )
+        candidates = read_candidates(s, asm.id)
+    return Problem(task, spec, parts, candidates, asm.id)

@@ -1,0 +1,226 @@
+"""The dynamic regrasp graph of one part (the paper's Fig. 4), searched with networkx.
+
+Three layers of *circles*, each a pose of the part and the grasps usable there:
+the initial pose (top), stable placements at the part's initial xy at evenly
+sampled yaws (middle), and the goal (bottom: the base's final pose, or the other
+part's retracted pose). A node is (circle, grasp).
+
+Edges (weights documented in ``COSTS``):
+- *transfer*: the same grasp in two circles (carry the part from one pose to the
+  other). Rather than joining every pair of circles that share a grasp (a clique
+  per grasp), each node joins a per-grasp hub with half the transfer cost;
+- *regrasp*: two grasps in one middle circle (put down, release, grasp again),
+  through a per-circle hub with half the regrasp cost;
+- the start joins every initial node, every goal node joins the end; both
+  weighted by (1 - grasp quality) so better grasps are preferred.
+
+The graph is *dynamic*: circles start unevaluated (their candidate grasps are
+assumed feasible); a circle is evaluated (IK and collisions for its grasps)
+only when a shortest path passes through it, the infeasible nodes are removed,
+and the graph is searched again. Once a path is fully evaluated the motions
+along it are planned; a motion that fails removes the node it leads to, and
+the search goes on, until a plan is found or start and end are disconnected.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from graspdb import tolerances as tol
+from graspdb.errors import PlanningError
+
+COSTS = dict(
+    transfer=1.0,  # carry the part from one circle to another
+    regrasp=5.0,  # release on the table and grasp again: costs more than a transfer
+    quality=0.2,  # start/end edges: this times (1 - quality)
+)
+REACH = 1.0  # [m] hand origins further than this from the shoulder are out of reach
+SHOULDER_Z = 0.333  # [m] panda_joint2 above the base
+
+
+class MotionFailed(PlanningError):
+    """A motion along a graph path failed; ``node`` is the graph node to remove."""
+
+    def __init__(self, message: str, node):
+        super().__init__(message)
+        self.node = node
+
+
+@dataclass(eq=False)
+class Circle:
+    """One circle: a part pose and its grasps.
+
+    pose : (4, 4) world pose of the part;  candidates : (m,) grasp indices
+    valid : grasp index -> arm configuration (7,) at the grasp [rad]
+    """
+
+    key: str
+    layer: str  # 'init', 'middle' or 'goal'
+    pose: np.ndarray
+    candidates: np.ndarray
+    placement: int | None = None
+    yaw: float = 0.0
+    evaluated: bool = False
+    valid: dict[int, np.ndarray] = field(default_factory=dict)
+    reason: str = ""
+    tried: int = 0  # IK attempts spent on this circle
+
+
+def _node(c: str, g: int) -> tuple:
+    return ("n", c, int(g))
+
+
+class RegraspGraph:
+    """The graph over circles; evaluation is delegated to ``evaluate(circle, graph)``."""
+
+    def __init__(self, circles: list[Circle], quality: np.ndarray, per_circle: int):
+        self.circles = {c.key: c for c in circles}
+        self.quality = quality
+        self.per_circle = per_circle
+        self.G = nx.Graph()
+        self.pruned: list[tuple[str, int, str]] = []  # (circle, grasp, why)
+        self.searches = 0
+        self.G.add_node("start")
+        self.G.add_node("end")
+        for c in circles:
+            self._add_nodes(c, c.candidates[:per_circle])
+
+    def _add_nodes(self, c: Circle, grasps) -> None:
+        G = self.G
+        half_t, half_r = COSTS["transfer"] / 2, COSTS["regrasp"] / 2
+        for g in grasps:
+            n = _node(c.key, g)
+            G.add_edge(n, ("g", int(g)), weight=half_t)
+            if c.layer == "init":
+                G.add_edge("start", n, weight=COSTS["quality"] * (1 - self.quality[g]))
+            elif c.layer == "goal":
+                G.add_edge(n, "end", weight=COSTS["quality"] * (1 - self.quality[g]))
+            else:
+                G.add_edge(n, ("r", c.key), weight=half_r)
+
+    def nodes_of(self, key: str) -> list[int]:
+        return [n[2] for n in self.G.nodes if n[0] == "n" and n[1] == key]
+
+    def set_valid(self, c: Circle) -> None:
+        """Replace a circle's nodes by its evaluated, valid grasps."""
+        for g in self.nodes_of(c.key):
+            self.G.remove_node(_node(c.key, g))
+        self._add_nodes(c, sorted(c.valid))
+        c.evaluated = True
+
+    def remove(self, node, why: str) -> None:
+        if node in self.G:
+            self.G.remove_node(node)
+            self.pruned.append((node[1], node[2], why))
+            c = self.circles[node[1]]
+            c.valid.pop(node[2], None)
+
+    def shortest(self) -> list[tuple[str, int]] | None:
+        """The cheapest start-to-end path as [(circle key, grasp)], or None."""
+        self.searches += 1
+        try:
+            path = nx.dijkstra_path(self.G, "start", "end", weight="weight")
+        except nx.NetworkXNoPath:
+            return None
+        return [(n[1], n[2]) for n in path if isinstance(n, tuple) and n[0] == "n"]
+
+    def size(self) -> dict:
+        return dict(
+            nodes=self.G.number_of_nodes(),
+            edges=self.G.number_of_edges(),
+            circles=len(self.circles),
+            evaluated=sum(c.evaluated for c in self.circles.values()),
+            pruned=len(self.pruned),
+            searches=self.searches,
+        )
+
+    def describe(self, chosen: list[tuple[str, int]] | None) -> dict:
+        """The graph for the plan's ``search`` (and the Fig. 4 drawing)."""
+        return dict(
+            circles=[
+                dict(
+                    key=c.key,
+                    layer=c.layer,
+                    placement=c.placement,
+                    yaw_deg=round(math.degrees(c.yaw), 1),
+                    evaluated=c.evaluated,
+                    candidates=[int(g) for g in c.candidates[: self.per_circle]],
+                    valid=sorted(int(g) for g in c.valid),
+                    reason=c.reason,
+                )
+                for c in self.circles.values()
+            ],
+            pruned=[dict(circle=k, grasp=int(g), why=w) for k, g, w in self.pruned],
+            path=[dict(circle=k, grasp=int(g)) for k, g in (chosen or [])],
+            size=self.size(),
+        )
+
+
+def shoulder(robot_base: np.ndarray) -> np.ndarray:
+    return robot_base[:3, 3] + robot_base[:3, 2] * SHOULDER_Z
+
+
+def reachable(hand_poses: np.ndarray, robot_base: np.ndarray) -> np.ndarray:
+    """(n,) bool: hand origins within REACH of the shoulder (a cheap necessary test)."""
+    d = np.linalg.norm(hand_poses[:, :3, 3] - shoulder(robot_base), axis=1)
+    return d <= REACH
+
+
+def prioritise(cands: np.ndarray, quality: np.ndarray, preferred: set[int]) -> np.ndarray:
+    """Grasps valid in circles already evaluated first, then by quality (stable)."""
+    cands = np.asarray(cands, dtype=np.int64)
+    pref = np.array([g in preferred for g in cands], dtype=bool)
+    order = np.lexsort((cands, -quality[cands], ~pref))
+    return cands[order]
+
+
+def path_holds(path: list[tuple[str, int]]) -> list[tuple[int, str, str]]:
+    """A node path -> holds [(grasp, from circle, to circle)]; consecutive holds are
+    joined by a regrasp in the circle where one ends and the next starts."""
+    holds = []
+    i = 0
+    while i + 1 < len(path):
+        (c0, g0), (c1, g1) = path[i], path[i + 1]
+        if g0 == g1 and c0 != c1:
+            holds.append((g0, c0, c1))
+            i += 1
+        elif c0 == c1:
+            i += 1  # a regrasp: the next hold starts here
+        else:
+            raise PlanningError(f"malformed regrasp path at {path[i]} -> {path[i + 1]}")
+    return holds
+
+
+class Clock:
+    """A deadline shared by everything in one query."""
+
+    def __init__(self, limit: float):
+        self.t0 = time.perf_counter()
+        self.limit = float(limit)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def remaining(self) -> float:
+        return self.limit - self.elapsed()
+
+    def expired(self) -> bool:
+        return self.remaining() <= 0
+
+
+__all__ = [
+    "COSTS",
+    "Circle",
+    "Clock",
+    "MotionFailed",
+    "RegraspGraph",
+    "path_holds",
+    "prioritise",
+    "reachable",
+    "tol",
+]

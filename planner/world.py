@@ -1,0 +1,431 @@
+"""Collision world of one planning query: robot, table, static boxes and the parts.
+
+Everything is a pinocchio `GeometryObject` checked by coal through a broadphase
+manager (`BroadPhaseManager_DynamicAABBTreeCollisionManager`, about 10-15 us per
+check). Internally the world is expressed in the robot's BASE frame (pinocchio's
+frame); every pose crossing the API is in the WORLD frame.
+
+Which pairs are checked mirrors ../shared/tools/check_plan.py `World._allowed`:
+
+- robot link vs robot link, except the SRDF's disabled pairs;
+- robot link vs table, except the root link (``panda_link0``);
+- robot link vs obstacles, and vs every part that is not held (fingers included);
+- the held part vs every robot link except the fingers (their pads touch it);
+- the held part vs the table plane (the checker compares the held part's lowest hull
+  vertex with the table height, everywhere, so it is a coal `Halfspace` here);
+- the held part vs obstacles and vs the other parts;
+- parts that are not held are not checked against each other or the table.
+
+Robot links and parts are convex: link meshes become the `coal.Convex` hull of
+their vertices (as the checker does), parts are lists of convex pieces.
+
+Collision threshold. A pair collides when coal's signed distance is below its
+`security_margin`:
+
+- ``margin - contact_tol`` for pairs whose relative pose the planner controls
+  (robot vs environment, held part vs environment): `margin` is the planning safety
+  distance (coal also inflates the broadphase AABBs by it, so no pair is missed);
+- ``-contact_tol`` for robot self-collision and the held part vs the arm: the margin
+  is a clearance from the world, and these pairs sit closer than a centimetre at
+  ordinary configurations (the held part is almost touching the palm);
+
+`contact_tol` (tolerances.CONTACT_TOL, 0.2 mm, the checker allows 1 mm) is the
+penetration depth tolerated at margin 0, so that a part placed on the table or
+into its mate within IK accuracy still counts as collision-free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from graspdb.errors import PlanningError, choices
+from graspdb.tolerances import CONTACT_TOL
+from planner.robot import Robot
+
+TABLE_THICKNESS = 0.2  # [m] the table is a box this deep below its top (as in the checker)
+_MARGIN_CACHE = 4  # GeometryData + manager kept per distinct margin value
+
+Piece = tuple[np.ndarray, np.ndarray]  # (vertices (k, 3) float64, faces (l, 3) int64)
+
+
+def _se3(T: np.ndarray) -> pin.SE3:
+    return pin.SE3(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+def _convex(vertices: np.ndarray, faces: np.ndarray | None = None) -> coal.ConvexBase:
+    """coal convex hull of `vertices` (k, 3); the given faces if qhull refuses (flat piece)."""
+    pts = coal.StdVec_Vec3s()
+    pts.extend(np.asarray(vertices, dtype=np.float64))
+    try:
+        return coal.Convex.convexHull(pts, False, None)
+    except Exception as e:  # qhull raises on degenerate input; keep the piece as given
+        if faces is None:
+            raise PlanningError(f"cannot build a convex hull of {len(vertices)} points: {e}") from e
+        tris = coal.StdVec_Triangle()
+        tris.extend([coal.Triangle(int(a), int(b), int(c)) for a, b, c in faces])
+        return coal.Convex(pts, tris)
+
+
+@lru_cache(maxsize=64)
+def _mesh_hull(path: str, scale: tuple[float, float, float]) -> tuple[coal.ConvexBase, np.ndarray]:
+    """(coal convex hull, hull vertices (k, 3)) of a robot link mesh file, scaled."""
+    import trimesh
+
+    mesh = trimesh.load(path, force="mesh")
+    hull = mesh.convex_hull
+    v = np.asarray(hull.vertices, dtype=np.float64) * np.asarray(scale)
+    return _convex(v, np.asarray(hull.faces)), v
+
+
+@dataclass
+class _Part:
+    pieces: list[coal.ConvexBase]
+    vertices: np.ndarray  # (k, 3) all piece vertices, part frame
+    pose: np.ndarray  # (4, 4) world pose (stale while held)
+    ee_in_part: np.ndarray | None = None  # (4, 4) set while held
+
+
+@dataclass
+class _Obj:
+    name: str
+    owner: str
+    kind: str  # robot | table | plane | obstacle | part
+    joint: int
+    frame: int
+    placement: pin.SE3
+    geometry: coal.CollisionGeometry
+
+
+@dataclass
+class _Checker:
+    data: pin.GeometryData
+    manager: object
+    keep: pin.GeometryModel  # the manager holds raw pointers to it
+
+
+def _pieces_ok(name: str, pieces: list[Piece]) -> list[Piece]:
+    if not pieces:
+        raise PlanningError(f"part {name!r}: no convex pieces")
+    out = []
+    for i, (v, f) in enumerate(pieces):
+        v = np.asarray(v, dtype=np.float64)
+        f = np.asarray(f, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.isfinite(v).all():
+            raise PlanningError(f"part {name!r}: piece {i} vertices must be finite (k>=4, 3)")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise PlanningError(f"part {name!r}: piece {i} faces must be (l, 3)")
+        out.append((v, f))
+    return out
+
+
+class World:
+    """Robot + table + boxes + parts, checked with coal.
+
+    robot : Robot (its base pose places the robot in the world)
+    table_center : (2,) world xy of the table top's centre [m]
+    table_size : (2,) x, y extent of the table top [m]
+    table_height : world z of the table top [m]
+    obstacles : list of (size (3,) [m], pose (4, 4) world pose of the box centre)
+    margin : default safety distance [m] of `is_valid` when called without one
+    contact_tol : penetration depth [m] tolerated at margin 0 (see the module doc)
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        table_center: np.ndarray,
+        table_size: np.ndarray,
+        table_height: float,
+        obstacles: list[tuple[np.ndarray, np.ndarray]] | None = None,
+        margin: float = 0.0,
+        contact_tol: float = CONTACT_TOL,
+    ) -> None:
+        self.robot = robot
+        self.model = robot.full_model
+        self.data = self.model.createData()
+        self.margin = float(margin)
+        self.contact_tol = float(contact_tol)
+        self.table_center = np.asarray(table_center, dtype=np.float64).reshape(2)
+        self.table_size = np.asarray(table_size, dtype=np.float64).reshape(2)
+        self.table_height = float(table_height)
+        if (self.table_size <= 0).any():
+            raise PlanningError(f"table size must be positive, got {self.table_size.tolist()}")
+        self._finger_links = set(robot.finger_links)
+        hand = self.model.frames[self.model.getFrameId(robot.spec.ee_link)]
+        self._hand_joint = hand.parentJoint
+        self._hand_frame = self.model.getFrameId(robot.spec.ee_link)
+        self._hand_in_joint = hand.placement  # SE3, hand frame in its parent joint
+        self._static: list[_Obj] = self._robot_objects() + self._env_objects(obstacles or [])
+        self._parts: dict[str, _Part] = {}
+        self._held: str | None = None
+        self._last_q: np.ndarray = robot.home.copy()
+        self._x = np.zeros(self.model.nq)  # full-model configuration buffer
+        n = robot.n
+        # fast path: arm joints first, fingers last, as in the Panda URDF
+        self._contiguous = bool(
+            (robot.arm_idx_q == np.arange(n)).all()
+            and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
+        )
+        self._rebuild()
+
+    # ------------------------------------------------------------------ construction
+
+    def _robot_objects(self) -> list[_Obj]:
+        out = []
+        for g in self.robot.full_collision_model.geometryObjects:
+            owner = self.model.frames[g.parentFrame].name
+            geom = g.geometry
+            if isinstance(geom, coal.BVHModelBase):
+                geom, _ = _mesh_hull(g.meshPath, tuple(float(s) for s in g.meshScale))
+            out.append(
+                _Obj(g.name, owner, "robot", g.parentJoint, g.parentFrame, g.placement, geom)
+            )
+        return out
+
+    def _env_objects(self, obstacles: list[tuple[np.ndarray, np.ndarray]]) -> list[_Obj]:
+        binv = self.robot.base_inv
+        T = np.eye(4)
+        T[:2, 3] = self.table_center
+        T[2, 3] = self.table_height - TABLE_THICKNESS / 2
+        sx, sy = self.table_size
+        out = [_Obj("table", "table", "table", 0, 0, _se3(binv @ T), coal.Box(sx, sy, 0.2))]
+        # the plane z = table height in the base frame: n . x <= d is "below the table"
+        n = binv[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        p = binv[:3, :3] @ np.array([0.0, 0.0, self.table_height]) + binv[:3, 3]
+        plane = coal.Halfspace(n, float(n @ p))
+        out.append(_Obj("table plane", "table", "plane", 0, 0, pin.SE3.Identity(), plane))
+        for i, (size, pose) in enumerate(obstacles):
+            size = np.asarray(size, dtype=np.float64).reshape(3)
+            pose = np.asarray(pose, dtype=np.float64).reshape(4, 4)
+            if (size <= 0).any():
+                raise PlanningError(f"obstacle {i}: size must be positive, got {size.tolist()}")
+            name = f"obstacle {i}"
+            out.append(_Obj(name, name, "obstacle", 0, 0, _se3(binv @ pose), coal.Box(*size)))
+        return out
+
+    def _part_objects(self) -> list[_Obj]:
+        out = []
+        binv = self.robot.base_inv
+        for name, p in self._parts.items():
+            if name == self._held:
+                place = self._hand_in_joint * _se3(np.linalg.inv(p.ee_in_part))
+                joint, frame = self._hand_joint, self._hand_frame
+            else:
+                place, joint, frame = _se3(binv @ p.pose), 0, 0
+            for i, g in enumerate(p.pieces):
+                out.append(_Obj(f"{name}/{i}", name, "part", joint, frame, place, g))
+        return out
+
+    def _pair_class(self, a: _Obj, b: _Obj) -> str | None:
+        """None: not checked; "env": planning margin applies; "near": margin 0 (module doc)."""
+        if a.owner == b.owner:
+            return None
+        if b.kind == "robot":
+            a, b = b, a
+        held = self._held
+        if a.kind == "robot":
+            if b.kind == "robot":
+                if frozenset((a.owner, b.owner)) in self.robot.disabled_pairs:
+                    return None
+                return "near"
+            if b.kind == "table":
+                return None if a.owner == self.robot.root_link else "env"
+            if b.kind == "plane":
+                return None
+            if b.kind == "part" and b.owner == held:
+                return None if a.owner in self._finger_links else "near"
+            return "env"
+        # environment pairs: only the held part, against obstacles, other parts and the plane
+        if held not in (a.owner, b.owner):
+            return None
+        other = b if a.owner == held else a
+        return None if other.kind == "table" else "env"
+
+    def _rebuild(self) -> None:
+        """New GeometryModel (objects and pairs); called when parts are added or (de)tached."""
+        gm = pin.GeometryModel()
+        objs = self._static + self._part_objects()
+        for o in objs:
+            gm.addGeometryObject(
+                pin.GeometryObject(o.name, o.joint, o.frame, o.placement, o.geometry)
+            )
+        classes = []
+        for i in range(len(objs)):
+            for j in range(i + 1, len(objs)):
+                c = self._pair_class(objs[i], objs[j])
+                if c is not None:
+                    gm.addCollisionPair(pin.CollisionPair(i, j))
+                    classes.append(c)
+        self._objs = objs
+        self._gmodel = gm
+        self._env_pair = np.array([c == "env" for c in classes], dtype=bool)
+        self._owner_pairs = [(objs[p.first].owner, objs[p.second].owner) for p in gm.collisionPairs]
+        self._part_geom_ids = {
+            name: [k for k, o in enumerate(objs) if o.kind == "part" and o.owner == name]
+            for name in self._parts
+        }
+        self._checkers: dict[float, _Checker] = {}
+
+    def _checker(self, margin: float) -> _Checker:
+        c = self._checkers.get(margin)
+        if c is None:
+            if len(self._checkers) >= _MARGIN_CACHE:
+                self._checkers.pop(next(iter(self._checkers)))
+            gd = pin.GeometryData(self._gmodel)
+            for k, req in enumerate(gd.collisionRequests):
+                # Keep contacts on: coal 3.0.3 misses some real overlaps (about 1 in 3000
+                # near-contact poses in our tests) when enable_contact is False.
+                req.enable_contact = True
+                req.security_margin = (margin if self._env_pair[k] else 0.0) - self.contact_tol
+            mgr = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
+                self.model, self._gmodel, gd
+            )
+            c = _Checker(gd, mgr, self._gmodel)
+            self._checkers[margin] = c
+        return c
+
+    # ------------------------------------------------------------------ parts
+
+    @property
+    def held(self) -> str | None:
+        """Name of the part moving with the hand, or None."""
+        return self._held
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return tuple(self._parts)
+
+    def part_pose(self, name: str) -> np.ndarray:
+        """(4, 4) world pose of a part that is not held."""
+        p = self._part(name)
+        if name == self._held:
+            raise PlanningError(f"part {name!r} is held: its pose follows the hand")
+        return p.pose.copy()
+
+    def _part(self, name: str) -> _Part:
+        if name not in self._parts:
+            raise PlanningError(f"no part {name!r} in the world (parts: {choices(self._parts)})")
+        return self._parts[name]
+
+    def add_part(self, name: str, pieces: list[Piece], pose: np.ndarray) -> None:
+        """Add part `name`: convex pieces in its part frame, at world `pose` (4, 4)."""
+        if name in self._parts:
+            raise PlanningError(f"part {name!r} is already in the world")
+        if name in {o.owner for o in self._static}:
+            raise PlanningError(f"part name {name!r} clashes with a robot link or obstacle")
+        pieces = _pieces_ok(name, pieces)
+        geoms = [_convex(v, f) for v, f in pieces]
+        verts = np.vstack([v for v, _ in pieces])
+        self._parts[name] = _Part(geoms, verts, np.asarray(pose, dtype=np.float64).copy())
+        self._rebuild()
+
+    def set_part_pose(self, name: str, pose: np.ndarray) -> None:
+        """Move a part that is not held to world `pose` (4, 4) (no rebuild: placements only)."""
+        p = self._part(name)
+        if name == self._held:
+            raise PlanningError(f"part {name!r} is held: detach it before moving it")
+        p.pose = np.asarray(pose, dtype=np.float64).copy()
+        place = _se3(self.robot.base_inv @ p.pose)
+        for k in self._part_geom_ids[name]:
+            self._gmodel.geometryObjects[k].placement = place
+            self._objs[k].placement = place
+
+    def remove_part(self, name: str) -> None:
+        """Remove a part (held or not)."""
+        self._part(name)
+        del self._parts[name]
+        if self._held == name:
+            self._held = None
+        self._rebuild()
+
+    def attach(self, name: str, ee_in_part: np.ndarray) -> None:
+        """Make part `name` move rigidly with the hand.
+
+        ee_in_part : (4, 4) pose of the hand (ee link) in the part frame.
+        """
+        p = self._part(name)
+        if self._held is not None:
+            raise PlanningError(f"cannot attach {name!r}: the hand already holds {self._held!r}")
+        p.ee_in_part = np.asarray(ee_in_part, dtype=np.float64).copy()
+        self._held = name
+        self._rebuild()
+
+    def detach(self, name: str, q: np.ndarray | None = None) -> np.ndarray:
+        """Release the held part where it is; returns its world pose (4, 4).
+
+        q : (7,) arm configuration [rad] of the release; default: the last one checked.
+        """
+        p = self._part(name)
+        if self._held != name:
+            raise PlanningError(f"cannot detach {name!r}: the hand holds {self._held!r}")
+        q = self._last_q if q is None else np.asarray(q, dtype=np.float64)
+        p.pose = self.robot.fk(q) @ np.linalg.inv(p.ee_in_part)
+        p.ee_in_part = None
+        self._held = None
+        self._rebuild()
+        return p.pose.copy()
+
+    def held_part_pose(self, q: np.ndarray) -> np.ndarray:
+        """World pose (4, 4) of the held part at arm configuration q (7,) [rad]."""
+        if self._held is None:
+            raise PlanningError("no part is held")
+        return self.robot.fk(q) @ np.linalg.inv(self._parts[self._held].ee_in_part)
+
+    # ------------------------------------------------------------------ queries
+
+    def _set_q(self, q: np.ndarray, finger: float) -> np.ndarray:
+        x = self._x
+        if self._contiguous:
+            n = self.robot.n
+            x[:n] = q
+            x[n:] = finger
+        else:
+            x[self.robot.arm_idx_q] = q
+            x[self.robot.finger_idx_q] = finger
+        return x
+
+    def is_valid(self, q: np.ndarray, finger: float, margin: float | None = None) -> bool:
+        """True if configuration q (7,) [rad] with fingers at `finger` [m] is collision-free.
+
+        margin : safety distance [m] to the environment (None: the world's default).
+        Joint limits are not checked here (see motion.check_path).
+        """
+        m = self.margin if margin is None else float(margin)
+        c = self._checkers.get(m) or self._checker(m)
+        x = self._set_q(q, finger)
+        self._last_q = x[self.robot.arm_idx_q]  # a copy (fancy indexing), for detach()
+        return not pin.computeCollisions(self.model, self.data, c.manager, x, True)
+
+    def collisions(
+        self, q: np.ndarray, finger: float, margin: float | None = None
+    ) -> list[tuple[str, str]]:
+        """Owner-name pairs in collision at q (7,) [rad], fingers at `finger` [m] (diagnostics).
+
+        Owners are link names, "table", "obstacle <i>" and part names.
+        """
+        m = self.margin if margin is None else float(margin)
+        c = self._checker(m)
+        self._last_q = np.array(q, dtype=np.float64)
+        x = self._set_q(self._last_q, finger)
+        pin.computeCollisions(self.model, self.data, self._gmodel, c.data, x, False)
+        out = []
+        for k, res in enumerate(c.data.collisionResults):
+            if res.isCollision() and c.data.activeCollisionPairs[k]:
+                pair = self._owner_pairs[k]
+                if pair not in out:
+                    out.append(pair)
+        return out
+
+    @property
+    def last_q(self) -> np.ndarray:
+        """(7,) the configuration of the last is_valid / collisions call [rad]."""
+        return np.array(self._last_q, dtype=np.float64)
+
+    def checked_pairs(self) -> list[tuple[str, str]]:
+        """Owner-name pairs of every geometry pair checked (with repeats; for tests)."""
+        return list(self._owner_pairs)

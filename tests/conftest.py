@@ -1,0 +1,67 @@
+"""Shared fixtures. Test databases are created through the Alembic migrations
+(``Database(create=True)`` runs them), never with ``create_all``."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ASSETS = ROOT / "assets"
+PARTS = ASSETS / "parts"
+TASKS = ASSETS / "tasks"
+TEST_DB = ROOT / "tests" / "data" / "demo.sqlite"
+CHECK_PLAN = ROOT.parent / "shared" / "tools" / "check-plan"
+
+
+@pytest.fixture
+def tmp_db(tmp_path):
+    """An empty database at head, in a temporary folder."""
+    from graspdb.store import Database
+
+    db = Database(tmp_path / "test.sqlite", create=True)
+    yield db
+    db.close()
+
+
+@pytest.fixture
+def demo_db(tmp_path):
+    """A writable copy of the committed test database (tests/data/demo.sqlite)."""
+    from graspdb.store import Database
+
+    if not TEST_DB.exists():
+        pytest.fail(f"{TEST_DB} is missing: run 'make testdata'")
+    path = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, path)
+    db = Database(path)
+    yield db
+    db.close()
+
+
+def run_check_plan(plan: dict | Path, tmp_path: Path) -> dict:
+    """Run ../shared/tools/check-plan on a plan; returns its JSON report (+ 'exit')."""
+    if isinstance(plan, dict):
+        path = tmp_path / f"plan-{os.getpid()}-{id(plan)}.json"
+        path.write_text(json.dumps(plan))
+    else:
+        path = plan
+    proc = subprocess.run(
+        [str(CHECK_PLAN), str(path), "--json"], capture_output=True, text=True, timeout=1800
+    )
+    try:
+        report = json.loads(proc.stdout)
+    except ValueError:
+        report = {"valid": False, "error": proc.stdout[-2000:] + proc.stderr[-2000:]}
+    report["exit"] = proc.returncode
+    return report
+
+
+@pytest.fixture
+def check_plan(tmp_path):
+    """check_plan(plan) -> the checker's report; asserts nothing itself."""
+    return lambda plan: run_check_plan(plan, tmp_path)

@@ -1,0 +1,184 @@
+"""The CLI in-process with CliRunner against temporary databases."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+from cli.main import cli
+from graspdb.store import Database, count_rows
+from tests.conftest import PARTS, ROOT
+
+
+def run(*args, ok=True):
+    result = CliRunner().invoke(cli, [str(a) for a in args])
+    if ok:
+        assert result.exit_code == 0, result.output
+    return result
+
+
+def _dump(db_path) -> dict:
+    """Row counts plus every grasp's numbers: 'unchanged' means identical."""
+    with Database(db_path) as db, db.session() as s:
+        rows = count_rows(s)
+        rows["grasps_sum"] = (
+            s.connection()
+            .exec_driver_sql("SELECT total(width) + total(quality) + total(p0_x) FROM grasps")
+            .scalar()
+        )
+    return rows
+
+
+def test_build_parts_show_roundtrip(tmp_path):
+    db = tmp_path / "g.sqlite"
+    res = run("build", PARTS / "block.stl", PARTS / "l_block.stl", "--db", db)
+    assert "block: built:" in res.output and "6 placements" in res.output
+    assert "l_block: built:" in res.output and "5 placements" in res.output
+    again = run("build", PARTS / "block.stl", "--db", db)
+    assert "unchanged" in again.output and "--force" in again.output
+    forced = run("build", PARTS / "block.stl", "--db", db, "--force")
+    assert "block: rebuilt:" in forced.output
+
+    parts = json.loads(run("parts", "--db", db, "--json").output)
+    assert [p["name"] for p in parts] == ["block", "l_block"]
+    assert all(p["grasps"] > 0 and len(p["sha256"]) == 64 for p in parts)
+    table = run("parts", "--db", db).output
+    assert "block" in table and parts[0]["sha256"][:12] in table
+
+    detail = json.loads(run("show", "l_block", "--db", db, "--json", "--all").output)
+    assert detail["grasps"] == len(detail["all_grasps"]) == parts[1]["grasps"]
+    assert len(detail["placements"]) == 5
+    g = detail["all_grasps"][0]
+    assert set(g) == {"id", "p0", "p1", "hand_in_part", "width", "quality"}
+    assert len(g["hand_in_part"]) == 4 and len(g["p0"]) == 3
+    ids = {x["id"] for x in detail["all_grasps"]}
+    for pl in detail["placements"]:
+        assert len(pl["part_in_table"]) == 4 and pl["margin"] > 0
+        assert set(pl["grasp_ids"]) <= ids
+    # By sha256 prefix too, and the human form.
+    assert "l_block" in run("show", parts[1]["sha256"][:12], "--db", db).output
+
+
+def test_unknown_part_lists_stored(tmp_path):
+    db = tmp_path / "g.sqlite"
+    run("build", PARTS / "block.stl", "--db", db)
+    res = run("show", "nope", "--db", db, ok=False)
+    assert res.exit_code == 2
+    assert "no part 'nope'" in res.output and "'block'" in res.output
+
+
+def test_same_seed_same_rows(tmp_path):
+    a, b = tmp_path / "a.sqlite", tmp_path / "b.sqlite"
+    run("build", PARTS / "l_block.stl", "--db", a, "--seed", "7")
+    run("build", PARTS / "l_block.stl", "--db", b, "--seed", "7")
+    da = json.loads(run("show", "l_block", "--db", a, "--json", "--all").output)
+    db_ = json.loads(run("show", "l_block", "--db", b, "--json", "--all").output)
+    for d in (da, db_):
+        d.pop("build_seconds")
+    assert da == db_
+    c = tmp_path / "c.sqlite"
+    run("build", PARTS / "l_block.stl", "--db", c, "--seed", "8")
+    dc = json.loads(run("show", "l_block", "--db", c, "--json", "--all").output)
+    assert dc["all_grasps"] != da["all_grasps"]
+
+
+def _bad_inputs(tmp_path):
+    notmesh = tmp_path / "notes.stl"
+    notmesh.write_text("hello, this is not a mesh\n" * 10)
+    empty = tmp_path / "empty.stl"
+    empty.write_bytes(b"")
+    mm = tmp_path / "mm.stl"
+    trimesh.creation.box([40.0, 30.0, 20.0]).export(mm)
+    nan = tmp_path / "nan.obj"
+    nan.write_text(
+        "v 0 0 0\nv 0.02 0 0\nv 0 nan 0\nv 0 0 0.02\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+    )
+    flat = tmp_path / "flat.obj"
+    flat.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv 0.05 0.05 0\nf 1 2 3\nf 2 4 3\n")
+    tube = trimesh.creation.annulus(r_min=0.01, r_max=0.02, height=0.03, sections=32)
+    top = tube.triangles_center[:, 2] > 0.0149
+    leaky = tmp_path / "leaky.stl"
+    trimesh.Trimesh(tube.vertices, tube.faces[~top], process=False).export(leaky)
+    return [
+        (notmesh, "not a readable stl mesh|no triangles"),
+        (empty, "the file is empty"),
+        (mm, "--scale 0.001"),
+        (nan, "NaN or infinite"),
+        (flat, "degenerate|not watertight"),
+        (leaky, "not watertight and could not be repaired"),
+        (tmp_path / "missing.stl", "cannot read the file"),
+    ]
+
+
+def test_bad_meshes_one_line_exit_2_database_unchanged(tmp_path):
+    db = tmp_path / "g.sqlite"
+    run("build", PARTS / "block.stl", "--db", db)
+    before = _dump(db)
+    for path, match in _bad_inputs(tmp_path):
+        # The good mesh listed first must not be written either: inputs are validated first.
+        res = run("build", PARTS / "peg.stl", path, "--db", db, ok=False)
+        assert res.exit_code == 2, (path, res.output)
+        lines = [ln for ln in res.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("error: "), res.output
+        import re
+
+        assert re.search(match, lines[0]), (match, lines[0])
+        assert _dump(db) == before
+
+
+def test_scale_option_builds_a_mm_mesh(tmp_path):
+    mm = tmp_path / "box_mm.stl"
+    trimesh.creation.box([40.0, 30.0, 20.0]).export(mm)
+    db = tmp_path / "g.sqlite"
+    res = run("build", mm, "--db", db, "--scale", "0.001", "--samples", "300")
+    assert "box_mm: built" in res.output
+    d = json.loads(run("show", "box_mm", "--db", db, "--json").output)
+    assert d["extents"] == pytest.approx([0.04, 0.03, 0.02])
+
+
+def test_killed_build_leaves_consistent_db_and_rerun_completes(tmp_path):
+    db = tmp_path / "g.sqlite"
+    meshes = [str(PARTS / f"{n}.stl") for n in ("block", "peg", "l_block", "socket")]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", "build", *meshes, "--db", str(db)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    # Wait for the first part's summary line, then kill mid-build.
+    first = proc.stdout.readline()
+    assert "built" in first, first
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with Database(db) as d, d.session() as s:
+        done = s.connection().exec_driver_sql("SELECT name, n_grasps FROM parts").all()
+        for name, n in done:  # every stored part is whole
+            pid = (
+                s.connection()
+                .exec_driver_sql("SELECT id FROM parts WHERE name = ?", (name,))
+                .scalar()
+            )
+            got = (
+                s.connection()
+                .exec_driver_sql("SELECT count(*) FROM grasps WHERE part_id = ?", (pid,))
+                .scalar()
+            )
+            assert got == n
+        assert s.connection().exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
+        assert s.connection().exec_driver_sql("PRAGMA foreign_key_check").all() == []
+    assert 1 <= len(done) < 4
+    res = run("build", *meshes, "--db", db)
+    assert res.output.count("unchanged") == len(done)
+    assert len(json.loads(run("parts", "--db", db, "--json").output)) == 4

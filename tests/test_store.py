@@ -1,0 +1,27 @@
+"""Array packing and the store's transactional behaviour."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspdb.errors import SchemaError
+from graspdb.store.arrays import pack, unpack, unpack_many
+
+
+def test_pack_roundtrip_explicit_dtype():
+    a = np.arange(12, dtype=np.float64).reshape(4, 3) / 7
+    blob = pack(a, "<f8")
+    assert len(blob) == 96
+    assert np.array_equal(unpack(blob, "<f8", (4, 3)), a)
+    faces = np.array([[0, 1, 2], [2, 3, 0]])
+    assert np.array_equal(unpack(pack(faces, "<i4"), "<i4", (2, 3)), faces)
+    stacked = unpack_many([pack(np.eye(4) * k, "<f8") for k in range(3)], "<f8", (4, 4))
+    assert stacked.shape == (3, 4, 4) and stacked[2, 0, 0] == 2
+
+
+def test_unpack_rejects_corrupt_bytes():
+    with pytest.raises(SchemaError, match="corrupt array column"):
+        unpack(b"\x00" * 10, "<f8", (4, 4))
+    with pytest.raises(SchemaError, match="corrupt array column"):
+        unpack_many([b"\x00" * 128, b"\x00" * 8], "<f8", (4, 4))
