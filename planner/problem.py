@@ -8,6 +8,8 @@ files anything. When something is missing the error gives the exact
 
 from __future__ import annotations
 
+import hashlib
+import os
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,6 +80,25 @@ def build_command(task: Task, db_url: str | None) -> str:
     return f"graspdb build --task {shlex.quote(task.source)}{db}"
 
 
+def mesh_cache_dir() -> Path:
+    """Where stored meshes are written for plans of tasks that name stored parts."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "graspdb" / "meshes"
+
+
+def export_mesh(rec: PartRecord) -> Path:
+    """The stored mesh as a binary STL file named by its geometry sha256 (written once)."""
+    import trimesh
+
+    path = mesh_cache_dir() / f"{rec.geometry_sha256}.stl"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        trimesh.Trimesh(rec.vertices, rec.faces, process=False).export(tmp, file_type="stl")
+        os.replace(tmp, path)  # atomic: concurrent workers never see half a file
+    return path
+
+
 def _load_stored(db: Database, task: Task, tp, db_hint: str | None):
     """(record, file sha256) of a task part: by its mesh's geometry, or by stored name/sha."""
     from graspdb.store import get_part
@@ -106,6 +127,11 @@ def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Proble
     parts: dict[str, PartData] = {}
     for tp in task.parts:
         rec, file_sha = _load_stored(db, task, tp, db_hint)
+        mesh_path = tp.mesh
+        if mesh_path is None:  # a stored part named by a service request
+            mesh_path = export_mesh(rec)
+            file_sha = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
+            task.raw["parts"][tp.name]["mesh"] = str(mesh_path)
         why = resting_error(rec.vertices, rec.com, tp.initial, task.table)
         if why:
             raise TaskError(f"part {tp.name}'s initial pose does not rest on the table: {why}")
@@ -114,8 +140,8 @@ def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Proble
             parts[tp.name] = PartData(
                 name=tp.name,
                 record=rec,
-                mesh_path=tp.mesh,
-                file_sha256=file_sha or rec.file_sha256,
+                mesh_path=mesh_path,
+                file_sha256=file_sha,
                 initial=tp.initial,
                 grasps=grasps,
                 placements=read_placements(s, rec.id, grasps),

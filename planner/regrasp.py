@@ -69,6 +69,9 @@ class Circle:
     valid: dict[int, np.ndarray] = field(default_factory=dict)
     reason: str = ""
     tried: int = 0  # IK attempts spent on this circle
+    cursor: int = 0  # position in the circle's evaluation order
+    order: np.ndarray | None = None  # evaluation order, fixed at the first evaluation
+    exhausted: bool = False  # every candidate tried (or the per-circle caps reached)
 
 
 def _node(c: str, g: int) -> tuple:
@@ -87,6 +90,7 @@ class RegraspGraph:
         self.searches = 0
         self.G.add_node("start")
         self.G.add_node("end")
+        self._nodes: dict[str, set[int]] = {c.key: set() for c in circles}
         for c in circles:
             self._add_nodes(c, c.candidates[:per_circle])
 
@@ -94,6 +98,7 @@ class RegraspGraph:
         G = self.G
         half_t, half_r = COSTS["transfer"] / 2, COSTS["regrasp"] / 2
         for g in grasps:
+            self._nodes[c.key].add(int(g))
             n = _node(c.key, g)
             G.add_edge(n, ("g", int(g)), weight=half_t)
             if c.layer == "init":
@@ -104,18 +109,29 @@ class RegraspGraph:
                 G.add_edge(n, ("r", c.key), weight=half_r)
 
     def nodes_of(self, key: str) -> list[int]:
-        return [n[2] for n in self.G.nodes if n[0] == "n" and n[1] == key]
+        return sorted(self._nodes[key])
 
     def set_valid(self, c: Circle) -> None:
-        """Replace a circle's nodes by its evaluated, valid grasps."""
+        """Replace a circle's nodes by its evaluated, valid grasps, then let every
+        unevaluated circle offer the grasps that could connect to it."""
         for g in self.nodes_of(c.key):
-            self.G.remove_node(_node(c.key, g))
-        self._add_nodes(c, sorted(c.valid))
+            if g not in c.valid:
+                self.G.remove_node(_node(c.key, g))
+                self._nodes[c.key].discard(g)
+        self._add_nodes(c, [g for g in sorted(c.valid) if g not in self._nodes[c.key]])
         c.evaluated = True
+        valid = set(c.valid)
+        for other in self.circles.values():
+            if other.evaluated or not valid:
+                continue
+            present = set(self.nodes_of(other.key))
+            new = [g for g in other.candidates if g in valid and g not in present]
+            self._add_nodes(other, new)
 
     def remove(self, node, why: str) -> None:
         if node in self.G:
             self.G.remove_node(node)
+            self._nodes[node[1]].discard(node[2])
             self.pruned.append((node[1], node[2], why))
             c = self.circles[node[1]]
             c.valid.pop(node[2], None)
@@ -171,12 +187,24 @@ def reachable(hand_poses: np.ndarray, robot_base: np.ndarray) -> np.ndarray:
     return d <= REACH
 
 
-def prioritise(cands: np.ndarray, quality: np.ndarray, preferred: set[int]) -> np.ndarray:
-    """Grasps valid in circles already evaluated first, then by quality (stable)."""
+def prioritise(
+    cands: np.ndarray, quality: np.ndarray, preferred: set[int] | list[set[int]]
+) -> np.ndarray:
+    """Candidate grasps in evaluation order: those valid in already evaluated circles
+    first, taking turns between the circles (so a middle circle keeps grasps that
+    connect to the initial pose *and* to the goal), each by quality; then the rest."""
     cands = np.asarray(cands, dtype=np.int64)
-    pref = np.array([g in preferred for g in cands], dtype=bool)
-    order = np.lexsort((cands, -quality[cands], ~pref))
-    return cands[order]
+    by_q = cands[np.lexsort((cands, -quality[cands]))]
+    groups = [preferred] if isinstance(preferred, set) else list(preferred)
+    lists = [[g for g in by_q if g in grp] for grp in groups if grp]
+    out, seen = [], set()
+    for k in range(max((len(x) for x in lists), default=0)):
+        for lst in lists:
+            if k < len(lst) and lst[k] not in seen:
+                seen.add(lst[k])
+                out.append(lst[k])
+    out.extend(g for g in by_q if g not in seen)
+    return np.array(out, dtype=np.int64)
 
 
 def path_holds(path: list[tuple[str, int]]) -> list[tuple[int, str, str]]:

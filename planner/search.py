@@ -47,6 +47,7 @@ TRIES_PER_CIRCLE = 3 * PER_CIRCLE  # IK attempts per circle at most
 YAW_PROBES = 8  # grasps per goal circle probed by IK when ranking goal yaws
 GOAL_YAWS = 8  # goal yaws of the base tried per candidate (evenly spaced)
 FINGER_SWEEP = 4  # intermediate finger widths checked when closing / opening
+EVAL_BATCH = 16  # valid grasps added to a circle per evaluation (more when the search needs)
 
 
 @dataclass
@@ -255,59 +256,63 @@ class PartPlanner:
             )
         ]
         x0, y0 = init_pose[0, 3], init_pose[1, 3]
-        others = [(ctx.problem.parts[o], ctx.world.part_pose(o)) for o in self.others]
         R = max(1, ctx.options.rotations)
         for p in range(len(part.placements)):
+            # Optimistic until evaluated: the grasps that clear the table in this placement
+            # (stored; yaw does not change that). Stability on this table and overlaps are
+            # checked when the search first reaches the circle.
+            cands = prioritise(part.placements.grasps[p], self.quality, set())
             for k in range(R):
                 yaw = 2 * math.pi * k / R
                 pose = Txyz(x0, y0, task.table.height) @ Rz(yaw) @ part.placements.part_in_table[p]
-                c = Circle(f"p{p}y{k}", "middle", pose, np.zeros(0, np.int64), p, yaw)
-                why = resting_error(part.record.vertices, part.record.com, pose, task.table)
-                why = why or ctx.overlap.hits(part, pose, others)
-                if why:
-                    c.reason, c.evaluated = why, True
-                else:
-                    c.candidates = prioritise(
-                        self._clear_table(pose, part.placements.grasps[p]), self.quality, set()
-                    )
-                out.append(c)
-        gc = self._clear_table(self.goal.pose, np.asarray(self.goal.grasps, dtype=np.int64))
+                out.append(Circle(f"p{p}y{k}", "middle", pose, cands, p, yaw))
+        gc = np.asarray(self.goal.grasps, dtype=np.int64)  # filtered offline for this goal
+        gc = gc[reachable(self.goal.pose @ self.hand_in_part[gc], ctx.robot.base)]
         out.append(Circle("goal", "goal", self.goal.pose, prioritise(gc, self.quality, set())))
         return out
 
-    def evaluate(self, c: Circle) -> None:
-        """IK (collision-free, hand open, the part in place) for a circle's best grasps."""
+    def evaluate(self, c: Circle, batch: int = EVAL_BATCH) -> bool:
+        """IK (collision-free, hand open, the part in place) for the circle's next grasps,
+        until ``batch`` more are valid. Returns whether anything was tried."""
         ctx, part, graph = self.ctx, self.part, self.graph
         t = time.perf_counter()
-        preferred = set()
-        for other in graph.circles.values():
-            if other.evaluated and other is not c:
-                preferred.update(other.valid)
-        order = prioritise(c.candidates, self.quality, preferred)
+        if c.order is None:
+            if c.layer == "middle" and self._unusable(c):
+                c.order, c.exhausted = np.zeros(0, np.int64), True
+                graph.set_valid(c)
+                return False
+            preferred = [set(o.valid) for o in graph.circles.values()
+                         if o.evaluated and o is not c and o.valid]
+            cands = c.candidates
+            if c.layer == "middle":
+                cands = cands[reachable(c.pose @ self.hand_in_part[cands], ctx.robot.base)]
+            c.order = prioritise(cands, self.quality, preferred)
         here = ctx.world.part_pose(part.name)
         ctx.world.set_part_pose(part.name, c.pose)
-        seed = ctx.start
+        seed = next(reversed(c.valid.values())) if c.valid else ctx.start
+        target = len(c.valid) + batch
+        start = c.cursor
         try:
-            for g in order:
+            while c.cursor < len(c.order) and len(c.valid) < target and not ctx.clock.expired():
                 if len(c.valid) >= ctx.options.per_circle or c.tried >= TRIES_PER_CIRCLE:
                     break
-                if ctx.clock.expired():
-                    break
+                g = int(c.order[c.cursor])
+                c.cursor += 1
                 c.tried += 1
                 q = ctx.solve_ik(c.pose @ self.hand_in_part[g], seed, ctx.f_open)
-                if q is not None:
-                    c.valid[int(g)] = q
+                if q is not None and self._sweep_free(q, float(self.finger[g])):
+                    c.valid[g] = q
                     seed = q
         finally:
             ctx.world.set_part_pose(part.name, here)
+        c.exhausted = (c.cursor >= len(c.order) or len(c.valid) >= ctx.options.per_circle
+                       or c.tried >= TRIES_PER_CIRCLE)
         if not c.valid and not c.reason:
-            c.reason = (
-                f"none of {c.tried} grasps tried is IK-feasible and collision-free"
-                if c.tried
-                else "no grasp clears the table and is within reach"
-            )
+            c.reason = (f"none of {c.tried} grasps tried is IK-feasible and collision-free"
+                        if c.tried else "no grasp clears the table and is within reach")
         graph.set_valid(c)
         ctx.stats["seconds"]["graph"] += time.perf_counter() - t
+        return c.cursor > start
 
     # ---------------------------------------------------------------- search
 
@@ -323,6 +328,10 @@ class PartPlanner:
                 raise PlanningError(self._reason("time limit reached"))
             path = self.graph.shortest()
             if path is None:
+                # Lazy to the end: evaluate more of the circles that have more to give.
+                more = [c for c in self.graph.circles.values() if c.evaluated and not c.exhausted]
+                if any([self.evaluate(c) for c in more]):
+                    continue
                 raise PlanningError(self._reason("no path in the regrasp graph"))
             pending = [self.graph.circles[k] for k, _ in path]
             pending = [c for c in dict.fromkeys(pending) if not c.evaluated]
@@ -368,6 +377,23 @@ class PartPlanner:
         q0 = c.valid[g]
         q, ok = self.ctx.ik.local(pose @ self.hand_in_part[g], q0)
         return q if ok else q0
+
+    def _unusable(self, c: Circle) -> bool:
+        """A middle circle whose placement does not rest on this table or overlaps
+        something; sets its reason."""
+        ctx, part = self.ctx, self.part
+        why = resting_error(part.record.vertices, part.record.com, c.pose, ctx.problem.task.table)
+        if not why:
+            others = [(ctx.problem.parts[o], ctx.world.part_pose(o)) for o in self.others]
+            why = ctx.overlap.hits(part, c.pose, others)
+        c.reason = why or ""
+        return bool(why)
+
+    def _sweep_free(self, q: np.ndarray, f_grasp: float) -> bool:
+        """The fingers can close from open to just short of the part at q (part in place)."""
+        w = self.ctx.world
+        return all(w.is_valid(q, float(f), 0.0)
+                   for f in np.linspace(self.ctx.f_open, f_grasp + 1e-3, FINGER_SWEEP + 2)[1:])
 
     def _fingers_free(self, q, f_from, f_to, node, what) -> None:
         w = self.ctx.world
@@ -528,12 +554,26 @@ def _robot_info(robot: Robot, task: Task) -> dict:
     )
 
 
+_ROBOTS: dict[tuple, Robot] = {}
+
+
+def robot_for(spec, base: np.ndarray) -> Robot:
+    """The robot model for a spec and base pose, loaded once per process (a service worker
+    answers many queries with the same robot)."""
+    key = (spec, tuple(np.round(np.asarray(base, dtype=float), 12).ravel()))
+    if key not in _ROBOTS:
+        if len(_ROBOTS) >= 8:
+            _ROBOTS.pop(next(iter(_ROBOTS)))
+        _ROBOTS[key] = Robot(spec, base=base)
+    return _ROBOTS[key]
+
+
 def plan_problem(problem: Problem, options: Options | None = None) -> dict:
     """Plan a resolved problem; returns the plan document (found or infeasible)."""
     options = options or Options()
     clock = Clock(options.time_limit)
     task = problem.task
-    robot = Robot(problem.spec, base=task.robot_base)
+    robot = robot_for(problem.spec, task.robot_base)
     start = robot.home.copy() if task.robot_start is None else np.asarray(task.robot_start)
     if not robot.within_limits(start, 1e-9):
         raise TaskError(

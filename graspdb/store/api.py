@@ -465,39 +465,39 @@ def get_assembly(session: Session, part_a: str, part_b: str) -> AssemblyRecord:
 
 def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
     """The candidates in their stored order; grasp arrays are positions (Grasp.idx)."""
+    c = m.AssemblyCandidate
     rows = session.execute(
-        select(m.AssemblyCandidate, m.Placement.idx)
-        .join(m.Placement, m.Placement.id == m.AssemblyCandidate.placement_id)
-        .where(m.AssemblyCandidate.assembly_id == assembly_id)
-        .order_by(m.AssemblyCandidate.idx)
+        select(c.id, c.base, m.Placement.idx, c.status, c.reason, c.dir_x, c.dir_y, c.dir_z,
+               c.retract_distance, c.score, c.base_pose, c.assembled_pose, c.retracted_pose)
+        .join(m.Placement, m.Placement.id == c.placement_id)
+        .where(c.assembly_id == assembly_id)
+        .order_by(c.idx)
     ).all()
     links = session.execute(
         select(m.CandidateGrasp.candidate_id, m.CandidateGrasp.role, m.Grasp.idx)
         .join(m.Grasp, m.Grasp.id == m.CandidateGrasp.grasp_id)
-        .join(m.AssemblyCandidate, m.AssemblyCandidate.id == m.CandidateGrasp.candidate_id)
-        .where(m.AssemblyCandidate.assembly_id == assembly_id)
+        .join(c, c.id == m.CandidateGrasp.candidate_id)
+        .where(c.assembly_id == assembly_id)
     ).all()
     per: dict[tuple[int, str], list[int]] = {}
     for cid, role, idx in links:
         per.setdefault((cid, role), []).append(idx)
     out = []
-    for c, pidx in rows:
-        out.append(
-            CandidateRow(
-                base=c.base,
-                placement_idx=pidx,
-                status=c.status,
-                reason=c.reason,
-                direction=np.array([c.dir_x, c.dir_y, c.dir_z]),
-                retract_distance=c.retract_distance,
-                base_pose=unpack(c.base_pose, F8, (4, 4)),
-                assembled_pose=unpack(c.assembled_pose, F8, (4, 4)),
-                retracted_pose=unpack(c.retracted_pose, F8, (4, 4)),
-                other_grasps=np.sort(np.array(per.get((c.id, "other"), []), dtype=np.int64)),
-                base_grasps=np.sort(np.array(per.get((c.id, "base"), []), dtype=np.int64)),
-                score=c.score,
-            )
-        )
+    for cid, base, pidx, status, reason, dx, dy, dz, dist, score, bp, ap, rp in rows:
+        out.append(CandidateRow(
+            base=base,
+            placement_idx=pidx,
+            status=status,
+            reason=reason,
+            direction=np.array([dx, dy, dz]),
+            retract_distance=dist,
+            base_pose=unpack(bp, F8, (4, 4)),
+            assembled_pose=unpack(ap, F8, (4, 4)),
+            retracted_pose=unpack(rp, F8, (4, 4)),
+            other_grasps=np.sort(np.array(per.get((cid, "other"), []), dtype=np.int64)),
+            base_grasps=np.sort(np.array(per.get((cid, "base"), []), dtype=np.int64)),
+            score=score,
+        ))
     return out
 
 
