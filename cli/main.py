@@ -44,10 +44,10 @@ def _register() -> None:
         for command in mod.COMMANDS:
             cli.add_command(command)
     try:
-        from cli import plan
+        from cli import plan, serve
     except ImportError:  # the planner is optional for offline-only installs
         return
-    for command in plan.COMMANDS:
+    for command in plan.COMMANDS + serve.COMMANDS:
         cli.add_command(command)
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.assembly import AssemblyParams, assembly_key, assembly_rows
+from graspdb.assembly import AssemblyParams, assembly_key, assembly_rows, check_relative
 from graspdb.errors import BuildError
 from graspdb.grasps import plan_grasps
 from graspdb.gripper import Gripper, panda_hand
@@ -97,8 +97,12 @@ def part_rows(
     gripper: Gripper,
     params: BuildParams,
     progress: Progress | None = None,
+    pieces: list | None = None,
 ) -> PartRows:
-    """Everything stored for one part: a pure function of its arguments."""
+    """Everything stored for one part: a pure function of its arguments.
+
+    pieces : the part's convex pieces if already computed with these parameters.
+    """
 
     def report(stage: str, frac: float) -> None:
         if progress is not None:
@@ -107,7 +111,8 @@ def part_rows(
     t0 = time.perf_counter()
     timings = {}
     report("convex pieces", 0.0)
-    pieces = convex_pieces(part, seed=params.seed, threshold=params.coacd_threshold)
+    if pieces is None:
+        pieces = convex_pieces(part, seed=params.seed, threshold=params.coacd_threshold)
     timings["convex_pieces"] = time.perf_counter() - t0
     report("grasps", 0.2)
     t = time.perf_counter()
@@ -187,8 +192,11 @@ def build_parts(
     force: bool = False,
     progress: Progress | None = None,
     on_report: Callable[[BuildReport], None] | None = None,
+    pieces: dict[str, list] | None = None,
 ) -> list[BuildReport]:
     """Build and store each part; one transaction per part.
+
+    pieces : precomputed convex pieces by part name (see ``part_rows``).
 
     A part already stored under the same name with the same build key is left
     alone ('unchanged') unless ``force``.
@@ -203,7 +211,7 @@ def build_parts(
         if old is not None and old.build_key == key and not force:
             rep = BuildReport(part.name, "unchanged", old.n_grasps, old.n_placements, 0.0)
         else:
-            rows = part_rows(part, gripper, params, progress)
+            rows = part_rows(part, gripper, params, progress, (pieces or {}).get(part.name))
             with db.transaction() as s:
                 write_part(s, rows)
             rep = BuildReport(
@@ -306,20 +314,44 @@ def build_task(
 ) -> TaskBuildReport:
     """Build what a task needs: its two parts (named by their mesh file stems, or reusing
     a stored part with the same geometry) and their pair at the task's relative pose."""
-    from graspdb.store import part_by_geometry
+    from graspdb.store import part_by_geometry, read_pieces
     from graspdb.task import load_task
 
+    params = params or BuildParams()
+    gripper = panda_hand()
     task = load_task(task_path)
     parts = [load_part(tp.mesh) for tp in task.parts]
-    todo, names = [], []
+    todo, names, fresh, both = [], [], {}, []
     for part in parts:
         with db.session() as s:
             stored = part_by_geometry(s, part.geometry_sha256)
+            kept = stored is not None and (
+                stored.name != part.name  # the same shape under another name: reuse it
+                or (stored.build_key == build_key(part, gripper, params) and not force)
+            )
+            if kept:
+                both.append(read_pieces(s, stored.id))
         if stored is not None and stored.name != part.name:
-            names.append(stored.name)  # same shape under another name: reuse it
+            names.append(stored.name)
             continue
         names.append(part.name)
-        todo.append(part)
-    reports = build_parts(db, todo, params, force=force, progress=progress, on_report=on_report)
+        todo.append(part)  # an unchanged one is reported as such by build_parts
+        if not kept:
+            fresh[part.name] = convex_pieces(
+                part, seed=params.seed, threshold=params.coacd_threshold
+            )
+            both.append(fresh[part.name])
+    # Refuse an interpenetrating relative pose before anything is written.
+    check_relative(both[0], both[1], task.relative, names=(names[0], names[1]))
+    reports = build_parts(
+        db,
+        todo,
+        params,
+        gripper=gripper,
+        force=force,
+        progress=progress,
+        on_report=on_report,
+        pieces=fresh,
+    )
     pair = build_pair(db, names[0], names[1], task.relative, force=force)
     return TaskBuildReport(reports, pair)

@@ -67,16 +67,9 @@ def _numbers(value, n: int, where: str) -> np.ndarray:
 
 
 def parse_pose(spec, where: str) -> np.ndarray:
-    """``{xyz, rpy}`` or ``{xyz, quat = [w, x, y, z]}`` (or ``{matrix}``, 4x4) -> (4, 4)."""
+    """``{xyz, rpy}`` or ``{xyz, quat = [w, x, y, z]}`` -> (4, 4) (the format's two forms)."""
     if not isinstance(spec, dict):
         raise PoseError(f"{where}: expected a pose {{xyz = [...], rpy = [...]}}, got {spec!r}")
-    if "matrix" in spec:
-        rows = spec["matrix"]
-        if not isinstance(rows, list) or len(rows) != 4:
-            raise PoseError(f"{where}.matrix: expected 4 rows of 4 numbers")
-        T = np.array([_numbers(r, 4, f"{where}.matrix") for r in rows])
-        check_rigid(T, where)
-        return T
     keys = set(spec)
     if "xyz" not in keys or len(keys & {"rpy", "quat"}) != 1 or keys - {"xyz", "rpy", "quat"}:
         raise PoseError(

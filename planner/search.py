@@ -281,8 +281,11 @@ class PartPlanner:
                 c.order, c.exhausted = np.zeros(0, np.int64), True
                 graph.set_valid(c)
                 return False
-            preferred = [set(o.valid) for o in graph.circles.values()
-                         if o.evaluated and o is not c and o.valid]
+            preferred = [
+                set(o.valid)
+                for o in graph.circles.values()
+                if o.evaluated and o is not c and o.valid
+            ]
             cands = c.candidates
             if c.layer == "middle":
                 cands = cands[reachable(c.pose @ self.hand_in_part[cands], ctx.robot.base)]
@@ -305,11 +308,17 @@ class PartPlanner:
                     seed = q
         finally:
             ctx.world.set_part_pose(part.name, here)
-        c.exhausted = (c.cursor >= len(c.order) or len(c.valid) >= ctx.options.per_circle
-                       or c.tried >= TRIES_PER_CIRCLE)
+        c.exhausted = (
+            c.cursor >= len(c.order)
+            or len(c.valid) >= ctx.options.per_circle
+            or c.tried >= TRIES_PER_CIRCLE
+        )
         if not c.valid and not c.reason:
-            c.reason = (f"none of {c.tried} grasps tried is IK-feasible and collision-free"
-                        if c.tried else "no grasp clears the table and is within reach")
+            c.reason = (
+                f"none of {c.tried} grasps tried is IK-feasible and collision-free"
+                if c.tried
+                else "no grasp clears the table and is within reach"
+            )
         graph.set_valid(c)
         ctx.stats["seconds"]["graph"] += time.perf_counter() - t
         return c.cursor > start
@@ -392,8 +401,10 @@ class PartPlanner:
     def _sweep_free(self, q: np.ndarray, f_grasp: float) -> bool:
         """The fingers can close from open to just short of the part at q (part in place)."""
         w = self.ctx.world
-        return all(w.is_valid(q, float(f), 0.0)
-                   for f in np.linspace(self.ctx.f_open, f_grasp + 1e-3, FINGER_SWEEP + 2)[1:])
+        return all(
+            w.is_valid(q, float(f), 0.0)
+            for f in np.linspace(self.ctx.f_open, f_grasp + 1e-3, FINGER_SWEEP + 2)[1:]
+        )
 
     def _fingers_free(self, q, f_from, f_to, node, what) -> None:
         w = self.ctx.world

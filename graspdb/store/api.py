@@ -467,8 +467,21 @@ def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
     """The candidates in their stored order; grasp arrays are positions (Grasp.idx)."""
     c = m.AssemblyCandidate
     rows = session.execute(
-        select(c.id, c.base, m.Placement.idx, c.status, c.reason, c.dir_x, c.dir_y, c.dir_z,
-               c.retract_distance, c.score, c.base_pose, c.assembled_pose, c.retracted_pose)
+        select(
+            c.id,
+            c.base,
+            m.Placement.idx,
+            c.status,
+            c.reason,
+            c.dir_x,
+            c.dir_y,
+            c.dir_z,
+            c.retract_distance,
+            c.score,
+            c.base_pose,
+            c.assembled_pose,
+            c.retracted_pose,
+        )
         .join(m.Placement, m.Placement.id == c.placement_id)
         .where(c.assembly_id == assembly_id)
         .order_by(c.idx)
@@ -484,20 +497,22 @@ def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
         per.setdefault((cid, role), []).append(idx)
     out = []
     for cid, base, pidx, status, reason, dx, dy, dz, dist, score, bp, ap, rp in rows:
-        out.append(CandidateRow(
-            base=base,
-            placement_idx=pidx,
-            status=status,
-            reason=reason,
-            direction=np.array([dx, dy, dz]),
-            retract_distance=dist,
-            base_pose=unpack(bp, F8, (4, 4)),
-            assembled_pose=unpack(ap, F8, (4, 4)),
-            retracted_pose=unpack(rp, F8, (4, 4)),
-            other_grasps=np.sort(np.array(per.get((cid, "other"), []), dtype=np.int64)),
-            base_grasps=np.sort(np.array(per.get((cid, "base"), []), dtype=np.int64)),
-            score=score,
-        ))
+        out.append(
+            CandidateRow(
+                base=base,
+                placement_idx=pidx,
+                status=status,
+                reason=reason,
+                direction=np.array([dx, dy, dz]),
+                retract_distance=dist,
+                base_pose=unpack(bp, F8, (4, 4)),
+                assembled_pose=unpack(ap, F8, (4, 4)),
+                retracted_pose=unpack(rp, F8, (4, 4)),
+                other_grasps=np.sort(np.array(per.get((cid, "other"), []), dtype=np.int64)),
+                base_grasps=np.sort(np.array(per.get((cid, "base"), []), dtype=np.int64)),
+                score=score,
+            )
+        )
     return out
 
 

@@ -1,0 +1,58 @@
+"""The bundled demo (``make demo``): build the database, plan the paper task, check it.
+
+    python -m assets.demo [--db graspdb.sqlite] [--out out]
+
+1. ``graspdb build --task`` for each bundled task (parts and pairs; a no-op when
+   the database already has them);
+2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``;
+3. the independent checker ../shared/tools/check-plan on the plan, when present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = ROOT / "assets" / "tasks"
+CHECKER = ROOT.parent / "shared" / "tools" / "check-plan"
+
+
+def graspdb(*args: str) -> int:
+    cmd = [sys.executable, "-m", "cli", *args]
+    print("$ graspdb " + " ".join(args), flush=True)
+    return subprocess.run(cmd, cwd=ROOT).returncode
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", default=str(ROOT / "graspdb.sqlite"))
+    ap.add_argument("--out", default=str(ROOT / "out"))
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    for task in ("paper", "regrasp"):
+        if graspdb("build", "--task", str(TASKS / f"{task}.toml"), "--db", args.db):
+            return 1
+    plan = out / "paper.json"
+    rc = graspdb("plan", str(TASKS / "paper.toml"), "--db", args.db, "--out", str(plan))
+    if rc != 0:
+        print("demo: the paper task was not planned", file=sys.stderr)
+        return 1
+    if CHECKER.exists():
+        print(f"$ {CHECKER.relative_to(ROOT.parent)} {plan}", flush=True)
+        if subprocess.run([str(CHECKER), str(plan)]).returncode != 0:
+            print("demo: the checker rejected the plan", file=sys.stderr)
+            return 1
+    else:
+        print(f"(the checker {CHECKER} is not here; skipped)")
+    print(f"demo done in {time.perf_counter() - t0:.1f} s: plan in {plan}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,24 @@
+"""``make bench``: every benchmark in turn (none is a test; nothing asserts times)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+SUITES = ("bench.bench_build", "bench.bench_plan", "bench.bench_robot", "bench.bench_service")
+
+
+def main() -> int:
+    for name in SUITES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            print(f"\n== {name}: not available ({exc})")
+            continue
+        print(f"\n== {name}", flush=True)
+        mod.main([]) if "argv" in mod.main.__code__.co_varnames else mod.main()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""``graspdb serve``: the planner as a long-running HTTP service (planner.service)."""
+
+from __future__ import annotations
+
+import click
+
+from cli.main import db_option
+from graspdb.store import Database
+from planner.service.config import DEFAULT_GRACE, DEFAULT_MAX_BODY, DEFAULT_TIME_LIMIT
+
+
+@click.command("serve")
+@db_option
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to bind.")
+@click.option("--port", type=click.IntRange(1, 65535), default=8000, show_default=True)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Planner processes [default: the number of CPUs].",
+)
+@click.option(
+    "--queue",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Requests that may wait for a busy worker; more get 429 [default: --workers].",
+)
+@click.option(
+    "--time-limit",
+    type=click.FloatRange(min=0, min_open=True),
+    default=DEFAULT_TIME_LIMIT,
+    show_default=True,
+    help="Search seconds per request: the default and the most a request may ask for.",
+)
+@click.option(
+    "--grace",
+    type=click.FloatRange(min=0),
+    default=DEFAULT_GRACE,
+    show_default=True,
+    help="Seconds past the time limit before a request gets 504 and its worker is replaced.",
+)
+@click.option(
+    "--max-body",
+    type=click.IntRange(min=1),
+    default=DEFAULT_MAX_BODY,
+    show_default=True,
+    help="Largest request body in bytes (413 beyond).",
+)
+def serve_cmd(db, host, port, workers, queue, time_limit, grace, max_body):
+    """Answer plan queries over HTTP (JSON; API reference at /docs)."""
+    from planner.service import ServiceConfig, serve
+
+    with Database(db) as database:  # a missing or wrong database fails here, in one line
+        url = database.url
+    config = ServiceConfig(
+        db_url=url,
+        workers=workers or 0,
+        queue=queue,
+        time_limit=time_limit,
+        grace=grace,
+        max_body=max_body,
+    )
+    serve(config, host=host, port=port)
+
+
+COMMANDS = [serve_cmd]

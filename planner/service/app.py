@@ -1,0 +1,351 @@
+"""The HTTP layer: FastAPI routes over the worker pool and the database.
+
+Requests are validated here, in the server process, before they take a queue slot:
+the body's size, its JSON, the task (``graspdb.task.parse_task``) and that its parts
+are stored. Only a valid task reaches a worker. Part listings are read here too
+(cheap SQL in a thread), so they answer while every worker is busy.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from contextlib import asynccontextmanager
+from importlib.metadata import PackageNotFoundError, version
+
+from fastapi import FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from graspdb.errors import GraspdbError
+from graspdb.report import part_detail, parts_summary
+from graspdb.store import Database, get_part
+from graspdb.task import Task, parse_task
+from planner.service.config import ServiceConfig
+from planner.service.docs import DOCS_HTML
+from planner.service.errors import ServiceError, error_body, one_line, status_for
+from planner.service.pool import Answer, WorkerPool
+from planner.service.schemas import (
+    EXAMPLE_TASK,
+    PLAN_SCHEMA,
+    TASK_SCHEMA,
+    ErrorBody,
+    Health,
+    PartSummary,
+    TimeLimitBody,
+)
+from planner.service.worker import REQUEST_SOURCE
+
+log = logging.getLogger("graspdb.service")
+
+MAX_SEED = 2**31 - 1  # numpy and OMPL seeds are derived from it
+
+DESCRIPTION = """\
+A long-running graspdb planner: the database and the robot model stay loaded in a pool \
+of worker processes, and each query is a JSON task.
+
+Errors are JSON `{"status": 404, "error": "NotFoundError", "message": "..."}` with a \
+one-line message:
+
+- 400: the body is not JSON, not an object, or not a valid task (`TaskError`: unknown \
+format version, a missing or ill-typed section, a part that does not rest on the table)
+- 404: an unknown stored part (the message lists the stored ones) or assembly (the \
+message gives the `graspdb build` command)
+- 413: the body is larger than the server's limit
+- 422: a value that fails validation: a pose (`PoseError`: NaN, a non-orthonormal \
+rotation, a non-unit quaternion), a `mesh` path (the service reads no files), a query option
+- 429: every worker is busy and the queue is full: retry later
+- 504: the time limit passed before a plan was found
+- 500/503: the server's own problem (a crashed worker, an unreadable database)
+"""
+
+_ERRORS = {
+    400: "Malformed JSON or a bad task (TaskError).",
+    404: "Unknown stored part or assembly.",
+    413: "Body too large.",
+    422: "Validation: a pose (PoseError), a `mesh` path, a query option.",
+    429: "All workers busy and the queue full.",
+    504: "The time limit passed before a plan was found.",
+}
+
+
+def _version() -> str:
+    try:
+        return version("graspdb")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def create_app(config: ServiceConfig) -> FastAPI:
+    """The ASGI app. The worker pool starts (and is warm) before the first request."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        app.state.db = Database(config.db_url)
+        pool = WorkerPool(config)
+        await pool.start()
+        app.state.pool = pool
+        log.info(
+            "%d planner workers ready, queue %d (%s)",
+            pool.n_workers,
+            pool.queue_size,
+            config.db_url,
+        )
+        try:
+            yield
+        finally:
+            await pool.close()
+            app.state.db.close()
+
+    app = FastAPI(
+        title="graspdb serve",
+        version=_version(),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        docs_url=None,  # the default loads Swagger UI from a CDN: see planner.service.docs
+        redoc_url=None,
+    )
+    _add_handlers(app)
+    _add_routes(app, config)
+    return app
+
+
+def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
+    @app.post(
+        "/v1/plans",
+        summary="Plan a task",
+        description="The body is a task (graspdb-task/1 as JSON) whose parts name stored "
+        "parts. Returns the plan document; `found` and `infeasible` are both 200 (an "
+        "infeasible plan's `search` says why each candidate failed).",
+        tags=["plans"],
+        openapi_extra={
+            "requestBody": {
+                "required": True,
+                "content": {"application/json": {"schema": TASK_SCHEMA, "example": EXAMPLE_TASK}},
+            }
+        },
+        responses={
+            200: {
+                "description": "The plan (status found or infeasible).",
+                "content": {"application/json": {"schema": PLAN_SCHEMA}},
+            },
+            **{code: {"model": ErrorBody, "description": text} for code, text in _ERRORS.items()},
+            504: {"model": TimeLimitBody, "description": _ERRORS[504]},
+        },
+    )
+    async def create_plan(
+        request: Request,
+        seed: int = Query(0, ge=0, le=MAX_SEED, description="Planning seed (as `--seed`)."),
+        time_limit: float | None = Query(
+            None,
+            gt=0,
+            allow_inf_nan=False,
+            description=f"Search budget [s] (as `--time-limit`); default and maximum: the "
+            f"server's --time-limit ({config.time_limit:g} s unless set).",
+        ),
+    ) -> Response:
+        body = await _read_body(request, config.max_body)
+        data = _task_json(body)
+        task = parse_task(data, source=REQUEST_SOURCE)
+        limit = _time_limit(time_limit, config.time_limit)
+        await run_in_threadpool(_check_parts, request.app.state.db, task)
+        answer = await request.app.state.pool.run(("plan", data, seed, limit), limit)
+        return _plan_response(answer, limit, config)
+
+    @app.get("/v1/parts", summary="List the stored parts", tags=["parts"])
+    def list_stored_parts(request: Request) -> list[PartSummary]:
+        return [PartSummary(**p) for p in parts_summary(request.app.state.db)]
+
+    @app.get(
+        "/v1/parts/{name}",
+        summary="One stored part",
+        description="By name or geometry sha256 (a unique prefix of 8+ hex digits works).",
+        tags=["parts"],
+        responses={404: {"model": ErrorBody, "description": "No such part."}},
+    )
+    def show_part(
+        request: Request,
+        name: str,
+        all: bool = Query(False, description="Include every grasp and placement."),  # noqa: A002
+    ) -> dict:
+        return part_detail(request.app.state.db, name, include_all=all)
+
+    @app.get(
+        "/healthz",
+        summary="Liveness and load",
+        tags=["service"],
+        responses={503: {"model": Health, "description": "No worker is alive."}},
+    )
+    def healthz(request: Request) -> JSONResponse:
+        pool: WorkerPool = request.app.state.pool
+        stats = pool.stats()
+        alive = stats["ready"] + stats["busy"]
+        status = "ok" if alive == pool.n_workers else "degraded" if alive else "down"
+        doc = Health(status=status, time_limit=config.time_limit, version=_version(), **stats)
+        return JSONResponse(doc.model_dump(), status_code=503 if status == "down" else 200)
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return HTMLResponse(DOCS_HTML)
+
+    @app.get("/", include_in_schema=False)
+    def root() -> RedirectResponse:
+        return RedirectResponse("/docs")
+
+
+async def _read_body(request: Request, limit: int) -> bytes:
+    """The body, refused with 413 as soon as it is known to exceed ``limit`` bytes."""
+    too_big = ServiceError(413, "BodyTooLarge", f"the request body exceeds {limit} bytes")
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > limit:
+        raise too_big
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise too_big
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _task_json(body: bytes) -> dict:
+    """The body as a task object; a ``mesh`` path in any part is refused."""
+    try:
+        # NaN/Infinity literals are let through on purpose: the task reader then names
+        # the key holding them (422), which says more than "invalid JSON".
+        data = json.loads(body)
+    except (ValueError, RecursionError) as exc:
+        raise ServiceError(400, "MalformedJSON", f"the body is not valid JSON: {one_line(exc)}")
+    if not isinstance(data, dict):
+        raise ServiceError(
+            400, "BadRequest", f"the body must be a task object, got {type(data).__name__}"
+        )
+    parts = data.get("parts")
+    if isinstance(parts, dict):
+        for name, spec in parts.items():
+            if isinstance(spec, dict) and "mesh" in spec:
+                raise ServiceError(
+                    422,
+                    "MeshNotAllowed",
+                    f"parts.{name}.mesh: the service reads no files; name a stored part with "
+                    f"parts.{name}.part (GET /v1/parts lists them)",
+                )
+    return data
+
+
+def _time_limit(requested: float | None, maximum: float) -> float:
+    if requested is None:
+        return maximum
+    if requested > maximum:
+        raise ServiceError(
+            422,
+            "ValidationError",
+            f"query parameter time_limit: {requested:g} s exceeds this server's limit of "
+            f"{maximum:g} s",
+        )
+    return requested
+
+
+def _check_parts(db: Database, task: Task) -> None:
+    """NotFoundError (404) for an unknown part, before the request takes a queue slot."""
+    with db.session() as s:
+        for tp in task.parts:
+            get_part(s, tp.stored)
+
+
+def _plan_response(answer: Answer, limit: float, config: ServiceConfig) -> Response:
+    if answer.kind == "plan":
+        status, stopped, text, timings = answer.payload
+        headers = {"Server-Timing": _server_timing(answer.waited, timings)}
+        if status == "infeasible" and stopped:
+            head = error_body(
+                504,
+                "TimeLimit",
+                f"the time limit of {limit:g} s passed before a plan was found (the plan's "
+                f"search.stopped); at most {config.time_limit:g} s may be asked for",
+            )
+            # The plan is already JSON text: splice it in rather than decode and re-encode.
+            content = json.dumps(head)[:-1] + ', "plan": ' + text + "}"
+            return Response(content, 504, headers, media_type="application/json")
+        return Response(text, 200, headers, media_type="application/json")
+    if answer.kind == "error":
+        status, error, message, tb = answer.payload
+        if tb:
+            log.error("planner error: %s\n%s", message, tb)
+        return JSONResponse(error_body(status, error, message), status_code=status)
+    if answer.kind == "deadline":
+        (deadline,) = answer.payload
+        return JSONResponse(
+            error_body(
+                504,
+                "Deadline",
+                f"no answer within the hard deadline of {deadline:g} s (time limit {limit:g} s "
+                f"+ grace {config.grace:g} s): the worker was stopped and is being replaced",
+            ),
+            status_code=504,
+        )
+    (exitcode,) = answer.payload
+    return JSONResponse(
+        error_body(
+            500,
+            "WorkerCrashed",
+            f"the planner worker exited (status {exitcode}) during the query; it is being replaced",
+        ),
+        status_code=500,
+    )
+
+
+def _server_timing(waited: float, timings: dict) -> str:
+    """Where the time went, as a standard Server-Timing header (milliseconds)."""
+    parts = [("queue", waited)] + list(timings.items())
+    return ", ".join(f"{name};dur={seconds * 1e3:.1f}" for name, seconds in parts)
+
+
+def _add_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ServiceError)
+    async def service_error(_request: Request, exc: ServiceError) -> JSONResponse:
+        headers = {"Retry-After": "1"} if exc.status == 429 else None
+        return JSONResponse(
+            error_body(exc.status, exc.error, exc.message, **exc.extra),
+            status_code=exc.status,
+            headers=headers,
+        )
+
+    @app.exception_handler(GraspdbError)
+    async def graspdb_error(_request: Request, exc: GraspdbError) -> JSONResponse:
+        status = status_for(exc)
+        return JSONResponse(
+            error_body(status, type(exc).__name__, one_line(exc)), status_code=status
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        problems = []
+        for e in exc.errors():
+            where, *rest = e.get("loc", ("request",))
+            name = ".".join(str(x) for x in rest)
+            kind = {"query": "query parameter", "path": "path parameter"}.get(where, where)
+            problems.append(f"{kind} {name}: {e.get('msg')}")
+        message = "; ".join(problems) or "invalid request"
+        return JSONResponse(error_body(422, "ValidationError", message), status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        message = f"{request.method} {request.url.path}: {exc.detail}"
+        if exc.status_code == 404:
+            message += "; routes: POST /v1/plans, GET /v1/parts[/NAME], GET /healthz, /docs"
+        return JSONResponse(
+            error_body(exc.status_code, "HTTPError", message),
+            status_code=exc.status_code,
+            headers=getattr(exc, "headers", None),
+        )
+
+    @app.exception_handler(Exception)
+    async def internal_error(_request: Request, exc: Exception) -> JSONResponse:
+        log.exception("internal error")
+        return JSONResponse(
+            error_body(500, "InternalError", f"{type(exc).__name__}: {one_line(exc)}"),
+            status_code=500,
+        )

@@ -1,0 +1,117 @@
+"""The planner worker process: opened once, warm, answering plan jobs over a pipe.
+
+A worker is started by ``multiprocessing`` with the *spawn* method (a fresh
+interpreter: pinocchio, coal and OMPL are not fork-safe once loaded), opens the
+database and loads the robot model before it reports ready, then answers one job
+at a time. Jobs and answers are plain tuples of JSON-safe values; the plan itself
+travels as JSON text, encoded here so the server process never re-serialises it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import time
+import traceback
+from multiprocessing.connection import Connection
+
+# A job: ("plan", task dict, seed, time_limit [s]) or None (stop).
+# An answer: ("plan", status, stopped or None, plan JSON text, timings [s])
+#         or ("error", http status, error type, one-line message, traceback or None).
+READY = "ready"
+FAILED = "failed"
+
+# parse_task names the request in its messages; the build hint names the client's task
+# file, since the server cannot know it (the client has the TOML with its mesh paths).
+REQUEST_SOURCE = "request"
+BUILD_HINT_SOURCE = "TASK.toml"
+
+
+class _State:
+    """What a worker keeps between jobs: the open database and its URL."""
+
+    def __init__(self, db_url: str):
+        import numpy as np
+
+        # Imports the first query would otherwise pay for (they are lazy in the library).
+        import shapely.geometry  # noqa: F401
+        import trimesh  # noqa: F401
+
+        from graspdb.store import Database
+        from planner.robot import RobotSpec
+        from planner.search import robot_for
+
+        self.db = Database(db_url)
+        self.db_url = db_url
+        robot_for(RobotSpec.panda(), np.eye(4))  # the model every bundled task uses
+
+
+def worker_main(conn: Connection, db_url: str) -> None:
+    """Process entry point: warm up, report ready, then serve jobs until told to stop."""
+    # Ctrl-C in the terminal reaches the whole process group; the server stops us itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        state = _State(db_url)
+    except BaseException as exc:  # noqa: BLE001 - reported to the server, which exits
+        from planner.service.errors import one_line
+
+        conn.send((FAILED, f"{type(exc).__name__}: {one_line(exc)}"))
+        return
+    conn.send((READY, os.getpid()))
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):  # the server is gone
+            return
+        if job is None:
+            return
+        conn.send(run_job(state, job))
+
+
+def run_job(state: _State, job: tuple) -> tuple:
+    """One job -> its answer tuple; never raises for a library error."""
+    from graspdb.errors import GraspdbError
+    from planner.service.errors import one_line, status_for
+
+    try:
+        kind, data, seed, time_limit = job
+        if kind != "plan":
+            raise ValueError(f"unknown job kind {kind!r}")
+        return _plan(state, data, seed, time_limit)
+    except GraspdbError as exc:
+        return ("error", status_for(exc), type(exc).__name__, _service_wording(exc), None)
+    except Exception as exc:  # noqa: BLE001 - a bug: 500 with the traceback logged
+        return (
+            "error",
+            500,
+            "InternalError",
+            f"{type(exc).__name__}: {one_line(exc)}",
+            traceback.format_exc(),
+        )
+
+
+def _plan(state: _State, data: dict, seed: int, time_limit: float) -> tuple:
+    from graspdb.task import parse_task
+    from planner.problem import load_problem
+    from planner.search import Options, plan_problem
+
+    t0 = time.perf_counter()
+    task = parse_task(data, source=REQUEST_SOURCE)
+    task = dataclasses.replace(task, source=BUILD_HINT_SOURCE)
+    problem = load_problem(state.db, task, db_hint=state.db_url)
+    t1 = time.perf_counter()
+    doc = plan_problem(problem, Options(seed=seed, time_limit=time_limit))
+    t2 = time.perf_counter()
+    text = json.dumps(doc)
+    t3 = time.perf_counter()
+    timings = dict(resolve=t1 - t0, plan=t2 - t1, encode=t3 - t2)
+    return ("plan", doc["status"], doc["search"].get("stopped"), text, timings)
+
+
+def _service_wording(exc: BaseException) -> str:
+    """The library's message, less the CLI-only advice (the service cannot build)."""
+    from planner.service.errors import one_line
+
+    return one_line(exc).replace(" (or plan with --build)", "")

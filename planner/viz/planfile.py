@@ -1,0 +1,118 @@
+"""Reading a ``graspdb-plan/1`` document (../shared/formats/README.md) for display.
+
+Only what the pictures need is checked here: the format key, the status, and the
+keys each drawing reads. A plan that is not ``graspdb-plan/1`` is refused with a
+one-line ``PlanFileError``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspdb.errors import PlanningError
+
+PLAN_FORMAT = "graspdb-plan/1"
+POSE_TOL = 1e-4  # [m] a released part this close to its final pose is "at its goal"
+
+
+class PlanFileError(PlanningError):
+    """A plan file that cannot be shown: unreadable, not JSON, not graspdb-plan/1, or
+    missing what the drawing needs (e.g. an infeasible plan has no steps to draw)."""
+
+
+def load_plan(path: str | Path) -> dict:
+    """Read and check a plan file; returns the document (a dict)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise PlanFileError(f"{path}: cannot read the plan ({exc.strerror or exc})") from None
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise PlanFileError(f"{path}: not JSON ({exc})") from None
+    return check_plan(doc, str(path))
+
+
+def check_plan(doc, where: str = "<plan>") -> dict:
+    """The document if it is a ``graspdb-plan/1`` plan, else PlanFileError."""
+    if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise PlanFileError(f"{where}: not a {PLAN_FORMAT} plan (format is {got!r})")
+    status = doc.get("status")
+    if status not in ("found", "infeasible"):
+        raise PlanFileError(f"{where}: status must be 'found' or 'infeasible', got {status!r}")
+    for key in ("task", "robot", "parts", "start"):
+        if key not in doc:
+            raise PlanFileError(f"{where}: the plan has no {key!r}")
+    return doc
+
+
+def require_found(doc: dict, what: str, where: str = "<plan>") -> None:
+    """PlanFileError unless the plan was found (an infeasible plan has nothing to show)."""
+    if doc["status"] != "found":
+        n = len(doc.get("search", {}).get("candidates", []))
+        raise PlanFileError(
+            f"{where}: the plan is infeasible ({n} candidates failed; see 'graspdb plan' "
+            f"output or search.candidates): no {what} to draw"
+        )
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """One plan step for people. index: position in ``steps``; kind: move/grasp/release;
+    text: e.g. 'lift A', 'release A on the table (regrasp)'."""
+
+    index: int
+    kind: str
+    label: str
+    part: str | None
+    text: str
+
+
+def describe_steps(doc: dict) -> list[StepInfo]:
+    """A label per step: move labels, and which grasps/releases are regrasps.
+
+    A release is "at its goal" when the part's pose there equals its ``final`` pose;
+    otherwise the part was put down on the table to be grasped again (a regrasp).
+    Deciding that needs the part's pose at the release, i.e. forward kinematics, so
+    this uses ``scene.Timeline``'s poses when given through ``release_at_goal``.
+    """
+    return _describe(doc, None)
+
+
+def _describe(doc: dict, release_at_goal: dict[int, bool] | None) -> list[StepInfo]:
+    out: list[StepInfo] = []
+    grasped: set[str] = set()
+    for i, st in enumerate(doc.get("steps", [])):
+        kind = st.get("type")
+        if kind == "move":
+            part = st.get("holding")
+            label = str(st.get("label", "move"))
+            text = f"{label} {part}" if part else label
+        elif kind == "grasp":
+            part = st["part"]
+            label = "regrasp" if part in grasped else "grasp"
+            text = f"grasp {part} again (regrasp)" if part in grasped else f"grasp {part}"
+            grasped.add(part)
+        elif kind == "release":
+            part = st["part"]
+            goal = True if release_at_goal is None else release_at_goal.get(i, True)
+            label = "release" if goal else "place"
+            text = f"release {part} at its goal" if goal else f"put {part} down on the table"
+        else:
+            raise PlanFileError(f"step {i}: unknown step type {kind!r}")
+        out.append(StepInfo(i, kind, label, part, text))
+    return out
+
+
+def pose(value, where: str) -> np.ndarray:
+    """A 4x4 nested list -> (4, 4) float64 (PlanFileError if it is not one)."""
+    T = np.asarray(value, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise PlanFileError(f"{where}: expected a 4x4 pose, got shape {T.shape}")
+    return T

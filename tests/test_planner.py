@@ -1,0 +1,168 @@
+"""The online planner end to end: every plan called found passes ../shared/tools/check-plan."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from graspdb.errors import NotFoundError
+from graspdb.store import Database, get_part, read_placements
+from graspdb.task import load_task, parse_task, pose_spec
+from planner.search import Options, Rz, Txyz, plan_task
+from tests.conftest import TASKS, TEST_DB, run_check_plan
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory):
+    path = tmp_path_factory.mktemp("planner") / "demo.sqlite"
+    shutil.copy(TEST_DB, path)
+    database = Database(path)
+    yield database
+    database.close()
+
+
+@pytest.fixture(scope="module")
+def plans(db, tmp_path_factory):
+    """The bundled tasks planned once for the module."""
+    out = {}
+    for name in ("paper", "regrasp", "unreachable"):
+        out[name] = plan_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=0))
+    return out
+
+
+def _check(plan, tmp_path):
+    rep = run_check_plan(plan, tmp_path)
+    assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
+    return rep
+
+
+def _grasps(plan, part):
+    return [s for s in plan["steps"] if s["type"] == "grasp" and s["part"] == part]
+
+
+def test_paper_task_found_and_valid(plans, tmp_path):
+    plan = plans["paper"]
+    assert plan["status"] == "found"
+    _check(plan, tmp_path)
+    assert plan["base_part"] in ("A", "B")
+    s = plan["search"]
+    assert s["chosen"]["label"] and s["graphs"] and s["seconds"]["total"] > 0
+    labels = {st["label"] for st in plan["steps"] if st["type"] == "move"}
+    assert {"transit", "approach", "transfer", "retreat", "insert"} <= labels
+    # Every part ends at its final pose through a release; B's final is A's * relative.
+    fa, fb = (np.array(plan["parts"][n]["final"]) for n in ("A", "B"))
+    rel = load_task(TASKS / "paper.toml").relative
+    assert np.allclose(fa @ rel, fb, atol=1e-9)
+
+
+def test_regrasp_task_puts_the_peg_down_at_least_once(plans, tmp_path):
+    plan = plans["regrasp"]
+    assert plan["status"] == "found"
+    _check(plan, tmp_path)
+    assert len(_grasps(plan, "B")) >= 2  # at least one intermediate placement of the peg
+    assert plan["search"]["regrasps"]["B"] >= 1
+
+
+def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):
+    plan = plans["unreachable"]
+    assert plan["status"] == "infeasible"
+    assert "steps" not in plan
+    cands = plan["search"]["candidates"]
+    assert cands and all(c["outcome"] for c in cands)
+    assert any("IK-feasible" in c["outcome"] or "reach" in c["outcome"] for c in cands)
+    rep = run_check_plan(plan, tmp_path)
+    assert rep["exit"] == 0  # a well-formed infeasible plan
+
+
+def test_same_task_and_seed_same_plan(db, plans):
+    again = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+    assert again["steps"] == plans["paper"]["steps"]
+    assert again["base_part"] == plans["paper"]["base_part"]
+
+
+def _random_task(db, rng) -> dict:
+    """The paper task with both parts at random stable placements, yaws and positions."""
+    with open(TASKS / "paper.toml", "rb") as f:
+        import tomllib
+
+        data = tomllib.load(f)
+    with db.session() as s:
+        pls = {n: read_placements(s, get_part(s, n).id).part_in_table for n in ("l_block", "block")}
+    spots = []
+    for key, name in (("A", "l_block"), ("B", "block")):
+        while True:
+            xy = rng.uniform([0.3, -0.4], [0.65, 0.4])
+            far = all(np.linalg.norm(xy - o) > 0.15 for o in spots + [np.array([0.5, 0.0])])
+            if far:
+                break
+        spots.append(xy)
+        k = int(rng.integers(len(pls[name])))
+        T = Txyz(xy[0], xy[1], 0.0) @ Rz(float(rng.uniform(-math.pi, math.pi))) @ pls[name][k]
+        data["parts"][key]["initial"] = pose_spec(T)
+        data["parts"][key]["mesh"] = str(TASKS / data["parts"][key]["mesh"])
+    return data
+
+
+def test_random_initial_poses_of_the_paper_task(db, tmp_path):
+    rng = np.random.default_rng(2026)
+    found = 0
+    for k in range(10):
+        data = _random_task(db, rng)
+        task = parse_task(data, base_dir=TASKS, source=f"random-{k}")
+        plan = plan_task(db, task, Options(seed=k, time_limit=30))
+        if plan["status"] == "found":
+            found += 1
+            _check(plan, tmp_path)
+        else:
+            assert plan["search"]["candidates"]
+    # Random placements include awkward ones; most must still be planned.
+    assert found >= 8
+
+
+def test_missing_part_names_the_build_command(tmp_path):
+    db = tmp_path / "one.sqlite"
+    res = CliRunner().invoke(cli, ["build", str(TASKS / "../parts/block.stl"), "--db", str(db)])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(cli, ["plan", str(TASKS / "paper.toml"), "--db", str(db)])
+    assert res.exit_code == 2
+    assert "is not in the database" in res.output and "graspdb build --task" in res.output
+    with Database(db) as d, pytest.raises(NotFoundError, match="--build"):
+        plan_task(d, load_task(TASKS / "paper.toml"))
+
+
+def test_plan_cli_with_build_writes_a_valid_plan(tmp_path):
+    db, out = tmp_path / "fresh.sqlite", tmp_path / "plan.json"
+    res = CliRunner().invoke(
+        cli,
+        [
+            "plan",
+            str(TASKS / "paper.toml"),
+            "--db",
+            str(db),
+            "--build",
+            "--out",
+            str(out),
+            "--seed",
+            "0",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith("found in ") and "regrasps" in res.output
+    plan = json.loads(out.read_text())
+    _check(out, tmp_path)
+    res = CliRunner().invoke(cli, ["plan", str(TASKS / "paper.toml"), "--db", str(db), "--json"])
+    assert json.loads(res.output)["steps"] == plan["steps"]
+
+
+def test_infeasible_plan_exit_status_and_summary(tmp_path):
+    db = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, db)
+    res = CliRunner().invoke(cli, ["plan", str(TASKS / "unreachable.toml"), "--db", str(db)])
+    assert res.exit_code == 1
+    assert res.output.startswith("infeasible") and "candidate" in res.output
