@@ -6,7 +6,7 @@ import click
 
 from cli.main import db_option, json_option
 from cli.output import echo_json, table
-from graspdb.report import part_detail, parts_summary
+from graspdb.report import pair_detail, pairs_summary, part_detail, parts_summary
 from graspdb.store import Database
 
 
@@ -32,6 +32,16 @@ def parts_cmd(db, as_json) -> None:
             ],
         )
     )
+    with Database(db) as database:
+        pairs = pairs_summary(database)
+    if pairs:
+        click.echo("")
+        click.echo(
+            table(
+                ["pair", "candidates", "rejected", "build s"],
+                [[p["pair"], p["accepted"], p["rejected"], p["build_seconds"]] for p in pairs],
+            )
+        )
 
 
 @click.command("show")
@@ -44,10 +54,59 @@ def parts_cmd(db, as_json) -> None:
     is_flag=True,
     help="Every grasp and placement (with --json: full transforms).",
 )
-def show_cmd(key, db, as_json, include_all) -> None:
-    """Show a part (by name or sha256 prefix)."""
+@click.option(
+    "--render",
+    "render_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also draw the part, a sample of its grasps and its placements to this PNG.",
+)
+def show_cmd(key, db, as_json, include_all, render_path) -> None:
+    """Show a part (by name or sha256 prefix), or a pair as PART_A+PART_B."""
+    if "+" in key:
+        with Database(db) as database:
+            d = pair_detail(database, key)
+        if as_json:
+            echo_json(d)
+            return
+        click.echo(
+            f"{d['part_a']}+{d['part_b']}: {d['accepted']} candidates, "
+            f"{d['rejected']} rejected (assembled overlap {d['penetration_mm']} mm)"
+        )
+        click.echo(
+            table(
+                [
+                    "#",
+                    "base",
+                    "placement",
+                    "direction",
+                    "retract mm",
+                    "other grasps",
+                    "base grasps",
+                    "status / reason",
+                ],
+                [
+                    [
+                        c["idx"],
+                        c["base"],
+                        c["placement"],
+                        c["direction"],
+                        round(c["retract_distance"] * 1e3, 1),
+                        c["other_grasps"],
+                        c["base_grasps"],
+                        "ok" if c["status"] == "ok" else c["reason"],
+                    ]
+                    for c in d["candidates"]
+                ],
+            )
+        )
+        return
     with Database(db) as database:
         d = part_detail(database, key, include_all)
+        if render_path:
+            from planner.viz.partview import render_part
+
+            click.echo(f"picture written to {render_part(database, key, render_path)['path']}")
     if as_json:
         echo_json(d)
         return

@@ -78,3 +78,59 @@ def part_detail(db: Database, key: str, include_all: bool = False) -> dict:
             for k in range(len(placements))
         ]
     return out
+
+
+def pair_detail(db: Database, key: str) -> dict:
+    """A stored pair ``'A+B'``: its candidates (accepted and rejected, with reasons)."""
+    from graspdb.errors import NotFoundError
+    from graspdb.store import get_assembly, read_candidates
+
+    a, sep, b = key.partition("+")
+    if not sep or not a or not b:
+        raise NotFoundError(f"a pair is named 'PART_A+PART_B', got {key!r}")
+    with db.session() as s:
+        pa, pb = get_part(s, a), get_part(s, b)
+        asm = get_assembly(s, pa.name, pb.name)
+        cands = read_candidates(s, asm.id)
+    names = {"A": pa.name, "B": pb.name}
+    rows = []
+    for i, c in enumerate(cands):
+        rows.append(
+            dict(
+                idx=i,
+                base=names[c.base],
+                placement=c.placement_idx,
+                status=c.status,
+                reason=c.reason,
+                direction=np.round(c.direction, 4).tolist(),
+                retract_distance=round(float(c.retract_distance), 4),
+                score=round(c.score, 3),
+                other_grasps=len(c.other_grasps),
+                base_grasps=len(c.base_grasps),
+            )
+        )
+    return dict(
+        part_a=pa.name,
+        part_b=pb.name,
+        relative=asm.relative.round(9).tolist(),
+        penetration_mm=round(asm.penetration * 1e3, 3),
+        build_seconds=round(asm.build_seconds, 3),
+        accepted=sum(r["status"] == "ok" for r in rows),
+        rejected=sum(r["status"] != "ok" for r in rows),
+        candidates=rows,
+    )
+
+
+def pairs_summary(db: Database) -> list[dict]:
+    from graspdb.store import list_assemblies
+
+    with db.session() as s:
+        return [
+            dict(
+                pair=f"{r.part_a}+{r.part_b}",
+                accepted=r.n_accepted,
+                rejected=r.n_candidates - r.n_accepted,
+                build_seconds=round(r.build_seconds, 3),
+            )
+            for r in list_assemblies(s)
+        ]

@@ -156,11 +156,14 @@ def summary(doc: dict) -> str:
     moves = sum(st["type"] == "move" for st in steps)
     chosen = s.get("chosen", {})
     regrasps = s.get("regrasps", {})
+    cands = s.get("candidates", [])
+    online = sum(c.get("stage") != "offline" for c in cands)
     lines = [
         f"found{took}: base {doc['base_part']} "
         f"(placement {chosen.get('placement', '?')}, yaw {chosen.get('yaw_deg', '?')} deg, "
         f"insert along {chosen.get('direction', '?')})",
         "  regrasps: " + ", ".join(f"{k} {v}" for k, v in regrasps.items()),
-        f"  {len(steps)} steps, {moves} motions, candidates tried: {len(s.get('candidates', []))}",
+        f"  {len(steps)} steps, {moves} motions; candidates: {online} tried online, "
+        f"{len(cands) - online} rejected offline",
     ]
     return "\n".join(lines)

@@ -182,3 +182,21 @@ def test_killed_build_leaves_consistent_db_and_rerun_completes(tmp_path):
     res = run("build", *meshes, "--db", db)
     assert res.output.count("unchanged") == len(done)
     assert len(json.loads(run("parts", "--db", db, "--json").output)) == 4
+
+
+def test_show_pair_lists_candidates_and_rejections(demo_db):
+    db = demo_db.url
+    d = json.loads(run("show", "l_block+block", "--db", db, "--json").output)
+    assert d["accepted"] > 0 and d["rejected"] > 0
+    ok = [c for c in d["candidates"] if c["status"] == "ok"]
+    bad = [c for c in d["candidates"] if c["status"] != "ok"]
+    assert all(c["other_grasps"] > 0 and c["base_grasps"] > 0 for c in ok)
+    assert all(c["reason"] for c in bad)
+    # The paper's failure cases: placements of the L where the block has no accessible grasp.
+    assert any("no grasp of block" in c["reason"] for c in bad)
+    text = run("show", "l_block+block", "--db", db).output
+    assert "no grasp of block valid at both" in text and "below the table" in text
+    listing = run("parts", "--db", db).output
+    assert "l_block+block" in listing and "socket+peg" in listing
+    res = run("show", "l_block+nope", "--db", db, ok=False)
+    assert res.exit_code == 2 and "no part 'nope'" in res.output

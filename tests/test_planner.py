@@ -154,6 +154,7 @@ def test_plan_cli_with_build_writes_a_valid_plan(tmp_path):
     )
     assert res.exit_code == 0, res.output
     assert res.output.startswith("found in ") and "regrasps" in res.output
+    assert "tried online" in res.output
     plan = json.loads(out.read_text())
     _check(out, tmp_path)
     res = CliRunner().invoke(cli, ["plan", str(TASKS / "paper.toml"), "--db", str(db), "--json"])
