@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import sys
 import sysconfig
@@ -31,31 +30,12 @@ from typing import Any
 import numpy as np
 
 from graspdb.errors import BuildError, NotFoundError
+from graspdb.transforms import rpy_matrix
 
 PANDA_DIR = "example-robot-data/robots/panda_description"
 
 # Piece kinds returned by Gripper.piece_sides(): the palm does not move with the jaw.
 PALM, LEFT, RIGHT = 0, 1, -1
-
-
-def rpy_matrix(rpy) -> np.ndarray:
-    """URDF roll-pitch-yaw -> (3, 3) rotation, R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
 
 
 def box_corners(size) -> np.ndarray:

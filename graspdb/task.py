@@ -15,42 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PoseError, TaskError
+from graspdb.transforms import quat_matrix, rpy_matrix
 
 TASK_FORMAT = "graspdb-task/1"
 ORTHONORMAL_TOL = 1e-6  # |R^T R - I| for a rotation given as a matrix
 QUAT_NORM_TOL = 1e-3  # a quaternion further than this from unit norm is refused
 REST_TOL = 1e-3  # [m] lowest point within this of the table (the checker's)
 REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the checker's)
-
-
-def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
-    """URDF convention: R = Rz(y) Ry(p) Rx(r). Returns (3, 3)."""
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) -> (3, 3) rotation."""
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _numbers(value, n: int, where: str) -> np.ndarray:
@@ -79,13 +50,13 @@ def parse_pose(spec, where: str) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = _numbers(spec["xyz"], 3, f"{where}.xyz")
     if "rpy" in spec:
-        T[:3, :3] = rpy_matrix(*_numbers(spec["rpy"], 3, f"{where}.rpy"))
+        T[:3, :3] = rpy_matrix(_numbers(spec["rpy"], 3, f"{where}.rpy"))
     else:
         q = _numbers(spec["quat"], 4, f"{where}.quat")
         norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUAT_NORM_TOL:
             raise PoseError(f"{where}.quat: norm is {norm:.6g}, not 1 (give a unit quaternion)")
-        T[:3, :3] = quat_matrix(*(q / norm))
+        T[:3, :3] = quat_matrix(q / norm)
     return T
 
 

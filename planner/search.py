@@ -24,6 +24,8 @@ from graspdb.grasps import hand_min_z
 from graspdb.gripper import panda_hand
 from graspdb.store import CandidateRow, Database
 from graspdb.task import Task, resting_error
+from graspdb.transforms import rot_z as Rz
+from graspdb.transforms import translation as Txyz
 from planner.ik import IK
 from planner.motion import JointPlanner, cartesian, check_path, straight
 from planner.plan import StepRecorder, plan_document
@@ -59,19 +61,6 @@ class Options:
     goal_yaws: int = GOAL_YAWS
     per_circle: int = PER_CIRCLE
     max_candidates: int | None = None  # stop after this many (candidate, yaw) attempts
-
-
-def Rz(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    return T
-
-
-def Txyz(x: float, y: float, z: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = [x, y, z]
-    return T
 
 
 def _convex(v: np.ndarray, f: np.ndarray) -> coal.Convex:

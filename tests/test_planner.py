@@ -14,7 +14,9 @@ from cli.main import cli
 from graspdb.errors import NotFoundError
 from graspdb.store import Database, get_part, read_placements
 from graspdb.task import load_task, parse_task, pose_spec
-from planner.search import Options, Rz, Txyz, plan_task
+from graspdb.transforms import rot_z as Rz
+from graspdb.transforms import translation as Txyz
+from planner.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
 

@@ -34,14 +34,14 @@ def test_bundled_tasks_parse():
 
 
 def test_rpy_is_urdf_convention():
-    R = rpy_matrix(0.1, 0.2, 0.3)
+    R = rpy_matrix([0.1, 0.2, 0.3])
     c, s = np.cos, np.sin
     Rz = np.array([[c(0.3), -s(0.3), 0], [s(0.3), c(0.3), 0], [0, 0, 1]])
     Ry = np.array([[c(0.2), 0, s(0.2)], [0, 1, 0], [-s(0.2), 0, c(0.2)]])
     Rx = np.array([[1, 0, 0], [0, c(0.1), -s(0.1)], [0, s(0.1), c(0.1)]])
     assert np.allclose(R, Rz @ Ry @ Rx)
     q = parse_pose({"xyz": [0, 0, 0], "quat": [np.cos(0.15), 0, 0, np.sin(0.15)]}, "p")
-    assert np.allclose(q[:3, :3], rpy_matrix(0, 0, 0.3))
+    assert np.allclose(q[:3, :3], rpy_matrix([0, 0, 0.3]))
 
 
 @pytest.mark.parametrize(
