@@ -8,8 +8,6 @@ import click
 
 from cli.main import db_option, json_option
 from cli.output import echo_json
-from graspdb.build import BuildParams, BuildReport, PairReport, build_parts, build_task, load_parts
-from graspdb.store import Database
 
 
 class _Bars:
@@ -42,7 +40,7 @@ class _Bars:
             self.bar = None
 
 
-def summary(rep: BuildReport) -> str:
+def summary(rep) -> str:
     counts = f"{rep.n_grasps} grasps, {rep.n_placements} placements"
     if rep.status == "unchanged":
         return f"{rep.name}: unchanged ({counts}); nothing to do (--force rebuilds)"
@@ -50,7 +48,7 @@ def summary(rep: BuildReport) -> str:
     return f"{rep.name}: {rep.status}: {counts} in {rep.seconds:.2f} s{fixed}"
 
 
-def pair_summary(rep: PairReport) -> str:
+def pair_summary(rep) -> str:
     counts = f"{rep.accepted} candidates, {rep.rejected} rejected"
     if rep.status == "unchanged":
         return f"{rep.part_a}+{rep.part_b}: unchanged ({counts}); nothing to do (--force rebuilds)"
@@ -88,6 +86,10 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, force, task, as_json)
     With --task TASK.toml: build the task's parts (named by their file stems) and
     the assembly candidates of the pair at the task's relative pose.
     """
+    # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
+    from graspdb.build import BuildParams, build_parts, build_task, load_parts
+    from graspdb.store import Database
+
     if task is not None and (meshes or names or scale != 1.0):
         raise click.UsageError(
             "--task builds the task's own meshes: give no MESH, --name or --scale"
@@ -103,7 +105,7 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, force, task, as_json)
     bars = _Bars()
     out = [] if as_json else None
 
-    def on_report(rep: BuildReport) -> None:
+    def on_report(rep) -> None:
         bars.close()
         if out is None:
             click.echo(summary(rep))

@@ -8,10 +8,6 @@ from pathlib import Path
 import click
 
 from cli.main import db_option
-from graspdb.store import Database
-from graspdb.task import load_task
-from planner.plan import summary
-from planner.search import Options, plan_task
 
 
 @click.command("plan")
@@ -45,6 +41,12 @@ from planner.search import Options, plan_task
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON to stdout.")
 def plan_cmd(task_path, db, out, seed, time_limit, best, rotations, build_first, as_json):
     """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if infeasible."""
+    # Imported here so that other commands do not load pinocchio, coal and OMPL.
+    from graspdb.store import Database
+    from graspdb.task import load_task
+    from planner.plan import summary
+    from planner.search import Options, plan_task
+
     task = load_task(task_path)
     opts = Options(seed=seed, time_limit=time_limit, best=best)
     if rotations is not None:
