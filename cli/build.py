@@ -62,7 +62,9 @@ def pair_summary(rep) -> str:
 )
 @db_option
 @click.option("--mu", type=float, default=None, help="Friction coefficient [default 0.3].")
-@click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Sampling seed."
+)
 @click.option(
     "--scale",
     type=float,

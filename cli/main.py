@@ -38,17 +38,13 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from cli import build, db, show
+    # Each command module imports its heavy libraries inside its commands, so importing
+    # them all here is cheap; a broken module fails loudly instead of vanishing.
+    from cli import build, db, plan, serve, show, view
 
-    for mod in (build, db, show):
+    for mod in (build, db, show, plan, view, serve):
         for command in mod.COMMANDS:
             cli.add_command(command)
-    try:
-        from cli import plan, serve
-    except ImportError:  # the planner is optional for offline-only installs
-        return
-    for command in plan.COMMANDS + serve.COMMANDS:
-        cli.add_command(command)
 
 
 _register()

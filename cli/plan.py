@@ -20,7 +20,9 @@ from cli.main import db_option
     default=None,
     help="Write the plan JSON here [default: plan.json beside nothing: not written].",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Planning seed.")
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Planning seed."
+)
 @click.option(
     "--time-limit",
     type=float,

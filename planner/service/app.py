@@ -14,9 +14,9 @@ from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import FastAPI, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
-from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from graspdb.errors import GraspdbError
@@ -182,7 +182,13 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
         pool: WorkerPool = request.app.state.pool
         stats = pool.stats()
         alive = stats["ready"] + stats["busy"]
-        status = "ok" if alive == pool.n_workers else "degraded" if alive else "down"
+        # Workers being replaced will answer: degraded, not down (requests wait for them).
+        if alive == pool.n_workers:
+            status = "ok"
+        elif alive or stats["restarting"]:
+            status = "degraded"
+        else:
+            status = "down"
         doc = Health(status=status, time_limit=config.time_limit, version=_version(), **stats)
         return JSONResponse(doc.model_dump(), status_code=503 if status == "down" else 200)
 
@@ -217,7 +223,9 @@ def _task_json(body: bytes) -> dict:
         # the key holding them (422), which says more than "invalid JSON".
         data = json.loads(body)
     except (ValueError, RecursionError) as exc:
-        raise ServiceError(400, "MalformedJSON", f"the body is not valid JSON: {one_line(exc)}")
+        raise ServiceError(
+            400, "MalformedJSON", f"the body is not valid JSON: {one_line(exc)}"
+        ) from None
     if not isinstance(data, dict):
         raise ServiceError(
             400, "BadRequest", f"the body must be a task object, got {type(data).__name__}"

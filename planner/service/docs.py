@@ -42,33 +42,44 @@ async function send(id, method, path) {
     headers: {"content-type": "application/json"}, body: b ? b.value : undefined});
   out.textContent = r.status + " " + r.statusText + "\\n" + await r.text();
 }
-fetch("/openapi.json").then(r => r.json()).then(spec => {
+function row(cells) { return "<tr>" + cells.map(c => "<td>" + c + "</td>").join("") + "</tr>"; }
+function render(spec) {
   document.getElementById("title").textContent = spec.info.title + " " + spec.info.version;
   document.getElementById("desc").innerHTML = md(spec.info.description);
   let html = "", n = 0;
-  for (const [path, ops] of Object.entries(spec.paths)) for (const [method, op] of Object.entries(ops)) {
-    const id = "op" + (n++);
-    html += `<div class="op"><h3><span class="m">${method.toUpperCase()}</span><code>${esc(path)}</code>
-      ${esc(op.summary || "")}</h3>${md(op.description)}`;
+  const ops = [];
+  for (const [path, byMethod] of Object.entries(spec.paths))
+    for (const [method, op] of Object.entries(byMethod)) ops.push([path, method, op]);
+  for (const [path, method, op] of ops) {
+    const id = "op" + (n++), M = method.toUpperCase();
+    html += `<div class="op"><h3><span class="m">${M}</span><code>${esc(path)}</code> `
+      + `${esc(op.summary || "")}</h3>${md(op.description)}`;
     if (op.parameters && op.parameters.length) {
       html += "<table><tr><th>parameter</th><th>in</th><th>schema</th><th></th></tr>";
-      for (const p of op.parameters) html += `<tr><td><code>${esc(p.name)}</code></td><td>${p.in}</td>
-        <td><code>${js(resolve(spec, p.schema))}</code></td><td>${esc(p.description || "")}</td></tr>`;
+      for (const p of op.parameters)
+        html += row([`<code>${esc(p.name)}</code>`, p.in,
+          `<code>${js(resolve(spec, p.schema))}</code>`, esc(p.description || "")]);
       html += "</table>";
     }
     const body = op.requestBody && op.requestBody.content["application/json"];
-    if (body) html += `<details><summary>request body schema</summary><pre>${js(resolve(spec, body.schema))}</pre></details>`;
+    if (body)
+      html += "<details><summary>request body schema</summary><pre>"
+        + js(resolve(spec, body.schema)) + "</pre></details>";
     html += "<table><tr><th>status</th><th>meaning</th></tr>";
-    for (const [code, r] of Object.entries(op.responses || {})) html += `<tr><td>${code}</td><td>${esc(r.description)}</td></tr>`;
+    for (const [code, r] of Object.entries(op.responses || {}))
+      html += row([code, esc(r.description)]);
     html += "</table>";
     if (!path.includes("{")) {
-      html += `<details><summary>try it</summary>query <input id="${id}-q" size="40" placeholder="seed=0&amp;time_limit=10">`;
+      html += `<details><summary>try it</summary>query `
+        + `<input id="${id}-q" size="40" placeholder="seed=0&amp;time_limit=10">`;
       if (body) html += `<textarea id="${id}-b">${js(body.example || {})}</textarea>`;
-      html += `<button onclick="send('${id}','${method.toUpperCase()}','${path}')">send</button><pre id="${id}-o"></pre></details>`;
+      html += `<button onclick="send('${id}','${M}','${path}')">send</button>`
+        + `<pre id="${id}-o"></pre></details>`;
     }
     html += "</div>";
   }
   document.getElementById("ops").innerHTML = html;
-});
+}
+fetch("/openapi.json").then(r => r.json()).then(render);
 </script></body></html>
 """

@@ -74,18 +74,13 @@ class StepInfo:
     text: str
 
 
-def describe_steps(doc: dict) -> list[StepInfo]:
-    """A label per step: move labels, and which grasps/releases are regrasps.
+def describe_steps(doc: dict, release_at_goal: dict[int, bool] | None = None) -> list[StepInfo]:
+    """A label per step: move labels, and which grasps and releases are regrasps.
 
-    A release is "at its goal" when the part's pose there equals its ``final`` pose;
-    otherwise the part was put down on the table to be grasped again (a regrasp).
-    Deciding that needs the part's pose at the release, i.e. forward kinematics, so
-    this uses ``scene.Timeline``'s poses when given through ``release_at_goal``.
+    release_at_goal : step index -> whether the part is at its ``final`` pose there
+    (``scene.PlanScene`` knows, by forward kinematics); a release elsewhere puts the
+    part down on the table to grasp it again. Without it every release is at its goal.
     """
-    return _describe(doc, None)
-
-
-def _describe(doc: dict, release_at_goal: dict[int, bool] | None) -> list[StepInfo]:
     out: list[StepInfo] = []
     grasped: set[str] = set()
     for i, st in enumerate(doc.get("steps", [])):

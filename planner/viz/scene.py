@@ -23,11 +23,11 @@ import pinocchio as pin
 import trimesh
 
 from graspdb.errors import GraspdbError
-from graspdb.gripper import rpy_matrix
 from graspdb.task import parse_pose
+from graspdb.transforms import rpy_matrix
 from planner.problem import robot_spec
 from planner.robot import Robot
-from planner.viz.planfile import POSE_TOL, PlanFileError, StepInfo, _describe, pose
+from planner.viz.planfile import POSE_TOL, PlanFileError, StepInfo, describe_steps, pose
 
 MAX_JOINT_STEP = 0.03  # [rad] largest joint change between two animation frames
 FINGER_FRAMES = 6  # frames to close or open the hand
@@ -311,7 +311,7 @@ class PlanScene:
             spans.append((first, len(frames) - 1))
         self.frames: list[Frame] = frames
         self.step_frames: list[tuple[int, int]] = spans
-        self.steps: list[StepInfo] = _describe(doc, at_goal)
+        self.steps: list[StepInfo] = describe_steps(doc, at_goal)
         for info, (_a, b) in zip(self.steps, spans, strict=True):
             if info.kind in ("grasp", "release"):
                 keys.append(Keyframe(b, info.kind, f"step {info.index + 1}: {info.text}"))

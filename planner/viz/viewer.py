@@ -14,6 +14,9 @@ steps with the current one marked.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import math
 import threading
 import time
 from pathlib import Path
@@ -27,6 +30,7 @@ from planner.viz.scene import PlanScene
 
 FPS = 30.0  # animation frames per second at speed 1
 STEP_MARK = "\u25b6"
+CAMERA_FOV = 45.0  # [deg] vertical field of view of the initial camera
 
 
 def _wxyz(T: np.ndarray) -> np.ndarray:
@@ -46,7 +50,12 @@ class PlanViewer:
 
     def __init__(self, doc: dict, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.scene = PlanScene(doc)
-        self.server = viser.ViserServer(host=host, port=port, label="graspdb plan", verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner: keep quiet
+            self.server = viser.ViserServer(
+                host=host, port=port, label="graspdb plan", verbose=False
+            )
+        # no share button: sharing would open a tunnel through a server on the internet
+        self.server.gui.configure_theme(show_share_button=False)
         self.url = f"http://{host}:{self.server.get_port()}"
         self.frame = 0
         self.playing = False
@@ -59,7 +68,8 @@ class PlanViewer:
             self._build_gui()
             self.show(0)
         except BaseException:
-            self.server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
             raise
         self._thread = threading.Thread(target=self._loop, name="graspdb-view", daemon=True)
         self._thread.start()
@@ -98,8 +108,10 @@ class PlanViewer:
         # a camera looking at the workspace from the front right, above the table
         t = s.doc["task"].get("table", {})
         cx, cy = (float(v) for v in t.get("center", [0.5, 0.0]))
-        self.server.initial_camera.look_at = (cx * 0.6, cy, 0.25)
-        self.server.initial_camera.position = (cx * 0.6 + 1.5, cy - 1.3, 1.1)
+        cam = self.server.initial_camera
+        cam.fov = math.radians(CAMERA_FOV)
+        cam.look_at = (cx * 0.6, cy, 0.3)
+        cam.position = (cx * 0.6 + 1.6, cy - 1.4, 1.2)
 
     def show(self, k: int) -> None:
         """Pose everything as in frame k and mark its step."""
@@ -187,8 +199,9 @@ class PlanViewer:
             tag = ""
             if info.label in ("regrasp", "place"):
                 tag = " *(regrasp)*" if info.label == "regrasp" else " *(on the table)*"
-            text = f"{info.index + 1}. {info.text}{tag}"
-            lines.append(f"**{STEP_MARK} {text}**" if info.index == step else text)
+            # "n " not "n.": a markdown ordered list would not survive the bold current line
+            text = f"{info.index + 1}\u2002{info.text}{tag}"
+            lines.append(f"{STEP_MARK} **{text}**" if info.index == step else text)
         return "  \n".join(lines)
 
     # ------------------------------------------------------------------ running
@@ -224,7 +237,8 @@ class PlanViewer:
             return
         self._stop.set()
         self._thread.join(timeout=5)
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):  # "(viser) Server stopped"
+            self.server.stop()
 
 
 def open_viewer(plan_path: str | Path, host: str = "127.0.0.1", port: int = 8080) -> PlanViewer:

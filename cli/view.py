@@ -1,0 +1,54 @@
+"""``graspdb view | render | graph``: see a plan (browser viewer, keyframe PNGs, graph SVG)."""
+
+from __future__ import annotations
+
+import signal
+
+import click
+
+plan_arg = click.argument("plan_path", metavar="PLAN.json", type=click.Path(dir_okay=False))
+
+
+@click.command("view")
+@plan_arg
+@click.option("--port", type=int, default=8080, show_default=True, help="HTTP port.")
+@click.option(
+    "--host", default="127.0.0.1", show_default=True, help="Address to bind (0.0.0.0: all)."
+)
+def view_cmd(plan_path, port, host) -> None:
+    """Animate a found plan in the browser (play, pause, step, scrub); Ctrl-C stops."""
+    from planner.viz.viewer import open_viewer
+
+    viewer = open_viewer(plan_path, host, port)
+    # SIGTERM stops the server as cleanly as Ctrl-C does
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    click.echo(f"viewer at {viewer.url} (Ctrl-C to stop)")
+    try:
+        viewer.wait()
+    except KeyboardInterrupt:
+        click.echo("stopped")
+
+
+@click.command("render")
+@plan_arg
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder.")
+@click.option("--size", default="800x600", show_default=True, help="WIDTHxHEIGHT in pixels.")
+def render_cmd(plan_path, out_dir, size) -> None:
+    """PNG pictures of a found plan's keyframes: each grasp, each release, the end."""
+    from planner.viz.render import parse_size, render_keyframes
+
+    for p in render_keyframes(plan_path, out_dir, parse_size(size)):
+        click.echo(f"{p.path}  {p.title}")
+
+
+@click.command("graph")
+@plan_arg
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="SVG file.")
+def graph_cmd(plan_path, out) -> None:
+    """Draw a found plan's regrasp graphs as SVG, one panel per part (the paper's Fig 4)."""
+    from planner.viz.graph import write_graph
+
+    click.echo(f"graph written to {write_graph(plan_path, out)}")
+
+
+COMMANDS = [view_cmd, render_cmd, graph_cmd]
