@@ -17,32 +17,17 @@ pose this module returns is in the WORLD frame.
 from __future__ import annotations
 
 import os
-import sys
-import sysconfig
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from graspdb.errors import PlanningError
+from graspdb.gripper import robot_share_dir
 
 _PANDA_DIR = "example-robot-data/robots/panda_description"
-
-
-def _erd_share_dir() -> Path:
-    """The cmeel ``share/`` folder that holds example-robot-data's robots."""
-    paths = sysconfig.get_paths()
-    for p in [*sys.path, paths["purelib"], paths["platlib"]]:
-        d = Path(p) / "cmeel.prefix" / "share"
-        if (d / _PANDA_DIR / "urdf" / "panda.urdf").is_file():
-            return d
-    raise PlanningError(
-        "example-robot-data is not installed (no panda_description under cmeel.prefix/share); "
-        "pip install example-robot-data"
-    )
 
 
 @dataclass(frozen=True)
@@ -74,7 +59,7 @@ class RobotSpec:
     @classmethod
     def panda(cls) -> RobotSpec:
         """Franka Panda with its hand, from the installed example-robot-data."""
-        share = _erd_share_dir()
+        share = robot_share_dir()  # one lookup of example-robot-data, in graspdb
         d = share / _PANDA_DIR
         return cls(
             name="panda",

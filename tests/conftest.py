@@ -19,6 +19,32 @@ TEST_DB = ROOT / "tests" / "data" / "demo.sqlite"
 CHECK_PLAN = ROOT.parent / "shared" / "tools" / "check-plan"
 
 
+def box_piece(lo, hi):
+    import numpy as np
+    import trimesh
+
+    b = trimesh.creation.box(bounds=[lo, hi])
+    return np.asarray(b.vertices, dtype=np.float64), np.asarray(b.faces, dtype=np.int64)
+
+
+# Exact convex decompositions of the demo parts (assets/parts/make_parts.py), so tests of
+# grasps and placements need no coacd run.
+PIECES = {
+    "block": [box_piece([-0.0275, -0.02, 0], [0.0275, 0.02, 0.04])],
+    "peg": [box_piece([-0.01, -0.01, 0], [0.01, 0.01, 0.1])],
+    "l_block": [
+        box_piece([-0.04, -0.02, 0], [0.04, 0.02, 0.02]),
+        box_piece([-0.04, -0.02, 0.02], [-0.02, 0.02, 0.08]),
+    ],
+    "socket": [
+        box_piece([-0.03, -0.03, 0], [-0.011, 0.03, 0.04]),
+        box_piece([0.011, -0.03, 0], [0.03, 0.03, 0.04]),
+        box_piece([-0.011, -0.03, 0], [0.011, -0.011, 0.04]),
+        box_piece([-0.011, 0.011, 0], [0.011, 0.03, 0.04]),
+    ],
+}
+
+
 @pytest.fixture
 def tmp_db(tmp_path):
     """An empty database at head, in a temporary folder."""

@@ -35,33 +35,12 @@ from graspdb.tolerances import (
     JAW_CLEARANCE,
     JAW_MIN_WIDTH,
 )
+from tests.conftest import PIECES
+from tests.conftest import box_piece as _box
 
 PARTS_DIR = Path(__file__).resolve().parents[1] / "assets" / "parts"
 PANDA = "example-robot-data/robots/panda_description"
 NAMES = ("l_block", "block", "peg", "socket")
-
-
-def _box(lo, hi):
-    b = trimesh.creation.box(bounds=[lo, hi])
-    return np.asarray(b.vertices, dtype=np.float64), np.asarray(b.faces, dtype=np.int64)
-
-
-# Exact convex decompositions of the demo parts (assets/parts/make_parts.py), so the
-# tests need no coacd run.
-PIECES = {
-    "block": [_box([-0.0275, -0.02, 0], [0.0275, 0.02, 0.04])],
-    "peg": [_box([-0.01, -0.01, 0], [0.01, 0.01, 0.1])],
-    "l_block": [
-        _box([-0.04, -0.02, 0], [0.04, 0.02, 0.02]),
-        _box([-0.04, -0.02, 0.02], [-0.02, 0.02, 0.08]),
-    ],
-    "socket": [
-        _box([-0.03, -0.03, 0], [-0.011, 0.03, 0.04]),
-        _box([0.011, -0.03, 0], [0.03, 0.03, 0.04]),
-        _box([-0.011, -0.03, 0], [0.011, -0.011, 0.04]),
-        _box([-0.011, 0.011, 0], [0.011, 0.03, 0.04]),
-    ],
-}
 
 
 def _hull_piece(points):

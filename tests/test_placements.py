@@ -19,33 +19,13 @@ from graspdb.grasps import GraspSet, plan_grasps
 from graspdb.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
 from graspdb.placements import PlacementSet, grasps_clearing_table, stable_placements
 from graspdb.tolerances import JAW_CLEARANCE, PLACEMENT_MIN_MARGIN, TABLE_CLEARANCE
+from tests.conftest import PIECES
+from tests.conftest import box_piece as _box
 
 PARTS_DIR = Path(__file__).resolve().parents[1] / "assets" / "parts"
 PANDA = "example-robot-data/robots/panda_description"
 NAMES = ("l_block", "block", "peg", "socket")
 EXPECTED = {"block": 6, "peg": 6, "l_block": 5, "socket": 6}
-
-
-def _box(lo, hi):
-    b = trimesh.creation.box(bounds=[lo, hi])
-    return np.asarray(b.vertices, dtype=np.float64), np.asarray(b.faces, dtype=np.int64)
-
-
-# Exact convex decompositions of the demo parts (assets/parts/make_parts.py).
-PIECES = {
-    "block": [_box([-0.0275, -0.02, 0], [0.0275, 0.02, 0.04])],
-    "peg": [_box([-0.01, -0.01, 0], [0.01, 0.01, 0.1])],
-    "l_block": [
-        _box([-0.04, -0.02, 0], [0.04, 0.02, 0.02]),
-        _box([-0.04, -0.02, 0.02], [-0.02, 0.02, 0.08]),
-    ],
-    "socket": [
-        _box([-0.03, -0.03, 0], [-0.011, 0.03, 0.04]),
-        _box([0.011, -0.03, 0], [0.03, 0.03, 0.04]),
-        _box([-0.011, -0.03, 0], [0.011, -0.011, 0.04]),
-        _box([-0.011, 0.011, 0], [0.011, 0.03, 0.04]),
-    ],
-}
 
 
 @pytest.fixture(scope="module")
