@@ -38,6 +38,7 @@ OMPL_RESOLUTION = 0.04  # [rad] (L2) step of OMPL's motion checks during plannin
 LINE_TOL = 1e-3  # [m] largest distance of a Cartesian waypoint from its line
 SIMPLIFY_ROUNDS = 3  # reduceVertices + shortcut rounds (deterministic, no wall-clock)
 REPLANS = 3  # extra RRTConnect attempts (new seeds) when a path fails the fine check
+SUBDIVIDE = 8  # a straight-move step may be halved down to 1/8 of CARTESIAN_STEP
 
 
 # ---------------------------------------------------------------- path checks
@@ -316,28 +317,36 @@ def cartesian(
     n = max(1, math.ceil(max(length, 0.1 * turn) / step - 1e-9))
     path = [q0]
     q = q0
-    for k in range(1, n + 1):
-        s = k / n
+    s, ds = 0.0, 1.0 / n
+    min_ds = ds / SUBDIVIDE
+    while s < 1.0 - 1e-12:
+        s_next = min(1.0, s + ds)
         T = np.eye(4)
-        T[:3, :3] = _slerp(T0[:3, :3], T1[:3, :3], s)
-        T[:3, 3] = p0 + s * (p1 - p0)
+        T[:3, :3] = _slerp(T0[:3, :3], T1[:3, :3], s_next)
+        T[:3, 3] = p0 + s_next * (p1 - p0)
         qn, ok = ik.local(T, q)
-        where = f"{s * length * 1e3:.1f} of {length * 1e3:.1f} mm"
-        if not ok:
-            dp, dr = ik.error(qn, T)
-            raise MotionError(
-                f"straight move: IK does not follow the line at {where} "
-                f"(error {dp * 1e3:.2f} mm / {dr:.4f} rad; joint limit or singularity)"
-            )
         jump = float(np.abs(qn - q).max())
-        if jump > MAX_JOINT_JUMP:
+        if not ok or jump > MAX_JOINT_JUMP:
+            # A fast but continuous stretch (near a singularity) passes with shorter
+            # steps; an IK branch flip stays a jump however short the step.
+            if ds > min_ds * (1 + 1e-9):
+                ds /= 2
+                continue
+            where = f"{s_next * length * 1e3:.1f} of {length * 1e3:.1f} mm"
+            if not ok:
+                dp, dr = ik.error(qn, T)
+                raise MotionError(
+                    f"straight move: IK does not follow the line at {where} "
+                    f"(error {dp * 1e3:.2f} mm / {dr:.4f} rad; joint limit or singularity)"
+                )
             j = int(np.abs(qn - q).argmax())
             raise MotionError(
                 f"straight move: joint {r.spec.arm_joints[j]} jumps {jump:.3f} rad "
                 f"(max {MAX_JOINT_JUMP}) at {where}"
             )
         path.append(qn)
-        q = qn
+        q, s = qn, s_next
+        ds = min(1.0 / n, ds * 2)  # back towards the nominal spacing
     P = np.array(path)
     dev = line_deviation(r, P, p0, p1)
     if dev > LINE_TOL:
@@ -345,8 +354,11 @@ def cartesian(
     bad = first_invalid_segment(w, P, finger, CHECK_STEP, margin)
     if bad is not None:
         qb = _first_bad_config(w, P[bad], P[min(bad + 1, len(P) - 1)], finger, margin)
+        a, b = (
+            float(np.linalg.norm(r.fk(P[k])[:3, 3] - p0)) for k in (bad, min(bad + 1, len(P) - 1))
+        )
         raise MotionError(
-            f"straight move collides at {bad * step * 1e3:.0f}-{(bad + 1) * step * 1e3:.0f} mm "
+            f"straight move collides at {a * 1e3:.0f}-{b * 1e3:.0f} mm "
             f"of {length * 1e3:.1f} mm: {_describe(w, qb, finger, margin)}"
         )
     return P

@@ -596,6 +596,15 @@ def plan_problem(problem: Problem, options: Options | None = None) -> dict:
                 f"part {p.record.name}'s grasps are for gripper "
                 f"{p.record.gripper_name!r}, not this robot's {gripper.name!r}"
             )
+    overlap = Overlap(task.obstacles)
+    a, b = problem.parts.values()
+    for part, others in ((a, [(b, b.initial)]), (b, [])):
+        why = overlap.hits(part, part.initial, others, tol_depth=tol.INTERPENETRATION_MAX)
+        if why:
+            raise TaskError(
+                f"part {part.name}'s initial pose {why} (by more than "
+                f"{tol.INTERPENETRATION_MAX * 1e3:g} mm): the parts cannot be there"
+            )
     f_open = float(robot.finger_range[1])
     if not world.is_valid(start, f_open, 0.0):
         raise TaskError(f"robot.start is in collision: {world.collisions(start, f_open, 0.0)}")
@@ -609,7 +618,7 @@ def plan_problem(problem: Problem, options: Options | None = None) -> dict:
         options,
         start,
         f_open,
-        Overlap(task.obstacles),
+        overlap,
         gripper,
         np.random.default_rng(options.seed),
     )

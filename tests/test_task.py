@@ -117,3 +117,21 @@ def test_interpenetrating_relative_pose_is_refused(tmp_path):
         assert conn.execute("SELECT count(*) FROM parts").fetchone()[0] == 0
         assert conn.execute("SELECT count(*) FROM assemblies").fetchone()[0] == 0
     assert len([ln for ln in res.output.splitlines() if ln.strip()]) == 1
+
+
+def test_initial_poses_that_overlap_are_refused(tmp_path):
+    db = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, db)
+    # An obstacle box through part B.
+    boxed = (
+        PAPER
+        + "\n[[obstacles]]\nsize = [0.1, 0.1, 0.1]\n"
+        + "pose = { xyz = [0.45, 0.25, 0.05], rpy = [0, 0, 0] }\n"
+    )
+    res = CliRunner().invoke(cli, ["plan", str(_task(tmp_path, boxed)), "--db", str(db)])
+    assert res.exit_code == 2, res.output
+    assert "part B's initial pose overlaps obstacle 0" in res.output
+    # Both parts in the same place.
+    same = PAPER.replace("xyz = [0.45, 0.25, 0.0]", "xyz = [0.45, -0.25, 0.0]")
+    res = CliRunner().invoke(cli, ["plan", str(_task(tmp_path, same)), "--db", str(db)])
+    assert res.exit_code == 2 and "part A's initial pose overlaps part B" in res.output
