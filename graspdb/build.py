@@ -159,6 +159,7 @@ def part_rows(
         placement_grasps=[np.asarray(g, dtype=np.int64) for g in on_table],
         build_seconds=time.perf_counter() - t0,
         timings=timings,
+        source_bytes=part.source_bytes,
     )
 
 

@@ -39,6 +39,7 @@ class Part:
     source_name: str
     scale: float = 1.0
     repaired: tuple[str, ...] = ()
+    source_bytes: bytes = field(default=b"", repr=False)  # the file as given
     _mesh: trimesh.Trimesh | None = field(default=None, repr=False)
 
     @property
@@ -186,6 +187,7 @@ def parse_part(data: bytes, source_name: str, name: str, scale: float = 1.0) -> 
         vertices=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
         faces=np.ascontiguousarray(mesh.faces, dtype=np.int64),
         file_sha256=hashlib.sha256(data).hexdigest(),
+        source_bytes=data,
         source_name=source_name,
         scale=float(scale),
         repaired=tuple(repaired),

@@ -182,6 +182,8 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
     model = robot.get("model", "panda")
     if not isinstance(model, str):
         raise TaskError(f"{source}: robot.model must be a name, got {model!r}")
+    # The plan's copy of the task says which robot the default chose.
+    raw["robot"] = dict(robot, model=model)
     base = parse_pose(robot["base"], "robot.base") if "base" in robot else np.eye(4)
     start = None
     if "start" in robot:

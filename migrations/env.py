@@ -36,5 +36,9 @@ else:
     )
     engine = create_engine(url)
     with engine.connect() as conn:
-        conn.exec_driver_sql("PRAGMA foreign_keys=ON") if engine.dialect.name == "sqlite" else None
+        if engine.dialect.name == "sqlite":
+            # Batch migrations rebuild tables; with foreign keys on, dropping the old
+            # table would cascade-delete dependent rows (see graspdb.store.db.migrate).
+            conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            conn.commit()
         _configure(conn)

@@ -86,15 +86,23 @@ def mesh_cache_dir() -> Path:
     return Path(base) / "graspdb" / "meshes"
 
 
-def export_mesh(rec: PartRecord) -> Path:
-    """The stored mesh as a binary STL file named by its geometry sha256 (written once)."""
+def export_mesh(rec: PartRecord, source: bytes | None = None) -> Path:
+    """A stored part's mesh as a file named by its geometry sha256 (written once).
+
+    source : the mesh file as given, when stored: written as it is, so the plan
+    reports the original sha256; otherwise a binary STL of the stored geometry.
+    """
     import trimesh
 
-    path = mesh_cache_dir() / f"{rec.geometry_sha256}.stl"
+    suffix = Path(rec.source_name).suffix.lower() if source else ".stl"
+    path = mesh_cache_dir() / f"{rec.geometry_sha256}{suffix or '.stl'}"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        trimesh.Trimesh(rec.vertices, rec.faces, process=False).export(tmp, file_type="stl")
+        if source:
+            tmp.write_bytes(source)
+        else:
+            trimesh.Trimesh(rec.vertices, rec.faces, process=False).export(tmp, file_type="stl")
         os.replace(tmp, path)  # atomic: concurrent workers never see half a file
     return path
 
@@ -129,7 +137,11 @@ def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Proble
         rec, file_sha = _load_stored(db, task, tp, db_hint)
         mesh_path = tp.mesh
         if mesh_path is None:  # a stored part named by a service request
-            mesh_path = export_mesh(rec)
+            from graspdb.store import read_source
+
+            with db.session() as s:
+                source = read_source(s, rec.id)
+            mesh_path = export_mesh(rec, source)
             file_sha = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
             task.raw["parts"][tp.name]["mesh"] = str(mesh_path)
         why = resting_error(rec.vertices, rec.com, tp.initial, task.table)

@@ -12,8 +12,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import SchemaError
-from graspdb.store import Database
-from graspdb.store.db import _alembic_config, current_revision, known_revisions, make_engine
+from graspdb.store import Database, count_rows
+from graspdb.store.db import current_revision, known_revisions, make_engine, migrate
 from graspdb.store.models import Base
 
 
@@ -32,12 +32,9 @@ def test_new_database_is_at_head_with_wal_and_foreign_keys(tmp_db):
         assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
 
 
-def _at_revision(path, rev):
+def _at_revision(path, rev, step=command.upgrade):
     engine = make_engine(f"sqlite:///{path}")
-    cfg = _alembic_config(engine)
-    with engine.begin() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, rev)
+    migrate(engine, step, rev)
     engine.dispose()
 
 
@@ -48,7 +45,7 @@ def test_older_database_is_refused_then_upgraded(tmp_path):
         Database(path)
     result = CliRunner().invoke(cli, ["db", "upgrade", "--db", str(path)])
     assert result.exit_code == 0, result.output
-    assert "0001_parts -> 0002_assemblies" in result.output
+    assert "0001_parts -> 0003_part_source_bytes" in result.output
     Database(path).close()  # now accepted
 
 
@@ -75,3 +72,42 @@ def test_corrupt_and_foreign_files(tmp_path):
         Database(other)
     with pytest.raises(SchemaError, match="no database at"):
         Database(tmp_path / "missing.sqlite")
+
+
+def test_upgrade_keeps_data_and_old_parts_still_plan(tmp_path, monkeypatch):
+    """A database with parts at 0002 (no source bytes) upgrades and still plans a task
+    that names stored parts: the mesh is exported from the stored geometry."""
+    import shutil
+
+    from graspdb.task import parse_task
+    from planner.search import Options, plan_task
+    from tests.conftest import TEST_DB, run_check_plan
+
+    path = tmp_path / "old.sqlite"
+    shutil.copy(TEST_DB, path)
+    with Database(path) as db, db.session() as s:
+        before = count_rows(s)
+    _at_revision(path, "0002_assemblies", command.downgrade)
+    with pytest.raises(SchemaError, match="older"):
+        Database(path)
+    assert CliRunner().invoke(cli, ["db", "upgrade", "--db", str(path)]).exit_code == 0
+    with Database(path) as db, db.session() as s:
+        assert count_rows(s) == before  # the table rebuilds lost no dependent rows
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    task = parse_task(
+        {
+            "format": "graspdb-task/1",
+            "table": {"height": 0.0, "center": [0.5, 0.0], "size": [1.0, 1.2]},
+            "parts": {
+                "A": {"part": "l_block", "initial": {"xyz": [0.45, -0.25, 0], "rpy": [0, 0, 0.3]}},
+                "B": {"part": "block", "initial": {"xyz": [0.45, 0.25, 0], "rpy": [0, 0, 0]}},
+            },
+            "assembly": {"relative": {"xyz": [0.008, 0, 0.0205], "rpy": [0, 0, 0]}, "at": [0.5, 0]},
+        }
+    )
+    with Database(path) as db:
+        plan = plan_task(db, task, Options(seed=0))
+    assert plan["status"] == "found"
+    assert plan["parts"]["A"]["mesh"].endswith(".stl")
+    rep = run_check_plan(plan, tmp_path)
+    assert rep["exit"] == 0, rep

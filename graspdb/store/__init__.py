@@ -17,6 +17,7 @@ from graspdb.store.api import (
     read_grasps,
     read_pieces,
     read_placements,
+    read_source,
     write_assembly,
     write_part,
 )
@@ -57,6 +58,7 @@ __all__ = [
     "read_grasps",
     "read_pieces",
     "read_placements",
+    "read_source",
     "resolve_url",
     "upgrade",
     "write_part",

@@ -76,6 +76,7 @@ def write_part(session: Session, rows: PartRows) -> int:
         geometry_sha256=rows.geometry_sha256,
         file_sha256=rows.file_sha256,
         source_name=rows.source_name,
+        source_bytes=rows.source_bytes or None,
         scale=rows.scale,
         n_vertices=len(rows.vertices),
         vertices=pack(rows.vertices, F8),
@@ -220,6 +221,11 @@ def get_part(session: Session, key: str) -> PartRecord:
             else f"no part {key!r}: the database has no parts (graspdb build MESH...)"
         )
     return rec
+
+
+def read_source(session: Session, part_id: int) -> bytes | None:
+    """The stored mesh file's bytes as given (None for parts stored before they were kept)."""
+    return session.scalar(select(m.Part.source_bytes).where(m.Part.id == part_id))
 
 
 def part_by_geometry(session: Session, geometry_sha256: str) -> PartRecord | None:

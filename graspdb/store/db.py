@@ -109,11 +109,40 @@ def upgrade(engine: Engine) -> tuple[str | None, str]:
     known, head = known_revisions(engine)
     if before is not None and before not in known:
         raise _newer(before, head)
-    cfg = _alembic_config(engine)
-    with engine.begin() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, "head")
+    migrate(engine, command.upgrade, "head")
     return before, head
+
+
+def migrate(engine: Engine, step, revision: str) -> None:
+    """Run an Alembic command (``command.upgrade`` / ``downgrade``) in one transaction.
+
+    On SQLite, batch migrations rebuild a table (create, copy, drop, rename); with
+    foreign keys on, dropping the old table would cascade-delete every dependent row.
+    So foreign keys are off while migrating (the pragma only works outside a
+    transaction) and checked before the commit.
+    """
+    cfg = _alembic_config(engine)
+    sqlite = engine.dialect.name == "sqlite"
+    with engine.connect() as conn:
+        if sqlite:
+            conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            conn.commit()  # end SQLAlchemy's autobegun transaction before our own
+        try:
+            with conn.begin():
+                cfg.attributes["connection"] = conn
+                step(cfg, revision)
+                if sqlite:
+                    bad = conn.exec_driver_sql("PRAGMA foreign_key_check").all()
+                    if bad:
+                        raise SchemaError(
+                            f"migration to {revision} left {len(bad)} dangling references "
+                            f"(first in table {bad[0][0]}); nothing was changed"
+                        )
+        finally:
+            if sqlite:
+                conn.rollback()  # nothing pending after a commit; after an error, undone
+                conn.exec_driver_sql("PRAGMA foreign_keys=ON")
+                conn.commit()
 
 
 def _newer(rev: str, head: str) -> SchemaError:

@@ -53,6 +53,8 @@ class Part(Base):
     geometry_sha256: Mapped[str] = mapped_column(String(64), unique=True)  # of vertices + faces
     file_sha256: Mapped[str] = mapped_column(String(64))  # of the source file's bytes
     source_name: Mapped[str] = mapped_column(String(512))  # file name it was built from
+    # The mesh file as given (NULL for parts stored before migration 0003).
+    source_bytes: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
     scale: Mapped[float] = mapped_column(Float)
     n_vertices: Mapped[int] = mapped_column(Integer)
     vertices: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (n_vertices, 3) [m]

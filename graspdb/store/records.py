@@ -57,6 +57,7 @@ class PartRows:
     placement_grasps: list[np.ndarray]
     build_seconds: float = 0.0
     timings: dict = field(default_factory=dict)
+    source_bytes: bytes = b""  # the mesh file as given
 
 
 @dataclass(frozen=True, eq=False)
