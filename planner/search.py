@@ -338,6 +338,14 @@ class PartPlanner:
                 rank = {"goal": 0, "middle": 1, "init": 2}
                 self.evaluate(min(pending, key=lambda c: rank[c.layer]))
                 continue
+            if len(path_holds(path)) > 1:
+                # A path with regrasps: before paying for its motions, let the circles
+                # that decide whether fewer regrasps would do (this path's, the initial
+                # pose's and the goal's) offer all their grasps, then search again.
+                cs = self.graph.circles
+                wider = dict.fromkeys([cs["init"], cs["goal"]] + [cs[k] for k, _ in path])
+                if any([self.evaluate(c) for c in wider if not c.exhausted]):
+                    continue
             try:
                 out = self.execute(rec, path)
             except MotionFailed as exc:
