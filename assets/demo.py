@@ -2,7 +2,8 @@
 
     python -m assets.demo [--db graspdb.sqlite] [--out out]
 
-1. ``graspdb build --task`` for each bundled task (parts and pairs; a no-op when
+1. ``graspdb db upgrade`` (creates the database, or migrates an older one), then
+   ``graspdb build --task`` for each bundled task (parts and pairs; a no-op when
    the database already has them);
 2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``;
 3. the independent checker ../shared/tools/check-plan on the plan, when present.
@@ -35,6 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    # A demo database left by an older checkout is migrated, not refused.
+    if graspdb("db", "upgrade", "--db", args.db):
+        return 1
     for task in ("paper", "regrasp"):
         if graspdb("build", "--task", str(TASKS / f"{task}.toml"), "--db", args.db):
             return 1
