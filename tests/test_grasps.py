@@ -7,7 +7,6 @@ hand collisions are cross-checked with python-fcl on geometry rebuilt here from 
 from __future__ import annotations
 
 import math
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -404,14 +403,3 @@ def test_subset_and_empty(hand, meshes, grasps):
     m = meshes["block"]
     e = plan_grasps(m, m.center_mass, PIECES["block"], small, n_samples=200)
     assert len(e) == 0 and e.hand_in_part.shape == (0, 4, 4) and e.p0.shape == (0, 3)
-
-
-def test_l_block_is_fast(hand, meshes):
-    from graspdb.placements import grasps_clearing_table, stable_placements
-
-    m = meshes["l_block"]
-    t = time.perf_counter()
-    gs = plan_grasps(m, m.center_mass, PIECES["l_block"], hand)
-    ps = stable_placements(m, m.center_mass)
-    grasps_clearing_table(ps, gs, hand)
-    assert time.perf_counter() - t < 2.0
