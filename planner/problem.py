@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shlex
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,6 +125,57 @@ def _load_stored(db: Database, task: Task, tp, db_hint: str | None):
     return rec, part.file_sha256
 
 
+# Stored rows never change under the same id and build key (a rebuild deletes and
+# inserts anew), so what a long-running worker read for one query serves the next
+# ones without any invalidation. Arrays are made read-only: the planner only reads.
+_CACHE: OrderedDict = OrderedDict()
+_CACHE_SIZE = 32
+
+
+def _cached(key: tuple, load):
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    value = load()
+    _CACHE[key] = value
+    if len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return value
+
+
+def _freeze(obj):
+    """Make every numpy array reachable from obj (dataclasses, lists, tuples) read-only."""
+    if isinstance(obj, np.ndarray):
+        obj.setflags(write=False)
+    elif isinstance(obj, list | tuple):
+        for x in obj:
+            _freeze(x)
+    elif hasattr(obj, "__dataclass_fields__"):
+        for name in obj.__dataclass_fields__:
+            _freeze(getattr(obj, name))
+    return obj
+
+
+def _read_part(db: Database, part_id: int):
+    with db.session() as s:
+        grasps = read_grasps(s, part_id)
+        return _freeze((grasps, read_placements(s, part_id, grasps), read_pieces(s, part_id)))
+
+
+def _read_candidates(db: Database, assembly_id: int):
+    with db.session() as s:
+        return read_candidates(s, assembly_id)
+
+
+def _export(db: Database, rec: PartRecord) -> tuple[Path, str]:
+    from graspdb.store import read_source
+
+    with db.session() as s:
+        source = read_source(s, rec.id)
+    path = export_mesh(rec, source)
+    return path, hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Problem:
     """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
     spec = robot_spec(task.robot_model)
@@ -137,35 +189,35 @@ def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Proble
         rec, file_sha = _load_stored(db, task, tp, db_hint)
         mesh_path = tp.mesh
         if mesh_path is None:  # a stored part named by a service request
-            from graspdb.store import read_source
-
-            with db.session() as s:
-                source = read_source(s, rec.id)
-            mesh_path = export_mesh(rec, source)
-            file_sha = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
+            mesh_path, file_sha = _cached(
+                ("mesh", db.url, rec.id, rec.build_key), lambda rec=rec: _export(db, rec)
+            )
             task.raw["parts"][tp.name]["mesh"] = str(mesh_path)
         why = resting_error(rec.vertices, rec.com, tp.initial, task.table)
         if why:
             raise TaskError(f"part {tp.name}'s initial pose does not rest on the table: {why}")
-        with db.session() as s:
-            grasps = read_grasps(s, rec.id)
-            parts[tp.name] = PartData(
-                name=tp.name,
-                record=rec,
-                mesh_path=mesh_path,
-                file_sha256=file_sha,
-                initial=tp.initial,
-                grasps=grasps,
-                placements=read_placements(s, rec.id, grasps),
-                pieces=read_pieces(s, rec.id),
-            )
+        grasps, placements, pieces = _cached(
+            ("part", db.url, rec.id, rec.build_key), lambda rec=rec: _read_part(db, rec.id)
+        )
+        parts[tp.name] = PartData(
+            name=tp.name,
+            record=rec,
+            mesh_path=mesh_path,
+            file_sha256=file_sha,
+            initial=tp.initial,
+            grasps=grasps,
+            placements=placements,
+            pieces=pieces,
+        )
     a, b = (parts[tp.name].record.name for tp in task.parts)
     with db.session() as s:
         asm = find_assembly(s, a, b, task.relative)
-        if asm is None:
-            raise NotFoundError(
-                f"the assembly of {a} and {b} at this relative pose is not in the database: "
-                f"run '{build_command(task, db_hint)}' (or plan with --build)"
-            )
-        candidates = read_candidates(s, asm.id)
+    if asm is None:
+        raise NotFoundError(
+            f"the assembly of {a} and {b} at this relative pose is not in the database: "
+            f"run '{build_command(task, db_hint)}' (or plan with --build)"
+        )
+    candidates = _cached(
+        ("candidates", db.url, asm.id, asm.key), lambda: _freeze(_read_candidates(db, asm.id))
+    )
     return Problem(task, spec, parts, candidates, asm.id)
