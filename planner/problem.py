@@ -217,7 +217,11 @@ def load_problem(db: Database, task: Task, db_hint: str | None = None) -> Proble
             f"the assembly of {a} and {b} at this relative pose is not in the database: "
             f"run '{build_command(task, db_hint)}' (or plan with --build)"
         )
+    # Candidates index into both parts' grasps: key them by both builds too (SQLite may
+    # reuse a deleted row's id, and the assembly key does not cover the part builds).
+    builds = tuple(p.record.build_key for p in parts.values())
     candidates = _cached(
-        ("candidates", db.url, asm.id, asm.key), lambda: _freeze(_read_candidates(db, asm.id))
+        ("candidates", db.url, asm.id, asm.key, builds),
+        lambda: _freeze(_read_candidates(db, asm.id)),
     )
     return Problem(task, spec, parts, candidates, asm.id)

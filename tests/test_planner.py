@@ -169,3 +169,22 @@ def test_infeasible_plan_exit_status_and_summary(tmp_path):
     res = CliRunner().invoke(cli, ["plan", str(TASKS / "unreachable.toml"), "--db", str(db)])
     assert res.exit_code == 1
     assert res.output.startswith("infeasible") and "candidate" in res.output
+
+
+def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
+    """A long-running process keeps what it read; a rebuild with other parameters must
+    be seen by the next query (new build keys), not served from the cache."""
+    from graspdb.build import BuildParams, build_task
+
+    db_path = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, db_path)
+    task = load_task(TASKS / "paper.toml")
+    with Database(db_path) as db:
+        first = plan_task(db, task, Options(seed=0))
+        build_task(db, TASKS / "paper.toml", BuildParams(seed=5), force=True)
+        second = plan_task(db, task, Options(seed=0))
+    assert first["status"] == second["status"] == "found"
+    g1 = [s["ee_in_part"] for s in first["steps"] if s["type"] == "grasp"]
+    g2 = [s["ee_in_part"] for s in second["steps"] if s["type"] == "grasp"]
+    assert g1 != g2  # seed 5's grasps, not seed 0's from the cache
+    _check(second, tmp_path)
