@@ -428,6 +428,9 @@ class PartPlanner:
         return r
 
     def _hold(self, r: StepRecorder, g: int, cf: Circle, ct: Circle) -> None:
+        """One hold: transit, approach, grasp, lift, transfer, lower or insert, release,
+        retreat. The straight moves (cheap, and where most holds fail) are planned
+        first; the two RRTConnect motions only once everything else has worked."""
         ctx, part, w = self.ctx, self.part, self.ctx.world
         fo, fg = ctx.f_open, float(self.finger[g])
         E = self.hand_in_part[g]
@@ -435,6 +438,7 @@ class PartPlanner:
         here = w.part_pose(part.name)
         q_g = self._grasp_q(cf, g, here)
         z = (here @ E)[:3, 2]  # the hand's approach axis in the world
+        # Empty hand, the part where it is.
         back = ctx.line(
             straight,
             q_g,
@@ -444,12 +448,9 @@ class PartPlanner:
             node=nf,
         )
         approach = back[::-1]
-        transit = ctx.rrt(r.q, approach[0], fo, f"transit to {part.name} at {cf.key}", nf)
-        r.move("transit", transit)
-        r.move("approach", approach)
         self._fingers_free(q_g, fo, fg + 1e-3, nf, f"grasp {part.name}")
+        # Holding it.
         w.attach(part.name, E)
-        r.grasp(part.name, fg, E, [part.grasps.p0[g], part.grasps.p1[g]])
         lift = ctx.line(
             straight,
             q_g,
@@ -458,16 +459,17 @@ class PartPlanner:
             what=f"lift {part.name} from {cf.key}",
             node=nf,
         )
-        r.move("lift", lift)
         if ct.layer == "goal" and self.goal.insert_to is not None:
             q_ret = ct.valid[g]
-            T_asm = self.goal.insert_to @ E
-            insert = ctx.line(
-                cartesian, q_ret, fg, T_asm, what=f"insert {part.name} with grasp {g}", node=nt
+            arrive = ctx.line(
+                cartesian,
+                q_ret,
+                fg,
+                self.goal.insert_to @ E,
+                what=f"insert {part.name} with grasp {g}",
+                node=nt,
             )
-            transfer = ctx.rrt(r.q, q_ret, fg, f"transfer {part.name} {cf.key} -> retracted", nt)
-            r.move("transfer", transfer)
-            r.move("insert", insert)
+            label, to = "insert", f"{cf.key} -> retracted"
         else:
             q_dst = self._grasp_q(ct, g, ct.pose)
             up = ctx.line(
@@ -478,10 +480,10 @@ class PartPlanner:
                 what=f"lower {part.name} to {ct.key}",
                 node=nt,
             )
-            transfer = ctx.rrt(r.q, up[-1], fg, f"transfer {part.name} {cf.key} -> {ct.key}", nt)
-            r.move("transfer", transfer)
-            r.move("lower", up[::-1])
-        q_end = r.q
+            arrive = up[::-1]
+            label, to = "lower", f"{cf.key} -> {ct.key}"
+        # Released at its destination.
+        q_end = arrive[-1]
         w.detach(part.name, q_end)
         self._fingers_free(q_end, fg, fo, nt, f"release {part.name}")
         if not w.is_valid(q_end, fo, 0.0):
@@ -490,7 +492,6 @@ class PartPlanner:
                 f"({w.collisions(q_end, fo, 0.0)})",
                 nt,
             )
-        r.release(part.name, fo)
         z_end = w.robot.fk(q_end)[:3, 2]
         retreat = ctx.line(
             straight,
@@ -500,6 +501,21 @@ class PartPlanner:
             what=f"retreat from {part.name} at {ct.key}",
             node=nt,
         )
+        released = w.part_pose(part.name)
+        # Now the sampled motions: to the part (empty hand), then carrying it.
+        w.set_part_pose(part.name, here)
+        transit = ctx.rrt(r.q, approach[0], fo, f"transit to {part.name} at {cf.key}", nf)
+        w.attach(part.name, E)
+        transfer = ctx.rrt(lift[-1], arrive[0], fg, f"transfer {part.name} {to}", nt)
+        w.detach(part.name, q_end)
+        w.set_part_pose(part.name, released)
+        r.move("transit", transit)
+        r.move("approach", approach)
+        r.grasp(part.name, fg, E, [part.grasps.p0[g], part.grasps.p1[g]])
+        r.move("lift", lift)
+        r.move("transfer", transfer)
+        r.move(label, arrive)
+        r.release(part.name, fo)
         r.move("retreat", retreat)
 
 
