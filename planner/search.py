@@ -92,16 +92,11 @@ class Overlap:
         res = coal.CollisionResult()
         ta = coal.Transform3s(Ta[:3, :3], Ta[:3, 3])
         tb = coal.Transform3s(Tb[:3, :3], Tb[:3, 3])
-        if coal.collide(ga, ta, gb, tb, self.req, res):
-            return (
-                max(
-                    -c.penetration_depth if c.penetration_depth < 0 else c.penetration_depth
-                    for c in res.getContacts()
-                )
-                if res.numContacts()
-                else 1.0
-            )
-        return 0.0
+        if not coal.collide(ga, ta, gb, tb, self.req, res):
+            return 0.0
+        # coal's sign convention for penetration has changed between releases: use |depth|.
+        # A collision reported without contacts counts as deep (refused).
+        return max((abs(c.penetration_depth) for c in res.getContacts()), default=1.0)
 
     def hits(
         self,
