@@ -1,8 +1,10 @@
 """Force-closure grasps of a free part, and hand collision checks (coal).
 
 Conventions are those of docs/internals.md: a grasp is ``hand_in_part (4, 4)`` with the
-contact midpoint at the pad centre ``(0, 0, gripper.pad_center_z)`` of the hand frame and
-the contact segment along the hand's y axis; ``p0`` is the contact on the -y finger.
+contact midpoint at the pads' centre ``gripper.pad_center(width / 2)`` of the hand frame
+(for the Franka Hand ``(0, 0, pad_center_z)``) and the contact segment along the
+gripper's closing axis (``gripper.hand_axes[:, 1]``: hand y for the Franka Hand, hand x
+for the 2F-85); ``p0`` is the contact on the -closing side.
 
 The sampler (:func:`plan_grasps`)
 ---------------------------------
@@ -21,7 +23,8 @@ The sampler (:func:`plan_grasps`)
    gripper.jaw_min)``.
 4. ``n_rolls`` palm orientations per pair: rotations about the contact line by
    ``2 pi k / n_rolls``, starting from the part-frame axis most perpendicular to the line
-   (so box-like parts get palm directions along their faces).
+   (so box-like parts get palm directions along their faces); the hand's closing axis
+   along the line, the pads at the opening the width asks for.
 5. Collision-free against the part's convex pieces (coal): the palm, and each finger
    over its whole closing stroke, from the pre-grasp finger ``width / 2 + clearance``
    down to ``width / 2 + GRASP_CLOSED_EPS`` (the pads touch the part at the contacts by
@@ -79,7 +82,7 @@ class GraspSet:
     """Grasps of one part, best first.
 
     hand_in_part : (n, 4, 4) float64 hand frames in the part frame.
-    p0, p1 : (n, 3) float64 contacts [m] on the -y and +y finger sides.
+    p0, p1 : (n, 3) float64 contacts [m] on the -closing and +closing finger sides.
     width : (n,) float64 contact width |p1 - p0| [m] (finger = width / 2 when closed).
     quality : (n,) float64 in [0, 1], see :func:`grasp_quality`.
     cone_angle : (n,) float64 largest angle [rad] between a contact normal and the line.
@@ -256,6 +259,16 @@ def roll_frames(y: np.ndarray, n_rolls: int) -> np.ndarray:
     return np.stack([x, yy, z], axis=-1)  # columns x, y, z
 
 
+def hand_rotations(grasp_frames: np.ndarray, gripper: Gripper) -> np.ndarray:
+    """(n, 3, 3) hand rotations for grasp frames ``(n, 3, 3)`` (columns: x, the closing
+    axis, the approach axis, in the part frame): ``R_grasp @ hand_axes^T``. The Franka
+    Hand closes along its own y: its hand frame is the grasp frame."""
+    C = gripper.hand_axes
+    if np.array_equal(C, np.eye(3)):
+        return grasp_frames
+    return grasp_frames @ C.T
+
+
 def grasp_quality(cone_angle: np.ndarray, arm: np.ndarray, mu: float, radius: float) -> np.ndarray:
     """Grasp quality in [0, 1], (n,) float64.
 
@@ -354,13 +367,15 @@ def plan_grasps(
     if not len(c.w):
         return _empty(gripper, params)
     # 4. palm orientations about each contact line
-    R = roll_frames(c.y, n_rolls).reshape(-1, 3, 3)
+    R = hand_rotations(roll_frames(c.y, n_rolls).reshape(-1, 3, 3), gripper)
     pair = np.repeat(np.arange(len(c.w)), n_rolls)
     roll = np.tile(np.arange(n_rolls, dtype=np.int64), len(c.w))
     mid = (c.p0 + c.p1) / 2.0
     T = np.tile(np.eye(4), (len(R), 1, 1))
     T[:, :3, :3] = R
-    T[:, :3, 3] = mid[pair] - R[:, :, 2] * gripper.pad_center_z
+    # the contact midpoint at the pads' centre, which may move with the opening
+    pad = gripper.pad_center(c.w / 2.0)[pair]  # (n, 3) in the hand frame
+    T[:, :3, 3] = mid[pair] - np.einsum("nij,nj->ni", R, pad)
     # 5. collisions
     keep, clearance = _collision_free(T, c.w[pair], gripper, pieces)
     if not len(keep):

@@ -2,7 +2,10 @@
 
 Used offline by grasps (hand vs the part), placements (hand vs the table) and assembly
 candidates (hand vs the base), and online by the planner (hand vs the table at a
-circle). Conventions of docs/internals.md: hand frame z = approach, y = closing axis.
+circle). Conventions of docs/internals.md: hand frame z = approach. The checks go
+through the gripper record: a parallel gripper's fingers slide along hand y (this
+module's ``HandCollision``), a linkage gripper's swing along arcs
+(``graspdb.linkage_sweep.LinkageCollision``, which ``HandCollision`` hands it to).
 """
 
 from __future__ import annotations
@@ -56,6 +59,15 @@ class HandCollision:
     pairs that may touch; coal's ``ComputeCollision`` functors are built once per
     (hand piece, obstacle piece).
     """
+
+    def __new__(cls, gripper: Gripper, *args, **kwargs):
+        # One constructor for every kind: a linkage gripper's fingers do not translate,
+        # its checker (same interface) sweeps them along their arcs.
+        if gripper.kind == "linkage":
+            from graspdb.linkage_sweep import LinkageCollision
+
+            return LinkageCollision(gripper, *args, **kwargs)
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -206,15 +218,7 @@ def hand_min_z(gripper: Gripper, hand_poses: np.ndarray, finger: float | np.ndar
     finger : half the jaw gap [m], scalar or (n,).
     Exact for a plane: every piece is convex, so its lowest point is a vertex.
     """
-    poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
-    n = len(poses)
-    f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
-    pcs = gripper.pieces_at_zero()
-    V = np.vstack(pcs)  # (K, 3) at finger 0
-    side = np.repeat(gripper.piece_sides().astype(np.float64), [len(v) for v in pcs])
-    rz = poses[:, 2, :3]  # (n, 3): z row of each rotation
-    z = rz @ V.T + poses[:, 2, 3:4] + (f * rz[:, 1])[:, None] * side[None, :]
-    return z.min(axis=1)
+    return gripper.min_z(hand_poses, finger)
 
 
 def open_finger(width: np.ndarray, gripper: Gripper, clearance=JAW_CLEARANCE) -> np.ndarray:

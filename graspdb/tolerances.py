@@ -66,6 +66,11 @@ GRASP_DEDUP_ANG = 0.15  # [rad] ... and this in hand orientation are near-duplic
 # 0.5-1 mm into a neighbouring feature pass online that the builder had refused. Checks
 # that are not about touching the part (the hand above the table) use the exact value.
 GRASP_CLOSED_EPS = 0.0005
+# [m] a linkage gripper's fingers (graspdb/linkage_sweep.py) are checked over a stroke as
+# the links at openings along their arcs, each grown by how far its points move around
+# it; a piece of the stroke whose growth is down to this and still touches counts as a
+# collision (the sweep is conservative by at most this, a fifth of GRASP_CLOSED_EPS)
+FINGER_SWEEP_TOL = 1e-4
 
 # --- placements
 PLACEMENT_MIN_MARGIN = 0.003  # [m] centre of mass at least this far inside the support polygon
