@@ -41,7 +41,7 @@ class _Bars:
 
 
 def summary(rep) -> str:
-    counts = f"{rep.n_grasps} grasps, {rep.n_placements} placements"
+    counts = f"{rep.n_grasps} grasps for {rep.gripper}, {rep.n_placements} placements"
     if rep.status == "unchanged":
         return f"{rep.name}: unchanged ({counts}); nothing to do (--force rebuilds)"
     fixed = ""
@@ -49,11 +49,13 @@ def summary(rep) -> str:
         fixed = f"; repaired: {rep.repair.summary()}"
     elif rep.repaired:
         fixed = f"; repaired: {', '.join(rep.repaired)}"
+    if rep.also_rebuilt:
+        fixed += f"; the grasps for {', '.join(rep.also_rebuilt)} rebuilt with it"
     return f"{rep.name}: {rep.status}: {counts} in {rep.seconds:.2f} s{fixed}"
 
 
 def pair_summary(rep) -> str:
-    counts = f"{rep.accepted} candidates, {rep.rejected} rejected"
+    counts = f"{rep.accepted} candidates, {rep.rejected} rejected, for {rep.gripper}"
     if rep.status == "unchanged":
         return f"{rep.part_a}+{rep.part_b}: unchanged ({counts}); nothing to do (--force rebuilds)"
     return f"{rep.part_a}+{rep.part_b}: {rep.status}: {counts} in {rep.seconds:.2f} s"
@@ -92,25 +94,47 @@ def pair_summary(rep) -> str:
     "task",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Build what this task needs: its two parts and their pair.",
+    help="Build what this task needs for its robot's gripper: its two parts and their pair.",
+)
+@click.option(
+    "--gripper",
+    "gripper",
+    default=None,
+    metavar="NAME",
+    help="The gripper to build grasps for (graspdb/gripper_data/NAME.toml) "
+    "[default: panda_hand; with --task, the task's robot's].",
+)
+@click.option(
+    "--part",
+    "stored",
+    multiple=True,
+    metavar="NAME",
+    help="A stored part to build (its stored mesh), e.g. for another --gripper.",
 )
 @json_option
-def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, task, as_json):
+def build_cmd(
+    meshes, names, db, mu, seed, scale, samples, max_repair, force, task, gripper, stored, as_json
+):
     """Build force-closure grasps and stable placements for each MESH.
 
-    With --task TASK.toml: build the task's parts (named by their file stems) and
-    the assembly candidates of the pair at the task's relative pose.
+    A part holds grasps for each gripper it was built for: --gripper adds that
+    gripper's and keeps the others'. With --task TASK.toml: build the task's parts
+    (named by their file stems), their grasps for the task's robot's gripper and the
+    assembly candidates of the pair at the task's relative pose.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
-    from graspdb.build import BuildParams, build_parts, build_task, load_parts
+    from graspdb.build import BuildParams, build_parts, load_parts, stored_parts
+    from graspdb.gripper import DEFAULT_GRIPPER, load_gripper
     from graspdb.store import Database
 
-    if task is not None and (meshes or names or scale != 1.0):
+    if task is not None and (meshes or names or scale != 1.0 or stored):
         raise click.UsageError(
-            "--task builds the task's own meshes: give no MESH, --name or --scale"
+            "--task builds the task's own meshes: give no MESH, --part, --name or --scale"
         )
-    if task is None and not meshes:
-        raise click.UsageError("give at least one MESH (or --task TASK.toml)")
+    if stored and (meshes or names or scale != 1.0):
+        raise click.UsageError("--part builds stored parts: give no MESH, --name or --scale")
+    if task is None and not meshes and not stored:
+        raise click.UsageError("give at least one MESH (or --part NAME, or --task TASK.toml)")
     if max_repair is not None and not max_repair >= 0:  # also NaN
         raise click.BadParameter(f"must be a distance >= 0 in mm, got {max_repair}",
                                  param_hint="--max-repair")  # fmt: skip
@@ -133,6 +157,8 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, ta
                 dict(
                     name=rep.name,
                     status=rep.status,
+                    gripper=rep.gripper,
+                    also_rebuilt=list(rep.also_rebuilt),
                     grasps=rep.n_grasps,
                     placements=rep.n_placements,
                     seconds=round(rep.seconds, 3),
@@ -143,11 +169,20 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, ta
             )
 
     if task is not None:
+        from graspdb.task import load_task
+        from planner.build import build_for_task, task_gripper
+
+        loaded = load_task(task)
+        want = task_gripper(loaded).name
+        if gripper is not None and gripper != want:
+            raise click.UsageError(
+                f"--gripper {gripper}: the task's robot ({loaded.robot_model}) uses {want}"
+            )
         with Database(db, create=True) as database:
             try:
-                rep = build_task(
+                rep = build_for_task(
                     database,
-                    task,
+                    loaded,
                     params,
                     force=force,
                     progress=bars,
@@ -162,6 +197,7 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, ta
             out.append(
                 dict(
                     pair=[rep.pair.part_a, rep.pair.part_b],
+                    gripper=rep.pair.gripper,
                     status=rep.pair.status,
                     accepted=rep.pair.accepted,
                     rejected=rep.pair.rejected,
@@ -170,10 +206,24 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, ta
             )
             echo_json(out)
         return
-    parts = load_parts(list(meshes), list(names) if names else None, scale=scale, max_repair=max_m)
-    with Database(db, create=True) as database:
+    hand = load_gripper(gripper or DEFAULT_GRIPPER)
+    with Database(db, create=not stored) as database:
+        if stored:
+            parts = stored_parts(database, list(stored))
+        else:
+            parts = load_parts(
+                list(meshes), list(names) if names else None, scale=scale, max_repair=max_m
+            )
         try:
-            build_parts(database, parts, params, force=force, progress=bars, on_report=on_report)
+            build_parts(
+                database,
+                parts,
+                params,
+                gripper=hand,
+                force=force,
+                progress=bars,
+                on_report=on_report,
+            )
         finally:
             bars.close()
     if out is not None:

@@ -48,7 +48,7 @@ from graspdb import tolerances as tol
     "--build",
     "build_first",
     is_flag=True,
-    help="Build the task's parts and pair first if they are missing.",
+    help="Build the task's parts and pair (for its robot's gripper) first if they are missing.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON to stdout.")
 def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_first, as_json):
@@ -62,10 +62,10 @@ def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_fi
     task = load_task(task_path)
     opts = Options(seed=seed, time_limit=time_limit, best=best, rotations=rotations, dt=dt)
     if build_first:
-        from graspdb.build import build_task
+        from planner.build import build_for_task
 
         with Database(db, create=True) as database:
-            build_task(database, task)
+            build_for_task(database, task)
     with Database(db) as database:
         doc = plan_task(database, task, opts)
     text = json.dumps(doc, indent=1)

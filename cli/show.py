@@ -28,9 +28,15 @@ def parts_cmd(db, as_json) -> None:
         return
     click.echo(
         table(
-            ["name", "sha256", "grasps", "placements", "build s"],
+            ["name", "sha256", "placements", "grasps", "build s"],
             [
-                [r["name"], r["sha256"][:12], r["grasps"], r["placements"], r["build_seconds"]]
+                [
+                    r["name"],
+                    r["sha256"][:12],
+                    r["placements"],
+                    ", ".join(f"{g['grasps']} {g['name']}" for g in r["grippers"]) or "none",
+                    round(r["build_seconds"] + sum(g["build_seconds"] for g in r["grippers"]), 3),
+                ]
                 for r in rows
             ],
         )
@@ -41,8 +47,11 @@ def parts_cmd(db, as_json) -> None:
         click.echo("")
         click.echo(
             table(
-                ["pair", "candidates", "rejected", "build s"],
-                [[p["pair"], p["accepted"], p["rejected"], p["build_seconds"]] for p in pairs],
+                ["pair", "gripper", "candidates", "rejected", "build s"],
+                [
+                    [p["pair"], p["gripper"], p["accepted"], p["rejected"], p["build_seconds"]]
+                    for p in pairs
+                ],
             )
         )
 
@@ -83,20 +92,27 @@ def repair_line(d: dict) -> str:
     default=None,
     help="Also draw the part, a sample of its grasps and its placements to this PNG.",
 )
-def show_cmd(key, db, as_json, include_all, render_path) -> None:
+@click.option(
+    "--gripper",
+    default=None,
+    metavar="NAME",
+    help="Whose grasps (or pair candidates) to show [default: the first built].",
+)
+def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
     """Show a part (by name or sha256 prefix), or a pair as PART_A+PART_B."""
     from graspdb.report import pair_detail, part_detail
     from graspdb.store import Database
 
     if "+" in key:
         with Database(db) as database:
-            d = pair_detail(database, key)
+            d = pair_detail(database, key, gripper)
         if as_json:
             echo_json(d)
             return
         click.echo(
             f"{d['part_a']}+{d['part_b']}: {d['accepted']} candidates, "
-            f"{d['rejected']} rejected (assembled overlap {d['penetration_mm']} mm)"
+            f"{d['rejected']} rejected, for {d['gripper']} "
+            f"(assembled overlap {d['penetration_mm']} mm)"
         )
         click.echo(
             table(
@@ -127,11 +143,12 @@ def show_cmd(key, db, as_json, include_all, render_path) -> None:
         )
         return
     with Database(db) as database:
-        d = part_detail(database, key, include_all)
+        d = part_detail(database, key, include_all, gripper)
         if render_path:
             from planner.viz.partview import render_part
 
-            click.echo(f"picture written to {render_part(database, key, render_path)['path']}")
+            pic = render_part(database, key, render_path, gripper=gripper)
+            click.echo(f"picture written to {pic['path']}")
     if as_json:
         echo_json(d)
         return
@@ -142,9 +159,12 @@ def show_cmd(key, db, as_json, include_all, render_path) -> None:
     )
     click.echo(f"  volume {d['volume'] * 1e6:.2f} cm^3, com {d['com']} m")
     params = d["params"]
+    others = [f"{g['name']} ({g['grasps']})" for g in d["grippers"] if g["name"] != d["gripper"]]
     click.echo(
-        f"  built in {d['build_seconds']:.2f} s for {d['gripper']} "
+        f"  built in {d['build_seconds']:.2f} s; grasps for {d['gripper']} in "
+        f"{d['grasps_build_seconds'] or 0:.2f} s "
         f"(mu {params['mu']}, seed {params['seed']}, {params['n_samples']} samples)"
+        + (f"; also grasps for {', '.join(others)} (--gripper)" if others else "")
     )
     click.echo(f"  repair: {repair_line(d)}")
     q = d["quality"]

@@ -28,7 +28,7 @@ from graspdb.gripper import Gripper, panda_hand
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import grasps_clearing_table, stable_placements
 from graspdb.repair import RepairReport
-from graspdb.store import Database, GripperRow, PartRows, find_part, write_part
+from graspdb.store import Database, GraspSetRows, GripperRow, PartRows, find_part, write_part
 from graspdb.sweep import check_relative
 
 # Bump when an algorithm changes what it stores: every part's build key changes
@@ -66,7 +66,9 @@ class BuildParams:
 
 @dataclass(frozen=True)
 class BuildReport:
-    """What happened to one part: status is 'built', 'rebuilt' or 'unchanged'."""
+    """What happened to one part for one gripper: status is 'built', 'rebuilt' or
+    'unchanged'. ``also_rebuilt``: other grippers whose grasps were rebuilt with it (the
+    part's mesh or parameters changed, and its grasps of every gripper with them)."""
 
     name: str
     status: str
@@ -76,6 +78,13 @@ class BuildReport:
     repaired: tuple[str, ...] = ()
     timings: dict | None = None
     repair: RepairReport | None = None  # None when unchanged (nothing was loaded anew)
+    gripper: str = ""
+    also_rebuilt: tuple[str, ...] = ()
+
+
+# The parameters a part's pieces and placements depend on (the rest are its grasps'): a
+# part keeps one set of them, shared by the grasps of all its grippers.
+PART_PARAMS = ("seed", "coacd_threshold", "min_margin")
 
 
 def gripper_row(gripper: Gripper) -> GripperRow:
@@ -83,7 +92,8 @@ def gripper_row(gripper: Gripper) -> GripperRow:
 
 
 def build_key(part: Part, gripper: Gripper, params: BuildParams) -> str:
-    """sha256 over geometry, gripper, parameters and builder version."""
+    """The key of a part's grasps for a gripper: sha256 over geometry, gripper,
+    parameters and builder version."""
     blob = json.dumps(
         dict(
             geometry=part.geometry_sha256,
@@ -96,14 +106,85 @@ def build_key(part: Part, gripper: Gripper, params: BuildParams) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def part_key(part: Part, params: BuildParams) -> str:
+    """The key of what a part stores whatever the gripper (pieces, placements): sha256
+    over geometry, the PART_PARAMS and builder version."""
+    d = params.to_dict()
+    blob = json.dumps(
+        dict(
+            geometry=part.geometry_sha256,
+            params={k: d[k] for k in PART_PARAMS},
+            builder=BUILDER_VERSION,
+        ),
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def grasp_set_rows(
+    part: Part,
+    pieces: list,
+    placement_poses: np.ndarray,
+    gripper: Gripper,
+    params: BuildParams,
+    report=lambda stage, frac: None,
+) -> GraspSetRows:
+    """A part's grasps for one gripper and the ones usable in each placement: a pure
+    function of its arguments. placement_poses : (k, 4, 4) the part's placements."""
+    t0 = time.perf_counter()
+    report("grasps", 0.2)
+    grasps = plan_grasps(
+        part.mesh,
+        part.com,
+        pieces,
+        gripper,
+        mu=params.mu,
+        n_samples=params.n_samples,
+        n_rolls=params.n_rolls,
+        seed=params.seed,
+    )
+    t = time.perf_counter()
+    report("placements", 0.8)
+    on_table = grasps_clearing_table(
+        _Poses(np.asarray(placement_poses)), grasps, gripper, clearance=params.table_clearance
+    )
+    now = time.perf_counter()
+    return GraspSetRows(
+        gripper=gripper_row(gripper),
+        build_key=build_key(part, gripper, params),
+        params=params.to_dict(),
+        hand_in_part=grasps.hand_in_part,
+        p0=grasps.p0,
+        p1=grasps.p1,
+        width=grasps.width,
+        quality=grasps.quality,
+        clearance=grasps.clearance,
+        placement_grasps=[np.asarray(g, dtype=np.int64) for g in on_table],
+        build_seconds=now - t0,
+        timings={"grasps": t - t0, "grasps_on_table": now - t},
+    )
+
+
+@dataclass(frozen=True)
+class _Poses:
+    """Placement poses where a PlacementSet is expected (grasps_clearing_table)."""
+
+    part_in_table: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.part_in_table)
+
+
 def part_rows(
     part: Part,
     gripper: Gripper,
     params: BuildParams,
     progress: Progress | None = None,
     pieces: Decomposition | None = None,
+    also: Sequence[Gripper] = (),
 ) -> PartRows:
-    """Everything stored for one part: a pure function of its arguments.
+    """Everything stored for one part, with its grasps for ``gripper`` (and for each of
+    ``also``): a pure function of its arguments.
 
     pieces : the part's decomposition (convex pieces and their error) if already computed
         with these parameters.
@@ -117,26 +198,16 @@ def part_rows(
     timings = {"repair": part.repair_seconds}  # spent when the mesh was loaded
     report("convex pieces", 0.0)
     dec = pieces or decomposition(part, seed=params.seed, threshold=params.coacd_threshold)
-    pieces = dec.pieces
     timings["convex_pieces"] = time.perf_counter() - t0
-    report("grasps", 0.2)
-    t = time.perf_counter()
-    grasps = plan_grasps(
-        part.mesh,
-        part.com,
-        pieces,
-        gripper,
-        mu=params.mu,
-        n_samples=params.n_samples,
-        n_rolls=params.n_rolls,
-        seed=params.seed,
-    )
-    timings["grasps"] = time.perf_counter() - t
-    report("placements", 0.8)
     t = time.perf_counter()
     placements = stable_placements(part.mesh, part.com, min_margin=params.min_margin)
-    on_table = grasps_clearing_table(placements, grasps, gripper, clearance=params.table_clearance)
     timings["placements"] = time.perf_counter() - t
+    part_seconds = time.perf_counter() - t0
+    sets = [
+        grasp_set_rows(part, dec.pieces, placements.part_in_table, g, params, report)
+        for g in (gripper, *also)
+    ]
+    timings.update(sets[0].timings)
     report("done", 1.0)
     return PartRows(
         name=part.name,
@@ -149,21 +220,14 @@ def part_rows(
         volume=part.volume,
         com=part.com,
         inertia=part.inertia,
-        gripper=gripper_row(gripper),
         params=params.to_dict(),
-        build_key=build_key(part, gripper, params),
+        build_key=part_key(part, params),
         repaired="; ".join(part.repaired),
-        pieces=pieces,
-        grasp_hand_in_part=grasps.hand_in_part,
-        grasp_p0=grasps.p0,
-        grasp_p1=grasps.p1,
-        grasp_width=grasps.width,
-        grasp_quality=grasps.quality,
-        grasp_clearance=grasps.clearance,
+        pieces=dec.pieces,
         placement_part_in_table=placements.part_in_table,
         placement_margin=placements.margin,
-        placement_grasps=[np.asarray(g, dtype=np.int64) for g in on_table],
-        build_seconds=time.perf_counter() - t0,
+        grasp_sets=sets,
+        build_seconds=part_seconds + sets[0].build_seconds,
         timings=timings,
         source_bytes=part.source_bytes,
         repair_json=part.repair.to_json(),
@@ -209,40 +273,112 @@ def build_parts(
     on_report: Callable[[BuildReport], None] | None = None,
     pieces: dict[str, Decomposition] | None = None,
 ) -> list[BuildReport]:
-    """Build and store each part; one transaction per part.
+    """Build and store each part's grasps for ``gripper`` (default: the Franka Hand);
+    one transaction per part.
 
     pieces : precomputed decompositions by part name (see ``part_rows``).
 
-    A part already stored under the same name with the same build key is left
-    alone ('unchanged') unless ``force``.
+    A part stored under the same name with the same mesh and part parameters keeps its
+    pieces and placements and the grasps of its other grippers: only this gripper's are
+    added (or rebuilt), and left alone ('unchanged') when their build key is the same,
+    unless ``force``. A part whose mesh or part parameters changed is rebuilt whole,
+    with the grasps of every gripper it held (their stored records, these parameters).
     """
+    from graspdb.store import read_gripper, read_pieces, read_placements, write_grasp_set
+
     params = params or BuildParams()
     gripper = gripper or panda_hand()
     reports = []
     for part in parts:
-        key = build_key(part, gripper, params)
+        pkey, skey = part_key(part, params), build_key(part, gripper, params)
         with db.session() as s:
             old = find_part(s, name=part.name)
-        if old is not None and old.build_key == key and not force:
-            rep = BuildReport(part.name, "unchanged", old.n_grasps, old.n_placements, 0.0)
+            same = old is not None and old.build_key == pkey
+            old_set = old.grasp_set(gripper.name) if old is not None else None
+            if same and old_set is not None and old_set.build_key == skey and not force:
+                rep = BuildReport(part.name, "unchanged", old_set.n_grasps, old.n_placements,
+                                  0.0, gripper=gripper.name)  # fmt: skip
+                reports.append(rep)
+                if on_report is not None:
+                    on_report(rep)
+                continue
+            if same:
+                stored_pieces = read_pieces(s, old.id)
+                poses = read_placements(s, old.id).part_in_table
+            others = [
+                Gripper.from_dict(read_gripper(s, g.gripper_digest))
+                for g in (old.grasp_sets if old is not None and not same else ())
+                if g.gripper_name != gripper.name
+            ]
+        if same:  # add (or rebuild) this gripper's grasps on the stored part
+            t0 = time.perf_counter()
+            rows = grasp_set_rows(
+                part,
+                stored_pieces,
+                poses,
+                gripper,
+                params,
+                lambda stage, frac, name=part.name: progress and progress(name, stage, frac),
+            )
+            with db.transaction() as s:
+                write_grasp_set(s, old.id, rows)
+            rep = BuildReport(
+                part.name,
+                "rebuilt" if old_set is not None else "built",
+                len(rows),
+                old.n_placements,
+                time.perf_counter() - t0,
+                timings=rows.timings,
+                gripper=gripper.name,
+            )
         else:
-            rows = part_rows(part, gripper, params, progress, (pieces or {}).get(part.name))
+            rows = part_rows(
+                part, gripper, params, progress, (pieces or {}).get(part.name), also=others
+            )
             with db.transaction() as s:
                 write_part(s, rows)
             rep = BuildReport(
                 part.name,
                 "built" if old is None else "rebuilt",
-                len(rows.grasp_width),
+                len(rows.grasp_sets[0]),
                 len(rows.placement_margin),
                 rows.build_seconds,
                 part.repaired,
                 rows.timings,
                 part.repair,
+                gripper=gripper.name,
+                also_rebuilt=tuple(g.name for g in others),
             )
         reports.append(rep)
         if on_report is not None:
             on_report(rep)
     return reports
+
+
+def stored_parts(db: Database, names: Sequence[str]) -> list[Part]:
+    """Stored parts as :class:`Part` (their stored mesh, already repaired), to build them
+    for another gripper without their files. NotFoundError names the stored parts."""
+    from graspdb.store import get_part, read_source
+
+    out = []
+    with db.session() as s:
+        for name in names:
+            rec = get_part(s, name)
+            rep = RepairReport.from_json(json.dumps(rec.repair)) if rec.repair else RepairReport()
+            out.append(
+                Part(
+                    name=rec.name,
+                    vertices=rec.vertices,
+                    faces=rec.faces,
+                    file_sha256=rec.file_sha256,
+                    source_name=rec.source_name,
+                    scale=rec.scale,
+                    repaired=tuple(rep.operations),
+                    repair=rep,
+                    source_bytes=read_source(s, rec.id) or b"",
+                )
+            )
+    return out
 
 
 # ------------------------------------------------------------------ pairs
@@ -258,6 +394,7 @@ class PairReport:
     accepted: int
     rejected: int
     seconds: float
+    gripper: str = ""
 
 
 def build_pair(
@@ -270,9 +407,12 @@ def build_pair(
     gripper: Gripper | None = None,
     force: bool = False,
 ) -> PairReport:
-    """Build and store the assembly candidates of two stored parts (one transaction)."""
+    """Build and store the assembly candidates of two stored parts for a gripper (default:
+    the Franka Hand) whose grasps both have (one transaction). A pair holds candidates for
+    each gripper; rebuilding them for one leaves the others'."""
     from graspdb.store import (
         find_assembly,
+        get_grasp_set,
         get_part,
         read_grasps,
         read_pieces,
@@ -285,17 +425,33 @@ def build_pair(
     with db.session() as s:
         a, b = get_part(s, part_a), get_part(s, part_b)
         key = assembly_key(a.geometry_sha256, b.geometry_sha256, relative, params, gripper.digest())
-        old = find_assembly(s, a.name, b.name, relative)
+        old = find_assembly(s, a.name, b.name, relative, gripper=gripper.name)
         if old is not None and old.key == key and not force:
             return PairReport(
-                a.name, b.name, "unchanged", old.n_accepted, old.n_candidates - old.n_accepted, 0.0
+                a.name,
+                b.name,
+                "unchanged",
+                old.n_accepted,
+                old.n_candidates - old.n_accepted,
+                0.0,
+                gripper.name,
             )
-        ga, gb = read_grasps(s, a.id), read_grasps(s, b.id)
+        sa, sb = (get_grasp_set(p, gripper.name) for p in (a, b))
+        if gripper.digest() not in (sa.gripper_digest, sb.gripper_digest) or (
+            sa.gripper_digest != sb.gripper_digest
+        ):
+            raise BuildError(
+                f"the grasps of {a.name} and {b.name} for {gripper.name!r} were built for "
+                f"another version of it: rebuild both parts (graspdb build --gripper "
+                f"{gripper.name} --part {a.name} --part {b.name})"
+            )
+        ga, gb = read_grasps(s, sa.id), read_grasps(s, sb.id)
         pa, pb = read_placements(s, a.id, ga), read_placements(s, b.id, gb)
         pieces_a, pieces_b = read_pieces(s, a.id), read_pieces(s, b.id)
     rows = assembly_rows(
         a, b, relative, gripper, pa, pb, ga, gb, pa.grasps, pb.grasps, pieces_a, pieces_b, params
     )
+    rows.gripper_digest = gripper.digest()
     with db.transaction() as s:
         if old is not None and old.key != key:
             from graspdb.store import delete_assembly
@@ -310,6 +466,7 @@ def build_pair(
         acc,
         len(rows.candidates) - acc,
         rows.build_seconds,
+        gripper.name,
     )
 
 
@@ -324,13 +481,16 @@ def build_task(
     task_path,
     params: BuildParams | None = None,
     *,
+    gripper: Gripper,
     force: bool = False,
     progress: Progress | None = None,
     on_report: Callable[[BuildReport], None] | None = None,
     max_repair: float | None = None,
 ) -> TaskBuildReport:
-    """Build what a task needs: its two parts (named by their mesh file stems, or reusing
-    a stored part with the same geometry) and their pair at the task's relative pose.
+    """Build what a task needs for a gripper (the task's robot's: the planner's robot data
+    names it, ``planner.build.build_for_task``): its two parts (named by their mesh file
+    stems, or reusing a stored part with the same geometry), their grasps for the gripper
+    and their pair at the task's relative pose.
 
     task_path : the task file, or a ``graspdb.task.Task`` already read.
     max_repair : [m] accepted repair distance for the task's meshes (``parts.load_part``).
@@ -339,7 +499,6 @@ def build_task(
     from graspdb.task import Task, load_task
 
     params = params or BuildParams()
-    gripper = panda_hand()
     task = task_path if isinstance(task_path, Task) else load_task(task_path)
     parts = [load_part(tp.mesh, max_repair=max_repair) for tp in task.parts]
     todo, names, fresh, both, excess = [], [], {}, [], []
@@ -348,13 +507,14 @@ def build_task(
             stored = part_by_geometry(s, part.geometry_sha256)
             kept = stored is not None and (
                 stored.name != part.name  # the same shape under another name: reuse it
-                or (stored.build_key == build_key(part, gripper, params) and not force)
+                or (stored.build_key == part_key(part, params) and not force)
             )
             if kept:
                 both.append(read_pieces(s, stored.id))
                 excess.append(stored.pieces_excess or 0.0)
         if stored is not None and stored.name != part.name:
             names.append(stored.name)
+            todo.append(stored_parts(db, [stored.name])[0])  # for this gripper's grasps
             continue
         names.append(part.name)
         todo.append(part)  # an unchanged one is reported as such by build_parts
@@ -381,5 +541,5 @@ def build_task(
         on_report=on_report,
         pieces=fresh,
     )
-    pair = build_pair(db, names[0], names[1], task.relative, force=force)
+    pair = build_pair(db, names[0], names[1], task.relative, gripper=gripper, force=force)
     return TaskBuildReport(reports, pair)

@@ -58,8 +58,14 @@ class FingerLink:
     offset: np.ndarray
 
     def __post_init__(self) -> None:
-        for f, dt in (("vertices", np.float64), ("origins", np.float64), ("kinds", np.int64),
-                      ("axes", np.float64), ("mult", np.float64), ("offset", np.float64)):  # fmt: skip
+        for f, dt in (
+            ("vertices", np.float64),
+            ("origins", np.float64),
+            ("kinds", np.int64),
+            ("axes", np.float64),
+            ("mult", np.float64),
+            ("offset", np.float64),
+        ):
             object.__setattr__(self, f, read_only(getattr(self, f), dt))
         s = len(self.kinds)
         ok = self.origins.shape == (s, 4, 4) and self.axes.shape == (s, 3)
@@ -90,8 +96,9 @@ class FingerLink:
         """The chain with runs of fixed joints folded into the next origin: [(origin
         (4, 4), kind, axis, mult, offset)], the last possibly a FIXED remainder."""
         out, A = [], np.eye(4)
-        for O, kind, a, m, o in zip(self.origins, self.kinds, self.axes, self.mult, self.offset,
-                                    strict=True):  # fmt: skip
+        for O, kind, a, m, o in zip(
+            self.origins, self.kinds, self.axes, self.mult, self.offset, strict=True
+        ):
             A = A @ O
             if kind != FIXED:
                 out.append((A, int(kind), a, float(m), float(o)))
@@ -101,8 +108,10 @@ class FingerLink:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: (getattr(self, k) if k == "name" else getattr(self, k).tolist())
-                for k in ("name", "vertices", "origins", "kinds", "axes", "mult", "offset")}  # fmt: skip
+        return {
+            k: (getattr(self, k) if k == "name" else getattr(self, k).tolist())
+            for k in ("name", "vertices", "origins", "kinds", "axes", "mult", "offset")
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,8 +140,13 @@ class Pad:
             raise BuildError("a pad needs a centre (3,), half extents (2,) and an axis 0..2")
 
     def to_dict(self) -> dict[str, Any]:
-        return dict(link=self.link, center=self.center.tolist(), axis=self.axis,
-                    sign=self.sign, half=self.half.tolist())  # fmt: skip
+        return dict(
+            link=self.link,
+            center=self.center.tolist(),
+            axis=self.axis,
+            sign=self.sign,
+            half=self.half.tolist(),
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -436,7 +450,9 @@ def linkage_from_urdf(
             ax = joints[j].find("axis")
             a = np.array([float(v) for v in (ax.get("xyz") if ax is not None else "1 0 0").split()])
             m, o = drive.get(j, (0.0, 0.0))
-            steps.append((origin_matrix(joints[j].find("origin")), kind, a / np.linalg.norm(a), m, o))
+            steps.append(
+                (origin_matrix(joints[j].find("origin")), kind, a / np.linalg.norm(a), m, o)
+            )
         meshes = collision_meshes(links[link], share, urdf_path.parent)
         if not any(s[1] != FIXED for s in steps):
             T = np.eye(4)
@@ -458,8 +474,17 @@ def linkage_from_urdf(
     idx = [names.index(p) for p in pads]
     made = [_pad(moving, i, idx[1 - n], closing, (lo + hi) / 2) for n, i in enumerate(idx)]
     made.sort(key=lambda p: -p[1])  # the pad pushing along +closing first
-    g = LinkageGripper(name, hand_link, finger_joint, lo, hi, closing, tuple(palm),
-                       tuple(moving), tuple(p for p, _ in made))  # fmt: skip
+    g = LinkageGripper(
+        name,
+        hand_link,
+        finger_joint,
+        lo,
+        hi,
+        closing,
+        tuple(palm),
+        tuple(moving),
+        tuple(p for p, _ in made),
+    )
     _check_with_pinocchio(g, urdf_path, hand_link)
     return g
 

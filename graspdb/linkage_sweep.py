@@ -136,15 +136,19 @@ class LinkageCollision:
             for i, link in enumerate(g.links):
                 T = link.poses(q)
                 lo, hi = self._box(self._n_palm + i, T)
-                cand += [(k, self._n_palm + i, j, None, T[k], 0.0)
-                         for k, j in self._near(lo, hi, 0.0, olo, ohi)]  # fmt: skip
+                cand += [
+                    (k, self._n_palm + i, j, None, T[k], 0.0)
+                    for k, j in self._near(lo, hi, 0.0, olo, ohi)
+                ]
         elif fingers:
             for key, idx in self._strokes(f):
                 sw = self._swept_hulls(key)
                 for i in range(len(g.links)):
                     near = self._near(sw.lo[i], sw.hi[i], sw.grow[i], olo[idx], ohi[idx])
-                    cand += [(int(idx[k]), self._n_palm + i, j, sw.geoms[i], None, sw.grow[i])
-                             for k, j in near]  # fmt: skip
+                    cand += [
+                        (int(idx[k]), self._n_palm + i, j, sw.geoms[i], None, sw.grow[i])
+                        for k, j in near
+                    ]
         cand.sort(key=lambda c: c[:3])
         hit = np.zeros(n, dtype=bool)
         req, res = self._req, self._res
@@ -193,8 +197,10 @@ class LinkageCollision:
         i_hi = np.ceil((hi - g.lower) / self._step - 1e-9).astype(np.int64)
         keys = np.stack([i_lo, i_hi], axis=1)
         uniq, inv = np.unique(keys, axis=0, return_inverse=True)
-        return [((int(a), int(b)), np.flatnonzero(inv.reshape(-1) == u))
-                for u, (a, b) in enumerate(uniq)]  # fmt: skip
+        return [
+            ((int(a), int(b)), np.flatnonzero(inv.reshape(-1) == u))
+            for u, (a, b) in enumerate(uniq)
+        ]
 
     def _swept_hulls(self, key: tuple[int, int]) -> _Swept:
         g = self.gripper
@@ -204,4 +210,3 @@ class LinkageCollision:
             q_hi = min(g.upper, g.lower + key[1] * self._step)
             cache[key] = _Swept(g, q_lo, q_hi)
         return cache[key]
-

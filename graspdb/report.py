@@ -4,31 +4,50 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspdb.store import Database, get_part, list_parts, read_grasps, read_pieces, read_placements
+from graspdb.store import (
+    Database,
+    get_grasp_set,
+    get_part,
+    list_parts,
+    read_grasps,
+    read_pieces,
+    read_placements,
+)
 
 
 def parts_summary(db: Database) -> list[dict]:
-    """One dict per stored part: name, sha256, counts, build time."""
+    """One dict per stored part: name, sha256, counts, build time; ``grippers``: for each
+    gripper it has grasps for, their count and build time (in build order)."""
     with db.session() as s:
         return [
             dict(
                 name=p.name,
                 sha256=p.geometry_sha256,
-                grasps=p.n_grasps,
                 placements=p.n_placements,
                 build_seconds=round(p.build_seconds, 3),
-                gripper=p.gripper_name,
+                grippers=[
+                    dict(
+                        name=g.gripper_name,
+                        grasps=g.n_grasps,
+                        build_seconds=round(g.build_seconds, 3),
+                    )
+                    for g in p.grasp_sets
+                ],
             )
             for p in list_parts(s)
         ]
 
 
-def part_detail(db: Database, key: str, include_all: bool = False) -> dict:
-    """A part's record; with ``include_all`` every grasp and placement too."""
+def part_detail(
+    db: Database, key: str, include_all: bool = False, gripper: str | None = None
+) -> dict:
+    """A part's record with its grasps for ``gripper`` (a name; None: the first it was
+    built for); with ``include_all`` every grasp and placement too."""
     with db.session() as s:
         p = get_part(s, key)
         pieces = read_pieces(s, p.id)
-        grasps = read_grasps(s, p.id)
+        gs = get_grasp_set(p, gripper) if (gripper or p.grasp_sets) else None
+        grasps = read_grasps(s, gs.id if gs else -1)  # no set: no grasps
         placements = read_placements(s, p.id, grasps)
     out = dict(
         name=p.name,
@@ -44,11 +63,13 @@ def part_detail(db: Database, key: str, include_all: bool = False) -> dict:
         convex_pieces=len(pieces),
         # how far the collision geometry departs from the mesh [m] (None: stored before)
         pieces=dict(method=p.pieces_method, excess=p.pieces_excess, deficit=p.pieces_deficit),
-        gripper=p.gripper_name,
-        params=p.params,
+        gripper=gs.gripper_name if gs else None,
+        grippers=[dict(name=g.gripper_name, grasps=g.n_grasps) for g in p.grasp_sets],
+        params=gs.params if gs else p.params,
         repaired=p.repaired,
         repair=p.repair,  # RepairReport.to_dict(), None if stored before it was kept
         build_seconds=round(p.build_seconds, 3),
+        grasps_build_seconds=round(gs.build_seconds, 3) if gs else None,
         grasps=len(grasps),
         quality=dict(
             best=float(grasps.quality.max()) if len(grasps) else None,
@@ -84,8 +105,9 @@ def _placement(placements, grasps, k: int) -> dict:
     )
 
 
-def pair_detail(db: Database, key: str) -> dict:
-    """A stored pair ``'A+B'``: its candidates (accepted and rejected, with reasons)."""
+def pair_detail(db: Database, key: str, gripper: str | None = None) -> dict:
+    """A stored pair ``'A+B'``: its candidates (accepted and rejected, with reasons) for
+    ``gripper`` (a name; None: the first stored)."""
     from graspdb.errors import NotFoundError
     from graspdb.store import get_assembly, read_candidates
 
@@ -94,7 +116,7 @@ def pair_detail(db: Database, key: str) -> dict:
         raise NotFoundError(f"a pair is named 'PART_A+PART_B', got {key!r}")
     with db.session() as s:
         pa, pb = get_part(s, a), get_part(s, b)
-        asm = get_assembly(s, pa.name, pb.name)
+        asm = get_assembly(s, pa.name, pb.name, gripper)
         cands = read_candidates(s, asm.id)
     names = {"A": pa.name, "B": pb.name}
     rows = []
@@ -116,6 +138,7 @@ def pair_detail(db: Database, key: str) -> dict:
     return dict(
         part_a=pa.name,
         part_b=pb.name,
+        gripper=asm.gripper_name,
         relative=asm.relative.round(9).tolist(),
         penetration_mm=round(asm.penetration * 1e3, 3),
         build_seconds=round(asm.build_seconds, 3),
@@ -132,6 +155,7 @@ def pairs_summary(db: Database) -> list[dict]:
         return [
             dict(
                 pair=f"{r.part_a}+{r.part_b}",
+                gripper=r.gripper_name,
                 accepted=r.n_accepted,
                 rejected=r.n_candidates - r.n_accepted,
                 build_seconds=round(r.build_seconds, 3),

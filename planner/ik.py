@@ -129,7 +129,7 @@ class IK:
         Tt = self._target(target)
         r = self.robot
         q0 = r.home if seed is None else np.asarray(seed, dtype=np.float64)
-        f = r.finger_range[1] if finger is None else float(finger)
+        f = r.finger_open if finger is None else float(finger)
         q, ok = self.local(Tt, q0)
         if ok and (world is None or world.is_valid(q, f, margin)):
             return q
@@ -137,6 +137,7 @@ class IK:
         found: list[np.ndarray] = []
         for _ in range(restarts):
             q, ok = self.local(Tt, r.random_q(gen))
+            q = r.unwrap(q, q0)  # continuous joints: the same pose, nearest the seed
             if ok and (world is None or world.is_valid(q, f, margin)):
                 found.append(q)
                 if len(found) >= candidates:

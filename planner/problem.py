@@ -2,9 +2,11 @@
 convex pieces, the pair's assembly candidates, and the robot.
 
 Parts are found by the sha256 of their mesh file (then, for a file not stored as it is,
-of their geometry), so a task may name its mesh files anything. Reading a stored part
-needs no mesh library: the online path never imports trimesh. When something is missing
-the NotFoundError carries the ``graspdb build`` command that makes it.
+of their geometry), so a task may name its mesh files anything; their grasps are those of
+the gripper the task's robot names (``RobotSpec.gripper``), and so are the pair's
+candidates. Reading a stored part needs no mesh library: the online path never imports
+trimesh. When something is missing (a part, its grasps for this gripper, the pair) the
+NotFoundError carries the ``graspdb build`` command that makes it.
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.errors import NotFoundError, PlanningError, TaskError
+from graspdb.errors import NotFoundError, TaskError
 from graspdb.gripper import Gripper
 from graspdb.store import (
     CandidateRow,
     Database,
     GraspArrays,
+    GraspSetRecord,
     PartRecord,
     PlacementArrays,
     find_assembly,
@@ -45,12 +48,14 @@ class PartData:
     """One task part with everything stored about it.
 
     name : the task's name ('A' or 'B');  record : the stored part
+    grasp_set : which of its grasp sets ``grasps`` are (the robot's gripper's)
     mesh_path : absolute path (None for service requests naming stored parts)
     initial : (4, 4) world pose;  pieces : convex pieces in the part frame
     """
 
     name: str
     record: PartRecord
+    grasp_set: GraspSetRecord
     mesh_path: Path | None
     file_sha256: str
     initial: np.ndarray
@@ -73,9 +78,13 @@ class Problem:
         return list(self.parts)
 
 
-def build_command(task: Task) -> list[str]:
-    """The ``graspdb`` arguments that build what ``task`` needs."""
-    return ["build", "--task", task.source]
+def build_command(task: Task, gripper: str | None = None, parts=()) -> list[str]:
+    """The ``graspdb`` arguments that build what ``task`` needs: ``build --task`` for a
+    task file (it builds for the task's robot's gripper), else the stored ``parts`` for
+    ``gripper`` (a service request names stored parts, not files)."""
+    if task.source != "<task>" or gripper is None:
+        return ["build", "--task", task.source]
+    return ["build", "--gripper", gripper, *(a for p in parts for a in ("--part", p))]
 
 
 def mesh_cache_dir() -> Path:
@@ -165,9 +174,9 @@ def _freeze(obj):
     return obj
 
 
-def _read_part(db: Database, part_id: int):
+def _read_part(db: Database, part_id: int, set_id: int):
     with db.session() as s:
-        grasps = read_grasps(s, part_id)
+        grasps = read_grasps(s, set_id)
         return _freeze((grasps, read_placements(s, part_id, grasps), read_pieces(s, part_id)))
 
 
@@ -194,8 +203,18 @@ def load_problem(db: Database, task: Task) -> Problem:
             f"{len(spec.arm_joints)} joints ({', '.join(spec.arm_joints)})"
         )
     parts: dict[str, PartData] = {}
-    for tp in task.parts:
-        rec, file_sha = _load_stored(db, task, tp)
+    records = [(tp, *_load_stored(db, task, tp)) for tp in task.parts]
+    missing = [rec.name for _, rec, _ in records if rec.grasp_set(spec.gripper) is None]
+    if missing:
+        has = sorted({g for _, rec, _ in records for g in rec.grippers})
+        raise NotFoundError(
+            f"the task's robot ({spec.name}) grasps with {spec.gripper!r}, and "
+            f"{' and '.join(missing)} {'has' if len(missing) == 1 else 'have'} no grasps for "
+            f"it in the database (grasps for {', '.join(map(repr, has)) or 'no gripper'})",
+            command=build_command(task, spec.gripper, [rec.name for _, rec, _ in records]),
+        )
+    for tp, rec, file_sha in records:
+        gs = rec.grasp_set(spec.gripper)
         mesh_path = tp.mesh
         if mesh_path is None:  # a stored part named by a service request
             mesh_path, file_sha = _cached(
@@ -206,11 +225,13 @@ def load_problem(db: Database, task: Task) -> Problem:
         if why:
             raise TaskError(f"part {tp.name}'s initial pose does not rest on the table: {why}")
         grasps, placements, pieces = _cached(
-            ("part", db.url, rec.id, rec.build_key), lambda rec=rec: _read_part(db, rec.id)
+            ("part", db.url, rec.id, rec.build_key, gs.id, gs.build_key),
+            lambda rec=rec, gs=gs: _read_part(db, rec.id, gs.id),
         )
         parts[tp.name] = PartData(
             name=tp.name,
             record=rec,
+            grasp_set=gs,
             mesh_path=mesh_path,
             file_sha256=file_sha,
             initial=tp.initial,
@@ -218,26 +239,37 @@ def load_problem(db: Database, task: Task) -> Problem:
             placements=placements,
             pieces=pieces,
         )
-    a, b = (parts[tp.name].record.name for tp in task.parts)
+    sets = [p.grasp_set for p in parts.values()]
+    names = [p.record.name for p in parts.values()]
+    if len({g.gripper_digest for g in sets}) != 1:
+        raise NotFoundError(
+            f"the grasps of {' and '.join(names)} for {spec.gripper!r} were built for "
+            "different versions of it",
+            command=build_command(task, spec.gripper, names) + ["--force"],
+        )
+    digest = sets[0].gripper_digest
+    a, b = names
     with db.session() as s:
-        asm = find_assembly(s, a, b, task.relative)
+        asm = find_assembly(s, a, b, task.relative, gripper=digest)
     if asm is None:
         raise NotFoundError(
-            f"the assembly of {a} and {b} at this relative pose is not in the database",
+            f"the assembly of {a} and {b} at this relative pose is not in the database "
+            f"for {spec.gripper!r}",
             command=build_command(task),
         )
     # Candidates index into both parts' grasps: key them by both builds too (SQLite may
     # reuse a deleted row's id, and the assembly key does not cover the part builds).
-    builds = tuple(p.record.build_key for p in parts.values())
+    builds = tuple((p.record.build_key, p.grasp_set.build_key) for p in parts.values())
     candidates = _cached(
         ("candidates", db.url, asm.id, asm.key, builds),
         lambda: _freeze(_read_candidates(db, asm.id)),
     )
-    digests = {p.record.gripper_digest for p in parts.values()}
-    if len(digests) != 1:
-        raise PlanningError(f"the task's parts were built for different grippers: {digests}")
-    (digest,) = digests
     gripper = _cached(("gripper", db.url, digest), lambda: _read_gripper(db, digest))
+    if gripper.hand_link not in (None, spec.ee_link):
+        raise TaskError(
+            f"gripper {gripper.name!r} is mounted at {gripper.hand_link!r}, but the "
+            f"{spec.name} robot's hand frame is {spec.ee_link!r}"
+        )
     return Problem(task, spec, parts, candidates, asm.id, gripper)
 
 

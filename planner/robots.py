@@ -19,7 +19,7 @@ from graspdb.gripper import package_share
 from planner.robot import Robot, RobotSpec
 
 ROBOT_DATA = Path(__file__).with_name("robot_data")
-_REQUIRED = "name package urdf srdf arm_joints ee_link tcp_frame finger_joints gripper home".split()
+_REQUIRED = "name package urdf srdf arm_joints ee_link finger_joints gripper home".split()
 _CACHE_SIZE = 8  # loaded models kept per process (a service worker serves many queries)
 
 
@@ -48,11 +48,12 @@ def robot_spec(model: str) -> RobotSpec:
         arm_joints=tuple(d["arm_joints"]),
         finger_joints=tuple(d["finger_joints"]),
         ee_link=d["ee_link"],
-        tcp_frame=d["tcp_frame"],
+        tcp_frame=d.get("tcp_frame", d["ee_link"]),
         gripper=d["gripper"],
         home=tuple(float(v) for v in d["home"]),
         acceleration=_tuple(limits.get("acceleration")),
         jerk=_tuple(limits.get("jerk")),
+        finger_open=None if "finger_open" not in d else float(d["finger_open"]),
     )
 
 

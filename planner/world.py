@@ -8,7 +8,8 @@ frame); every pose crossing the API is in the WORLD frame.
 Which pairs are checked mirrors ../shared/tools/check_plan.py `World._allowed`:
 
 - robot link vs robot link, except the SRDF's disabled pairs;
-- robot link vs table, except the root link (``panda_link0``);
+- robot link vs table, except the base links (the root link and the links fixed to it:
+  ``panda_link0``; the Gen3's ``base_link``);
 - robot link vs obstacles, and vs every part that is not held (fingers included);
 - the held part vs every robot link except the fingers (their pads touch it);
 - the held part vs the table plane (the checker compares the held part's lowest hull
@@ -92,10 +93,12 @@ class World:
         self._last_q: np.ndarray = robot.home.copy()
         self._x = np.zeros(self.model.nq)  # full-model configuration buffer
         n = robot.n
-        # fast path: arm joints first, fingers last, as in the Panda URDF
+        # fast path: arm joints first, then fingers that all take the finger value itself
         self._contiguous = bool(
             (robot.arm_idx_q == np.arange(n)).all()
             and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
+            and (robot.finger_mult == 1.0).all()
+            and (robot.finger_offset == 0.0).all()
         )
         self._rebuild()
 
@@ -160,7 +163,7 @@ class World:
                     return None
                 return "near"
             if b.kind == "table":
-                return None if a.owner == self.robot.root_link else "env"
+                return None if a.owner in self.robot.base_links else "env"
             if b.kind == "plane":
                 return None
             if b.kind == "part" and b.owner == held:
@@ -311,8 +314,9 @@ class World:
             x[:n] = q
             x[n:] = finger
         else:
-            x[self.robot.arm_idx_q] = q
-            x[self.robot.finger_idx_q] = finger
+            r = self.robot
+            x[r.arm_idx_q] = q
+            x[r.finger_idx_q] = r.finger_mult * finger + r.finger_offset
         return x
 
     def is_valid(self, q: np.ndarray, finger: float, margin: float | None = None) -> bool:

@@ -8,6 +8,7 @@ from graspdb.store.api import (
     find_assembly,
     find_part,
     get_assembly,
+    get_grasp_set,
     get_part,
     list_assemblies,
     list_parts,
@@ -21,6 +22,7 @@ from graspdb.store.api import (
     read_placements,
     read_source,
     write_assembly,
+    write_grasp_set,
     write_part,
 )
 from graspdb.store.db import Database, resolve_url, upgrade
@@ -29,6 +31,8 @@ from graspdb.store.records import (
     CandidateRow,
     CandidateStatus,
     GraspArrays,
+    GraspSetRecord,
+    GraspSetRows,
     GripperRow,
     PartRecord,
     PartRows,
@@ -47,6 +51,8 @@ __all__ = [
     "write_assembly",
     "Database",
     "GraspArrays",
+    "GraspSetRecord",
+    "GraspSetRows",
     "GripperRow",
     "PartRecord",
     "PartRows",
@@ -55,6 +61,7 @@ __all__ = [
     "delete_assembly",
     "delete_part",
     "find_part",
+    "get_grasp_set",
     "get_part",
     "list_parts",
     "part_by_file",
@@ -67,5 +74,6 @@ __all__ = [
     "read_source",
     "resolve_url",
     "upgrade",
+    "write_grasp_set",
     "write_part",
 ]

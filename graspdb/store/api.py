@@ -23,6 +23,8 @@ from graspdb.store.records import (
     CandidateRow,
     CandidateStatus,
     GraspArrays,
+    GraspSetRecord,
+    GraspSetRows,
     GripperRow,
     PartRecord,
     PartRows,
@@ -54,10 +56,12 @@ def delete_part(session: Session, name: str) -> bool:
 
 
 def write_part(session: Session, rows: PartRows) -> int:
-    """Insert one part's rows (call inside a transaction). Returns the part id.
+    """Insert one part's rows and its grasp sets (call inside a transaction). Returns the
+    part id.
 
-    Replaces a stored part of the same name; a different name with the same
-    geometry is refused by the unique constraint (checked first for a clear message).
+    Replaces a stored part of the same name (with every grasp set and pair it had); a
+    different name with the same geometry is refused by the unique constraint (checked
+    first for a clear message).
     """
     other = session.scalar(
         select(m.Part.name).where(
@@ -72,7 +76,6 @@ def write_part(session: Session, rows: PartRows) -> int:
             f"use that name or remove it first"
         )
     delete_part(session, rows.name)
-    gid = _gripper_id(session, rows.gripper)
     part = m.Part(
         name=rows.name,
         geometry_sha256=rows.geometry_sha256,
@@ -89,7 +92,6 @@ def write_part(session: Session, rows: PartRows) -> int:
         com_y=float(rows.com[1]),
         com_z=float(rows.com[2]),
         inertia=pack(rows.inertia, F8),
-        gripper_id=gid,
         params_json=json.dumps(rows.params, sort_keys=True),
         build_key=rows.build_key,
         repaired=rows.repaired,
@@ -97,7 +99,6 @@ def write_part(session: Session, rows: PartRows) -> int:
         pieces_method=rows.pieces_method,
         pieces_excess=rows.pieces_excess,
         pieces_deficit=rows.pieces_deficit,
-        n_grasps=len(rows.grasp_width),
         n_placements=len(rows.placement_margin),
         build_seconds=float(rows.build_seconds),
     )
@@ -119,17 +120,73 @@ def write_part(session: Session, rows: PartRows) -> int:
                 for i, (v, f) in enumerate(rows.pieces)
             ],
         )
-    n = len(rows.grasp_width)
+    if len(rows.placement_margin):
+        session.execute(
+            insert(m.Placement),
+            [
+                dict(
+                    part_id=pid,
+                    idx=k,
+                    part_in_table=pack(rows.placement_part_in_table[k], F8),
+                    margin=float(rows.placement_margin[k]),
+                )
+                for k in range(len(rows.placement_margin))
+            ],
+        )
+    for gs in rows.grasp_sets:
+        write_grasp_set(session, pid, gs)
+    return pid
+
+
+def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
+    """Insert a part's grasps for one gripper (inside a transaction), replacing the set it
+    had for a gripper of that name and the pairs built on those grasps. Returns the set id.
+
+    ``rows.placement_grasps`` has one index array per stored placement of the part.
+    """
+    gid = _gripper_id(session, rows.gripper)
+    n_places = session.scalar(select(func.count()).where(m.Placement.part_id == part_id))
+    if len(rows.placement_grasps) != n_places:
+        from graspdb.errors import BuildError
+
+        raise BuildError(
+            f"{len(rows.placement_grasps)} placement grasp lists for a part with "
+            f"{n_places} placements"
+        )
+    old = session.execute(
+        select(m.GraspSet.id, m.GraspSet.gripper_id)
+        .join(m.Gripper)
+        .where(m.GraspSet.part_id == part_id, m.Gripper.name == rows.gripper.name)
+    ).all()
+    for set_id, old_gid in old:
+        session.execute(
+            delete(m.Assembly).where(
+                m.Assembly.gripper_id == old_gid,
+                (m.Assembly.part_a_id == part_id) | (m.Assembly.part_b_id == part_id),
+            )
+        )
+        session.execute(delete(m.GraspSet).where(m.GraspSet.id == set_id))
+    gset = m.GraspSet(
+        part_id=part_id,
+        gripper_id=gid,
+        build_key=rows.build_key,
+        params_json=json.dumps(rows.params, sort_keys=True),
+        n_grasps=len(rows),
+        build_seconds=float(rows.build_seconds),
+    )
+    session.add(gset)
+    session.flush()
+    n = len(rows)
     if n:
-        p0, p1 = rows.grasp_p0.tolist(), rows.grasp_p1.tolist()
-        width, quality = rows.grasp_width.tolist(), rows.grasp_quality.tolist()
-        clearance = rows.grasp_clearance.tolist()
+        p0, p1 = rows.p0.tolist(), rows.p1.tolist()
+        width, quality = rows.width.tolist(), rows.quality.tolist()
+        clearance = rows.clearance.tolist()
         session.execute(
             insert(m.Grasp),
             [
                 dict(
-                    part_id=pid,
-                    gripper_id=gid,
+                    part_id=part_id,
+                    grasp_set_id=gset.id,
                     idx=i,
                     p0_x=p0[i][0],
                     p0_y=p0[i][1],
@@ -140,37 +197,42 @@ def write_part(session: Session, rows: PartRows) -> int:
                     width=width[i],
                     quality=quality[i],
                     clearance=clearance[i],
-                    hand_in_part=pack(rows.grasp_hand_in_part[i], F8),
+                    hand_in_part=pack(rows.hand_in_part[i], F8),
                 )
                 for i in range(n)
             ],
         )
-    grasp_ids = np.array(
+    grasp_ids = _set_grasp_ids(session, gset.id)
+    place_ids = session.scalars(
+        select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
+    ).all()
+    links = [
+        dict(placement_id=pl, grasp_id=int(g))
+        for pl, idx in zip(place_ids, rows.placement_grasps, strict=True)
+        for g in grasp_ids[np.asarray(idx, dtype=np.int64)]
+    ]
+    if links:
+        session.execute(insert(m.PlacementGrasp), links)
+    return gset.id
+
+
+def _set_grasp_ids(session: Session, set_id: int) -> np.ndarray:
+    """(g,) int64 database ids of a grasp set's grasps, by idx."""
+    return np.array(
         session.scalars(
-            select(m.Grasp.id).where(m.Grasp.part_id == pid).order_by(m.Grasp.idx)
+            select(m.Grasp.id).where(m.Grasp.grasp_set_id == set_id).order_by(m.Grasp.idx)
         ).all(),
         dtype=np.int64,
     )
-    for k in range(len(rows.placement_margin)):
-        pl = m.Placement(
-            part_id=pid,
-            idx=k,
-            part_in_table=pack(rows.placement_part_in_table[k], F8),
-            margin=float(rows.placement_margin[k]),
-            n_grasps=len(rows.placement_grasps[k]),
-        )
-        session.add(pl)
-        session.flush()
-        links = grasp_ids[np.asarray(rows.placement_grasps[k], dtype=np.int64)]
-        if len(links):
-            session.execute(
-                insert(m.PlacementGrasp),
-                [dict(placement_id=pl.id, grasp_id=int(g)) for g in links],
-            )
-    return pid
 
 
-def _record(row: m.Part, gripper: m.Gripper) -> PartRecord:
+def _record(session: Session, row: m.Part) -> PartRecord:
+    sets = session.execute(
+        select(m.GraspSet, m.Gripper)
+        .join(m.Gripper)
+        .where(m.GraspSet.part_id == row.id)
+        .order_by(m.GraspSet.id)
+    ).all()
     return PartRecord(
         id=row.id,
         name=row.name,
@@ -183,14 +245,23 @@ def _record(row: m.Part, gripper: m.Gripper) -> PartRecord:
         volume=row.volume,
         com=np.array([row.com_x, row.com_y, row.com_z]),
         inertia=unpack(row.inertia, F8, (3, 3)),
-        gripper_name=gripper.name,
-        gripper_digest=gripper.digest,
         params=json.loads(row.params_json),
         build_key=row.build_key,
         repaired=row.repaired,
-        n_grasps=row.n_grasps,
         n_placements=row.n_placements,
         build_seconds=row.build_seconds,
+        grasp_sets=tuple(
+            GraspSetRecord(
+                id=gs.id,
+                gripper_name=g.name,
+                gripper_digest=g.digest,
+                build_key=gs.build_key,
+                params=json.loads(gs.params_json),
+                n_grasps=gs.n_grasps,
+                build_seconds=gs.build_seconds,
+            )
+            for gs, g in sets
+        ),
         repair=None if row.repair_json is None else json.loads(row.repair_json),
         pieces_method=row.pieces_method,
         pieces_excess=row.pieces_excess,
@@ -203,21 +274,21 @@ def part_names(session: Session) -> list[str]:
 
 
 def list_parts(session: Session) -> list[PartRecord]:
-    rows = session.execute(select(m.Part, m.Gripper).join(m.Gripper).order_by(m.Part.name)).all()
-    return [_record(p, g) for p, g in rows]
+    rows = session.scalars(select(m.Part).order_by(m.Part.name)).all()
+    return [_record(session, p) for p in rows]
 
 
 def find_part(session: Session, name: str | None = None, sha256: str | None = None):
     """A part by name or by geometry sha256 (a unique prefix of 8+ hex digits works)."""
-    q = select(m.Part, m.Gripper).join(m.Gripper)
+    q = select(m.Part)
     if name is not None:
-        row = session.execute(q.where(m.Part.name == name)).first()
+        row = session.scalars(q.where(m.Part.name == name)).first()
     elif sha256 is not None:
-        rows = session.execute(q.where(m.Part.geometry_sha256.startswith(sha256.lower()))).all()
+        rows = session.scalars(q.where(m.Part.geometry_sha256.startswith(sha256.lower()))).all()
         row = rows[0] if len(rows) == 1 and len(sha256) >= 8 else None
     else:
         raise ValueError("find_part needs a name or a sha256")
-    return None if row is None else _record(*row)
+    return None if row is None else _record(session, row)
 
 
 def get_part(session: Session, key: str) -> PartRecord:
@@ -235,6 +306,19 @@ def get_part(session: Session, key: str) -> PartRecord:
     return rec
 
 
+def get_grasp_set(rec: PartRecord, gripper: str | None = None) -> GraspSetRecord:
+    """A stored part's grasp set for a gripper (name or digest; None: its first);
+    NotFoundError names the grippers it has grasps for and the build that adds this one."""
+    gs = rec.grasp_set(gripper)
+    if gs is None:
+        has = f"it has grasps for {choices(rec.grippers)}" if rec.grippers else "it has none"
+        raise NotFoundError(
+            f"part {rec.name!r} has no grasps for gripper {gripper!r}; {has}",
+            command=["build", "--gripper", str(gripper), "--part", rec.name],
+        )
+    return gs
+
+
 def read_source(session: Session, part_id: int) -> bytes | None:
     """The stored mesh file's bytes as given (None for parts stored before they were kept)."""
     return session.scalar(select(m.Part.source_bytes).where(m.Part.id == part_id))
@@ -246,13 +330,12 @@ def part_by_geometry(session: Session, geometry_sha256: str) -> PartRecord | Non
 
 def part_by_file(session: Session, file_sha256: str) -> PartRecord | None:
     """The part built, at scale 1, from a mesh file with these bytes (sha256), or None."""
-    row = session.execute(
-        select(m.Part, m.Gripper)
-        .join(m.Gripper)
+    row = session.scalars(
+        select(m.Part)
         .where(m.Part.file_sha256 == file_sha256, m.Part.scale == 1.0)
         .order_by(m.Part.id)
     ).first()
-    return None if row is None else _record(*row)
+    return None if row is None else _record(session, row)
 
 
 def read_gripper(session: Session, digest: str) -> dict:
@@ -279,7 +362,8 @@ def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.nda
     ]
 
 
-def read_grasps(session: Session, part_id: int) -> GraspArrays:
+def read_grasps(session: Session, grasp_set_id: int) -> GraspArrays:
+    """The grasps of one set (``PartRecord.grasp_sets[k].id``), ordered by idx."""
     cols = [
         m.Grasp.id,
         m.Grasp.p0_x,
@@ -294,7 +378,9 @@ def read_grasps(session: Session, part_id: int) -> GraspArrays:
         func.coalesce(m.Grasp.clearance, tol.JAW_CLEARANCE),
     ]
     rows = session.execute(
-        select(*cols, m.Grasp.hand_in_part).where(m.Grasp.part_id == part_id).order_by(m.Grasp.idx)
+        select(*cols, m.Grasp.hand_in_part)
+        .where(m.Grasp.grasp_set_id == grasp_set_id)
+        .order_by(m.Grasp.idx)
     ).all()
     num = np.array([tuple(r[:-1]) for r in rows], dtype=np.float64).reshape(-1, len(cols))
     return GraspArrays(
@@ -309,21 +395,23 @@ def read_grasps(session: Session, part_id: int) -> GraspArrays:
 
 
 def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
-    """A part's placements; ``grasps`` (if already read) maps grasp ids to positions."""
-    if grasps is None:
-        grasps = read_grasps(session, part_id)
+    """A part's placements; with ``grasps`` (one gripper's, see read_grasps) each one's
+    grasps that clear the table, as positions in them (without: no grasp lists)."""
     rows = session.execute(
         select(m.Placement.id, m.Placement.margin, m.Placement.part_in_table)
         .where(m.Placement.part_id == part_id)
         .order_by(m.Placement.idx)
     ).all()
     ids = np.array([r[0] for r in rows], dtype=np.int64)
-    links = session.execute(
-        select(m.PlacementGrasp.placement_id, m.PlacementGrasp.grasp_id)
-        .join(m.Placement)
-        .where(m.Placement.part_id == part_id)
-    ).all()
-    link = np.array([tuple(r) for r in links], dtype=np.int64).reshape(-1, 2)
+    link = np.zeros((0, 2), dtype=np.int64)
+    if grasps is not None and len(grasps):
+        links = session.execute(
+            select(m.PlacementGrasp.placement_id, m.PlacementGrasp.grasp_id)
+            .join(m.Placement)
+            .where(m.Placement.part_id == part_id)
+        ).all()
+        link = np.array([tuple(r) for r in links], dtype=np.int64).reshape(-1, 2)
+        link = link[np.isin(link[:, 1], grasps.ids)]  # this gripper's grasps only
     per = []
     for pid in ids:
         gids = np.sort(link[link[:, 0] == pid, 1])
@@ -344,6 +432,7 @@ def count_rows(session: Session) -> dict[str, int]:
             m.Gripper,
             m.Part,
             m.ConvexPiece,
+            m.GraspSet,
             m.Grasp,
             m.Placement,
             m.PlacementGrasp,
@@ -365,14 +454,23 @@ def _part_id(session: Session, name: str) -> int:
 
 
 def write_assembly(session: Session, rows: AssemblyRows) -> int:
-    """Insert one pair's rows (inside a transaction), replacing the same key. Returns its id."""
+    """Insert one pair's rows (inside a transaction), replacing the same key. Returns its id.
+
+    The candidates' grasp positions index the grasps of ``rows.gripper_digest``'s sets.
+    """
+    from graspdb.errors import BuildError
+
     old = session.scalar(select(m.Assembly.id).where(m.Assembly.key == rows.key))
     if old is not None:
         session.execute(delete(m.Assembly).where(m.Assembly.id == old))
     ids = {"A": _part_id(session, rows.part_a), "B": _part_id(session, rows.part_b)}
+    gid = session.scalar(select(m.Gripper.id).where(m.Gripper.digest == rows.gripper_digest))
+    if gid is None:
+        raise BuildError(f"no gripper {rows.gripper_digest[:12]!r} stored for this pair's grasps")
     asm = m.Assembly(
         part_a_id=ids["A"],
         part_b_id=ids["B"],
+        gripper_id=gid,
         relative=pack(rows.relative, F8),
         key=rows.key,
         params_json=json.dumps(rows.params, sort_keys=True),
@@ -392,12 +490,13 @@ def write_assembly(session: Session, rows: AssemblyRows) -> int:
             ).all(),
             dtype=np.int64,
         )
-        grasp_ids[role] = np.array(
-            session.scalars(
-                select(m.Grasp.id).where(m.Grasp.part_id == pid).order_by(m.Grasp.idx)
-            ).all(),
-            dtype=np.int64,
+        set_id = session.scalar(
+            select(m.GraspSet.id).where(m.GraspSet.part_id == pid, m.GraspSet.gripper_id == gid)
         )
+        if set_id is None:
+            raise BuildError(f"part {rows.part_a if role == 'A' else rows.part_b!r} has no "
+                             "grasps for this pair's gripper")  # fmt: skip
+        grasp_ids[role] = _set_grasp_ids(session, set_id)
     for k, c in enumerate(rows.candidates):
         other = "B" if c.base == "A" else "A"
         cand = m.AssemblyCandidate(
@@ -444,13 +543,17 @@ class AssemblyRecord:
     n_candidates: int
     n_accepted: int
     build_seconds: float
+    gripper_name: str = ""
+    gripper_digest: str = ""
 
 
-def _assembly_record(row: m.Assembly, a: str, b: str) -> AssemblyRecord:
+def _assembly_record(row: m.Assembly, a: str, b: str, g: m.Gripper) -> AssemblyRecord:
     return AssemblyRecord(
         id=row.id,
         part_a=a,
         part_b=b,
+        gripper_name=g.name,
+        gripper_digest=g.digest,
         relative=unpack(row.relative, F8, (4, 4)),
         key=row.key,
         params=json.loads(row.params_json),
@@ -464,12 +567,13 @@ def _assembly_record(row: m.Assembly, a: str, b: str) -> AssemblyRecord:
 def list_assemblies(session: Session) -> list[AssemblyRecord]:
     pa, pb = m.Part.__table__.alias("pa"), m.Part.__table__.alias("pb")
     rows = session.execute(
-        select(m.Assembly, pa.c.name, pb.c.name)
+        select(m.Assembly, pa.c.name, pb.c.name, m.Gripper)
         .join(pa, pa.c.id == m.Assembly.part_a_id)
         .join(pb, pb.c.id == m.Assembly.part_b_id)
+        .join(m.Gripper, m.Gripper.id == m.Assembly.gripper_id)
         .order_by(pa.c.name, pb.c.name, m.Assembly.id)
     ).all()
-    return [_assembly_record(r, a, b) for r, a, b in rows]
+    return [_assembly_record(r, a, b, g) for r, a, b, g in rows]
 
 
 def find_assembly(
@@ -477,12 +581,16 @@ def find_assembly(
     part_a: str,
     part_b: str,
     relative: np.ndarray | None = None,
+    gripper: str | None = None,
     pos_tol: float = 1e-6,
     rot_tol: float = 1e-6,
 ) -> AssemblyRecord | None:
-    """The stored assembly of (part_a, part_b) whose relative pose matches (the first if None)."""
+    """The stored assembly of (part_a, part_b) whose relative pose matches (the first if
+    None) and whose candidates are for ``gripper`` (a name or digest; None: any)."""
     for rec in list_assemblies(session):
         if rec.part_a != part_a or rec.part_b != part_b:
+            continue
+        if gripper is not None and gripper not in (rec.gripper_name, rec.gripper_digest):
             continue
         if relative is None:
             return rec
@@ -492,12 +600,15 @@ def find_assembly(
     return None
 
 
-def get_assembly(session: Session, part_a: str, part_b: str) -> AssemblyRecord:
-    rec = find_assembly(session, part_a, part_b)
+def get_assembly(
+    session: Session, part_a: str, part_b: str, gripper: str | None = None
+) -> AssemblyRecord:
+    rec = find_assembly(session, part_a, part_b, gripper=gripper)
     if rec is None:
-        pairs = [f"{r.part_a}+{r.part_b}" for r in list_assemblies(session)]
+        pairs = [f"{r.part_a}+{r.part_b} ({r.gripper_name})" for r in list_assemblies(session)]
+        who = "" if gripper is None else f" for gripper {gripper!r}"
         raise NotFoundError(
-            f"no assembly of {part_a!r} and {part_b!r} in the database; stored pairs: "
+            f"no assembly of {part_a!r} and {part_b!r}{who} in the database; stored pairs: "
             f"{choices(pairs)}"
         )
     return rec

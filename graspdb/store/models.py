@@ -35,7 +35,7 @@ class Base(DeclarativeBase):
 
 
 class Gripper(Base):
-    """A parallel-jaw gripper as data (``graspdb.gripper.Gripper.to_dict`` as JSON)."""
+    """A gripper as data (``graspdb.gripper.Gripper.to_dict`` as JSON)."""
 
     __tablename__ = "grippers"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -45,7 +45,8 @@ class Gripper(Base):
 
 
 class Part(Base):
-    """A rigid part: its mesh, mass properties and how it was built."""
+    """A rigid part: its mesh, mass properties, convex pieces and placements, and how they
+    were built (the grasps are per gripper: ``GraspSet``)."""
 
     __tablename__ = "parts"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -65,9 +66,8 @@ class Part(Base):
     com_y: Mapped[float] = mapped_column(Float)
     com_z: Mapped[float] = mapped_column(Float)
     inertia: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (3, 3) per unit density, at com
-    gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
     params_json: Mapped[str] = mapped_column(Text)  # build parameters (mu, seed, ...)
-    build_key: Mapped[str] = mapped_column(String(64))  # sha256(geometry, gripper, params, code)
+    build_key: Mapped[str] = mapped_column(String(64))  # sha256(geometry, part params, code)
     repaired: Mapped[str] = mapped_column(Text, default="")  # what the loader repaired, if anything
     # graspdb.repair.RepairReport as JSON (NULL for parts stored before migration 0004).
     repair_json: Mapped[str | None] = mapped_column(Text, nullable=True)
@@ -76,7 +76,6 @@ class Part(Base):
     pieces_method: Mapped[str | None] = mapped_column(String(32), nullable=True)
     pieces_excess: Mapped[float | None] = mapped_column(Float, nullable=True)
     pieces_deficit: Mapped[float | None] = mapped_column(Float, nullable=True)
-    n_grasps: Mapped[int] = mapped_column(Integer)
     n_placements: Mapped[int] = mapped_column(Integer)
     build_seconds: Mapped[float] = mapped_column(Float)  # wall time (not part of row identity)
 
@@ -101,19 +100,33 @@ class ConvexPiece(Base):
     part: Mapped[Part] = relationship(back_populates="pieces")
 
 
-class Grasp(Base):
-    """A force-closure grasp of the free part (the paper's g_f)."""
+class GraspSet(Base):
+    """A part's grasps for one gripper, and how they were built."""
 
-    __tablename__ = "grasps"
-    __table_args__ = (UniqueConstraint("part_id", "idx"),)
+    __tablename__ = "grasp_sets"
+    __table_args__ = (UniqueConstraint("part_id", "gripper_id"),)
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
     gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
-    idx: Mapped[int] = mapped_column(Integer)  # rank within the part (0 = best quality)
-    p0_x: Mapped[float] = mapped_column(Float)  # contact on the -y finger, part frame [m]
+    build_key: Mapped[str] = mapped_column(String(64))  # sha256(geometry, gripper, params, code)
+    params_json: Mapped[str] = mapped_column(Text)  # build parameters (mu, seed, ...)
+    n_grasps: Mapped[int] = mapped_column(Integer)
+    build_seconds: Mapped[float] = mapped_column(Float)  # wall time (not part of row identity)
+
+
+class Grasp(Base):
+    """A force-closure grasp of the free part (the paper's g_f), for one gripper."""
+
+    __tablename__ = "grasps"
+    __table_args__ = (UniqueConstraint("grasp_set_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    grasp_set_id: Mapped[int] = mapped_column(ForeignKey("grasp_sets.id", ondelete="CASCADE"))
+    idx: Mapped[int] = mapped_column(Integer)  # rank within the set (0 = best quality)
+    p0_x: Mapped[float] = mapped_column(Float)  # contact on the -closing finger, part frame [m]
     p0_y: Mapped[float] = mapped_column(Float)
     p0_z: Mapped[float] = mapped_column(Float)
-    p1_x: Mapped[float] = mapped_column(Float)  # contact on the +y finger, part frame [m]
+    p1_x: Mapped[float] = mapped_column(Float)  # contact on the +closing finger, part frame [m]
     p1_y: Mapped[float] = mapped_column(Float)
     p1_z: Mapped[float] = mapped_column(Float)
     width: Mapped[float] = mapped_column(Float)  # jaw gap at the contacts [m]
@@ -133,11 +146,11 @@ class Placement(Base):
     idx: Mapped[int] = mapped_column(Integer)
     part_in_table: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4), translation (0,0,tz)
     margin: Mapped[float] = mapped_column(Float)  # com inside the support polygon [m]
-    n_grasps: Mapped[int] = mapped_column(Integer)  # grasps whose open hand clears the table
 
 
 class PlacementGrasp(Base):
-    """Grasps on the table (the paper's g_p): grasp usable with the part in the placement."""
+    """Grasps on the table (the paper's g_p): a grasp (of some gripper's set) whose hand
+    clears the table with the part in the placement."""
 
     __tablename__ = "placement_grasps"
     placement_id: Mapped[int] = mapped_column(
@@ -149,12 +162,14 @@ class PlacementGrasp(Base):
 
 
 class Assembly(Base):
-    """An ordered pair (A, B) of stored parts and B's pose in A's frame."""
+    """An ordered pair (A, B) of stored parts, B's pose in A's frame, and the gripper whose
+    grasps its candidates use."""
 
     __tablename__ = "assemblies"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     part_a_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
     part_b_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
     relative: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4) B's frame in A's
     key: Mapped[str] = mapped_column(String(64), unique=True)  # sha256(parts, relative, params)
     params_json: Mapped[str] = mapped_column(Text)
@@ -206,6 +221,7 @@ class CandidateGrasp(Base):
 
 
 Index("ix_grasps_part_id", Grasp.part_id)
+Index("ix_grasps_grasp_set_id", Grasp.grasp_set_id)
 Index("ix_placements_part_id", Placement.part_id)
 Index("ix_placement_grasps_grasp_id", PlacementGrasp.grasp_id)
 Index("ix_convex_pieces_part_id", ConvexPiece.part_id)

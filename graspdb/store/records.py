@@ -28,17 +28,43 @@ class GripperRow:
 
 
 @dataclass(eq=False)
+class GraspSetRows:
+    """A part's grasps for one gripper.
+
+    gripper : the gripper;  build_key : sha256(geometry, gripper, params, code)
+    hand_in_part : (g, 4, 4);  p0, p1 : (g, 3) [m];  width : (g,) jaw gap at the contacts [m]
+    quality : (g,);  clearance : (g,) pre-grasp clearance per side [m]
+    placement_grasps : one array of grasp indices per placement of the part (its g_p)
+    """
+
+    gripper: GripperRow
+    build_key: str
+    params: dict
+    hand_in_part: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    width: np.ndarray
+    quality: np.ndarray
+    clearance: np.ndarray
+    placement_grasps: list[np.ndarray]
+    build_seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.width)
+
+
+@dataclass(eq=False)
 class PartRows:
-    """Everything stored for one part.
+    """Everything stored for one part that does not depend on the gripper, and the grasps
+    of the gripper it is being built for (``grasp_sets``; more than one when a rebuild of
+    the part rebuilds the grasps of every gripper it held).
 
     vertices : (n, 3) float64 [m];  faces : (m, 3) int64
     com : (3,) [m];  inertia : (3, 3) per unit density
     pieces : [(vertices (k, 3) float64, faces (l, 3) int64)], part frame
-    grasp_hand_in_part : (g, 4, 4);  grasp_p0, grasp_p1 : (g, 3) [m]
-    grasp_width : (g,) jaw gap at the contacts [m];  grasp_quality : (g,)
-    grasp_clearance : (g,) pre-grasp clearance per side [m]
     placement_part_in_table : (k, 4, 4);  placement_margin : (k,) [m]
-    placement_grasps : k arrays of grasp indices (into the grasp arrays)
+    build_key : sha256(geometry, the part's parameters, code)
     """
 
     name: str
@@ -51,20 +77,13 @@ class PartRows:
     volume: float
     com: np.ndarray
     inertia: np.ndarray
-    gripper: GripperRow
     params: dict
     build_key: str
     repaired: str
     pieces: list[tuple[np.ndarray, np.ndarray]]
-    grasp_hand_in_part: np.ndarray
-    grasp_p0: np.ndarray
-    grasp_p1: np.ndarray
-    grasp_width: np.ndarray
-    grasp_quality: np.ndarray
-    grasp_clearance: np.ndarray
     placement_part_in_table: np.ndarray
     placement_margin: np.ndarray
-    placement_grasps: list[np.ndarray]
+    grasp_sets: list[GraspSetRows] = field(default_factory=list)
     build_seconds: float = 0.0
     timings: dict = field(default_factory=dict)
     source_bytes: bytes = b""  # the mesh file as given
@@ -75,8 +94,24 @@ class PartRows:
 
 
 @dataclass(frozen=True, eq=False)
+class GraspSetRecord:
+    """A stored grasp set: which gripper, how it was built, how many grasps."""
+
+    id: int
+    gripper_name: str
+    gripper_digest: str
+    build_key: str
+    params: dict
+    n_grasps: int
+    build_seconds: float
+
+
+@dataclass(frozen=True, eq=False)
 class PartRecord:
-    """A stored part (without its grasps and placements; read those separately)."""
+    """A stored part (without its grasps and placements; read those separately).
+
+    grasp_sets : its grasps per gripper (``grasp_set`` picks one), in build order
+    """
 
     id: int
     name: str
@@ -89,18 +124,31 @@ class PartRecord:
     volume: float
     com: np.ndarray
     inertia: np.ndarray
-    gripper_name: str
-    gripper_digest: str
     params: dict
     build_key: str
     repaired: str
-    n_grasps: int
     n_placements: int
     build_seconds: float
+    grasp_sets: tuple[GraspSetRecord, ...] = ()
     repair: dict | None = None  # RepairReport.to_dict(); None: stored before it was kept
     pieces_method: str | None = None  # how the convex pieces were made (None: before 0005)
     pieces_excess: float | None = None  # [m] the pieces stick out of the mesh this much
     pieces_deficit: float | None = None  # [m] the mesh sticks out of the pieces this much
+
+    @property
+    def grippers(self) -> list[str]:
+        """The names of the grippers this part has grasps for, in build order."""
+        return [g.gripper_name for g in self.grasp_sets]
+
+    def grasp_set(self, gripper: str | None = None) -> GraspSetRecord | None:
+        """The set for a gripper (its name or digest); None: the only set, or the first
+        built when there are several. None when there is no such set."""
+        if gripper is None:
+            return self.grasp_sets[0] if self.grasp_sets else None
+        for g in self.grasp_sets:
+            if gripper in (g.gripper_name, g.gripper_digest):
+                return g
+        return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,10 +227,11 @@ class CandidateRow:
 
 @dataclass(eq=False)
 class AssemblyRows:
-    """Everything stored for one ordered pair (A, B) and relative pose.
+    """Everything stored for one ordered pair (A, B), relative pose and gripper.
 
     relative : (4, 4) pose of B's mesh frame in A's. ``candidates`` are in the
     order the planner should try them: accepted first (by score), then rejected.
+    gripper_digest : the gripper whose grasps the candidates use.
     """
 
     part_a: str
@@ -193,3 +242,4 @@ class AssemblyRows:
     candidates: list[CandidateRow]
     penetration: float = 0.0  # [m] deepest overlap of A and B at the relative pose
     build_seconds: float = 0.0
+    gripper_digest: str = ""

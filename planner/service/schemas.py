@@ -126,13 +126,20 @@ class TimeLimitBody(ErrorBody):
     )
 
 
+class GripperGrasps(BaseModel):
+    name: str = Field(description="The gripper (graspdb/gripper_data/NAME.toml).")
+    grasps: int = Field(description="The part's grasps for it.")
+    build_seconds: float
+
+
 class PartSummary(BaseModel):
     name: str
     sha256: str
-    grasps: int
     placements: int
     build_seconds: float
-    gripper: str
+    grippers: list[GripperGrasps] = Field(
+        description="The grippers the part has grasps for (a robot plans with its own)."
+    )
 
 
 class Health(BaseModel):

@@ -279,7 +279,7 @@ class PlanScene:
         steps = doc["steps"]
         q = np.asarray(doc["start"], dtype=np.float64)
         first_move = next((s for s in steps if s["type"] == "move"), None)
-        finger = float(first_move["finger"]) if first_move else self.robot.robot.finger_range[1]
+        finger = float(first_move["finger"]) if first_move else self.robot.robot.finger_open
         parts = {n: pose(p["initial"], f"parts.{n}.initial") for n, p in doc["parts"].items()}
         held, ee_in_part = None, np.eye(4)
         frames = [Frame(-1, q, finger, dict(parts), None)]
