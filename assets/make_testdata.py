@@ -3,7 +3,9 @@
     python -m assets.make_testdata tests/data/demo.sqlite     (make testdata)
 
 It holds the four demo parts and the pairs of the bundled tasks, built with the
-default parameters and seed 0. ``tests/test_testdata.py`` checks that this
+default parameters and seed 0, for each task's robot's gripper: the Franka Hand's
+grasps of all four, the Robotiq 2F-85's of the paper's two (paper_gen3.toml;
+regrasp_gen3.toml uses the same pair). ``tests/test_testdata.py`` checks that this
 command reproduces the committed file's rows.
 """
 
@@ -12,11 +14,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from graspdb.build import build_task
 from graspdb.store import Database
+from planner.build import build_for_task
 
 TASKS = Path(__file__).parent / "tasks"
-TASK_FILES = ("paper.toml", "regrasp.toml")  # unreachable.toml uses the paper's pair
+# unreachable.toml uses the paper's pair, regrasp_gen3.toml paper_gen3.toml's
+TASK_FILES = ("paper.toml", "regrasp.toml", "paper_gen3.toml")
 
 
 def make_testdata(out: str | Path) -> Path:
@@ -26,7 +29,7 @@ def make_testdata(out: str | Path) -> Path:
         Path(f"{out}{suffix}").unlink(missing_ok=True)
     with Database(out, create=True) as db:
         for name in TASK_FILES:
-            build_task(db, TASKS / name)
+            build_for_task(db, TASKS / name)
         # Fold the WAL into the file so the committed database is one self-contained file.
         with db.engine.connect() as conn:
             conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")

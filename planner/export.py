@@ -9,8 +9,10 @@ lines) or its own segment (joint-trajectory) at that instant.
 
 Velocities and accelerations (joint-trajectory) are the central finite differences of
 the positions, zero at each move's first and last point (it starts and ends at rest).
-The gripper's ``width`` is the jaw gap [m] (for the Panda twice the plan's ``finger``,
-each finger's travel); ``finger`` is the plan's value, which every finger joint is set to.
+The gripper's ``width`` is the jaw gap [m], the distance between the pads at the plan's
+``finger`` (from the robot's gripper record: for the Panda twice the value, each
+finger's travel; for the Gen3's 2F-85 a function of its knuckle angle, 85 mm at 0);
+``finger`` is the plan's value, which every finger joint is set to.
 """
 
 from __future__ import annotations
@@ -29,8 +31,19 @@ from graspdb.errors import PlanningError, choices
 from planner.timing import check_dt
 from planner.viz.planfile import PlanFileError, load_plan, require_found
 
-# jaw gap [m] from the plan's finger value, per robot model (the format's robot table)
-GRIPPER_WIDTH = {"panda": lambda f: 2.0 * f}
+
+def gripper_width(model, where: str):
+    """The jaw gap [m] as a function of the plan's finger value, for a robot model (its
+    gripper record's); PlanFileError for a model without one."""
+    from graspdb.errors import GraspdbError
+    from graspdb.gripper import load_gripper
+    from planner.robots import robot_spec
+
+    try:
+        g = load_gripper(robot_spec(model).gripper)
+    except GraspdbError:
+        raise PlanFileError(f"{where}: no gripper width known for robot model {model!r}") from None
+    return lambda f: 2.0 * float(g.finger_of(f))
 
 
 class ExportFormat(StrEnum):
@@ -96,10 +109,7 @@ def rows(doc: dict, where: str = "<plan>") -> tuple[list[dict], float]:
     A row: time [s], step (index in ``steps``), positions (7,) [rad], finger, width [m],
     event (None for a sample, else 'grasp <part>' / 'release <part>')."""
     steps = _timed_steps(doc, where)
-    model = doc["robot"].get("model")
-    if model not in GRIPPER_WIDTH:
-        raise PlanFileError(f"{where}: no gripper width known for robot model {model!r}")
-    width = GRIPPER_WIDTH[model]
+    width = gripper_width(doc["robot"].get("model"), where)
     first = next((s for s in steps if s["type"] == "move"), None)
     finger = float(first["finger"]) if first else 0.0
     q = np.asarray(doc["start"], dtype=np.float64)
@@ -187,8 +197,7 @@ def to_joint_trajectory(doc: dict, where: str = "<plan>") -> str:
     time_from_start from the move's start) or a gripper command (grasp / release)."""
     steps = _timed_steps(doc, where)
     model = doc["robot"].get("model")
-    if model not in GRIPPER_WIDTH:
-        raise PlanFileError(f"{where}: no gripper width known for robot model {model!r}")
+    width = gripper_width(model, where)
     names = list(doc["robot"]["arm_joints"])
     segs, t0 = [], 0
     for i, st in enumerate(steps):
@@ -228,7 +237,7 @@ def to_joint_trajectory(doc: dict, where: str = "<plan>") -> str:
                     command=st["type"],
                     part=st["part"],
                     finger=f,
-                    width=GRIPPER_WIDTH[model](f),
+                    width=width(f),
                 )
             )
     out = dict(

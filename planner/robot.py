@@ -308,6 +308,16 @@ class Robot:
                 frontier += [c for _, c in self.urdf.children.get(link, [])]
         return tuple(out)
 
+    @cached_property
+    def hand_links(self) -> tuple[str, ...]:
+        """The ee link and every link below it (the gripper: palm and fingers)."""
+        out, frontier = [], [self.spec.ee_link]
+        while frontier:
+            link = frontier.pop(0)
+            out.append(link)
+            frontier += [c for _, c in self.urdf.children.get(link, [])]
+        return tuple(out)
+
     def frame_id(self, frame: str) -> int:
         """Frame index in the reduced model."""
         if not self.model.existFrame(frame):

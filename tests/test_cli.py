@@ -49,12 +49,15 @@ def test_build_parts_show_roundtrip(tmp_path):
 
     parts = json.loads(run("parts", "--db", db, "--json").output)
     assert [p["name"] for p in parts] == ["block", "l_block"]
-    assert all(p["grasps"] > 0 and len(p["sha256"]) == 64 for p in parts)
+    assert all(len(p["sha256"]) == 64 for p in parts)
+    assert all([g["name"] for g in p["grippers"]] == ["panda_hand"] for p in parts)
+    assert all(p["grippers"][0]["grasps"] > 0 for p in parts)
     table = run("parts", "--db", db).output
     assert "block" in table and parts[0]["sha256"][:12] in table
 
     detail = json.loads(run("show", "l_block", "--db", db, "--json", "--all").output)
-    assert detail["grasps"] == len(detail["all_grasps"]) == parts[1]["grasps"]
+    assert detail["grasps"] == len(detail["all_grasps"]) == parts[1]["grippers"][0]["grasps"]
+    assert detail["gripper"] == "panda_hand"
     assert len(detail["placements"]) == 5
     g = detail["all_grasps"][0]
     assert set(g) == {"id", "p0", "p1", "hand_in_part", "width", "quality"}
@@ -83,6 +86,7 @@ def test_same_seed_same_rows(tmp_path):
     db_ = json.loads(run("show", "l_block", "--db", b, "--json", "--all").output)
     for d in (da, db_):
         d.pop("build_seconds")
+        d.pop("grasps_build_seconds")
     assert da == db_
     c = tmp_path / "c.sqlite"
     run("build", PARTS / "l_block.stl", "--db", c, "--seed", "8")
@@ -163,7 +167,13 @@ def test_killed_build_leaves_consistent_db_and_rerun_completes(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     with Database(db) as d, d.session() as s:
-        done = s.connection().exec_driver_sql("SELECT name, n_grasps FROM parts").all()
+        done = (
+            s.connection()
+            .exec_driver_sql(
+                "SELECT p.name, g.n_grasps FROM parts p JOIN grasp_sets g ON g.part_id = p.id"
+            )
+            .all()
+        )
         for name, n in done:  # every stored part is whole
             pid = (
                 s.connection()
@@ -198,6 +208,12 @@ def test_show_pair_lists_candidates_and_rejections(demo_db):
     assert "no grasp of block valid at both" in text and "below the table" in text
     listing = run("parts", "--db", db).output
     assert "l_block+block" in listing and "socket+peg" in listing
+    assert "robotiq_2f85" in listing  # the pair holds candidates for both grippers
+    g = json.loads(
+        run("show", "l_block+block", "--db", db, "--json", "--gripper", "robotiq_2f85").output
+    )
+    assert g["gripper"] == "robotiq_2f85" and g["accepted"] > 0
+    assert d["gripper"] == "panda_hand"
     res = run("show", "l_block+nope", "--db", db, ok=False)
     assert res.exit_code == 2 and "no part 'nope'" in res.output
 

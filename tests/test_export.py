@@ -176,3 +176,39 @@ def test_failed_export_leaves_an_existing_file_alone(plan_file, tmp_path):
     assert out.read_text() == "old\n"
     assert _export(plan_file, "csv", out).exit_code == 0
     assert out.read_text().startswith("time,")
+
+
+def test_gen3_widths_are_the_2f85_pad_gap(tmp_path):
+    """The Gen3's gripper_width is the 2F-85's pad gap at the knuckle angle (85 mm
+    open), as the independent checker's model of the gripper computes it."""
+    import importlib.util
+
+    from tests.conftest import CHECK_PLAN
+
+    shutil.copy(TEST_DB, tmp_path / "demo.sqlite")
+    with Database(tmp_path / "demo.sqlite") as db:
+        doc = plan_task(db, load_task(TASKS / "paper_gen3.toml"), Options(seed=0))
+    assert doc["status"] == "found"
+    plan = tmp_path / "gen3.json"
+    plan.write_text(json.dumps(doc))
+    out = tmp_path / "gen3.csv"
+    res = _export(plan, "csv", out)
+    assert res.exit_code == 0, res.output
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    path = CHECK_PLAN.parent / "check_plan.py"
+    spec = importlib.util.spec_from_file_location("cp_export", path)
+    cp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cp)
+    ref = cp.load_gripper("gen3_robotiq_2f85")
+    fingers = sorted({s["finger"] for s in doc["steps"] if "finger" in s})
+    want = ref.gap(np.array(fingers))  # the checker's pad boxes are given to 1 um
+    got = sorted({float(r["gripper_width"]) for r in rows})
+    np.testing.assert_allclose(got, sorted(want), atol=2e-6)
+    for r, st in zip(
+        [r for r in rows if r["event"].startswith("grasp")],
+        [s for s in doc["steps"] if s["type"] == "grasp"],
+        strict=True,
+    ):  # closed on the part: the width is the contacts' distance
+        p0, p1 = (np.array(c) for c in st["contacts"])
+        assert float(r["gripper_width"]) == pytest.approx(np.linalg.norm(p1 - p0), abs=1e-6)

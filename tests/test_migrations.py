@@ -49,6 +49,13 @@ def _at_revision(path, rev, step=command.upgrade):
     engine.dispose()
 
 
+def _first_gripper_only(path) -> None:
+    """Down to 0005 and back: the demo database keeps its Franka Hand grasps only (0005
+    has one gripper a part), so older revisions can be compared row for row."""
+    _at_revision(path, "0005_piece_fidelity", command.downgrade)
+    _at_revision(path, "head")
+
+
 def test_older_database_is_refused_then_upgraded(tmp_path):
     path = tmp_path / "old.sqlite"
     _at_revision(path, "0001_parts")
@@ -96,6 +103,7 @@ def test_upgrade_keeps_data_and_old_parts_still_plan(tmp_path, monkeypatch):
 
     path = tmp_path / "old.sqlite"
     shutil.copy(TEST_DB, path)
+    _first_gripper_only(path)
     with Database(path) as db, db.session() as s:
         before = count_rows(s)
     _at_revision(path, "0002_assemblies", command.downgrade)
@@ -133,6 +141,7 @@ def test_0004_repair_report_upgrade_and_downgrade(tmp_path):
 
     path = tmp_path / "old.sqlite"
     shutil.copy(TEST_DB, path)
+    _first_gripper_only(path)
     with Database(path) as db, db.session() as s:
         before = count_rows(s)
     with sqlite3.connect(path) as conn:
@@ -162,6 +171,7 @@ def test_0005_piece_fidelity_upgrade_and_downgrade(tmp_path):
 
     path = tmp_path / "old.sqlite"
     shutil.copy(TEST_DB, path)
+    _first_gripper_only(path)
     with Database(path) as db, db.session() as s:
         before = count_rows(s)
     with sqlite3.connect(path) as conn:
@@ -176,3 +186,69 @@ def test_0005_piece_fidelity_upgrade_and_downgrade(tmp_path):
         assert count_rows(s) == before
     out = CliRunner().invoke(cli, ["show", "socket", "--db", str(path)]).output
     assert "error not measured" in out
+
+
+def test_0006_grasp_sets_upgrade_and_downgrade(tmp_path):
+    """At 0006 a part holds grasps for two grippers and a pair candidates for both;
+    0006 -> 0005 keeps each part's first set (the Franka Hand's) and drops the others
+    with their pairs, every foreign key intact; 0005 -> 0006 makes each part's grasps
+    its one set again, and the Franka Hand's rows are what they were."""
+    import shutil
+
+    from tests.conftest import TEST_DB
+
+    path = tmp_path / "two.sqlite"
+    shutil.copy(TEST_DB, path)
+
+    def grippers_and_rows():
+        with sqlite3.connect(path) as conn:
+            sets = sorted(
+                conn.execute(
+                    "SELECT p.name, g.name, s.n_grasps FROM grasp_sets s JOIN parts p ON "
+                    "p.id = s.part_id JOIN grippers g ON g.id = s.gripper_id"
+                )
+            )
+            pairs = sorted(
+                conn.execute(
+                    "SELECT pa.name, pb.name, g.name, a.n_candidates FROM assemblies a "
+                    "JOIN parts pa ON pa.id = a.part_a_id JOIN parts pb ON pb.id = a.part_b_id "
+                    "JOIN grippers g ON g.id = a.gripper_id"
+                )
+            )
+            grasps = conn.execute(
+                "SELECT count(*), total(g.width) FROM grasps g JOIN grasp_sets s ON "
+                "s.id = g.grasp_set_id JOIN grippers r ON r.id = s.gripper_id "
+                "WHERE r.name = 'panda_hand'"
+            ).fetchone()
+        return sets, pairs, grasps
+
+    sets, pairs, panda = grippers_and_rows()
+    assert {g for _, g, _ in sets} == {"panda_hand", "robotiq_2f85"}
+    assert {g for *_, g, _ in pairs} == {"panda_hand", "robotiq_2f85"}
+    _at_revision(path, "0005_piece_fidelity", command.downgrade)
+    with sqlite3.connect(path) as conn:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        assert "grasp_sets" not in tables
+        cols = {r[1] for r in conn.execute("PRAGMA table_info(grasps)")}
+        assert "gripper_id" in cols and "grasp_set_id" not in cols
+        kept = dict(
+            conn.execute(
+                "SELECT p.name, g.name FROM parts p JOIN grippers g ON g.id = p.gripper_id"
+            )
+        )
+        assert set(kept.values()) == {"panda_hand"}
+        n_pairs = conn.execute("SELECT count(*) FROM assemblies").fetchone()[0]
+        n_grasps = conn.execute("SELECT count(*), total(width) FROM grasps").fetchone()
+        n_links = conn.execute("SELECT sum(n_grasps) FROM placements").fetchone()[0]
+        assert conn.execute("SELECT count(*) FROM placement_grasps").fetchone()[0] == n_links
+        assert conn.execute("PRAGMA foreign_key_check").fetchall() == []
+    assert n_pairs == sum(g == "panda_hand" for *_, g, _ in pairs)
+    assert n_grasps == panda
+    assert CliRunner().invoke(cli, ["db", "upgrade", "--db", str(path)]).exit_code == 0
+    sets2, pairs2, panda2 = grippers_and_rows()
+    assert sets2 == [s for s in sets if s[1] == "panda_hand"]
+    assert pairs2 == [p for p in pairs if p[2] == "panda_hand"]
+    assert panda2 == panda
+    with Database(path) as db, db.session() as s:
+        rows = count_rows(s)
+    assert rows["grasp_sets"] == rows["parts"] == 4

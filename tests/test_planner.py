@@ -33,7 +33,7 @@ def db(tmp_path_factory):
 def plans(db, tmp_path_factory):
     """The bundled tasks planned once for the module."""
     out = {}
-    for name in ("paper", "regrasp", "unreachable"):
+    for name in ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3"):
         out[name] = plan_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=0))
     return out
 
@@ -77,6 +77,39 @@ def test_regrasp_task_puts_the_peg_down_at_least_once(plans, tmp_path):
     _check(plan, tmp_path)
     assert len(_grasps(plan, "B")) >= 2  # at least one intermediate placement of the peg
     assert plan["search"]["regrasps"]["B"] >= 1
+
+
+@pytest.mark.parametrize("name", ["paper_gen3", "regrasp_gen3"])
+def test_gen3_tasks_found_and_valid(plans, tmp_path, name):
+    """The second robot, from data: the Kinova Gen3 plans with the Robotiq 2F-85's grasps,
+    its continuous joints as plain angles, the knuckle joint as the plan's finger value."""
+    plan = plans[name]
+    assert plan["status"] == "found", plan["search"]["candidates"]
+    rep = _check(plan, tmp_path)
+    assert any("velocity only" in w for w in rep["warnings"])  # Kinova publishes no acc/jerk
+    robot = plan["robot"]
+    assert robot["model"] == "gen3_robotiq_2f85" and robot["ee_link"] == "end_effector_link"
+    assert robot["finger_joints"] == ["robotiq_85_left_knuckle_joint"]
+    steps = plan["steps"]
+    moves = [s for s in steps if s["type"] == "move"]
+    assert all(0.0 <= s["finger"] <= 0.8 for s in steps if "finger" in s)
+    # the 2F-85 closes as its knuckle joint grows: a grasp's value exceeds the approach's
+    for i, st in enumerate(steps):
+        if st["type"] == "grasp":
+            assert st["finger"] > steps[i - 1]["finger"]
+        if st["type"] == "release":
+            assert st["finger"] < steps[i - 1]["finger"]
+    # within the URDF's limits where it gives them, and inside two turns elsewhere
+    q = np.vstack([np.array(m["path"]) for m in moves])
+    assert (np.abs(q[:, [1, 3, 5]]) <= [2.24, 2.57, 2.09]).all()
+    assert (np.abs(q) <= 2 * np.pi + 1e-9).all()
+    ex = plan["search"]["execution"]
+    assert ex["duration_s"] > 0 and rep["stats"]["timed_moves"] == f"{len(moves)}/{len(moves)}"
+
+
+def test_gen3_regrasp_task_puts_a_part_down(plans):
+    regrasps = plans["regrasp_gen3"]["search"]["regrasps"]
+    assert regrasps["B"] >= 1  # the block lying on its side is grasped again
 
 
 def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):
@@ -133,9 +166,9 @@ def test_same_task_and_seed_same_plan(db, plans):
     assert again["base_part"] == plans["paper"]["base_part"]
 
 
-def _random_task(db, rng) -> dict:
+def _random_task(db, rng, task: str = "paper.toml") -> dict:
     """The paper task with both parts at random stable placements, yaws and positions."""
-    with open(TASKS / "paper.toml", "rb") as f:
+    with open(TASKS / task, "rb") as f:
         import tomllib
 
         data = tomllib.load(f)
@@ -172,6 +205,22 @@ def test_random_initial_poses_of_the_paper_task(db, tmp_path):
     assert found >= 8
 
 
+def test_random_initial_poses_of_the_gen3_paper_task(db, tmp_path):
+    """The same for the Gen3 and its 2F-85 (fewer: each plan takes longer to check)."""
+    rng = np.random.default_rng(2027)
+    found = 0
+    for k in range(6):
+        data = _random_task(db, rng, "paper_gen3.toml")
+        task = parse_task(data, base_dir=TASKS, source=f"random-gen3-{k}")
+        plan = plan_task(db, task, Options(seed=k, time_limit=60))
+        if plan["status"] == "found":
+            found += 1
+            _check(plan, tmp_path)
+        else:
+            assert plan["search"]["candidates"]
+    assert found >= 4
+
+
 def test_missing_part_names_the_build_command(tmp_path):
     db = tmp_path / "one.sqlite"
     res = CliRunner().invoke(cli, ["build", str(TASKS / "../parts/block.stl"), "--db", str(db)])
@@ -185,6 +234,31 @@ def test_missing_part_names_the_build_command(tmp_path):
     with Database(db) as d, pytest.raises(NotFoundError, match="is not in the database") as exc:
         plan_task(d, task)
     assert exc.value.command == ["build", "--task", task.source]
+
+
+def test_gen3_task_against_a_panda_only_database_names_the_build(tmp_path):
+    """The parts are stored with the Franka Hand's grasps only: the Gen3 needs the
+    2F-85's, and the error says which command builds them (exit 2, one line)."""
+    db = tmp_path / "panda.sqlite"
+    res = CliRunner().invoke(cli, ["build", "--task", str(TASKS / "paper.toml"), "--db", str(db)])
+    assert res.exit_code == 0, res.output
+    gen3 = TASKS / "paper_gen3.toml"
+    res = CliRunner().invoke(cli, ["plan", str(gen3), "--db", str(db)])
+    assert res.exit_code == 2
+    line = res.output.strip()
+    assert len(line.splitlines()) == 1
+    assert "'robotiq_2f85'" in line and "no grasps for it" in line and "'panda_hand'" in line
+    assert f"graspdb build --task {gen3} --db {db}" in line
+    task = load_task(gen3)
+    with Database(db) as d, pytest.raises(NotFoundError) as exc:
+        plan_task(d, task)
+    assert exc.value.command == ["build", "--task", task.source]
+    # and that command makes the task plannable, the Panda's grasps kept
+    res = CliRunner().invoke(cli, ["build", "--task", str(gen3), "--db", str(db)])
+    assert res.exit_code == 0 and "for robotiq_2f85" in res.output, res.output
+    with Database(db) as d:
+        assert plan_task(d, task, Options(seed=0))["status"] == "found"
+        assert plan_task(d, load_task(TASKS / "paper.toml"), Options(seed=0))["status"] == "found"
 
 
 def test_plan_cli_with_build_writes_a_valid_plan(tmp_path):
@@ -224,13 +298,14 @@ def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     """A long-running process keeps what it read; a rebuild with other parameters must
     be seen by the next query (new build keys), not served from the cache."""
     from graspdb.build import BuildParams, build_task
+    from graspdb.gripper import panda_hand
 
     db_path = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db_path)
     task = load_task(TASKS / "paper.toml")
     with Database(db_path) as db:
         first = plan_task(db, task, Options(seed=0))
-        build_task(db, TASKS / "paper.toml", BuildParams(seed=5), force=True)
+        build_task(db, TASKS / "paper.toml", BuildParams(seed=5), gripper=panda_hand(), force=True)
         second = plan_task(db, task, Options(seed=0))
     assert first["status"] == second["status"] == "found"
     g1 = [s["ee_in_part"] for s in first["steps"] if s["type"] == "grasp"]

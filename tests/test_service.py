@@ -170,14 +170,21 @@ def test_healthz_parts_and_part_detail(server):
 
     parts = server.client.get("/v1/parts").json()
     assert [p["name"] for p in parts] == ["block", "l_block", "peg", "socket"]
-    assert all(p["grasps"] > 0 and len(p["sha256"]) == 64 for p in parts)
+    assert all(len(p["sha256"]) == 64 and p["grippers"][0]["grasps"] > 0 for p in parts)
+    grippers = {p["name"]: [g["name"] for g in p["grippers"]] for p in parts}
+    assert grippers["l_block"] == ["panda_hand", "robotiq_2f85"]
+    assert grippers["peg"] == ["panda_hand"]
 
     detail = server.client.get("/v1/parts/l_block").json()
-    assert detail["name"] == "l_block" and detail["grasps"] == parts[1]["grasps"]
+    n_panda = parts[1]["grippers"][0]["grasps"]
+    assert detail["name"] == "l_block" and detail["grasps"] == n_panda
+    other = server.client.get("/v1/parts/l_block", params={"gripper": "robotiq_2f85"}).json()
+    assert other["gripper"] == "robotiq_2f85"
+    assert other["grasps"] == parts[1]["grippers"][1]["grasps"]
     by_sha = server.client.get(f"/v1/parts/{parts[1]['sha256'][:12]}").json()
     assert by_sha["name"] == "l_block"
     with_all = server.client.get("/v1/parts/block", params={"all": "true"}).json()
-    assert len(with_all["all_grasps"]) == parts[0]["grasps"]
+    assert len(with_all["all_grasps"]) == parts[0]["grippers"][0]["grasps"]
 
     _error(server.client.get("/v1/parts/nope"), 404, "NotFoundError", "'nope'", "'l_block'")
     _error(server.client.get("/v2/nothing"), 404, None, "/v1/plans")
@@ -235,6 +242,27 @@ def test_paper_found_same_plan_as_cli(server, db_path, check_plan, tmp_path):
 
     report = check_plan(plan, require_timed=True)
     assert report["exit"] == 0 and report["valid"], report
+
+
+def test_the_gen3_plans_too_with_its_gripper(server, check_plan):
+    """Either robot model: the Gen3's request plans with the 2F-85's stored grasps."""
+    resp = server.client.post("/v1/plans", json=request_for("paper_gen3.toml"), params={"seed": 0})
+    assert resp.status_code == 200, resp.text
+    plan = resp.json()
+    assert plan["status"] == "found" and plan["robot"]["model"] == "gen3_robotiq_2f85"
+    assert plan["robot"]["ee_link"] == "end_effector_link"
+    report = check_plan(plan, require_timed=True)
+    assert report["exit"] == 0 and report["valid"], report
+    # socket and peg have grasps for the Franka Hand only: the error says what to build
+    req = request_for("regrasp.toml")
+    req["robot"]["model"] = "gen3_robotiq_2f85"
+    _error(
+        server.client.post("/v1/plans", json=req),
+        404,
+        "NotFoundError",
+        "'robotiq_2f85'",
+        "graspdb build --gripper robotiq_2f85 --part socket --part peg",
+    )
 
 
 def test_dt_query_option_times_the_plan_at_that_period(server, check_plan):

@@ -37,6 +37,12 @@ def test_committed_database_holds_the_demo():
     with sqlite3.connect(f"file:{TEST_DB}?mode=ro", uri=True) as conn:
         names = sorted(r[0] for r in conn.execute("SELECT name FROM parts"))
         pairs = conn.execute("SELECT count(*) FROM assemblies").fetchone()[0]
+        sets = sorted(
+            conn.execute(
+                "SELECT p.name, g.name FROM grasp_sets s JOIN parts p ON p.id = s.part_id "
+                "JOIN grippers g ON g.id = s.gripper_id"
+            )
+        )
         placements = dict(
             conn.execute(
                 "SELECT p.name, count(*) FROM placements pl JOIN parts p ON p.id = pl.part_id "
@@ -44,5 +50,10 @@ def test_committed_database_holds_the_demo():
             )
         )
     assert names == ["block", "l_block", "peg", "socket"]
-    assert pairs == 2
+    assert pairs == 3  # paper and regrasp for the Franka Hand, paper for the 2F-85
+    both = ("panda_hand", "robotiq_2f85")
+    assert sets == sorted(
+        [(n, g) for n in ("block", "l_block") for g in both]
+        + [("peg", "panda_hand"), ("socket", "panda_hand")]
+    )
     assert placements["block"] == 6 and placements["l_block"] == 5

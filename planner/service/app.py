@@ -241,17 +241,19 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
     @app.get(
         "/v1/parts/{name}",
         summary="One stored part",
-        description="By name or geometry sha256 (a unique prefix of 8+ hex digits works).",
+        description="By name or geometry sha256 (a unique prefix of 8+ hex digits works); "
+        "its grasps for one gripper (the first it was built for, or `gripper`).",
         tags=["parts"],
-        responses={404: {"model": ErrorBody, "description": "No such part."}},
+        responses={404: {"model": ErrorBody, "description": "No such part, or no grasps for it."}},
     )
     def show_part(
         request: Request,
         name: str,
         all: bool = Query(False, description="Include every grasp and placement."),  # noqa: A002
+        gripper: str | None = Query(None, description="Whose grasps, e.g. robotiq_2f85."),
     ) -> dict:
         with request.app.state.db.use() as db:
-            return part_detail(db, name, include_all=all)
+            return part_detail(db, name, include_all=all, gripper=gripper)
 
     @app.get(
         "/metrics",

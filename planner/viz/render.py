@@ -19,7 +19,6 @@ from planner.viz.scene import Mesh, PlanScene, scene_bounds
 
 INSET = 0.36  # inset width and height as a fraction of the picture's
 MIN_SIZE = 64  # [px] smallest picture side accepted
-HAND = ("panda_hand", "panda_leftfinger", "panda_rightfinger")  # link mesh name prefixes
 HAND_NEAR = 0.05  # [m] the close-up includes the hand when its box is this near the parts
 
 
@@ -61,7 +60,7 @@ def render_frame(
     img = render(meshes, fit_camera(lo, hi, w, h))
     iw, ih = int(w * INSET), int(h * INSET)
     if min(iw, ih) >= 24:
-        clo, chi = _close_up(meshes)
+        clo, chi = _close_up(meshes, tuple(f"{n}/" for n in scene.robot.robot.hand_links))
         pad = 0.25 * float(np.max(chi - clo))
         inset = render(meshes, fit_camera(clo - pad, chi + pad, iw, ih, margin=1.0))
         inset[:2], inset[-2:], inset[:, :2], inset[:, -2:] = 60, 60, 60, 60  # a frame
@@ -69,10 +68,12 @@ def render_frame(
     return img
 
 
-def _close_up(meshes: list[Mesh]) -> np.ndarray:
-    """(2, 3) box around the parts, and the hand too when it is near them [m]."""
+def _close_up(meshes: list[Mesh], hand_prefixes: tuple[str, ...]) -> np.ndarray:
+    """(2, 3) box around the parts, and the hand too when it is near them [m].
+
+    hand_prefixes : the names of the hand's meshes start with one of these (its links)."""
     parts = _box([m for m in meshes if m.name.startswith("part/")])
-    hand = _box([m for m in meshes if m.name.startswith(HAND)])
+    hand = _box([m for m in meshes if m.name.startswith(hand_prefixes)])
     gap = np.maximum(0.0, np.maximum(parts[0] - hand[1], hand[0] - parts[1]))
     if float(np.linalg.norm(gap)) < HAND_NEAR:
         return np.stack([np.minimum(parts[0], hand[0]), np.maximum(parts[1], hand[1])])
