@@ -223,3 +223,119 @@ def test_the_cli_names_the_stores_environment_variable():
     from graspdb.store.db import ENV_VAR as STORE_ENV_VAR
 
     assert ENV_VAR == STORE_ENV_VAR
+
+
+def _sets(db_path) -> dict:
+    """part -> {gripper: n_grasps}, and the pairs as (a, b, gripper)."""
+    with Database(db_path) as db, db.session() as s:
+        c = s.connection()
+        rows = c.exec_driver_sql(
+            "SELECT p.name, g.name, s.n_grasps FROM grasp_sets s JOIN parts p ON "
+            "p.id = s.part_id JOIN grippers g ON g.id = s.gripper_id"
+        ).all()
+        pairs = c.exec_driver_sql(
+            "SELECT pa.name, pb.name, g.name FROM assemblies a JOIN parts pa ON pa.id = "
+            "a.part_a_id JOIN parts pb ON pb.id = a.part_b_id JOIN grippers g ON "
+            "g.id = a.gripper_id"
+        ).all()
+    out: dict = {}
+    for part, gripper, n in rows:
+        out.setdefault(part, {})[gripper] = n
+    return out, sorted(pairs)
+
+
+def test_build_for_a_second_gripper_keeps_the_first(tmp_path):
+    """--gripper adds that gripper's grasps (and their pair), the Franka Hand's stay;
+    --part builds stored parts from their stored mesh; rebuilding one gripper's grasps
+    drops that gripper's pairs only."""
+    from tests.conftest import TASKS
+
+    db = tmp_path / "two.sqlite"
+    run("build", "--task", TASKS / "paper.toml", "--db", db)
+    panda = _dump(db)
+    res = run("build", "--task", TASKS / "paper_gen3.toml", "--db", db)
+    assert "for robotiq_2f85" in res.output and "l_block+block: built" in res.output
+    sets, pairs = _sets(db)
+    assert set(sets["block"]) == set(sets["l_block"]) == {"panda_hand", "robotiq_2f85"}
+    assert pairs == [("l_block", "block", "panda_hand"), ("l_block", "block", "robotiq_2f85")]
+    # the Franka Hand's grasps are untouched (same rows, same numbers)
+    with Database(db) as d, d.session() as s:
+        n = (
+            s.connection()
+            .exec_driver_sql(
+                "SELECT count(*), total(width) + total(quality) + total(p0_x) FROM grasps g JOIN "
+                "grasp_sets s ON s.id = g.grasp_set_id JOIN grippers r ON r.id = s.gripper_id "
+                "WHERE r.name = 'panda_hand'"
+            )
+            .one()
+        )
+    assert n == (panda["grasps"], panda["grasps_sum"])
+    again = run("build", "--task", TASKS / "paper_gen3.toml", "--db", db)
+    assert again.output.count("unchanged") == 3
+    # a stored part, by name, for a gripper: rebuilt from its stored mesh
+    res = run("build", "--gripper", "robotiq_2f85", "--part", "block", "--db", db, "--force")
+    assert "block: rebuilt:" in res.output and "for robotiq_2f85" in res.output
+    sets2, pairs2 = _sets(db)
+    assert sets2 == sets  # the same grasps (a pure function of the same inputs)
+    assert pairs2 == [("l_block", "block", "panda_hand")]  # its 2F-85 pair is to rebuild
+    # JSON reports say which gripper
+    out = json.loads(run("build", "--task", TASKS / "paper_gen3.toml", "--db", db, "--json").output)
+    assert {r.get("gripper") for r in out} == {"robotiq_2f85"}
+    assert out[-1]["status"] == "built"  # the pair, for the 2F-85 again
+    # show picks a gripper
+    d = json.loads(run("show", "block", "--db", db, "--json", "--gripper", "robotiq_2f85").output)
+    assert d["gripper"] == "robotiq_2f85" and d["grasps"] == sets["block"]["robotiq_2f85"]
+    assert [g["name"] for g in d["grippers"]] == ["panda_hand", "robotiq_2f85"]
+    text = run("show", "block", "--db", db).output
+    assert "for panda_hand" in text and "robotiq_2f85" in text
+    png = tmp_path / "b.png"
+    run("show", "block", "--db", db, "--gripper", "robotiq_2f85", "--render", png)
+    assert png.stat().st_size > 1000
+
+
+def test_changed_part_parameters_rebuild_every_grippers_grasps(tmp_path):
+    db = tmp_path / "seed.sqlite"
+    run("build", PARTS / "block.stl", "--db", db)
+    run("build", PARTS / "block.stl", "--db", db, "--gripper", "robotiq_2f85")
+    res = run("build", PARTS / "block.stl", "--db", db, "--seed", "3")
+    assert "block: rebuilt:" in res.output
+    assert "the grasps for robotiq_2f85 rebuilt with it" in res.output
+    sets, _ = _sets(db)
+    assert set(sets["block"]) == {"panda_hand", "robotiq_2f85"}
+    with Database(db) as d, d.session() as s:
+        params = s.connection().exec_driver_sql("SELECT params_json FROM grasp_sets").all()
+    assert all(json.loads(p)["seed"] == 3 for (p,) in params)
+
+
+def test_build_gripper_options_bad_input(tmp_path):
+    from tests.conftest import TASKS
+
+    db = tmp_path / "bad.sqlite"
+    res = run("build", PARTS / "block.stl", "--db", db, "--gripper", "nope", ok=False)
+    assert res.exit_code == 2
+    assert "unknown gripper 'nope'" in res.output and "'robotiq_2f85'" in res.output
+    assert "Traceback" not in res.output
+    res = run(
+        "build",
+        "--task",
+        TASKS / "paper_gen3.toml",
+        "--gripper",
+        "panda_hand",
+        "--db",
+        db,
+        ok=False,
+    )
+    assert res.exit_code == 2 and "uses robotiq_2f85" in res.output
+    run("build", PARTS / "block.stl", "--db", db)
+    res = run("build", "--part", "nope", "--gripper", "robotiq_2f85", "--db", db, ok=False)
+    assert res.exit_code == 2 and "no part 'nope'" in res.output and "'block'" in res.output
+    res = run("build", "--part", "block", PARTS / "block.stl", "--db", db, ok=False)
+    assert res.exit_code == 2 and "--part builds stored parts" in res.output
+    res = run("build", "--part", "block", "--db", tmp_path / "none.sqlite", ok=False)
+    assert res.exit_code == 2 and "no database" in res.output
+    bad = tmp_path / "bad_robot.toml"
+    text = (TASKS / "paper.toml").read_text().replace('"panda"', '"ur5"')
+    bad.write_text(text.replace('"../parts/', f'"{PARTS}/'))
+    res = run("build", "--task", bad, "--db", db, ok=False)
+    assert res.exit_code == 2 and "unknown robot.model 'ur5'" in res.output
+    assert "'gen3_robotiq_2f85'" in res.output and "'panda'" in res.output

@@ -91,3 +91,26 @@ def test_collision_free_solutions_only(robot, ik):
         assert w.is_valid(s, 0.04, 0.01)
         dp, dr = ik.error(s, T)
         assert dp <= IK_POS_TOL and dr <= IK_ROT_TOL
+
+
+def test_gen3_ik_reaches_fk_targets_and_unwraps_towards_the_seed():
+    """Continuous joints: IK from random restarts answers with the angles nearest the
+    seed (the same arm pose, not a full turn away)."""
+    gen3 = Robot(robot_spec("gen3_robotiq_2f85"))
+    ik = IK(gen3)
+    rng = np.random.default_rng(3)
+    ok = 0
+    for k in range(40):
+        q_true = gen3.random_q(rng)
+        T = gen3.fk(q_true)
+        seed = gen3.unwrap(q_true + rng.normal(0, 0.8, 7), gen3.home)
+        q = ik.solve(T, seed=seed, rng=k)
+        if q is None:
+            continue
+        ok += 1
+        dp, dr = ik.error(q, T)
+        assert dp <= 1e-4 and dr <= 1e-3
+        c = gen3.continuous
+        assert (np.abs(q[c] - seed[c]) <= np.pi + 1e-6).all()
+        assert gen3.within_limits(q)
+    assert ok >= 36

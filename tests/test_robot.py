@@ -109,3 +109,65 @@ def test_bad_specs_raise_planning_error():
         Robot(dataclasses.replace(spec, ee_link="nohand"))
     with pytest.raises(PlanningError, match="base"):
         Robot(spec, np.eye(3))
+
+
+@pytest.fixture(scope="module")
+def gen3(base):
+    return Robot(robot_spec("gen3_robotiq_2f85"), base)
+
+
+def test_gen3_spec_continuous_joints_and_mimic_fingers(gen3):
+    r = gen3
+    assert r.n == 7 and r.full_model.nq == 13  # 7 arm + the knuckle and its 5 mimic joints
+    np.testing.assert_array_equal(r.continuous, [True, False, True, False, True, False, True])
+    np.testing.assert_allclose(r.upper[r.continuous], 2 * np.pi)
+    np.testing.assert_allclose(r.lower[r.continuous], -2 * np.pi)
+    np.testing.assert_allclose(r.upper[~r.continuous], [2.24, 2.57, 2.09])  # the URDF's
+    np.testing.assert_allclose(r.velocity_limit, [1.3963] * 4 + [1.2218] * 3)
+    assert r.within_limits(r.home) and r.finger_range == (0.0, 0.8) and r.finger_open == 0.0
+    assert r.base_links == {"world", "base_link"} and r.root_link == "world"
+    assert len(r.finger_links) == 8 and "robotiq_85_base_link" not in r.finger_links
+    assert {"end_effector_link", "robotiq_85_base_link"} <= set(r.hand_links)
+    assert set(r.finger_links) < set(r.hand_links)
+    np.testing.assert_array_equal(r.finger_mult[r.finger_mult < 0].shape, (3,))
+    # adjacent links with geometry are allowed to touch even where the SRDF omits them
+    assert frozenset(("bracelet_link", "robotiq_85_base_link")) in r.disabled_pairs
+
+
+def test_gen3_fk_and_fingers_match_the_checkers_kinematics(gen3, base, cp):
+    spec = gen3.spec
+    ref = cp.load_robot("gen3_robotiq_2f85")
+    rng = np.random.default_rng(4)
+    Q = gen3.random_q(rng, 30)
+    F = rng.uniform(0.0, 0.8, 30)
+    vals = {j: Q[:, i] for i, j in enumerate(spec.arm_joints)}
+    vals["robotiq_85_left_knuckle_joint"] = F
+    T = ref.fk(vals, len(Q))
+    import pinocchio as pin
+
+    for k, q in enumerate(Q):
+        np.testing.assert_allclose(gen3.fk(q), base @ T["end_effector_link"][k], atol=1e-9)
+        pin.framesForwardKinematics(gen3.full_model, gen3.full_data, gen3.full_q(q, F[k]))
+        for link in gen3.finger_links:
+            fid = gen3.full_model.getFrameId(link)
+            np.testing.assert_allclose(
+                gen3.full_data.oMf[fid].homogeneous, T[link][k], atol=1e-9
+            )
+
+
+def test_unwrap_keeps_the_pose_and_comes_nearest(gen3):
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        q = gen3.random_q(rng)
+        ref = gen3.random_q(rng)
+        u = gen3.unwrap(q, ref)
+        np.testing.assert_allclose(gen3.fk(u), gen3.fk(q), atol=1e-9)
+        np.testing.assert_array_equal(u[~gen3.continuous], q[~gen3.continuous])
+        assert gen3.within_limits(u)
+        for j in np.flatnonzero(gen3.continuous):  # the nearest turn of q within the limits
+            turns = q[j] + 2 * np.pi * np.arange(-3, 4)
+            turns = turns[(turns >= gen3.lower[j]) & (turns <= gen3.upper[j])]
+            assert np.isclose(u[j], turns[np.argmin(np.abs(turns - ref[j]))], atol=1e-9)
+    panda = Robot(robot_spec("panda"))
+    q = panda.home + 0.1
+    np.testing.assert_array_equal(panda.unwrap(q, panda.home), q)  # no continuous joints

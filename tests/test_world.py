@@ -273,3 +273,53 @@ def test_detach_defaults_to_the_last_checked_configuration(world):
     world.attach("P", E)
     world.is_valid(q, 0.01)
     np.testing.assert_allclose(world.detach("P"), world.robot.fk(q) @ np.linalg.inv(E), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def gen3_scene(tmp_path_factory, cp, base):
+    """The same scene for the Kinova Gen3 with its 2F-85 (mimic joints, continuous joints)."""
+    tmp = tmp_path_factory.mktemp("world_gen3")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("XDG_CACHE_HOME", str(tmp / "cache"))
+    rs = robot_spec("gen3_robotiq_2f85")
+    parts = {}
+    for name, size in (("A", [0.04, 0.06, 0.05]), ("B", [0.05, 0.05, 0.08])):
+        p = _box_stl(tmp / f"{name}.stl", size)
+        parts[name] = cp.Part(name, str(p), hashlib.sha256(p.read_bytes()).hexdigest())
+        parts[name].convex()
+    mp.undo()
+    ref = cp.World(
+        cp.load_robot("gen3_robotiq_2f85"),
+        base,
+        TABLE,
+        OBSTACLES,
+        parts,
+        {"A": POSE_A, "B": POSE_B},
+        CONTACT_TOL,
+        list(rs.arm_joints),
+        list(rs.finger_joints),
+    )
+    w = World(Robot(rs, base), TABLE["center"], TABLE["size"], TABLE["height"], OBSTACLES)
+    w.add_part("A", parts["A"].convex(), POSE_A)
+    w.add_part("B", parts["B"].convex(), POSE_B)
+    return w, ref
+
+
+def test_gen3_coal_agrees_with_python_fcl_checker(gen3_scene):
+    """Arm links on the table (its base excepted), the 2F-85's mimic joints following
+    the knuckle, the SRDF's and the adjacent links' pairs left out: as the checker."""
+    w, ref = gen3_scene
+    r = w.robot
+    assert r.base_links == {"world", "base_link"}
+    assert frozenset(("base_link", "table")) not in {frozenset(p) for p in w.checked_pairs()}
+    rng = np.random.default_rng(5)
+    Q = r.random_q(rng, 300)
+    F = rng.uniform(0.0, 0.8, len(Q))
+    Qb, Fb = _boundary_configs(w, rng, 30, 0.0)
+    Q, F = np.vstack([Q, Qb]), np.concatenate([F, Fb])
+    ours = np.array([w.is_valid(q, f, 0.0) for q, f in zip(Q, F, strict=True)])
+    theirs = np.ones(len(Q), dtype=bool)
+    for k, *_ in ref.check(Q, F, None, "end_effector_link", None):
+        theirs[k] = False
+    assert 0.1 < ours.mean() < 0.95, "both verdicts must occur"
+    assert (ours == theirs).mean() >= 0.995, np.nonzero(ours != theirs)[0][:10]
