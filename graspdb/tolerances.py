@@ -182,6 +182,7 @@ BLEND_HALVINGS = 3  # a blend that collides is halved this often, then the move 
 BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact stop instead
 # [rad] trajectory configurations this close to the path (every joint) are not collision-
 # checked: a joint error e moves any point by at most sum_j r_j |e_j| (r_j: its distance
-# from axis j; for the Panda and a held part sum_j r_j < 4.5 m), so <= 0.45 mm, inside the
-# 0.8 mm between CONTACT_TOL and the checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
+# from axis j; for the Panda or the Gen3 and a held part within 0.25 m of the hand
+# sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
+# checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4

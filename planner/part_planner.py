@@ -302,23 +302,24 @@ class PartPlanner:
         """The first finger value at which the fingers collide while moving from f_from
         to f_to at q (f_from excluded, f_to included), or None if they move freely.
 
-        Continuous, as the builder's swept check: the stroke is cut into pieces of at
-        most 2 FINGER_SWEEP_MARGIN of finger travel; a piece whose middle is clear of
-        everything by FINGER_SWEEP_MARGIN is free all along (no finger point moves
-        further than that within it); a piece that is not is checked at
-        FINGER_CHECK_STEP (the checker's resolution) with no margin.
+        Continuous, as the builder's swept check: the stroke (in joint values) is cut
+        into pieces in which no finger point moves more than 2 FINGER_SWEEP_MARGIN
+        (``gripper.point_speed``: 1 m/m for sliding fingers, the 2F-85's links swing
+        faster than its pads close); a piece whose middle is clear of everything by
+        FINGER_SWEEP_MARGIN is free all along; a piece that is not is checked in steps
+        of FINGER_CHECK_STEP of point motion (the checker's resolution) with no margin.
         """
         w, m = self.ctx.world, tol.FINGER_SWEEP_MARGIN
-        g = self.ctx.gripper
-        a0, b0 = g.finger_of(f_from), g.finger_of(f_to)  # as finger travel [m]
-        n = max(1, math.ceil(abs(b0 - a0) / (2 * m) - 1e-9))
+        speed = self.ctx.gripper.point_speed
+        a0, b0 = float(f_from), float(f_to)  # joint values
+        n = max(1, math.ceil(speed * abs(b0 - a0) / (2 * m) - 1e-9))
         for k in range(n):
             a, b = a0 + (b0 - a0) * k / n, a0 + (b0 - a0) * (k + 1) / n
-            if w.is_valid(q, float(g.joint_value((a + b) / 2)), m):
+            if w.is_valid(q, (a + b) / 2, m):
                 continue
-            steps = max(1, math.ceil(abs(b - a) / tol.FINGER_CHECK_STEP - 1e-9))
+            steps = max(1, math.ceil(speed * abs(b - a) / tol.FINGER_CHECK_STEP - 1e-9))
             for s in range(1, steps + 1):
-                f = float(g.joint_value(a + (b - a) * s / steps))
+                f = a + (b - a) * s / steps
                 if not w.is_valid(q, f, 0.0):
                     return f
         return None

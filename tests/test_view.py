@@ -41,20 +41,24 @@ def run(*args, code=0):
 
 @pytest.fixture(scope="module")
 def plans(tmp_path_factory):
-    """{'db', 'found', 'infeasible'}: paths of a database and two plans."""
-    from graspdb.build import build_task
+    """{'db', 'found', 'infeasible', 'found_gen3'}: paths of a database and three plans."""
     from graspdb.store import Database
     from graspdb.task import load_task
+    from planner.build import build_for_task
     from planner.search import Options, plan_task
 
     d = tmp_path_factory.mktemp("view")
     db_path = d / "v.sqlite"
     out = {"db": db_path}
     with Database(db_path, create=True) as db:
-        for key, task in (("found", "paper.toml"), ("infeasible", "unreachable.toml")):
-            build_task(db, TASKS / task)
+        for key, task in (
+            ("found", "paper.toml"),
+            ("infeasible", "unreachable.toml"),
+            ("found_gen3", "paper_gen3.toml"),
+        ):
+            build_for_task(db, TASKS / task)
             doc = plan_task(db, load_task(TASKS / task), Options(seed=0))
-            assert doc["status"] == key, doc["status"]
+            assert doc["status"] == key.split("_")[0], doc["status"]
             out[key] = d / f"{key}.json"
             out[key].write_text(json.dumps(doc))
     return out
@@ -149,6 +153,40 @@ def test_render_writes_one_png_per_keyframe_of_the_requested_size(plans, tmp_pat
         assert img.std() > 20  # not uniform
         blue = np.abs(img.astype(float) - BLUE).max(axis=2) < 60
         assert blue.sum() > 10, f"{f.name}: part A is not visible"
+
+
+def test_render_shows_the_gen3_and_its_gripper(plans, tmp_path):
+    """The Gen3's visual meshes (its .dae files) and the 2F-85's, posed with the knuckle
+    and its mimic joints; the close-up inset frames the gripper at a grasp."""
+    from planner.viz.render import _close_up
+    from planner.viz.scene import PlanScene
+
+    doc = json.loads(plans["found_gen3"].read_text())
+    scene = PlanScene(doc)
+    r = scene.robot
+    assert r.source == "visual"
+    assert {"shoulder_link", "bracelet_link", "robotiq_85_left_finger_tip_link"} <= set(r.meshes)
+    grasp = next(kf for kf in scene.keyframes if kf.kind == "grasp")
+    meshes = scene.meshes_at(grasp.frame)
+    tips = [m for m in meshes if m.name.startswith("robotiq_85_left_finger_tip_link/")]
+    part = [m for m in meshes if m.name.startswith("part/")]
+    assert tips and part
+    hand = tuple(f"{n}/" for n in r.robot.hand_links)
+    lo, hi = _close_up(meshes, hand)
+    tip = np.concatenate([m.vertices for m in tips])
+    assert (tip >= lo - 1e-9).all() and (tip <= hi + 1e-9).all()  # the inset shows the hand
+    # the fingers move with the plan's knuckle value: open at the start, closed at a grasp
+    t0 = np.concatenate(
+        [m.vertices for m in scene.meshes_at(0) if m.name in {t.name for t in tips}]
+    )
+    assert np.abs(tip.mean(axis=0) - t0.mean(axis=0)).max() > 1e-3
+    res = run("render", plans["found_gen3"], "--out", tmp_path / "g", "--size", "320x240")
+    files = sorted((tmp_path / "g").glob("*.png"))
+    assert len(files) == len(res.output.strip().splitlines()) == len(scene.keyframes)
+    for f in files:
+        img = _png(f)
+        blue = np.abs(img.astype(float) - BLUE).max(axis=2) < 60
+        assert img.shape == (240, 320, 3) and blue.sum() > 10, f.name
 
 
 def test_render_refuses_a_bad_size_and_an_infeasible_plan(plans, tmp_path):
@@ -412,11 +450,14 @@ def test_console_check_catches_errors(chromium, tmp_path):
     assert "boom" in text and "kaboom" in text and "network:" in text, text
 
 
-def test_viewer_renders_in_headless_chromium_without_console_errors(plans, chromium, tmp_path):
+@pytest.mark.parametrize("which", ["found", "found_gen3"])
+def test_viewer_renders_in_headless_chromium_without_console_errors(
+    plans, chromium, tmp_path, which
+):
     port = _free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     server = subprocess.Popen(
-        [sys.executable, "-m", "cli", "view", str(plans["found"]), "--port", str(port)],
+        [sys.executable, "-m", "cli", "view", str(plans[which]), "--port", str(port)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     b = None
