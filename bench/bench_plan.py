@@ -1,4 +1,4 @@
-"""Planner benchmark: time to plan each bundled task.
+"""Planner benchmark: time to plan each bundled task (the Panda's, and the Gen3's: *_gen3).
 
     python -m bench.bench_plan [--repeat 5]
 
@@ -24,7 +24,7 @@ from graspdb.task import load_task
 from planner.search import Options, plan_task
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = ("paper", "regrasp", "unreachable")
+TASKS = ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> None:
         db = Database(path)
         print(
             "task         status      in-process s (median, min)  ik    rrt   lines graph"
-            "  CLI process s"
+            "  CLI process s  execution s"
         )
         for name in TASKS:
             task = load_task(ROOT / "assets" / "tasks" / f"{name}.toml")
@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> None:
                 f"{name:12s} {docs[0]['status']:10s}  {statistics.median(secs):6.3f} "
                 f"{min(secs):6.3f}          {s['ik']:5.2f} {s['rrt']:5.2f} "
                 f"{s['cartesian']:5.2f} {s['graph']:5.2f}  {statistics.median(cli):6.2f}"
+                f"         {docs[0]['search'].get('execution', {}).get('duration_s', '-')}"
             )
         db.close()
 
