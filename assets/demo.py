@@ -3,10 +3,11 @@
     python -m assets.demo [--db graspdb.sqlite] [--out out]
 
 1. ``graspdb db upgrade`` (creates the database, or migrates an older one), then
-   ``graspdb build --task`` for each bundled task (parts and pairs; a no-op when
-   the database already has them);
-2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``;
-3. the independent checker ../shared/tools/check-plan on the plan, when present.
+   ``graspdb build --task`` for each bundled task (parts and pairs, for the task's
+   robot's gripper; a no-op when the database already has them);
+2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``, and the same task for
+   the Kinova Gen3 (``paper_gen3.toml``, ``out/paper_gen3.json``);
+3. the independent checker ../shared/tools/check-plan on the plans, when present.
 """
 
 from __future__ import annotations
@@ -39,22 +40,26 @@ def main(argv: list[str] | None = None) -> int:
     # A demo database left by an older checkout is migrated, not refused.
     if graspdb("db", "upgrade", "--db", args.db):
         return 1
-    for task in ("paper", "regrasp"):
+    for task in ("paper", "regrasp", "paper_gen3"):
         if graspdb("build", "--task", str(TASKS / f"{task}.toml"), "--db", args.db):
             return 1
-    plan = out / "paper.json"
-    rc = graspdb("plan", str(TASKS / "paper.toml"), "--db", args.db, "--out", str(plan))
-    if rc != 0:
-        print("demo: the paper task was not planned", file=sys.stderr)
-        return 1
-    if CHECKER.exists():
-        print(f"$ {CHECKER.relative_to(ROOT.parent)} {plan}", flush=True)
-        if subprocess.run([str(CHECKER), str(plan)]).returncode != 0:
-            print("demo: the checker rejected the plan", file=sys.stderr)
+    plans = []
+    for task in ("paper", "paper_gen3"):
+        plan = out / f"{task}.json"
+        rc = graspdb("plan", str(TASKS / f"{task}.toml"), "--db", args.db, "--out", str(plan))
+        if rc != 0:
+            print(f"demo: the {task} task was not planned", file=sys.stderr)
             return 1
+        plans.append(plan)
+    if CHECKER.exists():
+        for plan in plans:
+            print(f"$ {CHECKER.relative_to(ROOT.parent)} {plan}", flush=True)
+            if subprocess.run([str(CHECKER), str(plan)]).returncode != 0:
+                print("demo: the checker rejected the plan", file=sys.stderr)
+                return 1
     else:
         print(f"(the checker {CHECKER} is not here; skipped)")
-    print(f"demo done in {time.perf_counter() - t0:.1f} s: plan in {plan}")
+    print(f"demo done in {time.perf_counter() - t0:.1f} s: plans in {', '.join(map(str, plans))}")
     return 0
 
 

@@ -53,7 +53,7 @@ def test_grasps_meet_the_checkers_rules(name, blocks, g, ref):
     worst_in = 0.0
     for k in range(len(gs)):
         out = []
-        for link, W, size, face, normal in boxes:
+        for _link, W, size, _face, _normal in boxes:
             B = to_hand[k] @ W[k]
             out.append(
                 [

@@ -310,14 +310,14 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
     loaded) stands on the floor of our holder's pocket; built, planned, and checked."""
     import subprocess
 
-    from graspdb.build import build_task
     from graspdb.store import Database, get_part
     from graspdb.task import load_task
+    from planner.build import build_for_task
     from planner.search import Options, plan_task
     from tests.conftest import CHECK_PLAN, TASKS
 
     with Database(tmp_path / "c.sqlite", create=True) as db:
-        rep = build_task(db, TASKS / "cereal.toml")
+        rep = build_for_task(db, TASKS / "cereal.toml")
         assert rep.pair.accepted >= 1
         cereal = next(r for r in rep.parts if r.name == "cereal")
         assert cereal.repair.open_edges == 3 and cereal.repair.hausdorff < 1e-6

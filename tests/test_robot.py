@@ -150,9 +150,7 @@ def test_gen3_fk_and_fingers_match_the_checkers_kinematics(gen3, base, cp):
         pin.framesForwardKinematics(gen3.full_model, gen3.full_data, gen3.full_q(q, F[k]))
         for link in gen3.finger_links:
             fid = gen3.full_model.getFrameId(link)
-            np.testing.assert_allclose(
-                gen3.full_data.oMf[fid].homogeneous, T[link][k], atol=1e-9
-            )
+            np.testing.assert_allclose(gen3.full_data.oMf[fid].homogeneous, T[link][k], atol=1e-9)
 
 
 def test_unwrap_keeps_the_pose_and_comes_nearest(gen3):
