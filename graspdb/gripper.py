@@ -16,7 +16,8 @@ from pathlib import Path
 
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.gripper_record import LEFT, PALM, RIGHT, Gripper, box_corners
-from graspdb.linkage import LinkageGripper, linkage_from_urdf
+from graspdb.linkage import LinkageGripper
+from graspdb.linkage_urdf import linkage_from_urdf
 from graspdb.parallel import ParallelGripper, parallel_from_urdf
 from graspdb.transforms import rpy_matrix
 from graspdb.urdf import package_share, robot_share_dir

@@ -80,9 +80,10 @@ class Problem:
 
 def build_command(task: Task, gripper: str | None = None, parts=()) -> list[str]:
     """The ``graspdb`` arguments that build what ``task`` needs: ``build --task`` for a
-    task file (it builds for the task's robot's gripper), else the stored ``parts`` for
-    ``gripper`` (a service request names stored parts, not files)."""
-    if task.source != "<task>" or gripper is None:
+    task with mesh files (it builds for the task's robot's gripper); for one that names
+    stored parts (a service request), ``build --gripper G --part NAME...`` builds their
+    grasps for ``gripper`` from their stored meshes."""
+    if gripper is None or all(tp.mesh is not None for tp in task.parts):
         return ["build", "--task", task.source]
     return ["build", "--gripper", gripper, *(a for p in parts for a in ("--part", p))]
 

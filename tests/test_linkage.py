@@ -12,7 +12,7 @@ from scipy.spatial import ConvexHull
 
 from graspdb.errors import BuildError
 from graspdb.gripper import Gripper, LinkageGripper, load_gripper, panda_hand
-from graspdb.linkage import _check_with_pinocchio, linkage_from_urdf
+from graspdb.linkage_urdf import _check_with_pinocchio, linkage_from_urdf
 from graspdb.urdf import package_share
 from tests.test_robot import _load_check_plan
 

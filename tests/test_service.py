@@ -107,9 +107,10 @@ class Server:
 
 @pytest.fixture(scope="module")
 def db_path(tmp_path_factory) -> Path:
-    """A database with the paper and regrasp tasks' parts and pairs, built by the CLI."""
+    """A database with the paper and regrasp tasks' parts and pairs, built by the CLI (and
+    the paper task's for the Gen3: the L-block and the block have the 2F-85's grasps)."""
     db = tmp_path_factory.mktemp("service-db") / "s.sqlite"
-    for task in ("paper.toml", "regrasp.toml"):
+    for task in ("paper.toml", "regrasp.toml", "paper_gen3.toml"):
         subprocess.run(
             [sys.executable, "-m", "cli", "build", "--task", str(TASKS / task), "--db", str(db)],
             cwd=ROOT,

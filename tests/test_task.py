@@ -51,7 +51,11 @@ def test_rpy_is_urdf_convention():
         ("rpy = [0.0, 0.0, 0.3]", "rpy = [0.0, 0.0, nan]", "not a finite number"),
         ("rpy = [0.0, 0.0, 0.3]", "quat = [1.0, 0.5, 0.0, 0.0]", "norm is .* not 1"),
         ("rpy = [0.0, 0.0, 0.3]", "rpy = [0.0, 0.0]", "expected a list of 3 numbers"),
-        ('model = "panda"', 'model = "ur5"', "unknown robot.model 'ur5'; known models: 'panda'"),
+        (
+            'model = "panda"',
+            'model = "ur5"',
+            "unknown robot.model 'ur5'; known models: 'gen3_robotiq_2f85' or 'panda'",
+        ),
         (
             "xyz = [0.45, -0.25, 0.0]",
             "xyz = [0.45, -0.25, 0.01]",
