@@ -481,7 +481,7 @@ def build_task(
     task_path,
     params: BuildParams | None = None,
     *,
-    gripper: Gripper,
+    gripper: Gripper | None = None,
     force: bool = False,
     progress: Progress | None = None,
     on_report: Callable[[BuildReport], None] | None = None,
@@ -492,14 +492,25 @@ def build_task(
     stems, or reusing a stored part with the same geometry), their grasps for the gripper
     and their pair at the task's relative pose.
 
+    gripper : None: the Franka Hand, for a task of the default robot (the Panda) only;
+    BuildError for another robot's task (this module does not know robots).
+
     task_path : the task file, or a ``graspdb.task.Task`` already read.
     max_repair : [m] accepted repair distance for the task's meshes (``parts.load_part``).
     """
     from graspdb.store import part_by_geometry, read_pieces
-    from graspdb.task import Task, load_task
+    from graspdb.task import DEFAULT_ROBOT, Task, load_task
 
     params = params or BuildParams()
     task = task_path if isinstance(task_path, Task) else load_task(task_path)
+    if gripper is None:
+        if task.robot_model != DEFAULT_ROBOT:
+            raise BuildError(
+                f"{task.source}: which gripper to build for? the task's robot is "
+                f"{task.robot_model!r} (graspdb build --task, planner.build.build_for_task, "
+                "finds its gripper)"
+            )
+        gripper = panda_hand()
     parts = [load_part(tp.mesh, max_repair=max_repair) for tp in task.parts]
     todo, names, fresh, both, excess = [], [], {}, [], []
     for part in parts:

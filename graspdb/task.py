@@ -19,6 +19,7 @@ from graspdb.tolerances import QUAT_NORM_TOL
 from graspdb.transforms import quat_matrix, rpy_matrix
 
 TASK_FORMAT = "graspdb-task/1"
+DEFAULT_ROBOT = "panda"  # robot.model when a task does not say (its gripper: panda_hand)
 
 
 def _numbers(value, n: int, where: str) -> np.ndarray:
@@ -165,7 +166,7 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
     robot = data.get("robot", {})
     if not isinstance(robot, dict):
         raise TaskError(f"{source}: [robot] must be a table")
-    model = robot.get("model", "panda")
+    model = robot.get("model", DEFAULT_ROBOT)
     if not isinstance(model, str):
         raise TaskError(f"{source}: robot.model must be a name, got {model!r}")
     # The plan's copy of the task says which robot the default chose.

@@ -339,3 +339,17 @@ def test_build_gripper_options_bad_input(tmp_path):
     res = run("build", "--task", bad, "--db", db, ok=False)
     assert res.exit_code == 2 and "unknown robot.model 'ur5'" in res.output
     assert "'gen3_robotiq_2f85'" in res.output and "'panda'" in res.output
+
+
+def test_build_task_without_a_gripper_is_the_pandas_only(tmp_path):
+    """graspdb.build.build_task knows grippers, not robots: without one it builds a task
+    of the default robot (the Panda) for the Franka Hand, and refuses another robot's."""
+    from graspdb.build import build_task
+    from graspdb.errors import BuildError
+    from tests.conftest import TASKS
+
+    with Database(tmp_path / "t.sqlite", create=True) as db:
+        rep = build_task(db, TASKS / "paper.toml")
+        assert {r.gripper for r in rep.parts} == {"panda_hand"}
+        with pytest.raises(BuildError, match="'gen3_robotiq_2f85'.*build_for_task"):
+            build_task(db, TASKS / "paper_gen3.toml")
