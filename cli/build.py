@@ -59,9 +59,12 @@ class _Output:
     def on_plan(self, plan) -> None:
         from tqdm import tqdm
 
-        self.total = len(plan.items)
+        self.total += len(plan.items)  # tasks for two grippers: a plan for each
         todo = len(plan.todo)
-        if todo > 1 and not self.as_json:
+        if self.bar is not None:
+            self.bar.total += todo
+            self.bar.refresh()
+        elif todo > 1 and not self.as_json:
             self.bar = tqdm(
                 total=todo,
                 desc="build",
@@ -112,6 +115,8 @@ def item_record(rep) -> dict:
             kind="part",
             name=rep.name,
             status=str(rep.status),
+            gripper=rep.gripper,
+            also_rebuilt=list(rep.also_rebuilt),
             grasps=rep.n_grasps,
             placements=rep.n_placements,
             seconds=round(rep.seconds, 3),
@@ -123,6 +128,7 @@ def item_record(rep) -> dict:
         out = dict(
             kind="pair",
             pair=[rep.part_a, rep.part_b],
+            gripper=rep.gripper,
             status=str(rep.status),
             accepted=rep.accepted,
             rejected=rep.rejected,
@@ -138,10 +144,10 @@ def summary(rep) -> str:
     from graspdb.build import BuildReport
 
     if isinstance(rep, BuildReport):
-        counts = f"{rep.n_grasps} grasps, {rep.n_placements} placements"
+        counts = f"{rep.n_grasps} grasps for {rep.gripper}, {rep.n_placements} placements"
         label = rep.name
     else:
-        counts = f"{rep.accepted} candidates, {rep.rejected} rejected"
+        counts = f"{rep.accepted} candidates, {rep.rejected} rejected, for {rep.gripper}"
         label = f"{rep.part_a}+{rep.part_b}"
     if rep.status == "failed":
         return f"{label}: failed: {rep.error}"
@@ -152,6 +158,8 @@ def summary(rep) -> str:
         fixed = f"; repaired: {rep.repair.summary()}"
     elif getattr(rep, "repaired", ()):
         fixed = f"; repaired: {', '.join(rep.repaired)}"
+    if getattr(rep, "also_rebuilt", ()):
+        fixed += f"; the grasps for {', '.join(rep.also_rebuilt)} rebuilt with it"
     why = " (one of its parts was rebuilt)" if getattr(rep, "carried", False) else ""
     return f"{label}: {rep.status}{why}: {counts} in {rep.seconds:.2f} s{fixed}"
 
@@ -196,7 +204,8 @@ def summary(rep) -> str:
     "tasks",
     type=click.Path(dir_okay=False),
     multiple=True,
-    help="Build what this task needs: its two parts and their pair (repeatable).",
+    help="Build what this task needs for its robot's gripper: its two parts and their pair "
+    "(repeatable).",
 )
 @click.option(
     "--pairs",
@@ -217,6 +226,21 @@ def summary(rep) -> str:
     metavar="tcp://HOST:PORT",
     help="Build on a running Dask cluster (its scheduler's address, or a scheduler file).",
 )
+@click.option(
+    "--gripper",
+    "gripper",
+    default=None,
+    metavar="NAME",
+    help="The gripper to build grasps for (graspdb/gripper_data/NAME.toml) "
+    "[default: panda_hand; with --task, the task's robot's].",
+)
+@click.option(
+    "--part",
+    "stored",
+    multiple=True,
+    metavar="NAME",
+    help="A stored part to build (its stored mesh), e.g. for another --gripper.",
+)
 @json_option
 def build_cmd(
     meshes,
@@ -232,6 +256,8 @@ def build_cmd(
     pairs_file,
     workers,
     scheduler,
+    gripper,
+    stored,
     as_json,
 ) -> None:
     """Build force-closure grasps and stable placements for each MESH.
@@ -239,23 +265,33 @@ def build_cmd(
     With --task TASK.toml (repeatable): build the tasks' parts (named by their file
     stems) and the assembly candidates of each task's pair at its relative pose.
     With --pairs FILE.toml: build every part and pair the file lists (README: "Pairs
-    files"). Unchanged parts and pairs are skipped; a rebuilt part's stored pairs are
-    rebuilt with it. --workers N or --scheduler ADDRESS computes on a Dask cluster;
-    only this process writes the database.
+    files"). A part holds grasps for each gripper it was built for: --gripper adds that
+    gripper's and keeps the others'; --part NAME builds a stored part from its stored
+    mesh. With --task, the grasps are for the task's robot's gripper. Unchanged parts
+    and pairs are skipped; a rebuilt part's stored pairs are rebuilt with it.
+    --workers N or --scheduler ADDRESS computes on a Dask cluster; only this process
+    writes the database.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
-    from graspdb.build import BuildParams, build, build_tasks, load_parts
+    from graspdb.build import BuildParams, build, load_parts, stored_parts
     from graspdb.catalogue import load_catalogue
     from graspdb.fanout import open_executor
+    from graspdb.gripper import DEFAULT_GRIPPER, load_gripper
     from graspdb.store import Database
+    from planner.build import build_for_tasks
 
-    modes = sum([bool(meshes), bool(tasks), pairs_file is not None])
+    if stored and (meshes or names or scale != 1.0 or tasks or pairs_file is not None):
+        raise click.UsageError("--part builds stored parts: give no MESH, --task, --pairs, "
+                               "--name or --scale")  # fmt: skip
+    modes = sum([bool(meshes), bool(tasks), pairs_file is not None, bool(stored)])
     if modes > 1:
         raise click.UsageError("give MESH files, --task or --pairs: one of them")
     if (tasks or pairs_file) and (names or scale != 1.0):
         raise click.UsageError("--name and --scale are for MESH files (a pairs file has its own)")
     if modes == 0:
-        raise click.UsageError("give at least one MESH (or --task TASK.toml, --pairs FILE.toml)")
+        raise click.UsageError(
+            "give at least one MESH (or --part NAME, --task TASK.toml, --pairs FILE.toml)"
+        )
     if max_repair is not None and not max_repair >= 0:  # also NaN
         raise click.BadParameter(f"must be a distance >= 0 in mm, got {max_repair}",
                                  param_hint="--max-repair")  # fmt: skip
@@ -269,20 +305,25 @@ def build_cmd(
     out = _Output(as_json)
     # Inputs are read and validated first, then the cluster is reached: a bad input or an
     # unreachable scheduler leaves the database as it was.
+    hand = None if tasks else load_gripper(gripper or DEFAULT_GRIPPER)
     if meshes:
         names_ = list(names) if names else None
         parts, pairs = load_parts(list(meshes), names_, scale=scale, max_repair=max_m), []
     elif pairs_file is not None:
         cat = load_catalogue(pairs_file, max_repair=max_m)
         parts, pairs = cat.parts, cat.pairs
+    if stored:  # no database to create: the parts must be in it
+        with Database(db) as database:
+            parts, pairs = stored_parts(database, list(stored)), []
     with open_executor(workers, scheduler, out.stages) as executor:
         with Database(db, create=True) as database:
             try:
                 if tasks:
-                    build_tasks(
+                    build_for_tasks(
                         database,
                         list(tasks),
                         params,
+                        gripper=gripper,
                         force=force,
                         executor=executor,
                         on_plan=out.on_plan,
@@ -295,6 +336,7 @@ def build_cmd(
                         parts,
                         pairs,
                         params,
+                        gripper=hand,
                         force=force,
                         executor=executor,
                         on_plan=out.on_plan,

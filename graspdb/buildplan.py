@@ -1,12 +1,21 @@
 """Planning a build: which parts and pairs to compute, which to skip, how to commit them.
 
-A build is a set of *items*: one per part and one per pair (two parts at a relative
-pose). An item whose stored rows have the same content hash (a part's build key, a
-pair's assembly key) is skipped. A pair is computed from its parts' rows, so it
+A build is for one gripper and a set of *items*: one per part (its grasps for that
+gripper) and one per pair (two parts at a relative pose, with that gripper). An item
+whose stored rows have the same content hash (a part's key and its grasp set's build
+key, a pair's assembly key) is skipped. A pair is computed from its parts' rows, so it
 depends on the items of the parts built in the same run.
 
-Rebuilding a part replaces its rows, and the foreign-key cascade removes every stored
-pair that refers to it. Those pairs are not dropped silently: each becomes an item too
+A part keeps one set of pieces and placements shared by the grasp sets of all its
+grippers. A stored part with the same geometry and part parameters (``build.part_key``)
+only gets this gripper's grasps, built on its stored pieces and placements (a
+``GRASPS`` item; its other grippers' grasps are kept). A part whose mesh or part
+parameters changed, or any part with ``force``, is rebuilt whole (a ``WHOLE`` item),
+with the grasps of every gripper it held (their stored records).
+
+Rebuilding a part whole replaces its rows, and the foreign-key cascade removes every
+stored pair that refers to it; rebuilding a gripper's grasps of a part removes its
+stored pairs for that gripper. Those pairs are not dropped silently: each becomes an item too
 (*carried*, rebuilt with its stored relative pose and parameters), and is committed in
 the **same transaction** as the part, so no reader and no interrupted build ever sees
 the part without its pairs. Rebuilt parts joined by such pairs form one *commit group*
@@ -20,25 +29,28 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from graspdb.assembly import AssemblyParams, assembly_key
-from graspdb.build import BuildParams, build_key
+from graspdb.build import BuildParams, build_key, part_key
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.gripper import Gripper, panda_hand
-from graspdb.pairside import PairSide, side_from_store
+from graspdb.pairside import PairSide, side_from_record, side_from_store
 from graspdb.parts import Part
 from graspdb.store import (
     AssemblyRecord,
     Database,
+    GraspSetRecord,
     PartRecord,
     find_assembly,
     find_part,
     list_assemblies,
     part_by_geometry,
     part_names,
+    read_gripper,
 )
 from graspdb.transforms import check_rigid
 
@@ -56,13 +68,38 @@ class PairRequest:
     where: str = ""
 
 
+class PartBuild(StrEnum):
+    """What a part's item computes."""
+
+    WHOLE = "whole"  # everything (``build.part_rows``), with the grasps of ``also`` too
+    GRASPS = "grasps"  # this gripper's grasps on the stored pieces and placements
+
+
 @dataclass(eq=False)
 class PartItem:
     part: Part
-    key: str  # build key
+    key: str  # build key of its grasps for the plan's gripper
     old: PartRecord | None  # the stored part of that name
     todo: bool
     pieces: Decomposition | None = None  # computed beforehand (task builds)
+    kind: PartBuild = PartBuild.WHOLE
+    old_set: GraspSetRecord | None = None  # its stored grasps for the plan's gripper's name
+    also: list[Gripper] = field(default_factory=list)  # WHOLE: other grippers rebuilt
+    base: PairSide | None = None  # GRASPS: the stored part's side (pieces, placements)
+
+    @property
+    def removes_pairs(self) -> bool:
+        """Whether writing it removes stored pairs (all of the part's for WHOLE, the
+        plan's gripper's for GRASPS)."""
+        if not self.todo or self.old is None:
+            return False
+        return self.kind is PartBuild.WHOLE or self.old_set is not None
+
+    def removes(self, asm: AssemblyRecord, gripper: Gripper) -> bool:
+        """Whether writing it removes the stored pair ``asm`` (one of this part's)."""
+        if not self.removes_pairs or self.name not in (asm.part_a, asm.part_b):
+            return False
+        return self.kind is PartBuild.WHOLE or asm.gripper_name == gripper.name
 
     @property
     def name(self) -> str:
@@ -86,6 +123,7 @@ class PairItem:
     carried: bool = False  # not asked for: a stored pair of a part being rebuilt
     # Parts not built in this run, read from the database (name -> side).
     sides: dict[str, PairSide] = field(default_factory=dict)
+    gripper: Gripper | None = None  # whose grasps it uses (the plan's unless carried)
 
     @property
     def label(self) -> str:
@@ -180,12 +218,9 @@ def plan_build(
                     f"{p.source_name}: the same geometry is already stored as part "
                     f"{other.name!r}; use that name or remove it first"
                 )
-            old = find_part(s, name=p.name)
-            key = build_key(p, gripper, params)
-            todo = force or old is None or old.build_key != key
-            part_items.append(PartItem(p, key, old, todo, (pieces or {}).get(p.name)))
+            part_items.append(_part_item(s, p, gripper, params, force, pieces))
         by_name = {it.name: it for it in part_items}
-        rebuilt = {it.name for it in part_items if it.todo and it.old is not None}
+        rebuilt = {it.name for it in part_items if it.removes_pairs}
         stored: dict[str, PartRecord | None] = {}
 
         def geometry(name: str, where: str) -> str:
@@ -219,35 +254,71 @@ def plan_build(
             if key in keys:
                 continue  # the same pair asked for twice (two tasks sharing a pair)
             keys.add(key)
-            old = find_assembly(s, req.a, req.b, rel)
+            old = find_assembly(s, req.a, req.b, rel, gripper=gripper.name)
             todo = todo_pair(req.a, req.b, old, key)  # a new part has no stored pair: old is None
-            pair_items.append(PairItem(req.a, req.b, rel, aparams, geo, key, old, todo))
+            pair_items.append(
+                PairItem(req.a, req.b, rel, aparams, geo, key, old, todo, gripper=gripper)
+            )
         asked = {q.old.id for q in pair_items if q.old is not None}
+        grippers: dict[str, Gripper] = {}  # the stored grippers of carried pairs, by digest
         for asm in list_assemblies(s) if rebuilt else []:
-            if asm.id in asked or not {asm.part_a, asm.part_b} & rebuilt:
+            if asm.id in asked or not any(
+                by_name[n].removes(asm, gripper) for n in (asm.part_a, asm.part_b) if n in by_name
+            ):
                 continue
+            # The plan's gripper's grasps are rebuilt with this version of it; another
+            # gripper's are rebuilt with its stored record (``build.part_rows``'s also).
+            if asm.gripper_name == gripper.name:
+                g = gripper
+            else:
+                if asm.gripper_digest not in grippers:
+                    spec = read_gripper(s, asm.gripper_digest)
+                    grippers[asm.gripper_digest] = Gripper.from_dict(spec)
+                g = grippers[asm.gripper_digest]
             ap = stored_params(asm.params)
             geo = (geometry(asm.part_a, ""), geometry(asm.part_b, ""))
-            key = assembly_key(geo[0], geo[1], asm.relative, ap, gripper.digest())
+            key = assembly_key(geo[0], geo[1], asm.relative, ap, g.digest())
             pair_items.append(
-                PairItem(asm.part_a, asm.part_b, asm.relative, ap, geo, key, asm, True, True)
+                PairItem(
+                    asm.part_a, asm.part_b, asm.relative, ap, geo, key, asm, True, True, gripper=g
+                )
             )
         building = {it.name for it in part_items if it.todo}
-        cache: dict[str, PairSide] = {}
+        cache: dict[tuple[str, str], PairSide] = {}
         for q in pair_items:
             if not q.todo:
                 continue
             for n in (q.a, q.b):
                 if n not in building:
-                    if n not in cache:
-                        cache[n] = side_from_store(s, n)
-                    q.sides[n] = cache[n]
+                    # its stored grasps for the pair's gripper (NotFoundError names the
+                    # build that adds them, BuildError: for another version of it)
+                    if (n, q.gripper.digest()) not in cache:
+                        cache[n, q.gripper.digest()] = side_from_store(s, n, q.gripper)
+                    q.sides[n] = cache[n, q.gripper.digest()]
     return BuildPlan(gripper, params, part_items, pair_items, _groups(part_items, pair_items))
+
+
+def _part_item(s, p: Part, gripper: Gripper, params: BuildParams, force: bool, pieces) -> PartItem:
+    """A part's item: unchanged, this gripper's grasps on the stored part, or whole."""
+    old = find_part(s, name=p.name)
+    key = build_key(p, gripper, params)
+    same = old is not None and old.build_key == part_key(p, params) and not force
+    old_set = old.grasp_set(gripper.name) if old is not None else None
+    if same:  # (--force rebuilds the part whole)
+        todo = old_set is None or old_set.build_key != key
+        base = side_from_record(s, old, False) if todo else None
+        return PartItem(p, key, old, todo, None, PartBuild.GRASPS, old_set, base=base)
+    also = [
+        Gripper.from_dict(read_gripper(s, g.gripper_digest))
+        for g in (old.grasp_sets if old is not None else ())
+        if g.gripper_name != gripper.name
+    ]
+    return PartItem(p, key, old, True, (pieces or {}).get(p.name), PartBuild.WHOLE, old_set, also)
 
 
 def _groups(parts: list[PartItem], pairs: list[PairItem]) -> list[Group]:
     """Commit groups: rebuilt parts joined by the stored pairs their rebuild removes."""
-    rebuilt = {it.name for it in parts if it.todo and it.old is not None}
+    rebuilt = {it.name for it in parts if it.removes_pairs}
     building = {it.name for it in parts if it.todo}
     root = {n: n for n in rebuilt}
 

@@ -25,7 +25,11 @@ class Status(StrEnum):
 
 @dataclass(frozen=True)
 class BuildReport:
-    """What happened to one part."""
+    """What happened to one part for one gripper (``gripper``: its name).
+
+    also_rebuilt : the other grippers whose grasps were rebuilt with it (its mesh or part
+    parameters changed, and its grasps of every gripper with them).
+    """
 
     name: str
     status: Status
@@ -36,6 +40,8 @@ class BuildReport:
     timings: dict | None = None
     repair: RepairReport | None = None  # None when not built (nothing was loaded anew)
     error: str = ""  # why it failed
+    gripper: str = ""
+    also_rebuilt: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -44,7 +50,7 @@ class BuildReport:
 
 @dataclass(frozen=True)
 class PairReport:
-    """What happened to one pair (A, B) at a relative pose."""
+    """What happened to one pair (A, B) at a relative pose, for a gripper (its name)."""
 
     part_a: str
     part_b: str
@@ -54,6 +60,7 @@ class PairReport:
     seconds: float
     error: str = ""  # why it failed
     carried: bool = False  # rebuilt because one of its parts was (not asked for)
+    gripper: str = ""
 
     @property
     def label(self) -> str:

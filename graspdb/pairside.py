@@ -6,8 +6,12 @@ other part stays and the assembly does not tip), convex pieces and how far they 
 out of the mesh (``pieces_excess``: the overlap allowed at the relative pose), grasps
 (with each one's pre-grasp clearance), stable placements and, per placement, the grasps
 that clear the table.
+Grasps are per gripper: a side holds one gripper's (a part's grasp set, ``grasp_sets``
+in its rows, ``PartRecord.grasp_sets`` when stored).
 A part built in the same run hands these over as its ``PartRows`` (in memory, or as a
-Dask task's result); a part built earlier is read back from the database. Both become
+Dask task's result), or, when only a gripper's grasps were built on a stored part, as
+its stored side with the new grasps (:class:`GraspSetBuild`); a part built earlier is
+read back from the database. Both become
 the same :class:`PairSide`, field by field (same values, dtypes and order), so a pair
 computed from a part's fresh rows is identical to one computed after a round trip
 through the database: a distributed build and a serial one store the same rows.
@@ -21,13 +25,16 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from graspdb.assembly import AssemblyParams, assembly_rows, check_supported
+from graspdb.errors import BuildError
 from graspdb.gripper import Gripper
 from graspdb.store import (
     AssemblyRows,
     GraspArrays,
+    GraspSetRows,
     PartRecord,
     PartRows,
     PlacementArrays,
+    get_grasp_set,
     get_part,
     read_grasps,
     read_pieces,
@@ -104,25 +111,80 @@ def _side(
     )
 
 
-def side_from_rows(rows: PartRows) -> PairSide:
-    """A part's side from the rows its build produced (no database involved)."""
+@dataclass(frozen=True, eq=False)
+class GraspSetBuild:
+    """A gripper's grasps built on a stored part: the part's stored side (its pieces and
+    placements; its grasps are not these) and the new set's rows."""
+
+    base: PairSide
+    rows: GraspSetRows
+
+
+def _pick(sets: list[GraspSetRows], gripper: Gripper | str | None, name: str) -> GraspSetRows:
+    """The set for a gripper (a Gripper, a name or a digest; None: the first)."""
+    if gripper is None:
+        return sets[0]
+    key = gripper.digest() if isinstance(gripper, Gripper) else gripper
+    for gs in sets:
+        if key in (gs.gripper.digest, gs.gripper.name):
+            return gs
+    raise BuildError(f"part {name!r} was built without grasps for that gripper")
+
+
+def side_from_rows(rows: PartRows, gripper: Gripper | str | None = None) -> PairSide:
+    """A part's side from the rows its build produced (no database involved), with its
+    grasps for ``gripper`` (None: the first set built)."""
+    gs = _pick(rows.grasp_sets, gripper, rows.name)
     return _side(
         rows.name, rows.geometry_sha256, rows.vertices, rows.faces, rows.com, rows.inertia,
-        rows.volume, rows.pieces, rows.pieces_excess, rows.grasp_hand_in_part, rows.grasp_p0,
-        rows.grasp_p1, rows.grasp_width, rows.grasp_quality, rows.grasp_clearance,
-        rows.placement_part_in_table, rows.placement_margin, rows.placement_grasps,
+        rows.volume, rows.pieces, rows.pieces_excess, gs.hand_in_part, gs.p0, gs.p1,
+        gs.width, gs.quality, gs.clearance, rows.placement_part_in_table,
+        rows.placement_margin, gs.placement_grasps,
     )  # fmt: skip
 
 
-def side_from_store(session: Session, name: str) -> PairSide:
-    """A stored part's side, read back from the database (NotFoundError if unknown)."""
-    return side_from_record(session, get_part(session, name))
+def side_from_set(built: GraspSetBuild) -> PairSide:
+    """A stored part's side with the grasps of a set just built for it."""
+    b, gs = built.base, built.rows
+    return _side(
+        b.name, b.geometry_sha256, b.vertices, b.faces, b.com, b.inertia, b.volume, b.pieces,
+        b.pieces_excess, gs.hand_in_part, gs.p0, gs.p1, gs.width, gs.quality, gs.clearance,
+        b.placements.part_in_table, b.placements.margin, gs.placement_grasps,
+    )  # fmt: skip
 
 
-def side_from_record(session: Session, rec: PartRecord) -> PairSide:
-    """A stored part's side, its grasps, placements and pieces read from the database."""
-    g = read_grasps(session, rec.id)
-    pl = read_placements(session, rec.id, g)
+def side_from_store(session: Session, name: str, gripper: Gripper | str | None = None) -> PairSide:
+    """A stored part's side, read back from the database, with its grasps for ``gripper``
+    (a Gripper, a name or a digest; None: its first set). NotFoundError for an unknown
+    part or a gripper it has no grasps for; BuildError when its grasps are for another
+    version of the gripper (a Gripper whose digest differs)."""
+    return side_from_record(session, get_part(session, name), gripper)
+
+
+def side_from_record(
+    session: Session, rec: PartRecord, gripper: Gripper | str | None = None
+) -> PairSide:
+    """A stored part's side, its grasps (for ``gripper``, as ``side_from_store``),
+    placements and pieces read from the database; with ``gripper=False`` its side without
+    grasps (its placements with empty grasp lists)."""
+    if gripper is False:
+        g = GraspArrays(
+            ids=np.zeros(0, dtype=np.int64), hand_in_part=np.zeros((0, 4, 4)),
+            p0=np.zeros((0, 3)), p1=np.zeros((0, 3)), width=np.zeros(0),
+            quality=np.zeros(0), clearance=np.zeros(0),
+        )  # fmt: skip
+        pl = read_placements(session, rec.id)
+    else:
+        name = gripper.name if isinstance(gripper, Gripper) else gripper
+        gs = get_grasp_set(rec, name)
+        if isinstance(gripper, Gripper) and gs.gripper_digest != gripper.digest():
+            raise BuildError(
+                f"the grasps of {rec.name} for {gripper.name!r} were built for another "
+                f"version of it: rebuild the part (graspdb build --gripper {gripper.name} "
+                f"--part {rec.name})"
+            )
+        g = read_grasps(session, gs.id)
+        pl = read_placements(session, rec.id, g)
     return _side(
         rec.name, rec.geometry_sha256, rec.vertices, rec.faces, rec.com, rec.inertia,
         rec.volume, read_pieces(session, rec.id), rec.pieces_excess, g.hand_in_part, g.p0,
@@ -149,7 +211,9 @@ def pair_rows(
     deepest = params.max_penetration + a.pieces_excess + b.pieces_excess
     check_relative(a.pieces, b.pieces, relative, max_depth=deepest, names=(a.name, b.name))
     check_supported(a, b, relative, a.pieces, b.pieces, a.placements, b.placements)
-    return assembly_rows(
+    rows = assembly_rows(
         a, b, relative, gripper, a.placements, b.placements, a.grasps, b.grasps,
         a.placements.grasps, b.placements.grasps, a.pieces, b.pieces, params,
     )  # fmt: skip
+    rows.gripper_digest = gripper.digest()  # the grasp sets its candidates index
+    return rows

@@ -66,6 +66,11 @@ GRASP_DEDUP_ANG = 0.15  # [rad] ... and this in hand orientation are near-duplic
 # 0.5-1 mm into a neighbouring feature pass online that the builder had refused. Checks
 # that are not about touching the part (the hand above the table) use the exact value.
 GRASP_CLOSED_EPS = 0.0005
+# [m] a linkage gripper's fingers (graspdb/linkage_sweep.py) are checked over a stroke as
+# the links at openings along their arcs, each grown by how far its points move around
+# it; a piece of the stroke whose growth is down to this and still touches counts as a
+# collision (the sweep is conservative by at most this, a fifth of GRASP_CLOSED_EPS)
+FINGER_SWEEP_TOL = 1e-4
 
 # --- placements
 PLACEMENT_MIN_MARGIN = 0.003  # [m] centre of mass at least this far inside the support polygon
@@ -110,6 +115,10 @@ SUBDIVIDE = 8  # a straight-move step may be halved down to 1/8 of CARTESIAN_STE
 # something (just lifted, about to place), RRTConnect keeps no margin; beyond it the full
 # margin. Shrinking the margin near the ends only keeps the rest of the path clear.
 END_MARGIN_RADIUS = 0.15
+
+# [rad] a continuous joint (the Gen3's 1, 3, 5, 7) is planned within +-this: two turns
+# each way, room to reach any angle from anywhere without crossing a bound
+CONTINUOUS_JOINT_RANGE = 6.283185307179586
 
 # --- IK (damped least squares, planner/ik.py)
 IK_STEP_CAP = 0.5  # [rad] largest joint change per iteration (keeps DLS inside its linear range)
@@ -176,6 +185,7 @@ BLEND_HALVINGS = 3  # a blend that collides is halved this often, then the move 
 BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact stop instead
 # [rad] trajectory configurations this close to the path (every joint) are not collision-
 # checked: a joint error e moves any point by at most sum_j r_j |e_j| (r_j: its distance
-# from axis j; for the Panda and a held part sum_j r_j < 4.5 m), so <= 0.45 mm, inside the
-# 0.8 mm between CONTACT_TOL and the checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
+# from axis j; for the Panda or the Gen3 and a held part within 0.25 m of the hand
+# sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
+# checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4

@@ -77,11 +77,12 @@ def check_consistent(db: Path) -> dict[str, int]:
     with sqlite3.connect(db) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         assert conn.execute("PRAGMA foreign_key_check").fetchall() == []
-        for pid, n_g, n_p in conn.execute("SELECT id, n_grasps, n_placements FROM parts"):
-            assert (
-                conn.execute("SELECT count(*) FROM grasps WHERE part_id=?", (pid,)).fetchone()[0]
-                == n_g
-            )
+        for sid, n_g in conn.execute("SELECT id, n_grasps FROM grasp_sets"):
+            got = conn.execute("SELECT count(*) FROM grasps WHERE grasp_set_id=?", (sid,))
+            assert got.fetchone()[0] == n_g
+        for pid, n_p in conn.execute("SELECT id, n_placements FROM parts"):
+            sets = conn.execute("SELECT count(*) FROM grasp_sets WHERE part_id=?", (pid,))
+            assert sets.fetchone()[0] >= 1  # a part is stored with the grasps it was built for
             assert (
                 conn.execute("SELECT count(*) FROM placements WHERE part_id=?", (pid,)).fetchone()[
                     0
