@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import click
@@ -52,6 +53,23 @@ def summary(rep) -> str:
     return f"{rep.name}: {rep.status}: {counts} in {rep.seconds:.2f} s{fixed}"
 
 
+def disassembly_summary(rep) -> str:
+    """One line (two when no sequence exists) about an assembly's disassembly graph."""
+    parts = "+".join(rep.parts)
+    if rep.status == "unchanged":
+        head = f"{parts}: unchanged"
+    else:
+        head = f"{parts}: {rep.status} in {rep.seconds:.2f} s"
+    line = (
+        f"{head}: {rep.stances} of {rep.all_stances} stances usable, {rep.searched} searched: "
+        f"{rep.nodes} sub-assemblies, {rep.edges} removals checked ({rep.rejected} "
+        f"rejected), a disassembly sequence in {rep.sequences}"
+    )
+    if not rep.sequences:
+        line += f"\n  no sequence: {rep.why}"
+    return line
+
+
 def pair_summary(rep) -> str:
     counts = f"{rep.accepted} candidates, {rep.rejected} rejected"
     if rep.status == "unchanged":
@@ -92,14 +110,15 @@ def pair_summary(rep) -> str:
     "task",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Build what this task needs: its two parts and their pair.",
+    help="Build what this task needs: its parts and their pair (or disassembly graph).",
 )
 @json_option
 def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, task, as_json):
     """Build force-closure grasps and stable placements for each MESH.
 
     With --task TASK.toml: build the task's parts (named by their file stems) and
-    the assembly candidates of the pair at the task's relative pose.
+    the assembly candidates of the pair at the task's relative pose (graspdb-task/1), or
+    the assembly's stances and disassembly graph (graspdb-task/2).
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
     from graspdb.build import BuildParams, build_parts, build_task, load_parts
@@ -156,6 +175,14 @@ def build_cmd(meshes, names, db, mu, seed, scale, samples, max_repair, force, ta
                 )
             finally:
                 bars.close()
+        dis = getattr(rep, "disassembly", None)
+        if dis is not None:  # a graspdb-task/2 task
+            if out is None:
+                click.echo(disassembly_summary(dis))
+            else:
+                out.append(dict(disassembly=dataclasses.asdict(dis)))
+                echo_json(out)
+            return
         if out is None:
             click.echo(pair_summary(rep.pair))
         else:

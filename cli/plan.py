@@ -52,7 +52,10 @@ from graspdb import tolerances as tol
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON to stdout.")
 def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_first, as_json):
-    """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if infeasible."""
+    """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if infeasible.
+
+    A graspdb-task/1 task (two parts) gives a graspdb-plan/1 plan; a graspdb-task/2
+    task (two or more) a graspdb-plan/2 plan with its assembly sequence."""
     # Imported here so that other commands do not load pinocchio, coal and OMPL.
     from graspdb.store import Database
     from graspdb.task import load_task
@@ -67,7 +70,14 @@ def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_fi
         with Database(db, create=True) as database:
             build_task(database, task)
     with Database(db) as database:
-        doc = plan_task(database, task, opts)
+        if task.multi:  # graspdb-task/2: a sequence, planned by planner.sequence
+            from planner.sequence_plan import plan_sequence_task
+            from planner.sequence_plan import summary as sequence_summary
+
+            doc = plan_sequence_task(database, task, opts)
+            summary = sequence_summary
+        else:
+            doc = plan_task(database, task, opts)
     text = json.dumps(doc, indent=1)
     if out:
         Path(out).write_text(text + "\n")

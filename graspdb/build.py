@@ -330,7 +330,9 @@ def build_task(
     max_repair: float | None = None,
 ) -> TaskBuildReport:
     """Build what a task needs: its two parts (named by their mesh file stems, or reusing
-    a stored part with the same geometry) and their pair at the task's relative pose.
+    a stored part with the same geometry) and their pair at the task's relative pose; for
+    a ``graspdb-task/2`` task its parts and its disassembly graph
+    (``sequence_build.build_sequence_task``, which returns a SequenceBuildReport).
 
     task_path : the task file, or a ``graspdb.task.Task`` already read.
     max_repair : [m] accepted repair distance for the task's meshes (``parts.load_part``).
@@ -341,6 +343,13 @@ def build_task(
     params = params or BuildParams()
     gripper = panda_hand()
     task = task_path if isinstance(task_path, Task) else load_task(task_path)
+    if task.multi:  # graspdb-task/2: the parts and the disassembly graph
+        from graspdb.sequence_build import build_sequence_task
+
+        return build_sequence_task(
+            db, task, params, force=force, progress=progress, on_report=on_report,
+            max_repair=max_repair, gripper=gripper,
+        )  # fmt: skip
     parts = [load_part(tp.mesh, max_repair=max_repair) for tp in task.parts]
     todo, names, fresh, both, excess = [], [], {}, [], []
     for part in parts:

@@ -256,3 +256,37 @@ def candidate_directions(n: int, extra: np.ndarray | None) -> np.ndarray:
             raise BuildError("an extra insertion direction is zero or not finite")
         D = np.vstack([D, E / nrm])
     return D
+
+
+def pair_sweep(
+    base_pieces: Sequence[Piece],
+    other_pieces: Sequence[Piece],
+    other_in_base: np.ndarray,
+    D: np.ndarray,
+    contact_tol: float = tol.SWEEP_CONTACT_TOL,
+    clear_gap: float = tol.PLANNING_MARGIN,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where along each ray the other part meets the base, for directions ``D (nd, 3)``
+    (unit, base frame) and the other part moved by ``s d``, s >= 0 (module doc):
+
+    hit (nd,) [m]: the first s at which some piece pair is deeper than its contact
+        tolerance (inf: never; 0: at once);
+    near_lo, near_hi (nd,) [m]: the first and the last s at which some piece pair is
+        within ``clear_gap`` (near_lo inf and near_hi -inf when never).
+
+    Exact (the same Minkowski differences as :func:`evaluate_directions`). The base moved
+    by ``s d`` relative to the other part is the other moved by ``-s d``: evaluate ``-D``.
+    """
+    polys = _polytopes(base_pieces, other_pieces, other_in_base)
+    nd = len(D)
+    hit = np.full(nd, np.inf)
+    near_lo, near_hi = np.full(nd, np.inf), np.full(nd, -np.inf)
+    for p in polys:
+        tol_p = max(contact_tol, p.depth0) + _TOL_EPS
+        lo, hi = _ray_intervals(p.normals, p.offsets - tol_p, D)
+        hit = np.where(hi > lo, np.minimum(hit, lo), hit)
+        lo, hi = _ray_intervals(p.normals, p.offsets + clear_gap, D)
+        near = hi >= lo
+        near_lo = np.where(near, np.minimum(near_lo, lo), near_lo)
+        near_hi = np.where(near, np.maximum(near_hi, hi), near_hi)
+    return hit, near_lo, near_hi

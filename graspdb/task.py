@@ -1,13 +1,21 @@
-"""Reading and validating ``graspdb-task/1`` tasks (../shared/formats/README.md).
+"""Reading and validating ``graspdb-task/1`` and ``graspdb-task/2`` tasks
+(../shared/formats/README.md).
 
-The offline builder needs the task's parts and pair (``graspdb build --task``)
-and the planner needs all of it, so the reader lives here, below both. Every
+The offline builder needs the task's parts and their assembly (``graspdb build
+--task``) and the planner needs all of it, so the reader lives here, below both. Every
 problem is a one-line TaskError or PoseError naming the key and the value.
+
+Format 1 has exactly two parts and ``assembly.relative`` (B's frame in A's); format 2
+has two to TASK_MAX_PARTS parts, each with its ``assembled`` pose in the assembly frame.
+A format-1 task is read as a format-2 one too: ``Task.assembled`` gives A at the
+identity and B at ``relative`` (``Task.format`` says which it was: plans for format-1
+tasks stay ``graspdb-plan/1``).
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,10 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PoseError, TaskError
-from graspdb.tolerances import QUAT_NORM_TOL
+from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_PARTS
 from graspdb.transforms import quat_matrix, rpy_matrix
 
 TASK_FORMAT = "graspdb-task/1"
+TASK_FORMAT_2 = "graspdb-task/2"
+TASK_FORMATS = (TASK_FORMAT, TASK_FORMAT_2)
 
 
 def _numbers(value, n: int, where: str) -> np.ndarray:
@@ -102,18 +112,38 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class Task:
-    """A parsed task. ``parts`` is ordered [A, B]; ``relative`` is B's frame in A's."""
+    """A parsed task.
+
+    Format 1: ``parts`` is ordered [A, B]; ``relative`` is B's frame in A's. Format 2:
+    ``parts`` in the file's order, ``relative`` None. Either way ``assembled`` maps each
+    part's name to its (4, 4) pose in the assembly frame (format 1: A at the identity).
+    """
 
     robot_model: str
     robot_base: np.ndarray
     robot_start: np.ndarray | None
     table: Table
     parts: list[TaskPart]
-    relative: np.ndarray
+    relative: np.ndarray | None
     at: np.ndarray
     obstacles: list[Obstacle] = field(default_factory=list)
     raw: dict = field(default_factory=dict)  # the task as read, mesh paths absolute
     source: str = "<task>"
+    format: str = TASK_FORMAT
+    poses: dict[str, np.ndarray] | None = None  # format 2: the parts' assembled poses
+
+    @property
+    def assembled(self) -> dict[str, np.ndarray]:
+        """name -> (4, 4) pose of the part's mesh frame in the assembly frame."""
+        if self.poses is not None:
+            return dict(self.poses)
+        a, b = (p.name for p in self.parts)
+        return {a: np.eye(4), b: np.asarray(self.relative, dtype=np.float64).copy()}
+
+    @property
+    def multi(self) -> bool:
+        """A format-2 task (planned as a sequence; its plan is ``graspdb-plan/2``)."""
+        return self.format == TASK_FORMAT_2
 
     def part(self, name: str) -> TaskPart:
         for p in self.parts:
@@ -137,8 +167,52 @@ def load_task(path: str | Path) -> Task:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        dup = _duplicate_part(text, str(exc))
+        if dup:
+            raise TaskError(f"{path}: {dup}") from None
         raise TaskError(f"{path}: not valid TOML ({exc})") from None
     return parse_task(data, base_dir=path.resolve().parent, source=str(path))
+
+
+_HEADER = re.compile(r"^\s*\[\s*parts\s*\.\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*\]")
+_SECTION = re.compile(r"^\s*\[")
+_KEY = re.compile(r"^\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*[=.]")
+
+
+def _name(m: re.Match) -> str:
+    whole, dq, sq = m.group(1), m.group(2), m.group(3)
+    return dq if dq is not None else sq if sq is not None else whole
+
+
+def _duplicate_part(text: str, error: str) -> str | None:
+    """The one-line message for a TOML error that is a part name used twice
+    (``[parts.X]`` twice, or ``X = {...}`` twice under ``[parts]``), else None."""
+    m = re.search(r"at line (\d+)", error)
+    if not m:
+        return None
+    bad = int(m.group(1))
+    lines = text.splitlines()
+    seen: dict[str, int] = {}
+    in_parts = False
+    for no, line in enumerate(lines[:bad], start=1):
+        name = None
+        h = _HEADER.match(line)
+        if h:
+            name, in_parts = _name(h), False
+        elif _SECTION.match(line):
+            in_parts = re.match(r"^\s*\[\s*parts\s*\]", line) is not None
+        elif in_parts:
+            k = _KEY.match(line)
+            name = _name(k) if k else None
+        if name is None:
+            continue
+        if no == bad and name in seen:
+            return (
+                f"part name {name!r} is used twice (lines {seen[name]} and {no}): every "
+                "[parts.NAME] needs its own name"
+            )
+        seen.setdefault(name, no)
+    return None
 
 
 def _section(data: dict, key: str, where: str) -> dict:
@@ -157,10 +231,12 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
     if not isinstance(data, dict):
         raise TaskError(f"{source}: a task is a table/object, got {type(data).__name__}")
     fmt = data.get("format")
-    if fmt != TASK_FORMAT:
+    if fmt not in TASK_FORMATS:
         raise TaskError(
-            f"{source}: unknown task format {fmt!r}; this graspdb reads {TASK_FORMAT!r}"
+            f"{source}: unknown task format {fmt!r}; this graspdb reads "
+            f"{TASK_FORMAT!r} and {TASK_FORMAT_2!r}"
         )
+    multi = fmt == TASK_FORMAT_2
     raw = {k: v for k, v in data.items()}
     robot = data.get("robot", {})
     if not isinstance(robot, dict):
@@ -192,17 +268,30 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
         raise TaskError(f"{source}: table.size must be positive, got {table.size.tolist()}")
 
     parts_in = data.get("parts")
-    if not isinstance(parts_in, dict) or len(parts_in) != 2:
-        n = len(parts_in) if isinstance(parts_in, dict) else 0
+    n = len(parts_in) if isinstance(parts_in, dict) else 0
+    if not multi and n != 2:
         raise TaskError(f"{source}: a task has exactly two [parts.NAME] tables, got {n}")
+    if multi and not 2 <= n <= TASK_MAX_PARTS:
+        raise TaskError(
+            f"{source}: a {TASK_FORMAT_2} task has 2 to {TASK_MAX_PARTS} [parts.NAME] "
+            f"tables, got {n}"
+        )
     parts = []
     raw_parts = {}
-    names = ["A", "B"] if set(parts_in) == {"A", "B"} else list(parts_in)
+    poses: dict[str, np.ndarray] = {}
+    names = ["A", "B"] if set(parts_in) == {"A", "B"} and not multi else list(parts_in)
     for name in names:
         spec = parts_in[name]
         if not isinstance(spec, dict):
             raise TaskError(f"{source}: parts.{name} must be a table")
         initial = parse_pose(spec.get("initial"), f"parts.{name}.initial")
+        if multi:
+            if "assembled" not in spec:
+                raise TaskError(
+                    f"{source}: parts.{name}.assembled is missing: every part of a "
+                    f"{TASK_FORMAT_2} task needs its pose in the assembly frame"
+                )
+            poses[name] = parse_pose(spec["assembled"], f"parts.{name}.assembled")
         mesh = stored = None
         if base_dir is not None:
             if not isinstance(spec.get("mesh"), str):
@@ -221,7 +310,7 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
     raw["parts"] = raw_parts
 
     asm = _section(data, "assembly", source)
-    relative = parse_pose(asm.get("relative"), "assembly.relative")
+    relative = None if multi else parse_pose(asm.get("relative"), "assembly.relative")
     at = _numbers(asm.get("at"), 2, "assembly.at")
 
     obstacles = []
@@ -235,7 +324,10 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
         if (size <= 0).any():
             raise TaskError(f"{source}: obstacles[{i}].size must be positive")
         obstacles.append(Obstacle(size, parse_pose(o.get("pose"), f"obstacles[{i}].pose")))
-    return Task(model, base, start, table, parts, relative, at, obstacles, raw, source)
+    return Task(
+        model, base, start, table, parts, relative, at, obstacles, raw, source, str(fmt),
+        poses if multi else None,
+    )  # fmt: skip
 
 
 def resting_error(

@@ -12,6 +12,7 @@ ORTHONORMAL_TOL = 1e-6  # |R^T R - I| and |det R - 1| allowed for a rotation giv
 QUAT_NORM_TOL = 1e-3  # a quaternion further than this from unit norm is refused
 REST_TOL = 1e-3  # [m] a resting part's lowest point is within this of the table (the checker's)
 REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the checker's)
+TASK_MAX_PARTS = 64  # parts of a graspdb-task/2 task at most (check-plan's limit)
 
 # --- gravity (graspdb/gravity.py)
 DROP = 3e-3  # [m] a released part moved this far down must meet what holds it (checker)
@@ -88,6 +89,16 @@ SWEEP_CONTACT_TOL = 2e-4
 ASSEMBLY_MAX_DIRECTIONS = 3  # insertion directions kept per base placement (best first)
 ASSEMBLY_DIRECTION_DEDUP = 0.35  # [rad] directions closer than this to a kept one: skipped
 ASSEMBLY_TABLE_TOL = 1e-5  # [m] the other part may touch the table: lowest point >= -this
+
+# --- assemblies of more than two parts (graspdb/disassembly.py)
+ASSEMBLY_TOUCH_GAP = 1e-3  # [m] a part farther than this from every other part touches none
+# The disassembly graph's budget. Its full size is up to 2^N sub-assemblies per stance (N
+# independent parts: every subset that keeps the base); the search expands at most this
+# many sub-assemblies per part of the assembly, per stance (each expansion checks one
+# removal per part it holds: at most N^2 x this checks a stance) ...
+DISASSEMBLY_NODES_PER_PART = 4
+DISASSEMBLY_MAX_STANCES = 3  # ... in the best stances only (the others are stored unsearched)
+DISASSEMBLY_MAX_CHECKS = 8192  # ... and at most this many removal checks in all
 
 # --- planning (robot side)
 TABLE_THICKNESS = 0.2  # [m] the table is a box this deep below its top (as in the checker)

@@ -21,6 +21,7 @@ import numpy as np
 from graspdb.errors import PlanningError
 
 PLAN_FORMAT = "graspdb-plan/1"
+PLAN_FORMAT_2 = "graspdb-plan/2"  # the plan of a graspdb-task/2 task (planner.sequence)
 
 
 class PlanStatus(StrEnum):
@@ -118,11 +119,12 @@ def plan_document(
     steps: list[dict] | None,
     base_part: str | None,
     search: dict,
+    plan_format: str = PLAN_FORMAT,
 ) -> dict:
     """The plan as a JSON-ready dict. ``parts[name]``: mesh, sha256, initial, final (4x4)."""
     status = PlanStatus(status)
     doc = dict(
-        format=PLAN_FORMAT,
+        format=plan_format,
         status=str(status),
         task=task_raw,
         robot=robot,

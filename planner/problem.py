@@ -185,8 +185,9 @@ def _export(db: Database, rec: PartRecord) -> tuple[Path, str]:
     return path, hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def load_problem(db: Database, task: Task) -> Problem:
-    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+def load_parts(db: Database, task: Task) -> tuple[RobotSpec, dict[str, PartData], Gripper]:
+    """The task's robot, its stored parts by task name (initial poses checked, in the
+    task's order) and the gripper they were built for."""
     spec = robot_spec(task.robot_model)
     if task.robot_start is not None and len(task.robot_start) != len(spec.arm_joints):
         raise TaskError(
@@ -218,6 +219,17 @@ def load_problem(db: Database, task: Task) -> Problem:
             placements=placements,
             pieces=pieces,
         )
+    digests = {p.record.gripper_digest for p in parts.values()}
+    if len(digests) != 1:
+        raise PlanningError(f"the task's parts were built for different grippers: {digests}")
+    (digest,) = digests
+    gripper = _cached(("gripper", db.url, digest), lambda: _read_gripper(db, digest))
+    return spec, parts, gripper
+
+
+def load_problem(db: Database, task: Task) -> Problem:
+    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+    spec, parts, gripper = load_parts(db, task)
     a, b = (parts[tp.name].record.name for tp in task.parts)
     with db.session() as s:
         asm = find_assembly(s, a, b, task.relative)
@@ -233,11 +245,6 @@ def load_problem(db: Database, task: Task) -> Problem:
         ("candidates", db.url, asm.id, asm.key, builds),
         lambda: _freeze(_read_candidates(db, asm.id)),
     )
-    digests = {p.record.gripper_digest for p in parts.values()}
-    if len(digests) != 1:
-        raise PlanningError(f"the task's parts were built for different grippers: {digests}")
-    (digest,) = digests
-    gripper = _cached(("gripper", db.url, digest), lambda: _read_gripper(db, digest))
     return Problem(task, spec, parts, candidates, asm.id, gripper)
 
 

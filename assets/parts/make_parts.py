@@ -29,6 +29,21 @@
 ``bore_block`` and ``round_peg`` make a blind bore and a peg of any clearance (the
 tests build tight fits with them).
 
+Assemblies of more than two parts (``graspdb-task/2``, ``assets/tasks/``):
+
+- stack: three ``block``s on one another (``stack.toml``);
+- peg_plate: 180 x 50 x 20 mm with a row of 4 blind square holes 21 x 21 mm, 15 mm
+  deep, 40 mm apart: four ``peg``s stand on the holes' floors at 0.5 mm clearance per
+  side (``plate.toml``); ``peg_plate(n)`` makes the plate for n pegs (the benchmark's
+  family: 2, 4, 6, 8);
+- box: 80 x 56 x 40 mm, open at the top, 5 mm walls and floor; box_block: 30 x 20 x
+  60 mm, standing on the box's floor and sticking out of it by 25 mm (the hand holds it
+  above the rim); lid: a cap 80 x 56 x 35 mm, open below, that rests on the box's rim
+  over the block: the block must go in before the lid (``box.toml``);
+- post: 30 x 30 x 80 mm with a 14 x 14 x 15 mm pin on top; crossbar: 140 x 24 x 20 mm
+  with two blind holes 15 x 15 mm from below, 100 mm apart, that go over two posts'
+  pins: on one post it would tip over, so it goes on after both (``frame.toml``).
+
 Booleans use manifold3d, so the outputs are watertight by construction and the
 same bytes on every run.
 """
@@ -80,6 +95,45 @@ def round_peg(radius: float, length: float = 0.06) -> trimesh.Trimesh:
     return _mesh(_cylinder(radius, length))
 
 
+PEG_PITCH = 0.04  # [m] between the holes of a peg plate
+PLATE_WIDTH = 0.05  # [m] graspable across: 50 + 2 x 10 mm <= the 80 mm jaw
+PLATE_THICKNESS = 0.02  # [m]
+PLATE_HOLE = 0.0105  # [m] half the square hole: the 20 mm peg has 0.5 mm per side
+PLATE_HOLE_DEPTH = 0.015  # [m] blind: the pegs stand on the floors, 5 mm above the bottom
+
+
+def peg_plate(n: int) -> trimesh.Trimesh:
+    """A plate for ``n`` 20 mm square pegs in a row along x (module doc), its footprint
+    centred on the origin, resting on z = 0; hole k is at x = (k - (n - 1) / 2) * 40 mm."""
+    half = (n - 1) * PEG_PITCH / 2 + 0.03
+    w = PLATE_WIDTH / 2
+    plate = _box([-half, -w, 0.0], [half, w, PLATE_THICKNESS])
+    for k in range(n):
+        x = (k - (n - 1) / 2) * PEG_PITCH
+        h = PLATE_HOLE
+        z0 = PLATE_THICKNESS - PLATE_HOLE_DEPTH
+        plate = plate - _box([x - h, -h, z0], [x + h, h, PLATE_THICKNESS + 0.01])
+    return _mesh(plate)
+
+
+def _assembly_parts() -> dict[str, m3d.Manifold]:
+    """The parts of the multi-part assemblies (module doc), as solids."""
+    box = _box([-0.04, -0.028, 0.0], [0.04, 0.028, 0.04]) - _box(
+        [-0.035, -0.023, 0.005], [0.035, 0.023, 0.05]
+    )
+    box_block = _box([-0.015, -0.01, 0.0], [0.015, 0.01, 0.06])
+    lid = _box([-0.04, -0.028, 0.0], [0.04, 0.028, 0.035]) - _box(
+        [-0.035, -0.023, -0.01], [0.035, 0.023, 0.03]
+    )
+    post = _box([-0.015, -0.015, 0.0], [0.015, 0.015, 0.08]) + _box(
+        [-0.007, -0.007, 0.0799], [0.007, 0.007, 0.095]
+    )
+    crossbar = _box([-0.07, -0.012, 0.0], [0.07, 0.012, 0.02])
+    for x in (-0.05, 0.05):
+        crossbar = crossbar - _box([x - 0.0075, -0.0075, -0.01], [x + 0.0075, 0.0075, 0.016])
+    return dict(box=box, box_block=box_block, lid=lid, post=post, crossbar=crossbar)
+
+
 def make_parts() -> dict[str, trimesh.Trimesh]:
     """The demo parts by name."""
     l_block = _box([-0.04, -0.02, 0.0], [0.04, 0.02, 0.02]) + _box(
@@ -117,8 +171,11 @@ def make_parts() -> dict[str, trimesh.Trimesh]:
         wide_peg=wide_peg,
         channel=channel,
         slider=slider,
+        **_assembly_parts(),
     )
-    return {n: _mesh(m) for n, m in parts.items()}
+    out = {n: _mesh(m) for n, m in parts.items()}
+    out["peg_plate"] = peg_plate(4)
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -24,18 +24,42 @@ from graspdb.store.api import (
     write_part,
 )
 from graspdb.store.db import Database, resolve_url, upgrade
+from graspdb.store.disassembly import (
+    DisassemblyRecord,
+    delete_disassembly,
+    find_disassembly,
+    list_disassemblies,
+    read_disassembly,
+    write_disassembly,
+)
 from graspdb.store.records import (
     AssemblyRows,
     CandidateRow,
     CandidateStatus,
+    DisassemblyRows,
+    EdgeRow,
     GraspArrays,
     GripperRow,
+    NodeRow,
     PartRecord,
     PartRows,
     PlacementArrays,
+    RemovalRow,
+    StanceRow,
 )
 
 __all__ = [
+    "DisassemblyRecord",
+    "DisassemblyRows",
+    "EdgeRow",
+    "NodeRow",
+    "RemovalRow",
+    "StanceRow",
+    "delete_disassembly",
+    "find_disassembly",
+    "list_disassemblies",
+    "read_disassembly",
+    "write_disassembly",
     "AssemblyRecord",
     "AssemblyRows",
     "CandidateRow",

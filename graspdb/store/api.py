@@ -350,6 +350,12 @@ def count_rows(session: Session) -> dict[str, int]:
             m.Assembly,
             m.AssemblyCandidate,
             m.CandidateGrasp,
+            m.Disassembly,
+            m.DisassemblyPart,
+            m.DisassemblyStance,
+            m.DisassemblyNode,
+            m.DisassemblyEdge,
+            m.DisassemblyRemoval,
         )
     }
 

@@ -205,6 +205,103 @@ class CandidateGrasp(Base):
     )
 
 
+class Disassembly(Base):
+    """An assembly of two or more stored parts at their assembled poses, with its stances
+    and disassembly graph (graspdb.disassembly), keyed by content."""
+
+    __tablename__ = "disassemblies"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    # sha256(geometries, build keys, poses, gripper, params, code)
+    key: Mapped[str] = mapped_column(String(64), unique=True)
+    content: Mapped[str] = mapped_column(String(64))  # sha256(geometries, poses) only
+    gripper_id: Mapped[int] = mapped_column(ForeignKey("grippers.id"))
+    n_parts: Mapped[int] = mapped_column(Integer)
+    params_json: Mapped[str] = mapped_column(Text)
+    stats_json: Mapped[str] = mapped_column(Text)  # removal checks, budget, per stance
+    n_stances: Mapped[int] = mapped_column(Integer)
+    n_nodes: Mapped[int] = mapped_column(Integer)
+    n_edges: Mapped[int] = mapped_column(Integer)
+    build_seconds: Mapped[float] = mapped_column(Float)
+
+
+class DisassemblyPart(Base):
+    """Part ``idx`` (canonical order) of a disassembly and its pose in the assembly frame."""
+
+    __tablename__ = "disassembly_parts"
+    disassembly_id: Mapped[int] = mapped_column(
+        ForeignKey("disassemblies.id", ondelete="CASCADE"), primary_key=True
+    )
+    idx: Mapped[int] = mapped_column(Integer, primary_key=True)
+    part_id: Mapped[int] = mapped_column(ForeignKey("parts.id", ondelete="CASCADE"))
+    assembled: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4)
+
+
+class DisassemblyStance(Base):
+    """How the whole assembly stands on the table (records.StanceRow)."""
+
+    __tablename__ = "disassembly_stances"
+    __table_args__ = (UniqueConstraint("disassembly_id", "idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    disassembly_id: Mapped[int] = mapped_column(ForeignKey("disassemblies.id", ondelete="CASCADE"))
+    idx: Mapped[int] = mapped_column(Integer)  # the order to try them in
+    number: Mapped[int] = mapped_column(Integer)  # the stance's own number (reasons name it)
+    part_idx: Mapped[int] = mapped_column(Integer)  # the part whose placement defines it ...
+    placement_idx: Mapped[int] = mapped_column(Integer)  # ... and that placement
+    frame: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4) assembly in table frame
+    status: Mapped[str] = mapped_column(String(16))  # 'ok' or 'rejected'
+    reason: Mapped[str] = mapped_column(Text)  # a template: {i} names part i
+    score: Mapped[float] = mapped_column(Float)
+    bases_json: Mapped[str] = mapped_column(Text)  # [[part idx, placement idx], ...]
+    searched: Mapped[int] = mapped_column(Integer)  # 1: its graph was built
+
+
+class DisassemblyNode(Base):
+    """A sub-assembly reached in a stance (records.NodeRow); mask: hex bit mask."""
+
+    __tablename__ = "disassembly_nodes"
+    __table_args__ = (UniqueConstraint("stance_id", "mask"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    stance_id: Mapped[int] = mapped_column(ForeignKey("disassembly_stances.id", ondelete="CASCADE"))
+    mask: Mapped[str] = mapped_column(String(16))
+    n_parts: Mapped[int] = mapped_column(Integer)
+    stands: Mapped[int] = mapped_column(Integer)
+    reason: Mapped[str] = mapped_column(Text)
+    expanded: Mapped[int] = mapped_column(Integer)
+    base: Mapped[int] = mapped_column(Integer)
+    complete: Mapped[int] = mapped_column(Integer)
+
+
+class DisassemblyEdge(Base):
+    """A removal tried (records.EdgeRow): part ``part_idx`` out of the node, to ``child``."""
+
+    __tablename__ = "disassembly_edges"
+    __table_args__ = (UniqueConstraint("node_id", "part_idx"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    node_id: Mapped[int] = mapped_column(ForeignKey("disassembly_nodes.id", ondelete="CASCADE"))
+    part_idx: Mapped[int] = mapped_column(Integer)
+    child_id: Mapped[int] = mapped_column(ForeignKey("disassembly_nodes.id", ondelete="CASCADE"))
+    status: Mapped[str] = mapped_column(String(16))  # 'ok' or 'rejected'
+    kind: Mapped[str] = mapped_column(String(16))  # 'ok', 'blocked', 'falls' or 'grasps'
+    reason: Mapped[str] = mapped_column(Text)  # a template: {i} names part i
+    score: Mapped[float] = mapped_column(Float)
+
+
+class DisassemblyRemoval(Base):
+    """One direction of an accepted removal (records.RemovalRow), best first."""
+
+    __tablename__ = "disassembly_removals"
+    edge_id: Mapped[int] = mapped_column(
+        ForeignKey("disassembly_edges.id", ondelete="CASCADE"), primary_key=True
+    )
+    rank: Mapped[int] = mapped_column(Integer, primary_key=True)
+    dir_x: Mapped[float] = mapped_column(Float)  # unit, assembly frame
+    dir_y: Mapped[float] = mapped_column(Float)
+    dir_z: Mapped[float] = mapped_column(Float)
+    retract_distance: Mapped[float] = mapped_column(Float)  # [m]
+    n_grasps: Mapped[int] = mapped_column(Integer)
+    grasps: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_grasps,) Grasp.idx of the part
+
+
 Index("ix_grasps_part_id", Grasp.part_id)
 Index("ix_placements_part_id", Placement.part_id)
 Index("ix_placement_grasps_grasp_id", PlacementGrasp.grasp_id)
@@ -213,3 +310,8 @@ Index("ix_assemblies_part_a_id", Assembly.part_a_id)
 Index("ix_assemblies_part_b_id", Assembly.part_b_id)
 Index("ix_assembly_candidates_assembly_id", AssemblyCandidate.assembly_id)
 Index("ix_candidate_grasps_grasp_id", CandidateGrasp.grasp_id)
+Index("ix_disassemblies_content", Disassembly.content)
+Index("ix_disassembly_parts_part_id", DisassemblyPart.part_id)
+Index("ix_disassembly_nodes_stance_id", DisassemblyNode.stance_id)
+Index("ix_disassembly_edges_node_id", DisassemblyEdge.node_id)
+Index("ix_disassembly_edges_child_id", DisassemblyEdge.child_id)

@@ -193,3 +193,107 @@ class AssemblyRows:
     candidates: list[CandidateRow]
     penetration: float = 0.0  # [m] deepest overlap of A and B at the relative pose
     build_seconds: float = 0.0
+
+
+# ------------------------------------------------------------------ disassemblies
+
+
+@dataclass(eq=False)
+class RemovalRow:
+    """One way to take a part out of a sub-assembly (in assembly: to put it in).
+
+    direction : (3,) unit, assembly frame: the part leaves along it by
+    ``retract_distance`` [m] (and is inserted along its opposite);
+    grasps : (n,) int64 positions in the part's grasps valid at both ends of the path
+    """
+
+    direction: np.ndarray
+    retract_distance: float
+    grasps: np.ndarray
+
+
+@dataclass(eq=False)
+class EdgeRow:
+    """A removal tried: ``part`` taken out of the sub-assembly ``parent`` (a bit mask over
+    the assembly's parts) in stance ``stance``, leaving ``parent`` without it.
+
+    status OK: ``removals`` are its directions, best first. REJECTED: ``reason`` (a
+    template in which ``{i}`` names part i) says why and ``kind`` what failed first:
+    'blocked' (no free direction), 'falls' (what stays would not stand) or 'grasps'.
+    """
+
+    stance: int
+    parent: int
+    part: int
+    status: CandidateStatus
+    reason: str
+    kind: str
+    score: float
+    removals: list[RemovalRow] = field(default_factory=list)
+
+
+@dataclass(eq=False)
+class NodeRow:
+    """A sub-assembly (bit mask) reached in a stance.
+
+    stands : it stands on the table (``reason``, a template, says why not);
+    expanded : its removals were checked;  base : a single part resting in one of its
+    stable placements (where an assembly can start);  complete : some chain of removals
+    leads from it to a base (so it is on a disassembly sequence)
+    """
+
+    stance: int
+    mask: int
+    stands: bool
+    reason: str
+    expanded: bool
+    base: bool
+    complete: bool
+
+
+@dataclass(eq=False)
+class StanceRow:
+    """How the whole assembly stands on the table.
+
+    frame : (4, 4) the assembly frame in a table frame (z up, z = 0 the top), with the
+    part that defines it (``part``, its placement ``placement``) over the origin.
+    bases : [(part, placement)] the parts that rest on the table alone in one of their
+    stable placements: where an assembly can start. status REJECTED: ``reason`` (a
+    template) says why (the assembly would not stand); searched : its graph was built
+    (False: left out by the budget).
+    """
+
+    idx: int
+    part: int
+    placement: int
+    frame: np.ndarray
+    status: CandidateStatus
+    reason: str
+    score: float
+    bases: list[tuple[int, int]]
+    searched: bool
+
+
+@dataclass(eq=False)
+class DisassemblyRows:
+    """Everything stored for one assembly: its parts in canonical order (by geometry
+    sha256, then assembled pose: the order of a task's parts does not matter), their
+    assembled poses, the stances and the disassembly graph of each searched stance.
+
+    part_names : stored part names;  poses : (4, 4) each, assembly frame.
+    key : sha256 of the parts' geometries, build keys and poses, the gripper and the
+    parameters;  content : sha256 of the geometries and poses only.
+    stats : checks (removals checked), truncated (the budget stopped a search), ...
+    """
+
+    key: str
+    content: str
+    part_names: list[str]
+    poses: list[np.ndarray]
+    gripper_digest: str
+    params: dict
+    stances: list[StanceRow]
+    nodes: list[NodeRow]
+    edges: list[EdgeRow]
+    stats: dict = field(default_factory=dict)
+    build_seconds: float = 0.0

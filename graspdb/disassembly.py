@@ -1,0 +1,464 @@
+"""Assembly sequences by disassembly: stances, removals and the disassembly graph.
+
+An assembly of N parts, each at its pose in the assembly frame (a ``graspdb-task/2``
+task), is planned backwards: take one part out at a time along a straight, collision-free
+line (:mod:`graspdb.removal`) such that what remains still stands (:mod:`graspdb.standing`),
+down to one part resting alone on the table; the assembly sequence is that, reversed.
+Everything here is a pure function of the parts, their poses, the gripper and the
+parameters (no database, no randomness): the same inputs give identical rows.
+
+Canonical order
+---------------
+Parts are ordered by geometry sha256, then by assembled pose (rounded to 1e-9), so the
+order and the names of a task's parts change nothing: the rows are keyed by content.
+
+Stances
+-------
+How the whole assembly stands on the table: each stable placement of each part, with
+the other parts where the assembly puts them, gives the assembly frame's pose on the
+table (``frame``); placements giving the same frame up to a turn about the vertical are
+one stance, and those that put a part below the table top are none. A stance is usable
+when the whole assembly stands in it and some part rests on the table alone in one of
+its stable placements (a *base*: where an assembly starts, at the task's ``at``).
+Stances are ordered by how upright the assembly frame is (its z axis up first: the frame
+the task was written in), then by how many bases they offer; the first
+DISASSEMBLY_MAX_STANCES are searched.
+
+The graph
+---------
+Nodes are sub-assemblies (bit masks over the canonical parts), edges removals; each edge
+is checked once (:meth:`Disassembler.edge`): a free direction, what remains stands, and
+a grasp valid at both ends of the path, else rejected with the reason. The search is
+best first from the whole assembly: the sub-assembly with the fewest parts first, then
+the one whose removals so far scored best (a removal's score: log2 of its grasps plus how
+upward it leaves), so it dives to a base in N expansions (N (N + 1) / 2 removal checks)
+and then widens the graph from the base up, giving the online search alternatives for
+its first steps first. It stops after DISASSEMBLY_NODES_PER_PART x N expansions per
+stance, or DISASSEMBLY_MAX_CHECKS removal checks in all: the graph grows as O(N) nodes
+and O(N^2) removal checks per stance, where the full graph has up to 2^N nodes and
+N 2^(N-1) removals (N independent parts). A node is *complete* when removals lead from
+it to a base: the online planner follows complete nodes only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import coal
+import numpy as np
+
+from graspdb import tolerances as tol
+from graspdb.errors import BuildError, TaskError
+from graspdb.gripper import Gripper
+from graspdb.hand import coal_convex
+from graspdb.removal import Removals, SeqPart
+from graspdb.standing import Standing, listing, members
+from graspdb.store.records import (
+    CandidateStatus,
+    DisassemblyRows,
+    EdgeRow,
+    NodeRow,
+    RemovalRow,
+    StanceRow,
+)
+from graspdb.sweep import candidate_directions, penetration_depth
+from graspdb.transforms import Piece, check_rigid, inverse, transform_points
+
+# Bump when the algorithm changes what it stores: every assembly's key changes.
+DISASSEMBLY_VERSION = "1"
+OK, REJECTED = CandidateStatus.OK, CandidateStatus.REJECTED
+
+
+@dataclass(frozen=True)
+class DisassemblyParams:
+    """Parameters of an assembly's build (all of them enter the key)."""
+
+    n_directions: int = tol.INSERTION_DIRECTIONS  # Fibonacci sphere points (plus 6 axes)
+    max_directions: int = tol.ASSEMBLY_MAX_DIRECTIONS  # kept per removal
+    direction_dedup: float = tol.ASSEMBLY_DIRECTION_DEDUP  # [rad]
+    contact_tol: float = tol.SWEEP_CONTACT_TOL  # [m] sweep penetration that is contact
+    clear_gap: float = tol.PLANNING_MARGIN  # [m] the retracted part is this far from all
+    retract_extra: float = tol.RETRACT_MIN_CLEAR  # [m]
+    retract_min: float = tol.RETRACT_DISTANCE  # [m]
+    max_penetration: float = tol.INTERPENETRATION_MAX  # [m] assembled overlap refused beyond
+    touch_gap: float = tol.ASSEMBLY_TOUCH_GAP  # [m] farther from every part: touches none
+    table_tol: float = tol.ASSEMBLY_TABLE_TOL  # [m]
+    table_clearance: float = tol.TABLE_CLEARANCE  # [m] the hand stays this far above the table
+    nodes_per_part: int = tol.DISASSEMBLY_NODES_PER_PART  # budget (module doc)
+    max_stances: int = tol.DISASSEMBLY_MAX_STANCES
+    max_checks: int = tol.DISASSEMBLY_MAX_CHECKS
+
+    def __post_init__(self) -> None:
+        for name in ("max_directions", "nodes_per_part", "max_stances", "max_checks"):
+            if getattr(self, name) < 1:
+                raise BuildError(f"disassembly parameter {name} must be >= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------- keys
+
+
+def _pose_key(T: np.ndarray) -> tuple:
+    return tuple((np.round(np.asarray(T, dtype=np.float64), 9) + 0.0).ravel().tolist())
+
+
+def canonical_order(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> list[int]:
+    """Positions of the parts in canonical order (module doc)."""
+    return sorted(range(len(poses)), key=lambda i: (geometry[i], _pose_key(poses[i])))
+
+
+def content_key(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> str:
+    """sha256 over the parts' geometries and assembled poses (canonical order)."""
+    order = canonical_order(geometry, poses)
+    blob = json.dumps([[geometry[i], list(_pose_key(poses[i]))] for i in order])
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def disassembly_key(
+    geometry: Sequence[str],
+    build_keys: Sequence[str],
+    poses: Sequence[np.ndarray],
+    gripper_digest: str,
+    params: DisassemblyParams,
+) -> str:
+    """sha256 over the content key, the parts' build keys (the grasps stored per removal
+    index into their builds), the gripper, the parameters and DISASSEMBLY_VERSION."""
+    order = canonical_order(geometry, poses)
+    blob = json.dumps(
+        dict(
+            content=content_key(geometry, poses),
+            builds=[build_keys[i] for i in order],
+            gripper=gripper_digest,
+            params=params.to_dict(),
+            version=DISASSEMBLY_VERSION,
+        ),
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------- bad input
+
+
+def _boxes(pieces: Sequence[Sequence[Piece]], poses: Sequence[np.ndarray]):
+    V = [
+        np.vstack([transform_points(np.asarray(v, np.float64), T) for v, _ in pcs])
+        for pcs, T in zip(pieces, poses, strict=True)
+    ]
+    return np.array([v.min(axis=0) for v in V]), np.array([v.max(axis=0) for v in V])
+
+
+def _distance(pa: Sequence[Piece], Ta: np.ndarray, pb: Sequence[Piece], Tb: np.ndarray) -> float:
+    """[m] smallest distance between two parts' convex pieces at their poses (< 0: overlap)."""
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    ta = coal.Transform3s(Ta[:3, :3].copy(), Ta[:3, 3].copy())
+    tb = coal.Transform3s(Tb[:3, :3].copy(), Tb[:3, 3].copy())
+    best = math.inf
+    for ga in [coal_convex(v, f) for v, f in pa]:
+        for gb in [coal_convex(v, f) for v, f in pb]:
+            res.clear()
+            best = min(best, float(coal.distance(ga, ta, gb, tb, req, res)))
+    return best
+
+
+def check_assembly(
+    names: Sequence[str],
+    pieces: Sequence[Sequence[Piece]],
+    poses: Sequence[np.ndarray],
+    excess: Sequence[float],
+    params: DisassemblyParams | None = None,
+) -> None:
+    """TaskError unless the assembled poses are usable: no two parts interpenetrate
+    deeper than ``max_penetration`` (plus what their pieces are measured to stick out of
+    their meshes), and every part touches another (within ``touch_gap``)."""
+    params = params or DisassemblyParams()
+    poses = [check_rigid(T, f"parts.{n}.assembled") for n, T in zip(names, poses, strict=True)]
+    lo, hi = _boxes(pieces, poses)
+    n = len(names)
+    touching = np.zeros(n, dtype=bool)
+    for i in range(n):
+        for j in range(i + 1, n):
+            gap = np.maximum(lo[j] - hi[i], lo[i] - hi[j])
+            if float(np.linalg.norm(np.maximum(gap, 0.0))) > params.touch_gap:
+                continue
+            rel = inverse(poses[i]) @ poses[j]
+            depth = penetration_depth(pieces[i], pieces[j], rel)
+            limit = params.max_penetration + excess[i] + excess[j]
+            if depth > limit:
+                raise TaskError(
+                    f"parts {names[i]} and {names[j]} interpenetrate by {depth * 1e3:.2f} mm "
+                    f"at their assembled poses (max {limit * 1e3:.3g} mm): fix "
+                    f"parts.{names[i]}.assembled or parts.{names[j]}.assembled"
+                )
+            if depth > 0 or _distance(pieces[i], poses[i], pieces[j], poses[j]) <= params.touch_gap:
+                touching[i] = touching[j] = True
+    for i in np.flatnonzero(~touching).tolist():
+        d, j = min(
+            (_distance(pieces[i], poses[i], pieces[k], poses[k]), k) for k in range(n) if k != i
+        )
+        raise TaskError(
+            f"part {names[i]} touches nothing in the assembly: at its assembled pose it is "
+            f"{d * 1e3:.1f} mm from the nearest part ({names[j]}; touching is within "
+            f"{params.touch_gap * 1e3:g} mm): fix parts.{names[i]}.assembled"
+        )
+
+
+# ---------------------------------------------------------------------- the search
+
+
+class Disassembler:
+    """Stances and removal checks of one assembly (module doc), parts in canonical order.
+
+    parts : the parts;  poses : their (4, 4) poses in the assembly frame
+    """
+
+    def __init__(
+        self,
+        parts: Sequence[SeqPart],
+        poses: Sequence[np.ndarray],
+        gripper: Gripper,
+        params: DisassemblyParams | None = None,
+    ):
+        self.parts, self.poses = list(parts), [np.asarray(T, np.float64) for T in poses]
+        self.params = params or DisassemblyParams()
+        self.n = len(self.parts)
+        self.full = (1 << self.n) - 1
+        self.standing = Standing(self.parts, self.poses)
+        self.candidates = self._stance_frames()
+        ups = np.array([A[2, :3] for A, _, _ in self.candidates]).reshape(-1, 3)
+        D = candidate_directions(self.params.n_directions, ups)
+        self.up = [len(D) - len(ups) + k for k in range(len(ups))]
+        self.removals = Removals(self.parts, self.poses, gripper, self.params, D)
+        self.checks = 0
+
+    # ------------------------------------------------------------ stances
+
+    def _stance_frames(self) -> list[tuple[np.ndarray, int, int]]:
+        """(frame, part, placement) of each distinct way the assembly can be put on the
+        table with nothing below its top, in canonical order of (part, placement)."""
+        verts = [
+            transform_points(np.asarray(p.record.vertices, np.float64), T)
+            for p, T in zip(self.parts, self.poses, strict=True)
+        ]
+        out, seen = [], set()
+        for i, part in enumerate(self.parts):
+            P = np.asarray(part.placements.part_in_table, np.float64).reshape(-1, 4, 4)
+            for k in range(len(P)):
+                base = P[k].copy()
+                base[:2, 3] = 0.0
+                A = base @ inverse(self.poses[i])
+                key = tuple((np.round(A[2], 6) + 0.0).tolist())
+                if key in seen:
+                    continue
+                low = min(float((v @ A[2, :3]).min() + A[2, 3]) for v in verts)
+                if low < -self.params.table_tol:
+                    continue
+                seen.add(key)
+                out.append((A, i, k))
+        return out
+
+    def _bases(self, A: np.ndarray) -> list[tuple[int, int]]:
+        """(part, placement) of the parts resting on the table alone, in a stored stable
+        placement, with the assembly in the stance ``A``."""
+        out = []
+        for j, part in enumerate(self.parts):
+            X = A @ self.poses[j]
+            P = np.asarray(part.placements.part_in_table, np.float64).reshape(-1, 4, 4)
+            for k in range(len(P)):
+                if (
+                    np.abs(X[2, :3] - P[k][2, :3]).max() <= 1e-6
+                    and abs(X[2, 3] - P[k][2, 3]) <= tol.REST_TOL
+                ):
+                    out.append((j, k))
+                    break
+        return out
+
+    def stances(self) -> list[StanceRow]:
+        """Every stance, usable ones first (by the module doc's order), then the others."""
+        rows = []
+        for sidx, (A, i, k) in enumerate(self.candidates):
+            bases = self._bases(A)
+            why = self.standing.stands(sidx, A, self.full)
+            if why is None and not bases:
+                why = (
+                    "no part rests on the table alone in one of its stable placements: "
+                    "nothing can be put down first"
+                )
+            status = OK if why is None else REJECTED
+            rows.append(StanceRow(sidx, i, k, A, status, why or "", float(A[2, 2]), bases, False))
+        rows.sort(
+            key=lambda r: (
+                r.status is not OK, -round(r.score, 6), -len(r.bases), r.idx
+            )
+        )  # fmt: skip
+        return rows
+
+    # ------------------------------------------------------------ removals
+
+    def edge(self, sidx: int, mask: int, p: int) -> EdgeRow:
+        """Take part p out of the sub-assembly ``mask`` in stance ``sidx`` (one check)."""
+        self.checks += 1
+        A = self.candidates[sidx][0]
+        others = [q for q in members(mask) if q != p]
+        dirs = self.removals.directions(p, others, A)
+        if not dirs.valid.any():
+            why = self.removals.blocked_reason(p, dirs)
+            return EdgeRow(sidx, mask, p, REJECTED, why, "blocked", 0.0)
+        rest = mask & ~(1 << p)
+        why = self.standing.stands(sidx, A, rest)
+        if why:
+            why = f"without {{{p}}}, {listing(others)} would not stand: {why}"
+            return EdgeRow(sidx, mask, p, REJECTED, why, "falls", 0.0)
+        rows = []
+        D = self.removals.D
+        for d in self.removals.choose(dirs, A, self.up[sidx]):
+            r = float(dirs.retract[d])
+            g = self.removals.grasps(p, others, A, d, r)
+            if len(g):
+                rows.append(RemovalRow(D[d].copy(), r, g))
+        if not rows:
+            why = (
+                f"no grasp of {{{p}}} is valid both at its assembled pose among "
+                f"{listing(others)} and at its retracted pose, along any of its "
+                f"{int(dirs.valid.sum())} free directions tried"
+            )
+            return EdgeRow(sidx, mask, p, REJECTED, why, "grasps", 0.0)
+        score = math.log2(1 + len(rows[0].grasps)) + float(rows[0].direction @ A[2, :3])
+        return EdgeRow(sidx, mask, p, OK, "", "ok", score, rows)
+
+    def _node(self, sidx: int, mask: int, bases: set[int]) -> NodeRow:
+        why = self.standing.stands(sidx, self.candidates[sidx][0], mask)
+        single = mask & (mask - 1) == 0
+        base = single and why is None and mask.bit_length() - 1 in bases
+        return NodeRow(sidx, mask, why is None, why or "", False, base, base)
+
+    def search(self, stance: StanceRow, stats: dict) -> tuple[list[NodeRow], list[EdgeRow]]:
+        """The disassembly graph of one stance (module doc); ``stats`` gets its counts."""
+        sidx, prm = stance.idx, self.params
+        bases = {j for j, _ in stance.bases}
+        nodes = {self.full: self._node(sidx, self.full, bases)}
+        edges: list[EdgeRow] = []
+        score = {self.full: 0.0}
+        heap = [(self.n, 0.0, self.full)]
+        budget = prm.nodes_per_part * self.n
+        expanded, t0, c0 = 0, time.perf_counter(), self.checks
+        first = None
+        while heap:
+            if expanded >= budget or self.checks >= prm.max_checks:
+                break
+            k, _, mask = heapq.heappop(heap)
+            node = nodes[mask]
+            if node.expanded or k == 1:
+                continue
+            node.expanded = True
+            expanded += 1
+            for p in members(mask):
+                e = self.edge(sidx, mask, p)
+                edges.append(e)
+                child = mask & ~(1 << p)
+                if child not in nodes:
+                    nodes[child] = self._node(sidx, child, bases)
+                if e.status is not OK:
+                    continue
+                s = score[mask] + e.score
+                if s > score.get(child, -math.inf):
+                    score[child] = s
+                    heapq.heappush(heap, (k - 1, -s, child))
+                if nodes[child].base and first is None:
+                    first = dict(checks=self.checks - c0, seconds=time.perf_counter() - t0)
+        _complete(nodes, edges)
+        stats.update(
+            expanded=expanded,
+            checks=self.checks - c0,
+            truncated=bool(heap) and any(not nodes[m].expanded for _, _, m in heap),
+            first_sequence=first,
+            seconds=round(time.perf_counter() - t0, 4),
+        )
+        return list(nodes.values()), edges
+
+
+def _complete(nodes: dict[int, NodeRow], edges: list[EdgeRow]) -> None:
+    """Mark the nodes from which ok removals lead to a base."""
+    out: dict[int, list[int]] = {}
+    for e in edges:
+        if e.status is OK:
+            out.setdefault(e.parent, []).append(e.parent & ~(1 << e.part))
+    for mask in sorted(nodes, key=lambda m: bin(m).count("1")):
+        node = nodes[mask]
+        node.complete = node.base or any(nodes[c].complete for c in out.get(mask, []))
+
+
+def disassembly_rows(
+    parts: Sequence[SeqPart],
+    poses: Sequence[np.ndarray],
+    gripper: Gripper,
+    params: DisassemblyParams | None = None,
+) -> DisassemblyRows:
+    """Everything stored for an assembly (module doc).
+
+    parts : the parts, in any order;  poses : (4, 4) each, in the assembly frame.
+    Raises TaskError for interpenetrating or untouching assembled poses.
+    """
+    t0 = time.perf_counter()
+    params = params or DisassemblyParams()
+    geometry = [p.record.geometry_sha256 for p in parts]
+    order = canonical_order(geometry, poses)
+    parts = [parts[i] for i in order]
+    poses = [np.asarray(poses[i], np.float64) for i in order]
+    names = [p.name for p in parts]
+    labels = [f"{n}#{k}" for k, n in enumerate(names)]
+    check_assembly(
+        labels,
+        [p.pieces for p in parts],
+        poses,
+        [float(getattr(p.record, "pieces_excess", None) or 0.0) for p in parts],
+        params,
+    )
+    dis = Disassembler(parts, poses, gripper, params)
+    stances = dis.stances()
+    nodes: list[NodeRow] = []
+    edges: list[EdgeRow] = []
+    per_stance = []
+    searched = 0
+    for st in stances:
+        if st.status is not OK or searched >= params.max_stances:
+            continue
+        if dis.checks >= params.max_checks:
+            break
+        st.searched = True
+        searched += 1
+        stats: dict = {}
+        n, e = dis.search(st, stats)
+        nodes += n
+        edges += e
+        per_stance.append(dict(stance=st.idx, **stats))
+    geometry = [p.record.geometry_sha256 for p in parts]
+    return DisassemblyRows(
+        key=disassembly_key(
+            geometry, [p.record.build_key for p in parts], poses, gripper.digest(), params
+        ),
+        content=content_key(geometry, poses),
+        part_names=names,
+        poses=poses,
+        gripper_digest=gripper.digest(),
+        params=params.to_dict(),
+        stances=stances,
+        nodes=nodes,
+        edges=edges,
+        stats=dict(
+            checks=dis.checks,
+            pair_sweeps=dis.removals.pair_sweeps,
+            hand_checks=dis.removals.hand_checks,
+            rest_calls=dis.standing.rest_calls,
+            stances=per_stance,
+        ),
+        build_seconds=time.perf_counter() - t0,
+    )

@@ -1,0 +1,508 @@
+"""The assembly level for assemblies of two or more parts (``graspdb-task/2``).
+
+The stored disassembly graph (graspdb.disassembly) gives, per stance of the assembly on
+the table, the sub-assemblies from which removals lead down to a base, and for each
+removal its directions and the grasps valid at both ends. A sequence is a path in it,
+reversed: put the base down, then add one part at a time. The search:
+
+- stances in the stored order, then the bases of each (a part that rests on the table
+  alone), then goal yaws (``yaw_order``: a yaw where some part has no stored grasp within
+  the arm's reach at its goal is left out; the others are ranked by a quick IK probe);
+- then depth first over the parts' order: from the placed set P, the next part p is one
+  whose removal from P + p is accepted and leads to a complete node, best scored first;
+  each part is planned by its own dynamic regrasp graph (``PartPlanner``: pick, any
+  regrasps, the move to its retracted pose, the insertion along the stored direction,
+  the release) with every other part where it is now as an obstacle;
+- a part that cannot be planned from P is not tried from P again (for this stance,
+  base and yaw), and a placed set from which nothing completes the assembly is not
+  entered again: the search backtracks over sequences, directions, yaws, bases and
+  stances until a plan is found, the time runs out, or every option has failed.
+
+Gravity holds by construction: every sub-assembly on the path stands (the graph's nodes
+are checked for it), parts are only ever picked from the table, and each part goes
+straight from the hand to its final pose. The parts are handled in the graph's canonical
+order (geometry, then assembled pose), so the order of the task's parts changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from graspdb import tolerances as tol
+from graspdb.disassembly import DisassemblyParams, canonical_order, check_assembly, disassembly_key
+from graspdb.errors import NotFoundError, SearchFailure
+from graspdb.gripper import Gripper
+from graspdb.standing import fill, members
+from graspdb.store import CandidateStatus, Database, DisassemblyRecord, DisassemblyRows
+from graspdb.task import Task, resting_error
+from graspdb.transforms import rot_z, translation
+from planner.context import Context
+from planner.outcome import Attempt, SearchResult, Stage
+from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
+from planner.plan import StepRecorder
+from planner.problem import PartData, _cached, _freeze, build_command, load_parts
+from planner.regrasp import MotionFailed, path_cost, reachable
+from planner.robot import RobotSpec
+
+OK = CandidateStatus.OK
+
+
+class SequenceCause(StrEnum):
+    """Why an assembly (or one way of building it) has no plan, besides a part's own."""
+
+    NO_STANCE = "the assembly stands on the table in no stance"
+    NO_SEQUENCE = "no disassembly sequence in this stance"
+    OFFLINE = "rejected when the assembly was built"
+    GOAL_OVERLAP = "its goal overlaps something that is in the way"
+    DEAD_END = "no part can follow from here"
+
+
+@dataclass
+class SequenceAttempt(Attempt):
+    """A found plan: also its sequence (task names, in order), its stance and each
+    inserted part's retraction direction (unit, world)."""
+
+    sequence: list[str] = field(default_factory=list)
+    stance: int | None = None
+    directions: dict = field(default_factory=dict)
+
+
+# -------------------------------------------------------------------- the problem
+
+
+class SequenceGraph:
+    """The stored graph, indexed for the online search.
+
+    A node is *good* when it is reached from the whole assembly by accepted removals and
+    removals lead from it to a base; only good nodes and the accepted removals between
+    them are used.
+    """
+
+    def __init__(self, rows: DisassemblyRows):
+        self.rows = rows
+        n = len(rows.part_names)
+        self.full = (1 << n) - 1
+        self.nodes = {(x.stance, x.mask): x for x in rows.nodes}
+        ok = [e for e in rows.edges if e.status is OK]
+        down: dict[tuple[int, int], list] = {}
+        for e in ok:
+            down.setdefault((e.stance, e.parent), []).append(e)
+        reached = set()
+        todo = [(s.idx, self.full) for s in rows.stances if (s.idx, self.full) in self.nodes]
+        while todo:
+            key = todo.pop()
+            if key in reached:
+                continue
+            reached.add(key)
+            for e in down.get(key, []):
+                todo.append((e.stance, e.parent & ~(1 << e.part)))
+        self.good = {k for k in reached if self.nodes[k].complete}
+        self.into: dict[tuple[int, int], list] = {}
+        for e in ok:
+            child = (e.stance, e.parent & ~(1 << e.part))
+            if (e.stance, e.parent) in self.good and child in self.good:
+                self.into.setdefault(child, []).append(e)
+        # the best total score of removals from the whole assembly down to each good node
+        self.g: dict[tuple[int, int], float] = {}
+        for st in rows.stances:
+            if (st.idx, self.full) in self.good:
+                self.g[(st.idx, self.full)] = 0.0
+        for e in sorted(ok, key=lambda e: (-bin(e.parent).count("1"), e.stance, e.parent)):
+            parent, child = (e.stance, e.parent), (e.stance, e.parent & ~(1 << e.part))
+            if parent in self.g and child in self.good:
+                self.g[child] = max(self.g.get(child, -math.inf), self.g[parent] + e.score)
+        # a part to add next: the one on the best whole sequence first
+        for v in self.into.values():
+            v.sort(key=lambda e: (-round(self.g[(e.stance, e.parent)] + e.score, 9), e.part))
+        self.grasps: dict[tuple[int, int], np.ndarray] = {}  # (stance, part) -> goal grasps
+        for e in ok:
+            g = np.concatenate([r.grasps for r in e.removals])
+            k = (e.stance, e.part)
+            self.grasps[k] = np.union1d(self.grasps.get(k, np.zeros(0, np.int64)), g)
+
+    def usable(self, stance) -> bool:
+        return (stance.idx, self.full) in self.good
+
+    def bases(self, stance) -> list[tuple[int, int]]:
+        """(part, placement) of the stance's bases on a good path."""
+        return [(j, k) for j, k in stance.bases if (stance.idx, 1 << j) in self.good]
+
+    def next_parts(self, stance: int, placed: int) -> list:
+        """The accepted removals that end in ``placed``: the parts that can be added next,
+        the one on the best-scored whole sequence (the sum of its removals' scores:
+        log2 of their grasps plus how upward they leave) first."""
+        return self.into.get((stance, placed), [])
+
+
+@dataclass(eq=False)
+class SequenceProblem:
+    """A format-2 task resolved against the database. ``parts`` and ``order`` are in the
+    graph's canonical order (order[i]: the task's name of canonical part i)."""
+
+    task: Task
+    spec: RobotSpec
+    parts: dict[str, PartData]
+    order: list[str]
+    poses: list[np.ndarray]  # canonical part i's assembled pose
+    graph: SequenceGraph
+    record: DisassemblyRecord
+    gripper: Gripper
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.order)
+
+    def label(self, template: str) -> str:
+        return fill(template, self.order)
+
+
+def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
+    """Resolve a format-2 task: its parts (initial poses checked), the assembled poses
+    (checked as the builder does) and the stored disassembly graph."""
+    from graspdb.store import find_disassembly, read_disassembly
+
+    spec, by_task, gripper = load_parts(db, task)
+    names = [tp.name for tp in task.parts]
+    geometry = [by_task[n].record.geometry_sha256 for n in names]
+    poses = [task.assembled[n] for n in names]
+    order = [names[i] for i in canonical_order(geometry, poses)]
+    parts = {n: by_task[n] for n in order}
+    check_assembly(
+        order,
+        [parts[n].pieces for n in order],
+        [task.assembled[n] for n in order],
+        [float(parts[n].record.pieces_excess or 0.0) for n in order],
+    )
+    key = disassembly_key(
+        geometry,
+        [by_task[n].record.build_key for n in names],
+        poses,
+        by_task[names[0]].record.gripper_digest,
+        DisassemblyParams(),
+    )
+    with db.session() as s:
+        rec = find_disassembly(s, key)
+    if rec is None:
+        stored = "+".join(sorted(p.record.name for p in parts.values()))
+        raise NotFoundError(
+            f"the disassembly graph of this assembly ({stored}) is not in the database",
+            command=build_command(task),
+        )
+
+    def read():
+        with db.session() as s:
+            return SequenceGraph(_freeze(read_disassembly(s, rec)))
+
+    graph = _cached(("disassembly", db.url, rec.id, rec.key), read)
+    return SequenceProblem(
+        task, spec, parts, order, [task.assembled[n] for n in order], graph, rec, gripper
+    )
+
+
+# -------------------------------------------------------------------- the search
+
+
+def stance_label(problem: SequenceProblem, stance) -> str:
+    up = np.round(stance.frame[2, :3], 2).tolist()
+    return f"stance {stance.idx} (the assembly frame's {up} up)"
+
+
+def base_frame(problem: SequenceProblem, stance, base: int, yaw: float) -> np.ndarray:
+    """(4, 4) the assembly frame in the world with ``base`` at ``at``, turned by ``yaw``."""
+    A = stance.frame
+    xy = (A @ problem.poses[base])[:2, 3]
+    shift = translation(-xy[0], -xy[1], 0.0)
+    task = problem.task
+    return translation(task.at[0], task.at[1], task.table.height) @ rot_z(yaw) @ shift @ A
+
+
+def yaw_order(
+    ctx: Context, problem: SequenceProblem, stance, base: int, placement: int
+) -> tuple[list[float], str | None]:
+    """The goal yaws to try, most promising first, and when none is left why. A yaw is
+    left out only when some part has no stored grasp at its goal within the arm's reach
+    (or its goal overlaps an obstacle); the others are ranked by how many of each part's
+    best YAW_PROBES goal grasps one local IK from the start reaches (the worst part)."""
+    n = ctx.options.goal_yaws
+    ranked, why = [], ""
+    for k in range(n):
+        yaw = 2 * math.pi * k / n
+        F = base_frame(problem, stance, base, yaw)
+        scores = []
+        for i, name in enumerate(problem.order):
+            part = problem.parts[name]
+            pose = F @ problem.poses[i]
+            if i == base:
+                g = np.asarray(part.placements.grasps[placement], dtype=np.int64)
+            else:
+                g = problem.graph.grasps.get((stance.idx, i), np.zeros(0, np.int64))
+            hit = ctx.overlap.hits(part.pieces, pose, [], tol.CONTACT_TOL)
+            if hit:
+                why = f"{name}'s goal {hit}"
+                break
+            g = g[reachable(pose @ part.grasps.hand_in_part[g], ctx.robot)]
+            if not len(g):
+                why = f"{name}: no stored grasp at its goal is within the arm's reach"
+                break
+            g = g[np.argsort(-part.grasps.quality[g], kind="stable")][: tol.YAW_PROBES]
+            H = pose @ part.grasps.hand_in_part[g]
+            scores.append(sum(ctx.ik.local(T, ctx.start)[1] for T in H))
+        else:
+            ranked.append((-min(scores), k, yaw))
+    ranked.sort()
+    return [y for _, _, y in ranked], (None if ranked else f"at every one of {n} yaws: {why}")
+
+
+class Build:
+    """One (stance, base, yaw): the depth-first search over the order of the parts."""
+
+    def __init__(self, ctx, problem: SequenceProblem, stance, base: int, placement: int, yaw):
+        self.ctx, self.problem, self.stance = ctx, problem, stance
+        self.base, self.placement, self.yaw = base, placement, yaw
+        self.F = base_frame(problem, stance, base, yaw)
+        self.finals = [self.F @ T for T in problem.poses]
+        self.head = f"{stance_label(problem, stance)}, base {problem.order[base]}"
+        self.head += f", yaw {math.degrees(yaw):.0f}"
+        self.attempts: list[Attempt] = []
+        self.failed: set[tuple[int, int]] = set()
+        self.dead: set[int] = set()
+        self.chain: list[tuple[str, PartPlanner, np.ndarray | None]] = []
+        self.tries = 0
+
+    def _attempt(self, name: str, placed: int, outcome: str, cause, stage=Stage.MOTION):
+        after = ", ".join(self.problem.order[i] for i in members(placed)) or "nothing"
+        a = Attempt(
+            f"{self.head}: {name} after {after}",
+            stage,
+            outcome,
+            cause,
+            part=name,
+            base=self.problem.order[self.base],
+            placement=self.placement,
+            yaw=self.yaw,
+        )
+        self.attempts.append(a)
+        return a
+
+    def _reset(self) -> None:
+        w = self.ctx.world
+        if w.held is not None:
+            w.detach(w.held)
+        for name, p in self.problem.parts.items():
+            w.set_part_pose(name, p.initial)
+
+    def _plan(self, i: int, goal: Goal, placed: int, rec: StepRecorder, shared=None):
+        """Plan part i to its goal from the world as it is; the extended recorder, or None
+        (the failure recorded)."""
+        ctx, problem = self.ctx, self.problem
+        name = problem.order[i]
+        part = problem.parts[name]
+        others = [p for n, p in problem.parts.items() if n != name]
+        pp = PartPlanner(ctx, part, goal, others, problem.task.table, shared=shared)
+        if shared is None:  # not the base: the world differs from attempt to attempt
+            pp.share_free(ctx.free_circles.setdefault(name, {}), [o.name for o in others])
+        self.tries += 1
+        try:
+            out = pp.plan(rec)
+        except PartFailure as exc:
+            self._attempt(name, placed, str(exc), exc.cause)
+            return None
+        except SearchFailure as exc:
+            self._attempt(name, placed, str(exc), Cause.MOTIONS)
+            return None
+        finally:
+            pp.keep_evaluated()
+        self.chain.append((name, pp, goal.insert_to))
+        return out
+
+    def run(self) -> StepRecorder | None:
+        """The plan's steps for this stance, base and yaw, or None."""
+        ctx, problem = self.ctx, self.problem
+        self._reset()
+        b = self.base
+        name = problem.order[b]
+        part = problem.parts[name]
+        final = self.finals[b]
+        why = resting_error(part.record.vertices, part.record.com, final, problem.task.table)
+        others = [(n, p.pieces, p.initial) for n, p in problem.parts.items() if n != name]
+        why = why or ctx.overlap.hits(part.pieces, final, others, tol.CONTACT_TOL)
+        if why:
+            self._attempt(name, 0, f"base goal pose: {why}", Cause.BASE_GOAL, Stage.GOAL)
+            return None
+        grasps = np.asarray(part.placements.grasps[self.placement], dtype=np.int64)
+        rec = StepRecorder(ctx.start.copy(), ctx.f_open)
+        shared = ctx.shared_circles.setdefault(name, {})
+        rec = self._plan(b, Goal(final, grasps), 0, rec, shared=shared)
+        if rec is None:
+            return None
+        return self._next(1 << b, rec)
+
+    def _expired(self) -> bool:
+        m = self.ctx.options.max_candidates
+        return self.ctx.clock.expired() or (m is not None and self.tries >= m)
+
+    def _next(self, placed: int, rec: StepRecorder) -> StepRecorder | None:
+        problem, g = self.problem, self.problem.graph
+        if placed == g.full:
+            return rec
+        for e in g.next_parts(self.stance.idx, placed):
+            i = e.part
+            more = placed | 1 << i
+            if more in self.dead or (placed, i) in self.failed:
+                continue
+            if self._expired():
+                return None
+            name = problem.order[i]
+            hit = self._in_the_way(i, placed)
+            if hit:
+                self.failed.add((placed, i))
+                self._attempt(name, placed, f"{name}'s goal {hit}", SequenceCause.GOAL_OVERLAP,
+                              Stage.GOAL)  # fmt: skip
+                continue
+            out = None
+            for r in e.removals:
+                final = self.finals[i]
+                d = self.F[:3, :3] @ r.direction
+                retracted = final.copy()
+                retracted[:3, 3] += r.retract_distance * d
+                out = self._plan(i, Goal(retracted, r.grasps, final), placed, rec)
+                if out is not None or self._expired():
+                    break
+            if out is None:
+                self.failed.add((placed, i))
+                continue
+            done = self._next(more, out)
+            if done is not None:
+                return done
+            self.chain.pop()
+            self.ctx.world.set_part_pose(name, problem.parts[name].initial)
+        self.dead.add(placed)
+        return None
+
+    def _in_the_way(self, i: int, placed: int) -> str | None:
+        """Whether part i's goal overlaps a part that has not been placed (it lies where
+        the part must go)."""
+        problem = self.problem
+        others = [
+            (n, problem.parts[n].pieces, problem.parts[n].initial)
+            for j, n in enumerate(problem.order)
+            if j != i and not placed >> j & 1
+        ]
+        name = problem.order[i]
+        return self.ctx.overlap.hits(problem.parts[name].pieces, self.finals[i], others,
+                                     tol.CONTACT_TOL)  # fmt: skip
+
+
+def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
+    """What the build found that no plan can get past: stances in which the assembly
+    does not stand, and in the usable ones, when no sequence exists, every removal that
+    was refused from a sub-assembly no accepted removal leads on from (its reason says
+    which part, blocked by which, in which directions, or what would fall)."""
+    g, rows = problem.graph, problem.graph.rows
+    out = []
+    for st in rows.stances:
+        label = stance_label(problem, st)
+        if st.status is not OK:
+            out.append(Attempt(label, Stage.OFFLINE, problem.label(st.reason),
+                               SequenceCause.NO_STANCE))  # fmt: skip
+            continue
+        if not st.searched or g.usable(st):
+            continue
+        dead = {
+            (n.stance, n.mask)
+            for n in rows.nodes
+            if n.stance == st.idx and n.expanded and not n.complete
+        }
+        for e in rows.edges:
+            if e.status is OK or (e.stance, e.parent) not in dead:
+                continue
+            who = ", ".join(problem.order[i] for i in members(e.parent))
+            out.append(
+                Attempt(f"{label}: from {who}", Stage.OFFLINE, problem.label(e.reason),
+                        SequenceCause.NO_SEQUENCE, part=problem.order[e.part])
+            )  # fmt: skip
+    return out
+
+
+def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
+    """Stances x bases x yaws x orders (module doc); the attempts with their reasons."""
+    from planner.search import ungraspable_parts
+
+    t_setup = ctx.clock.elapsed()
+    attempts = offline_attempts(problem)
+    stuck = ungraspable_parts(ctx, problem)
+    if stuck:
+        return SearchResult(attempts + stuck, None, t_setup)
+    best = ctx.options.best
+    for st in problem.graph.rows.stances:
+        if st.status is not OK or not problem.graph.usable(st):
+            continue
+        for b, k in problem.graph.bases(st):
+            if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
+                break
+            yaws, why = yaw_order(ctx, problem, st, b, k)
+            if not yaws:
+                name = problem.order[b]
+                attempts.append(
+                    Attempt(f"{stance_label(problem, st)}, base {name}", Stage.GOAL, why,
+                            Cause.NO_GRASP_GOAL, base=name, placement=k)
+                )  # fmt: skip
+            for yaw in yaws:
+                if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
+                    break
+                attempts.extend(_one(ctx, problem, st, b, k, yaw))
+    stopped = None
+    if ctx.clock.expired() and not any(a.found for a in attempts):
+        stopped = f"time limit of {ctx.options.time_limit:g} s reached"
+    return SearchResult(attempts, stopped, t_setup)
+
+
+def _one(ctx, problem, stance, base, placement, yaw) -> list[Attempt]:
+    """One (stance, base, yaw): its failed attempts, and the plan if one was found."""
+    run = Build(ctx, problem, stance, base, placement, yaw)
+    t0 = ctx.clock.elapsed()
+    rec = run.run()
+    out = list(run.attempts)
+    if rec is None:
+        return out
+    try:  # back to the start configuration if that is easy; the format makes it optional
+        rec.move("transit", ctx.rrt(rec.q, ctx.start, rec.finger, "return to start", None))
+    except MotionFailed:
+        pass
+    order = [n for n, _, _ in run.chain]
+    a = SequenceAttempt(
+        f"{run.head}: {', '.join(order)}",
+        Stage.DONE,
+        "found",
+        base=problem.order[base],
+        placement=placement,
+        yaw=yaw,
+        sequence=order,
+        stance=stance.idx,
+    )
+    steps = rec.steps
+    a.steps = steps
+    a.regrasps = {
+        n: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == n) - 1 for n in order
+    }
+    a.graphs = {n: pp.graph.describe(pp.chosen) for n, pp, _ in run.chain}
+    a.graph_sizes = {n: g["size"] for n, g in a.graphs.items()}
+    length = sum(
+        float(np.abs(np.diff(np.array(s["path"]), axis=0)).sum())
+        for s in steps
+        if s["type"] == "move"
+    )
+    cost = sum(path_cost(pp.chosen, pp.quality) for _, pp, _ in run.chain)
+    a.cost = (round(cost, 9), length)
+    a.finals = {n: run.finals[i] for i, n in enumerate(problem.order)}
+    a.seconds = ctx.clock.elapsed() - t0
+    for n, pp, ins in run.chain:
+        if ins is not None:
+            d = pp.goal.pose[:3, 3] - ins[:3, 3]
+            a.directions[n] = np.round(d / np.linalg.norm(d), 3).tolist()
+    out.append(a)
+    return out

@@ -1,0 +1,192 @@
+"""The ``graspdb-plan/2`` plan of a format-2 task, and its summary for people.
+
+``plan_sequence_task`` is the format-2 twin of ``planner.search.plan_task``: resolve the
+task (``planner.sequence.load_sequence_problem``), set up the query (the same
+``search.setup``), search (``planner.sequence.search``) and write the plan: every part
+with its final pose, ``base_part``, the steps (timed), and in ``search`` the sequence,
+the stance, every attempt with its reason and the distinct causes.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+
+from graspdb.errors import PlanningError
+from graspdb.store import Database
+from graspdb.task import Task
+from planner.context import Context, Options
+from planner.outcome import SearchResult
+from planner.plan import PLAN_FORMAT_2, PlanStatus, plan_document
+from planner.sequence import SequenceProblem, load_sequence_problem, search, stance_label
+from planner.timeplan import time_steps
+
+
+def causes(attempts) -> list[dict]:
+    """The distinct causes of the failed attempts with their counts, most frequent first
+    (a reason found offline is told apart by its text with the numbers left out)."""
+    counts: dict[tuple, int] = {}
+    for a in attempts:
+        if a.found or a.cause is None:
+            continue
+        offline = str(a.stage) == "offline"
+        detail = re.sub(r"-?\d+(\.\d+)?", "#", a.outcome) if offline else ""
+        key = (a.part or "", str(a.cause), detail)
+        counts[key] = counts.get(key, 0) + 1
+    rows = [dict(part=p, cause=c, detail=d, count=n) for (p, c, d), n in counts.items()]
+    return sorted(rows, key=lambda r: (-r["count"], r["part"], r["cause"], r["detail"]))
+
+
+def _graph_info(problem: SequenceProblem) -> dict:
+    rows, rec = problem.graph.rows, problem.record
+    return dict(
+        key=rec.key,
+        stances=[
+            dict(
+                stance=s.idx,
+                up=np.round(s.frame[2, :3], 4).tolist(),
+                status=str(s.status),
+                reason=problem.label(s.reason),
+                searched=s.searched,
+                sequence=problem.graph.usable(s),
+                bases=[problem.order[j] for j, _ in s.bases],
+            )
+            for s in rows.stances
+        ],
+        nodes=len(rows.nodes),
+        removals=len(rows.edges),
+        rejected=sum(str(e.status) != "ok" for e in rows.edges),
+        stats=rec.stats,
+    )
+
+
+def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> dict:
+    """The plan (found or infeasible) with the search's account."""
+    from planner.search import _robot_info
+
+    task, stats = problem.task, ctx.stats
+    search_info = dict(
+        candidates=[a.entry() for a in result.attempts],
+        causes=causes(result.attempts),
+        seed=ctx.options.seed,
+        seconds=dict(
+            setup=round(result.setup_seconds, 3),
+            total=round(ctx.clock.elapsed(), 3),
+            ik=round(stats.seconds.ik, 3),
+            rrt=round(stats.seconds.rrt, 3),
+            cartesian=round(stats.seconds.cartesian, 3),
+            graph=round(stats.seconds.graph, 3),
+        ),
+        counts=stats.counts(),
+        disassembly=_graph_info(problem),
+    )
+    parts_out = {
+        tp.name: dict(
+            mesh=str(problem.parts[tp.name].mesh_path),
+            sha256=problem.parts[tp.name].file_sha256,
+            initial=problem.parts[tp.name].initial,
+        )
+        for tp in task.parts
+    }
+    best = result.best
+    common = dict(task_raw=task.raw, robot=_robot_info(ctx, task), parts=parts_out,
+                  start=ctx.start, plan_format=PLAN_FORMAT_2)  # fmt: skip
+    if best is None:
+        if result.stopped:
+            search_info["stopped"] = result.stopped
+        return plan_document(
+            status=PlanStatus.INFEASIBLE, steps=None, base_part=None, search=search_info,
+            **common,
+        )  # fmt: skip
+    stance = next(s for s in problem.graph.rows.stances if s.idx == best.stance)
+    search_info["chosen"] = dict(
+        label=best.label,
+        stance=best.stance,
+        stance_up=np.round(stance.frame[2, :3], 4).tolist(),
+        base=best.base,
+        placement=best.placement,
+        yaw_deg=round(math.degrees(best.yaw), 1),
+        sequence=best.sequence,
+        directions=best.directions,
+    )
+    search_info["sequence"] = best.sequence
+    search_info["regrasps"] = best.regrasps
+    search_info["graphs"] = best.graphs
+    initial = {n: p.initial for n, p in problem.parts.items()}
+    search_info["execution"] = time_steps(best.steps, ctx.world, initial, ctx.options.dt)
+    for name in parts_out:
+        parts_out[name]["final"] = best.finals[name]
+    return plan_document(
+        status=PlanStatus.FOUND, steps=best.steps, base_part=best.base, search=search_info,
+        **common,
+    )  # fmt: skip
+
+
+def plan_sequence_problem(problem: SequenceProblem, options: Options | None = None) -> dict:
+    """Plan a resolved format-2 problem; returns the plan document (found or infeasible)."""
+    from planner.search import setup
+
+    options = options or Options()
+    gripper = problem.gripper
+    if gripper.name != problem.spec.gripper:
+        raise PlanningError(
+            f"the stored grasps are for gripper {gripper.name!r}, not the "
+            f"{problem.spec.name} robot's {problem.spec.gripper!r}"
+        )
+    ctx = setup(problem, options, gripper)
+    return document(ctx, problem, search(ctx, problem))
+
+
+def plan_sequence_task(db: Database, task: Task, options: Options | None = None) -> dict:
+    """Resolve a format-2 task against the database and plan it."""
+    return plan_sequence_problem(load_sequence_problem(db, task), options)
+
+
+def summary(doc: dict) -> str:
+    """A few lines for people: the sequence, the stance, regrasps, motions, time; or why
+    there is no plan."""
+    s = doc.get("search", {})
+    secs = s.get("seconds", {}).get("total")
+    took = f" in {secs:.2f} s" if isinstance(secs, int | float) else ""
+    if doc["status"] != PlanStatus.FOUND:
+        lines = [f"infeasible{took}: no sequence, stance or candidate led to a plan"]
+        if s.get("causes"):
+            lines.append("causes:")
+        for c in s.get("causes", [])[:12]:
+            who = f"{c['part']}: " if c.get("part") else ""
+            detail = f" ({c['detail']})" if c.get("detail") else ""
+            lines.append(f"  {c['count']} x {who}{c['cause']}{detail}")
+        cands = s.get("candidates", [])
+        if cands:
+            lines.append("attempts:")
+        for c in cands[:12]:
+            lines.append(f"  {c.get('label', '?')}: {c.get('outcome', '?')}")
+        if len(cands) > 12:
+            lines.append(f"  ... and {len(cands) - 12} more (see search.candidates in the plan)")
+        if s.get("stopped"):
+            lines.append(f"  stopped: {s['stopped']}")
+        return "\n".join(lines)
+    steps = doc.get("steps", [])
+    moves = sum(st["type"] == "move" for st in steps)
+    ch = s.get("chosen", {})
+    regrasps = s.get("regrasps", {})
+    tried = sum(c.get("stage") != "offline" for c in s.get("candidates", []))
+    lines = [
+        f"found{took}: sequence {' -> '.join(ch.get('sequence', []))}",
+        f"  base {doc['base_part']} (placement {ch.get('placement')}, yaw "
+        f"{ch.get('yaw_deg')} deg), assembly frame's {ch.get('stance_up')} up",
+        "  regrasps: " + ", ".join(f"{k} {v}" for k, v in regrasps.items()),
+        f"  {len(steps)} steps, {moves} motions; {tried} part plans tried",
+    ]
+    ex = s.get("execution")
+    if ex:
+        lines.append(
+            f"  execution: {ex['duration_s']:.2f} s ({moves} timed moves, dt {ex['dt']:g} s, "
+            f"{ex['stops']} stops at waypoints)"
+        )
+    return "\n".join(lines)
+
+
+__all__ = ["plan_sequence_problem", "plan_sequence_task", "stance_label", "summary"]
