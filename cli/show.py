@@ -15,7 +15,7 @@ from cli.output import echo_json, table
 @json_option
 def parts_cmd(db, as_json) -> None:
     """List the stored parts."""
-    from graspdb.report import pairs_summary, parts_summary
+    from graspdb.report import disassemblies_summary, pairs_summary, parts_summary
     from graspdb.store import Database
 
     with Database(db) as database:
@@ -37,6 +37,18 @@ def parts_cmd(db, as_json) -> None:
     )
     with Database(db) as database:
         pairs = pairs_summary(database)
+        assemblies = disassemblies_summary(database)
+    if assemblies:
+        click.echo("")
+        click.echo(
+            table(
+                ["assembly", "stances", "sub-assemblies", "removals", "build s"],
+                [
+                    [a["parts"], a["stances"], a["nodes"], a["removals"], a["build_seconds"]]
+                    for a in assemblies
+                ],
+            )
+        )
     if pairs:
         click.echo("")
         click.echo(
@@ -84,10 +96,18 @@ def repair_line(d: dict) -> str:
     help="Also draw the part, a sample of its grasps and its placements to this PNG.",
 )
 def show_cmd(key, db, as_json, include_all, render_path) -> None:
-    """Show a part (by name or sha256 prefix), or a pair as PART_A+PART_B."""
+    """Show a part (by name or sha256 prefix), a pair as PART_A+PART_B, or an assembly of
+    more parts (its stances and disassembly graph) by its TASK.toml or as A+B+C..."""
     from graspdb.report import pair_detail, part_detail
     from graspdb.store import Database
 
+    if _is_assembly(key):
+        from graspdb.report import disassembly_detail
+
+        with Database(db) as database:
+            d = disassembly_detail(database, key)
+        echo_json(d) if as_json else click.echo(disassembly_text(d))
+        return
     if "+" in key:
         with Database(db) as database:
             d = pair_detail(database, key)
@@ -174,6 +194,71 @@ def show_cmd(key, db, as_json, include_all, render_path) -> None:
                 ],
             )
         )
+
+
+def _is_assembly(key: str) -> bool:
+    """A disassembly graph is asked for: a graspdb-task/2 file, or three or more parts."""
+    from pathlib import Path
+
+    if key.endswith(".toml") and Path(key).is_file():
+        from graspdb.task import load_task
+
+        if load_task(key).multi:
+            return True
+        raise click.UsageError(
+            f"{key} is a graspdb-task/1 task: show its pair as PART_A+PART_B (graspdb parts "
+            "lists them)"
+        )
+    return key.count("+") >= 2
+
+
+def disassembly_text(d: dict) -> str:
+    """The disassembly graph for people: per stance, each sub-assembly and its removals."""
+    lines = [
+        f"disassembly of {', '.join(d['parts'])} ({'+'.join(d['stored'])}, key "
+        f"{d['key'][:12]}): {len(d['stances'])} stances, {d['nodes']} sub-assemblies, "
+        f"{d['removals']} removals checked ({d['rejected']} rejected), built in "
+        f"{d['build_seconds']:.2f} s"
+    ]
+    for st in d["stances"]:
+        head = f"stance {st['stance']}: the assembly frame's {st['up']} up"
+        if st["status"] != "ok":
+            lines.append(f"{head}: rejected: {st['reason']}")
+            continue
+        if not st["searched"]:
+            lines.append(f"{head}: not searched (the budget); bases {', '.join(st['bases'])}")
+            continue
+        found = "a disassembly sequence" if st["sequence"] else "NO disassembly sequence"
+        srch = st.get("search") or {}
+        more = " (budget reached)" if srch.get("truncated") else ""
+        lines.append(
+            f"{head}: bases {', '.join(st['bases'])}; {found}; {srch.get('expanded', '?')} "
+            f"sub-assemblies expanded, {srch.get('checks', '?')} removals checked{more}"
+        )
+        for n in st["nodes"]:
+            tags = []
+            if not n["stands"]:
+                tags.append(f"does not stand: {n['reason']}")
+            if n["base"]:
+                tags.append("base")
+            elif n["stands"] and not n["expanded"]:
+                tags.append("not expanded")
+            if n["complete"] and not n["base"]:
+                tags.append("leads to a base")
+            lines.append(
+                f"  {{{', '.join(n['parts'])}}}" + (f"  ({'; '.join(tags)})" if tags else "")
+            )
+            for r in n["removals"]:
+                if r["status"] == "ok":
+                    dirs = ", ".join(
+                        f"{x['direction']} by {x['retract_distance'] * 1e3:.0f} mm "
+                        f"({x['grasps']} grasps)"
+                        for x in r["directions"]
+                    )
+                    lines.append(f"    - {r['part']}: ok along {dirs}")
+                else:
+                    lines.append(f"    - {r['part']}: {r['kind']}: {r['reason']}")
+    return "\n".join(lines)
 
 
 def _fidelity(p: dict) -> str:

@@ -138,3 +138,162 @@ def pairs_summary(db: Database) -> list[dict]:
             )
             for r in list_assemblies(s)
         ]
+
+
+# ------------------------------------------------------------------ disassemblies
+
+
+def disassemblies_summary(db: Database) -> list[dict]:
+    """One dict per stored disassembly: its parts, counts, whether a sequence exists."""
+    from graspdb.store import list_disassemblies
+
+    with db.session() as s:
+        recs = list_disassemblies(s)
+    return [
+        dict(
+            parts="+".join(n or "?" for n in r.part_names),
+            key=r.key,
+            stances=r.n_stances,
+            nodes=r.n_nodes,
+            removals=r.n_edges,
+            checks=r.stats.get("checks"),
+            build_seconds=round(r.build_seconds, 3),
+        )
+        for r in recs
+    ]
+
+
+def _task_labels(db: Database, path: str):
+    """(content key, labels by canonical index) of a task file's assembly."""
+    from graspdb.disassembly import canonical_order, content_key
+    from graspdb.errors import NotFoundError
+    from graspdb.parts import file_sha256, load_part
+    from graspdb.store import part_by_file, part_by_geometry
+    from graspdb.task import load_task
+
+    task = load_task(path)
+    shas = []
+    with db.session() as s:
+        for tp in task.parts:
+            rec = part_by_file(s, file_sha256(tp.mesh))
+            if rec is None:
+                rec = part_by_geometry(
+                    s, load_part(tp.mesh, max_repair=float("inf")).geometry_sha256
+                )
+            if rec is None:
+                raise NotFoundError(
+                    f"part {tp.name} ({tp.mesh.name}) is not in the database",
+                    command=["build", "--task", str(path)],
+                )
+            shas.append(rec.geometry_sha256)
+    poses = [task.assembled[tp.name] for tp in task.parts]
+    order = canonical_order(shas, poses)
+    return content_key(shas, poses), [task.parts[i].name for i in order]
+
+
+def disassembly_detail(db: Database, key: str) -> dict:
+    """A stored disassembly graph, named by a task file (TASK.toml: its parts are named as
+    in the task) or by its parts' stored names joined by '+' in any order (then part i of
+    the canonical order is 'name#i'): every stance, sub-assembly and removal, with the
+    reasons."""
+    from pathlib import Path
+
+    from graspdb.errors import NotFoundError, choices
+    from graspdb.standing import fill, members
+    from graspdb.store import disassemblies_by_content, list_disassemblies, read_disassembly
+
+    labels = None
+    with db.session() as s:
+        if key.endswith(".toml") and Path(key).is_file():
+            content, labels = _task_labels(db, key)
+            recs = disassemblies_by_content(s, content)
+            what = f"the assembly of {key}"
+        else:
+            every = list_disassemblies(s)
+            names = sorted(key.split("+"))
+            recs = [r for r in every if sorted(n or "?" for n in r.part_names) == names]
+            what = f"{key!r}"
+            if len(recs) > 1:
+                raise NotFoundError(
+                    f"{len(recs)} stored disassemblies of {key!r} (the same parts at other "
+                    "assembled poses): name it by its task file instead (graspdb show TASK.toml)"
+                )
+        if not recs:
+            stored = ["+".join(n or "?" for n in r.part_names) for r in list_disassemblies(s)]
+            raise NotFoundError(
+                f"no disassembly of {what} in the database; stored: {choices(stored)}"
+            )
+        rec = recs[0]
+        rows = read_disassembly(s, rec)
+    if labels is None:
+        labels = [f"{n}#{k}" for k, n in enumerate(rows.part_names)]
+    full = (1 << len(labels)) - 1
+    nodes = {(n.stance, n.mask): n for n in rows.nodes}
+    out_edges: dict[tuple[int, int], list] = {}
+    for e in rows.edges:
+        out_edges.setdefault((e.stance, e.parent), []).append(e)
+    per = {st["stance"]: st for st in rec.stats.get("stances", [])}
+
+    def names(mask: int) -> list[str]:
+        return [labels[i] for i in members(mask)]
+
+    stances = []
+    for st in rows.stances:
+        ns = sorted(
+            (n for n in rows.nodes if n.stance == st.idx),
+            key=lambda n: (-bin(n.mask).count("1"), n.mask),
+        )
+        stances.append(
+            dict(
+                stance=st.idx,
+                up=np.round(st.frame[2, :3], 4).tolist(),
+                status=str(st.status),
+                reason=fill(st.reason, labels),
+                searched=st.searched,
+                bases=[labels[j] for j, _ in st.bases],
+                sequence=bool(nodes.get((st.idx, full)) and nodes[(st.idx, full)].complete),
+                search=per.get(st.idx),
+                nodes=[
+                    dict(
+                        parts=names(n.mask),
+                        mask=format(n.mask, "x"),
+                        stands=n.stands,
+                        reason=fill(n.reason, labels),
+                        expanded=n.expanded,
+                        base=n.base,
+                        complete=n.complete,
+                        removals=[
+                            dict(
+                                part=labels[e.part],
+                                status=str(e.status),
+                                kind=e.kind,
+                                reason=fill(e.reason, labels),
+                                score=round(e.score, 3),
+                                leaves=names(e.parent & ~(1 << e.part)),
+                                directions=[
+                                    dict(
+                                        direction=np.round(r.direction, 3).tolist(),
+                                        retract_distance=round(float(r.retract_distance), 4),
+                                        grasps=len(r.grasps),
+                                    )
+                                    for r in e.removals
+                                ],
+                            )
+                            for e in out_edges.get((st.idx, n.mask), [])
+                        ],
+                    )
+                    for n in ns
+                ],
+            )
+        )
+    return dict(
+        parts=labels,
+        stored=list(rows.part_names),
+        key=rec.key,
+        build_seconds=round(rec.build_seconds, 3),
+        checks=rec.stats.get("checks"),
+        nodes=rec.n_nodes,
+        removals=rec.n_edges,
+        rejected=sum(str(e.status) != "ok" for e in rows.edges),
+        stances=stances,
+    )

@@ -105,6 +105,15 @@ def listing(idx: Sequence[int]) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
+def _where(margin: float) -> str:
+    """Where a centre of mass is with respect to a support polygon, in words."""
+    if not np.isfinite(margin):
+        return "has no support polygon"
+    if margin < 0:
+        return f"is {-margin * 1e3:.1f} mm outside its support polygon"
+    return f"is only {margin * 1e3:.1f} mm inside its support polygon"
+
+
 class Standing:
     """Gravity checks of the sub-assemblies of one assembly (module doc).
 
@@ -198,15 +207,10 @@ class Standing:
                 f"{{{i}}} would fall: moved {tol.DROP * 1e3:.0f} mm down it meets {what} ({fall})"
             )
         if r.margin < tol.REST_MARGIN:
-            on = "the table" + "".join(f" and {{{j}}}" for j in under)
-            where = (
-                "has no support polygon"
-                if not np.isfinite(r.margin)
-                else f"is {r.margin * 1e3:.1f} mm inside its support polygon (< 0: outside)"
-            )
+            on = ", ".join([f"{{{j}}}" for j in under] + ["the table"])
             return (
-                f"{{{i}}} would tip: its centre of mass {where} on {on}; needs "
-                f"{tol.REST_MARGIN * 1e3:.0f} mm"
+                f"{{{i}}} would tip: its centre of mass {_where(r.margin)} on what is under it "
+                f"({on}; needs {tol.REST_MARGIN * 1e3:.0f} mm)"
             )
         return None
 
@@ -221,12 +225,8 @@ class Standing:
         margin = polygon_margin(hull2d(foot[:, :2]), com[:2]) if len(foot) else -np.inf
         if margin >= tol.REST_MARGIN:
             return None
-        where = (
-            "has no footprint on the table"
-            if not np.isfinite(margin)
-            else f"is {margin * 1e3:.1f} mm inside its footprint on the table (< 0: outside)"
-        )
+        where = _where(margin).replace("support polygon", "footprint on the table")
         return (
-            f"{listing(S)} together would tip over: their centre of mass {where}; needs "
-            f"{tol.REST_MARGIN * 1e3:.0f} mm"
+            f"{listing(S)} together would tip over: their centre of mass {where} (needs "
+            f"{tol.REST_MARGIN * 1e3:.0f} mm)"
         )

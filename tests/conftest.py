@@ -45,6 +45,39 @@ PIECES = {
 }
 
 
+ASSEMBLY_TASKS = ("stack", "plate", "box", "frame")  # the bundled graspdb-task/2 tasks
+
+
+@pytest.fixture(scope="session")
+def assembly_db_path(tmp_path_factory):
+    """A copy of the committed test database with the bundled multi-part assemblies
+    built (their parts and disassembly graphs), once per test session; copy it before
+    writing to it (``assembly_db``)."""
+    from graspdb.build import build_task
+    from graspdb.store import Database
+
+    path = tmp_path_factory.mktemp("assemblies") / "assemblies.sqlite"
+    shutil.copy(TEST_DB, path)
+    with Database(path) as db:
+        for name in ASSEMBLY_TASKS:
+            build_task(db, TASKS / f"{name}.toml")
+        with db.engine.connect() as conn:
+            conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+    return path
+
+
+@pytest.fixture
+def assembly_db(assembly_db_path, tmp_path):
+    """A writable copy of ``assembly_db_path``."""
+    from graspdb.store import Database
+
+    path = tmp_path / "assemblies.sqlite"
+    shutil.copy(assembly_db_path, path)
+    db = Database(path)
+    yield db
+    db.close()
+
+
 @pytest.fixture
 def tmp_db(tmp_path):
     """An empty database at head, in a temporary folder."""

@@ -47,7 +47,8 @@ def test_rpy_is_urdf_convention():
 @pytest.mark.parametrize(
     "old, new, match",
     [
-        ('format = "graspdb-task/1"', 'format = "graspdb-task/2"', "unknown task format"),
+        ('format = "graspdb-task/1"', 'format = "graspdb-task/3"', "unknown task format"),
+        ('format = "graspdb-task/1"', 'format = "graspdb-task/2"', "parts.A.assembled is missing"),
         ("rpy = [0.0, 0.0, 0.3]", "rpy = [0.0, 0.0, nan]", "not a finite number"),
         ("rpy = [0.0, 0.0, 0.3]", "quat = [1.0, 0.5, 0.0, 0.0]", "norm is .* not 1"),
         ("rpy = [0.0, 0.0, 0.3]", "rpy = [0.0, 0.0]", "expected a list of 3 numbers"),
@@ -153,3 +154,28 @@ def test_a_task_that_is_not_utf8_is_one_line_exit_2(tmp_path, data):
         assert res.output.count("\n") == 1 and "not UTF-8 text" in res.output
         assert "Traceback" not in res.output
     assert db_content(db) == before
+
+
+def test_duplicate_part_names_are_one_line_errors(tmp_path):
+    two = (TASKS / "stack.toml").read_text().replace('"../parts/', f'"{PARTS}/')
+    path = tmp_path / "dup.toml"
+    path.write_text(two.replace("[parts.top]", "[parts.middle]"))
+    with pytest.raises(TaskError, match=r"part name 'middle' is used twice \(lines 19 and 24\)"):
+        load_task(path)
+    inline = (
+        'format = "graspdb-task/2"\n[table]\nheight = 0.0\ncenter = [0.5, 0.0]\nsize = [1, 1]\n'
+        '[parts]\na = { mesh = "x.stl" }\n"a" = { mesh = "y.stl" }\n'
+    )
+    path.write_text(inline)
+    with pytest.raises(TaskError, match=r"part name 'a' is used twice \(lines 7 and 8\)"):
+        load_task(path)
+
+
+def test_format_2_tasks_and_format_1_read_as_format_2():
+    stack = load_task(TASKS / "stack.toml")
+    assert stack.multi and stack.relative is None
+    assert [p.name for p in stack.parts] == ["bottom", "middle", "top"]
+    assert np.allclose(stack.assembled["top"][:3, 3], [0, 0, 0.081])
+    paper = load_task(TASKS / "paper.toml")
+    assert not paper.multi and np.allclose(paper.assembled["A"], np.eye(4))
+    assert np.allclose(paper.assembled["B"], paper.relative)

@@ -124,7 +124,7 @@ def test_a_file_that_is_not_a_plan_is_refused(tmp_path, command):
     bad.write_text(json.dumps({"format": "graspdb-task/1"}))
     args = ["--out", tmp_path / "o"] if command != "view" else ["--port", _free_port()]
     res = run(command, bad, *args, code=2)
-    assert "not a graspdb-plan/1 plan" in res.output
+    assert "not a graspdb-plan/1 or graspdb-plan/2 plan" in res.output
 
 
 # ---------------------------------------------------------------- pictures

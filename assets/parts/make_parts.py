@@ -116,6 +116,17 @@ def peg_plate(n: int) -> trimesh.Trimesh:
     return _mesh(plate)
 
 
+def square_ring(size: float = 0.06, bar: float = 0.01) -> trimesh.Trimesh:
+    """A square ring in the xz plane, standing on z = 0: ``size`` across, bars ``bar``
+    square [m]. Two of them, the second turned 90 degrees about z and raised by
+    ``bar`` + 0.5 mm, hang in each other like chain links: no translation separates them
+    (the tests' locked assembly)."""
+    h = size / 2
+    ring = _box([-h, -bar / 2, 0.0], [h, bar / 2, size])
+    ring = ring - _box([-h + bar, -bar, bar], [h - bar, bar, size - bar])
+    return _mesh(ring)
+
+
 def _assembly_parts() -> dict[str, m3d.Manifold]:
     """The parts of the multi-part assemblies (module doc), as solids."""
     box = _box([-0.04, -0.028, 0.0], [0.04, 0.028, 0.04]) - _box(

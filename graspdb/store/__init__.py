@@ -27,6 +27,7 @@ from graspdb.store.db import Database, resolve_url, upgrade
 from graspdb.store.disassembly import (
     DisassemblyRecord,
     delete_disassembly,
+    disassemblies_by_content,
     find_disassembly,
     list_disassemblies,
     read_disassembly,
@@ -56,6 +57,7 @@ __all__ = [
     "RemovalRow",
     "StanceRow",
     "delete_disassembly",
+    "disassemblies_by_content",
     "find_disassembly",
     "list_disassemblies",
     "read_disassembly",

@@ -219,6 +219,16 @@ def find_disassembly(session: Session, key: str) -> DisassemblyRecord | None:
     return rec if rec.whole else None
 
 
+def disassemblies_by_content(session: Session, content: str) -> list[DisassemblyRecord]:
+    """The stored disassemblies of an assembly (any build of it), newest first."""
+    rows = session.scalars(
+        select(m.Disassembly)
+        .where(m.Disassembly.content == content)
+        .order_by(m.Disassembly.id.desc())
+    ).all()
+    return [_record(session, r) for r in rows]
+
+
 def list_disassemblies(session: Session) -> list[DisassemblyRecord]:
     rows = session.scalars(select(m.Disassembly).order_by(m.Disassembly.id)).all()
     return [_record(session, r) for r in rows]

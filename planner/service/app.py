@@ -179,8 +179,8 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
     @app.post(
         "/v1/plans",
         summary="Plan a task",
-        description="The body is a task (graspdb-task/1 as JSON) whose parts name stored "
-        "parts. Returns the plan document; `found` and `infeasible` are both 200 (an "
+        description="The body is a task (graspdb-task/1 or /2 as JSON) whose parts name "
+        "stored parts. Returns the plan document; `found` and `infeasible` are both 200 (an "
         "infeasible plan's `search` says why each candidate failed).",
         tags=["plans"],
         openapi_extra={

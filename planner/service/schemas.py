@@ -28,14 +28,16 @@ POSE_SCHEMA = {
     },
 }
 TASK_SCHEMA = {
-    "title": "graspdb-task/1 (stored parts)",
+    "title": "graspdb-task/1 or graspdb-task/2 (stored parts)",
     "description": "The TOML task format (shared/formats/README.md) as JSON, except that each "
     "part names a stored part with `part` (its name or geometry sha256, see GET /v1/parts) "
-    "instead of a `mesh` path: the service reads no files, and a `mesh` key is refused (422).",
+    "instead of a `mesh` path: the service reads no files, and a `mesh` key is refused (422). "
+    "A graspdb-task/2 task's disassembly graph must have been built on the server "
+    "(graspdb build --task), else 404.",
     "type": "object",
     "required": ["format", "table", "parts", "assembly"],
     "properties": {
-        "format": {"type": "string", "enum": ["graspdb-task/1"]},
+        "format": {"type": "string", "enum": ["graspdb-task/1", "graspdb-task/2"]},
         "robot": {
             "type": "object",
             "properties": {
@@ -51,19 +53,26 @@ TASK_SCHEMA = {
         },
         "parts": {
             "type": "object",
-            "description": "Exactly two parts: the first listed is A, the second B.",
+            "description": "graspdb-task/1: exactly two parts, the first listed is A, the "
+            "second B. graspdb-task/2: 2 to 64 parts, each with its `assembled` pose in the "
+            "assembly frame.",
             "minProperties": 2,
-            "maxProperties": 2,
+            "maxProperties": 64,
             "additionalProperties": {
                 "type": "object",
                 "required": ["part", "initial"],
-                "properties": {"part": {"type": "string"}, "initial": POSE_SCHEMA},
+                "properties": {
+                    "part": {"type": "string"},
+                    "initial": POSE_SCHEMA,
+                    "assembled": POSE_SCHEMA,
+                },
             },
         },
         "assembly": {
             "type": "object",
-            "required": ["relative", "at"],
+            "required": ["at"],
             "properties": {"relative": POSE_SCHEMA, "at": _VEC2},
+            "description": "`relative` (B's frame in A's) for graspdb-task/1 only.",
         },
         "obstacles": {
             "type": "array",
@@ -76,13 +85,13 @@ TASK_SCHEMA = {
     },
 }
 PLAN_SCHEMA = {
-    "title": "graspdb-plan/1",
+    "title": "graspdb-plan/1 or graspdb-plan/2 (for a graspdb-task/2 task)",
     "description": "The plan document of shared/formats/README.md, exactly as `graspdb plan "
     "--json` writes it; parts[*].mesh is the stored mesh exported to the server's cache.",
     "type": "object",
     "required": ["format", "status", "task", "robot", "parts", "start", "search"],
     "properties": {
-        "format": {"type": "string", "enum": ["graspdb-plan/1"]},
+        "format": {"type": "string", "enum": ["graspdb-plan/1", "graspdb-plan/2"]},
         "status": {"type": "string", "enum": ["found", "infeasible"]},
         "task": {"type": "object"},
         "robot": {"type": "object"},

@@ -98,10 +98,19 @@ def _plan(state: _State, data: dict, seed: int, time_limit: float, dt: float) ->
     t0 = time.perf_counter()
     task = parse_task(data, source=REQUEST_SOURCE)
     task = dataclasses.replace(task, source=BUILD_HINT_SOURCE)
+    options = Options(seed=seed, time_limit=time_limit, dt=dt)
     with state.db.use() as db:
-        problem = load_problem(db, task)
-        t1 = time.perf_counter()
-        doc = plan_problem(problem, Options(seed=seed, time_limit=time_limit, dt=dt))
+        if task.multi:  # graspdb-task/2: the sequence planner
+            from planner.sequence import load_sequence_problem
+            from planner.sequence_plan import plan_sequence_problem
+
+            problem = load_sequence_problem(db, task)
+            t1 = time.perf_counter()
+            doc = plan_sequence_problem(problem, options)
+        else:
+            problem = load_problem(db, task)
+            t1 = time.perf_counter()
+            doc = plan_problem(problem, options)
         t2 = time.perf_counter()
     text = json.dumps(doc)
     t3 = time.perf_counter()

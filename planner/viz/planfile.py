@@ -1,8 +1,9 @@
-"""Reading a ``graspdb-plan/1`` document (../shared/formats/README.md) for display.
+"""Reading a ``graspdb-plan/1`` or ``graspdb-plan/2`` document
+(../shared/formats/README.md) for display.
 
 Only what the pictures need is checked here: the format key, the status, and the
-keys each drawing reads. A plan that is not ``graspdb-plan/1`` is refused with a
-one-line ``PlanFileError``.
+keys each drawing reads (any number of parts). A plan of another format is refused with
+a one-line ``PlanFileError``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 from graspdb.errors import PlanningError
 
 PLAN_FORMAT = "graspdb-plan/1"
+PLAN_FORMATS = (PLAN_FORMAT, "graspdb-plan/2")
 POSE_TOL = 1e-4  # [m] a released part this close to its final pose is "at its goal"
 
 
@@ -39,10 +41,12 @@ def load_plan(path: str | Path) -> dict:
 
 
 def check_plan(doc, where: str = "<plan>") -> dict:
-    """The document if it is a ``graspdb-plan/1`` plan, else PlanFileError."""
-    if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
+    """The document if it is a ``graspdb-plan/1`` or ``/2`` plan, else PlanFileError."""
+    if not isinstance(doc, dict) or doc.get("format") not in PLAN_FORMATS:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise PlanFileError(f"{where}: not a {PLAN_FORMAT} plan (format is {got!r})")
+        raise PlanFileError(
+            f"{where}: not a {' or '.join(PLAN_FORMATS)} plan (format is {got!r})"
+        )
     status = doc.get("status")
     if status not in ("found", "infeasible"):
         raise PlanFileError(f"{where}: status must be 'found' or 'infeasible', got {status!r}")
