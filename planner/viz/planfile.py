@@ -44,9 +44,7 @@ def check_plan(doc, where: str = "<plan>") -> dict:
     """The document if it is a ``graspdb-plan/1`` or ``/2`` plan, else PlanFileError."""
     if not isinstance(doc, dict) or doc.get("format") not in PLAN_FORMATS:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise PlanFileError(
-            f"{where}: not a {' or '.join(PLAN_FORMATS)} plan (format is {got!r})"
-        )
+        raise PlanFileError(f"{where}: not a {' or '.join(PLAN_FORMATS)} plan (format is {got!r})")
     status = doc.get("status")
     if status not in ("found", "infeasible"):
         raise PlanFileError(f"{where}: status must be 'found' or 'infeasible', got {status!r}")
