@@ -28,14 +28,21 @@ The graph
 ---------
 Nodes are sub-assemblies (bit masks over the canonical parts), edges removals; each edge
 is checked once (:meth:`Disassembler.edge`): a free direction, what remains stands, and
-a grasp valid at both ends of the path, else rejected with the reason. The search is
-best first from the whole assembly: the sub-assembly with the fewest parts first, then
-the one whose removals so far scored best (a removal's score: log2 of its grasps plus how
-upward it leaves), so it dives to a base in N expansions (N (N + 1) / 2 removal checks)
-and then widens the graph from the base up, giving the online search alternatives for
-its first steps first. It stops after DISASSEMBLY_NODES_PER_PART x N expansions per
-stance, or DISASSEMBLY_MAX_CHECKS removal checks in all: the graph grows as O(N) nodes
-and O(N^2) removal checks per stance, where the full graph has up to 2^N nodes and
+a grasp valid at both ends of the path, else rejected with the reason. The search, per
+stance, from the whole assembly:
+
+1. a dive: depth first, one removal checked at a time, the parts highest in the stance
+   first (what lies on others comes off before them), backtracking from dead ends: N - 1
+   checks when the top part can always come off (a stack, pegs in a plate), where ASAP's
+   random-order baseline needs many more (``bench/bench_sequence.py``);
+2. then it widens the graph: best first, every removal of the sub-assembly with the
+   fewest parts whose removals so far scored best (a removal's score: log2 of its grasps
+   plus how upward it leaves), so the online search gets alternatives for its first
+   steps first.
+
+Both stop after DISASSEMBLY_NODES_PER_PART x N sub-assemblies per stance, or
+DISASSEMBLY_MAX_CHECKS removal checks in all: the graph grows as O(N) expanded nodes and
+O(N^2) removal checks per stance, where the full graph has up to 2^N nodes and
 N 2^(N-1) removals (N independent parts). A node is *complete* when removals lead from
 it to a base: the online planner follows complete nodes only.
 """
@@ -340,17 +347,66 @@ class Disassembler:
         base = single and why is None and mask.bit_length() - 1 in bases
         return NodeRow(sidx, mask, why is None, why or "", False, base, base)
 
+    def _heights(self, A: np.ndarray) -> np.ndarray:
+        """(n,) each part's centre of mass height in the stance [m]."""
+        return np.array(
+            [
+                float((A @ T)[2, :3] @ p.record.com + (A @ T)[2, 3])
+                for p, T in zip(self.parts, self.poses, strict=True)
+            ]
+        )
+
     def search(self, stance: StanceRow, stats: dict) -> tuple[list[NodeRow], list[EdgeRow]]:
         """The disassembly graph of one stance (module doc); ``stats`` gets its counts."""
         sidx, prm = stance.idx, self.params
         bases = {j for j, _ in stance.bases}
         nodes = {self.full: self._node(sidx, self.full, bases)}
-        edges: list[EdgeRow] = []
+        edges: dict[tuple[int, int], EdgeRow] = {}
+        budget = prm.nodes_per_part * self.n
+        t0, c0 = time.perf_counter(), self.checks
+        # top first: what lies on others comes off before them
+        top = np.argsort(-np.round(self._heights(stance.frame), 9), kind="stable")
+
+        def edge(mask: int, p: int) -> EdgeRow:
+            if (mask, p) not in edges:
+                edges[(mask, p)] = self.edge(sidx, mask, p)
+                child = mask & ~(1 << p)
+                if child not in nodes:
+                    nodes[child] = self._node(sidx, child, bases)
+            return edges[(mask, p)]
+
+        # 1. the dive: depth first, one removal checked at a time, top parts first
+        dead: set[int] = set()
+        visits = [0]
+
+        def dive(mask: int) -> bool:
+            if nodes[mask].base:
+                return True
+            visits[0] += 1
+            if visits[0] > budget or self.checks >= prm.max_checks:
+                return False
+            for p in top.tolist():
+                if not mask >> p & 1:
+                    continue
+                if (mask, p) not in edges and self.checks >= prm.max_checks:
+                    return False
+                if edge(mask, p).status is OK:
+                    child = mask & ~(1 << p)
+                    if child not in dead and dive(child):
+                        return True
+            dead.add(mask)
+            return False
+
+        found = dive(self.full)
+        first = (
+            dict(checks=self.checks - c0, seconds=round(time.perf_counter() - t0, 4))
+            if found
+            else None
+        )
+        # 2. widen: every removal of the best sub-assemblies, fewest parts first
         score = {self.full: 0.0}
         heap = [(self.n, 0.0, self.full)]
-        budget = prm.nodes_per_part * self.n
-        expanded, t0, c0 = 0, time.perf_counter(), self.checks
-        first = None
+        expanded = 0
         while heap:
             if expanded >= budget or self.checks >= prm.max_checks:
                 break
@@ -361,20 +417,16 @@ class Disassembler:
             node.expanded = True
             expanded += 1
             for p in members(mask):
-                e = self.edge(sidx, mask, p)
-                edges.append(e)
-                child = mask & ~(1 << p)
-                if child not in nodes:
-                    nodes[child] = self._node(sidx, child, bases)
+                e = edge(mask, p)
                 if e.status is not OK:
                     continue
+                child = mask & ~(1 << p)
                 s = score[mask] + e.score
                 if s > score.get(child, -math.inf):
                     score[child] = s
                     heapq.heappush(heap, (k - 1, -s, child))
-                if nodes[child].base and first is None:
-                    first = dict(checks=self.checks - c0, seconds=time.perf_counter() - t0)
-        _complete(nodes, edges)
+        out = sorted(edges.values(), key=lambda e: (-bin(e.parent).count("1"), e.parent, e.part))
+        _complete(nodes, out)
         stats.update(
             expanded=expanded,
             checks=self.checks - c0,
@@ -382,7 +434,8 @@ class Disassembler:
             first_sequence=first,
             seconds=round(time.perf_counter() - t0, 4),
         )
-        return list(nodes.values()), edges
+        ordered = sorted(nodes.values(), key=lambda n: (-bin(n.mask).count("1"), n.mask))
+        return ordered, out
 
 
 def _complete(nodes: dict[int, NodeRow], edges: list[EdgeRow]) -> None:

@@ -199,3 +199,27 @@ def build_sequence_task(
         write_disassembly(s, rows, gid)
     status = "rebuilt" if had is not None else "built"
     return SequenceBuildReport(reports, _report(rows, status, rows.build_seconds))
+
+
+def stored_parts(db: Database, task) -> tuple[list[SeqPart], list]:
+    """The stored parts of a format-2 task as the builder sees them (found by the
+    geometry of their meshes), in the task's order, with their assembled poses."""
+    from graspdb.errors import NotFoundError
+    from graspdb.store import part_by_geometry, read_grasps, read_pieces, read_placements
+
+    out, cache = [], {}
+    with db.session() as s:
+        for tp in task.parts:
+            if tp.mesh not in cache:
+                rec = part_by_geometry(s, load_part(tp.mesh).geometry_sha256)
+                if rec is None:
+                    raise NotFoundError(
+                        f"part {tp.name} ({tp.mesh.name}) is not in the database",
+                        command=["build", "--task", task.source],
+                    )
+                g = read_grasps(s, rec.id)
+                cache[tp.mesh] = SeqPart(
+                    rec, g, read_placements(s, rec.id, g), read_pieces(s, rec.id)
+                )
+            out.append(cache[tp.mesh])
+    return out, [task.assembled[tp.name] for tp in task.parts]

@@ -20,13 +20,11 @@ from graspdb.disassembly import (
 from graspdb.errors import TaskError
 from graspdb.gripper import panda_hand
 from graspdb.hand import coal_convex
-from graspdb.parts import load_part
 from graspdb.removal import SeqPart
 from graspdb.standing import fill, members
 from graspdb.store import (
     CandidateStatus,
     get_part,
-    part_by_geometry,
     read_grasps,
     read_pieces,
     read_placements,
@@ -40,18 +38,9 @@ OK = CandidateStatus.OK
 
 def seq_parts(db, task):
     """The task's parts as the builder sees them (stored), and their assembled poses."""
-    out, cache = [], {}
-    with db.session() as s:
-        for tp in task.parts:
-            if tp.mesh not in cache:
-                rec = part_by_geometry(s, load_part(tp.mesh).geometry_sha256)
-                rec = get_part(s, rec.name)
-                g = read_grasps(s, rec.id)
-                cache[tp.mesh] = SeqPart(
-                    rec, g, read_placements(s, rec.id, g), read_pieces(s, rec.id)
-                )
-            out.append(cache[tp.mesh])
-    return out, [task.assembled[tp.name] for tp in task.parts]
+    from graspdb.sequence_build import stored_parts
+
+    return stored_parts(db, task)
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +154,7 @@ def test_plate_search_dives_to_the_base_then_widens_within_its_budget(graphs):
     g = {p: len(_edge(rows, s, full, names.index(p)).removals[0].grasps) for p in pegs}
     assert min(g["peg1"], g["peg4"]) > max(g["peg2"], g["peg3"])
     (st,) = [x for x in rows.stats["stances"] if x["stance"] == s]
-    assert st["first_sequence"]["checks"] == 5 + 4 + 3 + 2  # one dive: N (N + 1) / 2 - 1
+    assert st["first_sequence"]["checks"] == n - 1  # the dive: the top part comes off each time
     assert st["expanded"] <= tol.DISASSEMBLY_NODES_PER_PART * n
     assert len([m for m in rows.nodes if m.stance == s]) < 2**n
 
@@ -176,11 +165,11 @@ def test_the_budget_caps_the_graph_and_says_so(graphs):
     (st, *_) = rows.stats["stances"]
     assert st["expanded"] == len(names) and st["truncated"]
     rows = disassembly_rows(
-        parts, poses, panda_hand(), DisassemblyParams(max_checks=6, max_stances=1)
+        parts, poses, panda_hand(), DisassemblyParams(max_checks=2, max_stances=1)
     )
-    assert rows.stats["checks"] <= 6 + len(names)  # stops at the first node past the cap
+    assert rows.stats["checks"] == 2
     root = [n for n in rows.nodes if n.mask == (1 << len(names)) - 1]
-    assert not root[0].complete  # no sequence within 6 checks
+    assert not root[0].complete  # no sequence within 2 checks: 4 are needed
 
 
 def test_order_of_the_parts_does_not_matter(graphs):
