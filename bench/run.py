@@ -9,6 +9,7 @@ SUITES = (
     "bench.bench_build",
     "bench.bench_repair",
     "bench.bench_plan",
+    "bench.bench_sequence",
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",

@@ -235,6 +235,10 @@ def disassembly_text(d: dict) -> str:
             f"{head}: bases {', '.join(st['bases'])}; {found}; {srch.get('expanded', '?')} "
             f"sub-assemblies expanded, {srch.get('checks', '?')} removals checked{more}"
         )
+        rests = "; ".join(
+            f"{n} on {' and '.join(on) if on else 'nothing'}" for n, on in st["rests_on"].items()
+        )
+        lines.append(f"  assembled, each part rests: {rests}")
         for n in st["nodes"]:
             tags = []
             if not n["stands"]:

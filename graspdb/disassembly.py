@@ -300,7 +300,10 @@ class Disassembler:
                     "nothing can be put down first"
                 )
             status = OK if why is None else REJECTED
-            rows.append(StanceRow(sidx, i, k, A, status, why or "", float(A[2, 2]), bases, False))
+            rests = self.standing.rests_on(sidx, A, self.full)
+            rows.append(
+                StanceRow(sidx, i, k, A, status, why or "", float(A[2, 2]), bases, False, rests)
+            )
         rows.sort(
             key=lambda r: (
                 r.status is not OK, -round(r.score, 6), -len(r.bases), r.idx

@@ -251,6 +251,10 @@ def disassembly_detail(db: Database, key: str) -> dict:
                 reason=fill(st.reason, labels),
                 searched=st.searched,
                 bases=[labels[j] for j, _ in st.bases],
+                rests_on={
+                    labels[i]: [labels[j] if j >= 0 else "the table" for j in r]
+                    for i, r in enumerate(st.rests_on)
+                },
                 sequence=bool(nodes.get((st.idx, full)) and nodes[(st.idx, full)].complete),
                 search=per.get(st.idx),
                 nodes=[

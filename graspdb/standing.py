@@ -38,11 +38,16 @@ from graspdb.transforms import Piece, transform_points
 _ENTER = 1e-5  # [m] a vertical line must run this far inside a support to meet it
 
 
-def drop_distances(points: np.ndarray, equations: list[np.ndarray], table_z: float) -> np.ndarray:
+def drop_distances(
+    points: np.ndarray, equations: list[np.ndarray], table_z: float | None
+) -> np.ndarray:
     """(n,) how far [m] each point can move straight down before it goes into a support
     (each: (m, 4) hull equations, n . x + c <= 0 inside) or through the table top at
-    ``table_z`` (0 if inside already, inf if nothing is under it); module doc."""
-    t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
+    ``table_z`` (None: no table) (0 if inside already, inf if nothing is under it);
+    module doc."""
+    t = np.full(len(points), np.inf)
+    if table_z is not None:
+        t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
     for eq in equations:
         n, c = eq[:, :3], eq[:, 3]
         s = points @ n.T + c  # along x(t) = p - t z: s - t n_z <= 0 inside
@@ -171,6 +176,25 @@ class Standing:
             )
             self.rest_calls += 1
         return self._rest[key]
+
+    def rests_on(self, sidx: int, frame: np.ndarray, mask: int) -> list[list[int]]:
+        """Per part of the sub-assembly (in index order): what it rests on, the parts
+        (their indices) and the table (-1) that its lowest points meet first."""
+        S = members(mask)
+        out = []
+        for i in S:
+            p = self.parts[i]
+            X = frame @ self.poses[i]
+            P = transform_points(np.vstack([p.record.vertices, self.samples[i]]), X)
+            lo, hi = P[:, :2].min(axis=0), P[:, :2].max(axis=0)
+            drops = {-1: float(drop_distances(P, [], 0.0).min())}
+            for j in self._under(sidx, frame, i, S):
+                eqs = _equations(self.parts[j].pieces, frame @ self.poses[j], lo, hi)
+                drops[j] = float(drop_distances(P, eqs, None).min()) if eqs else np.inf
+            g0 = min(drops.values())
+            near = g0 + tol.SUPPORT_CONTACT_BAND
+            out.append(sorted(j for j, d in drops.items() if d <= near and np.isfinite(d)))
+        return out
 
     def stands(self, sidx: int, frame: np.ndarray, mask: int) -> str | None:
         """None if the sub-assembly ``mask`` stands in the stance, else why not (a

@@ -119,6 +119,7 @@ def test_show_prints_the_disassembly_graph(assembly_db_path):
     out = res.output
     assert out.startswith("disassembly of box, lid, block (box+lid+box_block")
     assert "stance 0: the assembly frame's [0.0, 0.0, 1.0] up: bases box; a disassembly" in out
+    assert "  assembled, each part rests: box on the table; lid on box; block on box" in out
     assert "  {box, lid, block}  (leads to a base)" in out
     assert "    - lid: ok along [0.0, 0.0, 1.0] by 50 mm" in out
     assert "    - block: blocked: block cannot be removed: every one of" in out

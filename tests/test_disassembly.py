@@ -98,6 +98,10 @@ def test_box_block_must_go_in_before_the_lid(graphs):
     assert not nodes[(s, _mask(names, "box", "lid"))].expanded
     assert nodes[(s, _mask(names, "box", "block"))].complete
     assert nodes[(s, _mask(names, "box"))].base
+    # which part rests on which, assembled in the stance (-1: the table)
+    on = dict(zip(names, rows.stances[0].rests_on, strict=True))
+    ix = names.index
+    assert on == {"box": [-1], "block": [ix("box")], "lid": [ix("box")]}
     # the other stances: the block would fall (on its side, upside down)
     for st in rows.stances[1:]:
         assert st.status is not OK and "block would fall" in fill(st.reason, names)
@@ -119,6 +123,9 @@ def test_frame_crossbar_tips_on_one_post(graphs):
         why = fill(n.reason, names)
         assert why.startswith("crossbar would tip: its centre of mass is ") and "outside" in why
     assert nodes[_mask(names, "left", "right")].complete
+    on = dict(zip(names, rows.stances[0].rests_on, strict=True))
+    assert on["crossbar"] == sorted([names.index("left"), names.index("right")])
+    assert on["left"] == on["right"] == [-1]
     # in every usable stance the crossbar cannot stay on one post
     for st in rows.stances:
         if st.status is OK and st.searched:

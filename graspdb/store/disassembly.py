@@ -107,6 +107,7 @@ def write_disassembly(session: Session, rows: DisassemblyRows, gripper_id: int) 
             reason=st.reason,
             score=float(st.score),
             bases_json=json.dumps([[int(j), int(p)] for j, p in st.bases]),
+            rests_json=json.dumps([[int(j) for j in r] for r in st.rests_on]),
             searched=int(st.searched),
         )
         session.add(row)
@@ -240,7 +241,7 @@ def read_disassembly(session: Session, rec: DisassemblyRecord) -> DisassemblyRow
     srows = session.execute(
         select(
             S.id, S.number, S.part_idx, S.placement_idx, S.frame, S.status, S.reason, S.score,
-            S.bases_json, S.searched,
+            S.bases_json, S.searched, S.rests_json,
         ).where(S.disassembly_id == rec.id).order_by(S.idx)
     ).all()  # fmt: skip
     number = {sid: num for sid, num, *_ in srows}
@@ -255,8 +256,9 @@ def read_disassembly(session: Session, rec: DisassemblyRecord) -> DisassemblyRow
             score=score,
             bases=[(int(j), int(p)) for j, p in json.loads(bases)],
             searched=bool(searched),
+            rests_on=json.loads(rests),
         )
-        for _, num, part, pl, frame, status, reason, score, bases, searched in srows
+        for _, num, part, pl, frame, status, reason, score, bases, searched, rests in srows
     ]
     N = m.DisassemblyNode
     nrows = session.execute(

@@ -252,6 +252,7 @@ class DisassemblyStance(Base):
     reason: Mapped[str] = mapped_column(Text)  # a template: {i} names part i
     score: Mapped[float] = mapped_column(Float)
     bases_json: Mapped[str] = mapped_column(Text)  # [[part idx, placement idx], ...]
+    rests_json: Mapped[str] = mapped_column(Text)  # per part: [part idx, ...], -1 the table
     searched: Mapped[int] = mapped_column(Integer)  # 1: its graph was built
 
 

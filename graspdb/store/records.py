@@ -260,7 +260,8 @@ class StanceRow:
     bases : [(part, placement)] the parts that rest on the table alone in one of their
     stable placements: where an assembly can start. status REJECTED: ``reason`` (a
     template) says why (the assembly would not stand); searched : its graph was built
-    (False: left out by the budget).
+    (False: left out by the budget). rests_on : per part of the whole assembly, what it
+    rests on (part indices; -1: the table).
     """
 
     idx: int
@@ -272,6 +273,7 @@ class StanceRow:
     score: float
     bases: list[tuple[int, int]]
     searched: bool
+    rests_on: list[list[int]] = field(default_factory=list)  # per part: parts, -1 the table
 
 
 @dataclass(eq=False)

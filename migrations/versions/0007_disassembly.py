@@ -74,6 +74,7 @@ def upgrade() -> None:
         sa.Column("reason", sa.Text(), nullable=False),
         sa.Column("score", sa.Float(), nullable=False),
         sa.Column("bases_json", sa.Text(), nullable=False),
+        sa.Column("rests_json", sa.Text(), nullable=False),
         sa.Column("searched", sa.Integer(), nullable=False),
         _fk(
             ["disassembly_id"],
