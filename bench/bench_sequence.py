@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.disassembly import Disassembler, canonical_order
+from graspdb.assembled import canonical_order
+from graspdb.disassembly import Disassembler
 from graspdb.gripper import panda_hand
 from graspdb.sequence_build import build_sequence_task, stored_parts
 from graspdb.standing import members

@@ -10,7 +10,8 @@ parameters (no database, no randomness): the same inputs give identical rows.
 Canonical order
 ---------------
 Parts are ordered by geometry sha256, then by assembled pose (rounded to 1e-9), so the
-order and the names of a task's parts change nothing: the rows are keyed by content.
+order and the names of a task's parts change nothing: the rows are keyed by content
+(:mod:`graspdb.assembled`, which also checks the assembled poses).
 
 Stances
 -------
@@ -49,21 +50,18 @@ it to a base: the online planner follows complete nodes only.
 
 from __future__ import annotations
 
-import hashlib
 import heapq
-import json
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-import coal
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.errors import BuildError, TaskError
+from graspdb.assembled import assembly_key, canonical_order, check_assembly, content_key
+from graspdb.errors import BuildError
 from graspdb.gripper import Gripper
-from graspdb.hand import coal_convex
 from graspdb.removal import Removals, SeqPart
 from graspdb.standing import Standing, listing, members
 from graspdb.store.records import (
@@ -74,8 +72,8 @@ from graspdb.store.records import (
     RemovalRow,
     StanceRow,
 )
-from graspdb.sweep import candidate_directions, penetration_depth
-from graspdb.transforms import Piece, check_rigid, inverse, transform_points
+from graspdb.sweep import candidate_directions
+from graspdb.transforms import inverse, transform_points
 
 # Bump when the algorithm changes what it stores: every assembly's key changes.
 DISASSEMBLY_VERSION = "1"
@@ -110,25 +108,6 @@ class DisassemblyParams:
         return asdict(self)
 
 
-# ---------------------------------------------------------------------- keys
-
-
-def _pose_key(T: np.ndarray) -> tuple:
-    return tuple((np.round(np.asarray(T, dtype=np.float64), 9) + 0.0).ravel().tolist())
-
-
-def canonical_order(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> list[int]:
-    """Positions of the parts in canonical order (module doc)."""
-    return sorted(range(len(poses)), key=lambda i: (geometry[i], _pose_key(poses[i])))
-
-
-def content_key(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> str:
-    """sha256 over the parts' geometries and assembled poses (canonical order)."""
-    order = canonical_order(geometry, poses)
-    blob = json.dumps([[geometry[i], list(_pose_key(poses[i]))] for i in order])
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
 def disassembly_key(
     geometry: Sequence[str],
     build_keys: Sequence[str],
@@ -136,86 +115,9 @@ def disassembly_key(
     gripper_digest: str,
     params: DisassemblyParams,
 ) -> str:
-    """sha256 over the content key, the parts' build keys (the grasps stored per removal
-    index into their builds), the gripper, the parameters and DISASSEMBLY_VERSION."""
-    order = canonical_order(geometry, poses)
-    blob = json.dumps(
-        dict(
-            content=content_key(geometry, poses),
-            builds=[build_keys[i] for i in order],
-            gripper=gripper_digest,
-            params=params.to_dict(),
-            version=DISASSEMBLY_VERSION,
-        ),
-        sort_keys=True,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
-# ---------------------------------------------------------------------- bad input
-
-
-def _boxes(pieces: Sequence[Sequence[Piece]], poses: Sequence[np.ndarray]):
-    V = [
-        np.vstack([transform_points(np.asarray(v, np.float64), T) for v, _ in pcs])
-        for pcs, T in zip(pieces, poses, strict=True)
-    ]
-    return np.array([v.min(axis=0) for v in V]), np.array([v.max(axis=0) for v in V])
-
-
-def _distance(pa: Sequence[Piece], Ta: np.ndarray, pb: Sequence[Piece], Tb: np.ndarray) -> float:
-    """[m] smallest distance between two parts' convex pieces at their poses (< 0: overlap)."""
-    req, res = coal.DistanceRequest(), coal.DistanceResult()
-    ta = coal.Transform3s(Ta[:3, :3].copy(), Ta[:3, 3].copy())
-    tb = coal.Transform3s(Tb[:3, :3].copy(), Tb[:3, 3].copy())
-    best = math.inf
-    for ga in [coal_convex(v, f) for v, f in pa]:
-        for gb in [coal_convex(v, f) for v, f in pb]:
-            res.clear()
-            best = min(best, float(coal.distance(ga, ta, gb, tb, req, res)))
-    return best
-
-
-def check_assembly(
-    names: Sequence[str],
-    pieces: Sequence[Sequence[Piece]],
-    poses: Sequence[np.ndarray],
-    excess: Sequence[float],
-    params: DisassemblyParams | None = None,
-) -> None:
-    """TaskError unless the assembled poses are usable: no two parts interpenetrate
-    deeper than ``max_penetration`` (plus what their pieces are measured to stick out of
-    their meshes), and every part touches another (within ``touch_gap``)."""
-    params = params or DisassemblyParams()
-    poses = [check_rigid(T, f"parts.{n}.assembled") for n, T in zip(names, poses, strict=True)]
-    lo, hi = _boxes(pieces, poses)
-    n = len(names)
-    touching = np.zeros(n, dtype=bool)
-    for i in range(n):
-        for j in range(i + 1, n):
-            gap = np.maximum(lo[j] - hi[i], lo[i] - hi[j])
-            if float(np.linalg.norm(np.maximum(gap, 0.0))) > params.touch_gap:
-                continue
-            rel = inverse(poses[i]) @ poses[j]
-            depth = penetration_depth(pieces[i], pieces[j], rel)
-            limit = params.max_penetration + excess[i] + excess[j]
-            if depth > limit:
-                raise TaskError(
-                    f"parts {names[i]} and {names[j]} interpenetrate by {depth * 1e3:.2f} mm "
-                    f"at their assembled poses (max {limit * 1e3:.3g} mm): fix "
-                    f"parts.{names[i]}.assembled or parts.{names[j]}.assembled"
-                )
-            if depth > 0 or _distance(pieces[i], poses[i], pieces[j], poses[j]) <= params.touch_gap:
-                touching[i] = touching[j] = True
-    for i in np.flatnonzero(~touching).tolist():
-        d, j = min(
-            (_distance(pieces[i], poses[i], pieces[k], poses[k]), k) for k in range(n) if k != i
-        )
-        raise TaskError(
-            f"part {names[i]} touches nothing in the assembly: at its assembled pose it is "
-            f"{d * 1e3:.1f} mm from the nearest part ({names[j]}; touching is within "
-            f"{params.touch_gap * 1e3:g} mm): fix parts.{names[i]}.assembled"
-        )
+    """The key of an assembly's rows (:func:`graspdb.assembled.assembly_key` with
+    DISASSEMBLY_VERSION)."""
+    return assembly_key(geometry, build_keys, poses, gripper_digest, params, DISASSEMBLY_VERSION)
 
 
 # ---------------------------------------------------------------------- the search

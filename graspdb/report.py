@@ -165,7 +165,7 @@ def disassemblies_summary(db: Database) -> list[dict]:
 
 def _task_labels(db: Database, path: str):
     """(content key, labels by canonical index) of a task file's assembly."""
-    from graspdb.disassembly import canonical_order, content_key
+    from graspdb.assembled import canonical_order, content_key
     from graspdb.errors import NotFoundError
     from graspdb.parts import file_sha256, load_part
     from graspdb.store import part_by_file, part_by_geometry

@@ -15,14 +15,9 @@ from pathlib import Path
 
 from sqlalchemy import select
 
+from graspdb.assembled import check_assembly, content_key
 from graspdb.build import BuildParams, BuildReport, Progress, build_key, build_parts
-from graspdb.disassembly import (
-    DisassemblyParams,
-    check_assembly,
-    content_key,
-    disassembly_key,
-    disassembly_rows,
-)
+from graspdb.disassembly import DisassemblyParams, disassembly_key, disassembly_rows
 from graspdb.errors import BuildError
 from graspdb.gripper import Gripper, panda_hand
 from graspdb.parts import Part, decomposition, load_part

@@ -33,20 +33,17 @@ from enum import StrEnum
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.disassembly import DisassemblyParams, canonical_order, check_assembly, disassembly_key
-from graspdb.errors import NotFoundError, SearchFailure
-from graspdb.gripper import Gripper
-from graspdb.standing import fill, members
-from graspdb.store import CandidateStatus, Database, DisassemblyRecord, DisassemblyRows
-from graspdb.task import Task, resting_error
+from graspdb.errors import SearchFailure
+from graspdb.standing import members
+from graspdb.store import CandidateStatus
+from graspdb.task import resting_error
 from graspdb.transforms import rot_z, translation
 from planner.context import Context
 from planner.outcome import Attempt, SearchResult, Stage
 from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import StepRecorder
-from planner.problem import PartData, _cached, _freeze, build_command, load_parts
 from planner.regrasp import MotionFailed, path_cost, reachable
-from planner.robot import RobotSpec
+from planner.sequence_problem import SequenceProblem
 
 OK = CandidateStatus.OK
 
@@ -69,138 +66,6 @@ class SequenceAttempt(Attempt):
     sequence: list[str] = field(default_factory=list)
     stance: int | None = None
     directions: dict = field(default_factory=dict)
-
-
-# -------------------------------------------------------------------- the problem
-
-
-class SequenceGraph:
-    """The stored graph, indexed for the online search.
-
-    A node is *good* when it is reached from the whole assembly by accepted removals and
-    removals lead from it to a base; only good nodes and the accepted removals between
-    them are used.
-    """
-
-    def __init__(self, rows: DisassemblyRows):
-        self.rows = rows
-        n = len(rows.part_names)
-        self.full = (1 << n) - 1
-        self.nodes = {(x.stance, x.mask): x for x in rows.nodes}
-        ok = [e for e in rows.edges if e.status is OK]
-        down: dict[tuple[int, int], list] = {}
-        for e in ok:
-            down.setdefault((e.stance, e.parent), []).append(e)
-        reached = set()
-        todo = [(s.idx, self.full) for s in rows.stances if (s.idx, self.full) in self.nodes]
-        while todo:
-            key = todo.pop()
-            if key in reached:
-                continue
-            reached.add(key)
-            for e in down.get(key, []):
-                todo.append((e.stance, e.parent & ~(1 << e.part)))
-        self.good = {k for k in reached if self.nodes[k].complete}
-        self.into: dict[tuple[int, int], list] = {}
-        for e in ok:
-            child = (e.stance, e.parent & ~(1 << e.part))
-            if (e.stance, e.parent) in self.good and child in self.good:
-                self.into.setdefault(child, []).append(e)
-        # the best total score of removals from the whole assembly down to each good node
-        self.g: dict[tuple[int, int], float] = {}
-        for st in rows.stances:
-            if (st.idx, self.full) in self.good:
-                self.g[(st.idx, self.full)] = 0.0
-        for e in sorted(ok, key=lambda e: (-bin(e.parent).count("1"), e.stance, e.parent)):
-            parent, child = (e.stance, e.parent), (e.stance, e.parent & ~(1 << e.part))
-            if parent in self.g and child in self.good:
-                self.g[child] = max(self.g.get(child, -math.inf), self.g[parent] + e.score)
-        # a part to add next: the one on the best whole sequence first
-        for v in self.into.values():
-            v.sort(key=lambda e: (-round(self.g[(e.stance, e.parent)] + e.score, 9), e.part))
-        self.grasps: dict[tuple[int, int], np.ndarray] = {}  # (stance, part) -> goal grasps
-        for e in ok:
-            g = np.concatenate([r.grasps for r in e.removals])
-            k = (e.stance, e.part)
-            self.grasps[k] = np.union1d(self.grasps.get(k, np.zeros(0, np.int64)), g)
-
-    def usable(self, stance) -> bool:
-        return (stance.idx, self.full) in self.good
-
-    def bases(self, stance) -> list[tuple[int, int]]:
-        """(part, placement) of the stance's bases on a good path."""
-        return [(j, k) for j, k in stance.bases if (stance.idx, 1 << j) in self.good]
-
-    def next_parts(self, stance: int, placed: int) -> list:
-        """The accepted removals that end in ``placed``: the parts that can be added next,
-        the one on the best-scored whole sequence (the sum of its removals' scores:
-        log2 of their grasps plus how upward they leave) first."""
-        return self.into.get((stance, placed), [])
-
-
-@dataclass(eq=False)
-class SequenceProblem:
-    """A format-2 task resolved against the database. ``parts`` and ``order`` are in the
-    graph's canonical order (order[i]: the task's name of canonical part i)."""
-
-    task: Task
-    spec: RobotSpec
-    parts: dict[str, PartData]
-    order: list[str]
-    poses: list[np.ndarray]  # canonical part i's assembled pose
-    graph: SequenceGraph
-    record: DisassemblyRecord
-    gripper: Gripper
-
-    @property
-    def names(self) -> list[str]:
-        return list(self.order)
-
-    def label(self, template: str) -> str:
-        return fill(template, self.order)
-
-
-def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
-    """Resolve a format-2 task: its parts (initial poses checked), the assembled poses
-    (checked as the builder does) and the stored disassembly graph."""
-    from graspdb.store import find_disassembly, read_disassembly
-
-    spec, by_task, gripper = load_parts(db, task)
-    names = [tp.name for tp in task.parts]
-    geometry = [by_task[n].record.geometry_sha256 for n in names]
-    poses = [task.assembled[n] for n in names]
-    order = [names[i] for i in canonical_order(geometry, poses)]
-    parts = {n: by_task[n] for n in order}
-    check_assembly(
-        order,
-        [parts[n].pieces for n in order],
-        [task.assembled[n] for n in order],
-        [float(parts[n].record.pieces_excess or 0.0) for n in order],
-    )
-    key = disassembly_key(
-        geometry,
-        [by_task[n].record.build_key for n in names],
-        poses,
-        by_task[names[0]].record.gripper_digest,
-        DisassemblyParams(),
-    )
-    with db.session() as s:
-        rec = find_disassembly(s, key)
-    if rec is None:
-        stored = "+".join(sorted(p.record.name for p in parts.values()))
-        raise NotFoundError(
-            f"the disassembly graph of this assembly ({stored}) is not in the database",
-            command=build_command(task),
-        )
-
-    def read():
-        with db.session() as s:
-            return SequenceGraph(_freeze(read_disassembly(s, rec)))
-
-    graph = _cached(("disassembly", db.url, rec.id, rec.key), read)
-    return SequenceProblem(
-        task, spec, parts, order, [task.assembled[n] for n in order], graph, rec, gripper
-    )
 
 
 # -------------------------------------------------------------------- the search
@@ -260,8 +125,11 @@ def yaw_order(
 class Build:
     """One (stance, base, yaw): the depth-first search over the order of the parts."""
 
-    def __init__(self, ctx, problem: SequenceProblem, stance, base: int, placement: int, yaw):
+    def __init__(
+        self, ctx, problem: SequenceProblem, stance, base: int, placement: int, yaw, tries=None
+    ):
         self.ctx, self.problem, self.stance = ctx, problem, stance
+        self.tries = tries if tries is not None else [0]  # part plans tried, in the query
         self.base, self.placement, self.yaw = base, placement, yaw
         self.F = base_frame(problem, stance, base, yaw)
         self.finals = [self.F @ T for T in problem.poses]
@@ -271,7 +139,6 @@ class Build:
         self.failed: set[tuple[int, int]] = set()
         self.dead: set[int] = set()
         self.chain: list[tuple[str, PartPlanner, np.ndarray | None]] = []
-        self.tries = 0
 
     def _attempt(self, name: str, placed: int, outcome: str, cause, stage=Stage.MOTION):
         after = ", ".join(self.problem.order[i] for i in members(placed)) or "nothing"
@@ -305,7 +172,7 @@ class Build:
         pp = PartPlanner(ctx, part, goal, others, problem.task.table, shared=shared)
         if shared is None:  # not the base: the world differs from attempt to attempt
             pp.share_free(ctx.free_circles.setdefault(name, {}), [o.name for o in others])
-        self.tries += 1
+        self.tries[0] += 1
         try:
             out = pp.plan(rec)
         except PartFailure as exc:
@@ -343,7 +210,7 @@ class Build:
 
     def _expired(self) -> bool:
         m = self.ctx.options.max_candidates
-        return self.ctx.clock.expired() or (m is not None and self.tries >= m)
+        return self.ctx.clock.expired() or (m is not None and self.tries[0] >= m)
 
     def _next(self, placed: int, rec: StepRecorder) -> StepRecorder | None:
         problem, g = self.problem, self.problem.graph
@@ -438,6 +305,7 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
     if stuck:
         return SearchResult(attempts + stuck, None, t_setup)
     best = ctx.options.best
+    tries = [0]  # part plans tried (Options.max_candidates caps them)
     for st in problem.graph.rows.stances:
         if st.status is not OK or not problem.graph.usable(st):
             continue
@@ -454,16 +322,21 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
             for yaw in yaws:
                 if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
                     break
-                attempts.extend(_one(ctx, problem, st, b, k, yaw))
+                if (
+                    ctx.options.max_candidates is not None
+                    and tries[0] >= ctx.options.max_candidates
+                ):
+                    break
+                attempts.extend(_one(ctx, problem, st, b, k, yaw, tries))
     stopped = None
     if ctx.clock.expired() and not any(a.found for a in attempts):
         stopped = f"time limit of {ctx.options.time_limit:g} s reached"
     return SearchResult(attempts, stopped, t_setup)
 
 
-def _one(ctx, problem, stance, base, placement, yaw) -> list[Attempt]:
+def _one(ctx, problem, stance, base, placement, yaw, tries) -> list[Attempt]:
     """One (stance, base, yaw): its failed attempts, and the plan if one was found."""
-    run = Build(ctx, problem, stance, base, placement, yaw)
+    run = Build(ctx, problem, stance, base, placement, yaw, tries)
     t0 = ctx.clock.elapsed()
     rec = run.run()
     out = list(run.attempts)

@@ -1,7 +1,7 @@
 """The ``graspdb-plan/2`` plan of a format-2 task, and its summary for people.
 
 ``plan_sequence_task`` is the format-2 twin of ``planner.search.plan_task``: resolve the
-task (``planner.sequence.load_sequence_problem``), set up the query (the same
+task (``planner.sequence_problem.load_sequence_problem``), set up the query (the same
 ``search.setup``), search (``planner.sequence.search``) and write the plan: every part
 with its final pose, ``base_part``, the steps (timed), and in ``search`` the sequence,
 the stance, every attempt with its reason and the distinct causes.
@@ -20,7 +20,8 @@ from graspdb.task import Task
 from planner.context import Context, Options
 from planner.outcome import SearchResult
 from planner.plan import PLAN_FORMAT_2, PlanStatus, plan_document
-from planner.sequence import SequenceProblem, load_sequence_problem, search, stance_label
+from planner.sequence import search, stance_label
+from planner.sequence_problem import SequenceProblem, load_sequence_problem
 from planner.timeplan import time_steps
 
 

@@ -12,11 +12,8 @@ import numpy as np
 import pytest
 
 from graspdb import tolerances as tol
-from graspdb.disassembly import (
-    DisassemblyParams,
-    check_assembly,
-    disassembly_rows,
-)
+from graspdb.assembled import check_assembly
+from graspdb.disassembly import DisassemblyParams, disassembly_rows
 from graspdb.errors import TaskError
 from graspdb.gripper import panda_hand
 from graspdb.hand import coal_convex
@@ -47,7 +44,7 @@ def seq_parts(db, task):
 def graphs(assembly_db_path):
     """The bundled assemblies' rows, computed again from the stored parts, with the
     task's names, the parts and their poses, all in canonical order."""
-    from graspdb.disassembly import canonical_order
+    from graspdb.assembled import canonical_order
     from graspdb.store import Database
 
     out = {}

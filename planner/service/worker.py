@@ -101,8 +101,8 @@ def _plan(state: _State, data: dict, seed: int, time_limit: float, dt: float) ->
     options = Options(seed=seed, time_limit=time_limit, dt=dt)
     with state.db.use() as db:
         if task.multi:  # graspdb-task/2: the sequence planner
-            from planner.sequence import load_sequence_problem
             from planner.sequence_plan import plan_sequence_problem
+            from planner.sequence_problem import load_sequence_problem
 
             problem = load_sequence_problem(db, task)
             t1 = time.perf_counter()
