@@ -48,11 +48,15 @@ def test_worker_plans_a_format_2_request(assembly_db_path, tmp_path, monkeypatch
 
 
 def test_worker_says_which_graph_is_missing(tmp_path, monkeypatch):
+    import shutil
+
     from planner.service.worker import run_job
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    shutil.copy(TEST_DB, tmp_path / "demo.sqlite")  # never open the committed file
     answer = run_job(
-        _state(TEST_DB), ("plan", _request("stack", {"block.stl": "block"}), 0, 10.0, 0.01)
+        _state(tmp_path / "demo.sqlite"),
+        ("plan", _request("stack", {"block.stl": "block"}), 0, 10.0, 0.01),
     )
     assert answer[:3] == ("error", 404, "NotFoundError"), answer
     assert "disassembly graph of this assembly (block+block+block)" in answer[3]
