@@ -91,7 +91,9 @@ ASSEMBLY_DIRECTION_DEDUP = 0.35  # [rad] directions closer than this to a kept o
 ASSEMBLY_TABLE_TOL = 1e-5  # [m] the other part may touch the table: lowest point >= -this
 
 # --- assemblies of more than two parts (graspdb/disassembly.py)
-ASSEMBLY_TOUCH_GAP = 1e-3  # [m] a part farther than this from every other part touches none
+# [m] a part farther than this from every other part at its assembled pose touches none
+# (is not in the assembly): a peg in a hole with up to this clearance is in it
+ASSEMBLY_TOUCH_GAP = 3e-3
 # The disassembly graph's budget. Its full size is up to 2^N sub-assemblies per stance (N
 # independent parts: every subset that keeps the base); the search expands at most this
 # many sub-assemblies per part of the assembly, per stance (each expansion checks one

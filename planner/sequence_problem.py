@@ -80,8 +80,10 @@ class SequenceGraph:
         return (stance.idx, self.full) in self.good
 
     def bases(self, stance) -> list[tuple[int, int]]:
-        """(part, placement) of the stance's bases on a good path."""
-        return [(j, k) for j, k in stance.bases if (stance.idx, 1 << j) in self.good]
+        """(part, placement) of the stance's bases on a good path, the one that ends the
+        best-scored whole sequence first."""
+        out = [(j, k) for j, k in stance.bases if (stance.idx, 1 << j) in self.good]
+        return sorted(out, key=lambda b: (-round(self.g.get((stance.idx, 1 << b[0]), 0.0), 9), b))
 
     def next_parts(self, stance: int, placed: int) -> list:
         """The accepted removals that end in ``placed``: the parts that can be added next,
