@@ -53,9 +53,7 @@ class SequenceCause(StrEnum):
 
     NO_STANCE = "the assembly stands on the table in no stance"
     NO_SEQUENCE = "no disassembly sequence in this stance"
-    OFFLINE = "rejected when the assembly was built"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
-    DEAD_END = "no part can follow from here"
 
 
 @dataclass

@@ -61,3 +61,14 @@ def test_worker_says_which_graph_is_missing(tmp_path, monkeypatch):
     assert answer[:3] == ("error", 404, "NotFoundError"), answer
     assert "disassembly graph of this assembly (block+block+block)" in answer[3]
     assert "graspdb build --task TASK.toml" in answer[3]
+
+
+def test_a_part_name_twice_in_a_request_is_refused():
+    from planner.service.app import _task_json
+    from planner.service.errors import ServiceError
+
+    body = b'{"format": "graspdb-task/2", "parts": {"a": {"part": "block"}, "a": {"part": "peg"}}}'
+    with pytest.raises(ServiceError) as err:
+        _task_json(body)
+    assert err.value.status == 400 and "the key 'a' twice" in err.value.message
+    assert _task_json(b'{"parts": {"a": {}, "b": {}}}') == {"parts": {"a": {}, "b": {}}}

@@ -308,12 +308,35 @@ async def _read_body(request: Request, limit: int) -> bytes:
     return b"".join(chunks)
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: str):
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """A JSON object as a dict, refusing a key given twice (json keeps the last one:
+    a format-2 task would silently lose a part)."""
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
 def _task_json(body: bytes) -> dict:
     """The body as a task object; a ``mesh`` path in any part is refused."""
     try:
         # NaN/Infinity literals are let through on purpose: the task reader then names
         # the key holding them (422), which says more than "invalid JSON".
-        data = json.loads(body)
+        data = json.loads(body, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise ServiceError(
+            400,
+            "DuplicateKey",
+            f"the body has the key {exc.key!r} twice in one object (a part name used "
+            "twice?): every key must be unique",
+        ) from None
     except (ValueError, RecursionError) as exc:
         raise ServiceError(
             400, "MalformedJSON", f"the body is not valid JSON: {one_line(exc)}"
