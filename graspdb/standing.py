@@ -220,12 +220,12 @@ class Standing:
             what = (
                 "neither the table" + "".join(f" nor {{{j}}}" for j in under)
                 if under
-                else "nothing but the table"
+                else "nothing"
             )
             fall = (
                 "nothing is under it"
                 if not np.isfinite(r.drop)
-                else f"it would drop {r.drop * 1e3:.1f} mm"
+                else f"it would drop {r.drop * 1e3:.1f} mm" + ("" if under else " onto the table")
             )
             return (
                 f"{{{i}}} would fall: moved {tol.DROP * 1e3:.0f} mm down it meets {what} ({fall})"
