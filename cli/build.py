@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -77,7 +78,12 @@ class _Output:
             self.stages.enabled = not self.as_json
 
     def on_report(self, rep) -> None:
+        from graspdb.sequence_build import DisassemblyReport
+
         self.stages.close()
+        if isinstance(rep, DisassemblyReport):  # after the plan's items: not counted
+            click.echo(json.dumps(item_record(rep)) if self.as_json else summary(rep))
+            return
         self.done += 1
         if self.as_json:
             line = json.dumps(dict(item_record(rep), done=self.done, total=self.total))
@@ -107,9 +113,12 @@ def _size() -> dict:
 
 
 def item_record(rep) -> dict:
-    """One finished item as JSON: a part or a pair."""
+    """One finished item as JSON: a part, a pair or an assembly's disassembly graph."""
     from graspdb.build import BuildReport
+    from graspdb.sequence_build import DisassemblyReport
 
+    if isinstance(rep, DisassemblyReport):
+        return dict(kind="disassembly", **dataclasses.asdict(rep))
     if isinstance(rep, BuildReport):
         out = dict(
             kind="part",
@@ -140,9 +149,29 @@ def item_record(rep) -> dict:
     return out
 
 
+def disassembly_summary(rep) -> str:
+    """One line (two when no sequence exists) about an assembly's disassembly graph."""
+    parts = "+".join(rep.parts)
+    if rep.status == "unchanged":
+        head = f"{parts}: unchanged"
+    else:
+        head = f"{parts}: {rep.status} in {rep.seconds:.2f} s"
+    line = (
+        f"{head}: {rep.stances} of {rep.all_stances} stances usable, {rep.searched} searched: "
+        f"{rep.nodes} sub-assemblies, {rep.edges} removals checked ({rep.rejected} "
+        f"rejected), a disassembly sequence in {rep.sequences}, for {rep.gripper}"
+    )
+    if not rep.sequences:
+        line += f"\n  no sequence: {rep.why}"
+    return line
+
+
 def summary(rep) -> str:
     from graspdb.build import BuildReport
+    from graspdb.sequence_build import DisassemblyReport
 
+    if isinstance(rep, DisassemblyReport):
+        return disassembly_summary(rep)
     if isinstance(rep, BuildReport):
         counts = f"{rep.n_grasps} grasps for {rep.gripper}, {rep.n_placements} placements"
         label = rep.name
@@ -204,8 +233,8 @@ def summary(rep) -> str:
     "tasks",
     type=click.Path(dir_okay=False),
     multiple=True,
-    help="Build what this task needs for its robot's gripper: its two parts and their pair "
-    "(repeatable).",
+    help="Build what this task needs for its robot's gripper: its parts and their pair, or "
+    "for a graspdb-task/2 task its disassembly graph (repeatable).",
 )
 @click.option(
     "--pairs",
@@ -263,7 +292,8 @@ def build_cmd(
     """Build force-closure grasps and stable placements for each MESH.
 
     With --task TASK.toml (repeatable): build the tasks' parts (named by their file
-    stems) and the assembly candidates of each task's pair at its relative pose.
+    stems) and the assembly candidates of each task's pair at its relative pose
+    (graspdb-task/1), or the assembly's stances and disassembly graph (graspdb-task/2).
     With --pairs FILE.toml: build every part and pair the file lists (README: "Pairs
     files"). A part holds grasps for each gripper it was built for: --gripper adds that
     gripper's and keeps the others'; --part NAME builds a stored part from its stored

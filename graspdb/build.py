@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import grasps_clearing_table, stable_placements
 from graspdb.repair import RepairReport
 from graspdb.store import Database, GraspSetRows, GripperRow, PartRows
+
+if TYPE_CHECKING:
+    from graspdb.sequence_build import SequenceBuildReport
 
 # Bump when an algorithm changes what it stores: every part's build key changes
 # and ``graspdb build`` rebuilds it instead of reporting it unchanged.
@@ -428,7 +432,8 @@ def build_tasks(
     max_repair: float | None = None,
 ) -> BuildSummary:
     """Build what the tasks need for a gripper: their parts, their grasps for it and each
-    task's pair.
+    task's pair, or for a ``graspdb-task/2`` task its disassembly graph (built after the
+    parts, ``summary.disassemblies``; on_report gets their DisassemblyReports too).
 
     tasks : task files, or ``graspdb.task.Task`` objects already read.
     gripper : None: the Franka Hand, for tasks of the default robot (the Panda) only;
@@ -437,14 +442,25 @@ def build_tasks(
     Every relative pose is checked before anything is written
     (``graspdb.taskbuild.task_request``).
     """
+    from graspdb.sequence_build import build_disassemblies, sequence_request
     from graspdb.task import Task, load_task
     from graspdb.taskbuild import task_request
 
     read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
     if gripper is None:
         gripper = task_gripper_default(read)
-    parts, requests, pieces = task_request(db, read, params, force=force, max_repair=max_repair)
-    return build(
+    pair_tasks = [t for t in read if not t.multi]
+    parts, requests, pieces = task_request(
+        db, pair_tasks, params, force=force, max_repair=max_repair
+    )
+    multi = [t for t in read if t.multi]  # graspdb-task/2: parts, then disassembly graphs
+    if multi:
+        more, fresh, assemblies = sequence_request(
+            db, multi, params, force=force, max_repair=max_repair
+        )
+        parts += more
+        pieces = {**fresh, **pieces}
+    summary = build(
         db,
         parts,
         requests,
@@ -456,7 +472,11 @@ def build_tasks(
         pieces=pieces,
         on_plan=on_plan,
         on_report=on_report,
-    )
+    )  # raises BuildFailed first if a part failed: no graph is built without its parts
+    if not multi:
+        return summary
+    graphs = build_disassemblies(db, assemblies, gripper, force=force, on_report=on_report)
+    return BuildSummary(summary.reports, graphs)
 
 
 def build_task(
@@ -470,11 +490,13 @@ def build_task(
     on_report: Callable[[Report], None] | None = None,
     max_repair: float | None = None,
     executor=None,
-) -> TaskBuildReport:
+) -> TaskBuildReport | SequenceBuildReport:
     """Build what a task needs for a gripper (the task's robot's: the planner's robot data
     names it, ``planner.build.build_for_task``): its two parts (named by their mesh file
     stems, or reusing a stored part with the same geometry under another name), their
-    grasps for the gripper and their pair at the task's relative pose.
+    grasps for the gripper and their pair at the task's relative pose; for a
+    ``graspdb-task/2`` task its parts and its disassembly graph (a SequenceBuildReport,
+    ``graspdb.sequence_build``).
 
     gripper : None: the Franka Hand, for a task of the default robot (the Panda) only;
         BuildError for another robot's task (this module does not know robots).
@@ -492,4 +514,8 @@ def build_task(
         on_report=on_report,
         max_repair=max_repair,
     )
+    if summary.disassemblies:  # a graspdb-task/2 task
+        from graspdb.sequence_build import SequenceBuildReport
+
+        return SequenceBuildReport(summary.parts, summary.disassemblies[0])
     return TaskBuildReport(summary.parts, summary.pairs[0])

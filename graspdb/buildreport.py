@@ -7,7 +7,7 @@ everything else is written.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 from graspdb.errors import BuildFailed
@@ -72,9 +72,11 @@ Report = BuildReport | PairReport
 
 @dataclass(frozen=True)
 class BuildSummary:
-    """Every item's report: parts first, then pairs (in the order planned)."""
+    """Every item's report: parts first, then pairs (in the order planned); then the
+    disassembly graphs of graspdb-task/2 tasks (``sequence_build.DisassemblyReport``)."""
 
     reports: list[Report]
+    disassemblies: list = field(default_factory=list)
 
     @property
     def failed(self) -> list[Report]:

@@ -61,11 +61,14 @@ def build_for_tasks(
             )
         groups.setdefault(g.digest(), (g, []))[1].append(task)
     reports: list = []
+    graphs: list = []
     for g, group in groups.values():
         try:
-            reports += build_tasks(db, group, params, gripper=g, **kwargs).reports
+            done = build_tasks(db, group, params, gripper=g, **kwargs)
         except BuildFailed as exc:
-            reports += exc.summary.reports
-    summary = BuildSummary(reports)
+            done = exc.summary
+        reports += done.reports
+        graphs += done.disassemblies
+    summary = BuildSummary(reports, graphs)
     raise_failed(summary)
     return summary

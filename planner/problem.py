@@ -195,8 +195,9 @@ def _export(db: Database, rec: PartRecord) -> tuple[Path, str]:
     return path, hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def load_problem(db: Database, task: Task) -> Problem:
-    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+def load_parts(db: Database, task: Task) -> tuple[RobotSpec, dict[str, PartData], Gripper]:
+    """The task's robot, its stored parts by task name (initial poses checked, in the
+    task's order) and the gripper they were built for."""
     spec = robot_spec(task.robot_model)
     if task.robot_start is not None and len(task.robot_start) != len(spec.arm_joints):
         raise TaskError(
@@ -249,7 +250,20 @@ def load_problem(db: Database, task: Task) -> Problem:
             command=build_command(task, spec.gripper, names) + ["--force"],
         )
     digest = sets[0].gripper_digest
-    a, b = names
+    gripper = _cached(("gripper", db.url, digest), lambda: _read_gripper(db, digest))
+    if gripper.hand_link not in (None, spec.ee_link):
+        raise TaskError(
+            f"gripper {gripper.name!r} is mounted at {gripper.hand_link!r}, but the "
+            f"{spec.name} robot's hand frame is {spec.ee_link!r}"
+        )
+    return spec, parts, gripper
+
+
+def load_problem(db: Database, task: Task) -> Problem:
+    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+    spec, parts, gripper = load_parts(db, task)
+    digest = next(iter(parts.values())).grasp_set.gripper_digest  # one for all (load_parts)
+    a, b = (parts[tp.name].record.name for tp in task.parts)
     with db.session() as s:
         asm = find_assembly(s, a, b, task.relative, gripper=digest)
     if asm is None:
@@ -265,12 +279,6 @@ def load_problem(db: Database, task: Task) -> Problem:
         ("candidates", db.url, asm.id, asm.key, builds),
         lambda: _freeze(_read_candidates(db, asm.id)),
     )
-    gripper = _cached(("gripper", db.url, digest), lambda: _read_gripper(db, digest))
-    if gripper.hand_link not in (None, spec.ee_link):
-        raise TaskError(
-            f"gripper {gripper.name!r} is mounted at {gripper.hand_link!r}, but the "
-            f"{spec.name} robot's hand frame is {spec.ee_link!r}"
-        )
     return Problem(task, spec, parts, candidates, asm.id, gripper)
 
 

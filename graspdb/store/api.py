@@ -142,7 +142,8 @@ def write_part(session: Session, rows: PartRows) -> int:
 
 def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     """Insert a part's grasps for one gripper (inside a transaction), replacing the set it
-    had for a gripper of that name and the pairs built on those grasps. Returns the set id.
+    had for a gripper of that name and the pairs and disassembly graphs built on those
+    grasps. Returns the set id.
 
     ``rows.placement_grasps`` has one index array per stored placement of the part.
     """
@@ -165,6 +166,14 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
             delete(m.Assembly).where(
                 m.Assembly.gripper_id == old_gid,
                 (m.Assembly.part_a_id == part_id) | (m.Assembly.part_b_id == part_id),
+            )
+        )
+        # The disassembly graphs built on those grasps (their removals name grasps by
+        # index in the set) go too.
+        used = select(m.DisassemblyPart.disassembly_id).where(m.DisassemblyPart.part_id == part_id)
+        session.execute(
+            delete(m.Disassembly).where(
+                m.Disassembly.gripper_id == old_gid, m.Disassembly.id.in_(used)
             )
         )
         session.execute(delete(m.GraspSet).where(m.GraspSet.id == set_id))
@@ -441,6 +450,12 @@ def count_rows(session: Session) -> dict[str, int]:
             m.Assembly,
             m.AssemblyCandidate,
             m.CandidateGrasp,
+            m.Disassembly,
+            m.DisassemblyPart,
+            m.DisassemblyStance,
+            m.DisassemblyNode,
+            m.DisassemblyEdge,
+            m.DisassemblyRemoval,
         )
     }
 
