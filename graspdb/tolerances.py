@@ -17,6 +17,7 @@ REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the
 DROP = 3e-3  # [m] a released part moved this far down must meet what holds it (checker)
 SUPPORT_MIN_DEPTH = 1.5e-3  # [m] ... and go this deep into it (the checker asks for 1 mm)
 SUPPORT_CONTACT_BAND = 2e-4  # [m] points this close to the first contact are in contact
+SUPPORT_ENTRY = 1e-5  # [m] a point rests on a support if its way down runs this far inside it
 SUPPORT_SAMPLES = 2000  # surface points per part dropped onto its supports
 
 # --- meshes

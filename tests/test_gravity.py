@@ -69,3 +69,12 @@ def test_an_assembly_tips_over_its_base():
     light = (np.array([0.0, 0.0, 0.005]), 1e-4, np.eye(4))
     assert assembly_tips([light, heavy], v, np.eye(4)) < tol.REST_MARGIN
     assert assembly_tips([light], v, np.eye(4)) == pytest.approx(0.05, abs=1e-9)
+
+
+def test_a_support_above_does_not_hold_it():
+    """Touching the underside of a plate (the plate above the cube) is not resting on it:
+    the cube falls to the table, 30 mm below."""
+    r = _rest(translation(0, 0, 0.03), [(PLATE[2], translation(0, 0, 0.05))])
+    assert not r.supported and r.drop == pytest.approx(0.03, abs=1e-9)
+    # and the plate held just under the cube's foot still holds it
+    assert _rest(translation(0, 0, 0.03), [(PLATE[2], translation(0, 0, 0.02))]).supported
