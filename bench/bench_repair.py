@@ -20,7 +20,8 @@ import numpy as np
 import trimesh
 
 from graspdb.errors import MeshError
-from graspdb.repair import _merge, measure, repair_mesh
+from graspdb.mesh_ops import weld
+from graspdb.repair import measure, repair_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 THIRD = ROOT / "assets" / "thirdparty" / "robosuite"
@@ -61,7 +62,7 @@ def trimesh_repair(v, f):
 def pymeshfix_repair(v, f):
     import pymeshfix
 
-    mv, mf = _merge(np.asarray(v, float), np.asarray(f, np.int64), 0.0)[:2]
+    mv, mf = weld(np.asarray(v, float), np.asarray(f, np.int64), 0.0)[:2]
     return pymeshfix.clean_from_arrays(mv, mf)
 
 
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
         print("(pymeshfix not installed: not compared)")
     print(f"{'mesh':32s} {'method':10s} closed  Hausdorff mm  volume cm^3  seconds")
     for case, (v, f) in _cases().items():
-        mv, mf, _ = _merge(v, np.asarray(f, np.int64), 0.0)
+        mv, mf, _ = weld(v, np.asarray(f, np.int64), 0.0)
         for label, fn in methods.items():
             times = []
             try:

@@ -56,16 +56,15 @@ from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.gravity import assembly_tips, rest, surface_points
 from graspdb.gripper import Gripper
-from graspdb.hand import HandCollision, hand_min_z, open_finger
+from graspdb.insertion_grasps import GraspCheck, placed_pieces
 from graspdb.store.records import AssemblyRows, CandidateRow, CandidateStatus
 from graspdb.sweep import candidate_directions, check_relative, evaluate_directions
-from graspdb.transforms import Piece, check_rigid, inverse, transform_points
+from graspdb.transforms import Piece, check_rigid, inverse
 
 # Bump when the algorithm changes what it stores: every pair's key changes.
 ASSEMBLY_VERSION = "2"  # 2: gravity (support, tipping), exact pieces, per-grasp clearance
@@ -160,28 +159,6 @@ def assembly_key(
         sort_keys=True,
     )
     return hashlib.sha256(blob.encode()).hexdigest()
-
-
-def _placed(pieces: Sequence[Piece], T: np.ndarray) -> list[Piece]:
-    return [
-        (transform_points(np.asarray(v, dtype=np.float64), T), np.asarray(f)) for v, f in pieces
-    ]
-
-
-def _swept(pieces: Sequence[Piece], shift: np.ndarray) -> list[Piece]:
-    """Each convex piece swept by the translation ``shift (3,)``: hull of both ends."""
-    out = []
-    for v, _ in pieces:
-        pts = np.vstack([v, v + shift])
-        hull = ConvexHull(pts)
-        out.append((pts[hull.vertices], _reindex(hull)))
-    return out
-
-
-def _reindex(hull: ConvexHull) -> np.ndarray:
-    remap = np.full(len(hull.points), -1, dtype=np.int64)
-    remap[hull.vertices] = np.arange(len(hull.vertices))
-    return remap[hull.simplices].astype(np.int64)
 
 
 @dataclass
@@ -289,12 +266,7 @@ def _side_rows(
         side.base_pieces, side.other_pieces, side.other_in_base, D, params
     )
 
-    g = side.grasps
-    H_part = np.asarray(g.hand_in_part, dtype=np.float64).reshape(-1, 4, 4)
-    width = np.asarray(g.width, dtype=np.float64)
-    f_open = open_finger(width, gripper, np.asarray(g.clearance, dtype=np.float64))
-    f_closed = width / 2.0 + tol.GRASP_CLOSED_EPS  # touching the other part: just short
-    f_held = width / 2.0  # the hand above the table: as it is
+    check = GraspCheck(side.grasps, gripper, params)
     V_other = np.asarray(side.other.vertices, dtype=np.float64)
     other = "the other part" if not side.other.name else side.other.name
     base = side.base.name or "the base"
@@ -355,29 +327,10 @@ def _side_rows(
             )
             continue
 
-        # stage 1, independent of the direction: table and open hand at the assembled pose
-        H_ass = assembled @ H_part
-        ok0 = (hand_min_z(gripper, H_ass, f_open) >= params.table_clearance) & (
-            hand_min_z(gripper, H_ass, f_held) >= params.table_clearance
-        )
-        placed = _placed(side.base_pieces, base_pose)
-        hc = HandCollision(gripper, placed)
-        k = np.flatnonzero(ok0)
-        ok0[k[hc.collides(H_ass[k], f_open[k])]] = False
+        at_base = check.at_assembled(assembled, placed_pieces(side.base_pieces, base_pose))
         for rank, i in enumerate(chosen, start=rank0):
             d, r = Dw[i], float(retract[i])
-            H_ret = H_ass.copy()
-            H_ret[:, :3, 3] += r * d
-            ok = ok0 & (hand_min_z(gripper, H_ret, f_open) >= params.table_clearance)
-            ok &= hand_min_z(gripper, H_ret, f_held) >= params.table_clearance
-            k = np.flatnonzero(ok)
-            ok[k[hc.collides(H_ret[k], f_open[k])]] = False
-            # closed hand along the whole path: base pieces swept back by -r d
-            k = np.flatnonzero(ok)
-            if len(k):
-                swept = HandCollision(gripper, _swept(placed, -r * d))
-                ok[k[swept.collides(H_ass[k], f_closed[k])]] = False
-            idx = np.flatnonzero(ok).astype(np.int64)
+            idx = check.along(at_base, d, r)
             key = (side.label, p, rank)
             if not len(idx):
                 reason = f"no grasp of {other} valid at both the retracted and assembled pose"

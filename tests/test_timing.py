@@ -160,7 +160,7 @@ def test_clamped_spline_is_scipys():
     """planner.timing fits its splines without scipy (import time): same coefficients."""
     from scipy.interpolate import CubicSpline
 
-    from planner.timing import clamped_spline
+    from planner.profile import clamped_spline
 
     rng = np.random.default_rng(4)
     for n in (2, 3, 4, 9, 40):

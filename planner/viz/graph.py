@@ -93,7 +93,10 @@ def _width(graph: dict) -> float:
 
 
 def _panel(svg: _Svg, name: str, graph: dict, y0: float, W: float) -> float:
-    """Draw one part's graph with its top at y0 [px], W [px] wide; returns its height."""
+    """Draw one part's graph with its top at y0 [px], W [px] wide; returns its height.
+
+    Long on purpose: one drawing, read top to bottom (layout, edges, nodes, path,
+    legend); cutting it would only pass the layout between functions."""
     circles = graph["circles"]
     pruned = {(p["circle"], int(p["grasp"])) for p in graph.get("pruned", [])}
     path = [(p["circle"], int(p["grasp"])) for p in graph.get("path", [])]
