@@ -10,6 +10,7 @@ SUITES = (
     "bench.bench_repair",
     "bench.bench_distributed",
     "bench.bench_plan",
+    "bench.bench_random",
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",
