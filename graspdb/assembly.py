@@ -254,7 +254,11 @@ def assembly_rows(
 def _side_rows(
     side: _Side, gripper: Gripper, params: AssemblyParams
 ) -> list[tuple[tuple, CandidateRow]]:
-    """Rows of one base choice, each with its tie-break key (base, placement, rank)."""
+    """Rows of one base choice, each with its tie-break key (base, placement, rank).
+
+    Long on purpose: per placement, the rejection tests run in the order a reader
+    expects their reasons (below the table, gravity, no insertion direction, no base
+    grasp, then the grasps along each direction); each reason is one row."""
     P = np.asarray(side.placements.part_in_table, dtype=np.float64).reshape(-1, 4, 4)
     if not len(P):
         return []
