@@ -1,0 +1,66 @@
+"""planner.part_motions: the finger-stroke checks on a stub world (the whole holds are
+planned end to end in tests/test_planner.py)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from graspdb import tolerances as tol
+from planner.part_motions import PartMotions
+from planner.regrasp import MotionFailed
+
+
+class _World:
+    """Fingers collide once they close past ``wall`` (finger values below it)."""
+
+    def __init__(self, wall: float):
+        self.wall, self.calls = wall, []
+
+    def is_valid(self, q, f, margin):
+        self.calls.append((float(f), float(margin)))
+        return f - margin >= self.wall
+
+
+def _motions(wall):
+    gripper = SimpleNamespace(finger_of=lambda f: f, joint_value=lambda x: x)
+    m = PartMotions()
+    m.ctx = SimpleNamespace(world=_World(wall), gripper=gripper)
+    return m
+
+
+def test_a_free_stroke_is_free_and_certified_by_its_margin():
+    m = _motions(wall=0.0)
+    assert m._stroke_collision(np.zeros(7), 0.04, 0.011) is None
+    # certified piece by piece at the sweep margin, not stepped at 1 mm
+    assert all(mg == tol.FINGER_SWEEP_MARGIN for _, mg in m.ctx.world.calls)
+
+
+@pytest.mark.parametrize("wall", [0.0305, 0.02, 0.0117])
+def test_the_first_collision_is_found_to_the_checkers_resolution(wall):
+    m = _motions(wall)
+    f = m._stroke_collision(np.zeros(7), 0.04, 0.011)
+    assert f is not None and f < wall and wall - f <= tol.FINGER_CHECK_STEP + 1e-12
+    with pytest.raises(MotionFailed, match="fingers collide"):
+        m._fingers_free(np.zeros(7), 0.04, 0.011, ("c", 0), "grasp")
+
+
+def test_closing_stops_short_of_the_contacts():
+    m = _motions(wall=0.01)
+    # closing on a part whose contacts are at 0.01 collides nowhere: the pads stop
+    # GRASP_CLOSED_EPS short of them
+    assert m._near_contact(0.01) == pytest.approx(0.01 + tol.GRASP_CLOSED_EPS)
+    assert m._closing_free(np.zeros(7), 0.04, 0.01)
+    assert not _motions(wall=0.02)._closing_free(np.zeros(7), 0.04, 0.01)
+
+
+def test_the_last_release_configuration():
+    q = np.arange(7.0)
+    r = SimpleNamespace(steps=[{"type": "move", "path": [[0.0] * 7]}], q=q)
+    assert PartMotions._last_release_q(r) is None
+    r.steps += [{"type": "release"}, {"type": "move", "path": [[1.0] * 7, [2.0] * 7]}]
+    assert PartMotions._last_release_q(r).tolist() == [1.0] * 7
+    r.steps = [{"type": "release"}]
+    assert PartMotions._last_release_q(r).tolist() == q.tolist()
