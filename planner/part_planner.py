@@ -227,7 +227,7 @@ class PartPlanner(PartMotions):
                     blocked = np.concatenate([blocked, hit])
                 g = int(c.order[i])
                 c.cursor += 1
-                if blocked[i - start]:
+                if blocked[i - start] or g in c.checked:
                     continue
                 c.tried += 1
                 q = self._grasp_solution(c, g, seed)
@@ -251,6 +251,50 @@ class PartPlanner(PartMotions):
         graph.set_valid(c)
         ctx.stats.seconds.graph += time.perf_counter() - t
         return c.cursor > start
+
+    def _try_untried(self, path: list[tuple[str, int]]) -> bool:
+        """Try grasps that the evaluated circles on ``path`` (an optimistic one) have not
+        tried yet, out of their order: the path's own, then those that could join the
+        circle to another (in their order), EVAL_BATCH a circle at most. Grasps whose
+        wrist would be in the table count as tried without IK. Returns whether any
+        grasp was tried."""
+        ctx, graph, any_tried = self.ctx, self.graph, False
+        for c in dict.fromkeys(graph.circles[k] for k, _ in path):
+            if not c.evaluated or not c.untried():
+                continue
+            if not c.wrist_checked:  # once per circle, vectorised
+                rest = c.order[c.cursor :]
+                hit = ctx.world.wrist_in_table(c.pose @ self.hand_in_part[rest])
+                c.checked.update(int(g) for g in rest[hit])
+                c.wrist_checked = True
+            left = c.untried()
+            on_path = [g for k, g in path if k == c.key and g in left]
+            elsewhere = set().union(
+                *(graph.nodes_of(o.key) for o in graph.circles.values() if o is not c),
+                *(o.untried() for o in graph.circles.values() if o is not c and o.evaluated),
+            )
+            joins = [int(g) for g in c.order[c.cursor :] if g in left and g in elsewhere]
+            todo = list(dict.fromkeys(on_path + joins))[: max(len(on_path), tol.EVAL_BATCH)]
+            if not todo:
+                continue
+            here = ctx.world.part_pose(self.part.name)
+            ctx.world.set_part_pose(self.part.name, c.pose)
+            seed = next(reversed(c.valid.values())) if c.valid else ctx.start
+            try:
+                for g in todo:
+                    c.checked.add(g)
+                    c.tried += 1
+                    q = self._grasp_solution(c, g, seed)
+                    if q is not None:
+                        c.valid[g] = q
+            finally:
+                ctx.world.set_part_pose(self.part.name, here)
+            any_tried = True
+            c.exhausted = c.exhausted or (
+                len(c.valid) >= ctx.options.per_circle or c.tried >= tol.TRIES_PER_CIRCLE
+            )
+            graph.set_valid(c)
+        return any_tried
 
     def _grasp_solution(self, c: Circle, g: int, seed: np.ndarray) -> np.ndarray | None:
         """A collision-free configuration for grasp ``g`` at circle ``c`` with the fingers
@@ -299,9 +343,10 @@ class PartPlanner(PartMotions):
                 raise self._failure("time limit reached")
             path = self.graph.shortest()
             if path is None:
-                # Lazy to the end: evaluate more of the circles that have more to give.
-                more = [c for c in self.graph.circles.values() if c.evaluated and not c.exhausted]
-                if any([self.evaluate(c) for c in more]):
+                # Lazy to the end, and only where it can matter: the cheapest path through
+                # grasps not tried yet says which to try; none proves there is no path.
+                hope = self.graph.shortest(optimistic=True)
+                if hope is not None and self._try_untried(hope):
                     continue
                 # Motions that only timed out get another chance with twice the time.
                 if self.graph.deferred and ctx.clock.remaining() > 0:

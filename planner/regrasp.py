@@ -20,6 +20,10 @@ only when a shortest path passes through it, the infeasible nodes are removed,
 and the graph is searched again. Once a path is fully evaluated the motions
 along it are planned; a motion that fails removes the node it leads to, and
 the search goes on, until a plan is found or start and end are disconnected.
+When no path is left, an *optimistic* search (the grasps evaluated circles have not
+tried yet counted as valid) names the grasps worth trying next; when even it finds no
+path, none exists within the circles' caps, and the search stops without trying the
+rest.
 A motion that only ran out of time is not a proof that the node is infeasible: the
 node is *deferred* (taken out for now) and restored, with a larger time budget, when
 the graph has no other path.
@@ -78,6 +82,19 @@ class Circle:
     cursor: int = 0  # position in the circle's evaluation order
     order: np.ndarray | None = None  # evaluation order, fixed at the first evaluation
     exhausted: bool = False  # every candidate tried (or the per-circle caps reached)
+    checked: set[int] = field(default_factory=set)  # tried out of order (``untried``)
+    wrist_checked: bool = False  # its untried grasps with the wrist in the table: checked
+    _untried: tuple = (None, frozenset())  # (state it was computed in, the set)
+
+    def untried(self) -> frozenset[int]:
+        """The candidates an evaluated circle could still offer: not yet tried, while
+        its caps allow more (empty once exhausted)."""
+        if self.exhausted or self.order is None:
+            return frozenset()
+        state = (self.cursor, len(self.checked))
+        if self._untried[0] != state:
+            self._untried = (state, frozenset(self.order[self.cursor :].tolist()) - self.checked)
+        return self._untried[1]
 
 
 class RegraspGraph:
@@ -159,8 +176,12 @@ class RegraspGraph:
                 self._add_nodes(c, [g])
         return len(back)
 
-    def shortest(self) -> list[tuple[str, int]] | None:
+    def shortest(self, optimistic: bool = False) -> list[tuple[str, int]] | None:
         """The cheapest start-to-end path as [(circle key, grasp)], or None.
+
+        optimistic : also through the grasps evaluated circles have not tried yet
+        (``Circle.untried``), as if they were valid: None then proves that no path
+        exists within the circles' caps, whatever the untried grasps turn out to be.
 
         A path holds grasp g0 from the initial circle, regrasps in k middle circles and
         reaches the goal holding gk; it costs (k + 1) TRANSFER + k REGRASP +
@@ -171,17 +192,25 @@ class RegraspGraph:
         order), without walking a node graph.
         """
         self.searches += 1
+        nodes = self._nodes
+        if optimistic:
+            nodes = {
+                k: (v | {g for g in self.circles[k].untried() if (k, g) not in self._gone})
+                if self.circles[k].evaluated
+                else v
+                for k, v in nodes.items()
+            }
         init = [k for k, c in self.circles.items() if c.layer is Layer.INIT]
         goal = [k for k, c in self.circles.items() if c.layer is Layer.GOAL]
-        mids = [k for k, c in self.circles.items() if c.layer is Layer.MIDDLE and self._nodes[k]]
-        if not init or not goal or not self._nodes[init[0]] or not self._nodes[goal[0]]:
+        mids = [k for k, c in self.circles.items() if c.layer is Layer.MIDDLE and nodes[k]]
+        if not init or not goal or not nodes[init[0]] or not nodes[goal[0]]:
             return None
-        start, end = self._nodes[init[0]], self._nodes[goal[0]]
-        grasps = np.array(sorted(set().union(start, end, *(self._nodes[k] for k in mids))))
+        start, end = nodes[init[0]], nodes[goal[0]]
+        grasps = np.array(sorted(set().union(start, end, *(nodes[k] for k in mids))))
         col = {int(g): i for i, g in enumerate(grasps)}
         M = np.zeros((len(mids), len(grasps)), dtype=bool)  # middle circle x grasp
         for r, k in enumerate(mids):
-            M[r, [col[g] for g in self._nodes[k]]] = True
+            M[r, [col[g] for g in nodes[k]]] = True
         bad = QUALITY_COST * (1.0 - self.quality[grasps])  # (G,) an end grasp's cost
         at_goal = np.zeros(len(grasps), dtype=bool)
         at_goal[[col[g] for g in end]] = True

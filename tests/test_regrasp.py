@@ -178,3 +178,30 @@ def test_shortest_is_the_weighted_shortest_path_of_the_node_graph(seed):
     for k, g in path:
         assert g in graph.nodes_of(k)
     assert path[0][0] == "init" and path[-1][0] == "goal" and len(holds) >= 1
+
+
+def test_an_optimistic_search_counts_untried_grasps_and_proves_when_none_can_help():
+    # init offers 1 and 2, goal 3 and 4; only m0 holds a bridge (2 -> 3)
+    graph = RegraspGraph(circles([1, 2], [[2, 3], [5]], [3, 4]), Q, per_circle=8)
+    for key, valid, order, cursor in (
+        ("init", [1], [1, 2], 1),  # 2 not tried yet
+        ("goal", [4], [4, 3], 1),  # 3 not tried yet
+        ("m0", [], [2, 3], 0),  # neither tried
+    ):
+        c = graph.circles[key]
+        c.order, c.cursor = np.array(order, dtype=np.int64), cursor
+        evaluate(graph, key, valid)
+    assert graph.shortest() is None  # nothing valid joins init and goal yet
+    hope = graph.shortest(optimistic=True)
+    assert hope == [("init", 2), ("m0", 2), ("m0", 3), ("goal", 3)]
+    # the bridge 2 -> 3 fails where it was tried out of order: no path can exist now
+    m0 = graph.circles["m0"]
+    m0.checked |= {2, 3}
+    graph.set_valid(m0)
+    assert m0.untried() == frozenset()
+    assert graph.shortest(optimistic=True) is None
+    # an exhausted circle offers nothing untried
+    init = graph.circles["init"]
+    assert init.untried() == frozenset({2})
+    init.exhausted = True
+    assert init.untried() == frozenset()
