@@ -11,6 +11,7 @@ SUITES = (
     "bench.bench_distributed",
     "bench.bench_plan",
     "bench.bench_sequence",
+    "bench.bench_random",
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",
