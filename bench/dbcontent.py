@@ -3,8 +3,9 @@
 A distributed build writes parts and pairs in the order their results arrive, so row ids
 differ from a serial build's; the content must not. Every table's rows are taken with
 ``id`` and the wall-clock ``build_seconds`` left out and each foreign key replaced by
-the natural key of the row it points to (a part's name, a placement's or grasp's
-(part, idx), an assembly's key, a candidate's (assembly key, idx)), then sorted.
+the natural key of the row it points to (a part's name, a grasp set's (part, gripper),
+a placement's (part, idx), a grasp's (grasp set, idx), an assembly's key, a candidate's
+(assembly key, idx)), then sorted.
 """
 
 from __future__ import annotations
@@ -18,14 +19,23 @@ SKIP = {"id", "build_seconds"}
 NATURAL = {
     "grippers": ("digest",),
     "parts": ("name",),
+    "grasp_sets": ("part_id", "gripper_id"),
     "convex_pieces": ("part_id", "idx"),
-    "grasps": ("part_id", "idx"),
+    "grasps": ("grasp_set_id", "idx"),
     "placements": ("part_id", "idx"),
     "assemblies": ("key",),
     "assembly_candidates": ("assembly_id", "idx"),
 }
 # Referenced tables first, so that their natural keys are known when resolving.
-ORDER = ("grippers", "parts", "convex_pieces", "grasps", "placements", "assemblies")
+ORDER = (
+    "grippers",
+    "parts",
+    "grasp_sets",
+    "convex_pieces",
+    "grasps",
+    "placements",
+    "assemblies",
+)
 
 
 def contents(path: str | Path) -> dict[str, list[tuple]]:

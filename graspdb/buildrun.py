@@ -24,45 +24,67 @@ from graspdb.buildplan import BuildPlan, Group, PairItem, PartItem
 from graspdb.buildreport import BuildReport, BuildSummary, PairReport, Report, Status
 from graspdb.errors import GraspdbError
 from graspdb.fanout import ItemError, describe, transport_part
+from graspdb.pairside import GraspSetBuild
 from graspdb.store import (
     CandidateStatus,
     Database,
     delete_assembly,
+    get_part,
     write_assembly,
+    write_grasp_set,
     write_part,
 )
 
 
-def _unchanged(it: PartItem | PairItem) -> Report:
+def _gripper(it: PartItem | PairItem, plan: BuildPlan) -> str:
+    return it.gripper.name if isinstance(it, PairItem) else plan.gripper.name
+
+
+def _unchanged(it: PartItem | PairItem, plan: BuildPlan) -> Report:
+    g = _gripper(it, plan)
     if isinstance(it, PartItem):
-        return BuildReport(it.name, Status.UNCHANGED, it.old.n_grasps, it.old.n_placements, 0.0)
+        n = it.old_set.n_grasps
+        return BuildReport(it.name, Status.UNCHANGED, n, it.old.n_placements, 0.0, gripper=g)
     acc, n = it.old.n_accepted, it.old.n_candidates
-    return PairReport(it.a, it.b, Status.UNCHANGED, acc, n - acc, 0.0)
+    return PairReport(it.a, it.b, Status.UNCHANGED, acc, n - acc, 0.0, gripper=g)
 
 
-def _failed(it: PartItem | PairItem, why: str) -> Report:
+def _failed(it: PartItem | PairItem, why: str, plan: BuildPlan) -> Report:
+    g = _gripper(it, plan)
     if isinstance(it, PartItem):
-        return BuildReport(it.name, Status.FAILED, 0, 0, 0.0, error=why)
-    return PairReport(it.a, it.b, Status.FAILED, 0, 0, 0.0, error=why, carried=it.carried)
+        return BuildReport(it.name, Status.FAILED, 0, 0, 0.0, error=why, gripper=g)
+    return PairReport(
+        it.a, it.b, Status.FAILED, 0, 0, 0.0, error=why, carried=it.carried, gripper=g
+    )
 
 
-def _written(it: PartItem | PairItem, rows) -> Report:
-    status = Status.BUILT if it.old is None else Status.REBUILT
+def _written(it: PartItem | PairItem, rows, plan: BuildPlan) -> Report:
+    g = _gripper(it, plan)
     if isinstance(it, PartItem):
+        if isinstance(rows, GraspSetBuild):  # this gripper's grasps on the stored part
+            gs = rows.rows
+            status = Status.BUILT if it.old_set is None else Status.REBUILT
+            n_places = len(rows.base.placements)
+            return BuildReport(it.name, status, len(gs), n_places, gs.build_seconds,
+                               timings=gs.timings, gripper=g)  # fmt: skip
         return BuildReport(
             it.name,
-            status,
-            len(rows.grasp_width),
+            Status.BUILT if it.old is None else Status.REBUILT,
+            len(rows.grasp_sets[0]),
             len(rows.placement_margin),
             rows.build_seconds,
             it.part.repaired,
             rows.timings,
             it.part.repair,
+            gripper=g,
+            also_rebuilt=tuple(o.name for o in it.also),
         )
+    status = Status.BUILT if it.old is None else Status.REBUILT
     acc = sum(c.status is CandidateStatus.OK for c in rows.candidates)
     return PairReport(
-        it.a, it.b, status, acc, len(rows.candidates) - acc, rows.build_seconds, carried=it.carried
-    )
+        it.a, it.b, status, acc, len(rows.candidates) - acc, rows.build_seconds,
+        carried=it.carried, gripper=g,
+    )  # fmt: skip
 
 
 class _Run:
@@ -87,8 +109,15 @@ class _Run:
         items = {}
         for it in self.plan.parts:
             if it.todo:
+                # base: this gripper's grasps only, on the stored part's pieces and placements
                 h = self.ex.part(
-                    it.label, transport_part(it.part), spec, self.plan.params, it.pieces
+                    it.label,
+                    transport_part(it.part),
+                    spec,
+                    self.plan.params,
+                    it.pieces,
+                    also=tuple(g.to_dict() for g in it.also),
+                    base=it.base,
                 )
                 self.handle[id(it)], items[id(h)] = h, it
         by_name = {it.name: it for it in self.plan.parts if it.todo}
@@ -97,14 +126,14 @@ class _Run:
                 a, b = (
                     q.sides[n] if n in q.sides else self.handle[id(by_name[n])] for n in (q.a, q.b)
                 )
-                h = self.ex.pair(q.label, a, b, q.relative, spec, q.params)
+                h = self.ex.pair(q.label, a, b, q.relative, q.gripper.to_dict(), q.params)
                 self.handle[id(q)], items[id(h)] = h, q
         return items
 
     def run(self) -> list[Report]:
         for it in self.plan.items:
             if not it.todo:
-                self.report(it, _unchanged(it))
+                self.report(it, _unchanged(it, self.plan))
         items = self.submit()
         for h, value, exc in self.ex.as_completed():
             it = items.get(id(h))
@@ -145,7 +174,7 @@ class _Run:
                 msg = why
             else:
                 msg = f"not written: {culprit.label} failed"
-            self.report(it, _failed(it, msg))
+            self.report(it, _failed(it, msg, self.plan))
             if id(it) not in self.result and id(it) in self.handle:
                 self.ex.cancel(self.handle[id(it)])
 
@@ -163,11 +192,17 @@ class _Run:
             with self.db.transaction() as s:
                 for p in g.parts:
                     rows = res[id(p)]
+                    if isinstance(rows, GraspSetBuild):  # the stored part keeps the rest
+                        write_grasp_set(s, get_part(s, p.name).id, rows.rows)
+                        continue
                     rows.source_bytes = p.part.source_bytes  # kept here, not sent to the task
                     write_part(s, rows)
+                # Every replaced pair first (gone already if a part was rebuilt): a new
+                # row may take a deleted row's id, which a later delete must not hit.
                 for q in pairs:
                     if q.old is not None:
-                        delete_assembly(s, q.old.id)  # gone already if a part was rebuilt
+                        delete_assembly(s, q.old.id)
+                for q in pairs:
                     write_assembly(s, res[id(q)])
         except GraspdbError as exc:
             self.fail(g, g.items[0], str(exc))
@@ -180,9 +215,9 @@ class _Run:
                 why = own.message
                 if it.old is not None and g.parts:
                     why += " (the stored pair was removed with its part's rebuild)"
-                self.report(it, _failed(it, why))
+                self.report(it, _failed(it, why, self.plan))
             else:
-                self.report(it, _written(it, own))
+                self.report(it, _written(it, own, self.plan))
             # Let the rows go; a part's pairs hold on to its task by themselves.
             self.result.pop(id(it), None)
             self.handle.pop(id(it), None)

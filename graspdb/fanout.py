@@ -34,11 +34,11 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.assembly import AssemblyParams
-from graspdb.build import BuildParams, Progress, part_rows
+from graspdb.build import BuildParams, Progress, grasp_set_rows, part_rows
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, GraspdbError
 from graspdb.gripper import Gripper
-from graspdb.pairside import PairSide, pair_rows, side_from_rows
+from graspdb.pairside import GraspSetBuild, PairSide, pair_rows, side_from_rows, side_from_set
 from graspdb.parts import Part
 from graspdb.store import AssemblyRows, PartRows
 
@@ -73,36 +73,59 @@ def part_task(
     params: BuildParams,
     pieces: Decomposition | None = None,
     progress: Progress | None = None,
-) -> PartRows | ItemError:
-    """One part's rows (``graspdb.build.part_rows``), or ItemError saying why not.
+    also: tuple[dict, ...] = (),
+    base: PairSide | None = None,
+) -> PartRows | GraspSetBuild | ItemError:
+    """One part's rows (``graspdb.build.part_rows``, with the grasps of ``gripper`` and of
+    each of ``also``), or, given the stored part's ``base`` side, only its grasps for
+    ``gripper`` on the stored pieces and placements (a GraspSetBuild); or ItemError
+    saying why not.
 
     Never raises: an error comes back as a plain value, like the rows (Dask's own
     exception transport can fail on some tracebacks and leave the client waiting)."""
     try:
-        return part_rows(part, Gripper.from_dict(gripper), params, progress, pieces)
+        g = Gripper.from_dict(gripper)
+        if base is not None:
+
+            def report(stage: str, frac: float) -> None:
+                if progress is not None:
+                    progress(part.name, stage, frac)
+
+            poses = base.placements.part_in_table
+            return GraspSetBuild(base, grasp_set_rows(part, base.pieces, poses, g, params, report))
+        others = [Gripper.from_dict(d) for d in also]
+        return part_rows(part, g, params, progress, pieces, also=others)
     except Exception as exc:
         return _item_error(part.name, exc)
 
 
 def pair_task(
-    a: PartRows | PairSide | ItemError,
-    b: PartRows | PairSide | ItemError,
+    a: PartRows | GraspSetBuild | PairSide | ItemError,
+    b: PartRows | GraspSetBuild | PairSide | ItemError,
     relative: np.ndarray,
     gripper: dict,
     params: AssemblyParams,
     label: str = "",
 ) -> AssemblyRows | ItemError:
-    """One pair's rows from its parts' rows (fresh or stored), or ItemError saying why not
-    (never raises, as :func:`part_task`)."""
+    """One pair's rows from its parts' rows (fresh or stored) for ``gripper``, or
+    ItemError saying why not (never raises, as :func:`part_task`)."""
     for x in (a, b):
         if isinstance(x, ItemError):
             return ItemError(label, f"not built: part {x.label} failed")
     try:
-        sa = a if isinstance(a, PairSide) else side_from_rows(a)
-        sb = b if isinstance(b, PairSide) else side_from_rows(b)
-        return pair_rows(sa, sb, relative, Gripper.from_dict(gripper), params)
+        g = Gripper.from_dict(gripper)
+        sa, sb = (_side_of(x, g) for x in (a, b))
+        return pair_rows(sa, sb, relative, g, params)
     except Exception as exc:
         return _item_error(label, exc)
+
+
+def _side_of(x: PartRows | GraspSetBuild | PairSide, gripper: Gripper) -> PairSide:
+    if isinstance(x, PairSide):
+        return x
+    if isinstance(x, GraspSetBuild):
+        return side_from_set(x)
+    return side_from_rows(x, gripper)
 
 
 # ---------------------------------------------------------------------- in process
@@ -133,8 +156,8 @@ class SerialExecutor:
     def __exit__(self, *exc) -> None:
         self.jobs.clear()
 
-    def part(self, label, part, gripper, params, pieces=None) -> _Job:
-        job = _Job(part_task, (part, gripper, params, pieces, self.progress), False)
+    def part(self, label, part, gripper, params, pieces=None, also=(), base=None) -> _Job:
+        job = _Job(part_task, (part, gripper, params, pieces, self.progress, also, base), False)
         self.jobs.append(job)
         return job
 
@@ -258,14 +281,15 @@ class DaskExecutor:
         self.futures[fut.key] = fut
         return fut
 
-    def part(self, label, part, gripper, params, pieces=None):
+    def part(self, label, part, gripper, params, pieces=None, also=(), base=None):
         # Parts that need a convex decomposition (an exact split or seconds of coacd)
         # start first, so that no worker is left with a long one at the end while the
         # others idle.
-        heavy = pieces is None and not _is_convex(part)
+        heavy = pieces is None and base is None and not _is_convex(part)
         return self._submit(
-            "part", label, part_task, part, gripper, params, pieces, priority=int(heavy)
-        )
+            "part", label, part_task, part, gripper, params, pieces, None, also, base,
+            priority=int(heavy),
+        )  # fmt: skip
 
     def pair(self, label, a, b, relative, gripper, params):
         # A pair whose parts are done runs before the next part: its rows are written early.

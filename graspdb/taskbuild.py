@@ -1,7 +1,8 @@
 """What tasks ask the builder for: their parts, their pairs, and checks of their poses.
 
 A task names two mesh files and B's pose in A's frame. Its parts are named by their
-file stems, or reuse a stored part with the same geometry under another name. Before
+file stems, or reuse a stored part with the same geometry under another name (which is
+then built for the task's gripper, if it has no grasps for it yet). Before
 anything is written, each task's relative pose is refused if the parts interpenetrate
 (``graspdb.sweep.check_relative``, allowing for the measured excess of their convex
 pieces) or if gravity cannot hold it in any stable placement of either part
@@ -17,11 +18,10 @@ from pathlib import Path
 
 from graspdb import tolerances as tol
 from graspdb.assembly import check_supported
-from graspdb.build import BuildParams, build_key
+from graspdb.build import BuildParams, part_key, stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError
-from graspdb.gripper import Gripper, panda_hand
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
 from graspdb.store import Database, part_by_geometry, read_pieces
@@ -51,20 +51,20 @@ def task_request(
     tasks: Sequence[str | Path | Task],
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
     force: bool = False,
     max_repair: float | None = None,
 ) -> tuple[list[Part], list[PairRequest], dict[str, Decomposition]]:
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
     tasks : task files or ``graspdb.task.Task`` objects already read.
+    The pieces depend on the part's parameters only (``build.part_key``), not on the
+    gripper: stored ones are reused whatever gripper is built (unless ``force``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
     Raises TaskError, MeshError, PoseError, and BuildError (two meshes under one name, a
     relative pose that interpenetrates or that gravity cannot hold), all before anything
     is written.
     """
     params = params or BuildParams()
-    gripper = gripper or panda_hand()
     read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
     loaded: dict[Path, Part] = {}
     shapes: dict[str, _Shape] = {}  # geometry sha256 -> its shape
@@ -80,7 +80,7 @@ def task_request(
                 part = loaded[tp.mesh]
                 geo = part.geometry_sha256
                 if geo not in shapes:
-                    shapes[geo] = _shape(s, part, parts, gripper, params, force)
+                    shapes[geo] = _shape(s, part, parts, params, force)
                     if shapes[geo].pieces is None:
                         fresh.append(shapes[geo])
                 both.append(shapes[geo])
@@ -97,12 +97,15 @@ def task_request(
     return parts, requests, computed
 
 
-def _shape(s, part: Part, parts: list[Part], gripper, params: BuildParams, force: bool) -> _Shape:
+def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -> _Shape:
     """The shape of a newly seen geometry; appends its part to ``parts`` if it is built."""
     stored = part_by_geometry(s, part.geometry_sha256)
     if stored is not None and stored.name != part.name:
-        # the same shape under another name: reuse it (never rebuilt under a second name)
+        # the same shape under another name: reuse it (never rebuilt under a second name),
+        # built as stored for this gripper's grasps (unchanged if it has them)
         pieces, excess = read_pieces(s, stored.id), stored.pieces_excess or 0.0
+        if all(p.name != stored.name for p in parts):
+            parts.append(stored_part(s, stored))
         return _Shape(dataclasses.replace(part, name=stored.name), stored.name, pieces, excess)
     clash = next((p for p in parts if p.name == part.name), None)
     if clash is not None:
@@ -111,8 +114,8 @@ def _shape(s, part: Part, parts: list[Part], gripper, params: BuildParams, force
             f"({clash.source_name} and {part.source_name}): rename one file"
         )
     parts.append(part)
-    kept = stored is not None and stored.build_key == build_key(part, gripper, params) and not force
-    if kept:  # unchanged: its stored pieces are the ones a build would compute
+    kept = stored is not None and stored.build_key == part_key(part, params) and not force
+    if kept:  # same part key: its stored pieces are the ones a build would compute
         return _Shape(part, part.name, read_pieces(s, stored.id), stored.pieces_excess or 0.0)
     return _Shape(part, part.name, None, 0.0)
 

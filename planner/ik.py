@@ -204,7 +204,7 @@ class IK:
         Tt = pin.SE3(Tb[:3, :3], Tb[:3, 3])
         r = self.robot
         q0 = r.home if seed is None else np.asarray(seed, dtype=np.float64)
-        f = r.finger_range[1] if finger is None else float(finger)
+        f = r.finger_open if finger is None else float(finger)
 
         def valid(q: np.ndarray, ok: bool) -> bool:
             return ok and (world is None or world.is_valid(q, f, margin))
@@ -216,6 +216,7 @@ class IK:
         found: list[np.ndarray] = []
         for _ in range(restarts):
             q, ok = self.local(Tt, r.random_q(gen))
+            q = r.unwrap(q, q0)  # continuous joints: the same pose, nearest the seed
             if valid(q, ok):
                 found.append(q)
                 if len(found) >= candidates:

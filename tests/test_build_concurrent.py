@@ -22,6 +22,7 @@ N_BOXES, N_PAIRS = 16, 8  # a build that lasts while the queries run
 def test_serve_and_plan_answer_while_a_build_writes(tmp_path, check_plan):
     db = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db)
+    before = check_consistent(db)  # the committed database's parts and pairs
     cat = box_catalogue(tmp_path / "boxes", N_BOXES, N_PAIRS)
     srv = Server(db, tmp_path, "--workers", "1", "--queue", "2")
     task = load_task(TASKS / "paper.toml")
@@ -72,4 +73,7 @@ def test_serve_and_plan_answer_while_a_build_writes(tmp_path, check_plan):
             build.wait(60)
         srv.stop()
     assert len(lines) == N_BOXES + N_PAIRS
-    assert check_consistent(db) == {"parts": 4 + N_BOXES, "assemblies": 2 + N_PAIRS}
+    assert check_consistent(db) == {
+        "parts": before["parts"] + N_BOXES,
+        "assemblies": before["assemblies"] + N_PAIRS,
+    }

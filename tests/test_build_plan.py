@@ -67,7 +67,7 @@ def test_pair_from_fresh_rows_equals_pair_from_the_store(tmp_db):
         # clearance: each grasp's own pre-grasp opening (not the constant for all)
         for field in ("ids", "hand_in_part", "p0", "p1", "width", "quality", "clearance"):
             assert array_equal(getattr(f.grasps, field), getattr(s_.grasps, field)), field
-        assert array_equal(f.grasps.clearance, rows[n].grasp_clearance)
+        assert array_equal(f.grasps.clearance, rows[n].grasp_sets[0].clearance)
         for field in ("ids", "part_in_table", "margin"):
             assert array_equal(getattr(f.placements, field), getattr(s_.placements, field))
         assert len(f.placements.grasps) == len(s_.placements.grasps) > 0
@@ -84,7 +84,7 @@ def test_pair_from_fresh_rows_equals_pair_from_the_store(tmp_db):
     # ... and the same as assembly_rows given the stored records and arrays directly
     with tmp_db.session() as s:
         rec = {n: get_part(s, n) for n in rows}
-        ga, gb = (read_grasps(s, rec[n].id) for n in ("l_block", "block"))
+        ga, gb = (read_grasps(s, rec[n].grasp_set().id) for n in ("l_block", "block"))
         pa, pb = read_placements(s, rec["l_block"].id, ga), read_placements(s, rec["block"].id, gb)
         qa, qb = (read_pieces(s, rec[n].id) for n in ("l_block", "block"))
     c = assembly_rows(
@@ -254,4 +254,55 @@ def test_rows_do_not_depend_on_transport():
     p = _parts("block")[0]
     a, b = part_rows(p, g, FAST), part_rows(transport_part(p), g, FAST)
     assert b.source_bytes == b"" and a.source_bytes == p.source_bytes
-    assert a.build_key == b.build_key and array_equal(a.grasp_hand_in_part, b.grasp_hand_in_part)
+    assert a.build_key == b.build_key and array_equal(
+        a.grasp_sets[0].hand_in_part, b.grasp_sets[0].hand_in_part
+    )
+
+
+def _set_id(rec) -> tuple:
+    gs = rec.grasp_set("panda_hand")
+    return gs.id, gs.build_key, gs.n_grasps
+
+
+def test_grippers_share_a_part_and_a_whole_rebuild_carries_every_grippers_pairs(tmp_path):
+    """A second gripper's build adds its grasps on the stored pieces and placements (the
+    first gripper's rows untouched); a whole rebuild (new seed) rebuilds both grippers'
+    grasps and carries both pairs, each with its own gripper's grasps."""
+    from graspdb.gripper import load_gripper
+    from graspdb.store import list_assemblies
+
+    db = _paper_db(tmp_path)
+    with db.session() as s:
+        panda_sets = {n: _set_id(get_part(s, n)) for n in ("l_block", "block")}
+        pieces = {n: read_pieces(s, get_part(s, n).id) for n in ("l_block", "block")}
+    g2 = load_gripper("robotiq_2f85")
+    pair = [PairRequest("l_block", "block", PAPER)]
+    summary = build(db, _parts("l_block", "block"), pair, FAST, gripper=g2)
+    assert [(r.status, r.gripper) for r in summary.reports] == [(Status.BUILT, "robotiq_2f85")] * 3
+    with db.session() as s:
+        for n in ("l_block", "block"):
+            rec = get_part(s, n)
+            assert _set_id(rec) == panda_sets[n]  # the same set, untouched
+            assert rec.grippers == ["panda_hand", "robotiq_2f85"]
+            assert all(
+                array_equal(a[0], b[0])
+                for a, b in zip(read_pieces(s, rec.id), pieces[n], strict=True)
+            )
+    # A whole rebuild for the 2F-85: the Franka Hand's grasps and pair come with it
+    # (the pair asked for is written before the carried one: a new row may take the
+    # id of a removed one, which must not be deleted then).
+    seed = dataclasses.replace(FAST, seed=1)
+    summary = build(db, _parts("l_block", "block"), pair, seed, gripper=g2)
+    parts, pairs = summary.parts, summary.pairs
+    assert {(r.status, r.also_rebuilt) for r in parts} == {(Status.REBUILT, ("panda_hand",))}
+    assert sorted((q.gripper, q.carried, q.status) for q in pairs) == [
+        ("panda_hand", True, Status.REBUILT),
+        ("robotiq_2f85", False, Status.REBUILT),
+    ]
+    with db.session() as s:
+        stored = sorted((a.gripper_name, a.n_accepted) for a in list_assemblies(s))
+        for n in ("l_block", "block"):
+            assert all(g.params["seed"] == 1 for g in get_part(s, n).grasp_sets)
+    assert stored == sorted((q.gripper, q.accepted) for q in pairs)
+    check_consistent(db.engine.url.database)
+    db.close()

@@ -25,7 +25,7 @@ class _World:
 
 
 def _motions(wall):
-    gripper = SimpleNamespace(finger_of=lambda f: f, joint_value=lambda x: x)
+    gripper = SimpleNamespace(finger_of=lambda f: f, joint_value=lambda x: x, point_speed=1.0)
     m = PartMotions()
     m.ctx = SimpleNamespace(world=_World(wall), gripper=gripper)
     return m

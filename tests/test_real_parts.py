@@ -55,7 +55,7 @@ def test_grasp_counts_of_the_bundled_parts_do_not_drop(demo_db):
     """At least as many grasps as before wall grasps (round 1's counts, seed 0)."""
     before = dict(block=2863, l_block=2303, peg=2168, socket=2785)
     with demo_db.session() as s:
-        now = {n: get_part(s, n).n_grasps for n in before}
+        now = {n: get_part(s, n).grasp_set("panda_hand").n_grasps for n in before}
     assert all(now[n] >= before[n] for n in before), now
 
 
@@ -65,7 +65,7 @@ def test_wide_socket_has_only_wall_grasps_and_is_carried_by_one(db, tmp_path):
     to the goal, then stands the peg (lying at first) in the hole."""
     with db.session() as s:
         rec = get_part(s, "wide_socket")
-        g = read_grasps(s, rec.id)
+        g = read_grasps(s, rec.grasp_set("panda_hand").id)
     walls = np.isclose(g.width, 0.028, atol=1e-6)
     upright = np.isclose(g.width, 0.05, atol=1e-6)  # bottom to top: not on the table
     assert walls.sum() > 100 and np.all(walls | upright)
@@ -97,7 +97,7 @@ def test_a_cup_is_grasped_by_its_rim(tmp_path):
         res = CliRunner().invoke(cli, ["build", str(tmp_path / "square_cup.stl"), "--db", d.url])
         assert res.exit_code == 0, res.output
         with d.session() as s:
-            g = read_grasps(s, get_part(s, "square_cup").id)
+            g = read_grasps(s, get_part(s, "square_cup").grasp_set().id)
     top = np.minimum(g.p0[:, 2], g.p1[:, 2]) > 0.04
     rim = np.isclose(g.width, 0.008, atol=1e-6) & top
     assert rim.sum() > 20, rim.sum()
