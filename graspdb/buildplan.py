@@ -203,6 +203,10 @@ def plan_build(
     pieces : decompositions by part name, computed beforehand (passed to ``part_rows``).
     Raises BuildError (a geometry stored under another name, a pair of one part twice),
     NotFoundError (a pair naming an unknown part) and PoseError (a bad relative pose).
+
+    Long on purpose: one read-only pass over the store decides, per part and per pair,
+    unchanged, new or rebuilt, and which items commit together; split, each half would
+    open its own session and could see a different database.
     """
     params = params or BuildParams()
     gripper = gripper or panda_hand()

@@ -341,6 +341,10 @@ def plan_grasps(
     gripper : the hand. mu : friction coefficient. n_samples : surface samples.
     n_rolls : palm orientations per contact pair. seed : surface sampling seed.
     Returns a GraspSet, best first (possibly empty). Raises MeshError, BuildError.
+
+    Long on purpose: the sampler's stages (sample, pair the hits, friction cones, rolls,
+    hand collision, quality, dedup) each time their own ``timings`` entry in order; the
+    stages themselves are the functions above.
     """
     if mu <= 0 or n_samples < 1 or n_rolls < 1:
         raise BuildError(
