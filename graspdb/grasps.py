@@ -342,9 +342,10 @@ def plan_grasps(
     n_rolls : palm orientations per contact pair. seed : surface sampling seed.
     Returns a GraspSet, best first (possibly empty). Raises MeshError, BuildError.
 
-    Long on purpose: the sampler's stages (sample, pair the hits, friction cones, rolls,
-    hand collision, quality, dedup) each time their own ``timings`` entry in order; the
-    stages themselves are the functions above.
+    Long on purpose: it reads as the module docstring's numbered stages in order (the
+    contact pairs, the palm rolls, collisions, quality, order and near-duplicates),
+    the arrays of one stage feeding the next; the stages' work is in the functions
+    above.
     """
     if mu <= 0 or n_samples < 1 or n_rolls < 1:
         raise BuildError(
