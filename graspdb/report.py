@@ -219,7 +219,10 @@ def disassembly_detail(db: Database, key: str) -> dict:
     """A stored disassembly graph, named by a task file (TASK.toml: its parts are named as
     in the task) or by its parts' stored names joined by '+' in any order (then part i of
     the canonical order is 'name#i'): every stance, sub-assembly and removal, with the
-    reasons."""
+    reasons.
+
+    Long on purpose: one document, its sections built in the order they are shown;
+    the rows of each come from the store's records as they are."""
     from pathlib import Path
 
     from graspdb.errors import NotFoundError, choices

@@ -228,6 +228,9 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
 
     With ``base_dir`` every part needs ``mesh`` (a path relative to it); without
     it (service requests) every part names a stored part with ``part``.
+
+    Long on purpose: the fields are validated in the order of the format's
+    description, so the first error a user gets is the first one in their file.
     """
     if not isinstance(data, dict):
         raise TaskError(f"{source}: a task is a table/object, got {type(data).__name__}")

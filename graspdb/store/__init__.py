@@ -1,29 +1,14 @@
 """The graspdb store: SQLAlchemy models, the database handle and a typed read/write API."""
 
-from graspdb.store.api import (
+from graspdb.store.assemblies import (
     AssemblyRecord,
     count_rows,
     delete_assembly,
-    delete_part,
     find_assembly,
-    find_part,
     get_assembly,
-    get_grasp_set,
-    get_part,
     list_assemblies,
-    list_parts,
-    part_by_file,
-    part_by_geometry,
-    part_names,
     read_candidates,
-    read_grasps,
-    read_gripper,
-    read_pieces,
-    read_placements,
-    read_source,
     write_assembly,
-    write_grasp_set,
-    write_part,
 )
 from graspdb.store.db import Database, resolve_url, upgrade
 from graspdb.store.disassembly import (
@@ -34,6 +19,23 @@ from graspdb.store.disassembly import (
     list_disassemblies,
     read_disassembly,
     write_disassembly,
+)
+from graspdb.store.parts import (
+    delete_part,
+    find_part,
+    get_grasp_set,
+    get_part,
+    list_parts,
+    part_by_file,
+    part_by_geometry,
+    part_names,
+    read_grasps,
+    read_gripper,
+    read_pieces,
+    read_placements,
+    read_source,
+    write_grasp_set,
+    write_part,
 )
 from graspdb.store.records import (
     AssemblyRows,

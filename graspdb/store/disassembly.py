@@ -59,7 +59,10 @@ class DisassemblyRecord:
 
 def write_disassembly(session: Session, rows: DisassemblyRows, gripper_id: int) -> int:
     """Insert one assembly's rows (inside a transaction), replacing any with the same
-    content (an older build of the same assembly). Returns its id."""
+    content (an older build of the same assembly). Returns its id.
+
+    Long on purpose: one bulk insert per table (parts, stances, nodes, edges, removals),
+    each needing the ids of the one before, inside the caller's transaction."""
     for old in session.scalars(
         select(m.Disassembly.id).where(
             (m.Disassembly.content == rows.content) | (m.Disassembly.key == rows.key)

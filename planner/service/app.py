@@ -176,6 +176,9 @@ def _document_tokens(app: FastAPI) -> None:
 
 
 def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
+    """The service's routes. Long on purpose: FastAPI routes are closures over the app's
+    state, declared together so the OpenAPI document lists them in this order."""
+
     @app.post(
         "/v1/plans",
         summary="Plan a task",
