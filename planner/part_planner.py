@@ -227,7 +227,10 @@ class PartPlanner(PartMotions):
                     blocked = np.concatenate([blocked, hit])
                 g = int(c.order[i])
                 c.cursor += 1
-                if blocked[i - start] or g in c.checked:
+                if blocked[i - start]:
+                    self._no_wrist(c, [g])
+                    continue
+                if g in c.checked:
                     continue
                 c.tried += 1
                 q = self._grasp_solution(c, g, seed)
@@ -252,6 +255,57 @@ class PartPlanner(PartMotions):
         ctx.stats.seconds.graph += time.perf_counter() - t
         return c.cursor > start
 
+    def hopeless(self, free: dict | None, movers: list[str]) -> bool:
+        """Whether earlier attempts already proved that this part has no path, wherever
+        the parts in ``movers`` are: in a graph whose circles offer every candidate not
+        known to fail with those parts out of the way (``free``, see ``share_free``; the
+        goal, which changes with every attempt, offers all of its candidates), not even
+        an optimistic path exists. The parts that moved can only take grasps away, so
+        that is a proof, and it needs no motion of theirs: the search asks it before
+        planning the base."""
+        if not free or not movers:
+            return False
+        out = []
+        for c in self.circles():
+            known = free.get(c.key, {}) if c.layer is not Layer.GOAL else {}
+            out.append(
+                Circle(
+                    c.key,
+                    c.layer,
+                    c.pose,
+                    c.candidates,
+                    c.placement,
+                    c.yaw,
+                    evaluated=True,
+                    valid={g: q for g, q in known.items() if q is not None},
+                    order=np.asarray(c.candidates, dtype=np.int64),
+                    checked={g for g, q in known.items() if q is None},
+                    # a circle's grasps are tried TRIES_PER_CIRCLE times a query at most,
+                    # and it keeps per_circle valid ones, as the base's circles (shared
+                    # between attempts) do
+                    exhausted=len(known) >= tol.TRIES_PER_CIRCLE
+                    or sum(q is not None for q in known.values()) >= self.ctx.options.per_circle,
+                )
+            )
+        graph = RegraspGraph(out, self.quality, self.ctx.options.per_circle)
+        return graph.shortest(optimistic=True) is None
+
+    def hopeless_failure(self, movers: list[str]) -> PartFailure:
+        return PartFailure(
+            f"{self.part.name}: {Cause.NO_REGRASP_PATH}: not even with "
+            f"{', '.join(movers)} out of the way (what earlier attempts found)",
+            self.part.name,
+            Cause.NO_REGRASP_PATH,
+        )
+
+    def _no_wrist(self, c: Circle, grasps) -> None:
+        """Remember grasps whose wrist would be in the table at circle c: they fail
+        wherever the other parts are (see ``_hopeless``)."""
+        if self.free is not None and c.layer is not Layer.GOAL:
+            known = self.free.setdefault(c.key, {})
+            for g in grasps:
+                known.setdefault(int(g), None)
+
     def _try_untried(self, path: list[tuple[str, int]]) -> bool:
         """Try grasps that the evaluated circles on ``path`` (an optimistic one) have not
         tried yet, out of their order: the path's own, then those that could join the
@@ -266,6 +320,7 @@ class PartPlanner(PartMotions):
                 rest = c.order[c.cursor :]
                 hit = ctx.world.wrist_in_table(c.pose @ self.hand_in_part[rest])
                 c.checked.update(int(g) for g in rest[hit])
+                self._no_wrist(c, rest[hit])
                 c.wrist_checked = True
             left = c.untried()
             on_path = [g for k, g in path if k == c.key and g in left]
@@ -336,6 +391,8 @@ class PartPlanner(PartMotions):
         Raises PartFailure (with its cause) when the graph runs out of paths.
         """
         ctx = self.ctx
+        if self.hopeless(self.free, self.movers):
+            raise self.hopeless_failure(self.movers)
         self.graph = RegraspGraph(self.circles(), self.quality, ctx.options.per_circle)
         turn = [0, 0]  # evaluations of more end grasps, of new placements (taking turns)
         while True:

@@ -193,10 +193,13 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
             ctx, other, Goal(retracted, cand.other_grasps, other_final), [base], task.table
         ),
     ]
+    free = ctx.free_circles.setdefault(other_name, {})
     try:
+        if planners[1].hopeless(free, [base_name]):  # known before the base moves
+            raise planners[1].hopeless_failure([base_name])
         for k, pp in enumerate(planners):
             if k:  # planned with the base moved: share what it finds with the base away
-                pp.share_free(ctx.free_circles.setdefault(other_name, {}), [base_name])
+                pp.share_free(free, [base_name])
             try:
                 rec = pp.plan(rec)
             finally:

@@ -95,6 +95,7 @@ class FakePart(PartPlanner):
         self.part = SimpleNamespace(name="P")
         self.quality = np.full(10, 0.5)
         self.graph, self.failures, self.chosen = None, [], None
+        self.free, self.movers = None, []
         self._cands, self._valid, self._motions = cands, valid, motions
         self.evaluated, self.executed = [], []
 
@@ -204,3 +205,19 @@ def test_a_bug_in_a_motion_is_raised_not_turned_into_a_reason():
     p = Buggy([("init", INIT, [1]), ("goal", GOAL, [1])], {"init": [1], "goal": [1]}, {})
     with pytest.raises(PlanningError, match="already holds"):
         p.plan(rec="rec")
+
+
+def test_a_part_known_to_fail_with_the_others_away_is_hopeless_before_any_search():
+    cands = [("init", Layer.INIT, [1, 2]), ("m0", Layer.MIDDLE, [2, 3]), ("goal", Layer.GOAL, [3])]
+    pp = FakePart(cands, {}, {})
+    assert not pp.hopeless(None, ["B"]) and not pp.hopeless({}, ["B"])
+    # grasp 3 was never tried at m0 (with B away): a path init 2 -> m0 -> 3 may exist
+    assert not pp.hopeless({"init": {1: None}, "m0": {2: np.zeros(7)}}, ["B"])
+    # 3 failed at m0 with B away, so it fails wherever B is; 1 and 2 never reach the goal
+    free = {"init": {1: None}, "m0": {2: np.zeros(7), 3: None}}
+    assert pp.hopeless(free, ["B"])
+    pp.free, pp.movers = free, ["B"]
+    with pytest.raises(PartFailure) as exc:
+        pp.plan(None)
+    assert exc.value.cause is Cause.NO_REGRASP_PATH and "B out of the way" in str(exc.value)
+    assert pp.evaluated == []  # nothing was evaluated
