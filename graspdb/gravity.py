@@ -89,9 +89,10 @@ def _equations(pieces: list[Piece], pose: np.ndarray) -> list[np.ndarray]:
 
 def drop_distances(points: np.ndarray, equations: list[np.ndarray], table_z: float | None):
     """(n,) how far [m] each point can move straight down before it enters a support
-    (0 if inside one already, inf if nothing is under it). Entering means running at
-    least SUPPORT_ENTRY inside it: a point on a support's underside, whose way down
-    only grazes it, is not held by it."""
+    (0 if inside one already, inf if nothing is under it). Entering means running more
+    than SUPPORT_ENTRY inside it: a point on a support's underside or on the plane of
+    one of its vertical sides (a part hanging under a floor, lying against a wall),
+    whose way down only grazes it, is not held by it."""
     t = np.full(len(points), np.inf)
     if table_z is not None:
         t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
@@ -104,7 +105,8 @@ def drop_distances(points: np.ndarray, equations: list[np.ndarray], table_z: flo
             q = s / nz
         t_in = np.maximum(np.where(up, q, -np.inf).max(axis=1), 0.0)
         t_out = np.where(down, q, np.inf).min(axis=1)
-        ok = (t_in + tol.SUPPORT_ENTRY <= t_out) & ~((s > 1e-12) & flat).any(axis=1)
+        e = tol.SUPPORT_ENTRY
+        ok = (t_out - t_in > e) & ~((s > -e) & flat).any(axis=1)
         t = np.where(ok, np.minimum(t, t_in), t)
     return t
 

@@ -77,8 +77,7 @@ class HandCollision:
         margin: float = 0.0,
         sweep: float = 0.0,
     ):
-        if not sweep >= 0.0:
-            raise BuildError(f"the finger sweep must be >= 0 (got {sweep})")
+        self._obs_geoms, self._obs_lo, self._obs_hi = obstacle_geoms(obstacles, sweep)
         self.gripper = gripper
         self.margin = float(margin)
         self.sweep = float(sweep)
@@ -92,17 +91,9 @@ class HandCollision:
         self._hand_hi = np.array([v.max(axis=0) for v in hand])
         # the functors keep raw pointers to the geometries: hold on to them
         self._hand_geoms = hand_geoms = [coal_convex(v) for v in hand]
-        obs = [
-            (np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)) for v, f in obstacles
-        ]
-        if any(len(v) < 4 for v, _ in obs):
-            raise BuildError("an obstacle convex piece has fewer than 4 vertices")
-        self._obs_geoms = [coal_convex(v, f) for v, f in obs]
         # Each piece's axis-aligned box in its own frame, by its 8 corners: moved into the
         # other frame they bound the piece there (a looser box than its vertices give, so
         # a few more GJK calls, but 8 points a piece whatever its vertex count).
-        self._obs_lo = np.array([v.min(axis=0) for v, _ in obs]).reshape(-1, 3)
-        self._obs_hi = np.array([v.max(axis=0) for v, _ in obs]).reshape(-1, 3)
         self._hand_v = _corners(self._hand_lo, self._hand_hi)  # (8 p, 3)
         self._hand_start = np.arange(0, len(self._hand_v), 8)
         self._obs_v = _corners(self._obs_lo, self._obs_hi)  # (8 o, 3)
@@ -216,10 +207,29 @@ class HandCollision:
         return out
 
 
-def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The 8 corners of each box [lo, hi] (b, 3) -> (8 b, 3), box by box."""
+def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 8 corners of each box [lo, hi] (b, 3) -> (b, 8, 3)."""
     bits = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    return (lo[:, None, :] + bits[None] * (hi - lo)[:, None, :]).reshape(-1, 3)
+    return lo[:, None, :] + bits[None] * (hi - lo)[:, None, :]
+
+
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 8 corners of each box, box by box: (8 b, 3)."""
+    return box_corners(lo, hi).reshape(-1, 3)
+
+
+def obstacle_geoms(obstacles: Sequence[Piece], sweep: float):
+    """What every hand checker needs of its obstacles: (coal convex geometries, lo (o, 3),
+    hi (o, 3)) of the pieces' axis-aligned boxes. BuildError for a negative ``sweep``
+    [m] or a piece with fewer than 4 vertices."""
+    if not sweep >= 0.0:
+        raise BuildError(f"the finger sweep must be >= 0 (got {sweep})")
+    obs = [(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)) for v, f in obstacles]
+    if any(len(v) < 4 for v, _ in obs):
+        raise BuildError("an obstacle convex piece has fewer than 4 vertices")
+    lo = np.array([v.min(axis=0) for v, _ in obs]).reshape(-1, 3)
+    hi = np.array([v.max(axis=0) for v, _ in obs]).reshape(-1, 3)
+    return [coal_convex(v, f) for v, f in obs], lo, hi
 
 
 def hand_min_z(gripper: Gripper, hand_poses: np.ndarray, finger: float | np.ndarray) -> np.ndarray:

@@ -21,18 +21,11 @@ from collections.abc import Sequence
 import coal
 import numpy as np
 
-from graspdb.errors import BuildError
 from graspdb.linkage import LinkageGripper
 from graspdb.tolerances import FINGER_SWEEP_TOL
 from graspdb.transforms import Piece
 
 _BLOCK = 4096  # poses per vectorised block
-
-
-def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The 8 corners of each box [lo, hi] (b, 3) -> (b, 8, 3)."""
-    bits = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    return lo[:, None, :] + bits[None] * (hi - lo)[:, None, :]
 
 
 class _Swept:
@@ -68,23 +61,16 @@ class LinkageCollision:
         margin: float = 0.0,
         sweep: float = 0.0,
     ):
-        from graspdb.hand import coal_convex
+        from graspdb.hand import box_corners, coal_convex, obstacle_geoms
 
-        if not sweep >= 0.0:
-            raise BuildError(f"the finger sweep must be >= 0 (got {sweep})")
+        self._obs_geoms, lo, hi = obstacle_geoms(obstacles, sweep)
         self.gripper, self.margin, self.sweep = gripper, float(margin), float(sweep)
-        obs = [(np.asarray(v, float), np.asarray(f, np.int64)) for v, f in obstacles]
-        if any(len(v) < 4 for v, _ in obs):
-            raise BuildError("an obstacle convex piece has fewer than 4 vertices")
-        self._obs_geoms = [coal_convex(v, f) for v, f in obs]
-        lo = np.array([v.min(axis=0) for v, _ in obs]).reshape(-1, 3)
-        hi = np.array([v.max(axis=0) for v, _ in obs]).reshape(-1, 3)
-        self._obs_corners = _corners(lo, hi).reshape(-1, 3)  # (8 o, 3) in W
-        self._n_obs = len(obs)
+        self._obs_corners = box_corners(lo, hi).reshape(-1, 3)  # (8 o, 3) in W
+        self._n_obs = len(lo)
         local = list(gripper.palm) + [k.vertices for k in gripper.links]
         self._n_palm = len(gripper.palm)
         self._geoms = [coal_convex(v) for v in local]  # the functors keep raw pointers
-        self._piece_corners = _corners(
+        self._piece_corners = box_corners(
             np.array([v.min(axis=0) for v in local]), np.array([v.max(axis=0) for v in local])
         )  # (p, 8, 3) in each piece's own frame
         self._fns = [[coal.ComputeCollision(h, o) for o in self._obs_geoms] for h in self._geoms]

@@ -15,11 +15,10 @@ A part's rest depends only on which parts are under it, so each answer is cached
 (stance, part, the parts of the sub-assembly that can be under it). Reasons are
 templates in which ``{i}`` names part i (see :func:`fill`).
 
-The drop test is :func:`graspdb.gravity.drop_distances` with one difference: a point
-must go *into* a support to meet it (an interval of positive length along its vertical
-line), so a point on a support's underside or side (a block hanging under a box's floor,
-lying against a wall) is not held by it. (``gravity.drop_distances`` counts those at
-drop 0: the two-part builder has not met the case; the lead may adopt this.)
+The drop test is :func:`graspdb.gravity.drop_distances`, the two-part builder's: a
+point must go *into* a support to meet it (an interval of positive length along its
+vertical line), so a point on a support's underside or side (a block hanging under a
+box's floor, lying against a wall) is not held by it.
 """
 
 from __future__ import annotations
@@ -30,36 +29,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.gravity import Rest, surface_points
+from graspdb.gravity import Rest, drop_distances, surface_points
 from graspdb.removal import SeqPart
 from graspdb.support import hull2d, polygon_margin
 from graspdb.transforms import Piece, transform_points
-
-_ENTER = 1e-5  # [m] a vertical line must run this far inside a support to meet it
-
-
-def drop_distances(
-    points: np.ndarray, equations: list[np.ndarray], table_z: float | None
-) -> np.ndarray:
-    """(n,) how far [m] each point can move straight down before it goes into a support
-    (each: (m, 4) hull equations, n . x + c <= 0 inside) or through the table top at
-    ``table_z`` (None: no table) (0 if inside already, inf if nothing is under it);
-    module doc."""
-    t = np.full(len(points), np.inf)
-    if table_z is not None:
-        t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
-    for eq in equations:
-        n, c = eq[:, :3], eq[:, 3]
-        s = points @ n.T + c  # along x(t) = p - t z: s - t n_z <= 0 inside
-        nz = n[:, 2]
-        up, down, flat = nz > 1e-12, nz < -1e-12, np.abs(nz) <= 1e-12
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = s / nz
-        t_in = np.maximum(np.where(up, q, -np.inf).max(axis=1), 0.0)
-        t_out = np.where(down, q, np.inf).min(axis=1)
-        ok = (t_out - t_in > _ENTER) & ~((s > -_ENTER) & flat).any(axis=1)
-        t = np.where(ok, np.minimum(t, t_in), t)
-    return t
 
 
 def _equations(pieces: Sequence[Piece], pose: np.ndarray, lo, hi) -> list[np.ndarray]:

@@ -84,21 +84,53 @@ class SearchResult:
 def cause_counts(attempts: list[Attempt]) -> list[dict]:
     """The distinct causes of the failed attempts with their counts, most frequent first.
 
-    A cause is (part, cause); offline rejections are told apart by their stored reason
-    with the numbers left out (they differ from candidate to candidate), and come after
-    the online ones.
+    A cause is (part, cause); what the build rejected (stage ``offline``: a pair's
+    candidate, a stance or a removal of a disassembly graph) is told apart by its stored
+    reason with the numbers left out (they differ from candidate to candidate), and comes
+    after what the online search found. Both plan formats use it.
     """
     counts: dict[tuple, int] = {}
     for a in attempts:
         if a.found or a.cause is None:
             continue
-        detail = re.sub(r"-?\d+(\.\d+)?", "#", a.outcome) if a.cause is Cause.OFFLINE else ""
-        key = (a.part or "", str(a.cause), detail)
+        offline = a.stage is Stage.OFFLINE
+        detail = re.sub(r"-?\d+(\.\d+)?", "#", a.outcome) if offline else ""
+        key = (offline, a.part or "", str(a.cause), detail)
         counts[key] = counts.get(key, 0) + 1
-    rows = [dict(part=p, cause=c, detail=d, count=n) for (p, c, d), n in counts.items()]
     # what the online search found first (the candidates it tried), then what the build
     # rejected; each by how often
-    offline = str(Cause.OFFLINE)
-    return sorted(
-        rows, key=lambda r: (r["cause"] == offline, -r["count"], r["part"], r["cause"], r["detail"])
+    order = sorted(counts, key=lambda k: (k[0], -counts[k], *k[1:]))
+    return [dict(part=p, cause=c, detail=d, count=counts[(o, p, c, d)]) for o, p, c, d in order]
+
+
+def search_account(ctx, result: SearchResult) -> dict:
+    """The ``search`` section every plan starts with (both formats): the attempts, their
+    causes, the seed, where the time went [s] and the counters. ctx : the query's
+    ``planner.context.Context``."""
+    stats = ctx.stats
+    return dict(
+        candidates=[a.entry() for a in result.attempts],
+        causes=cause_counts(result.attempts),
+        seed=ctx.options.seed,
+        seconds=dict(
+            setup=round(result.setup_seconds, 3),
+            total=round(ctx.clock.elapsed(), 3),
+            ik=round(stats.seconds.ik, 3),
+            rrt=round(stats.seconds.rrt, 3),
+            cartesian=round(stats.seconds.cartesian, 3),
+            graph=round(stats.seconds.graph, 3),
+        ),
+        counts=stats.counts(),
+    )
+
+
+def robot_info(ctx, task) -> dict:
+    """The plan's ``robot``: the task's model and base, the arm's joints and links."""
+    s = ctx.robot.spec
+    return dict(
+        model=task.robot_model,
+        base=task.robot_base,
+        arm_joints=list(s.arm_joints),
+        ee_link=s.ee_link,
+        finger_joints=list(s.finger_joints),
     )

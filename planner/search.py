@@ -30,7 +30,7 @@ from graspdb.transforms import translation as Txyz
 from planner.context import Clock, Context, Options
 from planner.ik import IK
 from planner.motion import JointPlanner
-from planner.outcome import Attempt, SearchResult, Stage, cause_counts
+from planner.outcome import Attempt, SearchResult, Stage, robot_info, search_account
 from planner.part_planner import FAR, Cause, Goal, PartFailure, PartPlanner
 from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import PartData, Problem, load_problem
@@ -365,34 +365,10 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
 # -------------------------------------------------------------------- the document
 
 
-def _robot_info(ctx: Context, task: Task) -> dict:
-    s = ctx.robot.spec
-    return dict(
-        model=task.robot_model,
-        base=task.robot_base,
-        arm_joints=list(s.arm_joints),
-        ee_link=s.ee_link,
-        finger_joints=list(s.finger_joints),
-    )
-
-
 def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
     """The plan (found or infeasible) with the search's account."""
-    task, stats = problem.task, ctx.stats
-    search_info = dict(
-        candidates=[a.entry() for a in result.attempts],
-        causes=cause_counts(result.attempts),
-        seed=ctx.options.seed,
-        seconds=dict(
-            setup=round(result.setup_seconds, 3),
-            total=round(ctx.clock.elapsed(), 3),
-            ik=round(stats.seconds.ik, 3),
-            rrt=round(stats.seconds.rrt, 3),
-            cartesian=round(stats.seconds.cartesian, 3),
-            graph=round(stats.seconds.graph, 3),
-        ),
-        counts=stats.counts(),
-    )
+    task = problem.task
+    search_info = search_account(ctx, result)
     best = result.best
     parts_out = {
         name: dict(mesh=str(p.mesh_path), sha256=p.file_sha256, initial=p.initial)
@@ -404,7 +380,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
         return plan_document(
             status=PlanStatus.INFEASIBLE,
             task_raw=task.raw,
-            robot=_robot_info(ctx, task),
+            robot=robot_info(ctx, task),
             parts=parts_out,
             start=ctx.start,
             steps=None,
@@ -427,7 +403,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
     return plan_document(
         status=PlanStatus.FOUND,
         task_raw=task.raw,
-        robot=_robot_info(ctx, task),
+        robot=robot_info(ctx, task),
         parts=parts_out,
         start=ctx.start,
         steps=best.steps,

@@ -10,7 +10,6 @@ the stance, every attempt with its reason and the distinct causes.
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
 
@@ -18,26 +17,11 @@ from graspdb.errors import PlanningError
 from graspdb.store import Database
 from graspdb.task import Task
 from planner.context import Context, Options
-from planner.outcome import SearchResult
+from planner.outcome import SearchResult, robot_info, search_account
 from planner.plan import PLAN_FORMAT_2, PlanStatus, plan_document
 from planner.sequence import search, stance_label
 from planner.sequence_problem import SequenceProblem, load_sequence_problem
 from planner.timeplan import time_steps
-
-
-def causes(attempts) -> list[dict]:
-    """The distinct causes of the failed attempts with their counts, most frequent first
-    (a reason found offline is told apart by its text with the numbers left out)."""
-    counts: dict[tuple, int] = {}
-    for a in attempts:
-        if a.found or a.cause is None:
-            continue
-        offline = str(a.stage) == "offline"
-        detail = re.sub(r"-?\d+(\.\d+)?", "#", a.outcome) if offline else ""
-        key = (a.part or "", str(a.cause), detail)
-        counts[key] = counts.get(key, 0) + 1
-    rows = [dict(part=p, cause=c, detail=d, count=n) for (p, c, d), n in counts.items()]
-    return sorted(rows, key=lambda r: (-r["count"], r["part"], r["cause"], r["detail"]))
 
 
 def _graph_info(problem: SequenceProblem) -> dict:
@@ -65,24 +49,9 @@ def _graph_info(problem: SequenceProblem) -> dict:
 
 def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> dict:
     """The plan (found or infeasible) with the search's account."""
-    from planner.search import _robot_info
-
-    task, stats = problem.task, ctx.stats
-    search_info = dict(
-        candidates=[a.entry() for a in result.attempts],
-        causes=causes(result.attempts),
-        seed=ctx.options.seed,
-        seconds=dict(
-            setup=round(result.setup_seconds, 3),
-            total=round(ctx.clock.elapsed(), 3),
-            ik=round(stats.seconds.ik, 3),
-            rrt=round(stats.seconds.rrt, 3),
-            cartesian=round(stats.seconds.cartesian, 3),
-            graph=round(stats.seconds.graph, 3),
-        ),
-        counts=stats.counts(),
-        disassembly=_graph_info(problem),
-    )
+    task = problem.task
+    search_info = search_account(ctx, result)
+    search_info["disassembly"] = _graph_info(problem)
     parts_out = {
         tp.name: dict(
             mesh=str(problem.parts[tp.name].mesh_path),
@@ -92,7 +61,7 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
         for tp in task.parts
     }
     best = result.best
-    common = dict(task_raw=task.raw, robot=_robot_info(ctx, task), parts=parts_out,
+    common = dict(task_raw=task.raw, robot=robot_info(ctx, task), parts=parts_out,
                   start=ctx.start, plan_format=PLAN_FORMAT_2)  # fmt: skip
     if best is None:
         if result.stopped:

@@ -221,3 +221,14 @@ def test_a_part_known_to_fail_with_the_others_away_is_hopeless_before_any_search
         pp.plan(None)
     assert exc.value.cause is Cause.NO_REGRASP_PATH and "B out of the way" in str(exc.value)
     assert pp.evaluated == []  # nothing was evaluated
+
+
+def test_cause_counts_put_what_the_build_rejected_after_what_the_search_found():
+    # a disassembly graph's rejections are offline too, with their own causes
+    atts = [
+        Attempt(f"s{i}", Stage.OFFLINE, f"blocked by {i} parts", "no sequence") for i in range(3)
+    ]
+    atts.append(_attempt(0, 0, False))
+    rows = cause_counts(atts)
+    assert [r["cause"] for r in rows] == [str(Cause.MOTIONS), "no sequence"]
+    assert rows[1] == dict(part="", cause="no sequence", detail="blocked by # parts", count=3)

@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
 from graspdb.errors import NotFoundError
@@ -316,17 +316,3 @@ def read_disassembly(session: Session, rec: DisassemblyRecord) -> DisassemblyRow
         stats=rec.stats,
         build_seconds=rec.build_seconds,
     )
-
-
-def count_disassembly_rows(session: Session) -> dict[str, int]:
-    return {
-        t.__tablename__: session.scalar(select(func.count()).select_from(t))
-        for t in (
-            m.Disassembly,
-            m.DisassemblyPart,
-            m.DisassemblyStance,
-            m.DisassemblyNode,
-            m.DisassemblyEdge,
-            m.DisassemblyRemoval,
-        )
-    }
