@@ -185,7 +185,9 @@ class WorkerPool:
 
     @property
     def ready(self) -> int:
-        return self.dispatcher.idle
+        """Idle workers that are alive: one that died idle is not ready even before the
+        watcher replaces it (``/healthz`` must not count it)."""
+        return sum(w.process.is_alive() for w in self.dispatcher.idle_workers())
 
     @property
     def waiting(self) -> int:
