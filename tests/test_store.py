@@ -25,3 +25,24 @@ def test_unpack_rejects_corrupt_bytes():
         unpack(b"\x00" * 10, "<f8", (4, 4))
     with pytest.raises(SchemaError, match="corrupt array column"):
         unpack_many([b"\x00" * 128, b"\x00" * 8], "<f8", (4, 4))
+
+
+def test_bulk_reads_through_sqlite3_match_sqlalchemy(demo_db):
+    """fetch_rows (the online path's bulk reads) returns what SQLAlchemy does, bound
+    parameters (a filter, a coalesce default) and blobs included."""
+    from sqlalchemy import func, select
+
+    from graspdb.store import models as m
+    from graspdb.store.db import fetch_rows
+
+    with demo_db.session() as s:
+        set_id = s.execute(select(func.min(m.Grasp.grasp_set_id))).scalar_one()
+        stmt = (
+            select(m.Grasp.idx, func.coalesce(m.Grasp.clearance, 0.25), m.Grasp.hand_in_part)
+            .where(m.Grasp.grasp_set_id == set_id, m.Grasp.width > 0.001)
+            .order_by(m.Grasp.idx)
+        )
+        raw = fetch_rows(s, stmt)
+        assert raw and all(type(r) is tuple for r in raw)
+        assert raw == [tuple(r) for r in s.execute(stmt).all()]
+        assert isinstance(raw[0][2], bytes) and len(raw[0][2]) == 128

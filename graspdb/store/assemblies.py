@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack
+from graspdb.store.db import fetch_rows
 from graspdb.store.parts import get_part, grasp_row_ids
 from graspdb.store.records import (
     AssemblyRows,
@@ -240,12 +241,13 @@ def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
         .where(c.assembly_id == assembly_id)
         .order_by(c.idx)
     ).all()
-    links = session.execute(
+    links = fetch_rows(
+        session,
         select(m.CandidateGrasp.candidate_id, m.CandidateGrasp.role, m.Grasp.idx)
         .join(m.Grasp, m.Grasp.id == m.CandidateGrasp.grasp_id)
         .join(c, c.id == m.CandidateGrasp.candidate_id)
-        .where(c.assembly_id == assembly_id)
-    ).all()
+        .where(c.assembly_id == assembly_id),
+    )
     per: dict[tuple[int, str], list[int]] = {}
     for cid, role, idx in links:
         per.setdefault((cid, role), []).append(idx)

@@ -208,6 +208,23 @@ def check_schema(engine: Engine, create: bool) -> None:
     )
 
 
+def fetch_rows(session: Session, stmt) -> list[tuple]:
+    """All rows of a Core ``select`` as plain tuples, read through the sqlite3 cursor.
+
+    For the bulk reads of the online path (grasps, placement and candidate links: tens
+    of thousands of rows), where SQLAlchemy's row processing costs about three times
+    the query itself. The statement is still built and compiled by SQLAlchemy, with
+    bound parameters (nothing is formatted into the SQL); the columns must need no
+    result conversion (numbers, text, blobs). Other drivers take the normal path.
+    """
+    conn = session.connection()
+    raw = conn.connection.driver_connection
+    if conn.dialect.name != "sqlite" or conn.dialect.paramstyle != "qmark":
+        return [tuple(r) for r in session.execute(stmt).all()]
+    comp = stmt.compile(dialect=conn.dialect)
+    return raw.execute(str(comp), [comp.params[k] for k in comp.positiontup]).fetchall()
+
+
 class Database:
     """An open graspdb database: an engine and a session factory.
 

@@ -20,6 +20,7 @@ from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack, unpack_many
+from graspdb.store.db import fetch_rows
 from graspdb.store.records import (
     GraspArrays,
     GraspSetRecord,
@@ -362,7 +363,8 @@ def read_gripper(session: Session, digest: str) -> dict:
 
 
 def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    rows = session.execute(
+    rows = fetch_rows(
+        session,
         select(
             m.ConvexPiece.n_vertices,
             m.ConvexPiece.vertices,
@@ -370,8 +372,8 @@ def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.nda
             m.ConvexPiece.faces,
         )
         .where(m.ConvexPiece.part_id == part_id)
-        .order_by(m.ConvexPiece.idx)
-    ).all()
+        .order_by(m.ConvexPiece.idx),
+    )
     return [
         (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64)) for nv, v, nf, f in rows
     ]
@@ -392,12 +394,13 @@ def read_grasps(session: Session, grasp_set_id: int) -> GraspArrays:
         # grasps stored before migration 0005 opened by the old constant
         func.coalesce(m.Grasp.clearance, tol.JAW_CLEARANCE),
     ]
-    rows = session.execute(
+    rows = fetch_rows(
+        session,
         select(*cols, m.Grasp.hand_in_part)
         .where(m.Grasp.grasp_set_id == grasp_set_id)
-        .order_by(m.Grasp.idx)
-    ).all()
-    num = np.array([tuple(r[:-1]) for r in rows], dtype=np.float64).reshape(-1, len(cols))
+        .order_by(m.Grasp.idx),
+    )
+    num = np.array([r[:-1] for r in rows], dtype=np.float64).reshape(-1, len(cols))
     return GraspArrays(
         ids=num[:, 0].astype(np.int64),
         p0=num[:, 1:4].copy(),
@@ -420,12 +423,13 @@ def read_placements(session: Session, part_id: int, grasps: GraspArrays | None =
     ids = np.array([r[0] for r in rows], dtype=np.int64)
     link = np.zeros((0, 2), dtype=np.int64)
     if grasps is not None and len(grasps):
-        links = session.execute(
+        links = fetch_rows(
+            session,
             select(m.PlacementGrasp.placement_id, m.PlacementGrasp.grasp_id)
             .join(m.Placement)
-            .where(m.Placement.part_id == part_id)
-        ).all()
-        link = np.array([tuple(r) for r in links], dtype=np.int64).reshape(-1, 2)
+            .where(m.Placement.part_id == part_id),
+        )
+        link = np.array(links, dtype=np.int64).reshape(-1, 2)
         link = link[np.isin(link[:, 1], grasps.ids)]  # this gripper's grasps only
     per = []
     for pid in ids:
