@@ -35,6 +35,11 @@ from graspdb.tolerances import (
     IK_STEP_CAP,
 )
 from planner.kinematics import Chain, jlog6, log6
+
+try:  # the gufunc behind np.linalg.solve, without its wrapper (4 of its 7 us on a 6 x 6)
+    from numpy.linalg._umath_linalg import solve1 as _solve
+except ImportError:  # pragma: no cover - a numpy without it
+    _solve = np.linalg.solve
 from planner.robot import Robot
 from planner.world import World
 
@@ -167,11 +172,11 @@ class IK:
             elif it - best_it >= IK_STALL_ITERS:
                 break
             Jl = pin.Jlog6(iMd.inverse()) @ J  # d log6 / dq (sign folded into the step)
-            dq = Jl.T @ np.linalg.solve(Jl @ Jl.T + eye, e)
+            dq = Jl.T @ _solve(Jl @ Jl.T + eye, e)
             out = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
             if out.any():
                 Jl[:, out] = 0.0
-                dq = Jl.T @ np.linalg.solve(Jl @ Jl.T + eye, e)
+                dq = Jl.T @ _solve(Jl @ Jl.T + eye, e)
             m = max(dq.max(), -dq.min())
             if m > IK_STEP_CAP:
                 dq *= IK_STEP_CAP / m

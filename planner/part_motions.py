@@ -75,6 +75,7 @@ class PartMotions:
         """
         part, w = self.part, self.ctx.world
         r = rec.copy()
+        self._first_hold_steps = len(r.steps)
         pose0 = w.part_pose(part.name)
         try:
             for g, kf, kt in path_holds(path):
@@ -99,10 +100,11 @@ class PartMotions:
             if not w.is_valid(r.q, want, 0.0):
                 raise MotionFailed(f"start: the hand at opening {want:.4f} collides", node)
             return want
+        blocked = None  # the opening at which the last release's fingers hit something
         if gr.finger_of(want) > gr.finger_of(cur) + 1e-12:
             q_rel = self._last_release_q(r)
-            free = q_rel is not None and self._stroke_collision(q_rel, cur, want) is None
-            if free:
+            blocked = None if q_rel is None else self._stroke_collision(q_rel, cur, want)
+            if q_rel is not None and blocked is None:
                 trial = r.copy()
                 since = trial.widen_release(want)
                 if all(w.is_valid(q, want, 0.0) for q in densify(since)):
@@ -112,8 +114,31 @@ class PartMotions:
         if abs(f - want) > 1e-12:  # evaluated at its own opening: check at this one
             hit = self._stroke_collision(q_g, f, self._near_contact(float(self.finger[g])))
             if not w.is_valid(q_g, f, 0.0) or hit is not None:
-                raise MotionFailed(f"grasp {g}: the hand opened to {f:.4f} collides", node)
+                also = self._cannot_open_for(r, node, f, blocked)
+                raise MotionFailed(
+                    f"grasp {g}: the hand opened to {f:.4f} collides", node, also=also
+                )
         return f
+
+    def _cannot_open_for(
+        self, r: StepRecorder, node, f: float, blocked: float | None
+    ) -> tuple[tuple[str, int], ...]:
+        """The other grasps of ``node``'s circle that fail for the same reason, when this is
+        the part's first hold (the steps before it are the same on every path): the last
+        release cannot open as far as they want (the stroke that hit at ``blocked`` would
+        pass through it), and the hand, left at ``f``, is no wider than the part where
+        they hold it. Both are sure, so they need no motion of their own."""
+        if blocked is None or len(r.steps) != self._first_hold_steps:
+            return ()
+        o = self.ctx.gripper.finger_of
+        key, g0 = node
+        c = self.graph.circles[key]
+        o_block, o_f = o(blocked), o(f)
+        return tuple(
+            (key, g)
+            for g in c.valid
+            if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f <= o(float(self.finger[g]))
+        )
 
     @staticmethod
     def _last_release_q(r: StepRecorder) -> np.ndarray | None:

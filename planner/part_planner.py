@@ -112,6 +112,7 @@ class PartPlanner(PartMotions):
         self.graph: RegraspGraph | None = None
         self.failures: list[str] = []
         self.chosen: list[tuple[str, int]] | None = None
+        self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
 
     # ---------------------------------------------------------------- circles
 
@@ -441,7 +442,8 @@ class PartPlanner(PartMotions):
                 if exc.timed_out:
                     self.graph.defer(exc.node, str(exc))
                 else:
-                    self.graph.remove(exc.node, str(exc))
+                    for node in (exc.node, *exc.also):
+                        self.graph.remove(node, str(exc))
                 continue
             self.chosen = path
             return out

@@ -53,12 +53,20 @@ class Layer(StrEnum):
 
 class MotionFailed(MotionError):
     """A motion along a graph path failed; the node (circle key, grasp) it leads to is the
-    one to take out. ``timed_out``: the motion only ran out of time (no proof)."""
+    one to take out. ``timed_out``: the motion only ran out of time (no proof). ``also``:
+    other nodes the same failure proves infeasible (taken out with it)."""
 
-    def __init__(self, message: str, node: tuple[str, int] | None, timed_out: bool = False):
+    def __init__(
+        self,
+        message: str,
+        node: tuple[str, int] | None,
+        timed_out: bool = False,
+        also: tuple[tuple[str, int], ...] = (),
+    ):
         super().__init__(message)
         self.node = node
         self.timed_out = timed_out
+        self.also = also
 
 
 @dataclass(eq=False)

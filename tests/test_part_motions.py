@@ -64,3 +64,45 @@ def test_the_last_release_configuration():
     assert PartMotions._last_release_q(r).tolist() == [1.0] * 7
     r.steps = [{"type": "release"}]
     assert PartMotions._last_release_q(r).tolist() == q.tolist()
+
+
+class _SlotWorld:
+    """At the last release (q = 0) the fingers hit a wall once opened past ``slot``; at
+    the grasp (q = 1) the hand collides when it is no wider than the part (``contact``)."""
+
+    def __init__(self, slot: float, contact: float):
+        self.slot, self.contact = slot, contact
+
+    def is_valid(self, q, f, margin):
+        if not np.any(q):
+            return f + margin <= self.slot
+        return f - margin > self.contact
+
+
+def test_a_release_that_cannot_open_rules_out_the_first_holds_that_need_it():
+    """The base was let go with the hand at 8 mm and cannot open past 13.9 mm there: every
+    first grasp of the next part that wants it wider and holds it wider than 8 mm fails,
+    and is taken out with the one that was tried."""
+    m = _motions(wall=0.0)
+    m.ctx.world = _SlotWorld(slot=0.0139, contact=0.015)
+    m.f_pre = np.array([0.02, 0.02, 0.012, 0.03, 0.02])  # the opening each grasp wants
+    m.finger = np.array([0.015, 0.015, 0.009, 0.015, 0.006])  # closed on the part
+    m.graph = SimpleNamespace(circles={"init": SimpleNamespace(valid=dict.fromkeys(range(5)))})
+    path = [np.zeros(7).tolist(), np.ones(7).tolist()]
+    r = SimpleNamespace(
+        steps=[
+            dict(type="release", part="base", finger=0.008),
+            dict(type="move", label="retreat", finger=0.008, path=path),
+        ],
+        finger=0.008,
+    )
+    m._first_hold_steps = len(r.steps)
+    with pytest.raises(MotionFailed, match="opened to 0.0080") as exc:
+        m._approach_opening(r, 0, np.ones(7), ("init", 0))
+    # 2 wants less than the wall allows (it might widen); 4 holds narrower than 8 mm
+    assert exc.value.node == ("init", 0) and exc.value.also == (("init", 1), ("init", 3))
+    # a later hold follows this part's own releases, which differ between paths
+    m._first_hold_steps = 0
+    with pytest.raises(MotionFailed) as exc:
+        m._approach_opening(r, 0, np.ones(7), ("init", 0))
+    assert exc.value.also == ()
