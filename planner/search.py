@@ -31,7 +31,8 @@ from planner.context import Clock, Context, Options
 from planner.ik import IK
 from planner.motion import JointPlanner
 from planner.outcome import Attempt, SearchResult, Stage, robot_info, search_account
-from planner.part_planner import FAR, Cause, Goal, PartFailure, PartPlanner
+from planner.part_circles import FAR
+from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import PartData, Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost, reachable
