@@ -1,16 +1,21 @@
 """Building blocks of the timing (``planner.timing``): 1-DoF jerk-limited ruckig
-profiles evaluated in numpy, the speeds they reach, and the C2 cubic spline through a
-chain of waypoints (chord-length parameter). Units: rad, s."""
+profiles evaluated in numpy, the speeds they reach, the C2 cubic spline through a
+chain of waypoints (chord-length parameter), and the time-optimal lower bound along a
+polyline that the bench compares trajectories with. Units: rad, s."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig
 from ruckig import Trajectory as RuckigTrajectory
 
 from graspdb.errors import PlanningError
+
+if TYPE_CHECKING:  # timing imports this module
+    from planner.timing import Limits
 
 _OTG = Ruckig(1)  # offline 1-DoF calculator: no intermediate waypoints, nothing leaves here
 _EPS = 1e-12
@@ -155,3 +160,31 @@ class Spline:
         inner = c2 + w * (2 * c1 + w * 3 * c0)
         end = c2[-1] + h[-1] * (2 * c1[-1] + h[-1] * 3 * c0[-1])
         return np.maximum(np.abs(np.vstack([c2, inner, end])).max(axis=0), 0.0)
+
+
+def lower_bound(path: np.ndarray, limits: Limits) -> float:
+    """Time-optimal duration [s] along the polyline (n, d) with velocity and acceleration
+    limits only (no jerk limit) and each corner passed at whatever speed the two
+    segments allow: a lower bound for any rest-to-rest trajectory that follows it."""
+    P = np.asarray(path, dtype=np.float64)
+    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
+    P = P[keep]
+    if len(P) < 2:
+        return 0.0
+    D = np.diff(P, axis=0)
+    L = np.linalg.norm(D, axis=1)
+    d = D / L[:, None]
+    v = np.array([rate_along(limits.velocity, x) for x in d])
+    a = np.array([rate_along(limits.acceleration, x) for x in d])
+    w = np.concatenate([[0.0], np.minimum(v[:-1], v[1:]), [0.0]])
+    for i in range(len(L)):
+        w[i + 1] = min(w[i + 1], math.sqrt(w[i] ** 2 + 2 * a[i] * L[i]))
+    for i in range(len(L) - 1, -1, -1):
+        w[i] = min(w[i], math.sqrt(w[i + 1] ** 2 + 2 * a[i] * L[i]))
+    total = 0.0
+    for i in range(len(L)):
+        w0, w1 = w[i], w[i + 1]
+        vp = min(v[i], math.sqrt((2 * a[i] * L[i] + w0 * w0 + w1 * w1) / 2))
+        cruise = L[i] - (2 * vp * vp - w0 * w0 - w1 * w1) / (2 * a[i])
+        total += (2 * vp - w0 - w1) / a[i] + max(0.0, cruise) / vp
+    return total

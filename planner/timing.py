@@ -418,31 +418,3 @@ def check_dt(dt) -> float:
     if not ok or not 0 < dt <= tol.TRAJECTORY_MAX_DT:
         raise PlanningError(f"dt must be in (0, {tol.TRAJECTORY_MAX_DT:g}] s, got {dt!r}")
     return float(dt)
-
-
-def lower_bound(path: np.ndarray, limits: Limits) -> float:
-    """Time-optimal duration [s] along the polyline (n, d) with velocity and acceleration
-    limits only (no jerk limit) and each corner passed at whatever speed the two
-    segments allow: a lower bound for any rest-to-rest trajectory that follows it."""
-    P = np.asarray(path, dtype=np.float64)
-    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
-    P = P[keep]
-    if len(P) < 2:
-        return 0.0
-    D = np.diff(P, axis=0)
-    L = np.linalg.norm(D, axis=1)
-    d = D / L[:, None]
-    v = np.array([rate_along(limits.velocity, x) for x in d])
-    a = np.array([rate_along(limits.acceleration, x) for x in d])
-    w = np.concatenate([[0.0], np.minimum(v[:-1], v[1:]), [0.0]])
-    for i in range(len(L)):
-        w[i + 1] = min(w[i + 1], math.sqrt(w[i] ** 2 + 2 * a[i] * L[i]))
-    for i in range(len(L) - 1, -1, -1):
-        w[i] = min(w[i], math.sqrt(w[i + 1] ** 2 + 2 * a[i] * L[i]))
-    total = 0.0
-    for i in range(len(L)):
-        w0, w1 = w[i], w[i + 1]
-        vp = min(v[i], math.sqrt((2 * a[i] * L[i] + w0 * w0 + w1 * w1) / 2))
-        cruise = L[i] - (2 * vp * vp - w0 * w0 - w1 * w1) / (2 * a[i])
-        total += (2 * vp - w0 - w1) / a[i] + max(0.0, cruise) / vp
-    return total

@@ -126,10 +126,11 @@ def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):
 def test_moves_along_waypoints_do_not_stop_at_each(plans):
     """Straight moves (IK waypoints) and RRT paths are passed through, not stopped at:
     much faster than stopping at every waypoint, and close to the time-optimal bound."""
+    from planner.profile import lower_bound
     from planner.robot import Robot
     from planner.robots import robot_spec
     from planner.timeplan import robot_limits
-    from planner.timing import lower_bound, time_path
+    from planner.timing import time_path
 
     lim = robot_limits(Robot(robot_spec("panda")))
     plan = plans["paper"]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
-from planner.timing import Limits, limit_violation, lower_bound, time_path
+from planner.profile import lower_bound
+from planner.timing import Limits, limit_violation, time_path
 
 # Panda: URDF velocities, Franka's acceleration and jerk limits (../shared/formats)
 LIM = Limits(
