@@ -8,13 +8,13 @@ import json
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack
-from graspdb.store.db import fetch_rows
+from graspdb.store.db import fetch_rows, insert_rows
 from graspdb.store.parts import get_part, grasp_row_ids
 from graspdb.store.records import (
     AssemblyRows,
@@ -124,14 +124,15 @@ def write_assembly(session: Session, rows: AssemblyRows) -> int:
         session.add(cand)
         session.flush()
         links = [
-            dict(candidate_id=cand.id, role="other", grasp_id=int(g))
-            for g in grasp_ids[other][np.asarray(c.other_grasps, dtype=np.int64)]
+            (cand.id, "other", g)
+            for g in grasp_ids[other][np.asarray(c.other_grasps, dtype=np.int64)].tolist()
         ] + [
-            dict(candidate_id=cand.id, role="base", grasp_id=int(g))
-            for g in grasp_ids[c.base][np.asarray(c.base_grasps, dtype=np.int64)]
+            (cand.id, "base", g)
+            for g in grasp_ids[c.base][np.asarray(c.base_grasps, dtype=np.int64)].tolist()
         ]
-        if links:
-            session.execute(insert(m.CandidateGrasp.__table__), links)
+        insert_rows(
+            session, m.CandidateGrasp.__table__, ("candidate_id", "role", "grasp_id"), links
+        )
     return asm.id
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -223,6 +223,29 @@ def fetch_rows(session: Session, stmt) -> list[tuple]:
         return [tuple(r) for r in session.execute(stmt).all()]
     comp = stmt.compile(dialect=conn.dialect)
     return raw.execute(str(comp), [comp.params[k] for k in comp.positiontup]).fetchall()
+
+
+def insert_rows(session: Session, table, columns: Sequence[str], rows: Iterable[Sequence]) -> None:
+    """Bulk insert of plain tuples (values in ``columns``' order) into ``table`` (a
+    SQLAlchemy Table), through the sqlite3 cursor in the session's transaction.
+
+    For the builder's bulk rows (grasps, placement and candidate links: thousands a
+    part), where SQLAlchemy's per-row dict handling costs several times the insert
+    itself. The columns must exist in the table and need no bind conversion (numbers,
+    text, blobs). Other drivers take the normal path.
+    """
+    names = list(columns)
+    unknown = [c for c in names if c not in table.c]
+    if unknown:
+        raise ValueError(f"insert_rows: {table.name} has no column {unknown[0]!r}")
+    conn = session.connection()
+    if conn.dialect.name != "sqlite" or conn.dialect.paramstyle != "qmark":
+        session.execute(table.insert(), [dict(zip(names, r, strict=True)) for r in rows])
+        return
+    cols = ", ".join(f'"{c}"' for c in names)
+    marks = ", ".join("?" * len(names))
+    raw = conn.connection.driver_connection
+    raw.executemany(f'INSERT INTO "{table.name}" ({cols}) VALUES ({marks})', rows)
 
 
 class Database:
