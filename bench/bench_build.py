@@ -16,8 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from graspdb.build import BuildParams, build_pair, build_parts, part_rows
+from graspdb.build import build_pair, build_parts
 from graspdb.gripper import load_gripper
+from graspdb.partrows import BuildParams, part_rows
 from graspdb.parts import load_part
 from graspdb.store import Database
 from graspdb.task import load_task

@@ -185,7 +185,7 @@ def machine_check(cat: Path) -> float:
     built by one process, then by two at once; 2 x t(one) / t(two), 2.0 at best."""
     mesh = next(cat.parent.glob("socket*.stl"))
     code = (
-        "from graspdb.build import BuildParams, part_rows; from graspdb.gripper import "
+        "from graspdb.partrows import BuildParams, part_rows; from graspdb.gripper import "
         f"panda_hand; from graspdb.parts import load_part; p = load_part({str(mesh)!r}); "
         "g = panda_hand(); import time; t = time.perf_counter(); "
         "[part_rows(p, g, BuildParams()) for _ in range(3)]; print(time.perf_counter() - t)"

@@ -303,10 +303,11 @@ def build_cmd(
     writes the database.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
-    from graspdb.build import BuildParams, build, load_parts, stored_parts
+    from graspdb.build import build, load_parts, stored_parts
     from graspdb.catalogue import load_catalogue
     from graspdb.fanout import open_executor
     from graspdb.gripper import DEFAULT_GRIPPER, load_gripper
+    from graspdb.partrows import BuildParams
     from graspdb.store import Database
     from planner.build import build_for_tasks
 

@@ -7,7 +7,7 @@ key, a pair's assembly key) is skipped. A pair is computed from its parts' rows,
 depends on the items of the parts built in the same run.
 
 A part keeps one set of pieces and placements shared by the grasp sets of all its
-grippers. A stored part with the same geometry and part parameters (``build.part_key``)
+grippers. A stored part with the same geometry and part parameters (``partrows.part_key``)
 only gets this gripper's grasps, built on its stored pieces and placements (a
 ``GRASPS`` item; its other grippers' grasps are kept). A part whose mesh or part
 parameters changed, or any part with ``force``, is rebuilt whole (a ``WHOLE`` item),
@@ -34,11 +34,11 @@ from enum import StrEnum
 import numpy as np
 
 from graspdb.assembly import AssemblyParams, assembly_key
-from graspdb.build import BuildParams, build_key, part_key
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.gripper import Gripper, panda_hand
 from graspdb.pairside import PairSide, side_from_record, side_from_store
+from graspdb.partrows import BuildParams, build_key, part_key
 from graspdb.parts import Part
 from graspdb.store import (
     AssemblyRecord,
@@ -71,7 +71,7 @@ class PairRequest:
 class PartBuild(StrEnum):
     """What a part's item computes."""
 
-    WHOLE = "whole"  # everything (``build.part_rows``), with the grasps of ``also`` too
+    WHOLE = "whole"  # everything (``partrows.part_rows``), with the grasps of ``also`` too
     GRASPS = "grasps"  # this gripper's grasps on the stored pieces and placements
 
 
@@ -271,7 +271,7 @@ def plan_build(
             ):
                 continue
             # The plan's gripper's grasps are rebuilt with this version of it; another
-            # gripper's are rebuilt with its stored record (``build.part_rows``'s also).
+            # gripper's are rebuilt with its stored record (``partrows.part_rows``'s also).
             if asm.gripper_name == gripper.name:
                 g = gripper
             else:

@@ -34,11 +34,11 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.assembly import AssemblyParams
-from graspdb.build import BuildParams, Progress, grasp_set_rows, part_rows
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, GraspdbError
 from graspdb.gripper import Gripper
 from graspdb.pairside import GraspSetBuild, PairSide, pair_rows, side_from_rows, side_from_set
+from graspdb.partrows import BuildParams, Progress, grasp_set_rows, part_rows
 from graspdb.parts import Part
 from graspdb.store import AssemblyRows, PartRows
 
@@ -76,7 +76,7 @@ def part_task(
     also: tuple[dict, ...] = (),
     base: PairSide | None = None,
 ) -> PartRows | GraspSetBuild | ItemError:
-    """One part's rows (``graspdb.build.part_rows``, with the grasps of ``gripper`` and of
+    """One part's rows (``graspdb.partrows.part_rows``, with the grasps of ``gripper`` and of
     each of ``also``), or, given the stored part's ``base`` side, only its grasps for
     ``gripper`` on the stored pieces and placements (a GraspSetBuild); or ItemError
     saying why not.

@@ -21,11 +21,12 @@ import numpy as np
 from sqlalchemy import select
 
 from graspdb.assembled import check_assembly, content_key
-from graspdb.build import BuildParams, part_key, stored_part
+from graspdb.build import stored_part
 from graspdb.decompose import Decomposition
 from graspdb.disassembly import DisassemblyParams, disassembly_key, disassembly_rows
 from graspdb.errors import BuildError, NotFoundError
 from graspdb.gripper import DEFAULT_GRIPPER, Gripper
+from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.removal import SeqPart
 from graspdb.standing import fill

@@ -18,10 +18,11 @@ from pathlib import Path
 
 from graspdb import tolerances as tol
 from graspdb.assembly import check_supported
-from graspdb.build import BuildParams, part_key, stored_part
+from graspdb.build import stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError
+from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
 from graspdb.store import Database, part_by_geometry, read_pieces
@@ -57,7 +58,7 @@ def task_request(
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
     tasks : task files or ``graspdb.task.Task`` objects already read.
-    The pieces depend on the part's parameters only (``build.part_key``), not on the
+    The pieces depend on the part's parameters only (``partrows.part_key``), not on the
     gripper: stored ones are reused whatever gripper is built (unless ``force``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
     Raises TaskError, MeshError, PoseError, and BuildError (two meshes under one name, a

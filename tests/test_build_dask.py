@@ -14,10 +14,11 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from graspdb.build import BuildParams, Status, build
+from graspdb.build import Status, build
 from graspdb.catalogue import load_catalogue
 from graspdb.errors import BuildFailed
 from graspdb.fanout import DaskExecutor
+from graspdb.partrows import BuildParams
 from graspdb.store import Database
 from tests.buildkit import (
     DaskProcesses,

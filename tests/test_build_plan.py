@@ -11,12 +11,13 @@ import trimesh
 
 from bench.dbcontent import contents
 from graspdb.assembly import assembly_rows
-from graspdb.build import BuildParams, Status, build, build_pair, build_parts, part_rows
+from graspdb.build import Status, build, build_pair, build_parts
 from graspdb.buildplan import PairRequest, plan_build
 from graspdb.errors import BuildError, BuildFailed, NotFoundError, PoseError
 from graspdb.fanout import SerialExecutor, transport_part
 from graspdb.gripper import panda_hand
 from graspdb.pairside import pair_rows, side_from_rows, side_from_store
+from graspdb.partrows import BuildParams, part_rows
 from graspdb.parts import load_part
 from graspdb.store import (
     Database,

@@ -324,7 +324,8 @@ def test_graphs_are_per_gripper_and_go_with_the_grasps_they_use(assembly_db):
     """A graph uses one gripper's grasps (by index in its set): rebuilding a part's grasps
     for that gripper removes the graphs built on them (the other gripper's pair stays);
     the task's next build makes the graph again, under the key the planner looks up."""
-    from graspdb.build import BuildParams, build_parts, build_task, stored_parts
+    from graspdb.build import build_parts, build_task, stored_parts
+    from graspdb.partrows import BuildParams
     from graspdb.store import list_assemblies, list_disassemblies
     from graspdb.task import load_task
     from planner.sequence_problem import load_sequence_problem

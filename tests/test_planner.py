@@ -297,8 +297,9 @@ def test_infeasible_plan_exit_status_and_summary(tmp_path):
 def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     """A long-running process keeps what it read; a rebuild with other parameters must
     be seen by the next query (new build keys), not served from the cache."""
-    from graspdb.build import BuildParams, build_task
+    from graspdb.build import build_task
     from graspdb.gripper import panda_hand
+    from graspdb.partrows import BuildParams
 
     db_path = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db_path)
