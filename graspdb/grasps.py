@@ -11,12 +11,13 @@ The sampler (:func:`plan_grasps`)
 1. ``n_samples`` surface points, chosen by area with ``numpy.random.default_rng(seed)``.
 2. The closing line through each sample along its inward normal is intersected with
    every triangle of the mesh (one vectorised Moeller-Trumbore pass, no Python loop per
-   ray). The sample is where the line enters material (``p0``); every later hit where
-   it leaves material is a far contact ``p1``: the thinnest wall through the sample, a
-   cup's rim, one wall of a tube or a frame, and (the last exit) the outermost pair. A
-   finger may sit in a hole or a pocket on the sample's side; whether it fits is the
-   hand collision check's to say (step 5). Hits at one point (an edge, a vertex) count
-   once; where they disagree the line only grazes the surface there.
+   ray; :mod:`graspdb.mesh_rays`, as is step 1). The sample is where the line enters
+   material (``p0``); every later hit where it leaves material is a far contact ``p1``:
+   the thinnest wall through the sample, a cup's rim, one wall of a tube or a frame,
+   and (the last exit) the outermost pair. A finger may sit in a hole or a pocket on
+   the sample's side; whether it fits is the hand collision check's to say (step 5).
+   Hits at one point (an edge, a vertex) count once; where they disagree the line only
+   grazes the surface there.
 3. Force closure with Coulomb friction ``mu``: both contact normals within
    ``atan(mu)`` of the line (at ``p0`` the line *is* the normal). The jaw must open to
    ``width + 2 * clearance <= gripper.jaw_max``, and ``width >= max(JAW_MIN_WIDTH,
@@ -53,6 +54,7 @@ from scipy.spatial import cKDTree
 from graspdb.errors import BuildError, MeshError
 from graspdb.gripper import Gripper
 from graspdb.hand import HandCollision, open_finger
+from graspdb.mesh_rays import line_exits, sample_surface
 from graspdb.tolerances import (
     FRICTION_MU,
     GRASP_CLOSED_EPS,
@@ -65,14 +67,6 @@ from graspdb.tolerances import (
     JAW_MIN_WIDTH,
 )
 from graspdb.transforms import Piece
-
-# Hits closer than this behind a sample (towards its own finger) are the sample's own
-# face (or its neighbour across an edge) seen with rounding error, not material.
-_SELF_HIT = 1e-7  # [m]
-# Barycentric slack so that a line through an edge or a vertex is not lost between faces.
-_BARY_EPS = 1e-9
-_RAY_BLOCK = 400_000  # rays x triangles per vectorised block (memory ~ 10 arrays x 8 B x this)
-
 
 # ---------------------------------------------------------------------- grasp set
 
@@ -151,91 +145,6 @@ def _empty(gripper: Gripper, params: dict) -> GraspSet:
 
 
 # ---------------------------------------------------------------------- geometry steps
-
-
-def sample_surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator):
-    """Area-uniform surface samples.
-
-    Returns points (n, 3) float64 [m] and face (n,) int64 (the face each lies on).
-    """
-    area = np.asarray(mesh.area_faces, dtype=np.float64)
-    cdf = np.cumsum(area)
-    face = np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right")
-    face = np.minimum(face, len(area) - 1).astype(np.int64)
-    uv = rng.random((n, 2))
-    flip = uv.sum(axis=1) > 1.0  # reflect into the triangle: uniform barycentrics
-    uv[flip] = 1.0 - uv[flip]
-    tri = np.asarray(mesh.triangles, dtype=np.float64)[face]
-    pts = tri[:, 0] + uv[:, :1] * (tri[:, 1] - tri[:, 0]) + uv[:, 1:] * (tri[:, 2] - tri[:, 0])
-    return pts, face
-
-
-def _ray_hits(triangles: np.ndarray, origins: np.ndarray, dirs: np.ndarray, t_hi: float):
-    """Every hit of the lines ``origins + t dirs`` with the triangles at SELF_HIT < t <=
-    t_hi: (ray (k,) int64, face (k,) int64, t (k,) [m]), one vectorised Moeller-Trumbore
-    pass per block of rays (no Python loop per ray)."""
-    n, F = len(origins), len(triangles)
-    v0 = triangles[:, 0]
-    e1 = triangles[:, 1] - v0
-    e2 = triangles[:, 2] - v0
-    # relative threshold on the determinant: lines (nearly) parallel to a face never hit it
-    det_eps = 1e-12 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
-    rays, faces, ts = [], [], []
-    step = max(1, _RAY_BLOCK // max(F, 1))
-    for s in range(0, n, step):
-        o, d = origins[s : s + step], dirs[s : s + step]
-        p = np.cross(d[:, None, :], e2[None])  # (c, F, 3)
-        det = np.einsum("fi,cfi->cf", e1, p)
-        ok = np.abs(det) > det_eps[None]
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        sv = o[:, None, :] - v0[None]
-        u = np.einsum("cfi,cfi->cf", sv, p) * inv
-        q = np.cross(sv, e1[None])
-        v = np.einsum("ci,cfi->cf", d, q) * inv
-        t = np.einsum("fi,cfi->cf", e2, q) * inv
-        hit = ok & (u >= -_BARY_EPS) & (v >= -_BARY_EPS) & (u + v <= 1.0 + _BARY_EPS)
-        hit &= (t > _SELF_HIT) & (t <= t_hi + 1e-9)
-        r, f = np.nonzero(hit)
-        rays.append(r + s)
-        faces.append(f)
-        ts.append(t[r, f])
-    return np.concatenate(rays), np.concatenate(faces), np.concatenate(ts)
-
-
-def line_exits(
-    triangles: np.ndarray,
-    normals: np.ndarray,
-    origins: np.ndarray,
-    dirs: np.ndarray,
-    t_lo: float,
-    t_hi: float,
-):
-    """Where the lines ``origins + t dirs`` leave the material, for t_lo <= t <= t_hi.
-
-    triangles : (F, 3, 3) float64; normals : (F, 3) outward unit face normals.
-    origins, dirs : (n, 3) float64, dirs unit (each line enters material at t = 0).
-    Hits at numerically the same t (an edge, a vertex) are one crossing: an exit when
-    every face there faces along the line (the one best aligned is the contact face), an
-    entry when every one faces against it, a graze (skipped) when they disagree.
-    Returns ray (k,) int64, t (k,) [m], face (k,) int64, sorted by ray then t.
-    """
-    ray, face, t = _ray_hits(triangles, origins, dirs, t_hi)
-    if not len(ray):
-        z = np.zeros(0, dtype=np.int64)
-        return z, np.zeros(0), z.copy()
-    order = np.lexsort((t, ray))
-    ray, face, t = ray[order], face[order], t[order]
-    align = np.einsum("ij,ij->i", dirs[ray], normals[face])
-    new = np.r_[True, (ray[1:] != ray[:-1]) | (t[1:] - t[:-1] > 1e-9)]
-    start = np.flatnonzero(new)
-    exits = np.minimum.reduceat(align, start) > 0.0  # every face there faces along
-    best = np.maximum.reduceat(align, start)
-    gid = np.cumsum(new) - 1
-    first = np.full(len(start), len(ray), dtype=np.int64)
-    hits = np.flatnonzero(align >= best[gid])
-    np.minimum.at(first, gid[hits], hits)  # the first best-aligned face of each crossing
-    keep = exits & (t[start] >= t_lo)
-    return ray[start][keep], t[start][keep], face[first[keep]]
 
 
 def roll_frames(y: np.ndarray, n_rolls: int) -> np.ndarray:

@@ -17,9 +17,10 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from graspdb.grasps import GraspSet, line_exits, plan_grasps
+from graspdb.grasps import GraspSet, plan_grasps
 from graspdb.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
 from graspdb.hand import HandCollision, hand_min_z, open_finger
+from graspdb.mesh_rays import line_exits
 from graspdb.tolerances import (
     FRICTION_MU,
     GRASP_CLOSED_EPS,
