@@ -4,7 +4,8 @@ Conventions are those of docs/internals.md: ``relative (4, 4)`` is B's part fram
 poses are 4x4 float64, lengths in metres. Everything here is a pure function of its
 inputs (no database, no randomness): the same inputs give identical rows.
 
-Insertion directions come from the exact sweep of :mod:`graspdb.sweep`.
+Insertion directions come from the exact sweep of :mod:`graspdb.sweep`; the inputs'
+protocols, the parameters and the key are in :mod:`graspdb.pairparams`.
 
 Candidates (:func:`assembly_rows`)
 ----------------------------------
@@ -47,13 +48,10 @@ like one doubling.
 from __future__ import annotations
 
 import functools
-import hashlib
-import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
-from typing import Protocol
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,103 +60,14 @@ from graspdb.errors import BuildError
 from graspdb.gravity import assembly_tips, rest, surface_points
 from graspdb.gripper import Gripper
 from graspdb.insertion_grasps import GraspCheck, placed_pieces
+from graspdb.pairparams import AssemblyParams, GraspsLike, PartLike, PlacementsLike, assembly_key
 from graspdb.store.records import AssemblyRows, CandidateRow, CandidateStatus
 from graspdb.sweep import candidate_directions, check_relative, evaluate_directions
 from graspdb.transforms import Piece, check_rigid, inverse
 
-# Bump when the algorithm changes what it stores: every pair's key changes.
-ASSEMBLY_VERSION = "2"  # 2: gravity (support, tipping), exact pieces, per-grasp clearance
 GRAVITY_PREFIX = "gravity: "  # rejections for a part that would not stay where assembled
 
-
-class PartLike(Protocol):
-    """What is used of a part (``graspdb.parts.Part`` or a stored ``PartRecord``)."""
-
-    name: str
-    vertices: np.ndarray  # (n, 3) part frame [m]
-    faces: np.ndarray  # (m, 3)
-
-    @property
-    def com(self) -> np.ndarray: ...  # (3,) centre of mass, part frame [m]
-
-    @property
-    def volume(self) -> float: ...  # [m^3]
-
-    @property
-    def geometry_sha256(self) -> str: ...
-
-
-class PlacementsLike(Protocol):
-    """``PlacementSet`` or ``PlacementArrays``: part_in_table (k, 4, 4), margin (k,) [m]."""
-
-    part_in_table: np.ndarray
-    margin: np.ndarray
-
-
-class GraspsLike(Protocol):
-    """``GraspSet`` or ``GraspArrays``: hand_in_part (g, 4, 4), width (g,) [m],
-    clearance (g,) [m] per side before closing."""
-
-    hand_in_part: np.ndarray
-    width: np.ndarray
-    clearance: np.ndarray
-
-
-@dataclass(frozen=True)
-class AssemblyParams:
-    """Parameters of a pair build (all of them enter the key)."""
-
-    n_directions: int = tol.INSERTION_DIRECTIONS  # Fibonacci sphere points (plus 6 axes)
-    max_directions: int = tol.ASSEMBLY_MAX_DIRECTIONS  # kept per base placement
-    direction_dedup: float = tol.ASSEMBLY_DIRECTION_DEDUP  # [rad] near-duplicate directions
-    contact_tol: float = tol.SWEEP_CONTACT_TOL  # [m] sweep penetration that is still contact
-    clear_gap: float = tol.PLANNING_MARGIN  # [m] the retracted part is this far from the base
-    retract_extra: float = tol.RETRACT_MIN_CLEAR  # [m] swept beyond the clear distance
-    retract_min: float = tol.RETRACT_DISTANCE  # [m] shortest retract distance
-    max_penetration: float = tol.INTERPENETRATION_MAX  # [m] assembled overlap refused beyond
-    table_tol: float = tol.ASSEMBLY_TABLE_TOL  # [m] the other part may dip this far below z = 0
-    table_clearance: float = tol.TABLE_CLEARANCE  # [m] the hand stays this far above the table
-
-    def __post_init__(self) -> None:
-        if self.n_directions < 0 or self.max_directions < 1:
-            raise BuildError(
-                f"assembly needs n_directions >= 0 and max_directions >= 1 "
-                f"(got {self.n_directions}, {self.max_directions})"
-            )
-        for name in ("contact_tol", "clear_gap", "retract_extra", "retract_min", "table_tol"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise BuildError(f"assembly parameter {name} must be >= 0, got {v}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
 # ---------------------------------------------------------------------- candidates
-
-
-def assembly_key(
-    geometry_a: str,
-    geometry_b: str,
-    relative: np.ndarray,
-    params: AssemblyParams,
-    gripper_digest: str = "",
-) -> str:
-    """sha256 over both geometry sha256s, the relative pose rounded to 1e-9 (negative zero
-    folded), the gripper digest, the parameters and :data:`ASSEMBLY_VERSION`."""
-    rel = np.round(np.asarray(relative, dtype=np.float64), 9) + 0.0
-    blob = json.dumps(
-        dict(
-            a=geometry_a,
-            b=geometry_b,
-            relative=rel.tolist(),
-            gripper=gripper_digest,
-            params=params.to_dict(),
-            version=ASSEMBLY_VERSION,
-        ),
-        sort_keys=True,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()
 
 
 @dataclass

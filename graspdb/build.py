@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from graspdb.assembly import AssemblyParams
 from graspdb.buildreport import (  # noqa: F401 (the reports are part of this module's API)
     BuildReport,
     BuildSummary,
@@ -34,6 +33,7 @@ from graspdb.buildreport import (  # noqa: F401 (the reports are part of this mo
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError
 from graspdb.gripper import Gripper, panda_hand
+from graspdb.pairparams import AssemblyParams
 from graspdb.partrows import BuildParams, Progress
 from graspdb.parts import Part, load_part
 from graspdb.repair import RepairReport

@@ -33,10 +33,10 @@ from enum import StrEnum
 
 import numpy as np
 
-from graspdb.assembly import AssemblyParams, assembly_key
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.gripper import Gripper, panda_hand
+from graspdb.pairparams import AssemblyParams, assembly_key
 from graspdb.pairside import PairSide, side_from_record, side_from_store
 from graspdb.partrows import BuildParams, build_key, part_key
 from graspdb.parts import Part

@@ -33,10 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.assembly import AssemblyParams
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, GraspdbError
 from graspdb.gripper import Gripper
+from graspdb.pairparams import AssemblyParams
 from graspdb.pairside import GraspSetBuild, PairSide, pair_rows, side_from_rows, side_from_set
 from graspdb.partrows import BuildParams, Progress, grasp_set_rows, part_rows
 from graspdb.parts import Part

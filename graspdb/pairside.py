@@ -24,9 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from sqlalchemy.orm import Session
 
-from graspdb.assembly import AssemblyParams, assembly_rows, check_supported
+from graspdb.assembly import assembly_rows, check_supported
 from graspdb.errors import BuildError
 from graspdb.gripper import Gripper
+from graspdb.pairparams import AssemblyParams
 from graspdb.store import (
     AssemblyRows,
     GraspArrays,

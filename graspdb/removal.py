@@ -44,9 +44,9 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from graspdb import tolerances as tol
-from graspdb.assembly import GraspsLike, PartLike, PlacementsLike
 from graspdb.gripper import Gripper
 from graspdb.hand import HandCollision, hand_min_z, open_finger
+from graspdb.pairparams import GraspsLike, PartLike, PlacementsLike
 from graspdb.sweep import pair_sweep
 from graspdb.transforms import Piece, transform_points
 

@@ -54,7 +54,7 @@ _TOL_EPS = 1e-9  # [m] added to a pair's assembled depth so that s = 0 itself is
 
 
 class SweepLike(Protocol):
-    """The sweep's parameters (``SweepParams`` or ``graspdb.assembly.AssemblyParams``)."""
+    """The sweep's parameters (``SweepParams`` or ``graspdb.pairparams.AssemblyParams``)."""
 
     n_directions: int
     contact_tol: float

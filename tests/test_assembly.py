@@ -18,11 +18,12 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from graspdb import tolerances as tol
-from graspdb.assembly import AssemblyParams, assembly_key, assembly_rows
+from graspdb.assembly import assembly_rows
 from graspdb.errors import BuildError, PoseError
 from graspdb.grasps import plan_grasps
 from graspdb.gripper import panda_hand
 from graspdb.hand import open_finger
+from graspdb.pairparams import AssemblyParams, assembly_key
 from graspdb.parts import convex_pieces, load_part
 from graspdb.placements import grasps_clearing_table, stable_placements
 from graspdb.sweep import (
