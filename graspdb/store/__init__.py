@@ -20,21 +20,18 @@ from graspdb.store.disassembly import (
     read_disassembly,
     write_disassembly,
 )
+from graspdb.store.grasp_sets import get_grasp_set, read_grasps, read_gripper, write_grasp_set
 from graspdb.store.parts import (
     delete_part,
     find_part,
-    get_grasp_set,
     get_part,
     list_parts,
     part_by_file,
     part_by_geometry,
     part_names,
-    read_grasps,
-    read_gripper,
     read_pieces,
     read_placements,
     read_source,
-    write_grasp_set,
     write_part,
 )
 from graspdb.store.records import (

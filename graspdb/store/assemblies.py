@@ -15,7 +15,8 @@ from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack
 from graspdb.store.db import fetch_rows
-from graspdb.store.parts import get_part, grasp_row_ids
+from graspdb.store.grasp_sets import grasp_row_ids
+from graspdb.store.parts import get_part
 from graspdb.store.records import (
     AssemblyRows,
     CandidateRow,

@@ -1,5 +1,6 @@
-"""The store's typed API for parts: a part's rows (mesh, pieces, placements) and its
-grasp sets (one per gripper) written in a transaction, records and arrays read back.
+"""The store's typed API for parts: a part's rows (mesh, pieces, placements), with its
+grasp sets (``graspdb.store.grasp_sets``), written in a transaction; records and arrays
+read back.
 
 Bulk rows go through SQLAlchemy Core ``insert`` with executemany (stack.md: 5x
 faster than ORM bulk, 20x faster than ``add_all``): an insert of the *table*, not of
@@ -13,37 +14,23 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
-from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack, unpack_many
 from graspdb.store.db import fetch_rows
+from graspdb.store.grasp_sets import write_grasp_set
 from graspdb.store.records import (
     GraspArrays,
     GraspSetRecord,
-    GraspSetRows,
-    GripperRow,
     PartRecord,
     PartRows,
     PlacementArrays,
 )
 
 F8, I4 = "<f8", "<i4"
-
-
-def _gripper_id(session: Session, gripper: GripperRow) -> int:
-    gid = session.scalar(select(m.Gripper.id).where(m.Gripper.digest == gripper.digest))
-    if gid is None:
-        row = m.Gripper(
-            name=gripper.name, digest=gripper.digest, spec_json=json.dumps(gripper.spec)
-        )
-        session.add(row)
-        session.flush()
-        gid = row.id
-    return gid
 
 
 def delete_part(session: Session, name: str) -> bool:
@@ -141,107 +128,6 @@ def write_part(session: Session, rows: PartRows) -> int:
     return pid
 
 
-def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
-    """Insert a part's grasps for one gripper (inside a transaction), replacing the set it
-    had for a gripper of that name and the pairs and disassembly graphs built on those
-    grasps. Returns the set id.
-
-    ``rows.placement_grasps`` has one index array per stored placement of the part.
-
-    Long on purpose: replacing a set deletes what was built on its grasps (pairs,
-    disassembly graphs) before the bulk inserts of the grasps and their placement
-    lists, all in the caller's transaction.
-    """
-    gid = _gripper_id(session, rows.gripper)
-    n_places = session.scalar(select(func.count()).where(m.Placement.part_id == part_id))
-    if len(rows.placement_grasps) != n_places:
-        from graspdb.errors import BuildError
-
-        raise BuildError(
-            f"{len(rows.placement_grasps)} placement grasp lists for a part with "
-            f"{n_places} placements"
-        )
-    old = session.execute(
-        select(m.GraspSet.id, m.GraspSet.gripper_id)
-        .join(m.Gripper)
-        .where(m.GraspSet.part_id == part_id, m.Gripper.name == rows.gripper.name)
-    ).all()
-    for set_id, old_gid in old:
-        session.execute(
-            delete(m.Assembly).where(
-                m.Assembly.gripper_id == old_gid,
-                (m.Assembly.part_a_id == part_id) | (m.Assembly.part_b_id == part_id),
-            )
-        )
-        # The disassembly graphs built on those grasps (their removals name grasps by
-        # index in the set) go too.
-        used = select(m.DisassemblyPart.disassembly_id).where(m.DisassemblyPart.part_id == part_id)
-        session.execute(
-            delete(m.Disassembly).where(
-                m.Disassembly.gripper_id == old_gid, m.Disassembly.id.in_(used)
-            )
-        )
-        session.execute(delete(m.GraspSet).where(m.GraspSet.id == set_id))
-    gset = m.GraspSet(
-        part_id=part_id,
-        gripper_id=gid,
-        build_key=rows.build_key,
-        params_json=json.dumps(rows.params, sort_keys=True),
-        n_grasps=len(rows),
-        build_seconds=float(rows.build_seconds),
-    )
-    session.add(gset)
-    session.flush()
-    n = len(rows)
-    if n:
-        p0, p1 = rows.p0.tolist(), rows.p1.tolist()
-        width, quality = rows.width.tolist(), rows.quality.tolist()
-        clearance = rows.clearance.tolist()
-        session.execute(
-            insert(m.Grasp.__table__),
-            [
-                dict(
-                    part_id=part_id,
-                    grasp_set_id=gset.id,
-                    idx=i,
-                    p0_x=p0[i][0],
-                    p0_y=p0[i][1],
-                    p0_z=p0[i][2],
-                    p1_x=p1[i][0],
-                    p1_y=p1[i][1],
-                    p1_z=p1[i][2],
-                    width=width[i],
-                    quality=quality[i],
-                    clearance=clearance[i],
-                    hand_in_part=pack(rows.hand_in_part[i], F8),
-                )
-                for i in range(n)
-            ],
-        )
-    grasp_ids = grasp_row_ids(session, gset.id)
-    place_ids = session.scalars(
-        select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
-    ).all()
-    links = [
-        dict(placement_id=pl, grasp_id=int(g))
-        for pl, idx in zip(place_ids, rows.placement_grasps, strict=True)
-        for g in grasp_ids[np.asarray(idx, dtype=np.int64)]
-    ]
-    if links:
-        session.execute(insert(m.PlacementGrasp.__table__), links)
-    return gset.id
-
-
-def grasp_row_ids(session: Session, set_id: int) -> np.ndarray:
-    """(g,) int64 database ids of a grasp set's grasps, by idx."""
-    return np.array(
-        session.scalars(
-            select(m.Grasp.id).where(m.Grasp.grasp_set_id == set_id).order_by(m.Grasp.idx)
-        ).all(),
-        dtype=np.int64,
-    )
-
-
 def _record(session: Session, row: m.Part) -> PartRecord:
     sets = session.execute(
         select(m.GraspSet, m.Gripper)
@@ -322,19 +208,6 @@ def get_part(session: Session, key: str) -> PartRecord:
     return rec
 
 
-def get_grasp_set(rec: PartRecord, gripper: str | None = None) -> GraspSetRecord:
-    """A stored part's grasp set for a gripper (name or digest; None: its first);
-    NotFoundError names the grippers it has grasps for and the build that adds this one."""
-    gs = rec.grasp_set(gripper)
-    if gs is None:
-        has = f"it has grasps for {choices(rec.grippers)}" if rec.grippers else "it has none"
-        raise NotFoundError(
-            f"part {rec.name!r} has no grasps for gripper {gripper!r}; {has}",
-            command=["build", "--gripper", str(gripper), "--part", rec.name],
-        )
-    return gs
-
-
 def read_source(session: Session, part_id: int) -> bytes | None:
     """The stored mesh file's bytes as given (None for parts stored before they were kept)."""
     return session.scalar(select(m.Part.source_bytes).where(m.Part.id == part_id))
@@ -354,14 +227,6 @@ def part_by_file(session: Session, file_sha256: str) -> PartRecord | None:
     return None if row is None else _record(session, row)
 
 
-def read_gripper(session: Session, digest: str) -> dict:
-    """The stored gripper record (``Gripper.to_dict``) with this digest; NotFoundError."""
-    spec = session.scalar(select(m.Gripper.spec_json).where(m.Gripper.digest == digest))
-    if spec is None:
-        raise NotFoundError(f"no gripper with digest {digest[:12]} in the database")
-    return json.loads(spec)
-
-
 def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
     rows = fetch_rows(
         session,
@@ -377,39 +242,6 @@ def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.nda
     return [
         (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64)) for nv, v, nf, f in rows
     ]
-
-
-def read_grasps(session: Session, grasp_set_id: int) -> GraspArrays:
-    """The grasps of one set (``PartRecord.grasp_sets[k].id``), ordered by idx."""
-    cols = [
-        m.Grasp.id,
-        m.Grasp.p0_x,
-        m.Grasp.p0_y,
-        m.Grasp.p0_z,
-        m.Grasp.p1_x,
-        m.Grasp.p1_y,
-        m.Grasp.p1_z,
-        m.Grasp.width,
-        m.Grasp.quality,
-        # grasps stored before migration 0005 opened by the old constant
-        func.coalesce(m.Grasp.clearance, tol.JAW_CLEARANCE),
-    ]
-    rows = fetch_rows(
-        session,
-        select(*cols, m.Grasp.hand_in_part)
-        .where(m.Grasp.grasp_set_id == grasp_set_id)
-        .order_by(m.Grasp.idx),
-    )
-    num = np.array([r[:-1] for r in rows], dtype=np.float64).reshape(-1, len(cols))
-    return GraspArrays(
-        ids=num[:, 0].astype(np.int64),
-        p0=num[:, 1:4].copy(),
-        p1=num[:, 4:7].copy(),
-        width=num[:, 7].copy(),
-        quality=num[:, 8].copy(),
-        clearance=num[:, 9].copy(),
-        hand_in_part=unpack_many([r[-1] for r in rows], F8, (4, 4)),
-    )
 
 
 def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
