@@ -31,6 +31,7 @@ import numpy as np
 
 from graspdb.assembled import canonical_order
 from graspdb.disassembly import Disassembler
+from graspdb.disassembly_search import search_stance
 from graspdb.gripper import panda_hand
 from graspdb.sequence_build import build_sequence_task, stored_parts
 from graspdb.standing import members
@@ -129,7 +130,7 @@ def ours(parts, poses) -> tuple[int, float]:
     dis = Disassembler(parts, poses, panda_hand())
     stance = next(s for s in dis.stances() if s.status is CandidateStatus.OK)
     stats: dict = {}
-    dis.search(stance, stats)
+    search_stance(dis, stance, stats)
     first = stats["first_sequence"] or {}
     return first.get("checks", -1), first.get("seconds", 0.0) + (
         time.perf_counter() - t0 - stats["seconds"]
