@@ -116,7 +116,7 @@ def build(
     """Build ``parts`` and ``pairs`` (``buildplan.PairRequest``), skipping unchanged ones.
 
     executor : a ``graspdb.fanout`` executor (SerialExecutor(progress) if None).
-    pieces : decompositions by part name computed beforehand (see ``part_rows``).
+    pieces : decompositions by part name computed beforehand (see ``partrows.part_rows``).
     on_plan(plan) is called once the plan is made (before anything is computed);
     on_report(report) once per item as it finishes.
     Raises BuildFailed (after every other item is written) when some items failed.
@@ -157,7 +157,7 @@ def build_parts(
     """Build and store each part's grasps for ``gripper`` (default: the Franka Hand), one
     transaction per part; the part reports.
 
-    pieces : precomputed decompositions by part name (see ``part_rows``).
+    pieces : precomputed decompositions by part name (see ``partrows.part_rows``).
     A part stored under the same name with the same mesh and part parameters keeps its
     pieces and placements and the grasps of its other grippers: only this gripper's are
     added (or rebuilt), and left alone ('unchanged') when their build key is the same.

@@ -200,7 +200,7 @@ def plan_build(
 
     parts : validated parts (unique names and geometries; the same part may repeat).
     pairs : pairs of parts named in ``parts`` or already stored.
-    pieces : decompositions by part name, computed beforehand (passed to ``part_rows``).
+    pieces : decompositions by part name, computed beforehand (passed to ``partrows.part_rows``).
     Raises BuildError (a geometry stored under another name, a pair of one part twice),
     NotFoundError (a pair naming an unknown part) and PoseError (a bad relative pose).
 

@@ -245,8 +245,9 @@ def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.nda
 
 
 def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
-    """A part's placements; with ``grasps`` (one gripper's, see read_grasps) each one's
-    grasps that clear the table, as positions in them (without: no grasp lists)."""
+    """A part's placements; with ``grasps`` (one gripper's, see ``grasp_sets.read_grasps``)
+    each one's grasps that clear the table, as positions in them (without: no grasp
+    lists)."""
     rows = session.execute(
         select(m.Placement.id, m.Placement.margin, m.Placement.part_in_table)
         .where(m.Placement.part_id == part_id)
