@@ -46,3 +46,29 @@ def test_bulk_reads_through_sqlite3_match_sqlalchemy(demo_db):
         assert raw and all(type(r) is tuple for r in raw)
         assert raw == [tuple(r) for r in s.execute(stmt).all()]
         assert isinstance(raw[0][2], bytes) and len(raw[0][2]) == 128
+
+
+def test_bulk_inserts_through_sqlite3_are_in_the_sessions_transaction(demo_db):
+    """insert_rows writes plain tuples in the caller's transaction: rolled back with it,
+    committed with it; an unknown column is refused before anything is written."""
+    from sqlalchemy import func, select
+
+    from graspdb.store import models as m
+    from graspdb.store.db import insert_rows
+
+    def n_grippers():
+        with demo_db.session() as s:
+            return s.execute(select(func.count()).select_from(m.Gripper)).scalar_one()
+
+    before = n_grippers()
+    cols = ("name", "digest", "spec_json")
+    row = ("test_gripper", "0" * 64, "{}")
+    with pytest.raises(RuntimeError), demo_db.transaction() as s:
+        insert_rows(s, m.Gripper.__table__, cols, [row])
+        raise RuntimeError("interrupted")
+    assert n_grippers() == before
+    with pytest.raises(ValueError, match="no column 'colour'"), demo_db.transaction() as s:
+        insert_rows(s, m.Gripper.__table__, ("name", "colour"), [("x", "red")])
+    with demo_db.transaction() as s:
+        insert_rows(s, m.Gripper.__table__, cols, [row])
+    assert n_grippers() == before + 1

@@ -11,14 +11,14 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack_many
-from graspdb.store.db import fetch_rows
+from graspdb.store.db import fetch_rows, insert_rows
 from graspdb.store.records import GraspArrays, GraspSetRecord, GraspSetRows, GripperRow, PartRecord
 
 F8 = "<f8"
@@ -34,6 +34,23 @@ def _gripper_id(session: Session, gripper: GripperRow) -> int:
         session.flush()
         gid = row.id
     return gid
+
+
+GRASP_COLUMNS = (
+    "part_id",
+    "grasp_set_id",
+    "idx",
+    "p0_x",
+    "p0_y",
+    "p0_z",
+    "p1_x",
+    "p1_y",
+    "p1_z",
+    "width",
+    "quality",
+    "clearance",
+    "hand_in_part",
+)
 
 
 def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
@@ -92,24 +109,13 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
         p0, p1 = rows.p0.tolist(), rows.p1.tolist()
         width, quality = rows.width.tolist(), rows.quality.tolist()
         clearance = rows.clearance.tolist()
-        session.execute(
-            insert(m.Grasp.__table__),
+        hand = [pack(h, F8) for h in rows.hand_in_part]
+        insert_rows(
+            session,
+            m.Grasp.__table__,
+            GRASP_COLUMNS,
             [
-                dict(
-                    part_id=part_id,
-                    grasp_set_id=gset.id,
-                    idx=i,
-                    p0_x=p0[i][0],
-                    p0_y=p0[i][1],
-                    p0_z=p0[i][2],
-                    p1_x=p1[i][0],
-                    p1_y=p1[i][1],
-                    p1_z=p1[i][2],
-                    width=width[i],
-                    quality=quality[i],
-                    clearance=clearance[i],
-                    hand_in_part=pack(rows.hand_in_part[i], F8),
-                )
+                (part_id, gset.id, i, *p0[i], *p1[i], width[i], quality[i], clearance[i], hand[i])
                 for i in range(n)
             ],
         )
@@ -117,24 +123,26 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     place_ids = session.scalars(
         select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
     ).all()
-    links = [
-        dict(placement_id=pl, grasp_id=int(g))
-        for pl, idx in zip(place_ids, rows.placement_grasps, strict=True)
-        for g in grasp_ids[np.asarray(idx, dtype=np.int64)]
-    ]
-    if links:
-        session.execute(insert(m.PlacementGrasp.__table__), links)
+    per = [np.asarray(idx, dtype=np.int64) for idx in rows.placement_grasps]
+    if per:
+        links = np.column_stack(
+            [
+                np.repeat(np.asarray(place_ids, dtype=np.int64), [len(i) for i in per]),
+                grasp_ids[np.concatenate(per)],
+            ]
+        )
+        insert_rows(
+            session, m.PlacementGrasp.__table__, ("placement_id", "grasp_id"), links.tolist()
+        )
     return gset.id
 
 
 def grasp_row_ids(session: Session, set_id: int) -> np.ndarray:
     """(g,) int64 database ids of a grasp set's grasps, by idx."""
-    return np.array(
-        session.scalars(
-            select(m.Grasp.id).where(m.Grasp.grasp_set_id == set_id).order_by(m.Grasp.idx)
-        ).all(),
-        dtype=np.int64,
+    rows = fetch_rows(
+        session, select(m.Grasp.id).where(m.Grasp.grasp_set_id == set_id).order_by(m.Grasp.idx)
     )
+    return np.array(rows, dtype=np.int64).reshape(-1)
 
 
 def get_grasp_set(rec: PartRecord, gripper: str | None = None) -> GraspSetRecord:
