@@ -117,7 +117,14 @@ def make_corpus(folder: Path, seed: int = 0) -> Path:
 @contextlib.contextmanager
 def scheduler_with_workers(tmp: Path, n: int):
     """A ``dask scheduler`` and ``n`` ``dask worker`` processes on loopback; its address."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    from graspdb.fanout import worker_environ
+
+    # the workers get the environment `graspdb build --workers` gives its own (README)
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(ROOT),
+        DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON=repr(worker_environ()),
+    )
     file = tmp / "scheduler.json"
     procs = []
     loopback = ["--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]

@@ -202,6 +202,25 @@ class SerialExecutor:
 _ADDRESS = re.compile(r"^tcp://[^\s/:]+:\d{1,5}$")
 
 
+PRE_SPAWN = "distributed.nanny.pre-spawn-environ"
+
+
+def worker_environ() -> dict:
+    """Dask's environment for worker processes without ``MALLOC_TRIM_THRESHOLD_``.
+
+    Dask sets it so that workers hand freed memory back to the OS; but setting it turns
+    off glibc's adaptive mmap threshold, and a part's build (many mid-sized numpy
+    arrays) then runs about 20% slower (0.45 -> 0.54 s for a socket, measured). Our
+    tasks are short and their rows leave the worker, so glibc's default is kept. The
+    rest (one OpenMP/BLAS thread a worker) stays. ``dask worker`` processes started by
+    hand take the same through ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (README)."""
+    import dask
+
+    env = dict(dask.config.get(PRE_SPAWN, default={}) or {})
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return env
+
+
 class DaskExecutor:
     """Items as tasks on a Dask cluster: a LocalCluster of ``workers`` processes started
     here (lazily, at the first task), or the cluster whose scheduler is ``scheduler``
@@ -243,16 +262,18 @@ class DaskExecutor:
     def _start(self) -> None:
         if self.client is not None:
             return
+        import dask
         from distributed import Client, LocalCluster
 
-        self.cluster = LocalCluster(
-            n_workers=int(self.workers),
-            threads_per_worker=1,  # our tasks hold the GIL: processes give the parallelism
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        with dask.config.set({PRE_SPAWN: worker_environ()}):
+            self.cluster = LocalCluster(
+                n_workers=int(self.workers),
+                threads_per_worker=1,  # our tasks hold the GIL: processes give the parallelism
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
         self.client = Client(self.cluster)
 
     def __enter__(self) -> DaskExecutor:

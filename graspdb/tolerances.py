@@ -186,6 +186,7 @@ CONTACT_TOL = 2e-4  # [m] penetration tolerated by the planner's collision world
 
 # --- distributed builds
 DASK_CONNECT_TIMEOUT = 10.0  # [s] an unreachable --scheduler is an error after this long
+SQLITE_CACHE_KIB = 65536  # [KiB] SQLite page cache a connection may use at most
 
 # --- trajectories (planner/timing.py; the limits themselves are the robot's data)
 TRAJECTORY_DT = 0.01  # [s] default sampling of a move's timed trajectory

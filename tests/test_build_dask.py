@@ -188,7 +188,7 @@ def test_client_killed_mid_build_rerun_builds_only_what_is_missing(boxes, tmp_pa
     same_rows(ref, db)
 
 
-def test_a_local_cluster_listens_on_loopback_only():
+def test_a_local_cluster_listens_on_loopback_only_with_our_worker_environment():
     import psutil
 
     with DaskExecutor(workers=1) as ex:
@@ -201,4 +201,8 @@ def test_a_local_cluster_listens_on_loopback_only():
             if c.status == psutil.CONN_LISTEN
         }
         assert ex.cluster.scheduler.address.startswith("tcp://127.0.0.1:")
+        # glibc's adaptive malloc kept (MALLOC_TRIM_THRESHOLD_ unset: fanout.worker_environ),
+        # one OpenMP thread a worker as Dask sets it
+        env = ex.client.submit(dict, os.environ, pure=False).result()
+        assert "MALLOC_TRIM_THRESHOLD_" not in env and env.get("OMP_NUM_THREADS") == "1"
     assert ips == {"127.0.0.1"}

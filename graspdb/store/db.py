@@ -19,6 +19,7 @@ from sqlalchemy.engine import URL, Engine
 from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from graspdb import tolerances as tol
 from graspdb.errors import SchemaError
 
 DEFAULT_URL = "sqlite:///graspdb.sqlite"
@@ -39,6 +40,9 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     # SQLite enforces foreign keys only when asked, per connection.
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=30000")
+    # 64 MiB of page cache (default 2 MiB): a build's inserts update indexes of tables
+    # larger than that (a 40-part catalogue's grasp links: 300k rows, 40 MB)
+    cur.execute(f"PRAGMA cache_size=-{int(tol.SQLITE_CACHE_KIB)}")
     cur.close()
 
 
