@@ -64,11 +64,11 @@ def test_worker_says_which_graph_is_missing(tmp_path, monkeypatch):
 
 
 def test_a_part_name_twice_in_a_request_is_refused():
-    from planner.service.app import _task_json
     from planner.service.errors import ServiceError
+    from planner.service.intake import task_json
 
     body = b'{"format": "graspdb-task/2", "parts": {"a": {"part": "block"}, "a": {"part": "peg"}}}'
     with pytest.raises(ServiceError) as err:
-        _task_json(body)
+        task_json(body)
     assert err.value.status == 400 and "the key 'a' twice" in err.value.message
-    assert _task_json(b'{"parts": {"a": {}, "b": {}}}') == {"parts": {"a": {}, "b": {}}}
+    assert task_json(b'{"parts": {"a": {}, "b": {}}}') == {"parts": {"a": {}, "b": {}}}

@@ -13,7 +13,6 @@ the client goes away first, the request leaves the queue unplanned.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from contextlib import asynccontextmanager
@@ -33,8 +32,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from graspdb.errors import GraspdbError
 from graspdb.report import part_detail, parts_summary
-from graspdb.store import get_part
-from graspdb.task import Task, parse_task
+from graspdb.task import parse_task
 from graspdb.tolerances import TRAJECTORY_DT
 from graspdb.tolerances import TRAJECTORY_MAX_DT as MAX_DT
 from planner.service.access import CLIENT_GONE, OPEN_PATHS, AccessMiddleware
@@ -43,6 +41,7 @@ from planner.service.config import ServiceConfig
 from planner.service.database import LiveDatabase
 from planner.service.docs import DOCS_HTML
 from planner.service.errors import ServiceError, error_body, one_line, status_for
+from planner.service.intake import check_parts, checked_time_limit, read_body, task_json
 from planner.service.metrics import CONTENT_TYPE, Metrics
 from planner.service.pool import ANONYMOUS, WorkerPool
 from planner.service.schemas import (
@@ -221,11 +220,11 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
         ),
     ) -> Response:
         t0 = time.perf_counter()
-        body = await _read_body(request, config.max_body)
-        data = _task_json(body)
+        body = await read_body(request, config.max_body)
+        data = task_json(body)
         task = parse_task(data, source=REQUEST_SOURCE)
-        limit = _time_limit(time_limit, config.time_limit)
-        await run_in_threadpool(_check_parts, request.app.state.db, task)
+        limit = checked_time_limit(time_limit, config.time_limit)
+        await run_in_threadpool(check_parts, request.app.state.db, task)
         client = getattr(request.state, "client", ANONYMOUS)
         pool: WorkerPool = request.app.state.pool
         answer = await unless_client_leaves(
@@ -296,91 +295,6 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
     @app.get("/", include_in_schema=False)
     def root() -> RedirectResponse:
         return RedirectResponse("/docs")
-
-
-async def _read_body(request: Request, limit: int) -> bytes:
-    """The body, refused with 413 as soon as it is known to exceed ``limit`` bytes."""
-    too_big = ServiceError(413, "BodyTooLarge", f"the request body exceeds {limit} bytes")
-    length = request.headers.get("content-length")
-    if length is not None and length.isdigit() and int(length) > limit:
-        raise too_big
-    chunks, size = [], 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > limit:
-            raise too_big
-        chunks.append(chunk)
-    return b"".join(chunks)
-
-
-class _DuplicateKey(Exception):
-    def __init__(self, key: str):
-        self.key = key
-
-
-def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
-    """A JSON object as a dict, refusing a key given twice (json keeps the last one:
-    a format-2 task would silently lose a part)."""
-    out: dict = {}
-    for k, v in pairs:
-        if k in out:
-            raise _DuplicateKey(k)
-        out[k] = v
-    return out
-
-
-def _task_json(body: bytes) -> dict:
-    """The body as a task object; a ``mesh`` path in any part is refused."""
-    try:
-        # NaN/Infinity literals are let through on purpose: the task reader then names
-        # the key holding them (422), which says more than "invalid JSON".
-        data = json.loads(body, object_pairs_hook=_unique_keys)
-    except _DuplicateKey as exc:
-        raise ServiceError(
-            400,
-            "DuplicateKey",
-            f"the body has the key {exc.key!r} twice in one object (a part name used "
-            "twice?): every key must be unique",
-        ) from None
-    except (ValueError, RecursionError) as exc:
-        raise ServiceError(
-            400, "MalformedJSON", f"the body is not valid JSON: {one_line(exc)}"
-        ) from None
-    if not isinstance(data, dict):
-        raise ServiceError(
-            400, "BadRequest", f"the body must be a task object, got {type(data).__name__}"
-        )
-    parts = data.get("parts")
-    if isinstance(parts, dict):
-        for name, spec in parts.items():
-            if isinstance(spec, dict) and "mesh" in spec:
-                raise ServiceError(
-                    422,
-                    "MeshNotAllowed",
-                    f"parts.{name}.mesh: the service reads no files; name a stored part with "
-                    f"parts.{name}.part (GET /v1/parts lists them)",
-                )
-    return data
-
-
-def _time_limit(requested: float | None, maximum: float) -> float:
-    if requested is None:
-        return maximum
-    if requested > maximum:
-        raise ServiceError(
-            422,
-            "ValidationError",
-            f"query parameter time_limit: {requested:g} s exceeds this server's limit of "
-            f"{maximum:g} s",
-        )
-    return requested
-
-
-def _check_parts(live: LiveDatabase, task: Task) -> None:
-    """NotFoundError (404) for an unknown part, before the request takes a queue slot."""
-    with live.use() as db, db.session() as s:
-        for tp in task.parts:
-            get_part(s, tp.stored)
 
 
 def _add_handlers(app: FastAPI) -> None:

@@ -1,0 +1,69 @@
+"""A candidate's goal poses at a yaw about the assembly spot, and the order its goal
+yaws are tried in: a yaw is dropped only on a reach proof, the rest are ranked by one
+batch of local IK probes from the start (for ``planner.search``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graspdb import tolerances as tol
+from graspdb.store import CandidateRow
+from graspdb.task import Task
+from graspdb.transforms import inverse
+from graspdb.transforms import rot_z as Rz
+from graspdb.transforms import translation as Txyz
+from planner.context import Context
+from planner.problem import PartData
+from planner.regrasp import reachable
+
+
+def goal_poses(task: Task, cand: CandidateRow, yaw: float):
+    """World poses (base final, other final, other retracted) for a candidate and yaw."""
+    W = Txyz(task.at[0], task.at[1], task.table.height) @ Rz(yaw)
+    base_final = W @ cand.base_pose
+    rel = task.relative if cand.base == "A" else inverse(task.relative)
+    other_final = base_final @ rel
+    retracted = other_final.copy()
+    retracted[:3, 3] += cand.retract_distance * (W[:3, :3] @ cand.direction)
+    return base_final, other_final, retracted
+
+
+def yaw_order(
+    ctx: Context, task: Task, cand: CandidateRow, base: PartData, other: PartData
+) -> tuple[list[float], tuple[str, str] | None]:
+    """The goal yaws to try for a candidate, most promising first, and when none is left
+    (part, why).
+
+    A yaw is left out only when a part has no stored grasp at its goal within the arm's
+    reach (a proof: the reach is a bound from the URDF). The others are ranked by how
+    many of each part's best YAW_PROBES goal grasps one local IK from the start reaches
+    (a ranking only: a yaw that scores 0 is tried last, not dropped).
+    """
+    n = ctx.options.goal_yaws
+    ranked, why = [], ("", "")
+    probes: list[np.ndarray] = []  # (k, 4, 4) per (yaw, part), all solved in one batch
+    for k in range(n):
+        yaw = 2 * math.pi * k / n
+        bf, _, ret = goal_poses(task, cand, yaw)
+        Hs = []
+        for part, pose, grasps in ((base, bf, cand.base_grasps), (other, ret, cand.other_grasps)):
+            g = np.asarray(grasps, dtype=np.int64)
+            g = g[reachable(pose @ part.grasps.hand_in_part[g], ctx.robot)]
+            if not len(g):
+                why = (part.name, "no stored grasp at its goal is within the arm's reach")
+                break
+            g = g[np.argsort(-part.grasps.quality[g], kind="stable")][: tol.YAW_PROBES]
+            Hs.append(pose @ part.grasps.hand_in_part[g])
+        else:
+            ranked.append((k, yaw))
+            probes += Hs
+    if probes:
+        _, ok = ctx.ik.local_many(np.concatenate(probes), ctx.start)
+        ends = np.cumsum([len(H) for H in probes])
+        hits = [int(x.sum()) for x in np.split(ok, ends[:-1])]
+        ranked = [(-min(hits[2 * i], hits[2 * i + 1]), k, y) for i, (k, y) in enumerate(ranked)]
+    ranked.sort()
+    reason = None if ranked else (why[0], f"at every one of the {n} goal yaws, {why[1]}")
+    return [y for _, _, y in ranked], reason
