@@ -161,15 +161,24 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
     if out.stage is Stage.MOTION:
         out.graphs = {}
         return out
-    # Back to the start configuration if that is easy; the format makes it optional.
+    _found(ctx, out, rec, planners)
+    out.finals = {base_name: base_final, other_name: other_final}
+    out.seconds = ctx.clock.elapsed() - t0
+    return out
+
+
+def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPlanner]) -> None:
+    """Complete a found attempt: the way back to the start if it is easy (the format
+    makes it optional), the steps, the regrasps per part and the cost."""
     try:
         rec.move("transit", ctx.rrt(rec.q, ctx.start, rec.finger, "return to start", None))
     except MotionFailed:
         pass
     steps = rec.steps
     out.regrasps = {
-        p.name: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == p.name) - 1
-        for p in (base, other)
+        pp.part.name: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == pp.part.name)
+        - 1
+        for pp in planners
     }
     length = sum(
         float(np.abs(np.diff(np.array(s["path"]), axis=0)).sum())
@@ -179,9 +188,6 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
     graph_cost = sum(path_cost(pp.chosen, pp.quality) for pp in planners)
     out.stage, out.outcome, out.steps = Stage.DONE, "found", steps
     out.cost = (round(graph_cost, 9), length)
-    out.finals = {base_name: base_final, other_name: other_final}
-    out.seconds = ctx.clock.elapsed() - t0
-    return out
 
 
 def _roles(problem: Problem, cand: CandidateRow) -> tuple[str, str]:
