@@ -11,6 +11,7 @@ from enum import StrEnum
 import numpy as np
 
 from planner.part_planner import Cause
+from planner.timeplan import time_steps
 
 
 class Stage(StrEnum):
@@ -134,3 +135,15 @@ def robot_info(ctx, task) -> dict:
         ee_link=s.ee_link,
         finger_joints=list(s.finger_joints),
     )
+
+
+def found_account(ctx, parts: dict, best, search_info: dict, parts_out: dict) -> None:
+    """What a found plan's document adds, for either format: the regrasps, the graphs,
+    the timed trajectory of every move (``search.execution``: how long the robot takes)
+    and each part's final pose. ``parts``: name -> the problem's part (its initial)."""
+    search_info["regrasps"] = best.regrasps
+    search_info["graphs"] = best.graphs
+    initial = {n: p.initial for n, p in parts.items()}
+    search_info["execution"] = time_steps(best.steps, ctx.world, initial, ctx.options.dt)
+    for name in parts_out:
+        parts_out[name]["final"] = best.finals[name]

@@ -126,8 +126,9 @@ class PartMotions:
         """The other grasps of ``node``'s circle that fail for the same reason, when this is
         the part's first hold (the steps before it are the same on every path): the last
         release cannot open as far as they want (the stroke that hit at ``blocked`` would
-        pass through it), and the hand, left at ``f``, is no wider than the part where
-        they hold it. Both are sure, so they need no motion of their own."""
+        pass through it, and the hand widens only at a release), and the hand, left at
+        ``f``, is narrower than the part where they hold it: its fingers would be in the
+        part. Both are sure, so they need no motion of their own."""
         if blocked is None or len(r.steps) != self._first_hold_steps:
             return ()
         o = self.ctx.gripper.finger_of
@@ -137,7 +138,7 @@ class PartMotions:
         return tuple(
             (key, g)
             for g in c.valid
-            if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f <= o(float(self.finger[g]))
+            if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f < o(float(self.finger[g]))
         )
 
     @staticmethod

@@ -16,33 +16,49 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import PlanningError, SearchFailure, TaskError
-from graspdb.gripper import Gripper
 from graspdb.store import CandidateRow, CandidateStatus, Database
 from graspdb.task import Task, resting_error
 from planner.context import Clock, Context, Options
 from planner.goal_yaws import goal_poses, yaw_order
 from planner.ik import IK
 from planner.motion import JointPlanner
-from planner.outcome import Attempt, SearchResult, Stage, robot_info, search_account
+from planner.outcome import (
+    Attempt,
+    SearchResult,
+    Stage,
+    found_account,
+    robot_info,
+    search_account,
+)
 from planner.part_circles import FAR
 from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost
 from planner.robots import robot_for
-from planner.timeplan import time_steps
 from planner.world import Overlap, World
+
+if TYPE_CHECKING:  # the N-part problem's module imports this one's setup
+    from planner.sequence_problem import SequenceProblem
 
 # -------------------------------------------------------------------- set-up
 
 
-def setup(problem: Problem, options: Options, gripper: Gripper) -> Context:
-    """The query's robot, world and solvers; TaskError for a task that cannot be planned."""
+def setup(problem: Problem | SequenceProblem, options: Options) -> Context:
+    """The query's robot, world and solvers (for two parts or N); PlanningError when the
+    stored grasps are another gripper's, TaskError for a task that cannot be planned."""
+    gripper = problem.gripper
+    if gripper.name != problem.spec.gripper:
+        raise PlanningError(
+            f"the stored grasps are for gripper {gripper.name!r}, not the "
+            f"{problem.spec.name} robot's {problem.spec.gripper!r}"
+        )
     clock = Clock(options.time_limit)
     task = problem.task
     robot = robot_for(problem.spec, task.robot_base)
@@ -345,13 +361,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
         yaw_deg=round(math.degrees(best.yaw), 1),
         direction=np.round(best.direction, 3).tolist(),
     )
-    search_info["regrasps"] = best.regrasps
-    search_info["graphs"] = best.graphs
-    # a timed trajectory on every move; search.execution: how long the robot takes
-    initial = {n: p.initial for n, p in problem.parts.items()}
-    search_info["execution"] = time_steps(best.steps, ctx.world, initial, ctx.options.dt)
-    for name in parts_out:
-        parts_out[name]["final"] = best.finals[name]
+    found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
         status=PlanStatus.FOUND,
         task_raw=task.raw,
@@ -366,14 +376,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
 
 def plan_problem(problem: Problem, options: Options | None = None) -> dict:
     """Plan a resolved problem; returns the plan document (found or infeasible)."""
-    options = options or Options()
-    gripper = problem.gripper
-    if gripper.name != problem.spec.gripper:
-        raise PlanningError(
-            f"the stored grasps are for gripper {gripper.name!r}, not the "
-            f"{problem.spec.name} robot's {problem.spec.gripper!r}"
-        )
-    ctx = setup(problem, options, gripper)
+    ctx = setup(problem, options or Options())
     return document(ctx, problem, search(ctx, problem))
 
 

@@ -13,15 +13,13 @@ import math
 
 import numpy as np
 
-from graspdb.errors import PlanningError
 from graspdb.store import Database
 from graspdb.task import Task
 from planner.context import Context, Options
-from planner.outcome import SearchResult, robot_info, search_account
+from planner.outcome import SearchResult, found_account, robot_info, search_account
 from planner.plan import PLAN_FORMAT_2, PlanStatus, plan_document
 from planner.sequence import search, stance_label
 from planner.sequence_problem import SequenceProblem, load_sequence_problem
-from planner.timeplan import time_steps
 
 
 def _graph_info(problem: SequenceProblem) -> dict:
@@ -82,12 +80,7 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
         directions=best.directions,
     )
     search_info["sequence"] = best.sequence
-    search_info["regrasps"] = best.regrasps
-    search_info["graphs"] = best.graphs
-    initial = {n: p.initial for n, p in problem.parts.items()}
-    search_info["execution"] = time_steps(best.steps, ctx.world, initial, ctx.options.dt)
-    for name in parts_out:
-        parts_out[name]["final"] = best.finals[name]
+    found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
         status=PlanStatus.FOUND, steps=best.steps, base_part=best.base, search=search_info,
         **common,
@@ -98,14 +91,7 @@ def plan_sequence_problem(problem: SequenceProblem, options: Options | None = No
     """Plan a resolved format-2 problem; returns the plan document (found or infeasible)."""
     from planner.search import setup
 
-    options = options or Options()
-    gripper = problem.gripper
-    if gripper.name != problem.spec.gripper:
-        raise PlanningError(
-            f"the stored grasps are for gripper {gripper.name!r}, not the "
-            f"{problem.spec.name} robot's {problem.spec.gripper!r}"
-        )
-    ctx = setup(problem, options, gripper)
+    ctx = setup(problem, options or Options())
     return document(ctx, problem, search(ctx, problem))
 
 

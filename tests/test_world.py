@@ -64,13 +64,12 @@ def base():
     return _T([0.05, -0.02, 0.01], (0.0, 0.0, 0.3))
 
 
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory, cp, base):
-    """(our World, the checker's World, checker parts) on the same task, robot base moved."""
-    tmp = tmp_path_factory.mktemp("world")
+def _scene(tmp, cp, base, model: str, ref_robot):
+    """(our World, the checker's World) on the same task for robot ``model``, its base
+    moved; ``ref_robot(spec)`` is the checker's robot."""
     mp = pytest.MonkeyPatch()
     mp.setenv("XDG_CACHE_HOME", str(tmp / "cache"))  # the checker caches convex pieces
-    rs = robot_spec("panda")
+    rs = robot_spec(model)
     parts = {}
     for name, size in (("A", [0.04, 0.06, 0.05]), ("B", [0.05, 0.05, 0.08])):
         p = _box_stl(tmp / f"{name}.stl", size)
@@ -78,7 +77,7 @@ def scene(tmp_path_factory, cp, base):
         parts[name].convex()
     mp.undo()
     ref = cp.World(
-        cp.Robot(rs.urdf, rs.srdf, rs.package_dirs[0]),
+        ref_robot(rs),
         base,
         TABLE,
         OBSTACLES,
@@ -92,6 +91,18 @@ def scene(tmp_path_factory, cp, base):
     w.add_part("A", parts["A"].convex(), POSE_A)
     w.add_part("B", parts["B"].convex(), POSE_B)
     return w, ref
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory, cp, base):
+    """(our World, the checker's World) on the same task, robot base moved."""
+    return _scene(
+        tmp_path_factory.mktemp("world"),
+        cp,
+        base,
+        "panda",
+        lambda rs: cp.Robot(rs.urdf, rs.srdf, rs.package_dirs[0]),
+    )
 
 
 def _boundary_configs(w: World, rng, n: int, finger: float) -> tuple[np.ndarray, np.ndarray]:
@@ -279,30 +290,7 @@ def test_detach_defaults_to_the_last_checked_configuration(world):
 def gen3_scene(tmp_path_factory, cp, base):
     """The same scene for the Kinova Gen3 with its 2F-85 (mimic joints, continuous joints)."""
     tmp = tmp_path_factory.mktemp("world_gen3")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("XDG_CACHE_HOME", str(tmp / "cache"))
-    rs = robot_spec("gen3_robotiq_2f85")
-    parts = {}
-    for name, size in (("A", [0.04, 0.06, 0.05]), ("B", [0.05, 0.05, 0.08])):
-        p = _box_stl(tmp / f"{name}.stl", size)
-        parts[name] = cp.Part(name, str(p), hashlib.sha256(p.read_bytes()).hexdigest())
-        parts[name].convex()
-    mp.undo()
-    ref = cp.World(
-        cp.load_robot("gen3_robotiq_2f85"),
-        base,
-        TABLE,
-        OBSTACLES,
-        parts,
-        {"A": POSE_A, "B": POSE_B},
-        CONTACT_TOL,
-        list(rs.arm_joints),
-        list(rs.finger_joints),
-    )
-    w = World(Robot(rs, base), TABLE["center"], TABLE["size"], TABLE["height"], OBSTACLES)
-    w.add_part("A", parts["A"].convex(), POSE_A)
-    w.add_part("B", parts["B"].convex(), POSE_B)
-    return w, ref
+    return _scene(tmp, cp, base, "gen3_robotiq_2f85", lambda rs: cp.load_robot(rs.name))
 
 
 def test_gen3_coal_agrees_with_python_fcl_checker(gen3_scene):
