@@ -158,31 +158,36 @@ def jsonable(x):
     return x
 
 
+def infeasible_summary(s: dict, head: str, shown: int = 12) -> str:
+    """Why there is no plan, for people (either format): ``head``, the causes with their
+    counts, then the first ``shown`` candidates (those that reached the online search
+    first) and where the search stopped. ``s``: the plan's ``search``."""
+    lines = [head]
+    causes = s.get("causes", [])
+    if causes:
+        lines.append("causes:")
+    for c in causes:
+        who = f"{c['part']}: " if c.get("part") else ""
+        detail = f" ({c['detail']})" if c.get("detail") else ""
+        lines.append(f"  {c['count']} x {who}{c['cause']}{detail}")
+    lines.append("candidates:")
+    cands = sorted(s.get("candidates", []), key=lambda c: c.get("stage") == "offline")
+    for c in cands[:shown]:
+        lines.append(f"  {c.get('label', '?')}: {c.get('outcome', '?')}")
+    if s.get("stopped"):
+        lines.append(f"  stopped: {s['stopped']}")
+    if len(cands) > shown:
+        lines.append(f"  ... and {len(cands) - shown} more (see search.candidates in the plan)")
+    return "\n".join(lines)
+
+
 def summary(doc: dict) -> str:
     """A few lines for people: outcome, base and placement, regrasps, motions, time."""
     s = doc.get("search", {})
     secs = s.get("seconds", {}).get("total")
     took = f" in {secs:.2f} s" if isinstance(secs, int | float) else ""
     if doc["status"] != PlanStatus.FOUND:
-        lines = [f"infeasible{took}: no candidate led to a plan"]
-        causes = s.get("causes", [])
-        if causes:
-            lines.append("causes:")
-        for c in causes:
-            who = f"{c['part']}: " if c.get("part") else ""
-            detail = f" ({c['detail']})" if c.get("detail") else ""
-            lines.append(f"  {c['count']} x {who}{c['cause']}{detail}")
-        lines.append("candidates:")
-        # Candidates that reached the online search first, then those rejected offline.
-        cands = sorted(s.get("candidates", []), key=lambda c: c.get("stage") == "offline")
-        for c in cands[:12]:
-            lines.append(f"  {c.get('label', '?')}: {c.get('outcome', '?')}")
-        if s.get("stopped"):
-            lines.append(f"  stopped: {s['stopped']}")
-        more = len(cands) - 12
-        if more > 0:
-            lines.append(f"  ... and {more} more (see search.candidates in the plan)")
-        return "\n".join(lines)
+        return infeasible_summary(s, f"infeasible{took}: no candidate led to a plan")
     steps = doc.get("steps", [])
     moves = sum(st["type"] == "move" for st in steps)
     chosen = s.get("chosen", {})

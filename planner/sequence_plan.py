@@ -17,7 +17,7 @@ from graspdb.store import Database
 from graspdb.task import Task
 from planner.context import Context, Options
 from planner.outcome import SearchResult, found_account, robot_info, search_account
-from planner.plan import PLAN_FORMAT_2, PlanStatus, plan_document
+from planner.plan import PLAN_FORMAT_2, PlanStatus, infeasible_summary, plan_document
 from planner.sequence import search, stance_label
 from planner.sequence_problem import SequenceProblem, load_sequence_problem
 
@@ -107,23 +107,8 @@ def summary(doc: dict) -> str:
     secs = s.get("seconds", {}).get("total")
     took = f" in {secs:.2f} s" if isinstance(secs, int | float) else ""
     if doc["status"] != PlanStatus.FOUND:
-        lines = [f"infeasible{took}: no sequence, stance or candidate led to a plan"]
-        if s.get("causes"):
-            lines.append("causes:")
-        for c in s.get("causes", [])[:12]:
-            who = f"{c['part']}: " if c.get("part") else ""
-            detail = f" ({c['detail']})" if c.get("detail") else ""
-            lines.append(f"  {c['count']} x {who}{c['cause']}{detail}")
-        cands = s.get("candidates", [])
-        if cands:
-            lines.append("attempts:")
-        for c in cands[:12]:
-            lines.append(f"  {c.get('label', '?')}: {c.get('outcome', '?')}")
-        if len(cands) > 12:
-            lines.append(f"  ... and {len(cands) - 12} more (see search.candidates in the plan)")
-        if s.get("stopped"):
-            lines.append(f"  stopped: {s['stopped']}")
-        return "\n".join(lines)
+        head = f"infeasible{took}: no sequence, stance or candidate led to a plan"
+        return infeasible_summary(s, head)
     steps = doc.get("steps", [])
     moves = sum(st["type"] == "move" for st in steps)
     ch = s.get("chosen", {})

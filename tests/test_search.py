@@ -232,3 +232,30 @@ def test_cause_counts_put_what_the_build_rejected_after_what_the_search_found():
     rows = cause_counts(atts)
     assert [r["cause"] for r in rows] == [str(Cause.MOTIONS), "no sequence"]
     assert rows[1] == dict(part="", cause="no sequence", detail="blocked by # parts", count=3)
+
+
+def test_the_infeasible_summary_lists_causes_then_online_candidates_first():
+    """Both plan formats' summaries of an infeasible plan (planner.plan.summary and
+    planner.sequence_plan.summary) say the causes with counts, then the candidates that
+    reached the online search before those rejected offline, and how many are left out."""
+    from planner.plan import summary
+    from planner.sequence_plan import summary as sequence_summary
+
+    cands = [dict(label=f"offline {i}", outcome="rejected", stage="offline") for i in range(3)]
+    cands += [dict(label=f"online {i}", outcome="no path", stage="motion") for i in range(11)]
+    search = dict(
+        seconds=dict(total=1.5),
+        causes=[dict(part="A", cause="no path", detail="", count=11)],
+        candidates=cands,
+    )
+    doc = dict(status="infeasible", search=search)
+    for text, head in (
+        (summary(doc), "no candidate led to a plan"),
+        (sequence_summary(doc), "no sequence, stance or candidate led to a plan"),
+    ):
+        lines = text.splitlines()
+        assert lines[0] == f"infeasible in 1.50 s: {head}"
+        assert lines[1:3] == ["causes:", "  11 x A: no path"]
+        assert lines[3] == "candidates:" and lines[4] == "  online 0: no path"
+        assert lines[15] == "  offline 0: rejected"
+        assert lines[-1] == "  ... and 2 more (see search.candidates in the plan)"
