@@ -72,6 +72,14 @@ def json_lines(text: str) -> list[dict]:
     return [json.loads(ln) for ln in text.splitlines() if ln.startswith("{")]
 
 
+def _check_positions(blob: bytes, n: int, n_set: int) -> None:
+    """A packed grasp list (store.arrays.pack_positions): n unique ascending positions in
+    a set of n_set grasps."""
+    pos = np.frombuffer(blob, dtype="<i4")
+    assert len(pos) == n and np.all(np.diff(pos) > 0)
+    assert n == 0 or (pos[0] >= 0 and pos[-1] < n_set)
+
+
 def check_consistent(db: Path) -> dict[str, int]:
     """Integrity and foreign keys clean, every stored part and pair whole; row counts."""
     with sqlite3.connect(db) as conn:
@@ -89,6 +97,31 @@ def check_consistent(db: Path) -> dict[str, int]:
                 ]
                 == n_p
             )
+        # One packed grasp list per (placement, grasp set of its part), each whole and
+        # naming grasps of its set.
+        pairs = conn.execute(
+            "SELECT count(*) FROM placements pl JOIN grasp_sets s ON s.part_id = pl.part_id"
+        ).fetchone()[0]
+        assert conn.execute("SELECT count(*) FROM placement_grasps").fetchone()[0] == pairs
+        lists = conn.execute(
+            "SELECT l.n_grasps, l.grasps, s.n_grasps, pl.part_id, s.part_id "
+            "FROM placement_grasps l JOIN grasp_sets s ON s.id = l.grasp_set_id "
+            "JOIN placements pl ON pl.id = l.placement_id"
+        )
+        for n, blob, n_set, part, set_part in lists:
+            assert part == set_part
+            _check_positions(blob, n, n_set)
+        cands = conn.execute(
+            "SELECT c.base, c.n_other_grasps, c.other_grasps, c.n_base_grasps, c.base_grasps, "
+            "sa.n_grasps, sb.n_grasps FROM assembly_candidates c "
+            "JOIN assemblies a ON a.id = c.assembly_id "
+            "JOIN grasp_sets sa ON sa.part_id = a.part_a_id AND sa.gripper_id = a.gripper_id "
+            "JOIN grasp_sets sb ON sb.part_id = a.part_b_id AND sb.gripper_id = a.gripper_id"
+        ).fetchall()
+        assert len(cands) == conn.execute("SELECT count(*) FROM assembly_candidates").fetchone()[0]
+        for base, n_o, other, n_b, based, n_a, n_bb in cands:
+            _check_positions(other, n_o, n_bb if base == "A" else n_a)
+            _check_positions(based, n_b, n_a if base == "A" else n_bb)
         for aid, n in conn.execute("SELECT id, n_candidates FROM assemblies"):
             got = conn.execute(
                 "SELECT count(*) FROM assembly_candidates WHERE assembly_id=?", (aid,)

@@ -133,7 +133,7 @@ def test_rebuilding_a_part_rebuilds_its_pairs_in_the_same_transaction(tmp_path):
     build_parts(ref, _parts("block"), FAST)
     build_pair(ref, "l_block", "block", PAPER)
     got, want = contents(db.engine.url.database), contents(ref.engine.url.database)
-    for t in ("parts", "grasps", "assemblies", "assembly_candidates", "candidate_grasps"):
+    for t in ("parts", "grasps", "placement_grasps", "assemblies", "assembly_candidates"):
         assert got[t] == want[t], t
     db.close()
     ref.close()
@@ -188,7 +188,7 @@ def test_a_lost_pair_leaves_its_rebuilt_part_and_the_stored_pair_as_they_were(tm
     )
     assert status["l_block"] == (Status.FAILED, "not written: l_block+block failed")
     after = contents(path)
-    for t in ("assemblies", "assembly_candidates", "candidate_grasps", "grasps"):
+    for t in ("assemblies", "assembly_candidates", "placement_grasps", "grasps"):
         # l_block's old grasps are still there (peg's were added)
         assert set(before[t]) <= set(after[t]), t
     assert [r for r in after["parts"] if r[0] == "l_block"] == [

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sqlite3
 
+import numpy as np
 import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
@@ -276,3 +277,74 @@ def test_0006_grasp_sets_upgrade_and_downgrade(tmp_path):
     with Database(path) as db, db.session() as s:
         rows = count_rows(s)
     assert rows["grasp_sets"] == rows["parts"] == 4
+
+
+def test_0008_packed_grasp_lists_downgrade_and_upgrade(tmp_path):
+    """0008 -> 0007 expands every packed list into one row per grasp (placement_grasps,
+    candidate_grasps), foreign keys intact; 0007 -> 0008 packs them again, and the
+    database holds exactly the rows it held (ids aside)."""
+    import shutil
+
+    from bench.dbcontent import contents
+    from tests.conftest import TEST_DB
+
+    path = tmp_path / "packed.sqlite"
+    shutil.copy(TEST_DB, path)
+    before = contents(path)
+    with sqlite3.connect(path) as conn:
+        n_place = conn.execute("SELECT total(n_grasps) FROM placement_grasps").fetchone()[0]
+        n_cand = conn.execute(
+            "SELECT total(n_other_grasps + n_base_grasps) FROM assembly_candidates"
+        ).fetchone()[0]
+    assert n_place > 1000 and n_cand > 1000
+    _at_revision(path, "0007_disassembly", command.downgrade)
+    with sqlite3.connect(path) as conn:
+        assert [r[1] for r in conn.execute("PRAGMA table_info(placement_grasps)")] == [
+            "placement_id",
+            "grasp_id",
+        ]
+        assert conn.execute("SELECT count(*) FROM placement_grasps").fetchone()[0] == n_place
+        assert conn.execute("SELECT count(*) FROM candidate_grasps").fetchone()[0] == n_cand
+        # Every link names a grasp of the right part: the candidate's base or other part.
+        wrong = conn.execute(
+            "SELECT count(*) FROM candidate_grasps l JOIN assembly_candidates c ON "
+            "c.id = l.candidate_id JOIN assemblies a ON a.id = c.assembly_id JOIN grasps g ON "
+            "g.id = l.grasp_id WHERE g.part_id != CASE WHEN (l.role = 'base') = (c.base = 'A') "
+            "THEN a.part_a_id ELSE a.part_b_id END"
+        ).fetchone()[0]
+        assert wrong == 0
+        assert conn.execute("PRAGMA foreign_key_check").fetchall() == []
+    _at_revision(path, "head")
+    assert contents(path) == before
+
+
+def test_a_corrupt_grasp_list_is_refused(demo_db):
+    """A packed list (placement or candidate) of the wrong length, or naming a grasp
+    outside its set, raises SchemaError when read (never an index error later)."""
+    from graspdb.store import get_part, read_grasps, read_placements
+
+    with demo_db.session() as s:
+        rec = get_part(s, "block")
+        grasps = read_grasps(s, rec.grasp_set("panda_hand").id)
+        n = len(grasps)
+    with demo_db.engine.begin() as conn:
+        conn.exec_driver_sql(
+            "UPDATE placement_grasps SET grasps = ? WHERE grasp_set_id = ? AND placement_id = "
+            "(SELECT min(placement_id) FROM placement_grasps WHERE grasp_set_id = ?)",
+            (np.array([0, n], dtype="<i4").tobytes(), grasps.set_id, grasps.set_id),
+        )
+    with demo_db.session() as s, pytest.raises(SchemaError, match="corrupt"):
+        read_placements(s, rec.id, grasps)
+    with demo_db.engine.begin() as conn:
+        conn.exec_driver_sql("UPDATE placement_grasps SET n_grasps = n_grasps + 1")
+    with demo_db.session() as s, pytest.raises(SchemaError, match="corrupt"):
+        read_placements(s, rec.id, grasps)
+    from graspdb.store import get_assembly, read_candidates
+
+    with demo_db.engine.begin() as conn:
+        conn.exec_driver_sql(
+            "UPDATE assembly_candidates SET other_grasps = ?, n_other_grasps = 1",
+            (np.array([10**6], dtype="<i4").tobytes(),),
+        )
+    with demo_db.session() as s, pytest.raises(SchemaError, match="outside a set"):
+        read_candidates(s, get_assembly(s, "l_block", "block").id)

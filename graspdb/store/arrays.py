@@ -39,3 +39,18 @@ def unpack_many(blobs: list[bytes], dtype: str, shape: tuple[int, ...]) -> np.nd
         raise SchemaError(f"corrupt array column: expected {item} bytes of {dtype} {shape}")
     flat = np.frombuffer(b"".join(blobs), dtype=dt)
     return flat.reshape((len(blobs),) + tuple(shape)).astype(dt.newbyteorder("="), copy=True)
+
+
+def pack_positions(positions) -> tuple[int, bytes]:
+    """A grasp list as stored: (count, ``<i4`` bytes of the positions, unique, ascending)."""
+    pos = np.unique(np.asarray(positions, dtype=np.int64))
+    return len(pos), pos.astype("<i4").tobytes()
+
+
+def unpack_positions(blob: bytes, n: int, limit: int) -> np.ndarray:
+    """(n,) int64 positions stored by :func:`pack_positions`; SchemaError if the size does
+    not match or a position is not in ``[0, limit)`` (the grasp set's size)."""
+    pos = unpack(blob, "<i4", (n,)).astype(np.int64)
+    if n and (pos.min() < 0 or pos.max() >= limit):
+        raise SchemaError(f"corrupt grasp list: positions outside a set of {limit} grasps")
+    return pos

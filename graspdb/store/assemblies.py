@@ -13,9 +13,8 @@ from sqlalchemy.orm import Session
 
 from graspdb.errors import NotFoundError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack, unpack
+from graspdb.store.arrays import pack, pack_positions, unpack, unpack_positions
 from graspdb.store.db import fetch_rows, insert_rows
-from graspdb.store.grasp_sets import grasp_row_ids
 from graspdb.store.parts import get_part
 from graspdb.store.records import (
     AssemblyRows,
@@ -40,7 +39,6 @@ def count_rows(session: Session) -> dict[str, int]:
             m.PlacementGrasp,
             m.Assembly,
             m.AssemblyCandidate,
-            m.CandidateGrasp,
             m.Disassembly,
             m.DisassemblyPart,
             m.DisassemblyStance,
@@ -56,6 +54,28 @@ def _part_id(session: Session, name: str) -> int:
     if pid is None:
         get_part(session, name)  # raises NotFoundError listing the stored parts
     return pid
+
+
+CANDIDATE_COLUMNS = (
+    "assembly_id",
+    "idx",
+    "base",
+    "placement_id",
+    "status",
+    "reason",
+    "dir_x",
+    "dir_y",
+    "dir_z",
+    "retract_distance",
+    "score",
+    "base_pose",
+    "assembled_pose",
+    "retracted_pose",
+    "n_other_grasps",
+    "n_base_grasps",
+    "other_grasps",
+    "base_grasps",
+)
 
 
 def write_assembly(session: Session, rows: AssemblyRows) -> int:
@@ -86,54 +106,54 @@ def write_assembly(session: Session, rows: AssemblyRows) -> int:
     )
     session.add(asm)
     session.flush()
-    # Positions -> database ids, per part.
-    placement_ids, grasp_ids = {}, {}
+    # Placement positions -> database ids; grasp positions stay positions, checked
+    # against the size of the part's set for this gripper.
+    placement_ids, n_grasps = {}, {}
     for role, pid in ids.items():
-        placement_ids[role] = np.array(
-            session.scalars(
-                select(m.Placement.id).where(m.Placement.part_id == pid).order_by(m.Placement.idx)
-            ).all(),
-            dtype=np.int64,
+        placement_ids[role] = session.scalars(
+            select(m.Placement.id).where(m.Placement.part_id == pid).order_by(m.Placement.idx)
+        ).all()
+        n_grasps[role] = session.scalar(
+            select(m.GraspSet.n_grasps).where(
+                m.GraspSet.part_id == pid, m.GraspSet.gripper_id == gid
+            )
         )
-        set_id = session.scalar(
-            select(m.GraspSet.id).where(m.GraspSet.part_id == pid, m.GraspSet.gripper_id == gid)
-        )
-        if set_id is None:
+        if n_grasps[role] is None:
             raise BuildError(f"part {rows.part_a if role == 'A' else rows.part_b!r} has no "
                              "grasps for this pair's gripper")  # fmt: skip
-        grasp_ids[role] = grasp_row_ids(session, set_id)
+    out = []
     for k, c in enumerate(rows.candidates):
         other = "B" if c.base == "A" else "A"
-        cand = m.AssemblyCandidate(
-            assembly_id=asm.id,
-            idx=k,
-            base=c.base,
-            placement_id=int(placement_ids[c.base][c.placement_idx]),
-            status=str(c.status),
-            reason=c.reason,
-            dir_x=float(c.direction[0]),
-            dir_y=float(c.direction[1]),
-            dir_z=float(c.direction[2]),
-            retract_distance=float(c.retract_distance),
-            score=float(c.score),
-            base_pose=pack(c.base_pose, F8),
-            assembled_pose=pack(c.assembled_pose, F8),
-            retracted_pose=pack(c.retracted_pose, F8),
-            n_other_grasps=len(c.other_grasps),
-            n_base_grasps=len(c.base_grasps),
+        lists = []
+        for role, idx in ((other, c.other_grasps), (c.base, c.base_grasps)):
+            idx = np.asarray(idx, dtype=np.int64)
+            if len(idx) and (idx.min() < 0 or idx.max() >= n_grasps[role]):
+                raise BuildError(f"candidate {k} names a grasp outside the set of {n_grasps[role]}")
+            lists.append(pack_positions(idx))
+        (n_other, other_blob), (n_base, base_blob) = lists
+        out.append(
+            (
+                asm.id,
+                k,
+                c.base,
+                int(placement_ids[c.base][c.placement_idx]),
+                str(c.status),
+                c.reason,
+                float(c.direction[0]),
+                float(c.direction[1]),
+                float(c.direction[2]),
+                float(c.retract_distance),
+                float(c.score),
+                pack(c.base_pose, F8),
+                pack(c.assembled_pose, F8),
+                pack(c.retracted_pose, F8),
+                n_other,
+                n_base,
+                other_blob,
+                base_blob,
+            )
         )
-        session.add(cand)
-        session.flush()
-        links = [
-            (cand.id, "other", g)
-            for g in grasp_ids[other][np.asarray(c.other_grasps, dtype=np.int64)].tolist()
-        ] + [
-            (cand.id, "base", g)
-            for g in grasp_ids[c.base][np.asarray(c.base_grasps, dtype=np.int64)].tolist()
-        ]
-        insert_rows(
-            session, m.CandidateGrasp.__table__, ("candidate_id", "role", "grasp_id"), links
-        )
+    insert_rows(session, m.AssemblyCandidate.__table__, CANDIDATE_COLUMNS, out)
     return asm.id
 
 
@@ -221,11 +241,24 @@ def get_assembly(
 
 
 def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
-    """The candidates in their stored order; grasp arrays are positions (Grasp.idx)."""
-    c = m.AssemblyCandidate
-    rows = session.execute(
+    """The candidates in their stored order; grasp arrays are positions (Grasp.idx) in
+    the sets of the assembly's gripper (SchemaError if one is outside its set)."""
+    a, c, gs = m.Assembly, m.AssemblyCandidate, m.GraspSet
+    head = session.execute(
+        select(a.part_a_id, a.part_b_id, a.gripper_id).where(a.id == assembly_id)
+    ).first()
+    if head is None:
+        return []
+    pa, pb, gid = head
+    sizes = dict(
+        session.execute(
+            select(gs.part_id, gs.n_grasps).where(gs.gripper_id == gid, gs.part_id.in_((pa, pb)))
+        ).all()
+    )
+    size = {"A": sizes.get(pa, 0), "B": sizes.get(pb, 0)}  # no set: no position is valid
+    rows = fetch_rows(
+        session,
         select(
-            c.id,
             c.base,
             m.Placement.idx,
             c.status,
@@ -238,23 +271,18 @@ def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
             c.base_pose,
             c.assembled_pose,
             c.retracted_pose,
+            c.n_other_grasps,
+            c.other_grasps,
+            c.n_base_grasps,
+            c.base_grasps,
         )
         .join(m.Placement, m.Placement.id == c.placement_id)
         .where(c.assembly_id == assembly_id)
-        .order_by(c.idx)
-    ).all()
-    links = fetch_rows(
-        session,
-        select(m.CandidateGrasp.candidate_id, m.CandidateGrasp.role, m.Grasp.idx)
-        .join(m.Grasp, m.Grasp.id == m.CandidateGrasp.grasp_id)
-        .join(c, c.id == m.CandidateGrasp.candidate_id)
-        .where(c.assembly_id == assembly_id),
+        .order_by(c.idx),
     )
-    per: dict[tuple[int, str], list[int]] = {}
-    for cid, role, idx in links:
-        per.setdefault((cid, role), []).append(idx)
     out = []
-    for cid, base, pidx, status, reason, dx, dy, dz, dist, score, bp, ap, rp in rows:
+    for base, pidx, status, reason, dx, dy, dz, dist, score, bp, ap, rp, no, og, nb, bg in rows:
+        other = "B" if base == "A" else "A"
         out.append(
             CandidateRow(
                 base=base,
@@ -266,8 +294,8 @@ def read_candidates(session: Session, assembly_id: int) -> list[CandidateRow]:
                 base_pose=unpack(bp, F8, (4, 4)),
                 assembled_pose=unpack(ap, F8, (4, 4)),
                 retracted_pose=unpack(rp, F8, (4, 4)),
-                other_grasps=np.sort(np.array(per.get((cid, "other"), []), dtype=np.int64)),
-                base_grasps=np.sort(np.array(per.get((cid, "base"), []), dtype=np.int64)),
+                other_grasps=unpack_positions(og, no, size[other]),
+                base_grasps=unpack_positions(bg, nb, size[base]),
                 score=score,
             )
         )

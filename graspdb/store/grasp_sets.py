@@ -15,9 +15,9 @@ from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from graspdb import tolerances as tol
-from graspdb.errors import NotFoundError, choices
+from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack, unpack_many
+from graspdb.store.arrays import pack, pack_positions, unpack_many
 from graspdb.store.db import fetch_rows, insert_rows
 from graspdb.store.records import GraspArrays, GraspSetRecord, GraspSetRows, GripperRow, PartRecord
 
@@ -58,7 +58,8 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     had for a gripper of that name and the pairs and disassembly graphs built on those
     grasps. Returns the set id.
 
-    ``rows.placement_grasps`` has one index array per stored placement of the part.
+    ``rows.placement_grasps`` has one array of positions in the set per stored placement
+    of the part; each is stored packed (``arrays.pack_positions``).
 
     Long on purpose: replacing a set deletes what was built on its grasps (pairs,
     disassembly graphs) before the bulk inserts of the grasps and their placement
@@ -67,8 +68,6 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     gid = _gripper_id(session, rows.gripper)
     n_places = session.scalar(select(func.count()).where(m.Placement.part_id == part_id))
     if len(rows.placement_grasps) != n_places:
-        from graspdb.errors import BuildError
-
         raise BuildError(
             f"{len(rows.placement_grasps)} placement grasp lists for a part with "
             f"{n_places} placements"
@@ -119,30 +118,19 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
                 for i in range(n)
             ],
         )
-    grasp_ids = grasp_row_ids(session, gset.id)
     place_ids = session.scalars(
         select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
     ).all()
-    per = [np.asarray(idx, dtype=np.int64) for idx in rows.placement_grasps]
-    if per:
-        links = np.column_stack(
-            [
-                np.repeat(np.asarray(place_ids, dtype=np.int64), [len(i) for i in per]),
-                grasp_ids[np.concatenate(per)],
-            ]
-        )
-        insert_rows(
-            session, m.PlacementGrasp.__table__, ("placement_id", "grasp_id"), links.tolist()
-        )
-    return gset.id
-
-
-def grasp_row_ids(session: Session, set_id: int) -> np.ndarray:
-    """(g,) int64 database ids of a grasp set's grasps, by idx."""
-    rows = fetch_rows(
-        session, select(m.Grasp.id).where(m.Grasp.grasp_set_id == set_id).order_by(m.Grasp.idx)
+    lists = [np.asarray(idx, dtype=np.int64) for idx in rows.placement_grasps]
+    if any(len(idx) and (idx.min() < 0 or idx.max() >= n) for idx in lists):
+        raise BuildError(f"a placement grasp list names a grasp outside the set of {n}")
+    insert_rows(
+        session,
+        m.PlacementGrasp.__table__,
+        ("placement_id", "grasp_set_id", "n_grasps", "grasps"),
+        [(pid, gset.id, *pack_positions(idx)) for pid, idx in zip(place_ids, lists, strict=True)],
     )
-    return np.array(rows, dtype=np.int64).reshape(-1)
+    return gset.id
 
 
 def get_grasp_set(rec: PartRecord, gripper: str | None = None) -> GraspSetRecord:
@@ -196,4 +184,5 @@ def read_grasps(session: Session, grasp_set_id: int) -> GraspArrays:
         quality=num[:, 8].copy(),
         clearance=num[:, 9].copy(),
         hand_in_part=unpack_many([r[-1] for r in rows], F8, (4, 4)),
+        set_id=grasp_set_id,
     )

@@ -149,16 +149,19 @@ class Placement(Base):
 
 
 class PlacementGrasp(Base):
-    """Grasps on the table (the paper's g_p): a grasp (of some gripper's set) whose hand
-    clears the table with the part in the placement."""
+    """Grasps on the table (the paper's g_p): the grasps of one of the part's grasp sets
+    whose hand clears the table with the part in the placement, one row per (placement,
+    grasp set), empty lists included."""
 
     __tablename__ = "placement_grasps"
     placement_id: Mapped[int] = mapped_column(
         ForeignKey("placements.id", ondelete="CASCADE"), primary_key=True
     )
-    grasp_id: Mapped[int] = mapped_column(
-        ForeignKey("grasps.id", ondelete="CASCADE"), primary_key=True
+    grasp_set_id: Mapped[int] = mapped_column(
+        ForeignKey("grasp_sets.id", ondelete="CASCADE"), primary_key=True
     )
+    n_grasps: Mapped[int] = mapped_column(Integer)
+    grasps: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_grasps,) Grasp.idx, ascending
 
 
 class Assembly(Base):
@@ -204,20 +207,11 @@ class AssemblyCandidate(Base):
     retracted_pose: Mapped[bytes] = mapped_column(LargeBinary)  # <f8 (4, 4)
     n_other_grasps: Mapped[int] = mapped_column(Integer)
     n_base_grasps: Mapped[int] = mapped_column(Integer)
-
-
-class CandidateGrasp(Base):
-    """Grasps valid for a candidate: role 'other' (at the retracted and assembled pose)
-    or 'base' (in the base's goal placement)."""
-
-    __tablename__ = "candidate_grasps"
-    candidate_id: Mapped[int] = mapped_column(
-        ForeignKey("assembly_candidates.id", ondelete="CASCADE"), primary_key=True
-    )
-    role: Mapped[str] = mapped_column(String(8), primary_key=True)
-    grasp_id: Mapped[int] = mapped_column(
-        ForeignKey("grasps.id", ondelete="CASCADE"), primary_key=True
-    )
+    # Grasps valid for the candidate, as Grasp.idx (ascending) in the set of the
+    # assembly's gripper: of the part that is not the base, at the retracted and the
+    # assembled pose, and of the base in its goal placement.
+    other_grasps: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_other_grasps,)
+    base_grasps: Mapped[bytes] = mapped_column(LargeBinary)  # <i4 (n_base_grasps,)
 
 
 class Disassembly(Base):
@@ -321,12 +315,11 @@ class DisassemblyRemoval(Base):
 Index("ix_grasps_part_id", Grasp.part_id)
 Index("ix_grasps_grasp_set_id", Grasp.grasp_set_id)
 Index("ix_placements_part_id", Placement.part_id)
-Index("ix_placement_grasps_grasp_id", PlacementGrasp.grasp_id)
+Index("ix_placement_grasps_grasp_set_id", PlacementGrasp.grasp_set_id)
 Index("ix_convex_pieces_part_id", ConvexPiece.part_id)
 Index("ix_assemblies_part_a_id", Assembly.part_a_id)
 Index("ix_assemblies_part_b_id", Assembly.part_b_id)
 Index("ix_assembly_candidates_assembly_id", AssemblyCandidate.assembly_id)
-Index("ix_candidate_grasps_grasp_id", CandidateGrasp.grasp_id)
 Index("ix_disassemblies_content", Disassembly.content)
 Index("ix_disassembly_parts_part_id", DisassemblyPart.part_id)
 Index("ix_disassembly_nodes_stance_id", DisassemblyNode.stance_id)

@@ -6,7 +6,8 @@ Bulk rows go through SQLAlchemy Core ``insert`` with executemany (stack.md: 5x
 faster than ORM bulk, 20x faster than ``add_all``): an insert of the *table*, not of
 the mapped class, which would take the ORM's bulk path (measured 1.6x slower here; the
 client of a distributed build spends most of its time writing). Readers convert rows to
-tuples before building arrays (7x faster than ``np.array(list_of_Row)``).
+tuples before building arrays (7x faster than ``np.array(list_of_Row)``). A placement's
+grasps are one packed list per grasp set (``arrays.pack_positions``, migration 0008).
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ import numpy as np
 from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
-from graspdb.errors import NotFoundError, choices
+from graspdb.errors import NotFoundError, SchemaError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack, unpack, unpack_many
+from graspdb.store.arrays import pack, unpack, unpack_many, unpack_positions
 from graspdb.store.db import fetch_rows
 from graspdb.store.grasp_sets import write_grasp_set
 from graspdb.store.records import (
@@ -245,29 +246,38 @@ def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.nda
 
 
 def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
-    """A part's placements; with ``grasps`` (one gripper's, see ``grasp_sets.read_grasps``)
-    each one's grasps that clear the table, as positions in them (without: no grasp
-    lists)."""
+    """A part's placements; with ``grasps`` (one gripper's set, see
+    ``grasp_sets.read_grasps``) each one's grasps that clear the table, as positions in
+    them (without: no grasp lists)."""
     rows = session.execute(
         select(m.Placement.id, m.Placement.margin, m.Placement.part_in_table)
         .where(m.Placement.part_id == part_id)
         .order_by(m.Placement.idx)
     ).all()
     ids = np.array([r[0] for r in rows], dtype=np.int64)
-    link = np.zeros((0, 2), dtype=np.int64)
+    per = [np.zeros(0, np.int64) for _ in ids]
     if grasps is not None and len(grasps):
-        links = fetch_rows(
-            session,
-            select(m.PlacementGrasp.placement_id, m.PlacementGrasp.grasp_id)
-            .join(m.Placement)
-            .where(m.Placement.part_id == part_id),
+        lists = dict(
+            (pid, (n, blob))
+            for pid, n, blob in fetch_rows(
+                session,
+                select(
+                    m.PlacementGrasp.placement_id,
+                    m.PlacementGrasp.n_grasps,
+                    m.PlacementGrasp.grasps,
+                )
+                .join(m.Placement)
+                .where(
+                    m.Placement.part_id == part_id, m.PlacementGrasp.grasp_set_id == grasps.set_id
+                ),
+            )
         )
-        link = np.array(links, dtype=np.int64).reshape(-1, 2)
-        link = link[np.isin(link[:, 1], grasps.ids)]  # this gripper's grasps only
-    per = []
-    for pid in ids:
-        gids = np.sort(link[link[:, 0] == pid, 1])
-        per.append(np.sort(grasps.index_of(gids)) if len(gids) else np.zeros(0, np.int64))
+        if len(lists) != len(ids):
+            raise SchemaError(
+                f"corrupt database: {len(lists)} placement grasp lists of grasp set "
+                f"{grasps.set_id} for a part with {len(ids)} placements"
+            )
+        per = [unpack_positions(lists[pid][1], lists[pid][0], len(grasps)) for pid in ids.tolist()]
     return PlacementArrays(
         ids=ids,
         part_in_table=unpack_many([r[2] for r in rows], F8, (4, 4)),

@@ -158,6 +158,7 @@ class GraspArrays:
     ids : (g,) int64 database ids;  hand_in_part : (g, 4, 4)
     p0, p1 : (g, 3) contacts [m];  width : (g,) [m];  quality : (g,)
     clearance : (g,) [m] per side: the hand opens to width / 2 + this before closing
+    set_id : the grasp set's database id (0: not read from a database)
     """
 
     ids: np.ndarray
@@ -167,6 +168,7 @@ class GraspArrays:
     width: np.ndarray
     quality: np.ndarray
     clearance: np.ndarray
+    set_id: int = 0
 
     def __len__(self) -> int:
         return len(self.ids)
