@@ -164,10 +164,13 @@ def scheduler_with_workers(tmp: Path, n: int):
                 p.kill()
 
 
-def run_build(cat: Path, db: Path, workers=None, scheduler=None) -> tuple[float, float, float]:
-    """(wall seconds of the whole build, of it starting a local cluster, and the sum of
-    the items' own compute seconds: more than the serial sum means the items competed
-    for the cores)."""
+def run_build(
+    cat: Path, db: Path, workers=None, scheduler=None
+) -> tuple[float, float, float, float | None]:
+    """(wall seconds of the whole build, of it waiting for a local cluster to start, the
+    sum of the items' own compute seconds (more than the serial sum: the items competed
+    for the cores), and, on a cluster, the compute span: from the first task's start to
+    the last one's end on the workers, the build's rate without its fixed costs)."""
     from graspdb.build import build
     from graspdb.catalogue import load_catalogue
     from graspdb.fanout import open_executor
@@ -177,14 +180,35 @@ def run_build(cat: Path, db: Path, workers=None, scheduler=None) -> tuple[float,
         Path(f"{db}{suffix}").unlink(missing_ok=True)
     t0 = time.perf_counter()
     catalogue = load_catalogue(cat)
+    span = None
     with open_executor(workers, scheduler) as ex, Database(db, create=True) as database:
-        t_start = time.perf_counter()
-        if workers is not None:
-            ex._start()  # measured apart: a fixed cost, not a rate
-        t_start = time.perf_counter() - t_start
+        waited = [0.0]
+        if hasattr(ex, "client"):
+            # A local cluster starts in the background from __enter__: measured, how long
+            # the build then waits for it (a fixed cost, not a rate); and the tasks' times.
+            start = ex._start
+
+            def timed_start() -> None:
+                t = time.perf_counter()
+                start()
+                waited[0] += time.perf_counter() - t
+                if not waited[1:]:
+                    waited.append(time.time())
+                    ex.client.get_task_stream()  # starts recording
+
+            ex._start = timed_start
         summary = build(database, catalogue.parts, catalogue.pairs, executor=ex)
+        if hasattr(ex, "client") and ex.client is not None:
+            computed = [
+                (x["start"], x["stop"])
+                for task in ex.client.get_task_stream(start=waited[1] - 60)
+                for x in task["startstops"]
+                if x["action"] == "compute"
+            ]
+            span = max(b for _, b in computed) - min(a for a, _ in computed)
+        t_start = waited[0]
     work = sum(r.seconds for r in summary.reports)
-    return time.perf_counter() - t0, t_start, work
+    return time.perf_counter() - t0, t_start, work, span
 
 
 def machine_check(cat: Path) -> float:
@@ -234,7 +258,7 @@ def main(argv: list[str] | None = None) -> None:
             ("--scheduler, 2 workers", dict(scheduler=2)),
         ]
         ref = tmp / "serial.sqlite"
-        runs: dict[str, list[tuple[float, float, float, bool]]] = {c[0]: [] for c in configs}
+        runs: dict[str, list[tuple]] = {c[0]: [] for c in configs}
         # Configurations interleaved, so that the machine's load falls on all of them.
         for _ in range(args.repeat):
             for label, kw in configs:
@@ -242,14 +266,15 @@ def main(argv: list[str] | None = None) -> None:
                 load = os.getloadavg()[0]
                 if "scheduler" in kw:
                     with scheduler_with_workers(tmp, kw["scheduler"]) as address:
-                        wall, start, work = run_build(cat, db, scheduler=address)
+                        wall, start, work, span = run_build(cat, db, scheduler=address)
                 else:
-                    wall, start, work = run_build(cat, db, **kw)
+                    wall, start, work, span = run_build(cat, db, **kw)
                 same = not kw or digests(db) == digests(ref)
-                runs[label].append((wall, start, work, same))
+                runs[label].append((wall, start, work, same, span))
                 print(
-                    f"  {label}: {wall:6.1f} s, items' own time {work:6.1f} s "
-                    f"(load average before: {load:.1f})",
+                    f"  {label}: {wall:6.1f} s, items' own time {work:6.1f} s"
+                    + ("" if span is None else f", compute span {span:5.1f} s")
+                    + f" (load average before: {load:.1f})",
                     flush=True,
                 )
         med = statistics.median
@@ -260,20 +285,30 @@ def main(argv: list[str] | None = None) -> None:
                 med(r[1] for r in rs),
                 med(r[2] for r in rs),
                 all(r[3] for r in rs),
+                None if rs[0][4] is None else med(r[4] for r in rs),
             )
             for label, rs in runs.items()
         }
         one, one_best = results["--workers 1"][:2]
+        one_span = results["--workers 1"][5]
         print(
-            "\nmedians (and best) of the runs; parts/s = 40 parts / wall time, pairs included\n"
+            "\nmedians (and best) of the runs; parts/s = 40 parts / wall time, pairs included;"
+            "\ncompute s: first task's start to last task's end (no start-up, loading or "
+            "planning)\n"
             "configuration             wall s (best)  start s  items' s  parts/s  "
-            "vs 1 worker (best)  rows"
+            "vs 1 worker (best)  compute s  vs 1 worker  rows"
         )
-        for label, (wall, best, start, work, same) in results.items():
+        for label, (wall, best, start, work, same, span) in results.items():
             rows = "reference" if label.startswith("serial") else ("same" if same else "DIFFER")
+            sp = (
+                "        -            -"
+                if span is None
+                else f"{span:9.1f}  {one_span / span:10.2f}x"
+            )
             print(
                 f"{label:24s}  {wall:6.1f} ({best:5.1f})  {start:7.1f}  {work:8.1f}  "
-                f"{n_parts / wall:7.2f}  {one / wall:10.2f}x ({one_best / best:4.2f}x)  {rows}"
+                f"{n_parts / wall:7.2f}  {one / wall:10.2f}x ({one_best / best:4.2f}x)  {sp}  "
+                f"{rows}"
             )
 
 

@@ -22,6 +22,7 @@ import contextlib
 import dataclasses
 import logging
 import re
+import threading
 import traceback
 import uuid
 import warnings
@@ -206,24 +207,29 @@ PRE_SPAWN = "distributed.nanny.pre-spawn-environ"
 
 
 def worker_environ() -> dict:
-    """Dask's environment for worker processes without ``MALLOC_TRIM_THRESHOLD_``.
+    """Dask's environment for worker processes, with ``MALLOC_TRIM_THRESHOLD_`` unset.
 
     Dask sets it so that workers hand freed memory back to the OS; but setting it turns
     off glibc's adaptive mmap threshold, and a part's build (many mid-sized numpy
     arrays) then runs about 20% slower (0.45 -> 0.54 s for a socket, measured). Our
     tasks are short and their rows leave the worker, so glibc's default is kept. The
-    rest (one OpenMP/BLAS thread a worker) stays. ``dask worker`` processes started by
-    hand take the same through ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (README)."""
+    rest (one OpenMP/BLAS thread a worker) stays. The value None is how Dask's nanny
+    is told to unset a variable: Dask merges a configuration given in the environment
+    into its defaults, so leaving the key out would keep Dask's value. ``dask worker``
+    processes started by hand take this through
+    ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (README; tested)."""
     import dask
+    import distributed  # noqa: F401 (loads Dask's defaults for the nanny)
 
     env = dict(dask.config.get(PRE_SPAWN, default={}) or {})
-    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    env["MALLOC_TRIM_THRESHOLD_"] = None
     return env
 
 
 class DaskExecutor:
     """Items as tasks on a Dask cluster: a LocalCluster of ``workers`` processes started
-    here (lazily, at the first task), or the cluster whose scheduler is ``scheduler``
+    here (in the background from ``__enter__``, else at the first task), or the cluster
+    whose scheduler is ``scheduler``
     (``tcp://HOST:PORT`` or a scheduler file), connected to at once."""
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None):
@@ -236,6 +242,8 @@ class DaskExecutor:
         self.futures: dict = {}
         self.token = uuid.uuid4().hex[:8]  # keys unique to this build
         self.count = 0
+        self._starting: threading.Thread | None = None
+        self._start_error: BaseException | None = None
         if scheduler is not None:
             self._connect(scheduler)
 
@@ -260,8 +268,17 @@ class DaskExecutor:
             ) from None
 
     def _start(self) -> None:
-        if self.client is not None:
-            return
+        """Have a client: wait for the start begun by ``__enter__``, or start now."""
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
+            err, self._start_error = self._start_error, None
+            if err is not None:
+                raise err
+        if self.client is None:
+            self._launch()
+
+    def _launch(self) -> None:
         import dask
         from distributed import Client, LocalCluster
 
@@ -273,16 +290,36 @@ class DaskExecutor:
                 host="127.0.0.1",
                 dashboard_address=None,
                 silence_logs=logging.ERROR,
+                # Workers import the builder as they start (about 1 s), while the client
+                # plans, rather than when their first task arrives.
+                preload=[__name__],
             )
         self.client = Client(self.cluster)
 
+    def _launch_in_background(self) -> None:
+        try:
+            self._launch()
+        except BaseException as exc:  # raised again where the cluster is first needed
+            self._start_error = exc
+
     def __enter__(self) -> DaskExecutor:
+        # A local cluster starts while the build is planned (the database opened, the
+        # parts hashed and looked up): its 0.5-1 s of process start-up and imports are
+        # then off the build's time. A build with nothing to do pays for it at close.
+        if self.workers is not None and self.client is None and self._starting is None:
+            self._starting = threading.Thread(
+                target=self._launch_in_background, name="graspdb-cluster-start", daemon=True
+            )
+            self._starting.start()
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def close(self) -> None:
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
         self.futures.clear()
         with contextlib.suppress(Exception):
             if self.client is not None:

@@ -133,6 +133,17 @@ def check_consistent(db: Path) -> dict[str, int]:
         }
 
 
+def readme_worker_environ() -> str:
+    """The environment the README gives ``dask worker`` processes started by hand (the
+    value of DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON), as written there."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    found = re.search(r'DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON="(\{[^"]*\})"', text)
+    assert found, "README: no environment for dask worker processes"
+    return found.group(1)
+
+
 class DaskProcesses:
     """A ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1, started and stopped
     here (``stop`` always; use in a fixture's teardown or a finally)."""
@@ -143,6 +154,10 @@ class DaskProcesses:
         self.procs: list[subprocess.Popen] = []
         self.workers: dict[str, subprocess.Popen] = {}
         self.env = dict(os.environ, PYTHONPATH=str(ROOT))
+        # Workers get the environment the README tells users to give them.
+        self.worker_env = dict(
+            self.env, DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON=readme_worker_environ()
+        )
         self.scheduler = self._spawn(
             "scheduler",
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
@@ -175,7 +190,7 @@ class DaskProcesses:
             cmd = [str(DASK), "worker", self.address, "--nthreads", "1", "--no-dashboard"]
             cmd += ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]
             cmd += ["--name", name, "--memory-limit", "0", *args]
-            self.workers[name] = self._spawn(name, cmd, self.env)
+            self.workers[name] = self._spawn(name, cmd, self.worker_env)
         self.wait_for_workers(len(self.workers))
 
     def wait_for_workers(self, n: int) -> None:

@@ -206,3 +206,48 @@ def test_a_local_cluster_listens_on_loopback_only_with_our_worker_environment():
         env = ex.client.submit(dict, os.environ, pure=False).result()
         assert "MALLOC_TRIM_THRESHOLD_" not in env and env.get("OMP_NUM_THREADS") == "1"
     assert ips == {"127.0.0.1"}
+
+
+def test_a_local_cluster_starts_in_the_background_and_its_errors_surface_at_first_use(
+    monkeypatch,
+):
+    """``with DaskExecutor(workers=N)`` starts the cluster while the build is planned;
+    the workers have imported the builder; a start that fails raises where the cluster
+    is first needed, and close() waits for the start (no process is left behind)."""
+    with DaskExecutor(workers=1) as ex:
+        assert ex._starting is not None  # begun by __enter__, not waited for
+        ex._start()
+        assert ex._starting is None and ex.client is not None
+        loaded = ex.client.run(lambda: "graspdb.partrows" in sys.modules)
+        assert list(loaded.values()) == [True]
+    assert ex.client is None and ex.cluster is None
+
+    def refuse(self):
+        raise OSError("no port free on 127.0.0.1")
+
+    monkeypatch.setattr(DaskExecutor, "_launch", refuse)
+    with DaskExecutor(workers=1) as ex, pytest.raises(OSError, match="no port free"):
+        ex._start()
+    with DaskExecutor(workers=1) as ex:
+        pass  # a build with nothing to do: close() joins the start
+    assert ex._starting is None and ex.client is None
+
+
+def test_hand_started_workers_with_the_readmes_environment_keep_adaptive_malloc(dask_procs):
+    """The README's DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON is what --workers gives its
+    own workers, and a ``dask worker`` (with its nanny) started with it runs without
+    MALLOC_TRIM_THRESHOLD_ (Dask merges an environment given this way into its defaults:
+    leaving the key out would keep Dask's value)."""
+    import ast
+
+    from distributed import Client
+
+    from graspdb.fanout import worker_environ
+    from tests.buildkit import readme_worker_environ
+
+    assert ast.literal_eval(readme_worker_environ()) == worker_environ()
+    dask_procs.add_workers(1)
+    with Client(dask_procs.address, timeout="60s") as c:
+        env = c.run(lambda: dict(os.environ))
+    ((_, env),) = env.items()
+    assert "MALLOC_TRIM_THRESHOLD_" not in env and env.get("OMP_NUM_THREADS") == "1"

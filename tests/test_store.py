@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from graspdb.errors import SchemaError
-from graspdb.store.arrays import pack, unpack, unpack_many
+from graspdb.store.arrays import (
+    pack,
+    pack_each,
+    pack_positions,
+    unpack,
+    unpack_many,
+    unpack_positions,
+)
 
 
 def test_pack_roundtrip_explicit_dtype():
@@ -18,6 +25,22 @@ def test_pack_roundtrip_explicit_dtype():
     assert np.array_equal(unpack(pack(faces, "<i4"), "<i4", (2, 3)), faces)
     stacked = unpack_many([pack(np.eye(4) * k, "<f8") for k in range(3)], "<f8", (4, 4))
     assert stacked.shape == (3, 4, 4) and stacked[2, 0, 0] == 2
+
+
+def test_pack_each_is_pack_of_each_row():
+    a = np.arange(3 * 16, dtype=np.float32).reshape(3, 4, 4) - 5.5
+    assert pack_each(a, "<f8") == [pack(x, "<f8") for x in a]
+    assert pack_each(np.zeros((0, 4, 4)), "<f8") == []
+
+
+def test_grasp_positions_pack_unique_ascending_and_are_checked_on_read():
+    n, blob = pack_positions(np.array([7, 2, 7, 0]))
+    assert n == 3 and unpack_positions(blob, n, 8).tolist() == [0, 2, 7]
+    assert pack_positions([]) == (0, b"")
+    with pytest.raises(SchemaError, match="outside a set of 7"):
+        unpack_positions(blob, n, 7)
+    with pytest.raises(SchemaError, match="corrupt array"):
+        unpack_positions(blob, n + 1, 8)
 
 
 def test_unpack_rejects_corrupt_bytes():

@@ -18,6 +18,14 @@ def pack(array: np.ndarray, dtype: str) -> bytes:
     return np.ascontiguousarray(array, dtype=np.dtype(dtype)).tobytes()
 
 
+def pack_each(arrays: np.ndarray, dtype: str) -> list[bytes]:
+    """``[pack(a, dtype) for a in arrays]`` from one buffer: (n, ...) -> n blobs."""
+    buf = np.ascontiguousarray(arrays, dtype=np.dtype(dtype))
+    size = buf[0].nbytes if len(buf) else 0
+    raw = buf.tobytes()
+    return [raw[i * size : (i + 1) * size] for i in range(len(buf))]
+
+
 def unpack(blob: bytes, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
     """The array stored by :func:`pack`; raises SchemaError if the size does not match."""
     dt = np.dtype(dtype)

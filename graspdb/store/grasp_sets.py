@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack, pack_positions, unpack_many
+from graspdb.store.arrays import pack_each, pack_positions, unpack_many
 from graspdb.store.db import fetch_rows, insert_rows
 from graspdb.store.records import GraspArrays, GraspSetRecord, GraspSetRows, GripperRow, PartRecord
 
@@ -105,18 +105,15 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     session.flush()
     n = len(rows)
     if n:
-        p0, p1 = rows.p0.tolist(), rows.p1.tolist()
-        width, quality = rows.width.tolist(), rows.quality.tolist()
-        clearance = rows.clearance.tolist()
-        hand = [pack(h, F8) for h in rows.hand_in_part]
+        # One tolist and one buffer for all grasps: the client of a distributed build
+        # writes every part's thousands of rows.
+        num = np.column_stack([rows.p0, rows.p1, rows.width, rows.quality, rows.clearance]).tolist()
+        hand = pack_each(rows.hand_in_part, F8)
         insert_rows(
             session,
             m.Grasp.__table__,
             GRASP_COLUMNS,
-            [
-                (part_id, gset.id, i, *p0[i], *p1[i], width[i], quality[i], clearance[i], hand[i])
-                for i in range(n)
-            ],
+            [(part_id, gset.id, i, *r, h) for i, (r, h) in enumerate(zip(num, hand, strict=True))],
         )
     place_ids = session.scalars(
         select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
