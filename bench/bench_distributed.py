@@ -11,8 +11,10 @@ the table through the hole (gravity: a peg above the table would fall through), 
 in an L's corner, 4 cylinders standing on a box and 4 on an L's horizontal leg, 0.5 mm
 above what holds them. Reported per configuration: wall time of the whole catalogue
 (median of ``--repeat``), parts/s (40 parts / wall time, the pairs included), the
-ratio to one worker, and whether the database holds exactly the serial build's rows
-(ids and build_seconds aside: bench/dbcontent.py). Nothing is asserted; the machine is
+ratio to one worker, on a cluster the compute span (the first task's start to the
+last one's end: the rate without the fixed costs) and its ratio, and whether the
+database holds exactly the serial build's rows (ids and build_seconds aside:
+bench/dbcontent.py). Nothing is asserted; the machine is
 shared, so the load average is printed with each run.
 """
 

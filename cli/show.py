@@ -108,7 +108,8 @@ def repair_line(d: dict) -> str:
     "--gripper",
     default=None,
     metavar="NAME",
-    help="Whose grasps (or pair candidates) to show [default: the first built].",
+    help="Whose grasps, pair candidates or disassembly graph to show [default: the "
+    "first built; for a TASK.toml, its robot's gripper].",
 )
 def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
     """Show a part (by name or sha256 prefix), a pair as PART_A+PART_B, or an assembly of
@@ -119,8 +120,13 @@ def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
     if _is_assembly(key):
         from graspdb.report import disassembly_detail
 
+        if gripper is None and key.endswith(".toml"):
+            from graspdb.task import load_task
+            from planner.build import task_gripper
+
+            gripper = task_gripper(load_task(key)).name
         with Database(db) as database:
-            d = disassembly_detail(database, key)
+            d = disassembly_detail(database, key, gripper)
         echo_json(d) if as_json else click.echo(disassembly_text(d))
         return
     if "+" in key:
@@ -236,10 +242,13 @@ def disassembly_text(d: dict) -> str:
     """The disassembly graph for people: per stance, each sub-assembly and its removals."""
     lines = [
         f"disassembly of {', '.join(d['parts'])} ({'+'.join(d['stored'])}, key "
-        f"{d['key'][:12]}): {len(d['stances'])} stances, {d['nodes']} sub-assemblies, "
-        f"{d['removals']} removals checked ({d['rejected']} rejected), built in "
-        f"{d['build_seconds']:.2f} s"
+        f"{d['key'][:12]}), for gripper {d['gripper']}: {len(d['stances'])} stances, "
+        f"{d['nodes']} sub-assemblies, {d['removals']} removals checked ({d['rejected']} "
+        f"rejected), built in {d['build_seconds']:.2f} s"
     ]
+    others = [g for g in d["grippers"] if g != d["gripper"]]
+    if others:
+        lines.append(f"also stored for {', '.join(others)} (--gripper NAME)")
     for st in d["stances"]:
         head = f"stance {st['stance']}: the assembly frame's {st['up']} up"
         if st["status"] != "ok":

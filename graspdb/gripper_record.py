@@ -151,6 +151,12 @@ class Gripper(ABC):
     def palm_count(self) -> int:
         """How many of :meth:`pieces` are the palm (they do not move with the jaw)."""
 
+    @property
+    @abstractmethod
+    def contact_reach(self) -> float:
+        """[m] an upper bound on the distance from a grasp's contact midpoint to any point
+        of the hand, at any opening (parts farther away cannot touch the hand)."""
+
     @abstractmethod
     def min_z(self, hand_poses: np.ndarray, finger) -> np.ndarray:
         """(n,) lowest z [m] of the hand geometry for hand frames ``(n, 4, 4)`` given in a

@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.gripper_record import Gripper, read_only
 
@@ -370,6 +371,17 @@ class LinkageGripper(Gripper):
 
     def palm_count(self) -> int:
         return len(self.palm)
+
+    @property
+    def contact_reach(self) -> float:
+        """Twice the farthest any hand point comes from the hand frame's origin over the
+        whole joint range (the links' swept hulls, grown): the contact midpoint lies
+        between the pads, so within that distance too."""
+        far = max(float(np.linalg.norm(v, axis=1).max()) for v in self.palm)
+        for k in range(len(self.links)):
+            pts, grow = self.swept_hull(k, self.lower, self.upper, tol.FINGER_SWEEP_TOL)
+            far = max(far, float(np.linalg.norm(pts, axis=1).max()) + grow)
+        return 2.0 * far
 
     def pieces(self, finger: float) -> list[np.ndarray]:
         T = self.link_poses([self.joint_value(float(finger))])[0]

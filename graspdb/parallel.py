@@ -200,6 +200,13 @@ class ParallelGripper(Gripper):
     def palm_count(self) -> int:
         return 1
 
+    @property
+    def contact_reach(self) -> float:
+        """The farthest hand point at finger 0, plus the fingers' travel, plus the contact
+        midpoint's offset ``(0, 0, pad_center_z)``."""
+        hand = np.vstack(self.pieces_at_zero())
+        return float(np.linalg.norm(hand, axis=1).max() + self.max_finger + abs(self.pad_center_z))
+
     def min_z(self, hand_poses: np.ndarray, finger) -> np.ndarray:
         """(n,) lowest hand z [m]; the finger boxes translate by +-finger along hand y."""
         poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)

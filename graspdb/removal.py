@@ -158,11 +158,8 @@ class Removals:
         ]
         self.lo = np.array([np.vstack([v for v, _ in pl]).min(axis=0) for pl in self.placed])
         self.hi = np.array([np.vstack([v for v, _ in pl]).max(axis=0) for pl in self.placed])
-        hand = np.vstack(gripper.pieces_at_zero())
         # every hand point is within this of the grasp's contact midpoint, on the part
-        self.hand_reach = float(
-            np.linalg.norm(hand, axis=1).max() + gripper.max_finger + abs(gripper.pad_center_z)
-        )
+        self.hand_reach = gripper.contact_reach
         self._pairs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._hc: dict[int, HandCollision] = {}
         self._masks: dict[tuple, np.ndarray] = {}

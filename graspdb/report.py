@@ -215,11 +215,11 @@ def _task_labels(db: Database, path: str):
     return content_key(shas, poses), [task.parts[i].name for i in order]
 
 
-def disassembly_detail(db: Database, key: str) -> dict:
+def disassembly_detail(db: Database, key: str, gripper: str | None = None) -> dict:
     """A stored disassembly graph, named by a task file (TASK.toml: its parts are named as
     in the task) or by its parts' stored names joined by '+' in any order (then part i of
-    the canonical order is 'name#i'): every stance, sub-assembly and removal, with the
-    reasons.
+    the canonical order is 'name#i'), for ``gripper`` (a name or digest; None: the one
+    built last): every stance, sub-assembly and removal, with the reasons.
 
     Long on purpose: one document, its sections built in the order they are shown;
     the rows of each come from the store's records as they are."""
@@ -236,19 +236,33 @@ def disassembly_detail(db: Database, key: str) -> dict:
             recs = disassemblies_by_content(s, content)
             what = f"the assembly of {key}"
         else:
-            every = list_disassemblies(s)
             names = sorted(key.split("+"))
-            recs = [r for r in every if sorted(n or "?" for n in r.part_names) == names]
+            recs = [
+                r
+                for r in reversed(list_disassemblies(s))  # built last first
+                if sorted(n or "?" for n in r.part_names) == names
+            ]
             what = f"{key!r}"
-            if len(recs) > 1:
-                raise NotFoundError(
-                    f"{len(recs)} stored disassemblies of {key!r} (the same parts at other "
-                    "assembled poses): name it by its task file instead (graspdb show TASK.toml)"
-                )
         if not recs:
             stored = ["+".join(n or "?" for n in r.part_names) for r in list_disassemblies(s)]
             raise NotFoundError(
                 f"no disassembly of {what} in the database; stored: {choices(stored)}"
+            )
+        grippers = sorted({r.gripper_name for r in recs})
+        if gripper is not None:
+            recs = [r for r in recs if gripper in (r.gripper_name, r.gripper_digest)]
+            if not recs:
+                raise NotFoundError(
+                    f"no disassembly of {what} for gripper {gripper!r}; stored for "
+                    f"{choices(grippers)} (a task's graph is built for its robot's gripper: "
+                    "graspdb build --task TASK.toml)"
+                )
+        else:
+            recs = [r for r in recs if r.gripper_name == recs[0].gripper_name]
+        if len({r.content for r in recs}) > 1:
+            raise NotFoundError(
+                f"{len(recs)} stored disassemblies of {key!r} (the same parts at other "
+                "assembled poses): name it by its task file instead (graspdb show TASK.toml)"
             )
         rec = recs[0]
         rows = read_disassembly(s, rec)
@@ -320,6 +334,8 @@ def disassembly_detail(db: Database, key: str) -> dict:
     return dict(
         parts=labels,
         stored=list(rows.part_names),
+        gripper=rec.gripper_name,
+        grippers=grippers,
         key=rec.key,
         build_seconds=round(rec.build_seconds, 3),
         checks=rec.stats.get("checks"),

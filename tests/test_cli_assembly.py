@@ -138,3 +138,34 @@ def test_show_prints_the_disassembly_graph(assembly_db_path):
     assert res.exit_code == 2 and "no disassembly of 'post+post+peg'" in res.output
     res = CliRunner().invoke(cli, ["parts", "--db", db])
     assert "peg_plate+peg+peg+peg+peg" in res.output and "assembly" in res.output
+
+
+def test_show_names_the_gripper_of_a_disassembly_graph_and_picks_one(assembly_db_path, tmp_path):
+    """With graphs of one assembly for two grippers, ``graspdb show`` shows a task's
+    robot's gripper's by default (a name: the one built last), names it and the other,
+    and takes --gripper; an unknown gripper is one line, exit 2, with the stored ones."""
+    db = tmp_path / "two.sqlite"
+    shutil.copy(assembly_db_path, db)
+    text = (TASKS / "box.toml").read_text().replace('"../parts/', f'"{TASKS.parent}/parts/')
+    gen3 = tmp_path / "box_gen3.toml"
+    gen3.write_text(text.replace('model = "panda"', 'model = "gen3_robotiq_2f85"'))
+    res = CliRunner().invoke(cli, ["build", "--task", str(gen3), "--db", str(db)])
+    assert res.exit_code == 0, res.output
+
+    def head(*args: str) -> list[str]:
+        res = CliRunner().invoke(cli, ["show", *args, "--db", str(db)])
+        assert res.exit_code == 0, res.output
+        return res.output.splitlines()[:2]
+
+    panda = head(str(TASKS / "box.toml"))
+    assert "for gripper panda_hand:" in panda[0]
+    assert panda[1] == "also stored for robotiq_2f85 (--gripper NAME)"
+    assert "for gripper robotiq_2f85:" in head(str(gen3))[0]
+    assert "for gripper robotiq_2f85:" in head("box+lid+box_block")[0]  # built last
+    assert "for gripper panda_hand:" in head("lid+box+box_block", "--gripper", "panda_hand")[0]
+    res = CliRunner().invoke(cli, ["show", "box+lid+box_block", "--db", str(db), "--json"])
+    d = json.loads(res.output)
+    assert d["gripper"] == "robotiq_2f85" and d["grippers"] == ["panda_hand", "robotiq_2f85"]
+    res = CliRunner().invoke(cli, ["show", str(gen3), "--gripper", "nope", "--db", str(db)])
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert "for gripper 'nope'; stored for 'panda_hand' or 'robotiq_2f85'" in res.output

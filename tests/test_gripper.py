@@ -115,3 +115,17 @@ def test_bad_records_raise(hand):
     d["jaw_min"], d["jaw_max"] = 0.05, 0.01
     with pytest.raises(BuildError):
         Gripper.from_dict(d)
+
+
+@pytest.mark.parametrize("name", ["panda_hand", "robotiq_2f85"])
+def test_contact_reach_bounds_every_hand_point_from_the_contact_midpoint(name):
+    """What the disassembly builder's prefilter relies on: at any opening, no point of
+    the hand is farther than contact_reach from the pads' midpoint."""
+    from graspdb.gripper import load_gripper
+
+    g = load_gripper(name)
+    for f in np.linspace(g.jaw_min / 2, g.max_finger, 25):
+        c = g.pad_center(f)
+        far = max(float(np.linalg.norm(v - c, axis=1).max()) for v in g.pieces(f))
+        assert far <= g.contact_reach
+    assert far > 0.25 * g.contact_reach  # a bound, not a blanket

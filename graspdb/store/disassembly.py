@@ -50,6 +50,8 @@ class DisassemblyRecord:
     n_nodes: int
     n_edges: int
     build_seconds: float
+    gripper_name: str = ""  # the gripper whose grasps its removals use
+    gripper_digest: str = ""
 
     @property
     def whole(self) -> bool:
@@ -59,13 +61,15 @@ class DisassemblyRecord:
 
 def write_disassembly(session: Session, rows: DisassemblyRows, gripper_id: int) -> int:
     """Insert one assembly's rows (inside a transaction), replacing any with the same
-    content (an older build of the same assembly). Returns its id.
+    content for the same gripper (an older build of the same assembly; another
+    gripper's graph stays). Returns its id.
 
     Long on purpose: one bulk insert per table (parts, stances, nodes, edges, removals),
     each needing the ids of the one before, inside the caller's transaction."""
     for old in session.scalars(
         select(m.Disassembly.id).where(
-            (m.Disassembly.content == rows.content) | (m.Disassembly.key == rows.key)
+            ((m.Disassembly.content == rows.content) & (m.Disassembly.gripper_id == gripper_id))
+            | (m.Disassembly.key == rows.key)
         )
     ).all():
         delete_disassembly(session, old)
@@ -199,6 +203,9 @@ def _record(session: Session, row: m.Disassembly) -> DisassemblyRecord:
     poses = [np.full((4, 4), np.nan) for _ in range(row.n_parts)]
     for idx, name, blob in parts:
         names[idx], poses[idx] = name, unpack(blob, F8, (4, 4))
+    gname, gdigest = session.execute(
+        select(m.Gripper.name, m.Gripper.digest).where(m.Gripper.id == row.gripper_id)
+    ).one()
     return DisassemblyRecord(
         id=row.id,
         key=row.key,
@@ -211,6 +218,8 @@ def _record(session: Session, row: m.Disassembly) -> DisassemblyRecord:
         n_nodes=row.n_nodes,
         n_edges=row.n_edges,
         build_seconds=row.build_seconds,
+        gripper_name=gname,
+        gripper_digest=gdigest,
     )
 
 
