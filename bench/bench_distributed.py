@@ -1,6 +1,7 @@
 """Distributed build benchmark: a seeded catalogue of 40 parts and 20 pairs, built
-serially, on a local cluster of 1 and 2 workers, and on a ``dask scheduler`` with 2
-``dask worker`` processes (started here on 127.0.0.1, stopped at the end).
+serially, on a local cluster of 1 and 2 workers, and on a ``dask scheduler`` with 1 and
+2 ``dask worker`` processes (started here on 127.0.0.1 before the build is timed, as a
+running cluster is, and stopped at the end).
 
     python -m bench.bench_distributed [--repeat 1] [--seed 0] [--keep DIR]
 
@@ -257,6 +258,7 @@ def main(argv: list[str] | None = None) -> None:
             ("serial (no flag)", dict()),
             ("--workers 1", dict(workers=1)),
             ("--workers 2", dict(workers=2)),
+            ("--scheduler, 1 worker", dict(scheduler=1)),
             ("--scheduler, 2 workers", dict(scheduler=2)),
         ]
         ref = tmp / "serial.sqlite"
@@ -312,6 +314,11 @@ def main(argv: list[str] | None = None) -> None:
                 f"{n_parts / wall:7.2f}  {one / wall:10.2f}x ({one_best / best:4.2f}x)  {sp}  "
                 f"{rows}"
             )
+        s1, s2 = results["--scheduler, 1 worker"], results["--scheduler, 2 workers"]
+        print(
+            f"\non a running scheduler (no cluster start): 2 workers are {s1[0] / s2[0]:.2f}x "
+            f"1 worker for the whole build, {s1[5] / s2[5]:.2f}x while computing"
+        )
 
 
 if __name__ == "__main__":
