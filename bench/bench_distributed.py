@@ -147,7 +147,9 @@ def scheduler_with_workers(tmp: Path, n: int):
         for _ in range(n):
             procs.append(
                 subprocess.Popen(
-                    [str(DASK), "worker", address, "--nthreads", "1", *loopback],
+                    # as the README starts them: one thread, the builder preloaded
+                    [str(DASK), "worker", address, "--nthreads", "1", "--preload",
+                     "graspdb.fanout", *loopback],
                     cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 )
             )  # fmt: skip

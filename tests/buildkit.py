@@ -189,7 +189,7 @@ class DaskProcesses:
             name = f"w{len(self.workers)}"
             cmd = [str(DASK), "worker", self.address, "--nthreads", "1", "--no-dashboard"]
             cmd += ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]
-            cmd += ["--name", name, "--memory-limit", "0", *args]
+            cmd += ["--name", name, "--memory-limit", "0", "--preload", "graspdb.fanout", *args]
             self.workers[name] = self._spawn(name, cmd, self.worker_env)
         self.wait_for_workers(len(self.workers))
 
