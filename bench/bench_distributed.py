@@ -134,7 +134,8 @@ def scheduler_with_workers(tmp: Path, n: int):
     try:
         procs.append(
             subprocess.Popen(
-                [str(DASK), "scheduler", "--port", "0", *loopback, "--scheduler-file", str(file)],
+                [str(DASK), "scheduler", "--port", "0", "--preload", "graspdb.fanout", *loopback,
+                 "--scheduler-file", str(file)],
                 cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             )
         )  # fmt: skip

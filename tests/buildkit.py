@@ -161,6 +161,8 @@ class DaskProcesses:
         self.scheduler = self._spawn(
             "scheduler",
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
+            # as the README starts it: it unpickles our tasks, so it imports the builder once
+            + ["--preload", "graspdb.fanout"]
             # Its HTTP server (health, metrics) runs even without the dashboard: loopback too.
             + ["--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(self.file)],
             dict(self.env, **(scheduler_env or {})),
