@@ -229,8 +229,8 @@ def worker_environ() -> dict:
 class DaskExecutor:
     """Items as tasks on a Dask cluster: a LocalCluster of ``workers`` processes started
     here (in the background from ``__enter__``, else at the first task), or the cluster
-    whose scheduler is ``scheduler``
-    (``tcp://HOST:PORT`` or a scheduler file), connected to at once."""
+    whose scheduler is ``scheduler`` (``tcp://HOST:PORT`` or a scheduler file),
+    connected to at once."""
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None):
         if (workers is None) == (scheduler is None):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspdb.errors import SchemaError
+from graspdb.errors import BuildError, SchemaError
 from graspdb.store.arrays import (
     pack,
     pack_each,
@@ -34,9 +34,12 @@ def test_pack_each_is_pack_of_each_row():
 
 
 def test_grasp_positions_pack_unique_ascending_and_are_checked_on_read():
-    n, blob = pack_positions(np.array([7, 2, 7, 0]))
+    n, blob = pack_positions(np.array([7, 2, 7, 0]), 8)
     assert n == 3 and unpack_positions(blob, n, 8).tolist() == [0, 2, 7]
-    assert pack_positions([]) == (0, b"")
+    assert pack_positions([], 0) == (0, b"")
+    for bad in ([7], [-1, 2]):
+        with pytest.raises(BuildError, match="candidate 3 names a grasp outside the set of 7"):
+            pack_positions(bad, 7, "candidate 3")
     with pytest.raises(SchemaError, match="outside a set of 7"):
         unpack_positions(blob, n, 7)
     with pytest.raises(SchemaError, match="corrupt array"):

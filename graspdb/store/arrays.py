@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspdb.errors import SchemaError
+from graspdb.errors import BuildError, SchemaError
 
 
 def pack(array: np.ndarray, dtype: str) -> bytes:
@@ -49,9 +49,14 @@ def unpack_many(blobs: list[bytes], dtype: str, shape: tuple[int, ...]) -> np.nd
     return flat.reshape((len(blobs),) + tuple(shape)).astype(dt.newbyteorder("="), copy=True)
 
 
-def pack_positions(positions) -> tuple[int, bytes]:
-    """A grasp list as stored: (count, ``<i4`` bytes of the positions, unique, ascending)."""
+def pack_positions(positions, limit: int, what: str = "a grasp list") -> tuple[int, bytes]:
+    """A grasp list as stored: (count, ``<i4`` bytes of the positions, unique, ascending).
+
+    BuildError (naming ``what``) if a position is not in ``[0, limit)``, the set's size:
+    the list would name a grasp the set does not have."""
     pos = np.unique(np.asarray(positions, dtype=np.int64))
+    if len(pos) and (pos[0] < 0 or pos[-1] >= limit):
+        raise BuildError(f"{what} names a grasp outside the set of {limit}")
     return len(pos), pos.astype("<i4").tobytes()
 
 

@@ -124,13 +124,8 @@ def write_assembly(session: Session, rows: AssemblyRows) -> int:
     out = []
     for k, c in enumerate(rows.candidates):
         other = "B" if c.base == "A" else "A"
-        lists = []
-        for role, idx in ((other, c.other_grasps), (c.base, c.base_grasps)):
-            idx = np.asarray(idx, dtype=np.int64)
-            if len(idx) and (idx.min() < 0 or idx.max() >= n_grasps[role]):
-                raise BuildError(f"candidate {k} names a grasp outside the set of {n_grasps[role]}")
-            lists.append(pack_positions(idx))
-        (n_other, other_blob), (n_base, base_blob) = lists
+        n_other, other_blob = pack_positions(c.other_grasps, n_grasps[other], f"candidate {k}")
+        n_base, base_blob = pack_positions(c.base_grasps, n_grasps[c.base], f"candidate {k}")
         out.append(
             (
                 asm.id,

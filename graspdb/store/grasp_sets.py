@@ -118,14 +118,12 @@ def write_grasp_set(session: Session, part_id: int, rows: GraspSetRows) -> int:
     place_ids = session.scalars(
         select(m.Placement.id).where(m.Placement.part_id == part_id).order_by(m.Placement.idx)
     ).all()
-    lists = [np.asarray(idx, dtype=np.int64) for idx in rows.placement_grasps]
-    if any(len(idx) and (idx.min() < 0 or idx.max() >= n) for idx in lists):
-        raise BuildError(f"a placement grasp list names a grasp outside the set of {n}")
+    lists = [pack_positions(idx, n, "a placement's grasp list") for idx in rows.placement_grasps]
     insert_rows(
         session,
         m.PlacementGrasp.__table__,
         ("placement_id", "grasp_set_id", "n_grasps", "grasps"),
-        [(pid, gset.id, *pack_positions(idx)) for pid, idx in zip(place_ids, lists, strict=True)],
+        [(pid, gset.id, k, blob) for pid, (k, blob) in zip(place_ids, lists, strict=True)],
     )
     return gset.id
 
