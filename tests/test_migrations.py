@@ -16,6 +16,7 @@ from graspdb.errors import SchemaError
 from graspdb.store import Database, count_rows
 from graspdb.store.db import current_revision, known_revisions, make_engine, migrate
 from graspdb.store.models import Base
+from tests.conftest import ASSETS
 
 
 def test_models_match_migrations(tmp_db):
@@ -94,13 +95,21 @@ def _at_revision_url(engine, rev) -> None:
 
 def test_newer_database_is_refused(tmp_path, tmp_db):
     path = tmp_path / "test.sqlite"
-    with sqlite3.connect(path) as conn:
+    tmp_db.close()
+    conn = sqlite3.connect(path)
+    with conn:
         conn.execute("UPDATE alembic_version SET version_num = '9999_future'")
+    conn.execute("PRAGMA journal_mode=DELETE")  # as another tool may leave it
+    conn.close()
+    before = path.read_bytes()
     with pytest.raises(SchemaError, match="newer than this graspdb"):
         Database(path)
-    result = CliRunner().invoke(cli, ["parts", "--db", str(path)])
-    assert result.exit_code == 2
-    assert "newer than this graspdb" in result.output
+    for args in (["parts"], ["build", str(ASSETS / "parts" / "block.stl")], ["db", "upgrade"]):
+        result = CliRunner().invoke(cli, [*args, "--db", str(path)])
+        assert result.exit_code == 2
+        assert "newer than this graspdb" in result.output
+    # refused and left as it was, to the byte (not even switched to the WAL journal)
+    assert path.read_bytes() == before
 
 
 def test_corrupt_and_foreign_files(tmp_path):
@@ -111,8 +120,10 @@ def test_corrupt_and_foreign_files(tmp_path):
     other = tmp_path / "other.sqlite"
     with sqlite3.connect(other) as conn:
         conn.execute("CREATE TABLE stuff (x)")
+    before = other.read_bytes()
     with pytest.raises(SchemaError, match="not a graspdb database"):
         Database(other)
+    assert other.read_bytes() == before
     with pytest.raises(SchemaError, match="no database at"):
         Database(tmp_path / "missing.sqlite")
 

@@ -47,19 +47,33 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
 
 
 def make_engine(url: str) -> Engine:
-    """An engine with foreign keys on; SQLite files use the WAL journal."""
+    """An engine with foreign keys on. A file that is not a SQLite database raises
+    SchemaError here; nothing is written to it (``use_wal`` switches the journal once
+    the schema is known to be ours)."""
     engine = create_engine(url)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
-        if engine.url.database not in (None, "", ":memory:"):
+        if _is_file(engine):
             try:
                 with engine.connect() as conn:
-                    conn.exec_driver_sql("PRAGMA journal_mode=WAL")
+                    conn.exec_driver_sql("PRAGMA schema_version").scalar()  # reads the header
             except DatabaseError as exc:
                 raise SchemaError(
                     f"{engine.url.database} is not a SQLite database ({_first_line(exc)})"
                 ) from None
     return engine
+
+
+def _is_file(engine: Engine) -> bool:
+    return engine.dialect.name == "sqlite" and engine.url.database not in (None, "", ":memory:")
+
+
+def use_wal(engine: Engine) -> None:
+    """Switch a SQLite file to the WAL journal (readers keep answering while a build
+    writes). A database refused for its schema is never switched: it is left as it was."""
+    if _is_file(engine):
+        with engine.connect() as conn:
+            conn.exec_driver_sql("PRAGMA journal_mode=WAL")
 
 
 def _first_line(exc: Exception) -> str:
@@ -144,6 +158,7 @@ def upgrade(engine: Engine) -> tuple[str | None, str]:
     if before is not None and before not in known:
         raise _newer(before, head)
     migrate(engine, command.upgrade, "head")
+    use_wal(engine)
     return before, head
 
 
@@ -269,6 +284,7 @@ class Database:
         self.engine = make_engine(self.url)
         if check:
             check_schema(self.engine, create=create)
+            use_wal(self.engine)
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
 
     @contextmanager
