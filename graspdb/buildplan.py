@@ -33,6 +33,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from graspdb import tolerances as tol
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.gripper import Gripper, panda_hand
@@ -180,7 +181,8 @@ def _check_parts(parts: Sequence[Part]) -> None:
         if q is not None and q.name != p.name:
             raise BuildError(
                 f"{p.source_name} and {q.source_name} are the same geometry under two names "
-                f"({q.name!r} and {p.name!r}): a shape is stored once; keep one of them"
+                f"({q.name!r} and {p.name!r}): a shape is stored once; keep one name (two "
+                f"copies of it are a pair of the part with itself, a = b = {q.name!r})"
             )
         names[p.name], geoms[p.geometry_sha256] = p, p
 
@@ -201,7 +203,9 @@ def plan_build(
     parts : validated parts (unique names and geometries; the same part may repeat).
     pairs : pairs of parts named in ``parts`` or already stored.
     pieces : decompositions by part name, computed beforehand (passed to ``partrows.part_rows``).
-    Raises BuildError (a geometry stored under another name, a pair of one part twice),
+    A pair may be of one part with itself (``a == b``: two copies of one shape; the
+    shape and its grasps are stored once, the pair row names the part twice).
+    Raises BuildError (a geometry stored under another name, two copies that coincide),
     NotFoundError (a pair naming an unknown part) and PoseError (a bad relative pose).
 
     Long on purpose: one read-only pass over the store decides, per part and per pair,
@@ -247,13 +251,13 @@ def plan_build(
         keys: set[str] = set()
         for req in pairs:
             where = f"{req.where}: " if req.where else ""
-            if req.a == req.b:
-                raise BuildError(
-                    f"{where}a pair needs two different parts, got {req.a!r} twice "
-                    "(a shape is stored once, so two copies of one part cannot be paired)"
-                )
             geo = (geometry(req.a, where), geometry(req.b, where))
             rel = check_rigid(req.relative, f"{where}the relative pose")
+            if req.a == req.b and np.abs(rel - np.eye(4)).max() <= tol.COPIES_SAME_POSE_TOL:
+                raise BuildError(
+                    f"{where}two copies of {req.a!r} at the identity relative pose would "
+                    "fill the same space: give B's pose in A's frame"
+                )
             key = assembly_key(geo[0], geo[1], rel, aparams, gripper.digest())
             if key in keys:
                 continue  # the same pair asked for twice (two tasks sharing a pair)

@@ -13,7 +13,8 @@ Format ``graspdb-pairs/1`` (TOML; mesh paths are relative to the file)::
     b = "block"                              # a part above, or one already stored
     relative = { xyz = [0.008, 0.0, 0.0205], rpy = [0.0, 0.0, 0.0] }
 
-A pair's parts are named in ``[parts]`` or already in the database. Poses take
+A pair's parts are named in ``[parts]`` or already in the database; ``a = b`` pairs a
+part with a copy of itself (two identical bricks, say; the part is stored once). Poses take
 ``rpy`` or ``quat = [w, x, y, z]`` as in ``graspdb-task/1``. Every mesh is loaded and
 validated here, before anything is built; unknown keys are refused (a typo is an
 error, not a silently ignored setting).

@@ -119,6 +119,8 @@ def pair_detail(db: Database, key: str, gripper: str | None = None) -> dict:
         asm = get_assembly(s, pa.name, pb.name, gripper)
         cands = read_candidates(s, asm.id)
     names = {"A": pa.name, "B": pb.name}
+    if pa.name == pb.name:  # two copies of one part: say which copy is the base
+        names = {r: f"{pa.name} ({r})" for r in names}
     rows = []
     for i, c in enumerate(cands):
         rows.append(

@@ -2,7 +2,9 @@
 
 A task names two mesh files and B's pose in A's frame. Its parts are named by their
 file stems, or reuse a stored part with the same geometry under another name (which is
-then built for the task's gripper, if it has no grasps for it yet). Before
+then built for the task's gripper, if it has no grasps for it yet). Two task parts of
+one geometry (one file twice, or two files of one shape) are two copies of one stored
+part: the pair is of that part with itself, checked like any other. Before
 anything is written, each task's relative pose is refused if the parts interpenetrate
 (``graspdb.sweep.check_relative``, allowing for the measured excess of their convex
 pieces) or if gravity cannot hold it in any stable placement of either part
@@ -92,8 +94,7 @@ def task_request(
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
     requests = []
     for task, a, b in wanted:
-        if a is not b:  # one part twice: refused by the plan, with its own message
-            _check(task, a, b, params)
+        _check(task, a, b, params)  # two copies of one shape (a is b) too
         requests.append(PairRequest(a.name, b.name, task.relative, where=task.source))
     return parts, requests, computed
 

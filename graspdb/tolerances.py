@@ -204,3 +204,8 @@ BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact s
 # sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
 # checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
+
+# ---- identical parts (issue 21 item 1: copies of one shape)
+# A pair of a part with itself whose relative pose is the identity within this (every
+# entry of the 4 x 4) puts both copies in the same space: refused before any build.
+COPIES_SAME_POSE_TOL = 1e-6

@@ -122,7 +122,13 @@ def test_bad_input_one_line_exit_2_database_unchanged(tmp_path):
         (good + pair + "relative = { xyz = [0, 0, 0.1] }\n", "exactly one of 'rpy' or 'quat'"),
         (good + pair + PAPER_PAIR + "\nbase = 'A'\n", "unknown key 'base'"),
         (good + pair.replace('"peg"', '"pgg"') + PAPER_PAIR, "no part 'pgg'.*'block' or 'peg'"),
-        (good + pair.replace('"peg"', '"block"') + PAPER_PAIR, "two different parts"),
+        (
+            good
+            + pair.replace('"peg"', '"block"')
+            + "relative = { xyz = [0, 0, 0], rpy = [0, 0, 0] }",
+            "two copies of 'block' at the identity relative pose",
+        ),
+        (good + f'brick = "{PARTS / "block.stl"}"\n', "same geometry under two names"),
         ("pairs = 3\n" + good, "must be an array"),
         ("", "lists no parts and no pairs"),
         (good + "[extra]\n", "unknown key 'extra'"),

@@ -235,7 +235,8 @@ def test_planning_refuses_bad_pairs_before_anything_is_written(tmp_path):
     parts = _parts("peg")
     with pytest.raises(NotFoundError, match="no part 'pgg'.*'block', 'l_block' or 'peg'"):
         build(db, parts, [PairRequest("peg", "pgg", np.eye(4), "cat.toml: pairs[0]")], FAST)
-    with pytest.raises(BuildError, match="two different parts"):
+    # two copies of one part are a pair (tests/test_copies.py), but not in one place
+    with pytest.raises(BuildError, match="two copies of 'peg' at the identity relative pose"):
         build(db, parts, [PairRequest("peg", "peg", np.eye(4))], FAST)
     bad = np.eye(4)
     bad[0, 0] = np.nan
