@@ -47,7 +47,8 @@ from planner.robots import robot_spec
 class PartData:
     """One task part with everything stored about it.
 
-    name : the task's name ('A' or 'B');  record : the stored part
+    name : the task's name ('A' or 'B', or a format-2 name);  record : the stored part
+    (copies of one shape are PartData of their own sharing one record and its arrays)
     grasp_set : which of its grasp sets ``grasps`` are (the robot's gripper's)
     mesh_path : absolute path (None for service requests naming stored parts)
     initial : (4, 4) world pose;  pieces : convex pieces in the part frame
@@ -205,7 +206,14 @@ def load_parts(db: Database, task: Task) -> tuple[RobotSpec, dict[str, PartData]
             f"{len(spec.arm_joints)} joints ({', '.join(spec.arm_joints)})"
         )
     parts: dict[str, PartData] = {}
-    records = [(tp, *_load_stored(db, task, tp)) for tp in task.parts]
+    # Copies of one part name one file (or stored part): it is read and resolved once.
+    found: dict[object, tuple[PartRecord, str | None]] = {}
+    records = []
+    for tp in task.parts:
+        key = tp.mesh or ("stored", tp.stored)
+        if key not in found:
+            found[key] = _load_stored(db, task, tp)
+        records.append((tp, *found[key]))
     missing = [rec.name for _, rec, _ in records if rec.grasp_set(spec.gripper) is None]
     if missing:
         has = sorted({g for _, rec, _ in records for g in rec.grippers})
