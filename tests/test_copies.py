@@ -17,14 +17,16 @@ import sqlite3
 import numpy as np
 import pytest
 
-from graspdb.build import Status, build_tasks
+from graspdb.build import Status, build, build_tasks
+from graspdb.catalogue import load_catalogue
+from graspdb.partrows import BuildParams
 from graspdb.store import Database
 from graspdb.task import load_task
 from planner.context import Options
 from planner.search import plan_task
 from planner.sequence_plan import plan_sequence_task
 from tests import copykit as kit
-from tests.buildkit import check_consistent, json_lines, same_rows
+from tests.buildkit import check_consistent, same_rows
 from tests.buildkit import cli as run
 from tests.conftest import db_content as contents
 
@@ -37,6 +39,7 @@ SPOTS = [  # reachable initial (xyz, yaw) for four copies, right of the robot
     ((0.44, 0.36, 0.0), 0.5),
 ]
 L_ON_L = (0.0185, 0.0, 0.0185)  # [m] upper L on the lower one's foot, 0.5 mm off it
+FAST = BuildParams(n_samples=300)  # the pairs file's builds: about storing, not planning
 TWO_L = [((0.45, -0.26, 0.0), 0.3), ((0.42, 0.26, 0.0), -0.5)]
 
 
@@ -224,28 +227,27 @@ relative = {{ xyz = [0.0, 0.0, 0.0405], rpy = [0.0, 0.0, 0.0] }}
 def test_a_pairs_file_pairs_a_part_with_itself_serial_dask_and_rebuilt(tmp_path):
     """Pairs of a part with itself in a pairs file: the same rows built serially and on
     a local Dask cluster (whose tasks are keyed by part name); a forced rebuild of the
-    part carries its pairs with itself, in the same transaction."""
+    part carries its pair with itself, in the same transaction."""
     pytest.importorskip("distributed")
     kit.l_block(tmp_path / "ell.stl")
     kit.bar(tmp_path / "bar.stl", (0.05, 0.03, 0.04))
     cat = tmp_path / "pairs.toml"
     cat.write_text(PAIRS.format(x=L_ON_L[0], z=L_ON_L[2]))
     serial, dask = tmp_path / "serial.sqlite", tmp_path / "dask.sqlite"
-    res = run("build", "--pairs", cat, "--db", serial, "--samples", "300", "--json")
-    assert res.returncode == 0, res.stderr
-    lines = json_lines(res.stdout)
-    assert {x["status"] for x in lines} == {"built"} and len(lines) == 4
+    read = load_catalogue(cat)
+    assert [(q.a, q.b) for q in read.pairs] == [("ell", "ell"), ("bar", "bar")]
+    with Database(serial, create=True) as db:
+        got = build(db, read.parts, read.pairs, FAST)
+    assert {r.status for r in got.reports} == {Status.BUILT} and len(got.reports) == 4
     res = run("build", "--pairs", cat, "--db", dask, "--samples", "300", "--workers", "2")
     assert res.returncode == 0, res.stderr
     same_rows(serial, dask)
     assert check_consistent(serial) == {"parts": 2, "assemblies": 2}
-    res = run(
-        "build", tmp_path / "ell.stl", "--db", serial, "--samples", "300", "--force", "--json"
-    )
-    assert res.returncode == 0, res.stderr
-    got = {x.get("name") or "+".join(x["pair"]): x for x in json_lines(res.stdout)}
-    assert got["ell"]["status"] == "rebuilt" and got["ell+ell"]["status"] == "rebuilt"
-    assert got["ell+ell"]["carried"] and "bar+bar" not in got
+    with Database(serial) as db:
+        again = build(db, read.parts[:1], (), FAST, force=True)
+    got = {r.label: r for r in again.reports}
+    assert set(got) == {"ell", "ell+ell"}  # bar and its pair are left alone
+    assert got["ell"].status == got["ell+ell"].status == Status.REBUILT and got["ell+ell"].carried
     assert check_consistent(serial) == {"parts": 2, "assemblies": 2}
     same_rows(serial, dask)
 
