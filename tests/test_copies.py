@@ -338,6 +338,7 @@ def test_the_service_plans_copies_of_one_stored_part(built, tmp_path, monkeypatc
         del spec["mesh"]
     state = SimpleNamespace(db=LiveDatabase(f"sqlite:///{path}"), db_url=f"sqlite:///{path}")
     kind, status, stopped, text, _ = run_job(state, ("plan", data, 0, 60.0, 0.01))
+    monkeypatch.undo()  # check-plan keeps its environment and caches under the real cache
     assert (kind, status, stopped) == ("plan", "found", None), text
     plan = json.loads(text)
     assert list(plan["parts"]) == ["lower", "upper"]
