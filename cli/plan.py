@@ -52,7 +52,8 @@ from graspdb import tolerances as tol
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON to stdout.")
 def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_first, as_json):
-    """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if infeasible.
+    """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if it is shown that
+    none exists, 3 if none was found within the limits (time, caps: search.complete false).
 
     A graspdb-task/1 task (two parts) gives a graspdb-plan/1 plan; a graspdb-task/2
     task (two or more) a graspdb-plan/2 plan with its assembly sequence."""
@@ -87,7 +88,15 @@ def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_fi
         click.echo(summary(doc))
         if out:
             click.echo(f"plan written to {out}")
-    raise SystemExit(0 if doc["status"] == "found" else 1)
+    raise SystemExit(exit_status(doc))
+
+
+def exit_status(doc: dict) -> int:
+    """0 found, 1 infeasible and shown (``search.complete``), 3 not found within the
+    limits."""
+    if doc["status"] == "found":
+        return 0
+    return 1 if doc.get("search", {}).get("complete") is True else 3
 
 
 COMMANDS = [plan_cmd]

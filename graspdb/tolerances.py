@@ -204,3 +204,17 @@ BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact s
 # sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
 # checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
+
+# --- complete answers (issue 21 item 5): the online search widens before "not found"
+# (planner/widening.py). Level 0 is the defaults above; each next level doubles the
+# grasps and IK tries per circle and the goal yaws, grows the IK restarts, and adds
+# intermediate spots on the table; the last level has no grasp cap at all.
+WIDEN_LEVELS = 3  # levels 0 .. WIDEN_LEVELS - 1
+IK_RESTARTS_MAX = 16  # restarts after which an IK failure counts as proven (last level)
+WIDEN_IK_RESTARTS = (IK_RESTARTS, 4, IK_RESTARTS_MAX)  # per level
+WIDEN_SPOTS = (0, 2, 4)  # extra xy spots for the intermediate placements, per level
+WIDEN_SPOT_PITCH = 0.1  # [m] grid the extra spots are taken from (nearest the part first)
+WIDEN_SPOT_EDGE = 0.08  # [m] a spot keeps this far inside the table's edges
+WIDEN_SPOT_MIN_SHOULDER = 0.3  # [m] and this far from the shoulder, horizontally
+WIDEN_SPOT_REACH = 0.85  # fraction of the arm's reach a spot may be from the shoulder
+UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches

@@ -8,6 +8,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from graspdb import tolerances as tol
 from graspdb.errors import MotionError, PlanningError
@@ -31,6 +32,13 @@ class Options:
     per_circle: int = tol.PER_CIRCLE
     max_candidates: int | None = None  # stop after this many (candidate, yaw) attempts
     dt: float = tol.TRAJECTORY_DT  # [s] sampling period of the moves' trajectories
+    widen: bool = True  # before "not found", widen the search (planner.widening)
+    # set per widening level (planner.widening.level_options), not by users:
+    tries_per_circle: int | None = None  # IK attempts per circle (None: 3 x per_circle)
+    ik_restarts: int = tol.IK_RESTARTS  # IK restarts per grasp at a circle
+    spots: int = 0  # extra xy spots for the intermediate placements
+    prove: bool = False  # an IK failure looks for a proof (the hand itself collides)
+    level: int = 0  # the widening level these options are
 
     def __post_init__(self) -> None:
         from planner.timing import check_dt
@@ -43,6 +51,13 @@ class Options:
         for name in ("rotations", "goal_yaws", "per_circle"):
             if getattr(self, name) < 1:
                 raise PlanningError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+    @property
+    def tries(self) -> int:
+        """IK attempts per circle at most."""
+        if self.tries_per_circle is not None:
+            return self.tries_per_circle
+        return tol.TRIES_PER_CIRCLE * self.per_circle // tol.PER_CIRCLE
 
 
 class Clock:
@@ -119,6 +134,7 @@ class Context:
     # (part name, pose bytes) -> its grasps whose open hand clears the table there and are
     # in reach (PartPlanner._usable: the same initial pose in every attempt)
     usable: dict = field(default_factory=dict)
+    _hand_links: set | None = None  # the links rigid with the hand, and the fingers
 
     def next_seed(self) -> int:
         self.rrt_seed += 1
@@ -154,6 +170,57 @@ class Context:
             raise MotionFailed(f"{what}: {exc}", node) from None
         finally:
             self.stats.seconds.cartesian += time.perf_counter() - t
+
+    def grasp_ik(self, T, seed, finger) -> tuple[np.ndarray | None, bool]:
+        """Collision-free IK for a grasp's hand pose ``T`` (4, 4) with the fingers at
+        ``finger``, with the options' restarts: (configuration or None, proven).
+
+        ``proven``: the failure holds for every arm configuration, because the links
+        rigid with the hand (and the fingers) collide at a solution (they are where
+        ``T`` puts them whatever the arm does), or because IK_RESTARTS_MAX restarts
+        failed. Without ``options.prove`` this is ``solve_ik`` (level 0: the same
+        solver calls, so the same plans), and a failure is never proven."""
+        o = self.options
+        if not o.prove:
+            return self.solve_ik(T, seed, finger, restarts=o.ik_restarts), False
+        t = time.perf_counter()
+        self.stats.ik_calls += 1
+        robot, world = self.robot, self.world
+        try:
+            Tb = robot.base_inv @ np.asarray(T, dtype=np.float64)
+            Tt = pin.SE3(Tb[:3, :3], Tb[:3, 3])
+            for k in range(o.ik_restarts + 1):
+                q0 = seed if k == 0 else robot.random_q(self.rng)
+                q, ok = self.ik.local(Tt, q0)
+                if not ok:
+                    continue
+                q = q if k == 0 else robot.unwrap(q, seed)
+                if world.is_valid(q, finger, 0.0):
+                    return q, False
+                if self.hand_blocked(q, finger):
+                    return None, True
+            return None, o.ik_restarts >= tol.IK_RESTARTS_MAX
+        finally:
+            self.stats.seconds.ik += time.perf_counter() - t
+
+    def hand_blocked(self, q: np.ndarray, finger: float) -> bool:
+        """Whether a link rigid with the hand, or a finger, collides with something that
+        is not the robot at q: where the hand pose and the finger value put it."""
+        if self._hand_links is None:
+            m = self.robot.full_model
+            joint = m.frames[m.getFrameId(self.robot.spec.ee_link)].parentJoint
+            below = set(m.subtrees[joint])
+            self._hand_links = {
+                m.frames[g.parentFrame].name
+                for g in self.robot.full_collision_model.geometryObjects
+                if g.parentJoint in below
+            }
+        robot_links = {m.name for m in self.robot.full_model.frames}
+        for a, b in self.world.collisions(q, finger, 0.0):
+            for x, y in ((a, b), (b, a)):
+                if x in self._hand_links and y not in robot_links:
+                    return True
+        return False
 
     def solve_ik(self, T, seed, finger, restarts=tol.IK_RESTARTS) -> np.ndarray | None:
         """Collision-free IK at margin 0 with the fingers at ``finger``, or None."""

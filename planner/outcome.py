@@ -14,6 +14,16 @@ from planner.part_planner import Cause
 from planner.timeplan import time_steps
 
 
+class Proof(StrEnum):
+    """What a failed attempt shows: that no plan exists that way ``MODEL``: within the
+    stored model whatever the search's caps; ``LEVEL``: within what this widening level
+    looks at (its goal yaws, placements, spots), which the last level widens to the
+    model's grid (planner.widening)."""
+
+    MODEL = "model"
+    LEVEL = "level"
+
+
 class Stage(StrEnum):
     """How far an attempt got."""
 
@@ -47,6 +57,9 @@ class Attempt:
     regrasps: dict = field(default_factory=dict)
     cost: tuple[float, float] = (math.inf, math.inf)  # (graph cost, joint-path length)
     finals: dict = field(default_factory=dict)
+    # a failed one: what it proves (``Proof``), None when nothing (a motion failed, a cap
+    # or the time cut it short)
+    proof: Proof | None = None
 
     @property
     def found(self) -> bool:
@@ -65,6 +78,8 @@ class Attempt:
             d.update(yaw_deg=round(math.degrees(self.yaw), 1), seconds=round(self.seconds, 3))
         if self.graph_sizes:
             d["graphs"] = self.graph_sizes
+        if self.proof is not None:
+            d["proof"] = str(self.proof)
         if self.found:
             d.update(regrasps=self.regrasps, path_length_rad=round(self.cost[1], 3))
         return d
@@ -72,9 +87,17 @@ class Attempt:
 
 @dataclass
 class SearchResult:
+    """The attempts of one search. ``stopped``: the time limit cut it; ``cut``: another
+    limit did (max_candidates). ``complete`` and ``widening`` are set by
+    ``planner.widening.widened``: whether "no plan" is shown, and the levels run."""
+
     attempts: list[Attempt]
     stopped: str | None = None
     setup_seconds: float = 0.0
+    cut: str | None = None
+    complete: bool = False
+    widening: list[dict] = field(default_factory=list)
+    limits: list[str] = field(default_factory=list)  # what cut the search, for people
 
     @property
     def best(self) -> Attempt | None:
@@ -109,9 +132,11 @@ def search_account(ctx, result: SearchResult) -> dict:
     causes, the seed, where the time went [s] and the counters. ctx : the query's
     ``planner.context.Context``."""
     stats = ctx.stats
-    return dict(
+    limits = [dict(part="", cause="search limit reached (not a proof)", detail=t, count=1)
+              for t in result.limits]  # fmt: skip
+    out = dict(
         candidates=[a.entry() for a in result.attempts],
-        causes=cause_counts(result.attempts),
+        causes=limits + cause_counts(result.attempts),
         seed=ctx.options.seed,
         seconds=dict(
             setup=round(result.setup_seconds, 3),
@@ -123,6 +148,11 @@ def search_account(ctx, result: SearchResult) -> dict:
         ),
         counts=stats.counts(),
     )
+    if result.best is None:
+        out["complete"] = result.complete
+    if result.widening:
+        out["widening"] = result.widening
+    return out
 
 
 def robot_info(ctx, task) -> dict:

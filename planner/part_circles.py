@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +24,44 @@ from graspdb.transforms import rot_z, translation
 from planner.regrasp import Circle, Layer, prioritise, reachable
 
 FAR = translation(0.0, 0.0, -100.0)  # [m] a pose no robot link reaches: "out of the way"
+
+
+@dataclass(frozen=True)
+class Failed:
+    """A grasp with no configuration at a circle (an entry of ``PartPlanner.free``).
+
+    restarts : the IK restarts it failed after;  proven : it fails for every arm
+    configuration (a bound: the wrist in the table, the hand itself collides), or after
+    IK_RESTARTS_MAX restarts. Only a proven failure is final: one found with fewer
+    restarts than a later query asks for is solved again (``_grasp_solution``)."""
+
+    restarts: float
+    proven: bool
+
+    def holds_for(self, restarts: int) -> bool:
+        return self.proven or self.restarts >= restarts
+
+
+WRIST = Failed(math.inf, True)  # the wrist would be in the table: a bound
+
+
+def spot_grid(table, shoulder: np.ndarray, reach: float, near: np.ndarray) -> np.ndarray:
+    """(k, 2) [m] xy spots for intermediate placements: a WIDEN_SPOT_PITCH grid on the
+    table (WIDEN_SPOT_EDGE inside its edges) within WIDEN_SPOT_REACH of the arm's reach
+    of the shoulder and WIDEN_SPOT_MIN_SHOULDER from it (horizontally), nearest ``near``
+    (2,) first (ties by x, y); the spot at ``near`` itself is left out."""
+    lo = np.asarray(table.center) - np.asarray(table.size) / 2 + tol.WIDEN_SPOT_EDGE
+    hi = np.asarray(table.center) + np.asarray(table.size) / 2 - tol.WIDEN_SPOT_EDGE
+    if (hi < lo).any():
+        return np.zeros((0, 2))
+    xs = np.arange(lo[0], hi[0] + 1e-9, tol.WIDEN_SPOT_PITCH)
+    ys = np.arange(lo[1], hi[1] + 1e-9, tol.WIDEN_SPOT_PITCH)
+    P = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    r = np.linalg.norm(P - shoulder[:2], axis=1)
+    P = P[(r >= tol.WIDEN_SPOT_MIN_SHOULDER) & (r <= tol.WIDEN_SPOT_REACH * reach)]
+    d = np.linalg.norm(P - near, axis=1)
+    P, d = P[d > tol.WIDEN_SPOT_PITCH / 2], d[d > tol.WIDEN_SPOT_PITCH / 2]
+    return P[np.lexsort((P[:, 1], P[:, 0], np.round(d, 9)))]
 
 
 class PartCircles:
@@ -62,16 +101,24 @@ class PartCircles:
         out = [Circle("init", Layer.INIT, init_pose, prioritise(init, self.quality, ends[1]))]
         x0, y0 = init_pose[0, 3], init_pose[1, 3]
         R = ctx.options.rotations
+        # the initial xy, then (when the search widens) spots elsewhere on the table
+        spots = [("", x0, y0)]
+        if ctx.options.spots:
+            r = ctx.robot
+            shoulder = r.base[:3, :3] @ r.shoulder_in_base + r.base[:3, 3]
+            grid = spot_grid(self.table, shoulder, r.reach, np.array([x0, y0]))
+            spots += [(f"s{j}", x, y) for j, (x, y) in enumerate(grid[: ctx.options.spots])]
         for p in range(len(part.placements)):
             # Optimistic until evaluated: the grasps that clear the table in this placement
             # (stored; yaw does not change that). Stability on this table and overlaps are
             # checked when the search first reaches the circle.
             cands = prioritise(part.placements.grasps[p], self.quality, ends)
-            for k in range(R):
-                yaw = 2 * math.pi * k / R
-                pose = translation(x0, y0, self.table.height) @ rot_z(yaw)
-                pose = pose @ part.placements.part_in_table[p]
-                out.append(Circle(f"p{p}y{k}", Layer.MIDDLE, pose, cands, p, yaw))
+            for tag, x, y in spots:
+                for k in range(R):
+                    yaw = 2 * math.pi * k / R
+                    pose = translation(x, y, self.table.height) @ rot_z(yaw)
+                    pose = pose @ part.placements.part_in_table[p]
+                    out.append(Circle(f"{tag}p{p}y{k}", Layer.MIDDLE, pose, cands, p, yaw))
         goal = prioritise(gc, self.quality, ends[0])
         out.append(Circle("goal", Layer.GOAL, self.goal.pose, goal))
         if self.shared is not None:
@@ -109,7 +156,7 @@ class PartCircles:
         blocked = np.zeros(0, dtype=bool)  # wrist in the table, for order[start:]
         try:
             while c.cursor < len(c.order) and len(c.valid) < target and not ctx.clock.expired():
-                if len(c.valid) >= ctx.options.per_circle or c.tried >= tol.TRIES_PER_CIRCLE:
+                if len(c.valid) >= ctx.options.per_circle or c.tried >= ctx.options.tries:
                     break
                 i = c.cursor
                 if i - start >= len(blocked):  # no configuration can be valid: skip the IK
@@ -130,11 +177,9 @@ class PartCircles:
                     seed = q
         finally:
             ctx.world.set_part_pose(part.name, here)
-        c.exhausted = (
-            c.cursor >= len(c.order)
-            or len(c.valid) >= ctx.options.per_circle
-            or c.tried >= tol.TRIES_PER_CIRCLE
-        )
+        capped = len(c.valid) >= ctx.options.per_circle or c.tried >= ctx.options.tries
+        c.exhausted = c.cursor >= len(c.order) or capped
+        c.capped = c.cursor < len(c.order) and capped
         if not c.valid and not c.reason:
             c.reason = (
                 f"none of {c.tried} grasps tried has a collision-free IK solution with the "
@@ -152,7 +197,7 @@ class PartCircles:
         if self.free is not None and c.layer is not Layer.GOAL:
             known = self.free.setdefault(c.key, {})
             for g in grasps:
-                known.setdefault(int(g), None)
+                known[int(g)] = WRIST
 
     def _try_untried(self, path: list[tuple[str, int]]) -> bool:
         """Try grasps that the evaluated circles on ``path`` (an optimistic one) have not
@@ -193,43 +238,63 @@ class PartCircles:
             finally:
                 ctx.world.set_part_pose(self.part.name, here)
             any_tried = True
-            c.exhausted = c.exhausted or (
-                len(c.valid) >= ctx.options.per_circle or c.tried >= tol.TRIES_PER_CIRCLE
-            )
+            capped = len(c.valid) >= ctx.options.per_circle or c.tried >= ctx.options.tries
+            c.capped = c.capped or (capped and bool(c.untried()))
+            c.exhausted = c.exhausted or capped
             graph.set_valid(c)
         return any_tried
 
     def _grasp_solution(self, c: Circle, g: int, seed: np.ndarray) -> np.ndarray | None:
         """A collision-free configuration for grasp ``g`` at circle ``c`` with the fingers
-        closing freely, or None (the part is at the circle's pose in the world).
+        closing freely, or None (the part is at the circle's pose in the world). A failure
+        that is not proven (``Failed``) counts in ``c.unproven``.
 
         With ``free`` (the other parts' attempts share it), the answer without the parts
         in ``movers`` (moved out of the way) is computed once per circle and grasp: a grasp
-        that fails then fails with them anywhere; one that works is checked where they
-        are now, and solved again only if they are in its way."""
+        that fails then fails with them anywhere (if the failure holds for as many IK
+        restarts as asked now: a failure after fewer is solved again); one that works is
+        checked where they are now, and solved again only if they are in its way."""
         ctx, f_pre, fg = self.ctx, float(self.f_pre[g]), float(self.finger[g])
         T = c.pose @ self.hand_in_part[g]
         if self.free is None or c.layer is Layer.GOAL:  # the goal differs every attempt
-            q = ctx.solve_ik(T, seed, f_pre)
-            return q if q is not None and self._closing_free(q, f_pre, fg) else None
+            q, fail = self._solve(T, seed, f_pre, fg)
+            c.unproven += fail is not None and not fail.proven
+            return q
         cache = self.free.setdefault(c.key, {})
-        if g not in cache:
+        hit = cache.get(g)
+        if hit is None or (isinstance(hit, Failed) and not hit.holds_for(ctx.options.ik_restarts)):
             w = ctx.world
             for name in self.movers:
                 w.set_part_pose(name, FAR)
             try:
-                q = ctx.solve_ik(T, seed, f_pre)
-                cache[g] = q if q is not None and self._closing_free(q, f_pre, fg) else None
+                q, fail = self._solve(T, seed, f_pre, fg)
+                cache[g] = q if q is not None else fail
             finally:
                 for name in self.movers:
                     w.set_part_pose(name, self._mover_poses[name])
-        q = cache[g]
-        if q is None:
+        hit = cache[g]
+        if isinstance(hit, Failed):
+            c.unproven += not hit.proven
             return None
-        if ctx.world.is_valid(q, f_pre, 0.0) and self._closing_free(q, f_pre, fg):
-            return q
-        q = ctx.solve_ik(T, seed, f_pre)  # the parts that moved are in its way: try again
-        return q if q is not None and self._closing_free(q, f_pre, fg) else None
+        if ctx.world.is_valid(hit, f_pre, 0.0) and self._closing_free(hit, f_pre, fg):
+            return hit
+        q, fail = self._solve(T, seed, f_pre, fg)  # the parts that moved are in its way
+        c.unproven += fail is not None and not fail.proven
+        return q
+
+    def _solve(self, T, seed, f_pre: float, fg: float) -> tuple[np.ndarray | None, Failed | None]:
+        """IK at hand pose T (4, 4) with the hand open at f_pre, the fingers closing freely
+        to just short of fg: (configuration, None), or (None, how it failed)."""
+        ctx = self.ctx
+        q, proven = ctx.grasp_ik(T, seed, f_pre)
+        if q is None:
+            return None, Failed(ctx.options.ik_restarts, proven)
+        hit = self._stroke_collision(q, f_pre, self._near_contact(fg))
+        if hit is None:
+            return q, None
+        # the fingers hit something: a proof when it is not the arm (the hand pose and
+        # the finger value put them there whatever the arm does)
+        return None, Failed(ctx.options.ik_restarts, ctx.options.prove and ctx.hand_blocked(q, hit))
 
     def _unusable(self, c: Circle) -> bool:
         """A middle circle whose placement does not rest on this table or overlaps

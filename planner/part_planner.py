@@ -17,12 +17,11 @@ from enum import StrEnum
 
 import numpy as np
 
-from graspdb import tolerances as tol
 from graspdb.errors import SearchFailure
 from graspdb.hand import open_finger
 from graspdb.task import Table
 from planner.context import Context
-from planner.part_circles import PartCircles
+from planner.part_circles import Failed, PartCircles
 from planner.part_motions import PartMotions
 from planner.plan import StepRecorder
 from planner.problem import PartData
@@ -50,13 +49,20 @@ class Cause(StrEnum):
     OFFLINE = "rejected when the pair was built"
 
 
-class PartFailure(SearchFailure):
-    """A part's regrasp graph ran out of paths. ``part``: its task name; ``cause``."""
+# the causes a part's graph can prove (the others rest on motions, or ran out of time)
+_PROOFS = (Cause.NO_GRASP_INITIAL, Cause.NO_GRASP_GOAL, Cause.NO_REGRASP_PATH)
 
-    def __init__(self, message: str, part: str, cause: Cause):
+
+class PartFailure(SearchFailure):
+    """A part's regrasp graph ran out of paths. ``part``: its task name; ``cause``.
+    ``proven``: no path exists in the graph the options allow (no cap cut a circle
+    short, every failure proven, no motion failed or ran out of time)."""
+
+    def __init__(self, message: str, part: str, cause: Cause, proven: bool = False):
         super().__init__(message)
         self.part = part
         self.cause = cause
+        self.proven = proven
 
 
 @dataclass
@@ -109,6 +115,7 @@ class PartPlanner(PartCircles, PartMotions):
         self.failures: list[str] = []
         self.chosen: list[tuple[str, int]] | None = None
         self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
+        self.hopeless_proven = False  # what the last ``hopeless`` that held rested on
 
     def share_free(self, free: dict, movers: list[str]) -> None:
         """Share ``free`` (see _grasp_solution) for the circles other than the goal, whose
@@ -144,8 +151,17 @@ class PartPlanner(PartCircles, PartMotions):
         if not free or not movers:
             return False
         out = []
+        o = self.ctx.options
+        failures = []
         for c in self.circles():
             known = free.get(c.key, {}) if c.layer is not Layer.GOAL else {}
+            failed = {g: f for g, f in known.items() if isinstance(f, Failed)}
+            failures += failed.values()
+            n_valid = len(known) - len(failed)
+            # a circle's grasps are tried options.tries times a query at most, and it
+            # keeps per_circle valid ones, as the base's circles (shared between
+            # attempts) do
+            exhausted = len(known) >= o.tries or n_valid >= o.per_circle
             out.append(
                 Circle(
                     c.key,
@@ -155,18 +171,20 @@ class PartPlanner(PartCircles, PartMotions):
                     c.placement,
                     c.yaw,
                     evaluated=True,
-                    valid={g: q for g, q in known.items() if q is not None},
+                    valid={g: q for g, q in known.items() if g not in failed},
                     order=np.asarray(c.candidates, dtype=np.int64),
-                    checked={g for g, q in known.items() if q is None},
-                    # a circle's grasps are tried TRIES_PER_CIRCLE times a query at most,
-                    # and it keeps per_circle valid ones, as the base's circles (shared
-                    # between attempts) do
-                    exhausted=len(known) >= tol.TRIES_PER_CIRCLE
-                    or sum(q is not None for q in known.values()) >= self.ctx.options.per_circle,
+                    checked=set(failed),
+                    exhausted=exhausted,
+                    capped=exhausted and len(known) < len(c.candidates),
                 )
             )
-        graph = RegraspGraph(out, self.quality, self.ctx.options.per_circle)
-        return graph.shortest(optimistic=True) is None
+        graph = RegraspGraph(out, self.quality, o.per_circle)
+        if graph.shortest(optimistic=True) is not None:
+            return False
+        # a proof over the stored model only when no cap cut a circle short and every
+        # failure it rests on is proven
+        self.hopeless_proven = not any(c.capped for c in out) and all(f.proven for f in failures)
+        return True
 
     def hopeless_failure(self, movers: list[str]) -> PartFailure:
         return PartFailure(
@@ -174,6 +192,7 @@ class PartPlanner(PartCircles, PartMotions):
             f"{', '.join(movers)} out of the way (what earlier attempts found)",
             self.part.name,
             Cause.NO_REGRASP_PATH,
+            proven=self.hopeless_proven,
         )
 
     # ---------------------------------------------------------------- search
@@ -281,4 +300,13 @@ class PartPlanner(PartCircles, PartMotions):
         if self.failures:
             bits.append(f"{len(self.failures)} motions failed, last: {self.failures[-1]}")
         detail = "; ".join([head, *bits])
-        return PartFailure(f"{self.part.name}: {cause}: {detail}", self.part.name, cause)
+        proven = cause in _PROOFS and not self.failures and not self.graph.deferred
+        proven = proven and not any(self._cut(c) for c in cs.values())
+        return PartFailure(f"{self.part.name}: {cause}: {detail}", self.part.name, cause, proven)
+
+    def _cut(self, c: Circle) -> bool:
+        """Whether a cap, or a failure without a proof, left circle c short of everything
+        it could offer (an unevaluated circle offers its first per_circle candidates)."""
+        if not c.evaluated:
+            return len(c.candidates) > self.ctx.options.per_circle
+        return c.capped or c.unproven > 0

@@ -162,6 +162,8 @@ def infeasible_summary(s: dict, head: str, shown: int = 12) -> str:
     """Why there is no plan, for people (either format): ``head``, the causes with their
     counts, then the first ``shown`` candidates (those that reached the online search
     first) and where the search stopped. ``s``: the plan's ``search``."""
+    if s.get("complete") is False and head.startswith("infeasible"):
+        head = "not found within the limits" + head[len("infeasible") :]
     lines = [head]
     causes = s.get("causes", [])
     if causes:

@@ -92,6 +92,8 @@ class Circle:
     exhausted: bool = False  # every candidate tried (or the per-circle caps reached)
     checked: set[int] = field(default_factory=set)  # tried out of order (``untried``)
     wrist_checked: bool = False  # its untried grasps with the wrist in the table: checked
+    capped: bool = False  # a per-circle cap stopped it with candidates left untried
+    unproven: int = 0  # its grasps that failed without a proof (``part_circles.Failed``)
     _untried: tuple = (None, frozenset())  # (state it was computed in, the set)
 
     def untried(self) -> frozenset[int]:

@@ -30,6 +30,7 @@ from planner.ik import IK
 from planner.motion import JointPlanner
 from planner.outcome import (
     Attempt,
+    Proof,
     SearchResult,
     Stage,
     found_account,
@@ -42,6 +43,7 @@ from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost
 from planner.robots import robot_for
+from planner.widening import widened
 from planner.world import Overlap, World
 
 if TYPE_CHECKING:  # the N-part problem's module imports this one's setup
@@ -140,6 +142,7 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
     )
     if why:
         out.outcome, out.cause, out.part = f"base goal pose: {why}", Cause.BASE_GOAL, base_name
+        out.proof = Proof.LEVEL  # at this yaw
         return out
     rec = StepRecorder(ctx.start.copy(), ctx.f_open)
     planners = [
@@ -170,6 +173,7 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
                     out.graphs[pp.part.name] = pp.graph.describe(pp.chosen)
     except PartFailure as exc:
         out.stage, out.outcome, out.cause, out.part = Stage.MOTION, str(exc), exc.cause, exc.part
+        out.proof = Proof.LEVEL if exc.proven else None
     except SearchFailure as exc:  # a motion outside the graphs' bookkeeping
         out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
     out.seconds = ctx.clock.elapsed() - t0
@@ -278,21 +282,37 @@ def ungraspable_parts(ctx: Context, problem: Problem) -> list[Attempt]:
                 f"{part.name}: {Cause.NO_GRASP_INITIAL}, even with the other parts out of "
                 f"the way: {why}"
             )
-            out.append(
-                Attempt(f"part {part.name}", Stage.GOAL, text, Cause.NO_GRASP_INITIAL, part.name)
-            )
+            a = Attempt(f"part {part.name}", Stage.GOAL, text, Cause.NO_GRASP_INITIAL, part.name)
+            a.proof = ungraspable_proof(init)
+            out.append(a)
     return out
 
 
+def ungraspable_proof(init) -> Proof | None:
+    """A part's initial circle with no valid grasp proves that no plan exists when no
+    cap cut it short and every grasp failed with a proof (a bound: it holds whatever the
+    search's caps, yaws and placements)."""
+    if not len(init.candidates) or (init.exhausted and not init.capped and not init.unproven):
+        return Proof.MODEL
+    return None
+
+
 def search(ctx: Context, problem: Problem) -> SearchResult:
+    """``search_level`` at each widening level until a plan is found or "no plan" is
+    shown (planner.widening)."""
+    return widened(ctx, lambda c: search_level(c, problem))
+
+
+def search_level(ctx: Context, problem: Problem) -> SearchResult:
     """Every stored candidate in order (the rejected ones reported as they were stored),
     after the check that every part can be grasped where it lies."""
     t_setup = ctx.clock.elapsed()
     attempts = [
-        Attempt(_label(problem, c, i, None), Stage.OFFLINE, c.reason, Cause.OFFLINE)
+        Attempt(_label(problem, c, i, None), Stage.OFFLINE, c.reason, Cause.OFFLINE,
+                proof=Proof.MODEL)
         for i, c in enumerate(problem.candidates)
         if c.status is not CandidateStatus.OK
-    ]
+    ]  # fmt: skip
     stuck = ungraspable_parts(ctx, problem)
     if stuck:
         return SearchResult(attempts + stuck, None, t_setup)
@@ -312,6 +332,7 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
             base=_roles(problem, cand)[0],
             placement=cand.placement_idx,
             direction=cand.direction,
+            proof=Proof.LEVEL,  # a reach bound at each of the level's goal yaws
         )
 
     accepted = [(i, c) for i, c in enumerate(problem.candidates) if c.status is CandidateStatus.OK]
@@ -327,7 +348,16 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
     stopped = None
     if ctx.clock.expired() and not any(a.found for a in attempts):
         stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup)
+    return SearchResult(attempts, stopped, t_setup, cut=_cut(ctx, attempts))
+
+
+def _cut(ctx: Context, attempts: list[Attempt]) -> str | None:
+    """Whether Options.max_candidates stopped the search before a plan was found."""
+    m = ctx.options.max_candidates
+    online = sum(a.yaw is not None for a in attempts)
+    if m is None or online < m or any(a.found for a in attempts):
+        return None
+    return f"max_candidates = {m} attempts reached"
 
 
 # -------------------------------------------------------------------- the document

@@ -39,11 +39,12 @@ from graspdb.store import CandidateStatus
 from graspdb.task import resting_error
 from graspdb.transforms import rot_z, translation
 from planner.context import Context
-from planner.outcome import Attempt, SearchResult, Stage
+from planner.outcome import Attempt, Proof, SearchResult, Stage
 from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import StepRecorder
 from planner.regrasp import MotionFailed, path_cost, reachable
 from planner.sequence_problem import SequenceProblem
+from planner.widening import widened
 
 OK = CandidateStatus.OK
 
@@ -54,6 +55,7 @@ class SequenceCause(StrEnum):
     NO_STANCE = "the assembly stands on the table in no stance"
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
+    GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"
 
 
 @dataclass
@@ -174,7 +176,8 @@ class Build:
         try:
             out = pp.plan(rec)
         except PartFailure as exc:
-            self._attempt(name, placed, str(exc), exc.cause)
+            a = self._attempt(name, placed, str(exc), exc.cause)
+            a.proof = Proof.LEVEL if exc.proven else None
             return None
         except SearchFailure as exc:
             self._attempt(name, placed, str(exc), Cause.MOTIONS)
@@ -196,7 +199,8 @@ class Build:
         others = [(n, p.pieces, p.initial) for n, p in problem.parts.items() if n != name]
         why = why or ctx.overlap.hits(part.pieces, final, others, tol.CONTACT_TOL)
         if why:
-            self._attempt(name, 0, f"base goal pose: {why}", Cause.BASE_GOAL, Stage.GOAL)
+            a = self._attempt(name, 0, f"base goal pose: {why}", Cause.BASE_GOAL, Stage.GOAL)
+            a.proof = Proof.LEVEL  # at this yaw
             return None
         grasps = np.asarray(part.placements.grasps[self.placement], dtype=np.int64)
         rec = StepRecorder(ctx.start.copy(), ctx.f_open)
@@ -225,8 +229,9 @@ class Build:
             hit = self._in_the_way(i, placed)
             if hit:
                 self.failed.add((placed, i))
-                self._attempt(name, placed, f"{name}'s goal {hit}", SequenceCause.GOAL_OVERLAP,
-                              Stage.GOAL)  # fmt: skip
+                a = self._attempt(name, placed, f"{name}'s goal {hit}",
+                                  SequenceCause.GOAL_OVERLAP, Stage.GOAL)  # fmt: skip
+                a.proof = Proof.LEVEL  # a part that lies where it must go, at this yaw
                 continue
             out = None
             for r in e.removals:
@@ -273,7 +278,7 @@ def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
         label = stance_label(problem, st)
         if st.status is not OK:
             out.append(Attempt(label, Stage.OFFLINE, problem.label(st.reason),
-                               SequenceCause.NO_STANCE))  # fmt: skip
+                               SequenceCause.NO_STANCE, proof=Proof.MODEL))  # fmt: skip
             continue
         if not st.searched or g.usable(st):
             continue
@@ -288,12 +293,37 @@ def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
             who = ", ".join(problem.order[i] for i in members(e.parent))
             out.append(
                 Attempt(f"{label}: from {who}", Stage.OFFLINE, problem.label(e.reason),
-                        SequenceCause.NO_SEQUENCE, part=problem.order[e.part])
+                        SequenceCause.NO_SEQUENCE, part=problem.order[e.part],
+                        proof=Proof.MODEL)
             )  # fmt: skip
+    cut = graph_cut(problem)
+    if cut:  # what the build did not search: nothing it left out is shown impossible
+        out.append(Attempt("disassembly graph", Stage.OFFLINE, cut, SequenceCause.GRAPH_CUT))
     return out
 
 
+def graph_cut(problem: SequenceProblem) -> str | None:
+    """What the stored disassembly graph's build budgets left out (None: nothing): usable
+    stances left unsearched (DISASSEMBLY_MAX_STANCES, DISASSEMBLY_MAX_CHECKS), searches
+    stopped with nodes left to expand (DISASSEMBLY_NODES_PER_PART, _MAX_CHECKS)."""
+    rows = problem.graph.rows
+    unsearched = [st.idx for st in rows.stances if st.status is OK and not st.searched]
+    truncated = [d.get("stance") for d in rows.stats.get("stances", []) if d.get("truncated")]
+    bits = []
+    if unsearched:
+        bits.append(f"stances {unsearched} were not searched")
+    if truncated:
+        bits.append(f"the search of stances {truncated} stopped at its budget")
+    return "; ".join(bits) or None
+
+
 def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
+    """``search_level`` at each widening level until a plan is found or "no plan" is
+    shown (planner.widening)."""
+    return widened(ctx, lambda c: search_level(c, problem))
+
+
+def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
     """Stances x bases x yaws x orders (module doc); the attempts with their reasons."""
     from planner.search import ungraspable_parts
 
@@ -315,7 +345,7 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
                 name = problem.order[b]
                 attempts.append(
                     Attempt(f"{stance_label(problem, st)}, base {name}", Stage.GOAL, why,
-                            Cause.NO_GRASP_GOAL, base=name, placement=k)
+                            Cause.NO_GRASP_GOAL, base=name, placement=k, proof=Proof.LEVEL)
                 )  # fmt: skip
             for yaw in yaws:
                 if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
@@ -329,7 +359,11 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
     stopped = None
     if ctx.clock.expired() and not any(a.found for a in attempts):
         stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup)
+    m = ctx.options.max_candidates
+    cut = None
+    if m is not None and tries[0] >= m and not any(a.found for a in attempts):
+        cut = f"max_candidates = {m} part plans reached"
+    return SearchResult(attempts, stopped, t_setup, cut=cut)
 
 
 def _one(ctx, problem, stance, base, placement, yaw, tries) -> list[Attempt]:

@@ -48,6 +48,9 @@ async def _disconnected(request: Request) -> None:
 
 
 _OUTCOME = {"error": "error", "deadline": "deadline", "crashed": "crashed"}
+# an infeasible plan's search.complete: "true" (no plan exists in the planner's model)
+# or "false" (none was found within the limits)
+COMPLETE_HEADER = "Graspdb-Complete"
 
 
 def count_plan(request: Request, answer: Answer, client: str, seconds: float) -> None:
@@ -65,8 +68,10 @@ def count_plan(request: Request, answer: Answer, client: str, seconds: float) ->
 
 def plan_response(answer: Answer, limit: float, config: ServiceConfig) -> Response:
     if answer.kind == "plan":
-        status, stopped, text, timings = answer.payload
+        status, stopped, text, timings, complete = answer.payload
         headers = {"Server-Timing": _server_timing(answer.waited, timings)}
+        if complete is not None:  # the plan's search.complete, for clients that read headers
+            headers[COMPLETE_HEADER] = "true" if complete else "false"
         if status == "infeasible" and stopped:
             head = error_body(
                 504,

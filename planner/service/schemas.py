@@ -99,7 +99,24 @@ PLAN_SCHEMA = {
         "base_part": {"type": ["string", "null"]},
         "start": {"type": "array", "items": {"type": "number"}},
         "steps": {"type": "array", "items": {"type": "object"}},
-        "search": {"type": "object"},
+        "search": {
+            "type": "object",
+            "description": "The search's account: candidates, causes, seconds, counts.",
+            "properties": {
+                "complete": {
+                    "type": "boolean",
+                    "description": "An infeasible plan only: true when no plan exists "
+                    "within the planner's model (every stored grasp and placement, its "
+                    "yaw grid; `graspdb plan` exits 1), false when none was found within "
+                    "the limits (time, caps: exit 3; the causes name the limit). Also "
+                    "sent as the Graspdb-Complete header.",
+                },
+                "widening": {
+                    "type": "array",
+                    "description": "The widening levels run: their caps and outcomes.",
+                },
+            },
+        },
     },
 }
 EXAMPLE_TASK = {

@@ -18,7 +18,8 @@ import traceback
 from multiprocessing.connection import Connection
 
 # A job: ("plan", task dict, seed, time_limit [s], dt [s]) or None (stop).
-# An answer: ("plan", status, stopped or None, plan JSON text, timings [s])
+# An answer: ("plan", status, stopped or None, plan JSON text, timings [s],
+#          search.complete: True / False for an infeasible plan, None for a found one)
 #         or ("error", http status, error type, one-line message, traceback or None).
 READY = "ready"
 FAILED = "failed"
@@ -115,7 +116,8 @@ def _plan(state: _State, data: dict, seed: int, time_limit: float, dt: float) ->
     text = json.dumps(doc)
     t3 = time.perf_counter()
     timings = dict(resolve=t1 - t0, plan=t2 - t1, encode=t3 - t2)
-    return ("plan", doc["status"], doc["search"].get("stopped"), text, timings)
+    complete = doc["search"].get("complete")  # infeasible only: is "no plan" shown?
+    return ("plan", doc["status"], doc["search"].get("stopped"), text, timings, complete)
 
 
 def _service_wording(exc: BaseException, db_url: str) -> str:
