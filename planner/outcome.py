@@ -60,6 +60,8 @@ class Attempt:
     # a failed one: what it proves (``Proof``), None when nothing (a motion failed, a cap
     # or the time cut it short)
     proof: Proof | None = None
+    # the base's goal grasps to try the attempt again with (planner.search._wider_base)
+    narrower: object = None
 
     @property
     def found(self) -> bool:

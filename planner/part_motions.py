@@ -115,6 +115,7 @@ class PartMotions:
             hit = self._stroke_collision(q_g, f, self._near_contact(float(self.finger[g])))
             if not w.is_valid(q_g, f, 0.0) or hit is not None:
                 also = self._cannot_open_for(r, node, f, blocked)
+                self.narrow = f  # the hand the last release left is too narrow here
                 raise MotionFailed(
                     f"grasp {g}: the hand opened to {f:.4f} collides", node, also=also
                 )

@@ -116,6 +116,7 @@ class PartPlanner(PartCircles, PartMotions):
         self.chosen: list[tuple[str, int]] | None = None
         self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
         self.hopeless_proven = False  # what the last ``hopeless`` that held rested on
+        self.narrow: float | None = None  # a grasp failed: the hand left this narrow
 
     def share_free(self, free: dict, movers: list[str]) -> None:
         """Share ``free`` (see _grasp_solution) for the circles other than the goal, whose
@@ -185,6 +186,20 @@ class PartPlanner(PartCircles, PartMotions):
         # failure it rests on is proven
         self.hopeless_proven = not any(c.capped for c in out) and all(f.proven for f in failures)
         return True
+
+    def wide_enough(self, grasps: np.ndarray, then: PartPlanner) -> np.ndarray | None:
+        """Of this part's ``grasps`` (for its last hold), those whose release leaves the
+        hand open at least as wide as one of the grasps ``then`` (the part planned next)
+        found valid where it lies wants, when ``then`` failed because the hand was too
+        narrow (``PartMotions.narrow``); None when that is not why, or nothing changes."""
+        init = then.graph.circles.get("init") if then.graph is not None else None
+        if then.narrow is None or init is None or not init.valid:
+            return None
+        o = self.ctx.gripper.finger_of
+        need = min(o(float(then.f_pre[g])) for g in init.valid)
+        g = np.asarray(grasps, dtype=np.int64)
+        keep = g[np.array([o(float(self.f_pre[k])) >= need - 1e-9 for k in g], dtype=bool)]
+        return keep if 0 < len(keep) < len(g) else None
 
     def hopeless_failure(self, movers: list[str]) -> PartFailure:
         return PartFailure(

@@ -118,9 +118,17 @@ def _reset(ctx: Context, problem: Problem) -> None:
         w.set_part_pose(name, p.initial)
 
 
-def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, label: str) -> Attempt:
+def attempt(
+    ctx: Context,
+    problem: Problem,
+    cand: CandidateRow,
+    yaw: float,
+    label: str,
+    base_grasps: np.ndarray | None = None,
+) -> Attempt:
     """One (candidate, yaw): plan the base, then the other part. A search failure becomes
-    the attempt's outcome; any other error is raised."""
+    the attempt's outcome; any other error is raised. ``base_grasps``: the base's goal
+    grasps to use (default: the candidate's)."""
     task = problem.task
     base_name, other_name = _roles(problem, cand)
     base, other = problem.parts[base_name], problem.parts[other_name]
@@ -149,7 +157,7 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
         PartPlanner(
             ctx,
             base,
-            Goal(base_final, cand.base_grasps),
+            Goal(base_final, cand.base_grasps if base_grasps is None else base_grasps),
             [other],
             task.table,
             shared=ctx.shared_circles.setdefault(base_name, {}),
@@ -180,11 +188,34 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
     out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
     if out.stage is Stage.MOTION:
         out.graphs = {}
+        out.narrower = _wider_base(ctx, planners, out, base_grasps)
         return out
     _found(ctx, out, rec, planners)
     out.finals = {base_name: base_final, other_name: other_final}
     out.seconds = ctx.clock.elapsed() - t0
     return out
+
+
+def _wider_base(ctx: Context, planners: list[PartPlanner], out: Attempt, tried) -> object:
+    """When the other part failed because the base's last release left the hand too
+    narrow for it (the hand opens only at releases, and this one could not open further
+    where it was: a finger inside a sleeve): the base's goal grasps that open wide enough
+    (to try the attempt again with), else None."""
+    if tried is not None or out.part != planners[1].part.name:
+        return None
+    return planners[0].wide_enough(planners[0].goal.grasps, planners[1])
+
+
+def attempt_widened(ctx: Context, problem: Problem, cand, yaw: float, label: str) -> Attempt:
+    """``attempt``, and once more with only the base's goal grasps that leave the hand
+    wide enough for the other part, when it failed for that (``_wider_base``)."""
+    out = attempt(ctx, problem, cand, yaw, label)
+    keep = out.narrower
+    if keep is None or ctx.clock.expired():
+        return out
+    again = attempt(ctx, problem, cand, yaw, label, base_grasps=keep)
+    again.seconds += out.seconds
+    return again if again.found or again.proof is not None else out
 
 
 def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPlanner]) -> None:
@@ -339,7 +370,9 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
     attempts += candidate_loop(
         accepted,
         yaws_for,
-        lambda idx, cand, yaw: attempt(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
+        lambda idx, cand, yaw: attempt_widened(
+            ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)
+        ),
         best=ctx.options.best,
         expired=ctx.clock.expired,
         max_attempts=ctx.options.max_candidates,
