@@ -26,6 +26,11 @@
   closed above; slider: 18 x 20 x 80 mm, which can only slide in along the tunnel
   (``assets/tasks/slider.toml``).
 
+- milk_carton: 44 x 44 x 160 mm; carton_sleeve: a bottomless square tube 48 mm inside,
+  4 mm walls (56 mm outside), 60 mm tall: 2 mm clearance per side; the carton is
+  lowered into it onto the table, gripped above the sleeve's top
+  (``assets/tasks/carton.toml``). ``carton_sleeve(floor)`` makes one with a floor.
+
 ``bore_block`` and ``round_peg`` make a blind bore and a peg of any clearance (the
 tests build tight fits with them).
 
@@ -100,6 +105,27 @@ PLATE_WIDTH = 0.05  # [m] graspable across: 50 + 2 x 10 mm <= the 80 mm jaw
 PLATE_THICKNESS = 0.02  # [m]
 PLATE_HOLE = 0.0105  # [m] half the square hole: the 20 mm peg has 0.5 mm per side
 PLATE_HOLE_DEPTH = 0.015  # [m] blind: the pegs stand on the floors, 5 mm above the bottom
+
+
+CARTON = (0.044, 0.16)  # [m] the milk carton's side and height
+SLEEVE = (0.048, 0.004, 0.06)  # [m] the sleeve's inside width, wall and height
+
+
+def milk_carton() -> trimesh.Trimesh:
+    """A milk carton: a 44 x 44 x 160 mm box, its origin at its bottom's centre."""
+    a, h = CARTON
+    return _mesh(_box([-a / 2, -a / 2, 0.0], [a / 2, a / 2, h]))
+
+
+def carton_sleeve(floor: float = 0.0) -> trimesh.Trimesh:
+    """A square sleeve around the carton (``SLEEVE``), bottomless, or with a ``floor``
+    [m] thick closing its bottom; its origin at its bottom's centre."""
+    i, w, h = SLEEVE
+    o = i / 2 + w
+    bottom = floor if floor > 0 else -0.01
+    return _mesh(
+        _box([-o, -o, 0.0], [o, o, h]) - _box([-i / 2, -i / 2, bottom], [i / 2, i / 2, h + 0.01])
+    )
 
 
 def peg_plate(n: int) -> trimesh.Trimesh:
@@ -186,6 +212,8 @@ def make_parts() -> dict[str, trimesh.Trimesh]:
     )
     out = {n: _mesh(m) for n, m in parts.items()}
     out["peg_plate"] = peg_plate(4)
+    out["milk_carton"] = milk_carton()
+    out["carton_sleeve"] = carton_sleeve()
     return out
 
 
