@@ -115,6 +115,7 @@ def test_gen3_regrasp_task_puts_a_part_down(plans):
 def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):
     plan = plans["unreachable"]
     assert plan["status"] == "infeasible"
+    assert plan["search"]["complete"] is True  # beyond the reach at every goal yaw: shown
     assert "steps" not in plan
     cands = plan["search"]["candidates"]
     assert cands and all(c["outcome"] for c in cands)
@@ -291,7 +292,7 @@ def test_infeasible_plan_exit_status_and_summary(tmp_path):
     db = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db)
     res = CliRunner().invoke(cli, ["plan", str(TASKS / "unreachable.toml"), "--db", str(db)])
-    assert res.exit_code == 1
+    assert res.exit_code == 1  # shown: search.complete (3 would be "not found within limits")
     assert res.output.startswith("infeasible") and "candidate" in res.output
 
 
@@ -354,6 +355,7 @@ def test_a_part_no_grasp_can_reach_is_named_with_the_cause_first(tmp_path):
     assert lines[0].startswith("infeasible") and lines[1] == "causes:"
     assert "B: no collision-free, reachable grasp at its initial pose" in lines[2]
     assert "even with the other parts out of the way" in res.output
+    # exit 1: shown (the hand collides with the walls wherever a grasp puts it), not 3
 
 
 def test_the_online_path_imports_no_mesh_or_scipy_stack(tmp_path):

@@ -121,6 +121,7 @@ def test_an_unreachable_assembly_is_infeasible_with_reasons(db):
     plan = plan_sequence_task(db, task, Options(seed=0))
     assert plan["format"] == "graspdb-plan/2" and plan["status"] == "infeasible"
     assert "steps" not in plan
+    assert plan["search"]["complete"] is True  # out of reach at every yaw of the last level
     whys = [c["outcome"] for c in plan["search"]["candidates"]]
     assert any("within the arm's reach" in w for w in whys), whys
     causes = {c["cause"] for c in plan["search"]["causes"]}
@@ -157,6 +158,7 @@ def test_locked_parts_are_infeasible_naming_what_blocks_them(tmp_path):
     assert res.output.startswith("infeasible")
     plan = json.loads(out.read_text())
     assert plan["format"] == "graspdb-plan/2" and plan["status"] == "infeasible"
+    assert plan["search"]["complete"] is True  # exit 1: locked in every stance, shown
     causes = {c["cause"] for c in plan["search"]["causes"]}
     assert "no disassembly sequence in this stance" in causes
     blocked = [c["outcome"] for c in plan["search"]["candidates"] if c["stage"] == "offline"]

@@ -282,6 +282,8 @@ def test_unreachable_is_infeasible_with_reasons(server):
     plan = resp.json()
     assert plan["status"] == "infeasible" and "steps" not in plan
     assert "stopped" not in plan["search"]
+    # shown (out of reach at every goal yaw): said in the JSON and in a header
+    assert plan["search"]["complete"] is True and resp.headers["Graspdb-Complete"] == "true"
     reasons = [c["outcome"] for c in plan["search"]["candidates"]]
     assert reasons and all(isinstance(r, str) and r for r in reasons)
 
@@ -421,6 +423,8 @@ def test_planner_time_limit_is_504_with_the_stopped_plan(server):
     body = _error(resp, 504, "TimeLimit", "0.001 s")
     assert body["plan"]["status"] == "infeasible"
     assert "time limit" in body["plan"]["search"]["stopped"]
+    assert body["plan"]["search"]["complete"] is False  # not found within the limits
+    assert resp.headers["Graspdb-Complete"] == "false"
 
 
 def test_hard_deadline_is_504_and_the_worker_is_replaced(small_server):
