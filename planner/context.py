@@ -134,7 +134,8 @@ class Context:
     # (part name, pose bytes) -> its grasps whose open hand clears the table there and are
     # in reach (PartPlanner._usable: the same initial pose in every attempt)
     usable: dict = field(default_factory=dict)
-    _hand_links: set | None = None  # the links rigid with the hand, and the fingers
+    # (the links rigid with the hand and the fingers, every robot frame): hand_blocked
+    _hand_links: tuple[set, set] | None = None
 
     def next_seed(self) -> int:
         self.rrt_seed += 1
@@ -209,16 +210,17 @@ class Context:
         if self._hand_links is None:
             m = self.robot.full_model
             joint = m.frames[m.getFrameId(self.robot.spec.ee_link)].parentJoint
-            below = set(m.subtrees[joint])
-            self._hand_links = {
+            below = set(m.subtrees[joint])  # the hand's joint and the fingers' below it
+            hand = {
                 m.frames[g.parentFrame].name
                 for g in self.robot.full_collision_model.geometryObjects
                 if g.parentJoint in below
             }
-        robot_links = {m.name for m in self.robot.full_model.frames}
+            self._hand_links = (hand, {f.name for f in m.frames})
+        hand, robot_links = self._hand_links
         for a, b in self.world.collisions(q, finger, 0.0):
             for x, y in ((a, b), (b, a)):
-                if x in self._hand_links and y not in robot_links:
+                if x in hand and y not in robot_links:
                     return True
         return False
 

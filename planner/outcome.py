@@ -61,7 +61,7 @@ class Attempt:
     # or the time cut it short)
     proof: Proof | None = None
     # the base's goal grasps to try the attempt again with (planner.search._wider_base)
-    narrower: object = None
+    narrower: np.ndarray | None = None
 
     @property
     def found(self) -> bool:

@@ -196,7 +196,9 @@ def attempt(
     return out
 
 
-def _wider_base(ctx: Context, planners: list[PartPlanner], out: Attempt, tried) -> object:
+def _wider_base(
+    ctx: Context, planners: list[PartPlanner], out: Attempt, tried: np.ndarray | None
+) -> np.ndarray | None:
     """When the other part failed because the base's last release left the hand too
     narrow for it (the hand opens only at releases, and this one could not open further
     where it was: a finger inside a sleeve): the base's goal grasps that open wide enough

@@ -11,6 +11,7 @@ import pytest
 from graspdb.errors import PlanningError
 from planner.context import Clock, Options
 from planner.outcome import Attempt, Stage, cause_counts
+from planner.part_circles import Failed
 from planner.part_planner import Cause, PartFailure, PartPlanner
 from planner.regrasp import Circle, Layer, MotionFailed
 from planner.search import candidate_loop
@@ -211,11 +212,15 @@ def test_a_part_known_to_fail_with_the_others_away_is_hopeless_before_any_search
     cands = [("init", Layer.INIT, [1, 2]), ("m0", Layer.MIDDLE, [2, 3]), ("goal", Layer.GOAL, [3])]
     pp = FakePart(cands, {}, {})
     assert not pp.hopeless(None, ["B"]) and not pp.hopeless({}, ["B"])
+    no = Failed(1, False)  # failed after one IK restart (level 0), without a proof
     # grasp 3 was never tried at m0 (with B away): a path init 2 -> m0 -> 3 may exist
-    assert not pp.hopeless({"init": {1: None}, "m0": {2: np.zeros(7)}}, ["B"])
+    assert not pp.hopeless({"init": {1: no}, "m0": {2: np.zeros(7)}}, ["B"])
     # 3 failed at m0 with B away, so it fails wherever B is; 1 and 2 never reach the goal
-    free = {"init": {1: None}, "m0": {2: np.zeros(7), 3: None}}
+    free = {"init": {1: no}, "m0": {2: np.zeros(7), 3: no}}
     assert pp.hopeless(free, ["B"])
+    assert not pp.hopeless_proven  # what it rests on was not proven
+    proven = {"init": {1: Failed(1, True)}, "m0": {2: np.zeros(7), 3: Failed(1, True)}}
+    assert pp.hopeless(proven, ["B"]) and pp.hopeless_proven
     pp.free, pp.movers = free, ["B"]
     with pytest.raises(PartFailure) as exc:
         pp.plan(None)
