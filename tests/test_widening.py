@@ -220,3 +220,24 @@ def test_a_hand_that_collides_where_the_grasp_puts_it_is_a_proof(paper_ctx):
     T_in[:3, 3] += T[:3, 2] * 0.03
     q, proven = ctx.grasp_ik(T_in, ctx.start, float(pp.f_pre[g]))
     assert q is None and proven
+
+
+def test_a_disassembly_graph_cut_by_its_build_budget_is_named():
+    """A stored graph with a usable stance left unsearched, or a stance's search stopped
+    at its budget, cannot back a complete answer: ``graph_cut`` names it (and the
+    offline attempts then carry an attempt without a proof)."""
+    from graspdb.store import CandidateStatus
+    from planner.sequence import graph_cut
+
+    def problem(stances, per_stance):
+        rows = SimpleNamespace(stances=stances, stats=dict(stances=per_stance))
+        return SimpleNamespace(graph=SimpleNamespace(rows=rows))
+
+    ok, bad = CandidateStatus.OK, CandidateStatus.REJECTED
+    full = [SimpleNamespace(idx=0, status=ok, searched=True),
+            SimpleNamespace(idx=1, status=bad, searched=False)]  # fmt: skip
+    assert graph_cut(problem(full, [dict(stance=0, truncated=False)])) is None
+    left = full + [SimpleNamespace(idx=2, status=ok, searched=False)]
+    assert "stances [2] were not searched" in graph_cut(problem(left, []))
+    cut = graph_cut(problem(full, [dict(stance=0, truncated=True)]))
+    assert "the search of stances [0] stopped at its budget" in cut
