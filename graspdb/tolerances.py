@@ -209,3 +209,16 @@ TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
 # A pair of a part with itself whose relative pose is the identity within this (every
 # entry of the 4 x 4) puts both copies in the same space: refused before any build.
 COPIES_SAME_POSE_TOL = 1e-6
+# --- complete answers (issue 21 item 5): the online search widens before "not found"
+# (planner/widening.py). Level 0 is the defaults above; each next level doubles the
+# grasps and IK tries per circle and the goal yaws, grows the IK restarts, and adds
+# intermediate spots on the table; the last level has no grasp cap at all.
+WIDEN_LEVELS = 3  # levels 0 .. WIDEN_LEVELS - 1
+IK_RESTARTS_MAX = 16  # restarts after which an IK failure counts as proven (last level)
+WIDEN_IK_RESTARTS = (IK_RESTARTS, 4, IK_RESTARTS_MAX)  # per level
+WIDEN_SPOTS = (0, 2, 4)  # extra xy spots for the intermediate placements, per level
+WIDEN_SPOT_PITCH = 0.1  # [m] grid the extra spots are taken from (nearest the part first)
+WIDEN_SPOT_EDGE = 0.08  # [m] a spot keeps this far inside the table's edges
+WIDEN_SPOT_MIN_SHOULDER = 0.3  # [m] and this far from the shoulder, horizontally
+WIDEN_SPOT_REACH = 0.85  # fraction of the arm's reach a spot may be from the shoulder
+UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches

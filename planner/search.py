@@ -30,6 +30,7 @@ from planner.ik import IK
 from planner.motion import JointPlanner
 from planner.outcome import (
     Attempt,
+    Proof,
     SearchResult,
     Stage,
     found_account,
@@ -42,6 +43,7 @@ from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost
 from planner.robots import robot_for
+from planner.widening import widened
 from planner.world import Overlap, World
 
 if TYPE_CHECKING:  # the N-part problem's module imports this one's setup
@@ -116,9 +118,17 @@ def _reset(ctx: Context, problem: Problem) -> None:
         w.set_part_pose(name, p.initial)
 
 
-def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, label: str) -> Attempt:
+def attempt(
+    ctx: Context,
+    problem: Problem,
+    cand: CandidateRow,
+    yaw: float,
+    label: str,
+    base_grasps: np.ndarray | None = None,
+) -> Attempt:
     """One (candidate, yaw): plan the base, then the other part. A search failure becomes
-    the attempt's outcome; any other error is raised."""
+    the attempt's outcome; any other error is raised. ``base_grasps``: the base's goal
+    grasps to use (default: the candidate's)."""
     task = problem.task
     base_name, other_name = _roles(problem, cand)
     base, other = problem.parts[base_name], problem.parts[other_name]
@@ -140,13 +150,14 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
     )
     if why:
         out.outcome, out.cause, out.part = f"base goal pose: {why}", Cause.BASE_GOAL, base_name
+        out.proof = Proof.LEVEL  # at this yaw
         return out
     rec = StepRecorder(ctx.start.copy(), ctx.f_open)
     planners = [
         PartPlanner(
             ctx,
             base,
-            Goal(base_final, cand.base_grasps),
+            Goal(base_final, cand.base_grasps if base_grasps is None else base_grasps),
             [other],
             task.table,
             shared=ctx.shared_circles.setdefault(base_name, {}),
@@ -170,17 +181,43 @@ def attempt(ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, labe
                     out.graphs[pp.part.name] = pp.graph.describe(pp.chosen)
     except PartFailure as exc:
         out.stage, out.outcome, out.cause, out.part = Stage.MOTION, str(exc), exc.cause, exc.part
+        out.proof = Proof.LEVEL if exc.proven else None
     except SearchFailure as exc:  # a motion outside the graphs' bookkeeping
         out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
     out.seconds = ctx.clock.elapsed() - t0
     out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
     if out.stage is Stage.MOTION:
         out.graphs = {}
+        out.narrower = _wider_base(ctx, planners, out, base_grasps)
         return out
     _found(ctx, out, rec, planners)
     out.finals = {base_name: base_final, other_name: other_final}
     out.seconds = ctx.clock.elapsed() - t0
     return out
+
+
+def _wider_base(
+    ctx: Context, planners: list[PartPlanner], out: Attempt, tried: np.ndarray | None
+) -> np.ndarray | None:
+    """When the other part failed because the base's last release left the hand too
+    narrow for it (the hand opens only at releases, and this one could not open further
+    where it was: a finger inside a sleeve): the base's goal grasps that open wide enough
+    (to try the attempt again with), else None."""
+    if tried is not None or out.part != planners[1].part.name:
+        return None
+    return planners[0].wide_enough(planners[0].goal.grasps, planners[1])
+
+
+def attempt_widened(ctx: Context, problem: Problem, cand, yaw: float, label: str) -> Attempt:
+    """``attempt``, and once more with only the base's goal grasps that leave the hand
+    wide enough for the other part, when it failed for that (``_wider_base``)."""
+    out = attempt(ctx, problem, cand, yaw, label)
+    keep = out.narrower
+    if keep is None or ctx.clock.expired():
+        return out
+    again = attempt(ctx, problem, cand, yaw, label, base_grasps=keep)
+    again.seconds += out.seconds
+    return again if again.found or again.proof is not None else out
 
 
 def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPlanner]) -> None:
@@ -278,21 +315,37 @@ def ungraspable_parts(ctx: Context, problem: Problem) -> list[Attempt]:
                 f"{part.name}: {Cause.NO_GRASP_INITIAL}, even with the other parts out of "
                 f"the way: {why}"
             )
-            out.append(
-                Attempt(f"part {part.name}", Stage.GOAL, text, Cause.NO_GRASP_INITIAL, part.name)
-            )
+            a = Attempt(f"part {part.name}", Stage.GOAL, text, Cause.NO_GRASP_INITIAL, part.name)
+            a.proof = ungraspable_proof(init)
+            out.append(a)
     return out
 
 
+def ungraspable_proof(init) -> Proof | None:
+    """A part's initial circle with no valid grasp proves that no plan exists when no
+    cap cut it short and every grasp failed with a proof (a bound: it holds whatever the
+    search's caps, yaws and placements)."""
+    if not len(init.candidates) or (init.exhausted and not init.capped and not init.unproven):
+        return Proof.MODEL
+    return None
+
+
 def search(ctx: Context, problem: Problem) -> SearchResult:
+    """``search_level`` at each widening level until a plan is found or "no plan" is
+    shown (planner.widening)."""
+    return widened(ctx, lambda c: search_level(c, problem))
+
+
+def search_level(ctx: Context, problem: Problem) -> SearchResult:
     """Every stored candidate in order (the rejected ones reported as they were stored),
     after the check that every part can be grasped where it lies."""
     t_setup = ctx.clock.elapsed()
     attempts = [
-        Attempt(_label(problem, c, i, None), Stage.OFFLINE, c.reason, Cause.OFFLINE)
+        Attempt(_label(problem, c, i, None), Stage.OFFLINE, c.reason, Cause.OFFLINE,
+                proof=Proof.MODEL)
         for i, c in enumerate(problem.candidates)
         if c.status is not CandidateStatus.OK
-    ]
+    ]  # fmt: skip
     stuck = ungraspable_parts(ctx, problem)
     if stuck:
         return SearchResult(attempts + stuck, None, t_setup)
@@ -312,13 +365,16 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
             base=_roles(problem, cand)[0],
             placement=cand.placement_idx,
             direction=cand.direction,
+            proof=Proof.LEVEL,  # a reach bound at each of the level's goal yaws
         )
 
     accepted = [(i, c) for i, c in enumerate(problem.candidates) if c.status is CandidateStatus.OK]
     attempts += candidate_loop(
         accepted,
         yaws_for,
-        lambda idx, cand, yaw: attempt(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
+        lambda idx, cand, yaw: attempt_widened(
+            ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)
+        ),
         best=ctx.options.best,
         expired=ctx.clock.expired,
         max_attempts=ctx.options.max_candidates,
@@ -327,7 +383,16 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
     stopped = None
     if ctx.clock.expired() and not any(a.found for a in attempts):
         stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup)
+    return SearchResult(attempts, stopped, t_setup, cut=_cut(ctx, attempts))
+
+
+def _cut(ctx: Context, attempts: list[Attempt]) -> str | None:
+    """Whether Options.max_candidates stopped the search before a plan was found."""
+    m = ctx.options.max_candidates
+    online = sum(a.yaw is not None for a in attempts)
+    if m is None or online < m or any(a.found for a in attempts):
+        return None
+    return f"max_candidates = {m} attempts reached"
 
 
 # -------------------------------------------------------------------- the document
