@@ -12,6 +12,7 @@ SUITES = (
     "bench.bench_plan",
     "bench.bench_sequence",
     "bench.bench_random",
+    "bench.bench_families",
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",

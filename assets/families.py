@@ -1,0 +1,512 @@
+"""Generated task families (issue 21): CAD-like fits, small parts, parts in place, copies.
+
+    python -m assets.families OUTDIR [--n 12] [--seed 1] [--family plug_socket ...]
+
+Each generator writes, in a directory of its own, the meshes (binary STL, metres; the
+booleans by manifold3d) and a task (``task.toml``, graspdb-task/1 or /2) with every part
+in a random stable pose (``graspdb.placements``, or lying for pins, checked with the
+checker's resting rule) at a random yaw and a random spot in the arm's reach (the annulus
+of ``assets/random_tasks.py``), apart from each other and from the assembly's spot.
+Deterministic for (family, seed, index). ``family.json`` beside it says what the task is
+(`FamilyTask`): its parameters, whether it is feasible by construction and why, and which
+items of issue 21 it is expected to need (a guess from the geometry, for the report).
+
+Families (``FAMILIES``):
+
+- ``plug_socket``: a plug in a socket, round (64-128 segments) or square, a blind hole
+  (the plug stands on its floor) or a through hole (the plug stands on the table),
+  0.05-0.5 mm clearance (exact on the meshes: the polygons' flats are that far apart),
+  one socket in three thinner than 10 mm; some with two faces missing (open edges) or a
+  tab overlapping the socket's wall without a boolean (crossing faces), some with the
+  plug 0.05 mm below the table when assembled (a CAD file's contact).
+- ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
+- ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
+  one in two too wide for the jaw (90 mm), so it can only stay where it is.
+- ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
+- ``four_copy``: a plate with four identical pegs in blind holes (format 2).
+- ``control``: an 85 mm cube to stack on a block: wider than the jaw every way, it cannot
+  be grasped, so the task is infeasible by construction (the harness's negative case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import manifold3d as m3d
+import numpy as np
+import trimesh
+
+from assets.random_tasks import REACH, SPREAD, toml_text
+from graspdb.placements import stable_placements
+from graspdb.support import resting_error
+from graspdb.task import pose_spec
+from graspdb.transforms import rot_z, translation
+
+FAMILIES = ("plug_socket", "pin_lying", "base_in_place", "two_copy", "four_copy", "control")
+TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
+TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
+JAW_MAX = 0.08  # [m] the Panda hand's widest opening (graspdb/gripper_data/panda_hand.toml)
+# [m] the lowest contact above the table a grasp at the pads' centres reaches: half the
+# Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
+CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
+CLEARANCE = (0.05e-3, 0.5e-3)  # [m] radial / per-side clearance of a fit
+SEPARATION = 0.04  # [m] between footprints (parts and the assembly), room for the fingers
+PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
+CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
+
+
+@dataclass
+class FamilyTask:
+    """One generated task. ``feasible``: True / False by construction, None unknown;
+    ``why``: the construction's argument; ``needs``: the issue-21 items (``identical``,
+    ``cad_contact``, ``fingertip``, ``in_place``, ``repair``) it is expected to need;
+    ``broken``: mesh files meant to be not watertight or self-crossing."""
+
+    path: Path
+    family: str
+    variant: str
+    seed: int
+    index: int
+    feasible: bool | None
+    why: str
+    needs: list[str] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+    broken: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.parent.name
+
+    def to_json(self) -> dict:
+        return dict(asdict(self), path=self.path.name)  # beside family.json
+
+
+# -- solids ----------------------------------------------------------------------------
+
+
+def polygon(shape: str, size: float, segments: int) -> np.ndarray:
+    """(n, 2) section of a prism [m]: ``round`` a regular ``segments``-gon whose flats are
+    ``size`` from the centre (its inscribed radius: flats of two of them, one inside the
+    other, are exactly the difference apart), a vertex on +x; ``square`` half-side ``size``."""
+    if shape == "square":
+        return np.array([[-size, -size], [size, -size], [size, size], [-size, size]])
+    a = 2 * math.pi * np.arange(segments) / segments
+    r = size / math.cos(math.pi / segments)
+    return np.c_[np.cos(a), np.sin(a)] * r
+
+
+def prism(section: np.ndarray, z0: float, z1: float) -> m3d.Manifold:
+    return m3d.CrossSection([section]).extrude(z1 - z0).translate((0.0, 0.0, z0))
+
+
+def box(lo, hi) -> m3d.Manifold:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return m3d.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+
+
+def to_mesh(man: m3d.Manifold) -> trimesh.Trimesh:
+    out = man.to_mesh()
+    mesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+    mesh.merge_vertices()
+    return mesh
+
+
+def socket(outer: np.ndarray, hole: np.ndarray, height: float, floor: float | None):
+    """A prism ``outer`` [m] ``height`` tall on z = 0, minus the prism ``hole``: blind on a
+    floor ``floor`` thick, or through (``floor`` None)."""
+    z0 = -0.01 if floor is None else floor
+    return prism(outer, 0.0, height) - prism(hole, z0, height + 0.01)
+
+
+def open_edges(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    """The mesh without two faces of its largest side wall (a CAD export's gap)."""
+    n = np.asarray(mesh.face_normals)
+    side = np.flatnonzero(np.abs(n[:, 2]) < 1e-6)
+    side = side[np.argsort(-mesh.area_faces[side], kind="stable")][:8]
+    drop = rng.choice(side, size=2, replace=False)
+    keep = np.setdiff1d(np.arange(len(mesh.faces)), drop)
+    return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+
+
+def crossing_tab(solid: m3d.Manifold, half: float, height: float):
+    """(broken, intended): the socket and a tab that overlaps its +x wall by 2 mm, as two
+    shells that cross each other (no boolean), and their union."""
+    tab = box([half - 0.002, -0.005, 0.0], [half + 0.004, 0.005, 0.6 * height])
+    broken = trimesh.util.concatenate([to_mesh(solid), to_mesh(tab)])
+    return broken, to_mesh(solid + tab)
+
+
+# -- poses -----------------------------------------------------------------------------
+
+
+def _spot(rng: np.random.Generator) -> np.ndarray:
+    r = rng.uniform(*REACH)
+    a = rng.uniform(-SPREAD, SPREAD)
+    return np.array([r * math.cos(a), r * math.sin(a)])
+
+
+def rest_poses(mesh: trimesh.Trimesh, lying: bool = False) -> np.ndarray:
+    """(k, 4, 4) resting poses of the part on z = 0: its stable placements (3 mm margin),
+    or ``lying``: those of a round pin on its side, which the checker's rule accepts
+    (1 mm margin over the points within 1 mm of the table) but a 3 mm margin does not."""
+    if not lying:
+        return stable_placements(mesh, mesh.center_mass).part_in_table
+    ps = stable_placements(mesh, mesh.center_mass, min_margin=0.0)
+    side = np.abs(ps.normal[:, 2]) < 1e-6
+    V = np.asarray(mesh.vertices)
+    ok = [
+        T
+        for T in ps.part_in_table[side]
+        if resting_error(V, mesh.center_mass, T, 0.0, TABLE_LO - 9, TABLE_HI + 9) is None
+    ]
+    return np.array(ok)
+
+
+def _circle(V: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, float]:
+    xy = (V @ T[:3, :3].T + T[:3, 3])[:, :2]
+    c = (xy.min(axis=0) + xy.max(axis=0)) / 2
+    return c, float(np.linalg.norm(xy - c, axis=1).max())
+
+
+def place(rng, parts: dict, circles: list, fixed: dict | None = None) -> dict:
+    """World poses of ``parts`` (name -> (mesh, (k, 4, 4) rest poses)): a random rest
+    pose, yaw and spot each, every footprint SEPARATION from the others in ``circles``
+    (a list of (centre (2,), radius), extended here) and on the table."""
+    out = dict(fixed or {})
+    for name, (mesh, poses) in parts.items():
+        if name in out:
+            continue
+        V = np.asarray(mesh.vertices)
+        for _ in range(500):
+            T = translation(*_spot(rng), 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
+            T = T @ poses[int(rng.integers(len(poses)))]
+            c, r = _circle(V, T)
+            inside = np.all(c - r > TABLE_LO) and np.all(c + r < TABLE_HI)
+            if inside and all(np.linalg.norm(c - c2) > r + r2 + SEPARATION for c2, r2 in circles):
+                circles.append((c, r))
+                out[name] = T
+                break
+        else:
+            raise RuntimeError(f"no free spot on the table for {name}")
+    return out
+
+
+def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray, float]:
+    """The assembled parts' footprint around ``at`` at any yaw: (at, the largest xy
+    distance of their vertices from the base's origin)."""
+    r = max(
+        float(
+            np.linalg.norm((np.asarray(m.vertices) @ T[:3, :3].T + T[:3, 3])[:, :2], axis=1).max()
+        )
+        for m, T in meshes_assembled
+    )
+    return at, r
+
+
+# -- tasks -----------------------------------------------------------------------------
+
+
+def _loguniform(rng, lo: float, hi: float) -> float:
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def _lowest_hold(mesh: trimesh.Trimesh, T: np.ndarray, round_lying: bool) -> float:
+    """[m] how high above the table a grasp can hold the part at pose T, roughly: half
+    its height lying round (the contacts at the axis), else its height less 1 mm."""
+    z = (np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3])[:, 2]
+    h = float(z.max() - z.min())
+    return h / 2 if round_lying else h - 0.001
+
+
+def _task(fmt: int, parts: dict, assembly: dict) -> dict:
+    return {
+        "format": f"graspdb-task/{fmt}",
+        "robot": {"model": "panda"},
+        "table": dict(TABLE),
+        "parts": parts,
+        "assembly": assembly,
+    }
+
+
+def _fit(
+    rng,
+    shape: str,
+    segments: int,
+    plug: float,
+    c: float,
+    outer_shape: str,
+    outer: float,
+    height: float,
+    through: bool,
+    floor: float,
+):
+    """(socket solid, plug solid, plug length, plug's z in the socket frame)."""  # fmt: skip
+    hole = polygon(shape, plug + c, segments)
+    sock = socket(polygon(outer_shape, outer, segments), hole, height, None if through else floor)
+    depth = height if through else height - floor
+    length = depth + rng.uniform(*PROTRUSION)
+    return (
+        sock,
+        prism(polygon(shape, plug, segments), 0.0, length),
+        length,
+        0.0 if through else floor,
+    )
+
+
+def _plug_socket(rng, index: int, *, in_place: bool = False, pin: bool = False) -> tuple:
+    """The meshes, parameters and poses of a plug-socket task (module doc)."""
+    shape = "round" if pin else str(rng.choice(["round", "square"]))
+    segments = int(rng.choice([64, 96, 128]))
+    through = bool(rng.random() < 0.5)
+    c = _loguniform(rng, *CLEARANCE)
+    wide = in_place and index % 2 == 1
+    thin = index % 3 == 0 and not pin
+    height = rng.uniform(0.006, 0.0095) if thin or wide else rng.uniform(0.012, 0.03)
+    plug = rng.uniform(0.0025, 0.004) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
+    outer = 0.045 if wide else min(0.034, plug + c + rng.uniform(0.005, 0.015))
+    outer_shape = "round" if wide else str(rng.choice(["round", "square"]))
+    floor = rng.uniform(0.002, min(0.004, height - 0.003))
+    solid, plug_solid, length, z = _fit(
+        rng, shape, segments, plug, c, outer_shape, outer, height, through, floor
+    )
+    variant = [shape, "through" if through else "blind"] + (["thin"] if thin else [])
+    variant += ["wide"] if wide else []
+    breakage = (
+        "" if in_place or pin else str(rng.choice(["", "", "", "", "", "open", "cross", "cad"]))
+    )
+    if breakage == "cad" and not through:
+        breakage = ""
+    sock_mesh = to_mesh(solid)
+    broken = None
+    if breakage == "open":
+        broken = open_edges(sock_mesh, rng)
+    elif breakage == "cross":
+        broken, sock_mesh = crossing_tab(solid, outer, height)
+    if breakage == "cad":
+        z -= CAD_DROP
+    variant += [breakage] if breakage else []
+    plug_mesh = to_mesh(plug_solid)
+    params = dict(shape=shape, segments=segments if shape == "round" else 4, clearance=c,
+                  through=through, socket_height=height, plug=plug, outer=outer,
+                  outer_shape=outer_shape, plug_length=length, plug_z=z)  # fmt: skip
+    return sock_mesh, broken, plug_mesh, translation(0.0, 0.0, z), variant, breakage, params
+
+
+def _write(out: Path, meshes: dict, task: dict, meta: dict) -> FamilyTask:
+    out.mkdir(parents=True, exist_ok=True)
+    for fname, mesh in meshes.items():
+        mesh.export(out / fname)
+    (out / "task.toml").write_text(toml_text(task))
+    ft = FamilyTask(path=out / "task.toml", **meta)
+    (out / "family.json").write_text(json.dumps(ft.to_json(), indent=1) + "\n")
+    return ft
+
+
+def gen_fit(family: str, out: Path, seed: int, index: int) -> FamilyTask:
+    """``plug_socket``, ``pin_lying`` or ``base_in_place`` (module doc)."""
+    rng = np.random.default_rng([seed, FAMILIES.index(family), index])
+    in_place, pin = family == "base_in_place", family == "pin_lying"
+    sock, broken, plug, rel, variant, breakage, params = _plug_socket(
+        rng, index, in_place=in_place, pin=pin
+    )
+    at = _spot(rng)
+    circles = [assembly_circle(at, [(sock, np.eye(4)), (plug, rel)])]
+    fixed = {}
+    if in_place:
+        fixed["socket"] = translation(at[0], at[1], 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
+    plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5)
+    poses = place(
+        rng,
+        {"socket": (sock, rest_poses(sock)), "plug": (plug, rest_poses(plug, lying=plug_lying))},
+        circles,
+        fixed,
+    )
+    stem = f"{family}{index:03d}"
+    files = {"socket": f"{stem}_socket.stl", "plug": f"{stem}_plug.stl"}
+    parts = {n: {"mesh": files[n], "initial": pose_spec(poses[n])} for n in ("socket", "plug")}
+    assembly = {"relative": pose_spec(rel), "at": [float(at[0]), float(at[1])]}
+    needs = []
+    if breakage == "cad":
+        needs.append("cad_contact")
+    if params["shape"] == "round":
+        needs.append("exact_checks")  # curved: convex pieces vs a 0.05-0.5 mm fit
+    low = [("plug", plug_lying and params["shape"] == "round")]
+    low += [] if in_place else [("socket", False)]
+    if any(
+        _lowest_hold(m, poses[n], r) < CENTRE_CONTACT_MIN_Z
+        for n, r in low
+        for m in [plug if n == "plug" else sock]
+    ):
+        needs.append("fingertip")
+    if in_place and ("wide" in variant or "thin" in variant):
+        needs.append("in_place")  # too wide for the jaw, or too thin for centred contacts
+    if breakage in ("open", "cross"):
+        needs.append("repair")
+    why = (
+        f"clearance {params['clearance'] * 1e3:.3f} mm >= 0; the plug is "
+        f"{2 * params['plug'] * 1e3:.1f} mm across (jaw {JAW_MAX * 1e3:.0f} mm) and sticks out "
+        f"of the socket by {(params['plug_length'] - params['socket_height']) * 1e3:.0f} mm or "
+        "more; the socket stands upright on the table at the spot"
+        + ("; it is there already" if in_place else f", {2 * params['outer'] * 1e3:.0f} mm across")
+        + "; every spot is in the arm's reach"
+    )
+    meshes = {files["socket"]: broken if broken is not None else sock, files["plug"]: plug}
+    meta = dict(family=family, variant="-".join(variant), seed=seed, index=index,
+                feasible=True, why=why, needs=needs, params=params,
+                broken=[files["socket"]] if broken is not None else [])  # fmt: skip
+    return _write(out, meshes, _task(1, parts, assembly), meta)
+
+
+def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
+    """Two identical blocks stacked, or two L's closing a frame (format 1, one mesh)."""
+    rng = np.random.default_rng([seed, FAMILIES.index("two_copy"), index])
+    gap = rng.uniform(0.0, 0.5e-3)
+    if index % 2 == 0:
+        sx, sy, sz = rng.uniform(0.025, 0.06), rng.uniform(0.02, 0.045), rng.uniform(0.015, 0.04)
+        mesh = to_mesh(box([-sx / 2, -sy / 2, 0.0], [sx / 2, sy / 2, sz]))
+        rel = translation(0.0, 0.0, sz + gap)
+        variant, params = "blocks", dict(size=[sx, sy, sz], gap=gap)
+    else:
+        a, w = rng.uniform(0.02, 0.035), rng.uniform(0.01, 0.02)
+        t, h = rng.uniform(0.008, 0.015), rng.uniform(0.03, 0.06)
+        mesh = to_mesh(box([-a, -w, 0.0], [a, w, t]) + box([-a, -w, 0.0], [-a + t, w, h]))
+        flip = np.diag([-1.0, 1.0, -1.0, 1.0])  # turned over about y: the two close a frame
+        rel = translation(0.0, 0.0, h + t + gap) @ flip
+        variant, params = "l_frame", dict(half=a, half_width=w, leg=t, height=h, gap=gap)
+    at = _spot(rng)
+    circles = [assembly_circle(at, [(mesh, np.eye(4)), (mesh, rel)])]
+    poses = place(rng, {"A": (mesh, rest_poses(mesh)), "B": (mesh, rest_poses(mesh))}, circles)
+    fname = f"two_copy{index:03d}.stl"
+    parts = {n: {"mesh": fname, "initial": pose_spec(poses[n])} for n in ("A", "B")}
+    assembly = {"relative": pose_spec(rel), "at": [float(at[0]), float(at[1])]}
+    why = (
+        f"B rests on A {gap * 1e3:.2f} mm above it, each graspable across "
+        f"{2 * (params.get('half_width') or params['size'][1] / 2) * 1e3:.0f} mm; spots in reach"
+    )
+    meta = dict(family="two_copy", variant=variant, seed=seed, index=index, feasible=True,
+                why=why, needs=["identical"], params=params)  # fmt: skip
+    return _write(out, {fname: mesh}, _task(1, parts, assembly), meta)
+
+
+def gen_four_copy(out: Path, seed: int, index: int) -> FamilyTask:
+    """A plate with four identical pegs in a row of blind holes (format 2)."""
+    rng = np.random.default_rng([seed, FAMILIES.index("four_copy"), index])
+    shape = str(rng.choice(["round", "square"]))
+    segments = int(rng.choice([64, 96, 128]))
+    p, c = rng.uniform(0.004, 0.008), _loguniform(rng, *CLEARANCE)
+    thick, floor = rng.uniform(0.012, 0.02), 0.004
+    pitch = 2 * p + 0.03
+    half, w = 1.5 * pitch + p + 0.015, rng.uniform(0.018, 0.025)
+    plate = box([-half, -w, 0.0], [half, w, thick])
+    xs = (np.arange(4) - 1.5) * pitch
+    for x in xs:
+        plate = plate - prism(polygon(shape, p + c, segments), floor, thick + 0.01).translate(
+            (float(x), 0.0, 0.0)
+        )
+    length = thick - floor + rng.uniform(*PROTRUSION)
+    peg = to_mesh(prism(polygon(shape, p, segments), 0.0, length))
+    plate_mesh = to_mesh(plate)
+    assembled = {f"peg{k + 1}": translation(float(x), 0.0, floor) for k, x in enumerate(xs)}
+    at = _spot(rng)
+    circles = [
+        assembly_circle(at, [(plate_mesh, np.eye(4))] + [(peg, T) for T in assembled.values()])
+    ]
+    lying = shape == "round" and rng.random() < 0.5
+    todo = {"plate": (plate_mesh, rest_poses(plate_mesh))}
+    todo |= {n: (peg, rest_poses(peg, lying=lying)) for n in assembled}
+    poses = place(rng, todo, circles)
+    stem = f"four_copy{index:03d}"
+    files = {"plate": f"{stem}_plate.stl", "peg": f"{stem}_peg.stl"}
+    parts = {"plate": {"mesh": files["plate"], "initial": pose_spec(poses["plate"]),
+                       "assembled": pose_spec(np.eye(4))}}  # fmt: skip
+    for n, T in assembled.items():
+        parts[n] = {"mesh": files["peg"], "initial": pose_spec(poses[n]), "assembled": pose_spec(T)}
+    needs = ["identical"] + (["exact_checks"] if shape == "round" else [])
+    if any(_lowest_hold(peg, poses[n], lying) < CENTRE_CONTACT_MIN_Z for n in assembled):
+        needs.append("fingertip")
+    params = dict(shape=shape, segments=segments if shape == "round" else 4, peg=p,
+                  clearance=c, plate_thickness=thick, pitch=pitch, peg_length=length)  # fmt: skip
+    why = (
+        f"clearance {c * 1e3:.3f} mm >= 0, pegs {2 * p * 1e3:.1f} mm across standing on the "
+        f"holes' floors, sticking out {(length - thick + floor) * 1e3:.0f} mm, {pitch * 1e3:.0f} "
+        f"mm apart; the plate {2 * w * 1e3:.0f} mm across; spots in reach"
+    )
+    meta = dict(family="four_copy", variant=f"{shape}", seed=seed, index=index, feasible=True,
+                why=why, needs=needs, params=params)  # fmt: skip
+    return _write(
+        out,
+        {files["plate"]: plate_mesh, files["peg"]: peg},
+        _task(2, parts, {"at": [float(at[0]), float(at[1])]}),
+        meta,
+    )
+
+
+def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
+    """An 85 mm cube to stack on a block: it cannot be grasped (infeasible)."""
+    rng = np.random.default_rng([seed, FAMILIES.index("control"), index])
+    s = 0.085
+    block = to_mesh(box([-0.02, -0.02, 0.0], [0.02, 0.02, 0.03]))
+    cube = to_mesh(box([-s / 2, -s / 2, 0.0], [s / 2, s / 2, s]))
+    rel = translation(0.0, 0.0, 0.0305)
+    at = _spot(rng)
+    circles = [assembly_circle(at, [(block, np.eye(4)), (cube, rel)])]
+    poses = place(
+        rng, {"block": (block, rest_poses(block)), "cube": (cube, rest_poses(cube))}, circles
+    )
+    files = {"block": f"control{index:03d}_block.stl", "cube": f"control{index:03d}_cube.stl"}
+    parts = {n: {"mesh": files[n], "initial": pose_spec(poses[n])} for n in ("block", "cube")}
+    why = (
+        f"the cube is {s * 1e3:.0f} mm across between every pair of parallel faces, the jaw "
+        f"opens to {JAW_MAX * 1e3:.0f} mm, and it must move (it is not at the assembly's spot)"
+    )
+    meta = dict(family="control", variant="cube85", seed=seed, index=index, feasible=False,
+                why=why, needs=[], params=dict(cube=s))  # fmt: skip
+    assembly = {"relative": pose_spec(rel), "at": [float(at[0]), float(at[1])]}
+    return _write(
+        out, {files["block"]: block, files["cube"]: cube}, _task(1, parts, assembly), meta
+    )
+
+
+def generate(family: str, out: Path, seed: int, index: int) -> FamilyTask:
+    """One task of ``family`` in the directory ``out`` (created)."""
+    if family in ("plug_socket", "pin_lying", "base_in_place"):
+        return gen_fit(family, Path(out), seed, index)
+    gens = dict(two_copy=gen_two_copy, four_copy=gen_four_copy, control=gen_control)
+    if family not in gens:
+        raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
+    return gens[family](Path(out), seed, index)
+
+
+def sample(out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None = None):
+    """``n`` tasks in ``out/<family><index>/``, the families in turn (``weights``: how many
+    of each per round, default one; ``control`` once every round of the others)."""
+    weights = weights or {}
+    order = [f for f in families for _ in range(weights.get(f, 1))]
+    counts = dict.fromkeys(families, 0)
+    tasks = []
+    for k in range(n):
+        fam = order[k % len(order)]
+        i = counts[fam]
+        counts[fam] += 1
+        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i))
+    return tasks
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out")
+    ap.add_argument("--n", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--family", action="append", choices=FAMILIES)
+    args = ap.parse_args(argv)
+    for t in sample(Path(args.out), args.n, args.seed, tuple(args.family or FAMILIES)):
+        print(f"{t.path}: {t.variant}, feasible {t.feasible}, needs {','.join(t.needs) or '-'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,258 @@
+"""Generated task families (assets/families.py) and their harness (bench/family_harness.py).
+
+The generators: the clearance asked is the one on the meshes (within 1e-6 m), every
+initial pose rests stably on the table (the checker's rule), the meshes are watertight
+except those meant to be broken (and those are broken), the spots are in reach and
+apart, the copies share one mesh file, the base in place is at ``assembly.at``, and a
+seed gives the same bytes. The harness on a small sample, one database: no invalid plan
+(check-plan --require-timed), no build or plan error, no complete "infeasible" on a
+feasible task, none found where infeasible by construction, and issue 21's target of
+90 % of the feasible ones found. The bench (bench/bench_families.py) runs a larger one.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import trimesh
+
+from assets.families import FAMILIES, JAW_MAX, generate, sample
+from assets.random_tasks import REACH
+from bench.family_harness import TARGET_FOUND, counts, run_tasks, table
+from graspdb.support import resting_error
+from graspdb.task import parse_pose
+from planner.search import Options
+
+INDICES = range(6)  # per family, for the generators' checks (meshes only: fast)
+FITS = ("plug_socket", "pin_lying", "base_in_place")
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("families")
+    return {(f, i): generate(f, root / f"{f}{i}", 1, i) for f in FAMILIES for i in INDICES}
+
+
+def _load(ft):
+    data = tomllib.loads(ft.path.read_text())
+    meshes = {
+        n: trimesh.load_mesh(ft.path.parent / p["mesh"], process=False)
+        for n, p in data["parts"].items()
+    }
+    return data, meshes
+
+
+def _intact(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A broken mesh made whole for its centre of mass: holes filled, crossing shells
+    united (manifold3d)."""
+    m = mesh.copy()
+    m.merge_vertices()
+    if not m.is_watertight:
+        trimesh.repair.fill_holes(m)
+    bodies = m.split(only_watertight=False)
+    return trimesh.boolean.union(bodies, engine="manifold") if len(bodies) > 1 else m
+
+
+def _segments(mesh, T, z: float) -> np.ndarray:
+    """(m, 2, 2) the mesh's section at height z [m] (its frame T in the socket's)."""
+    seg = trimesh.intersections.mesh_plane(
+        mesh,
+        plane_normal=T[:3, :3].T @ [0, 0, 1],
+        plane_origin=np.linalg.solve(T, [0, 0, z, 1])[:3],
+    )
+    return (seg @ T[:3, :3].T + T[:3, 3])[:, :, :2]
+
+
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest distance [m] between two sets of disjoint 2-D segments (m, 2, 2): at an
+    endpoint of one of them."""
+
+    def pts_to_segs(p, s):
+        d = s[:, 1] - s[:, 0]
+        t = np.einsum("pmk,mk->pm", p[:, None] - s[None, :, 0], d) / np.einsum("mk,mk->m", d, d)
+        q = s[None, :, 0] + np.clip(t, 0, 1)[..., None] * d[None]
+        return np.linalg.norm(p[:, None] - q, axis=2).min()
+
+    return min(pts_to_segs(a.reshape(-1, 2), b), pts_to_segs(b.reshape(-1, 2), a))
+
+
+def _fit_clearance(socket, plug, rel, z: float, near: float) -> float:
+    """The lateral gap between the plug (at ``rel`` in the socket's frame) and the hole
+    wall (the socket's section within ``near`` of the axis) at height z."""
+    hole = _segments(socket, np.eye(4), z)
+    hole = hole[np.linalg.norm(hole, axis=2).max(axis=1) < near]
+    return _gap(_segments(plug, rel, z), hole)
+
+
+@pytest.mark.parametrize("family", ["plug_socket", "pin_lying", "base_in_place", "four_copy"])
+def test_the_clearance_on_the_meshes_is_the_one_asked(generated, family):
+    for i in INDICES:
+        ft = generated[family, i]
+        data, meshes = _load(ft)
+        p = ft.params
+        assert 0.05e-3 <= p["clearance"] <= 0.5e-3
+        if family == "four_copy":
+            sock, plug = meshes["plate"], meshes["peg1"]
+            rel = parse_pose(data["parts"]["peg1"]["assembled"], "peg1")
+            z = p["plate_thickness"] - 0.002
+            hole = _segments(sock, np.eye(4), z)
+            d = np.linalg.norm(hole - rel[:2, 3], axis=2).max(axis=1)
+            got = _gap(_segments(plug, rel, z), hole[d < 2 * p["peg"]])  # its own hole
+        else:
+            sock, plug = meshes["socket"], meshes["plug"]
+            rel = parse_pose(data["assembly"]["relative"], "relative")
+            top = p["socket_height"]
+            z = top / 2 if p["through"] else (rel[2, 3] + top) / 2
+            got = _fit_clearance(sock, plug, rel, z, p["plug"] * 1.5 + p["clearance"])
+        assert abs(got - p["clearance"]) < 1e-6, (ft.name, got, p["clearance"])
+        # the plug stands on the hole's floor (blind) or on the table (through), or
+        # 0.05 mm below it (a CAD file's contact)
+        low = (np.asarray(plug.vertices) @ rel[:3, :3].T + rel[:3, 3])[:, 2].min()
+        if family == "four_copy" or not p["through"]:
+            floor = rel[2, 3] if family == "four_copy" else p["plug_z"]
+            assert low == pytest.approx(floor, abs=1e-9)
+        else:
+            cad = "cad" in ft.variant.split("-")
+            assert low == pytest.approx(-0.05e-3 if cad else 0.0, abs=1e-9)
+
+
+def test_round_sections_are_finely_tessellated_and_sockets_thin_ones_too(generated):
+    fits = [generated[f, i] for f in FITS for i in INDICES]
+    rounds = [ft for ft in fits if ft.params["shape"] == "round"]
+    assert rounds and all(64 <= ft.params["segments"] <= 128 for ft in rounds)
+    assert any(ft.params["shape"] == "square" for ft in fits)
+    assert any(ft.params["through"] for ft in fits) and not all(ft.params["through"] for ft in fits)
+    assert any(ft.params["socket_height"] < 0.01 for ft in fits)
+    pins = [generated["pin_lying", i] for i in INDICES]
+    assert all(0.005 <= 2 * ft.params["plug"] <= 0.008 for ft in pins)
+
+
+def test_initial_poses_rest_stably_on_the_table(generated):
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        for name, p in data["parts"].items():
+            mesh = meshes[name]
+            whole = _intact(mesh) if p["mesh"] in ft.broken else mesh
+            T = parse_pose(p["initial"], name)
+            lo, hi = np.array([0.0, -0.6]), np.array([1.0, 0.6])
+            err = resting_error(np.asarray(mesh.vertices), whole.center_mass, T, 0.0, lo, hi)
+            assert err is None, (ft.name, name, err)
+
+
+def test_pins_lie_on_the_table(generated):
+    for i in INDICES:
+        ft = generated["pin_lying", i]
+        data, _ = _load(ft)
+        axis = parse_pose(data["parts"]["plug"]["initial"], "plug")[:3, 2]
+        assert abs(axis[2]) < 1e-9, ft.name
+
+
+def test_meshes_watertight_except_the_broken_ones(generated):
+    kinds = set()
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        for name, p in data["parts"].items():
+            m = meshes[name].copy()
+            m.merge_vertices()
+            if p["mesh"] not in ft.broken:
+                assert m.is_watertight and m.is_winding_consistent and m.volume > 0, ft.name
+                continue
+            if "open" in ft.variant.split("-"):
+                assert not m.is_watertight, ft.name
+                kinds.add("open")
+            else:  # two closed shells crossing: more volume than their union
+                bodies = m.split(only_watertight=False)
+                assert len(bodies) == 2 and m.is_watertight, ft.name
+                union = trimesh.boolean.union(bodies, engine="manifold")
+                assert sum(b.volume for b in bodies) > union.volume + 1e-9, ft.name
+                kinds.add("cross")
+    assert kinds == {"open", "cross"}  # both kinds are in the sample
+
+
+def test_spots_in_reach_apart_and_copies_share_a_mesh(generated):
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        at = np.array(data["assembly"]["at"])
+        assert REACH[0] <= np.linalg.norm(at) <= REACH[1]
+        centres = []
+        for name, p in data["parts"].items():
+            T = parse_pose(p["initial"], name)
+            xy = (np.asarray(meshes[name].vertices) @ T[:3, :3].T + T[:3, 3])[:, :2]
+            c = (xy.min(0) + xy.max(0)) / 2
+            centres.append((c, np.linalg.norm(xy - c, axis=1).max()))
+            if ft.family != "base_in_place" or name != "socket":
+                assert REACH[0] <= np.linalg.norm(T[:2, 3]) <= REACH[1], (ft.name, name)
+                assert np.linalg.norm(c - at) > 0.02, (ft.name, name)  # off the spot
+        for k, (c, r) in enumerate(centres):
+            assert all(np.linalg.norm(c - c2) > r + r2 for c2, r2 in centres[:k]), ft.name
+        files = [p["mesh"] for p in data["parts"].values()]
+        if ft.family == "two_copy":
+            assert data["format"] == "graspdb-task/1" and files[0] == files[1]
+        if ft.family == "four_copy":
+            assert data["format"] == "graspdb-task/2" and len(set(files[1:])) == 1
+            assert len(files) == 5
+
+
+def test_the_base_in_place_stands_at_the_spot_and_wide_ones_exceed_the_jaw(generated):
+    for i in INDICES:
+        ft = generated["base_in_place", i]
+        data, meshes = _load(ft)
+        T = parse_pose(data["parts"]["socket"]["initial"], "socket")
+        assert np.allclose(T[:2, 3], data["assembly"]["at"], atol=1e-12)
+        assert T[2, 2] == pytest.approx(1.0) and abs(T[2, 3]) < 1e-12  # upright on its foot
+        if "wide" in ft.variant:
+            assert min(meshes["socket"].extents[:2]) > JAW_MAX and "in_place" in ft.needs
+
+
+def test_the_control_cannot_be_grasped_and_the_others_fit_the_jaw(generated):
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        if ft.family == "control":
+            assert ft.feasible is False and min(meshes["cube"].extents) > JAW_MAX
+            continue
+        assert ft.feasible is True and ft.why
+        moved = [n for n in data["parts"] if not (ft.family == "base_in_place" and n == "socket")]
+        assert all(min(meshes[n].extents) < JAW_MAX - 0.01 for n in moved), ft.name
+
+
+def test_a_seed_gives_the_same_bytes(tmp_path):
+    for fam in FAMILIES:
+        a = generate(fam, tmp_path / "a" / fam, 7, 3)
+        b = generate(fam, tmp_path / "b" / fam, 7, 3)
+        c = generate(fam, tmp_path / "c" / fam, 8, 3)
+        files = sorted(p.name for p in a.path.parent.iterdir())
+        assert files == sorted(p.name for p in b.path.parent.iterdir())
+        for f in files:
+            assert (a.path.parent / f).read_bytes() == (b.path.parent / f).read_bytes(), f
+        assert a.path.read_text() != c.path.read_text()
+
+
+def test_a_sample_takes_the_families_in_turn(tmp_path):
+    tasks = sample(tmp_path, 8, 1)
+    assert [t.family for t in tasks] == [*FAMILIES, *FAMILIES[:2]]
+    assert len({t.path.parent for t in tasks}) == 8
+
+
+SAMPLE = 7  # tasks: one of each family, then a second plug and socket
+
+
+@pytest.mark.slow
+def test_a_sample_is_found_valid_or_answered_with_causes(tmp_path):
+    """Issue 21's targets on a small sample, built into one database and planned."""
+    tasks = sample(tmp_path / "tasks", SAMPLE, 1)
+    out = run_tasks(tasks, tmp_path / "db.sqlite", Options(seed=1, time_limit=20.0), tmp_path)
+    report = table(out)
+    k = counts(out)
+    assert k["found_invalid"] == 0, report
+    assert k["errors"] == 0, report
+    assert k["false_proofs"] == 0, report
+    for o in out:
+        if o.result in ("infeasible_complete", "not_found"):
+            assert o.causes and all(o.causes), report  # every "no" says why
+        if not o.task.feasible:
+            assert not o.result.startswith("found"), report  # the construction's "no"
+    assert k["feasible"] >= SAMPLE - 1 and not math.isnan(k["rate"])
+    assert k["rate"] >= TARGET_FOUND, report
