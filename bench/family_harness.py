@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -58,6 +59,8 @@ class Outcome:
     detail: str = ""
     build_s: float = float("nan")
     plan_s: float = float("nan")
+    build_cpu: float = float("nan")  # [s] CPU of this process (or of the CLI child)
+    plan_cpu: float = float("nan")
     complete: bool | None = None
     plan_path: Path | None = None
     causes: list = field(default_factory=list)
@@ -108,7 +111,7 @@ def run_in_process(db, ft: FamilyTask, options, tmp: Path, check: bool = True) -
     from planner.sequence_plan import plan_sequence_task
 
     out = Outcome(ft, "build_error")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         task = load_task(ft.path)
         build_for_task(db, task)
@@ -119,21 +122,25 @@ def run_in_process(db, ft: FamilyTask, options, tmp: Path, check: bool = True) -
         out.detail = traceback.format_exc(limit=3)[-800:]
         return out
     finally:
-        out.build_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+        out.build_s, out.build_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         doc = (plan_sequence_task if task.multi else plan_task)(db, task, options)
     except GraspdbError as exc:
-        out.plan_s = time.perf_counter() - t0
         out.result, out.detail = "refused_plan", f"{type(exc).__name__}: {exc}"[:600]
         return out
     except Exception:
-        out.plan_s = time.perf_counter() - t0
         out.result, out.detail = "plan_error", traceback.format_exc(limit=3)[-800:]
         return out
-    out.plan_s = time.perf_counter() - t0
+    finally:
+        out.plan_s, out.plan_cpu = time.perf_counter() - t0, time.process_time() - c0
     _classify_plan(ft, doc, tmp / f"{ft.name}.plan.json", out, check)
     return out
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
@@ -150,9 +157,9 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
 def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, check: bool = True) -> Outcome:
     """Build, plan and check one task with ``python -m cli`` (the exit codes)."""
     out = Outcome(ft, "build_error")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu()
     proc = _cli("build", "--task", ft.path, "--db", db_path, timeout=3600)
-    out.build_s = time.perf_counter() - t0
+    out.build_s, out.build_cpu = time.perf_counter() - t0, _children_cpu() - c0
     last = (proc.stderr.strip().splitlines() or [""])[-1]
     if proc.returncode in (1, 2) and "Traceback" not in proc.stderr:
         out.result, out.detail = "refused_build", (last or proc.stdout[-300:])[:600]
@@ -162,9 +169,9 @@ def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, check: bool = Tru
         return out
     plan = tmp / f"{ft.name}.plan.json"
     args = ["plan", ft.path, "--db", db_path, "--out", plan, "--seed", options.seed]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu()
     proc = _cli(*args, "--time-limit", options.time_limit, timeout=options.time_limit * 4 + 600)
-    out.plan_s = time.perf_counter() - t0
+    out.plan_s, out.plan_cpu = time.perf_counter() - t0, _children_cpu() - c0
     if proc.returncode in (0, 1, 3) and plan.exists():
         _classify_plan(ft, json.loads(plan.read_text()), plan, out, check)
         if proc.returncode == 3 and out.result == "infeasible_complete":  # exit 3 says it is not
@@ -223,7 +230,7 @@ def table(outcomes) -> str:
     (its family, variant, the features it is expected to need, the cause)."""
     cols = ("n", "feas", "valid", "INVAL", "inf.c", "notfd", "ref.b", "ref.p", "ERR")
     head = f"{'family':14s} " + " ".join(f"{c:>5s}" for c in cols)
-    lines = [head + f" {'found/feas':>10s} {'build s':>8s} {'plan s':>7s}"]
+    lines = [head + f" {'found/feas':>10s} {'build s (cpu)':>14s} {'plan s (cpu)':>13s}"]
     fams = list(dict.fromkeys(o.task.family for o in outcomes))
     for fam in [*fams, "all"]:
         group = [o for o in outcomes if fam in ("all", o.task.family)]
@@ -235,8 +242,10 @@ def table(outcomes) -> str:
         lines.append(
             f"{fam:14s} "
             + " ".join(f"{v:5d}" for v in vals)
-            + f" {rate:>10s} {_median(o.build_s for o in group):8.1f}"
-            + f" {_median(o.plan_s for o in group):7.1f}"
+            + f" {rate:>10s} {_median(o.build_s for o in group):7.1f}"
+            + f" ({_median(o.build_cpu for o in group):5.1f})"
+            + f" {_median(o.plan_s for o in group):6.1f}"
+            + f" ({_median(o.plan_cpu for o in group):5.1f})"
         )
     k = counts(outcomes)
     lines.append(
@@ -244,7 +253,10 @@ def table(outcomes) -> str:
         f"invalid {k['found_invalid']} (0), build/plan errors {k['errors']} (0), complete "
         f"'infeasible' on a feasible task {k['false_proofs']} (0)"
     )
-    lines.append("(times: medians [s]; build: the task's parts and pair or graph, cold)")
+    lines.append(
+        "(times: medians [s], wall (CPU of the building or planning process); build: the "
+        "task's parts and pair or graph, cold; plan: without check-plan)"
+    )
     misses = [o for o in outcomes if o.result != "found_valid"]
     if misses:
         lines.append("not found, refused or wrong:")
