@@ -426,7 +426,8 @@ def gen_four_copy(out: Path, seed: int, index: int) -> FamilyTask:
     for n, T in assembled.items():
         parts[n] = {"mesh": files["peg"], "initial": pose_spec(poses[n]), "assembled": pose_spec(T)}
     needs = ["identical"] + (["exact_checks"] if shape == "round" else [])
-    if any(_lowest_hold(peg, poses[n], lying) < CENTRE_CONTACT_MIN_Z for n in assembled):
+    low = [_lowest_hold(peg, poses[n], lying) for n in assembled]
+    if min(low + [_lowest_hold(plate_mesh, poses["plate"], False)]) < CENTRE_CONTACT_MIN_Z:
         needs.append("fingertip")
     params = dict(shape=shape, segments=segments if shape == "round" else 4, peg=p,
                   clearance=c, plate_thickness=thick, pitch=pitch, peg_length=length)  # fmt: skip

@@ -1,6 +1,6 @@
 """Generated task families (issue 21): found / valid / infeasible rates and times.
 
-    python -m bench.bench_families [--n 42] [--seed 1] [--time-limit 20] [--cli]
+    python -m bench.bench_families [--n 42] [--seed 1] [--time-limit 60] [--cli]
                                    [--family plug_socket ...] [--out DIR] [--no-check]
 
 Generates ``--n`` tasks (``assets/families.py``: the families in turn), builds each into
@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 from assets.families import FAMILIES, sample
-from bench.family_harness import blockers, run_tasks, table
+from bench.family_harness import blockers, by_tag, run_tasks, table
+from graspdb import tolerances as tol
 from planner.search import Options
 
 
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=42, help="tasks (default: 7 rounds of the 6)")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--time-limit", type=float, default=20.0, help="[s] per plan")
+    ap.add_argument("--time-limit", type=float, default=tol.PLAN_TIME_LIMIT, help="[s] per plan")
     ap.add_argument("--family", action="append", choices=FAMILIES)
     ap.add_argument("--cli", action="store_true", help="through python -m cli (exit codes)")
     ap.add_argument("--no-check", action="store_true", help="skip check-plan")
@@ -57,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(table(results))
     print(blockers(results))
+    print(by_tag(results))
     print(
         f"{len(results)} tasks, seed {args.seed}, time limit {args.time_limit:g} s, "
         f"{'CLI' if args.cli else 'in process'}; total {time.perf_counter() - t0:.0f} s; in {out}"

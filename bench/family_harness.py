@@ -19,6 +19,7 @@ refused, 3 not found within the limits). Every found plan goes through
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -28,6 +29,7 @@ import sys
 import time
 import traceback
 from collections import Counter
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,6 +66,14 @@ class Outcome:
     complete: bool | None = None
     plan_path: Path | None = None
     causes: list = field(default_factory=list)
+    pending: Future | None = None  # check-plan running beside the next task
+
+    def settle(self) -> Outcome:
+        """Wait for check-plan, if it runs, and take its verdict."""
+        if self.pending is not None:
+            valid, self.detail = self.pending.result()
+            self.result, self.pending = ("found_valid" if valid else "found_invalid"), None
+        return self
 
 
 def check_plan(path: Path) -> tuple[bool, str]:
@@ -90,12 +100,13 @@ def _causes(doc: dict) -> list[str]:
     return out
 
 
-def _classify_plan(ft: FamilyTask, doc: dict, path: Path, out: Outcome, check: bool) -> None:
+def _classify_plan(doc: dict, path: Path, out: Outcome, checker) -> None:
     path.write_text(json.dumps(doc))
     out.plan_path = path
     if doc.get("status") == "found":
-        valid, why = check_plan(path) if check else (True, "not checked")
-        out.result, out.detail = ("found_valid", why) if valid else ("found_invalid", why)
+        out.result, out.detail = "found_valid", "not checked"
+        if checker is not None:  # an executor: the check runs while the next task plans
+            out.result, out.pending = "found_checking", checker.submit(check_plan, path)
         return
     out.complete = doc.get("search", {}).get("complete")
     out.causes = _causes(doc)
@@ -103,8 +114,9 @@ def _classify_plan(ft: FamilyTask, doc: dict, path: Path, out: Outcome, check: b
     out.detail = "; ".join(out.causes) or "no cause given"
 
 
-def run_in_process(db, ft: FamilyTask, options, tmp: Path, check: bool = True) -> Outcome:
-    """Build, plan and check one task with the library (``db`` an open Database)."""
+def run_in_process(db, ft: FamilyTask, options, tmp: Path, checker=None) -> Outcome:
+    """Build, plan and check one task with the library (``db`` an open Database;
+    ``checker`` an executor for check-plan, None: no check; ``Outcome.settle`` waits)."""
     from graspdb.task import load_task
     from planner.build import build_for_task
     from planner.search import plan_task
@@ -134,7 +146,7 @@ def run_in_process(db, ft: FamilyTask, options, tmp: Path, check: bool = True) -
         return out
     finally:
         out.plan_s, out.plan_cpu = time.perf_counter() - t0, time.process_time() - c0
-    _classify_plan(ft, doc, tmp / f"{ft.name}.plan.json", out, check)
+    _classify_plan(doc, tmp / f"{ft.name}.plan.json", out, checker)
     return out
 
 
@@ -154,7 +166,7 @@ def _cli(*args, timeout: float) -> subprocess.CompletedProcess:
     )
 
 
-def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, check: bool = True) -> Outcome:
+def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, checker=None) -> Outcome:
     """Build, plan and check one task with ``python -m cli`` (the exit codes)."""
     out = Outcome(ft, "build_error")
     t0, c0 = time.perf_counter(), _children_cpu()
@@ -173,7 +185,7 @@ def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, check: bool = Tru
     proc = _cli(*args, "--time-limit", options.time_limit, timeout=options.time_limit * 4 + 600)
     out.plan_s, out.plan_cpu = time.perf_counter() - t0, _children_cpu() - c0
     if proc.returncode in (0, 1, 3) and plan.exists():
-        _classify_plan(ft, json.loads(plan.read_text()), plan, out, check)
+        _classify_plan(json.loads(plan.read_text()), plan, out, checker)
         if proc.returncode == 3 and out.result == "infeasible_complete":  # exit 3 says it is not
             out.result = "not_found"
         return out
@@ -187,20 +199,21 @@ def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, check: bool = Tru
 
 def run_tasks(tasks, db_path: Path, options, tmp: Path, *, check=True, cli=False, log=None):
     """Every task built into the database at ``db_path`` (created), planned and checked;
-    the outcomes in order. ``log``: called with each outcome as it is done."""
+    the outcomes in order. ``log``: called with each outcome as it is planned. check-plan
+    runs in a subprocess beside the next task (one at a time: a second core's work)."""
     from graspdb.store import Database
 
     outcomes = []
-    if cli:
+    with ThreadPoolExecutor(max_workers=1) as pool, contextlib.ExitStack() as stack:
+        checker = pool if check else None
+        db = None if cli else stack.enter_context(Database(db_path, create=True))
         for ft in tasks:
-            outcomes.append(run_cli(db_path, ft, options, tmp, check))
+            if cli:
+                outcomes.append(run_cli(db_path, ft, options, tmp, checker))
+            else:
+                outcomes.append(run_in_process(db, ft, options, tmp, checker))
             log and log(outcomes[-1])
-        return outcomes
-    with Database(db_path, create=True) as db:
-        for ft in tasks:
-            outcomes.append(run_in_process(db, ft, options, tmp, check))
-            log and log(outcomes[-1])
-    return outcomes
+        return [o.settle() for o in outcomes]
 
 
 def counts(outcomes) -> dict:
@@ -281,3 +294,19 @@ def blockers(outcomes) -> str:
             rows[n] += 1
             hits[n] += o.result == "found_valid"
     return "expected to need: " + ", ".join(f"{n} {hits[n]}/{rows[n]} found" for n in sorted(rows))
+
+
+def by_tag(outcomes) -> str:
+    """Per family, per tag of the variant (round, square, blind, through, thin, open,
+    cross, cad, wide, blocks, l_frame): found and valid / feasible."""
+    lines = []
+    for fam in dict.fromkeys(o.task.family for o in outcomes):
+        n, hit = Counter(), Counter()
+        for o in outcomes:
+            if o.task.family == fam and o.task.feasible:
+                for tag in o.task.variant.split("-"):
+                    n[tag] += 1
+                    hit[tag] += o.result == "found_valid"
+        if n:
+            lines.append(f"  {fam}: " + ", ".join(f"{t} {hit[t]}/{n[t]}" for t in n))
+    return "found/feasible by variant:\n" + "\n".join(lines)

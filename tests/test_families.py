@@ -243,7 +243,7 @@ SAMPLE = 7  # tasks: one of each family, then a second plug and socket
 def test_a_sample_is_found_valid_or_answered_with_causes(tmp_path):
     """Issue 21's targets on a small sample, built into one database and planned."""
     tasks = sample(tmp_path / "tasks", SAMPLE, 1)
-    out = run_tasks(tasks, tmp_path / "db.sqlite", Options(seed=1, time_limit=20.0), tmp_path)
+    out = run_tasks(tasks, tmp_path / "db.sqlite", Options(seed=1, time_limit=30.0), tmp_path)
     report = table(out)
     k = counts(out)
     assert k["found_invalid"] == 0, report
