@@ -36,25 +36,33 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import manifold3d as m3d
 import numpy as np
 import trimesh
 
-from assets.random_tasks import REACH, SPREAD, toml_text
-from graspdb.placements import stable_placements
-from graspdb.support import resting_error
+from assets.family_parts import (
+    TABLE,
+    assembly_circle,
+    box,
+    crossing_tab,
+    open_edges,
+    place,
+    polygon,
+    prism,
+    rest_poses,
+    socket,
+    spot,
+    to_mesh,
+)
+from assets.random_tasks import toml_text
 from graspdb.task import pose_spec
 from graspdb.transforms import rot_z, translation
 
 FAMILIES = ("plug_socket", "pin_lying", "base_in_place", "two_copy", "four_copy", "control")
-TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
-TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
 JAW_MAX = 0.08  # [m] the Panda hand's widest opening (graspdb/gripper_data/panda_hand.toml)
 # [m] the lowest contact above the table a grasp at the pads' centres reaches: half the
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
 CLEARANCE = (0.05e-3, 0.5e-3)  # [m] radial / per-side clearance of a fit
-SEPARATION = 0.04  # [m] between footprints (parts and the assembly), room for the fingers
 PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
 CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
 
@@ -83,128 +91,6 @@ class FamilyTask:
 
     def to_json(self) -> dict:
         return dict(asdict(self), path=self.path.name)  # beside family.json
-
-
-# -- solids ----------------------------------------------------------------------------
-
-
-def polygon(shape: str, size: float, segments: int) -> np.ndarray:
-    """(n, 2) section of a prism [m]: ``round`` a regular ``segments``-gon whose flats are
-    ``size`` from the centre (its inscribed radius: flats of two of them, one inside the
-    other, are exactly the difference apart), a vertex on +x; ``square`` half-side ``size``."""
-    if shape == "square":
-        return np.array([[-size, -size], [size, -size], [size, size], [-size, size]])
-    a = 2 * math.pi * np.arange(segments) / segments
-    r = size / math.cos(math.pi / segments)
-    return np.c_[np.cos(a), np.sin(a)] * r
-
-
-def prism(section: np.ndarray, z0: float, z1: float) -> m3d.Manifold:
-    return m3d.CrossSection([section]).extrude(z1 - z0).translate((0.0, 0.0, z0))
-
-
-def box(lo, hi) -> m3d.Manifold:
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return m3d.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
-
-
-def to_mesh(man: m3d.Manifold) -> trimesh.Trimesh:
-    out = man.to_mesh()
-    mesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
-    mesh.merge_vertices()
-    return mesh
-
-
-def socket(outer: np.ndarray, hole: np.ndarray, height: float, floor: float | None):
-    """A prism ``outer`` [m] ``height`` tall on z = 0, minus the prism ``hole``: blind on a
-    floor ``floor`` thick, or through (``floor`` None)."""
-    z0 = -0.01 if floor is None else floor
-    return prism(outer, 0.0, height) - prism(hole, z0, height + 0.01)
-
-
-def open_edges(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
-    """The mesh without two faces of its largest side wall (a CAD export's gap)."""
-    n = np.asarray(mesh.face_normals)
-    side = np.flatnonzero(np.abs(n[:, 2]) < 1e-6)
-    side = side[np.argsort(-mesh.area_faces[side], kind="stable")][:8]
-    drop = rng.choice(side, size=2, replace=False)
-    keep = np.setdiff1d(np.arange(len(mesh.faces)), drop)
-    return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
-
-
-def crossing_tab(solid: m3d.Manifold, half: float, height: float):
-    """(broken, intended): the socket and a tab that overlaps its +x wall by 2 mm, as two
-    shells that cross each other (no boolean), and their union."""
-    tab = box([half - 0.002, -0.005, 0.0], [half + 0.004, 0.005, 0.6 * height])
-    broken = trimesh.util.concatenate([to_mesh(solid), to_mesh(tab)])
-    return broken, to_mesh(solid + tab)
-
-
-# -- poses -----------------------------------------------------------------------------
-
-
-def _spot(rng: np.random.Generator) -> np.ndarray:
-    r = rng.uniform(*REACH)
-    a = rng.uniform(-SPREAD, SPREAD)
-    return np.array([r * math.cos(a), r * math.sin(a)])
-
-
-def rest_poses(mesh: trimesh.Trimesh, lying: bool = False) -> np.ndarray:
-    """(k, 4, 4) resting poses of the part on z = 0: its stable placements (3 mm margin),
-    or ``lying``: those of a round pin on its side, which the checker's rule accepts
-    (1 mm margin over the points within 1 mm of the table) but a 3 mm margin does not."""
-    if not lying:
-        return stable_placements(mesh, mesh.center_mass).part_in_table
-    ps = stable_placements(mesh, mesh.center_mass, min_margin=0.0)
-    side = np.abs(ps.normal[:, 2]) < 1e-6
-    V = np.asarray(mesh.vertices)
-    ok = [
-        T
-        for T in ps.part_in_table[side]
-        if resting_error(V, mesh.center_mass, T, 0.0, TABLE_LO - 9, TABLE_HI + 9) is None
-    ]
-    return np.array(ok)
-
-
-def _circle(V: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, float]:
-    xy = (V @ T[:3, :3].T + T[:3, 3])[:, :2]
-    c = (xy.min(axis=0) + xy.max(axis=0)) / 2
-    return c, float(np.linalg.norm(xy - c, axis=1).max())
-
-
-def place(rng, parts: dict, circles: list, fixed: dict | None = None) -> dict:
-    """World poses of ``parts`` (name -> (mesh, (k, 4, 4) rest poses)): a random rest
-    pose, yaw and spot each, every footprint SEPARATION from the others in ``circles``
-    (a list of (centre (2,), radius), extended here) and on the table."""
-    out = dict(fixed or {})
-    for name, (mesh, poses) in parts.items():
-        if name in out:
-            continue
-        V = np.asarray(mesh.vertices)
-        for _ in range(500):
-            T = translation(*_spot(rng), 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
-            T = T @ poses[int(rng.integers(len(poses)))]
-            c, r = _circle(V, T)
-            inside = np.all(c - r > TABLE_LO) and np.all(c + r < TABLE_HI)
-            if inside and all(np.linalg.norm(c - c2) > r + r2 + SEPARATION for c2, r2 in circles):
-                circles.append((c, r))
-                out[name] = T
-                break
-        else:
-            raise RuntimeError(f"no free spot on the table for {name}")
-    return out
-
-
-def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray, float]:
-    """The assembled parts' footprint around ``at`` at any yaw: (at, the largest xy
-    distance of their vertices from the base's origin)."""
-    r = max(
-        float(
-            np.linalg.norm((np.asarray(m.vertices) @ T[:3, :3].T + T[:3, 3])[:, :2], axis=1).max()
-        )
-        for m, T in meshes_assembled
-    )
-    return at, r
 
 
 # -- tasks -----------------------------------------------------------------------------
@@ -244,7 +130,7 @@ def _fit(
     through: bool,
     floor: float,
 ):
-    """(socket solid, plug solid, plug length, plug's z in the socket frame)."""  # fmt: skip
+    """(socket solid, plug solid, plug length, plug's z in the socket frame)."""
     hole = polygon(shape, plug + c, segments)
     sock = socket(polygon(outer_shape, outer, segments), hole, height, None if through else floor)
     depth = height if through else height - floor
@@ -313,7 +199,7 @@ def gen_fit(family: str, out: Path, seed: int, index: int) -> FamilyTask:
     sock, broken, plug, rel, variant, breakage, params = _plug_socket(
         rng, index, in_place=in_place, pin=pin
     )
-    at = _spot(rng)
+    at = spot(rng)
     circles = [assembly_circle(at, [(sock, np.eye(4)), (plug, rel)])]
     fixed = {}
     if in_place:
@@ -377,7 +263,7 @@ def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
         flip = np.diag([-1.0, 1.0, -1.0, 1.0])  # turned over about y: the two close a frame
         rel = translation(0.0, 0.0, h + t + gap) @ flip
         variant, params = "l_frame", dict(half=a, half_width=w, leg=t, height=h, gap=gap)
-    at = _spot(rng)
+    at = spot(rng)
     circles = [assembly_circle(at, [(mesh, np.eye(4)), (mesh, rel)])]
     poses = place(rng, {"A": (mesh, rest_poses(mesh)), "B": (mesh, rest_poses(mesh))}, circles)
     fname = f"two_copy{index:03d}.stl"
@@ -411,7 +297,7 @@ def gen_four_copy(out: Path, seed: int, index: int) -> FamilyTask:
     peg = to_mesh(prism(polygon(shape, p, segments), 0.0, length))
     plate_mesh = to_mesh(plate)
     assembled = {f"peg{k + 1}": translation(float(x), 0.0, floor) for k, x in enumerate(xs)}
-    at = _spot(rng)
+    at = spot(rng)
     circles = [
         assembly_circle(at, [(plate_mesh, np.eye(4))] + [(peg, T) for T in assembled.values()])
     ]
@@ -425,7 +311,7 @@ def gen_four_copy(out: Path, seed: int, index: int) -> FamilyTask:
                        "assembled": pose_spec(np.eye(4))}}  # fmt: skip
     for n, T in assembled.items():
         parts[n] = {"mesh": files["peg"], "initial": pose_spec(poses[n]), "assembled": pose_spec(T)}
-    needs = ["identical"] + (["exact_checks"] if shape == "round" else [])
+    needs = ["exact_checks"] if shape == "round" else []  # format 2 takes copies already
     low = [_lowest_hold(peg, poses[n], lying) for n in assembled]
     if min(low + [_lowest_hold(plate_mesh, poses["plate"], False)]) < CENTRE_CONTACT_MIN_Z:
         needs.append("fingertip")
@@ -453,7 +339,7 @@ def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
     block = to_mesh(box([-0.02, -0.02, 0.0], [0.02, 0.02, 0.03]))
     cube = to_mesh(box([-s / 2, -s / 2, 0.0], [s / 2, s / 2, s]))
     rel = translation(0.0, 0.0, 0.0305)
-    at = _spot(rng)
+    at = spot(rng)
     circles = [assembly_circle(at, [(block, np.eye(4)), (cube, rel)])]
     poses = place(
         rng, {"block": (block, rest_poses(block)), "cube": (cube, rest_poses(cube))}, circles

@@ -1,0 +1,145 @@
+"""Solids and poses of the generated task families (``assets/families.py``).
+
+Solids by manifold3d (watertight by construction) from exact polygons, the two ways a
+CAD export is broken (missing faces, crossing shells), and random resting poses at random
+spots in the arm's reach, apart from each other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import manifold3d as m3d
+import numpy as np
+import trimesh
+
+from assets.random_tasks import REACH, SPREAD
+from graspdb.placements import stable_placements
+from graspdb.support import resting_error
+from graspdb.transforms import rot_z, translation
+
+TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
+TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
+SEPARATION = 0.04  # [m] between footprints (parts and the assembly), room for the fingers
+
+
+# -- solids ----------------------------------------------------------------------------
+
+
+def polygon(shape: str, size: float, segments: int) -> np.ndarray:
+    """(n, 2) section of a prism [m]: ``round`` a regular ``segments``-gon whose flats are
+    ``size`` from the centre (its inscribed radius: flats of two of them, one inside the
+    other, are exactly the difference apart), a vertex on +x; ``square`` half-side ``size``."""
+    if shape == "square":
+        return np.array([[-size, -size], [size, -size], [size, size], [-size, size]])
+    a = 2 * math.pi * np.arange(segments) / segments
+    r = size / math.cos(math.pi / segments)
+    return np.c_[np.cos(a), np.sin(a)] * r
+
+
+def prism(section: np.ndarray, z0: float, z1: float) -> m3d.Manifold:
+    return m3d.CrossSection([section]).extrude(z1 - z0).translate((0.0, 0.0, z0))
+
+
+def box(lo, hi) -> m3d.Manifold:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return m3d.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+
+
+def to_mesh(man: m3d.Manifold) -> trimesh.Trimesh:
+    out = man.to_mesh()
+    mesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+    mesh.merge_vertices()
+    return mesh
+
+
+def socket(outer: np.ndarray, hole: np.ndarray, height: float, floor: float | None):
+    """A prism ``outer`` [m] ``height`` tall on z = 0, minus the prism ``hole``: blind on a
+    floor ``floor`` thick, or through (``floor`` None)."""
+    z0 = -0.01 if floor is None else floor
+    return prism(outer, 0.0, height) - prism(hole, z0, height + 0.01)
+
+
+def open_edges(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    """The mesh without two faces of its largest side wall (a CAD export's gap)."""
+    n = np.asarray(mesh.face_normals)
+    side = np.flatnonzero(np.abs(n[:, 2]) < 1e-6)
+    side = side[np.argsort(-mesh.area_faces[side], kind="stable")][:8]
+    drop = rng.choice(side, size=2, replace=False)
+    keep = np.setdiff1d(np.arange(len(mesh.faces)), drop)
+    return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+
+
+def crossing_tab(solid: m3d.Manifold, half: float, height: float):
+    """(broken, intended): the socket and a tab that overlaps its +x wall by 2 mm, as two
+    shells that cross each other (no boolean), and their union."""
+    tab = box([half - 0.002, -0.005, 0.0], [half + 0.004, 0.005, 0.6 * height])
+    broken = trimesh.util.concatenate([to_mesh(solid), to_mesh(tab)])
+    return broken, to_mesh(solid + tab)
+
+
+# -- poses -----------------------------------------------------------------------------
+
+
+def spot(rng: np.random.Generator) -> np.ndarray:
+    r = rng.uniform(*REACH)
+    a = rng.uniform(-SPREAD, SPREAD)
+    return np.array([r * math.cos(a), r * math.sin(a)])
+
+
+def rest_poses(mesh: trimesh.Trimesh, lying: bool = False) -> np.ndarray:
+    """(k, 4, 4) resting poses of the part on z = 0: its stable placements (3 mm margin),
+    or ``lying``: those of a round pin on its side, which the checker's rule accepts
+    (1 mm margin over the points within 1 mm of the table) but a 3 mm margin does not."""
+    if not lying:
+        return stable_placements(mesh, mesh.center_mass).part_in_table
+    ps = stable_placements(mesh, mesh.center_mass, min_margin=0.0)
+    side = np.abs(ps.normal[:, 2]) < 1e-6
+    V = np.asarray(mesh.vertices)
+    ok = [
+        T
+        for T in ps.part_in_table[side]
+        if resting_error(V, mesh.center_mass, T, 0.0, TABLE_LO - 9, TABLE_HI + 9) is None
+    ]
+    return np.array(ok)
+
+
+def _circle(V: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, float]:
+    xy = (V @ T[:3, :3].T + T[:3, 3])[:, :2]
+    c = (xy.min(axis=0) + xy.max(axis=0)) / 2
+    return c, float(np.linalg.norm(xy - c, axis=1).max())
+
+
+def place(rng, parts: dict, circles: list, fixed: dict | None = None) -> dict:
+    """World poses of ``parts`` (name -> (mesh, (k, 4, 4) rest poses)): a random rest
+    pose, yaw and spot each, every footprint SEPARATION from the others in ``circles``
+    (a list of (centre (2,), radius), extended here) and on the table."""
+    out = dict(fixed or {})
+    for name, (mesh, poses) in parts.items():
+        if name in out:
+            continue
+        V = np.asarray(mesh.vertices)
+        for _ in range(500):
+            T = translation(*spot(rng), 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
+            T = T @ poses[int(rng.integers(len(poses)))]
+            c, r = _circle(V, T)
+            inside = np.all(c - r > TABLE_LO) and np.all(c + r < TABLE_HI)
+            if inside and all(np.linalg.norm(c - c2) > r + r2 + SEPARATION for c2, r2 in circles):
+                circles.append((c, r))
+                out[name] = T
+                break
+        else:
+            raise RuntimeError(f"no free spot on the table for {name}")
+    return out
+
+
+def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray, float]:
+    """The assembled parts' footprint around ``at`` at any yaw: (at, the largest xy
+    distance of their vertices from the base's origin)."""
+    r = max(
+        float(
+            np.linalg.norm((np.asarray(m.vertices) @ T[:3, :3].T + T[:3, 3])[:, :2], axis=1).max()
+        )
+        for m, T in meshes_assembled
+    )
+    return at, r
