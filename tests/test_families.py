@@ -252,6 +252,8 @@ def test_a_sample_is_found_valid_or_answered_with_causes(tmp_path):
     for o in out:
         if o.result in ("infeasible_complete", "not_found"):
             assert o.causes and all(o.causes), report  # every "no" says why
+        if o.result.startswith("refused"):  # a documented refusal: one line naming it
+            assert o.detail and "\n" not in o.detail.strip(), report
         if not o.task.feasible:
             assert not o.result.startswith("found"), report  # the construction's "no"
     assert k["feasible"] >= SAMPLE - 1 and not math.isnan(k["rate"])
