@@ -1,10 +1,12 @@
 """Force-closure grasps of a free part, and hand collision checks (coal).
 
 Conventions are those of docs/internals.md: a grasp is ``hand_in_part (4, 4)`` with the
-contact midpoint at the pads' centre ``gripper.pad_center(width / 2)`` of the hand frame
-(for the Franka Hand ``(0, 0, pad_center_z)``) and the contact segment along the
-gripper's closing axis (``gripper.hand_axes[:, 1]``: hand y for the Franka Hand, hand x
-for the 2F-85); ``p0`` is the contact on the -closing side.
+contact midpoint at ``gripper.pad_center(width / 2) + depth * e_z`` of the hand frame:
+at the pads' centre (for the Franka Hand ``(0, 0, pad_center_z)``) or ``depth`` [m]
+towards the fingertips (a fingertip pinch), and the contact segment along the gripper's
+closing axis (``gripper.hand_axes[:, 1]``: hand y for the Franka Hand, hand x for the
+2F-85); ``p0`` is the contact on the -closing side. The pose says it all: the planner
+and the plan's ``contacts`` need no other field.
 
 The sampler (:func:`plan_grasps`)
 ---------------------------------
@@ -26,6 +28,18 @@ The sampler (:func:`plan_grasps`)
    ``2 pi k / n_rolls``, starting from the part-frame axis most perpendicular to the line
    (so box-like parts get palm directions along their faces); the hand's closing axis
    along the line, the pads at the opening the width asks for.
+4b. Depths along the pads (as Dex-Net and ACRONYM sample the grasp depth along the
+   approach): GRASP_DEPTH_LEVELS offsets of the contact midpoint from the pads' centres
+   towards the fingertips, the last PAD_EDGE_MARGIN inside the pads' ends
+   (``gripper.pad_reach``). The centre level is tried for every pair and roll; a
+   shallower level only where its closed hand clears a table by TABLE_CLEARANCE that no
+   deeper collision-free level of that pair and roll clears (:class:`_TableCover`). The
+   tables: the ``placements`` given, and the plane touching the part's hull across the
+   approach (the table under a grasp from above, whatever the part rests on: a pin
+   lying on its side is in no stable placement). Without ``placements`` nothing asks
+   for a pinch: the centres only. A pin, a plate or a peg lying on the table is pinched
+   by the fingertips where the pads' centres would put the hand into the table; an
+   ordinary part gets few more grasps.
 5. Collision-free against the part's convex pieces (coal): the palm, and each finger
    over its whole closing stroke, from the pre-grasp finger ``width / 2 + clearance``
    down to ``width / 2 + GRASP_CLOSED_EPS`` (the pads touch the part at the contacts by
@@ -36,8 +50,11 @@ The sampler (:func:`plan_grasps`)
    side is JAW_CLEARANCE; a grasp whose fingers only fit with less (a finger in a narrow
    hole, a part almost as wide as the jaw) is checked again with JAW_CLEARANCE_MIN, and
    each grasp keeps the clearance it passed with (the planner opens the hand that far).
-6. Quality in [0, 1] (see :func:`grasp_quality`), order by descending quality (ties: by
-   sample then roll index), then greedy removal of near-duplicates (see :func:`dedup`).
+6. Quality in [0, 1] (see :func:`grasp_quality`, times ``1 - GRASP_DEPTH_WEIGHT`` at the
+   fingertip end, linearly from the centre: the deeper grasp first where both are
+   feasible), order by descending quality (ties: by sample, roll index, then depth),
+   then greedy removal of near-duplicates (see :func:`dedup`: by the hand's pose, so a
+   fingertip grasp whose hand is where a deeper grasp's is, on the same faces, goes).
 Same inputs and seed give bit-identical arrays.
 """
 
@@ -53,18 +70,22 @@ from scipy.spatial import cKDTree
 
 from graspdb.errors import BuildError, MeshError
 from graspdb.gripper import Gripper
-from graspdb.hand import HandCollision, open_finger
+from graspdb.hand import HandCollision, hand_min_z, open_finger
 from graspdb.mesh_rays import line_exits, sample_surface
 from graspdb.tolerances import (
     FRICTION_MU,
     GRASP_CLOSED_EPS,
     GRASP_DEDUP_ANG,
     GRASP_DEDUP_POS,
+    GRASP_DEPTH_LEVELS,
+    GRASP_DEPTH_WEIGHT,
     GRASP_ROLLS,
     GRASP_SAMPLES,
     JAW_CLEARANCE,
     JAW_CLEARANCE_MIN,
     JAW_MIN_WIDTH,
+    PAD_EDGE_MARGIN,
+    TABLE_CLEARANCE,
 )
 from graspdb.transforms import Piece
 
@@ -85,6 +106,8 @@ class GraspSet:
     sample : (n,) int64 index of the surface sample that produced the grasp.
     clearance : (n,) float64 [m] per side: the hand opens to width / 2 + this before it
         closes (JAW_CLEARANCE, or JAW_CLEARANCE_MIN where only that fits).
+    depth : (n,) float64 [m] how far the contact midpoint sits from the pads' centres
+        towards the fingertips (0: at the centres; see step 4b).
     gripper_digest : Gripper.digest() of the gripper the grasps are for.
     params : the parameters used (mu, n_samples, n_rolls, seed, ...), JSON-safe.
     """
@@ -99,6 +122,7 @@ class GraspSet:
     roll: np.ndarray
     sample: np.ndarray
     clearance: np.ndarray
+    depth: np.ndarray
     gripper_digest: str = ""
     params: dict = field(default_factory=dict)
 
@@ -134,6 +158,7 @@ _ARRAY_FIELDS = (
     "roll",
     "sample",
     "clearance",
+    "depth",
 )
 
 
@@ -196,10 +221,14 @@ def grasp_quality(cone_angle: np.ndarray, arm: np.ndarray, mu: float, radius: fl
 def dedup(centres: np.ndarray, rotations: np.ndarray, pos_tol: float, ang_tol: float) -> np.ndarray:
     """Greedy near-duplicate removal, (m,) int64 indices kept (increasing).
 
-    centres : (n, 3) grasp centres (contact midpoints) [m]; rotations : (n, 3, 3); the
-    input is sorted best first. Grasp j is a near-duplicate of i < j when the centres
-    are closer than ``pos_tol`` AND the rotations differ by less than ``ang_tol`` [rad];
-    walking best first, each kept grasp removes its later near-duplicates.
+    centres : (n, 3) grasp centres [m]: the points midway between the pads' centres, in
+    the part frame (a grasp at depth 0 has its contact midpoint there), so that with the
+    rotation they fix the hand's pose; rotations : (n, 3, 3); the input is sorted best
+    first. Grasp j is a near-duplicate of i < j when the centres are closer than
+    ``pos_tol`` AND the rotations differ by less than ``ang_tol`` [rad]: the hand is
+    in nearly the same pose, closing on the same faces (whether the contacts are at the
+    pads' centres or towards the fingertips); walking best first, each kept grasp
+    removes its later near-duplicates.
     """
     n = len(centres)
     if n < 2:
@@ -242,6 +271,8 @@ def plan_grasps(
     n_samples: int = GRASP_SAMPLES,
     n_rolls: int = GRASP_ROLLS,
     seed: int = 0,
+    placements: np.ndarray | None = None,
+    table_clearance: float = TABLE_CLEARANCE,
 ) -> GraspSet:
     """Force-closure, collision-free grasps of a free part (algorithm: module docstring).
 
@@ -249,12 +280,16 @@ def plan_grasps(
     pieces : the part's convex pieces [(V (k, 3), F (l, 3))] for hand collision.
     gripper : the hand. mu : friction coefficient. n_samples : surface samples.
     n_rolls : palm orientations per contact pair. seed : surface sampling seed.
+    placements : (k, 4, 4) the part's stable placements (part frame in the table frame),
+        which decide where shallower pad depths are tried (step 4b); None: no table is
+        known, the contacts go to the pads' centres only.
+    table_clearance : [m] the hand's height above the table that counts as clearing it.
     Returns a GraspSet, best first (possibly empty). Raises MeshError, BuildError.
 
     Long on purpose: it reads as the module docstring's numbered stages in order (the
-    contact pairs, the palm rolls, collisions, quality, order and near-duplicates),
-    the arrays of one stage feeding the next; the stages' work is in the functions
-    above.
+    contact pairs, the palm rolls, the depths, collisions, quality, order and
+    near-duplicates), the arrays of one stage feeding the next; the stages' work is in
+    the functions above and below.
     """
     if mu <= 0 or n_samples < 1 or n_rolls < 1:
         raise BuildError(
@@ -273,6 +308,10 @@ def plan_grasps(
         closed_eps=GRASP_CLOSED_EPS,
         dedup_pos=GRASP_DEDUP_POS,
         dedup_ang=GRASP_DEDUP_ANG,
+        depth_levels=GRASP_DEPTH_LEVELS if placements is not None else 1,
+        pad_edge_margin=PAD_EDGE_MARGIN,
+        depth_weight=GRASP_DEPTH_WEIGHT,
+        depth_by_placements=placements is not None,
     )
     normals = np.asarray(mesh.face_normals, dtype=np.float64)
     if mesh.is_watertight and mesh.volume < 0:
@@ -285,34 +324,51 @@ def plan_grasps(
     pair = np.repeat(np.arange(len(c.w)), n_rolls)
     roll = np.tile(np.arange(n_rolls, dtype=np.int64), len(c.w))
     mid = (c.p0 + c.p1) / 2.0
-    T = np.tile(np.eye(4), (len(R), 1, 1))
-    T[:, :3, :3] = R
-    # the contact midpoint at the pads' centre, which may move with the opening
-    pad = gripper.pad_center(c.w / 2.0)[pair]  # (n, 3) in the hand frame
-    T[:, :3, 3] = mid[pair] - np.einsum("nij,nj->ni", R, pad)
-    # 5. collisions
-    keep, clearance = _collision_free(T, c.w[pair], gripper, pieces)
+    # 4b, 5. depths along the pads, each level's candidates checked for collisions
+    pad = gripper.pad_center(c.w / 2.0)[pair]  # (n, 3) the pads' centres, hand frame
+    reach = np.maximum(gripper.pad_reach(c.w / 2.0) - PAD_EDGE_MARGIN, 0.0)[pair]  # (n,)
+    levels = depth_fractions(GRASP_DEPTH_LEVELS if placements is not None else 1)
+    found = []  # per level: (candidate indices, hand poses, clearances, level)
+    for lv, frac in enumerate(levels):
+        T = _hand_poses(R, mid[pair], pad, frac * reach)
+        if lv == 0:
+            todo = np.arange(len(R))
+            if len(levels) > 1:
+                hull = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
+                table = _TableCover(placements, gripper, T, c.w[pair], hull, table_clearance)
+        else:
+            todo = table.useful(frac * reach)
+            todo = todo[reach[todo] > 0]
+        ok, clearance = _collision_free(T[todo], c.w[pair][todo], gripper, pieces)
+        cand = todo[ok]
+        if len(levels) > 1:
+            table.cover(cand, frac * reach)
+        found.append((cand, T[cand], clearance, np.full(len(cand), lv, dtype=np.int64)))
+    keep, T, clearance, level = (np.concatenate(a) for a in zip(*found, strict=True))
     if not len(keep):
         return _empty(gripper, params)
     # 6. quality, order, near-duplicates
     pk = pair[keep]
+    depth = levels[level] * reach[keep]
     line = c.y[pk]
     com = np.asarray(com, dtype=np.float64).reshape(3)
     rel = com - c.p0[pk]
     arm = np.linalg.norm(rel - np.sum(rel * line, axis=1, keepdims=True) * line, axis=1)
     radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
     cone = c.ang1[pk]
-    qual = grasp_quality(cone, arm, mu, radius)
+    qual = grasp_quality(cone, arm, mu, radius) * (1.0 - GRASP_DEPTH_WEIGHT * levels[level])
     rl = roll[keep]
-    # ties: by contact pair (sample, then its exits in order along the line), then roll
-    order = np.lexsort((rl, pk, -qual))
-    keep, pk, arm, cone, qual, rl, clearance = (
-        a[order] for a in (keep, pk, arm, cone, qual, rl, clearance)
+    # ties: by contact pair (sample, then its exits in order along the line), roll, depth
+    order = np.lexsort((level, rl, pk, -qual))
+    T, pk, arm, cone, qual, rl, clearance, depth = (
+        a[order] for a in (T, pk, arm, cone, qual, rl, clearance, depth)
     )
-    sel = dedup(mid[pk], T[keep, :3, :3], GRASP_DEDUP_POS, GRASP_DEDUP_ANG)
-    keep, pk = keep[sel], pk[sel]
+    # the hands' poses, not the contacts, tell duplicates: mid - depth * approach
+    centre = mid[pk] - depth[:, None] * T[:, :3, 2]
+    sel = dedup(centre, T[:, :3, :3], GRASP_DEDUP_POS, GRASP_DEDUP_ANG)
+    pk = pk[sel]
     return GraspSet(
-        hand_in_part=T[keep],
+        hand_in_part=T[sel],
         p0=c.p0[pk],
         p1=c.p1[pk],
         width=c.w[pk],
@@ -322,9 +378,82 @@ def plan_grasps(
         roll=rl[sel],
         sample=c.sample[pk],
         clearance=clearance[sel],
+        depth=depth[sel],
         gripper_digest=gripper.digest(),
         params=params,
     )
+
+
+def depth_fractions(levels: int) -> np.ndarray:
+    """(levels,) the pad depths tried, as fractions of the reach: 0 (the pads' centres)
+    to 1 (PAD_EDGE_MARGIN inside the fingertip end), evenly spaced."""
+    if levels < 1:
+        raise BuildError(f"GRASP_DEPTH_LEVELS must be at least 1, got {levels}")
+    return np.linspace(0.0, 1.0, levels) if levels > 1 else np.zeros(1)
+
+
+def _hand_poses(R: np.ndarray, mid: np.ndarray, pad: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) hand frames in the part frame: rotations R (n, 3, 3), the contact
+    midpoints mid (n, 3) at the hand-frame points ``pad + depth * e_z`` (pad (n, 3),
+    depth (n,) [m] towards the fingertips)."""
+    at = pad.copy()
+    at[:, 2] += depth
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = mid - np.einsum("nij,nj->ni", R, at)
+    return T
+
+
+class _TableCover:
+    """Step 4b's bookkeeping: which tables each candidate (pair and roll) already has a
+    collision-free grasp clearing, over the depth levels tried so far.
+
+    The tables: the part's ``placements`` (k, 4, 4), and for each candidate the plane
+    that touches the part's convex hull across its approach axis (the table under a
+    grasp from straight above, whatever the part rests on: a pin lying on its side,
+    which no stable placement holds, rests there). T0 : (n, 4, 4) the candidates' hands
+    at depth 0; w : (n,) their contact widths [m]; hull : (v, 3) the part's hull
+    vertices; clearance : [m] above the table plane.
+
+    A hand at depth s is the one at depth 0 moved back by s along its approach axis, so
+    its lowest point moves by ``-s * a_z`` (a_z: the approach axis's table z): the hand
+    is measured once, at depth 0, closed on the part (the open hand's lowest point is
+    rarely lower: the fingers slide across the approach, or swing back towards the
+    palm). This only chooses the depths worth a collision check; the placements' grasp
+    lists are computed exactly afterwards (``graspdb.placements.grasps_clearing_table``).
+    """
+
+    def __init__(self, placements, gripper: Gripper, T0, w, hull, clearance: float):
+        P = np.asarray(placements, dtype=np.float64).reshape(-1, 4, 4)
+        a, t = T0[:, :3, 2], T0[:, :3, 3]
+        far = np.concatenate(
+            [(a[k : k + _HULL_BLOCK] @ hull.T).max(axis=1) for k in range(0, len(a), _HULL_BLOCK)]
+        )
+        # the hand upside down over the plane across its approach, the part on that plane
+        H = np.tile(np.diag([1.0, -1.0, -1.0, 1.0]), (len(T0), 1, 1))
+        H[:, 2, 3] = far - np.sum(a * t, axis=1)
+        low = [hand_min_z(gripper, H, w / 2.0)]
+        low += [hand_min_z(gripper, Q @ T0, w / 2.0) for Q in P]
+        self.low = np.stack(low, axis=1) - clearance  # (n, 1 + k) >= 0: clears at depth 0
+        self.az = np.hstack([-np.ones((len(T0), 1)), a @ P[:, 2, :3].T])  # (n, 1 + k)
+        self.covered = np.zeros(self.low.shape, dtype=bool)
+
+    def _clears(self, idx: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """(len(idx), 1 + k) the candidates idx at depths (len(idx),) [m] clear each table."""
+        return self.low[idx] - depth[:, None] * self.az[idx] >= 0.0
+
+    def useful(self, depth: np.ndarray) -> np.ndarray:
+        """Candidates (indices) that at ``depth (n,)`` [m] clear a table not yet covered."""
+        idx = np.flatnonzero(~self.covered.all(axis=1))
+        return idx[(self._clears(idx, depth[idx]) & ~self.covered[idx]).any(axis=1)]
+
+    def cover(self, idx: np.ndarray, depth: np.ndarray) -> None:
+        """Candidates idx, found collision-free at ``depth (n,)`` [m]."""
+        if len(idx):
+            self.covered[idx] |= self._clears(idx, depth[idx])
+
+
+_HULL_BLOCK = 2048  # approach axes per block against the hull's vertices (memory)
 
 
 @dataclass

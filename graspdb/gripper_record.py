@@ -143,6 +143,13 @@ class Gripper(ABC):
         frame, with the pads at ``finger`` (where a grasp's contact midpoint goes)."""
 
     @abstractmethod
+    def pad_reach(self, finger) -> np.ndarray:
+        """(...) how far [m] the contact midpoint may move from :meth:`pad_center` towards
+        the fingertips (hand +z) with each contact still on its pad's face, the pads at
+        ``finger``: the smaller of the two pads' extents beyond their centres along the
+        approach axis (where a fingertip pinch puts its contacts)."""
+
+    @abstractmethod
     def pieces(self, finger: float) -> list[np.ndarray]:
         """Convex collision pieces ``[(k, 3)]`` of the hand in the hand frame with the
         pads at ``finger``: the palm's first (see :meth:`palm_count`), then the fingers'."""

@@ -369,6 +369,21 @@ class LinkageGripper(Gripper):
         c, _ = self.pad_faces(q)
         return ((c[:, 0] + c[:, 1]) / 2.0).reshape(*f.shape, 3)
 
+    def pad_reach(self, finger) -> np.ndarray:
+        """(...) per pad, its rectangle's half extent along hand z (the two in-face axes'
+        projections) plus how far its centre is ahead of the midpoint; the smaller one."""
+        f = np.asarray(finger, dtype=np.float64)
+        q = np.atleast_1d(self.joint_value(f.reshape(-1)))
+        mid = self.pad_center(f.reshape(-1))[:, 2]  # (n,)
+        reach = np.full(len(q), np.inf)
+        for p in self.pads:
+            T = self.links[p.link].poses(q)
+            u, w = (a for a in range(3) if a != p.axis)
+            half = np.abs(T[:, 2, u]) * p.half[0] + np.abs(T[:, 2, w]) * p.half[1]
+            centre = T[:, 2, :3] @ p.center + T[:, 2, 3]
+            reach = np.minimum(reach, centre + half - mid)
+        return reach.reshape(f.shape)
+
     def palm_count(self) -> int:
         return len(self.palm)
 
@@ -409,5 +424,4 @@ class LinkageGripper(Gripper):
 
 def _lowest(rows: np.ndarray, V: np.ndarray) -> np.ndarray:
     """(n,) min over the vertices V (k, 3) of ``rows[:, :3] . v + rows[:, 3]`` (rows (n, 4))."""
-    z = rows[:, 0:1] * V[:, 0] + rows[:, 1:2] * V[:, 1] + rows[:, 2:3] * V[:, 2]
-    return z.min(axis=1) + rows[:, 3]
+    return (V @ rows[:, :3].T).min(axis=0) + rows[:, 3]

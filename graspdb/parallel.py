@@ -197,6 +197,10 @@ class ParallelGripper(Gripper):
         out[..., 2] = self.pad_center_z
         return out
 
+    def pad_reach(self, finger) -> np.ndarray:
+        """(...) the pad face's half extent along hand z: the pads slide, they do not tilt."""
+        return np.full(np.shape(finger), float(self.pad_half_extents[1]))
+
     def palm_count(self) -> int:
         return 1
 
@@ -212,12 +216,19 @@ class ParallelGripper(Gripper):
         poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
         n = len(poses)
         f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
-        pcs = self.pieces_at_zero()
-        V = np.vstack(pcs)  # (K, 3) at finger 0
-        side = np.repeat(self.piece_sides().astype(np.float64), [len(v) for v in pcs])
+        if "min_z" not in self._cache:
+            pcs, sides = self.pieces_at_zero(), self.piece_sides()
+            V = np.vstack(pcs)  # (K, 3) at finger 0, grouped: palm, left, right
+            counts = [
+                sum(len(v) for v, s in zip(pcs, sides, strict=True) if s == k) for k in (PALM, LEFT)
+            ]
+            self._cache["min_z"] = (read_only(V), counts[0], counts[0] + counts[1])
+        V, a, b = self._cache["min_z"]
         rz = poses[:, 2, :3]  # (n, 3): z row of each rotation
-        z = rz @ V.T + poses[:, 2, 3:4] + (f * rz[:, 1])[:, None] * side[None, :]
-        return z.min(axis=1)
+        Z = V @ rz.T  # (K, n); each finger's vertices all move by the same +-finger along y
+        shift = f * rz[:, 1]
+        left, right = Z[a:b].min(axis=0) + shift, Z[b:].min(axis=0) - shift
+        return np.minimum(Z[:a].min(axis=0), np.minimum(left, right)) + poses[:, 2, 3]
 
 
 def parallel_from_urdf(

@@ -29,7 +29,7 @@ from graspdb.store import GraspSetRows, GripperRow, PartRows
 
 # Bump when an algorithm changes what it stores: every part's build key changes
 # and ``graspdb build`` rebuilds it instead of reporting it unchanged.
-BUILDER_VERSION = "2"  # 2: exact convex pieces (graspdb/decompose.py), repaired meshes
+BUILDER_VERSION = "3"  # 2: exact convex pieces, repaired meshes; 3: grasps at pad depths
 
 Progress = Callable[[str, str, float], None]  # (part name, stage, fraction done in [0, 1])
 
@@ -120,6 +120,8 @@ def grasp_set_rows(
         n_samples=params.n_samples,
         n_rolls=params.n_rolls,
         seed=params.seed,
+        placements=np.asarray(placement_poses),  # where fingertip pinches are needed
+        table_clearance=params.table_clearance,
     )
     t = time.perf_counter()
     report("placements", 0.8)

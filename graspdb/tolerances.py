@@ -204,3 +204,16 @@ BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact s
 # sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
 # checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
+
+# --- grasp depth along the pads (graspdb/grasps.py, issue 21 item 3)
+# Depths at which a grasp's contacts sit on the pads: GRASP_DEPTH_LEVELS evenly spaced
+# offsets of the contact midpoint from the pads' centres (0) towards the fingertips, the
+# last PAD_EDGE_MARGIN inside the pads' ends. 3 levels on the Franka Hand's 18.5 mm pads
+# are 4.4 mm apart, more than GRASP_DEDUP_POS, so no level prunes another.
+GRASP_DEPTH_LEVELS = 3
+# [m] the contacts stay this far inside the pads' ends (the checker allows 1 mm outside):
+# a 6 mm pin lying down is pinched by the Franka Hand's fingertips 2.5 mm above the table
+PAD_EDGE_MARGIN = 0.0005
+# a grasp at the fingertip end keeps (1 - this) of its quality (less pad on the part, so
+# less torque resisted): where both are feasible, the deeper grasp is tried first
+GRASP_DEPTH_WEIGHT = 0.5
