@@ -37,8 +37,10 @@ The sampler (:func:`plan_grasps`)
    tables: the ``placements`` given, and the plane touching the part's hull across the
    approach (the table under a grasp from above, whatever the part rests on: a pin
    lying on its side is in no stable placement). Without ``placements`` nothing asks
-   for a pinch: the centres only. A pin, a plate or a peg lying on the table is pinched
-   by the fingertips where the pads' centres would put the hand into the table; an
+   for a pinch: the centres only. Nor is a candidate checked whose hand is nearly where
+   a collision-free deeper grasp at least as good has it (step 6 would remove it as
+   that one's near-duplicate). A pin, a plate or a peg lying on the table is pinched by
+   the fingertips where the pads' centres would put the hand into the table; an
    ordinary part gets few more grasps.
 5. Collision-free against the part's convex pieces (coal): the palm, and each finger
    over its whole closing stroke, from the pre-grasp finger ``width / 2 + clearance``
@@ -328,6 +330,11 @@ def plan_grasps(
     pad = gripper.pad_center(c.w / 2.0)[pair]  # (n, 3) the pads' centres, hand frame
     reach = np.maximum(gripper.pad_reach(c.w / 2.0) - PAD_EDGE_MARGIN, 0.0)[pair]  # (n,)
     levels = depth_fractions(GRASP_DEPTH_LEVELS if placements is not None else 1)
+    com = np.asarray(com, dtype=np.float64).reshape(3)
+    rel = com - c.p0
+    arm_pair = np.linalg.norm(rel - np.sum(rel * c.y, axis=1, keepdims=True) * c.y, axis=1)
+    radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
+    q_pair = grasp_quality(c.ang1, arm_pair, mu, radius)  # (m,) at the pads' centres
     found = []  # per level: (candidate indices, hand poses, clearances, level)
     for lv, frac in enumerate(levels):
         T = _hand_poses(R, mid[pair], pad, frac * reach)
@@ -339,6 +346,8 @@ def plan_grasps(
         else:
             todo = table.useful(frac * reach)
             todo = todo[reach[todo] > 0]
+            q = q_pair[pair[todo]] * (1.0 - GRASP_DEPTH_WEIGHT * frac)
+            todo = todo[~_dominated(found, pad, q_pair[pair], levels, T[todo], pad[todo], q)]
         ok, clearance = _collision_free(T[todo], c.w[pair][todo], gripper, pieces)
         cand = todo[ok]
         if len(levels) > 1:
@@ -350,13 +359,8 @@ def plan_grasps(
     # 6. quality, order, near-duplicates
     pk = pair[keep]
     depth = levels[level] * reach[keep]
-    line = c.y[pk]
-    com = np.asarray(com, dtype=np.float64).reshape(3)
-    rel = com - c.p0[pk]
-    arm = np.linalg.norm(rel - np.sum(rel * line, axis=1, keepdims=True) * line, axis=1)
-    radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
-    cone = c.ang1[pk]
-    qual = grasp_quality(cone, arm, mu, radius) * (1.0 - GRASP_DEPTH_WEIGHT * levels[level])
+    arm, cone = arm_pair[pk], c.ang1[pk]
+    qual = q_pair[pk] * (1.0 - GRASP_DEPTH_WEIGHT * levels[level])
     rl = roll[keep]
     # ties: by contact pair (sample, then its exits in order along the line), roll, depth
     order = np.lexsort((level, rl, pk, -qual))
@@ -402,6 +406,38 @@ def _hand_poses(R: np.ndarray, mid: np.ndarray, pad: np.ndarray, depth: np.ndarr
     T[:, :3, :3] = R
     T[:, :3, 3] = mid - np.einsum("nij,nj->ni", R, at)
     return T
+
+
+def _embed(centres: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(n, 6) :func:`dedup`'s embedding: centres / pos_tol, approach axes / ang_tol."""
+    return np.hstack([centres / GRASP_DEDUP_POS, R[:, :, 2] / GRASP_DEDUP_ANG])
+
+
+def _dominated(found, pad, q_cand, levels, T, pad_t, q) -> np.ndarray:
+    """(len(T),) which hands T (n, 4, 4) of a shallower level (quality q (n,), pads'
+    centres pad_t (n, 3) in the hand frame) have nearly the pose of a collision-free
+    grasp of a deeper level at least as good: :func:`dedup` would remove them anyway,
+    so they are not collision-checked. found : the deeper levels' (candidate indices,
+    hand poses, clearances, level); pad (N, 3), q_cand (N,): every candidate's."""
+    idx = np.concatenate([f[0] for f in found])
+    if not len(idx) or not len(T):
+        return np.zeros(len(T), dtype=bool)
+    F = np.concatenate([f[1] for f in found])
+    fq = q_cand[idx] * (1.0 - GRASP_DEPTH_WEIGHT * levels[np.concatenate([f[3] for f in found])])
+    fc = F[:, :3, 3] + np.einsum("nij,nj->ni", F[:, :3, :3], pad[idx])  # pads' centres, part
+    cc = T[:, :3, 3] + np.einsum("nij,nj->ni", T[:, :3, :3], pad_t)
+    hits = cKDTree(_embed(fc, F[:, :3, :3]), balanced_tree=False).sparse_distance_matrix(
+        cKDTree(_embed(cc, T[:, :3, :3]), balanced_tree=False),
+        math.sqrt(2.0) * (1 + 1e-9),
+        output_type="ndarray",
+    )
+    i, j = hits["i"].astype(np.int64), hits["j"].astype(np.int64)
+    near = np.einsum("ki,ki->k", fc[i] - cc[j], fc[i] - cc[j]) < GRASP_DEDUP_POS**2
+    tr = np.einsum("kab,kab->k", F[i, :3, :3], T[j, :3, :3])
+    near &= ((tr - 1.0) / 2.0 > math.cos(GRASP_DEDUP_ANG)) & (fq[i] >= q[j])
+    out = np.zeros(len(T), dtype=bool)
+    out[j[near]] = True
+    return out
 
 
 class _TableCover:
