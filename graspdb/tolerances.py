@@ -222,3 +222,15 @@ WIDEN_SPOT_EDGE = 0.08  # [m] a spot keeps this far inside the table's edges
 WIDEN_SPOT_MIN_SHOULDER = 0.3  # [m] and this far from the shoulder, horizontally
 WIDEN_SPOT_REACH = 0.85  # fraction of the arm's reach a spot may be from the shoulder
 UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches
+# --- grasp depth along the pads (graspdb/grasps.py, issue 21 item 3)
+# Depths at which a grasp's contacts sit on the pads: GRASP_DEPTH_LEVELS evenly spaced
+# offsets of the contact midpoint from the pads' centres (0) towards the fingertips, the
+# last PAD_EDGE_MARGIN inside the pads' ends. 3 levels on the Franka Hand's 18.5 mm pads
+# are 4.4 mm apart, more than GRASP_DEDUP_POS, so no level prunes another.
+GRASP_DEPTH_LEVELS = 3
+# [m] the contacts stay this far inside the pads' ends (the checker allows 1 mm outside):
+# a 6 mm pin lying down is pinched by the Franka Hand's fingertips 2.5 mm above the table
+PAD_EDGE_MARGIN = 0.0005
+# a grasp at the fingertip end keeps (1 - this) of its quality (less pad on the part, so
+# less torque resisted): where both are feasible, the deeper grasp is tried first
+GRASP_DEPTH_WEIGHT = 0.5
