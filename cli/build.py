@@ -143,6 +143,7 @@ def item_record(rep) -> dict:
             rejected=rep.rejected,
             seconds=round(rep.seconds, 3),
             carried=rep.carried,
+            contacts=list(rep.contacts),
         )
     if rep.error:
         out["error"] = rep.error
@@ -190,6 +191,8 @@ def summary(rep) -> str:
     if getattr(rep, "also_rebuilt", ()):
         fixed += f"; the grasps for {', '.join(rep.also_rebuilt)} rebuilt with it"
     why = " (one of its parts was rebuilt)" if getattr(rep, "carried", False) else ""
+    for note in getattr(rep, "contacts", ()):
+        fixed += f"; {note}"
     return f"{label}: {rep.status}{why}: {counts} in {rep.seconds:.2f} s{fixed}"
 
 

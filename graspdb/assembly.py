@@ -131,6 +131,7 @@ def assembly_rows(
         # the pieces are only as exact as measured (stored parts say how exact)
         max_depth=params.max_penetration + _excess(part_a) + _excess(part_b),
         names=(part_a.name, part_b.name),
+        meshes=((part_a.vertices, part_a.faces), (part_b.vertices, part_b.faces)),
     )
     sides = [
         _Side("A", part_a, part_b, relative, placements_a, clear_a, grasps_b, pieces_a, pieces_b),
@@ -146,6 +147,7 @@ def assembly_rows(
     bad = [(k, r) for k, r in rows if r.status is not CandidateStatus.OK]
     ok.sort(key=lambda kr: (-kr[1].score, kr[0]))
     bad.sort(key=lambda kr: kr[0])
+    contacts = contact_notes(part_a, part_b, depth, [r for _, r in ok])
     return AssemblyRows(
         part_a=part_a.name,
         part_b=part_b.name,
@@ -157,7 +159,33 @@ def assembly_rows(
         candidates=[r for _, r in ok] + [r for _, r in bad],
         penetration=depth,
         build_seconds=time.perf_counter() - t0,
+        contacts=contacts,
     )
+
+
+def contact_notes(
+    part_a: PartLike, part_b: PartLike, depth: float, accepted: Sequence[CandidateRow]
+) -> list[str]:
+    """What the candidates take as contact (within CAD_CONTACT_TOL), one line each: the
+    parts' overlap at the relative pose, and how far below the table the other part's
+    lowest point is at its assembled pose in the accepted candidates (planned there as
+    given: the plan checker allows 1 mm both ways)."""
+    out = []
+    if depth > tol.CAD_CONTACT_RESOLUTION:
+        out.append(f"{part_a.name}-{part_b.name}: {depth * 1e3:.2f} mm overlap taken as contact")
+    for label, base, other in (("A", part_a, part_b), ("B", part_b, part_a)):
+        V = np.asarray(other.vertices, dtype=np.float64)
+        rows = [r for r in accepted if r.base == label]
+        low = min(
+            (float((V @ r.assembled_pose[2, :3]).min() + r.assembled_pose[2, 3]) for r in rows),
+            default=0.0,
+        )
+        if low < -tol.CAD_CONTACT_RESOLUTION:
+            out.append(
+                f"{other.name}: {-low * 1e3:.2f} mm below the table taken as contact "
+                f"(with {base.name} as the base; planned at the pose as given)"
+            )
+    return out
 
 
 def _side_rows(
@@ -275,12 +303,15 @@ def check_supported(
 ) -> None:
     """BuildError unless, in some stable placement of A or of B on the table, the other
     part stays where ``relative`` puts it (it does not fall or tip, nor the assembly):
-    a task that no base placement can hold is refused before anything is written."""
-    whys = []
+    a task that no base placement can hold is refused before anything is written. Also
+    refused: a placement that puts the other part below the table by more than the CAD
+    contact tolerance but within the resting tolerance (REST_TOL: it was meant to stand on
+    the table too), with the depth."""
     sides = (
         (part_a, part_b, relative, pieces_a, placements_a),
         (part_b, part_a, inverse(relative), pieces_b, placements_b),
     )
+    stances = []  # (side, base_pose, assembled, lowest point of the other part [m])
     for base, other, other_in_base, pieces, placements in sides:
         side = _Side("", base, other, other_in_base, placements, [], None, pieces, [])
         for T in np.asarray(placements.part_in_table, dtype=np.float64).reshape(-1, 4, 4):
@@ -288,12 +319,23 @@ def check_supported(
             base_pose[:2, 3] = 0.0
             assembled = base_pose @ other_in_base
             low = float((np.asarray(other.vertices) @ assembled[2, :3]).min() + assembled[2, 3])
-            if low < -tol.ASSEMBLY_TABLE_TOL:
-                continue  # that placement puts the other part under the table
-            why = _gravity(side, base_pose, assembled, other.name, base.name)
-            if why is None:
-                return
-            whys.append(why[len(GRAVITY_PREFIX) :])
+            if -tol.REST_TOL <= low < -tol.ASSEMBLY_TABLE_TOL:
+                # meant to stand on the table with the base (within the checker's resting
+                # tolerance) but deeper than CAD contact: the relative pose is off
+                raise BuildError(
+                    f"{other.name} would be {-low * 1e3:.2f} mm below the table with "
+                    f"{base.name} standing on it (the table and {other.name}'s lowest point: "
+                    f"up to {tol.CAD_CONTACT_TOL * 1e3:g} mm is contact); fix the relative pose"
+                )
+            stances.append((side, base_pose, assembled, low))
+    whys = []
+    for side, base_pose, assembled, low in stances:
+        if low < -tol.ASSEMBLY_TABLE_TOL:
+            continue  # that placement puts the other part under the table
+        why = _gravity(side, base_pose, assembled, side.other.name, side.base.name)
+        if why is None:
+            return
+        whys.append(why[len(GRAVITY_PREFIX) :])
     if whys:
         raise BuildError(
             f"{part_b.name} cannot stay at the assembly's relative pose in {part_a.name}: in "

@@ -61,6 +61,7 @@ class PairReport:
     error: str = ""  # why it failed
     carried: bool = False  # rebuilt because one of its parts was (not asked for)
     gripper: str = ""
+    contacts: tuple[str, ...] = ()  # what was taken as contact (CAD_CONTACT_TOL)
 
     @property
     def label(self) -> str:

@@ -83,7 +83,7 @@ def _written(it: PartItem | PairItem, rows, plan: BuildPlan) -> Report:
     acc = sum(c.status is CandidateStatus.OK for c in rows.candidates)
     return PairReport(
         it.a, it.b, status, acc, len(rows.candidates) - acc, rows.build_seconds,
-        carried=it.carried, gripper=g,
+        carried=it.carried, gripper=g, contacts=tuple(rows.contacts),
     )  # fmt: skip
 
 

@@ -210,7 +210,10 @@ def pair_rows(
     """
     params = params or AssemblyParams()
     deepest = params.max_penetration + a.pieces_excess + b.pieces_excess
-    check_relative(a.pieces, b.pieces, relative, max_depth=deepest, names=(a.name, b.name))
+    meshes = ((a.vertices, a.faces), (b.vertices, b.faces))
+    check_relative(
+        a.pieces, b.pieces, relative, max_depth=deepest, names=(a.name, b.name), meshes=meshes
+    )
     check_supported(a, b, relative, a.pieces, b.pieces, a.placements, b.placements)
     rows = assembly_rows(
         a, b, relative, gripper, a.placements, b.placements, a.grasps, b.grasps,

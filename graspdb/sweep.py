@@ -46,6 +46,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
+from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
 from graspdb.transforms import Piece, check_rigid, transform_points
 
@@ -113,16 +114,39 @@ def check_relative(
     *,
     max_depth: float = tol.INTERPENETRATION_MAX,
     names: tuple[str, str] = ("A", "B"),
+    meshes: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> float:
-    """The penetration depth [m] at ``relative``; BuildError when deeper than ``max_depth``."""
+    """The penetration depth [m] at ``relative``; BuildError when too deep.
+
+    Without ``meshes``: the depth of the convex pieces, refused beyond ``max_depth``.
+    With the parts' closed meshes ``((V_a, F_a), (V_b, F_b))``: pieces that overlap by
+    more than INTERPENETRATION_MAX (a tight fit on curved parts, whose pieces bulge) are
+    measured again on the meshes (:mod:`graspdb.exact_contact`), and up to
+    CAD_CONTACT_TOL is contact; deeper is refused with the measured depth (``max_depth``,
+    the pieces' allowance, no longer applies).
+    """
     depth = penetration_depth(pieces_a, pieces_b, relative)
-    if depth > max_depth:
+    if meshes is None:
+        if depth > max_depth:
+            raise BuildError(
+                f"{names[0]} and {names[1]} interpenetrate by {depth * 1e3:.2f} mm "
+                f"(max {max_depth * 1e3:g} mm) at the relative pose; fix the assembly's "
+                "relative pose (B's frame in A's)"
+            )
+        return depth
+    if depth <= tol.INTERPENETRATION_MAX:
+        return depth  # the pieces cover the meshes: these overlap no deeper
+    (va, fa), (vb, fb) = meshes
+    c = cached_contact(va, fa, vb, fb, relative)
+    if not c.is_contact:
+        deep, host = (names[1], names[0]) if c.into == (1, 0) else (names[0], names[1])
         raise BuildError(
-            f"{names[0]} and {names[1]} interpenetrate by {depth * 1e3:.2f} mm "
-            f"(max {max_depth * 1e3:g} mm) at the relative pose; fix the assembly's relative "
-            "pose (B's frame in A's)"
+            f"{names[0]} and {names[1]} interpenetrate by {c.depth * 1e3:.2f} mm at the "
+            f"relative pose (measured on the meshes: {deep}'s surface inside {host}; up to "
+            f"{tol.CAD_CONTACT_TOL * 1e3:g} mm is contact); fix the assembly's relative pose "
+            "(B's frame in A's)"
         )
-    return depth
+    return c.depth
 
 
 # ---------------------------------------------------------------------- directions

@@ -127,7 +127,10 @@ def _check(task: Task, a: _Shape, b: _Shape, params: BuildParams) -> None:
     # INTERPENETRATION_MAX may be theirs, not the parts'.
     deepest = tol.INTERPENETRATION_MAX + a.excess + b.excess
     try:
-        check_relative(a.pieces, b.pieces, task.relative, max_depth=deepest, names=(a.name, b.name))
+        check_relative(
+            a.pieces, b.pieces, task.relative, max_depth=deepest, names=(a.name, b.name),
+            meshes=((a.part.vertices, a.part.faces), (b.part.vertices, b.part.faces)),
+        )  # fmt: skip
         check_supported(
             a.part, b.part, task.relative, a.pieces, b.pieces, a.stable(params), b.stable(params)
         )

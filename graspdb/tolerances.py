@@ -94,7 +94,9 @@ INSERTION_DIRECTIONS = 64  # candidate directions sampled on the sphere (plus th
 SWEEP_CONTACT_TOL = 2e-4
 ASSEMBLY_MAX_DIRECTIONS = 3  # insertion directions kept per base placement (best first)
 ASSEMBLY_DIRECTION_DEDUP = 0.35  # [rad] directions closer than this to a kept one: skipped
-ASSEMBLY_TABLE_TOL = 1e-5  # [m] the other part may touch the table: lowest point >= -this
+# [m] the other part may touch the table: lowest point >= -this (CAD_CONTACT_TOL, below:
+# CAD data puts a pin standing on the table a few hundredths of a millimetre into it)
+ASSEMBLY_TABLE_TOL = 1e-4
 
 # --- assemblies of more than two parts (graspdb/disassembly.py)
 # [m] a part farther than this from every other part at its assembled pose touches none
@@ -204,3 +206,11 @@ BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact s
 # sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
 # checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
+
+# --- CAD contact (issue 21, item 2: graspdb/exact_contact.py, assembly, gravity, task)
+# [m] the fidelity bound: overlaps and gaps up to this between two parts, or between a
+# part and the table, at an assembled pose or a task pose on the table, are contact (CAD
+# data places mating faces to about a hundredth of a millimetre). The checker allows 1 mm.
+CAD_CONTACT_TOL = 1e-4
+CAD_CONTACT_RESOLUTION = 1e-5  # [m] an exact mesh depth is measured to within this
+CAD_CONTACT_BUDGET = 400_000  # signed-distance evaluations of one exact depth at most

@@ -245,6 +245,8 @@ class AssemblyRows:
     penetration: float = 0.0  # [m] deepest overlap of A and B at the relative pose
     build_seconds: float = 0.0
     gripper_digest: str = ""
+    # what was taken as contact (CAD_CONTACT_TOL), one line each; reported, not stored
+    contacts: list[str] = field(default_factory=list)
 
 
 # ------------------------------------------------------------------ disassemblies
