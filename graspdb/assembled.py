@@ -17,7 +17,9 @@ from typing import Protocol
 import coal
 import numpy as np
 
+from graspdb import tolerances as tol
 from graspdb.errors import TaskError
+from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
 from graspdb.sweep import penetration_depth
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
@@ -107,10 +109,16 @@ def check_assembly(
     poses: Sequence[np.ndarray],
     excess: Sequence[float],
     params: CheckParams | None = None,
+    meshes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> None:
     """TaskError unless the assembled poses are usable: no two parts interpenetrate
     deeper than ``max_penetration`` (plus what their pieces are measured to stick out of
-    their meshes), and every part touches another (within ``touch_gap``)."""
+    their meshes), and every part touches another (within ``touch_gap``).
+
+    meshes : each part's closed mesh (V (n, 3), F (m, 3)); given, two parts whose pieces
+    overlap by more than INTERPENETRATION_MAX are measured on their meshes
+    (:mod:`graspdb.exact_contact`): up to CAD_CONTACT_TOL is contact, deeper is refused
+    with that depth (the pieces' allowance no longer applies)."""
     if params is None:
         from graspdb.disassembly import DisassemblyParams
 
@@ -127,6 +135,16 @@ def check_assembly(
             rel = inverse(poses[i]) @ poses[j]
             depth = penetration_depth(pieces[i], pieces[j], rel)
             limit = params.max_penetration + excess[i] + excess[j]
+            if meshes is not None and depth > tol.INTERPENETRATION_MAX:
+                c = cached_contact(*meshes[i], *meshes[j], rel)
+                if not c.is_contact:
+                    raise TaskError(
+                        f"parts {names[i]} and {names[j]} interpenetrate by "
+                        f"{c.depth * 1e3:.2f} mm at their assembled poses (measured on the "
+                        f"meshes; up to {tol.CAD_CONTACT_TOL * 1e3:g} mm is contact): fix "
+                        f"parts.{names[i]}.assembled or parts.{names[j]}.assembled"
+                    )
+                depth = limit = c.depth
             if depth > limit:
                 raise TaskError(
                     f"parts {names[i]} and {names[j]} interpenetrate by {depth * 1e3:.2f} mm "

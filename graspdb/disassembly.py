@@ -258,6 +258,7 @@ def disassembly_rows(
         poses,
         [float(getattr(p.record, "pieces_excess", None) or 0.0) for p in parts],
         params,
+        meshes=[(p.record.vertices, p.record.faces) for p in parts],
     )
     dis = Disassembler(parts, poses, gripper, params)
     stances = dis.stances()

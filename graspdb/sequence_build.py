@@ -174,6 +174,7 @@ def sequence_request(
             poses,
             [excess[s] for s in shas],
             dis_params,
+            meshes=[(loaded[tp.mesh].vertices, loaded[tp.mesh].faces) for tp in task.parts],
         )
         req.tasks.append(task)
         req.geometry.append(shas)

@@ -130,6 +130,7 @@ def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
         [parts[n].pieces for n in order],
         [task.assembled[n] for n in order],
         [float(parts[n].record.pieces_excess or 0.0) for n in order],
+        meshes=[(parts[n].record.vertices, parts[n].record.faces) for n in order],
     )
     # the graph of the robot's gripper's grasps (their build keys, as the builder's)
     key = disassembly_key(
