@@ -50,6 +50,16 @@ class Checker:
     keep: pin.GeometryModel  # the manager holds raw pointers to it
 
 
+def mesh_bvh(vertices: np.ndarray, faces: np.ndarray) -> coal.BVHModelOBBRSS:
+    """coal BVH (OBBRSS) of a triangle mesh: vertices (n, 3) [m], faces (m, 3) int."""
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(faces), len(vertices))
+    bvh.addVertices(np.ascontiguousarray(vertices, dtype=np.float64))
+    bvh.addTriangles(np.ascontiguousarray(faces, dtype=np.int64))
+    bvh.endModel()
+    return bvh
+
+
 def piece_convex(vertices: np.ndarray, faces: np.ndarray) -> coal.ConvexBase:
     """A part's convex piece: its hull, or the piece as stored when qhull refuses (flat)."""
     try:

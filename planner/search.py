@@ -76,7 +76,7 @@ def setup(problem: Problem | SequenceProblem, options: Options) -> Context:
         [(o.size, o.pose) for o in task.obstacles],
     )
     for name, p in problem.parts.items():
-        world.add_part(name, p.pieces, p.initial)
+        world.add_part(name, p.pieces, p.initial, mesh=(p.record.vertices, p.record.faces))
     overlap = Overlap([(o.size, o.pose) for o in task.obstacles])
     parts = list(problem.parts.values())
     for i, part in enumerate(parts):

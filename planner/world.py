@@ -15,7 +15,10 @@ Which pairs are checked mirrors ../shared/tools/check_plan.py `World._allowed`:
 - the held part vs the table plane (the checker compares the held part's lowest hull
   vertex with the table height, everywhere, so it is a coal `Halfspace` here);
 - the held part vs obstacles and vs the other parts;
-- parts that are not held are not checked against each other or the table.
+- parts that are not held are not checked against each other or the table;
+- a part added with its mesh is, while not held, checked against the held part as that
+  mesh (a coal BVH: exact, where convex pieces of a curved bore can bulge by more than
+  the contact tolerance), and the robot still against its pieces.
 
 Robot links and parts are convex: link meshes become the `coal.Convex` hull of
 their vertices (as the checker does), parts are lists of convex pieces.
@@ -44,7 +47,16 @@ import pinocchio as pin
 from graspdb.errors import PlanningError, choices
 from graspdb.tolerances import CONTACT_TOL, TABLE_THICKNESS
 from graspdb.transforms import Piece
-from planner.geometry import Checker, Obj, PartObj, link_convex, piece_convex, pieces_ok, se3
+from planner.geometry import (
+    Checker,
+    Obj,
+    PartObj,
+    link_convex,
+    mesh_bvh,
+    piece_convex,
+    pieces_ok,
+    se3,
+)
 from planner.robot import Robot
 
 _MARGIN_CACHE = 4  # GeometryData + manager kept per distinct margin value
@@ -90,6 +102,7 @@ class World:
         self._static: list[Obj] = self._robot_objects() + self._env_objects(obstacles or [])
         self._wrist = self._wrist_points()
         self._parts: dict[str, PartObj] = {}
+        self._meshes: dict[str, coal.BVHModelOBBRSS] = {}  # parts' exact meshes (add_part)
         self._held: str | None = None
         self._last_q: np.ndarray = robot.home.copy()
         self._x = np.zeros(self.model.nq)  # full-model configuration buffer
@@ -160,15 +173,22 @@ class World:
                 place, joint, frame = se3(binv @ p.pose), 0, 0
             for i, g in enumerate(p.pieces):
                 out.append(Obj(f"{name}/{i}", name, "part", joint, frame, place, g))
+            if name != self._held and name in self._meshes:
+                out.append(
+                    Obj(f"{name}/mesh", name, "mesh", joint, frame, place, self._meshes[name])
+                )
         return out
 
     def _pair_class(self, a: Obj, b: Obj) -> str | None:
         """None: not checked; "env": planning margin applies; "near": margin 0 (module doc)."""
         if a.owner == b.owner:
             return None
+        held = self._held
+        if "mesh" in (a.kind, b.kind):  # a part's exact mesh: only against the held part
+            o = b if a.kind == "mesh" else a
+            return "env" if o.kind == "part" and o.owner == held else None
         if b.kind == "robot":
             a, b = b, a
-        held = self._held
         if a.kind == "robot":
             if b.kind == "robot":
                 if frozenset((a.owner, b.owner)) in self.robot.disabled_pairs:
@@ -185,6 +205,8 @@ class World:
         if held not in (a.owner, b.owner):
             return None
         other = b if a.owner == held else a
+        if other.kind == "part" and other.owner in self._meshes:
+            return None  # checked against that part's mesh instead
         return None if other.kind == "table" else "env"
 
     def _rebuild(self) -> None:
@@ -205,9 +227,16 @@ class World:
         self._objs = objs
         self._gmodel = gm
         self._env_pair = np.array([c == "env" for c in classes], dtype=bool)
+        self._mesh_pair = np.array(
+            [
+                objs[p.first].kind == "mesh" or objs[p.second].kind == "mesh"
+                for p in gm.collisionPairs
+            ],
+            dtype=bool,
+        )
         self._owner_pairs = [(objs[p.first].owner, objs[p.second].owner) for p in gm.collisionPairs]
         self._part_geom_ids = {
-            name: [k for k, o in enumerate(objs) if o.kind == "part" and o.owner == name]
+            name: [k for k, o in enumerate(objs) if o.kind in ("part", "mesh") and o.owner == name]
             for name in self._parts
         }
         self._checkers: dict[float, Checker] = {}
@@ -223,6 +252,8 @@ class World:
                 # near-contact poses in our tests) when enable_contact is False.
                 req.enable_contact = True
                 req.security_margin = (margin if self._env_pair[k] else 0.0) - self.contact_tol
+                if self._mesh_pair[k]:  # coal: no negative margin for a BVH (see _mesh_ok)
+                    req.security_margin = max(req.security_margin, 0.0)
             mgr = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
                 self.model, self._gmodel, gd
             )
@@ -253,8 +284,20 @@ class World:
             raise PlanningError(f"no part {name!r} in the world (parts: {choices(self._parts)})")
         return self._parts[name]
 
-    def add_part(self, name: str, pieces: list[Piece], pose: np.ndarray) -> None:
-        """Add part `name`: convex pieces in its part frame, at world `pose` (4, 4)."""
+    def add_part(
+        self,
+        name: str,
+        pieces: list[Piece],
+        pose: np.ndarray,
+        mesh: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """Add part `name`: convex pieces in its part frame, at world `pose` (4, 4).
+
+        mesh : its closed mesh (V (n, 3) [m], F (m, 3)) in the part frame, if known: while
+        the part is not held, the held part is checked against this mesh (a coal BVH)
+        instead of its pieces, which can bulge into a tight bore by more than the contact
+        tolerance (coacd on curved parts); the robot is still checked against its pieces.
+        """
         if name in self._parts:
             raise PlanningError(f"part {name!r} is already in the world")
         if name in {o.owner for o in self._static}:
@@ -263,6 +306,8 @@ class World:
         geoms = [piece_convex(v, f) for v, f in pieces]
         verts = np.vstack([v for v, _ in pieces])
         self._parts[name] = PartObj(geoms, verts, np.asarray(pose, dtype=np.float64).copy())
+        if mesh is not None:
+            self._meshes[name] = mesh_bvh(*mesh)
         self._rebuild()
 
     def set_part_pose(self, name: str, pose: np.ndarray) -> None:
@@ -341,7 +386,28 @@ class World:
         c = self._checkers.get(m) or self._checker(m)
         x = self._set_q(q, finger)
         self._last_q = x[self.robot.arm_idx_q]  # a copy (fancy indexing), for detach()
-        return not pin.computeCollisions(self.model, self.data, c.manager, x, True)
+        if not pin.computeCollisions(self.model, self.data, c.manager, x, True):
+            return True
+        return self._mesh_pair.any() and self._mesh_ok(c, x, m)
+
+    def _mesh_ok(self, c: Checker, x: np.ndarray, margin: float) -> bool:
+        """After a collision was found: True if every colliding pair is the held part
+        against a part's mesh, penetrating it by no more than the tolerated depth.
+
+        coal refuses a negative security margin for a BVH, so those pairs are checked at
+        margin max(margin - contact_tol, 0), which reports touching ones too; their depth
+        (the deepest contact, convex piece against triangles) decides."""
+        pin.computeCollisions(self.model, self.data, self._gmodel, c.data, x, False)
+        allowed = self.contact_tol - margin
+        for k, res in enumerate(c.data.collisionResults):
+            if not (res.isCollision() and c.data.activeCollisionPairs[k]):
+                continue
+            if not self._mesh_pair[k] or allowed <= 0.0:
+                return False
+            depth = max((abs(ct.penetration_depth) for ct in res.getContacts()), default=1.0)
+            if depth > allowed:
+                return False
+        return True
 
     def wrist_in_table(self, hand_poses: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """(n,) bool: the links rigid with the hand would collide with the table top at
