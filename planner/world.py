@@ -60,6 +60,7 @@ from planner.geometry import (
 from planner.robot import Robot
 
 _MARGIN_CACHE = 4  # GeometryData + manager kept per distinct margin value
+_MESH_CONTACTS = 4096  # contacts (triangles) kept of a held part touching a part's mesh
 
 
 class World:
@@ -254,6 +255,7 @@ class World:
                 req.security_margin = (margin if self._env_pair[k] else 0.0) - self.contact_tol
                 if self._mesh_pair[k]:  # coal: no negative margin for a BVH (see _mesh_ok)
                     req.security_margin = max(req.security_margin, 0.0)
+                    req.num_max_contacts = _MESH_CONTACTS  # the deepest, not the first
             mgr = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
                 self.model, self._gmodel, gd
             )

@@ -15,10 +15,11 @@ from click.testing import CliRunner
 from assets.parts.make_parts import _box, _mesh
 from cli.main import cli
 from graspdb.assembly import check_supported
+from graspdb.build import build_task
 from graspdb.errors import BuildError
 from graspdb.parts import decomposition, load_part
 from graspdb.placements import stable_placements
-from graspdb.store import Database
+from graspdb.store import Database, get_part
 from graspdb.task import load_task
 from planner.search import plan_task
 from tests.conftest import db_content, run_check_plan
@@ -79,13 +80,28 @@ def test_a_pin_005_mm_below_the_table_is_built_and_reported_as_contact(built):
     assert not any("would be 0." in c["reason"] for c in cands)
 
 
-def test_the_curved_bore_task_plans_and_passes_the_checker(built, tmp_path):
-    task, db, _ = built
-    with Database(db) as d:
+def test_a_pin_on_the_floor_of_a_curved_blind_bore_plans_and_passes_the_checker(tmp_path):
+    """The pin stands on the floor of a blind 128-sided bore (0.05 mm clearance): the
+    socket's convex pieces (coacd: more than 400 reflex edges) bulge into the bore by
+    more than the planner's contact tolerance; the relative pose is measured on the
+    meshes when built, the insertion online against the socket's mesh."""
+    socket(blind=0.015).export(tmp_path / "socket.stl")
+    pin().export(tmp_path / "pin.stl")
+    task = tmp_path / "blind.toml"
+    task.write_text(TASK.format(a="socket.stl", b="pin.stl", z=0.005))  # on the bore's floor
+    with Database(tmp_path / "blind.sqlite", create=True) as d:
+        build_task(d, task)
+        with d.session() as s:
+            rec = get_part(s, "socket")
         plan = plan_task(d, load_task(task))
     assert plan["status"] == "found", json.dumps(plan["search"].get("causes"))
+    assert plan["parts"]["B"]["final"][2][3] == pytest.approx(0.005, abs=1e-9)
     rep = run_check_plan(plan, tmp_path)
-    assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
+    assert rep["exit"] == 0 and rep["valid"], (
+        rec.pieces_method,
+        rec.pieces_excess,
+        json.dumps(rep.get("violations", rep))[:3000],
+    )
 
 
 def test_a_pin_03_mm_below_the_table_is_refused_with_exit_2(tmp_path):

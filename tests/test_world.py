@@ -311,3 +311,36 @@ def test_gen3_coal_agrees_with_python_fcl_checker(gen3_scene):
         theirs[k] = False
     assert 0.1 < ours.mean() < 0.95, "both verdicts must occur"
     assert (ours == theirs).mean() >= 0.995, np.nonzero(ours != theirs)[0][:10]
+
+
+def test_the_held_part_meets_a_curved_bore_as_its_mesh(world):
+    """A 128-sided pin held in a blind round bore with 0.05 mm clearance, on its floor:
+    the socket's convex hull as its only piece fills the bore (as coacd's pieces bulge into
+    it, by less), its mesh does not: with the mesh the pose is valid, pushed 0.5 mm into
+    the wall or 0.5 mm into the floor it is not."""
+    from tests.test_exact_contact import pin, socket
+
+    q = _down_q(world, [0.5, 0.0, 0.3])
+    H, tcp = world.robot.fk(q), world.robot.fk(q, "panda_hand_tcp")
+    p, s = pin(), socket(blind=0.015)  # the bore's floor 5 mm above the socket's bottom
+
+    def hull(m):
+        return [(np.asarray(m.convex_hull.vertices), np.asarray(m.convex_hull.faces))]
+
+    P = _T([tcp[0, 3], tcp[1, 3], tcp[2, 3] - 0.04])  # the pin's foot 40 mm below the tcp
+    mesh = (np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64))
+    for shift, with_mesh, ok in (
+        ((0, 0, 0), False, False),
+        ((0, 0, 0), True, True),
+        ((5e-4, 0, 0), True, False),
+        ((0, 0, 5e-4), True, False),
+    ):
+        S = _T(P[:3, 3] + np.array([0.0, 0.0, -0.005]) + np.array(shift))
+        world.add_part("socket", hull(s), S, mesh=mesh if with_mesh else None)
+        world.add_part("pin", hull(p), P)
+        world.attach("pin", np.linalg.inv(P) @ H)
+        assert world.is_valid(q, 0.04, 0.0) == ok, (shift, with_mesh)
+        if with_mesh and ok:  # the robot still meets the socket's pieces, not its mesh
+            assert any("mesh" not in ab for ab in world.checked_pairs())
+        world.remove_part("pin")
+        world.remove_part("socket")
