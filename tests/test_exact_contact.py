@@ -125,3 +125,23 @@ def test_random_offsets_depth_is_the_offset_less_the_clearance(through):
     r, a = rng.uniform(2e-4, 4e-4), rng.uniform(0, 2 * np.pi)
     c = mesh_contact(A, B, _T(r * np.cos(a), r * np.sin(a)))
     assert c.depth == pytest.approx(r - CLEAR, abs=1.5e-5)
+
+
+def test_format_2_assembled_poses_are_measured_on_the_meshes(through):
+    """graspdb-task/2: check_assembly with the meshes takes the pin in the bore as
+    contact though the socket's hull (its only piece) fills the bore; 0.3 mm off the axis
+    is refused with the measured depth."""
+    from graspdb.assembled import check_assembly
+    from graspdb.errors import TaskError
+
+    s, p, _, _ = through
+    pieces = [
+        [(np.asarray(m.convex_hull.vertices), np.asarray(m.convex_hull.faces))] for m in (s, p)
+    ]
+    meshes = [(s.vertices, s.faces), (p.vertices, p.faces)]
+    names = ["socket", "pin"]
+    with pytest.raises(TaskError, match="interpenetrate"):
+        check_assembly(names, pieces, [_T(), _T()], [0.0, 0.0])  # pieces only: as before
+    check_assembly(names, pieces, [_T(), _T()], [0.0, 0.0], meshes=meshes)
+    with pytest.raises(TaskError, match=r"interpenetrate by 0\.25 mm .*measured on the meshes"):
+        check_assembly(names, pieces, [_T(), _T(x=3e-4)], [0.0, 0.0], meshes=meshes)
