@@ -147,21 +147,23 @@ class ExactMesh:
 
     def crossing(self, pieces: np.ndarray) -> np.ndarray:
         """(k,) True for the triangles ``pieces (k, 3, 3)`` (this mesh's frame) that cross
-        or touch the surface: one coal BVH-against-BVH collision, every contact kept."""
+        or touch the surface: coal's distance of each (a one-triangle BVH) to the mesh is
+        0. (One collision of a BVH of all pieces would be one call, but coal's collision
+        traversal of near-parallel slivers, a pin in its bore, is quadratic; its distance
+        traversal is not.)"""
         k = len(pieces)
-        other = coal.BVHModelOBBRSS()
-        other.beginModel(k, 3 * k)
-        other.addVertices(np.ascontiguousarray(pieces.reshape(-1, 3)))
-        other.addTriangles(np.arange(3 * k, dtype=np.int64).reshape(-1, 3))
-        other.endModel()
-        req = coal.CollisionRequest()
-        req.enable_contact = True  # without contacts coal misses overlaps (stack.md)
-        req.num_max_contacts = 64 * k + 64  # every crossing pair, not the first
-        res = coal.CollisionResult()
-        eye = coal.Transform3s()
         out = np.zeros(k, dtype=bool)
-        if coal.collide(self.bvh, eye, other, eye, req, res):
-            out[[c.b2 for c in res.getContacts()]] = True
+        eye = coal.Transform3s()
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        one = np.arange(3, dtype=np.int64).reshape(1, 3)
+        for i in range(k):
+            tri = coal.BVHModelOBBRSS()
+            tri.beginModel(1, 3)
+            tri.addVertices(np.ascontiguousarray(pieces[i]))
+            tri.addTriangles(one)
+            tri.endModel()
+            res.clear()
+            out[i] = coal.distance(self.bvh, eye, tri, eye, req, res) <= 0.0
         return out
 
 
@@ -289,20 +291,16 @@ def mesh_contact(
     R, t = rel[:3, :3], rel[:3, 3]
     tf = coal.Transform3s(R.copy(), t.copy())
     eye = coal.Transform3s()
-    creq = coal.CollisionRequest()
-    creq.enable_contact = True  # without contacts coal misses overlaps (stack.md)
-    cres = coal.CollisionResult()
-    crossing = coal.collide(mesh_a.bvh, eye, mesh_b.bvh, tf, creq, cres)
+    # the surfaces' distance: > 0, they do not meet (coal's collision traversal of
+    # near-parallel slivers is quadratic, 15 s for 8k triangles, its distance 0.3 s)
+    dres = coal.DistanceResult()
+    gap = float(coal.distance(mesh_a.bvh, eye, mesh_b.bvh, tf, coal.DistanceRequest(), dres))
     b_in_a = mesh_b.V @ R.T + t
     a_in_b = (mesh_a.V - t) @ R
-    if not crossing:
+    if gap > 0.0:
         inside = mesh_a.signed(b_in_a[:1])[0] > 0 or mesh_b.signed(a_in_b[:1])[0] > 0
         if not inside:
-            dres = coal.DistanceResult()
-            gap = float(
-                coal.distance(mesh_a.bvh, eye, mesh_b.bvh, tf, coal.DistanceRequest(), dres)
-            )
-            return MeshContact(0.0, 0.0, max(gap, 0.0))
+            return MeshContact(0.0, 0.0, gap)
     fb, ub = deepest(mesh_b.triangles @ R.T + t, mesh_a, bound)
     fa, ua = deepest((mesh_a.triangles - t) @ R, mesh_b, bound)
     depth = max(fa, fb, 0.0)
