@@ -14,15 +14,19 @@ when the solids do not overlap.
 
 Algorithm (:func:`mesh_contact`)
 --------------------------------
-1. coal BVH (OBBRSS) of both meshes; ``coal.collide`` (contacts on: see stack.md) says
-   whether the surfaces cross. If they do not, and neither part holds a vertex of the
-   other (no containment), the depth is 0 and ``coal.distance`` gives the gap.
+1. coal BVH (OBBRSS) of both meshes; ``coal.distance`` between them is the gap. If it is
+   positive the surfaces do not meet, and unless one part holds a vertex of the other
+   (containment) the depth is 0. (coal's collision traversal would be quadratic on a
+   pin's slivers parallel to its bore's; the distance traversal prunes them.)
 2. Otherwise branch and bound over each surface's triangles that lie in the other's
    bounding box: a piece (a triangle, then halves of it by longest-edge bisection) with
    centroid c and circumradius-about-c rho has all its points within rho of c, and the
    signed distance f (positive inside the other part) is 1-Lipschitz, so its largest f is
    at most ``f(c) + rho``. Pieces whose bound is at most ``max(bound, found) (+ resolution)``
-   are done; the others are halved. So an accepted contact is certified (no point deeper
+   are done; the others are halved. A piece that does not touch the surface (its
+   distance to the mesh, a one-triangle BVH, is positive) is wholly on its centroid's
+   side: outside it has no depth, inside at most the distance to one triangle at its
+   corners (that distance is convex). So an accepted contact is certified (no point deeper
    than ``bound``, exactly, not on samples) and a refused one carries a measured depth
    (a point of the surface really that deep).
    f at a point: coal's nearest triangle (distance to a tiny sphere), signed by the
