@@ -274,7 +274,8 @@ def deepest(
             upper = max(upper, float(top[~open_].max()))
         if not open_.any():
             break
-        if spent + 2 * int(open_.sum()) > budget:
+        past = found > bound and spent > tol.CAD_CONTACT_REFUSE_BUDGET  # refused anyway
+        if past or spent + 2 * int(open_.sum()) > budget:
             upper = max(upper, float(top[open_].max()))
             break
         pieces = _bisect(pieces[open_])

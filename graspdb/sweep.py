@@ -140,8 +140,13 @@ def check_relative(
     c = cached_contact(va, fa, vb, fb, relative)
     if not c.is_contact:
         deep, host = (names[1], names[0]) if c.into == (1, 0) else (names[0], names[1])
+        most = (  # the measured depth is a real point's; the bound of what was left
+            f" (at most {c.upper * 1e3:.2f} mm)"
+            if c.upper - c.depth > tol.CAD_CONTACT_RESOLUTION
+            else ""
+        )
         raise BuildError(
-            f"{names[0]} and {names[1]} interpenetrate by {c.depth * 1e3:.2f} mm at the "
+            f"{names[0]} and {names[1]} interpenetrate by {c.depth * 1e3:.2f} mm{most} at the "
             f"relative pose (measured on the meshes: {deep}'s surface inside {host}; up to "
             f"{tol.CAD_CONTACT_TOL * 1e3:g} mm is contact); fix the assembly's relative pose "
             "(B's frame in A's)"

@@ -214,3 +214,4 @@ TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
 CAD_CONTACT_TOL = 1e-4
 CAD_CONTACT_RESOLUTION = 1e-5  # [m] an exact mesh depth is measured to within this
 CAD_CONTACT_BUDGET = 400_000  # signed-distance evaluations of one exact depth at most
+CAD_CONTACT_REFUSE_BUDGET = 20_000  # ... and once a point is deeper than the bound
