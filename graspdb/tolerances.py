@@ -204,3 +204,9 @@ BLEND_MIN_SPEED = 1e-3  # [rad/s] a corner passed slower than this is an exact s
 # sum_j r_j < 5.1 m), so <= 0.51 mm, inside the 0.8 mm between CONTACT_TOL and the
 # checker's 1 mm (the IK chains' splines stay < 7e-5 rad)
 TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
+
+# --- parts already in place (planner/in_place.py): a part that lies where its final pose
+# would be stays there. Half the checker's pose tolerances (1 mm, 0.01 rad), so that its
+# final (= its initial) and the parts placed against it are still within them.
+IN_PLACE_POS_TOL = 5e-4  # [m] base origin from assembly.at (xy) and from its placement (z)
+IN_PLACE_ANG_TOL = 5e-3  # [rad] tilt off the stable placement; a placed part's pose error

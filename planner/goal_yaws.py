@@ -30,6 +30,36 @@ def goal_poses(task: Task, cand: CandidateRow, yaw: float):
     return base_final, other_final, retracted
 
 
+def in_place_yaw(
+    at: np.ndarray, height: float, base_in_table: np.ndarray, pose: np.ndarray
+) -> float | None:
+    """The yaw at which a part lying at ``pose`` (4, 4, world) already is its goal
+    ``base_in_table`` (4, 4: a stable placement in the goal's table frame, its origin
+    below the part's) turned about z and put at ``at`` (2,) on a table of ``height`` [m];
+    None when it is not, within IN_PLACE_POS_TOL (origin xy from ``at``, height) and
+    IN_PLACE_ANG_TOL (tilt). Any yaw: the format allows every one, not our grid's."""
+    W = pose @ inverse(base_in_table)  # T(at, height) @ Rz(yaw) when in place
+    off = math.hypot(W[0, 3] - at[0], W[1, 3] - at[1])
+    tilt = math.acos(min(1.0, max(-1.0, float(W[2, 2]))))
+    if off > tol.IN_PLACE_POS_TOL or abs(W[2, 3] - height) > tol.IN_PLACE_POS_TOL:
+        return None
+    if tilt > tol.IN_PLACE_ANG_TOL:
+        return None
+    return math.atan2(W[1, 0], W[0, 0])
+
+
+def in_place_goal_poses(task: Task, cand: CandidateRow, base_initial: np.ndarray):
+    """World poses (base final, other final, other retracted) for a candidate whose base
+    stays where it lies (``in_place_yaw`` found it there): the base's final is its
+    initial pose, exactly, and the other part's follow from it."""
+    W = base_initial @ inverse(cand.base_pose)  # the goal's table frame, as the base lies
+    rel = task.relative if cand.base == "A" else inverse(task.relative)
+    other_final = base_initial @ rel
+    retracted = other_final.copy()
+    retracted[:3, 3] += cand.retract_distance * (W[:3, :3] @ cand.direction)
+    return base_initial.copy(), other_final, retracted
+
+
 def yaw_order(
     ctx: Context, task: Task, cand: CandidateRow, base: PartData, other: PartData
 ) -> tuple[list[float], tuple[str, str] | None]:

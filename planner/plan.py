@@ -74,6 +74,17 @@ class StepRecorder:
         )
         self.q = path[-1].copy()
 
+    def still(self) -> dict:
+        """A move that stays where the arm is (its path: the configuration twice): the
+        one step of a plan in which nothing needs to move, as the plan format (and
+        check-plan) wants a found plan's steps non-empty. Not recorded: the caller puts
+        it where the steps would be."""
+        q = [float(v) for v in self.q]
+        return dict(
+            type="move", label="transit", holding=self.holding, finger=float(self.finger),
+            path=[q, list(q)],
+        )  # fmt: skip
+
     def grasp(self, part: str, finger: float, ee_in_part: np.ndarray, contacts) -> None:
         if self.holding is not None:
             raise PlanningError(f"grasp {part} while holding {self.holding}")

@@ -25,8 +25,9 @@ from graspdb.errors import PlanningError, SearchFailure, TaskError
 from graspdb.store import CandidateRow, CandidateStatus, Database
 from graspdb.task import Task, resting_error
 from planner.context import Clock, Context, Options
-from planner.goal_yaws import goal_poses, yaw_order
+from planner.goal_yaws import goal_poses, in_place_goal_poses, yaw_order
 from planner.ik import IK
+from planner.in_place import in_place_candidates, poses_close
 from planner.motion import JointPlanner
 from planner.outcome import (
     Attempt,
@@ -206,6 +207,86 @@ def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPla
     out.cost = (round(graph_cost, 9), length)
 
 
+def attempt_in_place(
+    ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, label: str
+) -> Attempt:
+    """One candidate whose base already lies at its goal at ``yaw`` (planner.in_place):
+    the base does not move (no grasp, no steps; its final is its initial pose), the other
+    part is planned to it; if that one too is already assembled on it, nothing moves."""
+    task = problem.task
+    base_name, other_name = _roles(problem, cand)
+    base, other = problem.parts[base_name], problem.parts[other_name]
+    _reset(ctx, problem)
+    t0 = ctx.clock.elapsed()
+    out = Attempt(
+        label, Stage.GOAL, "", base=base_name, placement=cand.placement_idx, yaw=yaw,
+        direction=cand.direction,
+    )  # fmt: skip
+    base_final, other_final, retracted = in_place_goal_poses(task, cand, base.initial)
+    rec = StepRecorder(ctx.start.copy(), ctx.f_open)
+    planners: list[PartPlanner] = []
+    if poses_close(other.initial, other_final):
+        other_final = other.initial.copy()  # assembled already: it stays too
+    else:
+        pp = PartPlanner(
+            ctx, other, Goal(retracted, cand.other_grasps, other_final), [base], task.table
+        )
+        planners.append(pp)
+        free = ctx.free_circles.setdefault(other_name, {})
+        pp.share_free(free, [base_name])  # the base is where it lies: one of "anywhere"
+        try:
+            rec = pp.plan(rec)
+        except PartFailure as exc:
+            out.stage, out.outcome, out.cause, out.part = (
+                Stage.MOTION, str(exc), exc.cause, exc.part
+            )  # fmt: skip
+        except SearchFailure as exc:
+            out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
+        finally:
+            pp.keep_evaluated()
+            if pp.graph is not None:
+                out.graphs[other_name] = pp.graph.describe(pp.chosen)
+        out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
+        if out.stage is Stage.MOTION:
+            out.graphs = {}
+            out.seconds = ctx.clock.elapsed() - t0
+            return out
+    _found(ctx, out, rec, planners)
+    if not out.steps:  # nothing moves: the format's one step, the arm standing still
+        out.steps = [rec.still()]
+    out.finals = {base_name: base_final, other_name: other_final}
+    out.seconds = ctx.clock.elapsed() - t0
+    return out
+
+
+def in_place_attempts(
+    ctx: Context, problem: Problem, stuck: list[Attempt]
+) -> tuple[list[Attempt], int]:
+    """The candidates whose base lies in place, tried first (``attempt_in_place``) until
+    one is found (all with ``best``); with ``stuck`` (parts no grasp lifts where they
+    lie), only those that never grasp a stuck part. Returns the attempts and how many
+    (candidate, yaw) were tried."""
+    stuck_names = {a.part for a in stuck}
+    out: list[Attempt] = []
+    for idx, cand, yaw in in_place_candidates(problem):
+        if ctx.clock.expired() or (not ctx.options.best and any(a.found for a in out)):
+            break
+        base_name, other_name = _roles(problem, cand)
+        other, base_initial = problem.parts[other_name], problem.parts[base_name].initial
+        _, other_final, _ = in_place_goal_poses(problem.task, cand, base_initial)
+        if other_name in stuck_names and not poses_close(other.initial, other_final):
+            continue
+        label = f"{_label(problem, cand, idx, yaw)} (base in place)"
+        out.append(attempt_in_place(ctx, problem, cand, yaw, label))
+    return out, len(out)
+
+
+def in_place_names(problem: Problem, best: Attempt) -> list[str]:
+    """The parts a found plan leaves where they lie (it never grasps them)."""
+    moved = {s["part"] for s in best.steps if s["type"] == "grasp"}
+    return [n for n in problem.names if n not in moved]
+
+
 def _roles(problem: Problem, cand: CandidateRow) -> tuple[str, str]:
     a, b = problem.names
     return (a, b) if cand.base == "A" else (b, a)
@@ -294,8 +375,12 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
         if c.status is not CandidateStatus.OK
     ]
     stuck = ungraspable_parts(ctx, problem)
+    placed, n_placed = in_place_attempts(ctx, problem, stuck)
+    attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, None, t_setup)
+        return SearchResult(attempts + stuck, _stopped(ctx, attempts) if placed else None, t_setup)
+    if any(a.found for a in attempts) and not ctx.options.best:
+        return SearchResult(attempts, None, t_setup)
 
     def yaws_for(idx, cand):
         base, other = (problem.parts[n] for n in _roles(problem, cand))
@@ -315,19 +400,23 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
         )
 
     accepted = [(i, c) for i, c in enumerate(problem.candidates) if c.status is CandidateStatus.OK]
+    m = ctx.options.max_candidates
     attempts += candidate_loop(
         accepted,
         yaws_for,
         lambda idx, cand, yaw: attempt(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
         best=ctx.options.best,
         expired=ctx.clock.expired,
-        max_attempts=ctx.options.max_candidates,
+        max_attempts=None if m is None else max(0, m - n_placed),
         rejected=rejected,
     )
-    stopped = None
+    return SearchResult(attempts, _stopped(ctx, attempts), t_setup)
+
+
+def _stopped(ctx: Context, attempts: list[Attempt]) -> str | None:
     if ctx.clock.expired() and not any(a.found for a in attempts):
-        stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup)
+        return f"time limit of {ctx.options.time_limit:g} s reached"
+    return None
 
 
 # -------------------------------------------------------------------- the document
@@ -361,6 +450,9 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
         yaw_deg=round(math.degrees(best.yaw), 1),
         direction=np.round(best.direction, 3).tolist(),
     )
+    kept = in_place_names(problem, best)
+    if kept:
+        search_info["chosen"]["in_place"] = kept
     found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
         status=PlanStatus.FOUND,

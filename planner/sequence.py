@@ -39,6 +39,7 @@ from graspdb.store import CandidateStatus
 from graspdb.task import resting_error
 from graspdb.transforms import rot_z, translation
 from planner.context import Context
+from planner.in_place import Start, in_place_starts
 from planner.outcome import Attempt, SearchResult, Stage
 from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import StepRecorder
@@ -64,6 +65,7 @@ class SequenceAttempt(Attempt):
     sequence: list[str] = field(default_factory=list)
     stance: int | None = None
     directions: dict = field(default_factory=dict)
+    in_place: list[str] = field(default_factory=list)  # parts that never move
 
 
 # -------------------------------------------------------------------- the search
@@ -206,6 +208,19 @@ class Build:
             return None
         return self._next(1 << b, rec)
 
+    def run_in_place(self, start: Start) -> StepRecorder | None:
+        """The plan's steps when the parts in ``start.placed`` (the base's included) lie in
+        place already (``planner.in_place``): they stay where they are, the sequence
+        goes on from their sub-assembly; or None."""
+        self.F = start.F
+        self.finals = [
+            self.problem.parts[n].initial.copy() if start.placed >> i & 1 else self.F @ T
+            for i, (n, T) in enumerate(zip(self.problem.order, self.problem.poses, strict=True))
+        ]
+        self.head += f" (in place: {', '.join(start.in_place(self.problem))})"
+        self._reset()
+        return self._next(start.placed, StepRecorder(self.ctx.start.copy(), self.ctx.f_open))
+
     def _expired(self) -> bool:
         m = self.ctx.options.max_candidates
         return self.ctx.clock.expired() or (m is not None and self.tries[0] >= m)
@@ -300,10 +315,14 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
     t_setup = ctx.clock.elapsed()
     attempts = offline_attempts(problem)
     stuck = ungraspable_parts(ctx, problem)
-    if stuck:
-        return SearchResult(attempts + stuck, None, t_setup)
     best = ctx.options.best
     tries = [0]  # part plans tried (Options.max_candidates caps them)
+    placed = _in_place(ctx, problem, stuck, tries)
+    attempts += placed
+    if stuck:
+        return SearchResult(attempts + stuck, _stopped(ctx, attempts) if placed else None, t_setup)
+    if not best and any(a.found for a in attempts):
+        return SearchResult(attempts, None, t_setup)
     for st in problem.graph.rows.stances:
         if st.status is not OK or not problem.graph.usable(st):
             continue
@@ -326,17 +345,41 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
                 ):
                     break
                 attempts.extend(_one(ctx, problem, st, b, k, yaw, tries))
-    stopped = None
+    return SearchResult(attempts, _stopped(ctx, attempts), t_setup)
+
+
+def _stopped(ctx, attempts: list[Attempt]) -> str | None:
     if ctx.clock.expired() and not any(a.found for a in attempts):
-        stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup)
+        return f"time limit of {ctx.options.time_limit:g} s reached"
+    return None
 
 
-def _one(ctx, problem, stance, base, placement, yaw, tries) -> list[Attempt]:
-    """One (stance, base, yaw): its failed attempts, and the plan if one was found."""
+def _in_place(ctx, problem, stuck: list[Attempt], tries) -> list[Attempt]:
+    """The starts with the base in place (``planner.in_place.in_place_starts``), tried
+    before anything else until one is found (all with ``best``); with ``stuck`` (parts
+    no grasp lifts where they lie), only those in which the stuck parts stay."""
+    stuck_names = {a.part for a in stuck}
+    out: list[Attempt] = []
+    for start in in_place_starts(problem):
+        if ctx.clock.expired() or (not ctx.options.best and any(a.found for a in out)):
+            break
+        m = ctx.options.max_candidates
+        if m is not None and tries[0] >= m:
+            break
+        if stuck_names <= set(start.in_place(problem)):
+            out.extend(
+                _one(ctx, problem, start.stance, start.base, start.placement, start.yaw, tries,
+                     start)
+            )  # fmt: skip
+    return out
+
+
+def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[Attempt]:
+    """One (stance, base, yaw): its failed attempts, and the plan if one was found;
+    from ``start`` (a ``planner.in_place.Start``) when parts lie in place."""
     run = Build(ctx, problem, stance, base, placement, yaw, tries)
     t0 = ctx.clock.elapsed()
-    rec = run.run()
+    rec = run.run() if start is None else run.run_in_place(start)
     out = list(run.attempts)
     if rec is None:
         return out
@@ -355,8 +398,9 @@ def _one(ctx, problem, stance, base, placement, yaw, tries) -> list[Attempt]:
         sequence=order,
         stance=stance.idx,
     )
-    steps = rec.steps
+    steps = rec.steps or [rec.still()]  # nothing moves: the format's one step
     a.steps = steps
+    a.in_place = [] if start is None else start.in_place(problem)
     a.regrasps = {
         n: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == n) - 1 for n in order
     }

@@ -79,6 +79,8 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
         sequence=best.sequence,
         directions=best.directions,
     )
+    if best.in_place:
+        search_info["chosen"]["in_place"] = best.in_place
     search_info["sequence"] = best.sequence
     found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
@@ -115,7 +117,8 @@ def summary(doc: dict) -> str:
     regrasps = s.get("regrasps", {})
     tried = sum(c.get("stage") != "offline" for c in s.get("candidates", []))
     lines = [
-        f"found{took}: sequence {' -> '.join(ch.get('sequence', []))}",
+        f"found{took}: sequence {' -> '.join(ch.get('sequence', [])) or '(nothing moves)'}"
+        + (f", in place: {', '.join(ch['in_place'])}" if ch.get("in_place") else ""),
         f"  base {doc['base_part']} (placement {ch.get('placement')}, yaw "
         f"{ch.get('yaw_deg')} deg), assembly frame's {ch.get('stance_up')} up",
         "  regrasps: " + ", ".join(f"{k} {v}" for k, v in regrasps.items()),
