@@ -8,6 +8,11 @@ graph (``planner.part_planner``). The first plan found is returned (or, with ``b
 the cheapest of all); with none, every candidate tried is reported with the reason it
 failed and its cause.
 
+A base that already lies at its goal (``planner.in_place``: at ``assembly.at`` in a
+stable placement, any yaw) is tried first and not moved: the candidates of its placement
+at the yaw it lies at (``attempt_in_place``), only the other part planned, or nothing if
+that one is assembled on it already. Then the loop above, as if nothing were in place.
+
 ``plan_problem`` is three steps: ``setup`` (the robot, the world and the checks of the
 task), ``search`` (the candidate loop, ``candidate_loop``) and ``document`` (the plan).
 """

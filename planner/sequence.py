@@ -18,6 +18,10 @@ reversed: put the base down, then add one part at a time. The search:
   entered again: the search backtracks over sequences, directions, yaws, bases and
   stances until a plan is found, the time runs out, or every option has failed.
 
+Before all that, a base that already lies at its goal (``planner.in_place``) stays where
+it is, and so do the parts already assembled on it: the search starts from their
+sub-assembly (``Build.run_in_place``), then goes on as above if that finds nothing.
+
 Gravity holds by construction: every sub-assembly on the path stands (the graph's nodes
 are checked for it), parts are only ever picked from the table, and each part goes
 straight from the hand to its final pose. The parts are handled in the graph's canonical
