@@ -51,6 +51,22 @@ def rests(part: PartData, pose: np.ndarray, table) -> bool:
     return resting_error(part.record.vertices, part.record.com, pose, table) is None
 
 
+def assembled_base(problem: Problem) -> str | None:
+    """The part that lies with its origin at ``assembly.at`` (within IN_PLACE_POS_TOL),
+    resting on the table, with the other part already at its assembled pose on it
+    (``poses_close``): then nothing needs to move, whatever the stored candidates say
+    (the format asks no more of a base's final pose). A first; None when neither."""
+    task = problem.task
+    a, b = problem.names
+    for base, other, rel in ((a, b, task.relative), (b, a, inverse(task.relative))):
+        p, o = problem.parts[base], problem.parts[other]
+        off = math.hypot(p.initial[0, 3] - task.at[0], p.initial[1, 3] - task.at[1])
+        if off <= tol.IN_PLACE_POS_TOL and rests(p, p.initial, task.table):
+            if poses_close(o.initial, p.initial @ rel):
+                return base
+    return None
+
+
 def _roles(problem: Problem, cand: CandidateRow) -> tuple[str, str]:
     a, b = problem.names
     return (a, b) if cand.base == "A" else (b, a)

@@ -32,7 +32,7 @@ from graspdb.task import Task, resting_error
 from planner.context import Clock, Context, Options
 from planner.goal_yaws import goal_poses, in_place_goal_poses, yaw_order
 from planner.ik import IK
-from planner.in_place import in_place_candidates, poses_close
+from planner.in_place import assembled_base, in_place_candidates
 from planner.motion import JointPlanner
 from planner.outcome import (
     Attempt,
@@ -217,7 +217,7 @@ def attempt_in_place(
 ) -> Attempt:
     """One candidate whose base already lies at its goal at ``yaw`` (planner.in_place):
     the base does not move (no grasp, no steps; its final is its initial pose), the other
-    part is planned to it; if that one too is already assembled on it, nothing moves."""
+    part is planned to it."""
     task = problem.task
     base_name, other_name = _roles(problem, cand)
     base, other = problem.parts[base_name], problem.parts[other_name]
@@ -229,36 +229,27 @@ def attempt_in_place(
     )  # fmt: skip
     base_final, other_final, retracted = in_place_goal_poses(task, cand, base.initial)
     rec = StepRecorder(ctx.start.copy(), ctx.f_open)
-    planners: list[PartPlanner] = []
-    if poses_close(other.initial, other_final):
-        other_final = other.initial.copy()  # assembled already: it stays too
-    else:
-        pp = PartPlanner(
-            ctx, other, Goal(retracted, cand.other_grasps, other_final), [base], task.table
-        )
-        planners.append(pp)
-        free = ctx.free_circles.setdefault(other_name, {})
-        pp.share_free(free, [base_name])  # the base is where it lies: one of "anywhere"
-        try:
-            rec = pp.plan(rec)
-        except PartFailure as exc:
-            out.stage, out.outcome, out.cause, out.part = (
-                Stage.MOTION, str(exc), exc.cause, exc.part
-            )  # fmt: skip
-        except SearchFailure as exc:
-            out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
-        finally:
-            pp.keep_evaluated()
-            if pp.graph is not None:
-                out.graphs[other_name] = pp.graph.describe(pp.chosen)
-        out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
-        if out.stage is Stage.MOTION:
-            out.graphs = {}
-            out.seconds = ctx.clock.elapsed() - t0
-            return out
-    _found(ctx, out, rec, planners)
-    if not out.steps:  # nothing moves: the format's one step, the arm standing still
-        out.steps = [rec.still()]
+    pp = PartPlanner(
+        ctx, other, Goal(retracted, cand.other_grasps, other_final), [base], task.table
+    )
+    free = ctx.free_circles.setdefault(other_name, {})
+    pp.share_free(free, [base_name])  # the base is where it lies: one of "anywhere"
+    try:
+        rec = pp.plan(rec)
+    except PartFailure as exc:
+        out.stage, out.outcome, out.cause, out.part = Stage.MOTION, str(exc), exc.cause, exc.part
+    except SearchFailure as exc:
+        out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
+    finally:
+        pp.keep_evaluated()
+        if pp.graph is not None:
+            out.graphs[other_name] = pp.graph.describe(pp.chosen)
+    out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
+    if out.stage is Stage.MOTION:
+        out.graphs = {}
+        out.seconds = ctx.clock.elapsed() - t0
+        return out
+    _found(ctx, out, rec, [pp])
     out.finals = {base_name: base_final, other_name: other_final}
     out.seconds = ctx.clock.elapsed() - t0
     return out
@@ -276,14 +267,31 @@ def in_place_attempts(
     for idx, cand, yaw in in_place_candidates(problem):
         if ctx.clock.expired() or (not ctx.options.best and any(a.found for a in out)):
             break
-        base_name, other_name = _roles(problem, cand)
-        other, base_initial = problem.parts[other_name], problem.parts[base_name].initial
-        _, other_final, _ = in_place_goal_poses(problem.task, cand, base_initial)
-        if other_name in stuck_names and not poses_close(other.initial, other_final):
+        if _roles(problem, cand)[1] in stuck_names:
             continue
         label = f"{_label(problem, cand, idx, yaw)} (base in place)"
         out.append(attempt_in_place(ctx, problem, cand, yaw, label))
     return out, len(out)
+
+
+def already_assembled(ctx: Context, problem: Problem) -> Attempt | None:
+    """The found attempt in which nothing moves, when the parts already lie assembled
+    with the base at ``assembly.at`` (``planner.in_place.assembled_base``), else None.
+    Its one step is a move that stays where the arm is: check-plan wants a found plan's
+    steps non-empty."""
+    base_name = assembled_base(problem)
+    if base_name is None:
+        return None
+    other_name = next(n for n in problem.names if n != base_name)
+    T = problem.parts[base_name].initial
+    out = Attempt(
+        f"base {base_name} at assembly.at with {other_name} assembled on it: nothing moves",
+        Stage.DONE, "found", base=base_name, yaw=math.atan2(T[1, 0], T[0, 0]),
+    )  # fmt: skip
+    out.steps = [StepRecorder(ctx.start.copy(), ctx.f_open).still()]
+    out.cost = (0.0, 0.0)
+    out.finals = {n: problem.parts[n].initial.copy() for n in problem.names}
+    return out
 
 
 def in_place_names(problem: Problem, best: Attempt) -> list[str]:
@@ -379,6 +387,9 @@ def search(ctx: Context, problem: Problem) -> SearchResult:
         for i, c in enumerate(problem.candidates)
         if c.status is not CandidateStatus.OK
     ]
+    done = already_assembled(ctx, problem)
+    if done is not None:
+        return SearchResult(attempts + [done], None, t_setup)
     stuck = ungraspable_parts(ctx, problem)
     placed, n_placed = in_place_attempts(ctx, problem, stuck)
     attempts += placed
@@ -453,7 +464,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
         label=best.label,
         placement=best.placement,
         yaw_deg=round(math.degrees(best.yaw), 1),
-        direction=np.round(best.direction, 3).tolist(),
+        direction=None if best.direction is None else np.round(best.direction, 3).tolist(),
     )
     kept = in_place_names(problem, best)
     if kept:
