@@ -38,6 +38,11 @@ def in_place_yaw(
     below the part's) turned about z and put at ``at`` (2,) on a table of ``height`` [m];
     None when it is not, within IN_PLACE_POS_TOL (origin xy from ``at``, height) and
     IN_PLACE_ANG_TOL (tilt). Any yaw: the format allows every one, not our grid's."""
+    # W's origin is the part's less the tilted placement height: a quick bound first
+    # (the search asks this of every candidate of every query)
+    reach = tol.IN_PLACE_POS_TOL + abs(base_in_table[2, 3]) * math.sin(tol.IN_PLACE_ANG_TOL)
+    if math.hypot(pose[0, 3] - at[0], pose[1, 3] - at[1]) > reach:
+        return None
     W = pose @ inverse(base_in_table)  # T(at, height) @ Rz(yaw) when in place
     off = math.hypot(W[0, 3] - at[0], W[1, 3] - at[1])
     tilt = math.acos(min(1.0, max(-1.0, float(W[2, 2]))))
