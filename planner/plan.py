@@ -210,6 +210,10 @@ def summary(doc: dict) -> str:
         f"(placement {chosen.get('placement', '?')}, yaw {chosen.get('yaw_deg', '?')} deg, "
         f"insert along {chosen.get('direction', '?')})",
         "  regrasps: " + ", ".join(f"{k} {v}" for k, v in regrasps.items()),
+    ]
+    if chosen.get("in_place"):  # parts the plan leaves where they lie
+        lines.append(f"  in place, not moved: {', '.join(chosen['in_place'])}")
+    lines += [
         f"  {len(steps)} steps, {moves} motions; candidates: {online} tried online, "
         f"{len(cands) - online} rejected offline",
     ]

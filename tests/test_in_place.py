@@ -24,6 +24,7 @@ from graspdb.transforms import rot_z, translation
 from planner.context import Options
 from planner.goal_yaws import in_place_yaw
 from planner.in_place import in_place_candidates, poses_close
+from planner.plan import summary
 from planner.problem import load_problem
 from planner.search import plan_task
 from planner.sequence_plan import plan_sequence_task
@@ -223,6 +224,7 @@ def test_a_plate_no_grasp_can_lift_at_the_spot_still_gets_its_plan(kit, check_pl
     _valid(plan, check_plan)
     assert plan["base_part"] == "A" and _grasped(plan) == {"B"}
     _stays(plan, "A")
+    assert "in place, not moved: A" in summary(plan)
     # 5 mm off it must be moved, and cannot be: infeasible, the plate named
     plan = plan_task(db, _task(tasks["plate"], {"A": _at(2.2, flat, 0.005)}, d), Options(seed=0))
     assert plan["status"] == "infeasible"
