@@ -23,12 +23,12 @@ from graspdb.task import load_task, parse_task, pose_spec
 from graspdb.transforms import rot_z, translation
 from planner.context import Options
 from planner.goal_yaws import in_place_yaw
-from planner.in_place import in_place_candidates, poses_close
+from planner.in_place import assembled_base, in_place_candidates, poses_close
 from planner.plan import summary
 from planner.problem import load_problem
 from planner.search import plan_task
 from planner.sequence_plan import plan_sequence_task
-from tests.conftest import TASKS, TEST_DB
+from tests.conftest import TASKS
 
 AT = (0.5, 0.0)
 OK = CandidateStatus.OK
@@ -166,11 +166,11 @@ def test_in_place_yaw_finds_any_yaw_within_the_tolerances_only():
     assert not poses_close(np.eye(4), rot_z(0.006))
 
 
-def test_nothing_in_place_in_the_paper_task_leaves_its_search_as_it_was():
+def test_nothing_in_place_in_the_paper_task_leaves_its_search_as_it_was(demo_db):
     """The general case: no candidate is in place (the search order is the stored one)."""
-    with Database(TEST_DB) as db:
-        problem = load_problem(db, load_task(TASKS / "paper.toml"))
+    problem = load_problem(demo_db, load_task(TASKS / "paper.toml"))
     assert in_place_candidates(problem) == []
+    assert assembled_base(problem) is None
 
 
 # -------------------------------------------------------------------- format 1
