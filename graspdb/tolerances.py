@@ -244,3 +244,8 @@ CAD_CONTACT_TOL = 1e-4
 CAD_CONTACT_RESOLUTION = 1e-5  # [m] an exact mesh depth is measured to within this
 CAD_CONTACT_BUDGET = 400_000  # signed-distance evaluations of one exact depth at most
 CAD_CONTACT_REFUSE_BUDGET = 20_000  # ... and once a point is deeper than the bound
+# --- parts already in place (planner/in_place.py): a part that lies where its final pose
+# would be stays there. Half the checker's pose tolerances (1 mm, 0.01 rad), so that its
+# final (= its initial) and the parts placed against it are still within them.
+IN_PLACE_POS_TOL = 5e-4  # [m] base origin from assembly.at (xy) and from its placement (z)
+IN_PLACE_ANG_TOL = 5e-3  # [rad] tilt off the stable placement; a placed part's pose error

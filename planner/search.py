@@ -8,6 +8,11 @@ graph (``planner.part_planner``). The first plan found is returned (or, with ``b
 the cheapest of all); with none, every candidate tried is reported with the reason it
 failed and its cause.
 
+A base that already lies at its goal (``planner.in_place``: at ``assembly.at`` in a
+stable placement, any yaw) is tried first and not moved: the candidates of its placement
+at the yaw it lies at (``attempt_in_place``), only the other part planned, or nothing if
+that one is assembled on it already. Then the loop above, as if nothing were in place.
+
 ``plan_problem`` is three steps: ``setup`` (the robot, the world and the checks of the
 task), ``search`` (the candidate loop, ``candidate_loop``) and ``document`` (the plan).
 """
@@ -25,8 +30,9 @@ from graspdb.errors import PlanningError, SearchFailure, TaskError
 from graspdb.store import CandidateRow, CandidateStatus, Database
 from graspdb.task import Task, resting_error
 from planner.context import Clock, Context, Options
-from planner.goal_yaws import goal_poses, yaw_order
+from planner.goal_yaws import goal_poses, in_place_goal_poses, yaw_order
 from planner.ik import IK
+from planner.in_place import assembled_base, in_place_candidates
 from planner.motion import JointPlanner
 from planner.outcome import (
     Attempt,
@@ -243,6 +249,94 @@ def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPla
     out.cost = (round(graph_cost, 9), length)
 
 
+def attempt_in_place(
+    ctx: Context, problem: Problem, cand: CandidateRow, yaw: float, label: str
+) -> Attempt:
+    """One candidate whose base already lies at its goal at ``yaw`` (planner.in_place):
+    the base does not move (no grasp, no steps; its final is its initial pose), the other
+    part is planned to it."""
+    task = problem.task
+    base_name, other_name = _roles(problem, cand)
+    base, other = problem.parts[base_name], problem.parts[other_name]
+    _reset(ctx, problem)
+    t0 = ctx.clock.elapsed()
+    out = Attempt(
+        label, Stage.GOAL, "", base=base_name, placement=cand.placement_idx, yaw=yaw,
+        direction=cand.direction,
+    )  # fmt: skip
+    base_final, other_final, retracted = in_place_goal_poses(task, cand, base.initial)
+    rec = StepRecorder(ctx.start.copy(), ctx.f_open)
+    pp = PartPlanner(
+        ctx, other, Goal(retracted, cand.other_grasps, other_final), [base], task.table
+    )
+    free = ctx.free_circles.setdefault(other_name, {})
+    pp.share_free(free, [base_name])  # the base is where it lies: one of "anywhere"
+    try:
+        rec = pp.plan(rec)
+    except PartFailure as exc:
+        out.stage, out.outcome, out.cause, out.part = Stage.MOTION, str(exc), exc.cause, exc.part
+    except SearchFailure as exc:
+        out.stage, out.outcome, out.cause = Stage.MOTION, str(exc), Cause.MOTIONS
+    finally:
+        pp.keep_evaluated()
+        if pp.graph is not None:
+            out.graphs[other_name] = pp.graph.describe(pp.chosen)
+    out.graph_sizes = {k: g["size"] for k, g in out.graphs.items()}
+    if out.stage is Stage.MOTION:
+        out.graphs = {}
+        out.seconds = ctx.clock.elapsed() - t0
+        return out
+    _found(ctx, out, rec, [pp])
+    out.finals = {base_name: base_final, other_name: other_final}
+    out.seconds = ctx.clock.elapsed() - t0
+    return out
+
+
+def in_place_attempts(
+    ctx: Context, problem: Problem, stuck: list[Attempt]
+) -> tuple[list[Attempt], int]:
+    """The candidates whose base lies in place, tried first (``attempt_in_place``) until
+    one is found (all with ``best``); with ``stuck`` (parts no grasp lifts where they
+    lie), only those that never grasp a stuck part. Returns the attempts and how many
+    (candidate, yaw) were tried."""
+    stuck_names = {a.part for a in stuck}
+    out: list[Attempt] = []
+    for idx, cand, yaw in in_place_candidates(problem):
+        if ctx.clock.expired() or (not ctx.options.best and any(a.found for a in out)):
+            break
+        if _roles(problem, cand)[1] in stuck_names:
+            continue
+        label = f"{_label(problem, cand, idx, yaw)} (base in place)"
+        out.append(attempt_in_place(ctx, problem, cand, yaw, label))
+    return out, len(out)
+
+
+def already_assembled(ctx: Context, problem: Problem) -> Attempt | None:
+    """The found attempt in which nothing moves, when the parts already lie assembled
+    with the base at ``assembly.at`` (``planner.in_place.assembled_base``), else None.
+    Its one step is a move that stays where the arm is: check-plan wants a found plan's
+    steps non-empty."""
+    base_name = assembled_base(problem)
+    if base_name is None:
+        return None
+    other_name = next(n for n in problem.names if n != base_name)
+    T = problem.parts[base_name].initial
+    out = Attempt(
+        f"base {base_name} at assembly.at with {other_name} assembled on it: nothing moves",
+        Stage.DONE, "found", base=base_name, yaw=math.atan2(T[1, 0], T[0, 0]),
+    )  # fmt: skip
+    out.steps = [StepRecorder(ctx.start.copy(), ctx.f_open).still()]
+    out.cost = (0.0, 0.0)
+    out.finals = {n: problem.parts[n].initial.copy() for n in problem.names}
+    return out
+
+
+def in_place_names(problem: Problem, best: Attempt) -> list[str]:
+    """The parts a found plan leaves where they lie (it never grasps them)."""
+    moved = {s["part"] for s in best.steps if s["type"] == "grasp"}
+    return [n for n in problem.names if n not in moved]
+
+
 def _roles(problem: Problem, cand: CandidateRow) -> tuple[str, str]:
     a, b = problem.names
     return (a, b) if cand.base == "A" else (b, a)
@@ -346,9 +440,16 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
         for i, c in enumerate(problem.candidates)
         if c.status is not CandidateStatus.OK
     ]  # fmt: skip
+    done = already_assembled(ctx, problem)
+    if done is not None:
+        return SearchResult(attempts + [done], None, t_setup)
     stuck = ungraspable_parts(ctx, problem)
+    placed, n_placed = in_place_attempts(ctx, problem, stuck)
+    attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, None, t_setup)
+        return SearchResult(attempts + stuck, _stopped(ctx, attempts) if placed else None, t_setup)
+    if any(a.found for a in attempts) and not ctx.options.best:
+        return SearchResult(attempts, None, t_setup)
 
     def yaws_for(idx, cand):
         base, other = (problem.parts[n] for n in _roles(problem, cand))
@@ -369,6 +470,7 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
         )
 
     accepted = [(i, c) for i, c in enumerate(problem.candidates) if c.status is CandidateStatus.OK]
+    m = ctx.options.max_candidates
     attempts += candidate_loop(
         accepted,
         yaws_for,
@@ -377,13 +479,16 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
         ),
         best=ctx.options.best,
         expired=ctx.clock.expired,
-        max_attempts=ctx.options.max_candidates,
+        max_attempts=None if m is None else max(0, m - n_placed),
         rejected=rejected,
     )
-    stopped = None
+    return SearchResult(attempts, _stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts))
+
+
+def _stopped(ctx: Context, attempts: list[Attempt]) -> str | None:
     if ctx.clock.expired() and not any(a.found for a in attempts):
-        stopped = f"time limit of {ctx.options.time_limit:g} s reached"
-    return SearchResult(attempts, stopped, t_setup, cut=_cut(ctx, attempts))
+        return f"time limit of {ctx.options.time_limit:g} s reached"
+    return None
 
 
 def _cut(ctx: Context, attempts: list[Attempt]) -> str | None:
@@ -424,8 +529,11 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
         label=best.label,
         placement=best.placement,
         yaw_deg=round(math.degrees(best.yaw), 1),
-        direction=np.round(best.direction, 3).tolist(),
+        direction=None if best.direction is None else np.round(best.direction, 3).tolist(),
     )
+    kept = in_place_names(problem, best)
+    if kept:
+        search_info["chosen"]["in_place"] = kept
     found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
         status=PlanStatus.FOUND,
