@@ -390,7 +390,8 @@ class World:
         self._last_q = x[self.robot.arm_idx_q]  # a copy (fancy indexing), for detach()
         if not pin.computeCollisions(self.model, self.data, c.manager, x, True):
             return True
-        return self._mesh_pair.any() and self._mesh_ok(c, x, m)
+        # a Python bool: OMPL's nanobind callback refuses numpy's (std::bad_cast)
+        return bool(self._mesh_pair.any()) and self._mesh_ok(c, x, m)
 
     def _mesh_ok(self, c: Checker, x: np.ndarray, margin: float) -> bool:
         """After a collision was found: True if every colliding pair is the held part

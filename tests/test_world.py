@@ -216,6 +216,9 @@ def test_margin_is_a_distance_to_the_environment(world):
     assert world.is_valid(q, 0.04, 0.0)
     assert world.is_valid(q, 0.04, 0.003)
     assert not world.is_valid(q, 0.04, 0.01)
+    # Python bools both ways: OMPL's callback raises std::bad_cast on numpy's
+    assert type(world.is_valid(q, 0.04, 0.0)) is bool
+    assert type(world.is_valid(q, 0.04, 0.01)) is bool
     assert world.collisions(q, 0.04, 0.01) and not world.collisions(q, 0.04, 0.0)
 
 
