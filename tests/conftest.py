@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -138,3 +139,24 @@ def run_check_plan(plan: dict | Path, tmp_path: Path, require_timed: bool = True
 def check_plan(tmp_path):
     """check_plan(plan, require_timed=True) -> the checker's report; asserts nothing."""
     return lambda plan, require_timed=True: run_check_plan(plan, tmp_path, require_timed)
+
+
+_TEST_DB_SHA: list[str] = []
+
+
+def _test_db_sha() -> str:
+    return hashlib.sha256(TEST_DB.read_bytes()).hexdigest() if TEST_DB.exists() else ""
+
+
+def pytest_sessionstart(session):
+    _TEST_DB_SHA.append(_test_db_sha())
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """A test that opened the committed database instead of a copy changed its bytes
+    (Database switches a file to WAL): fail the run rather than leave it dirty."""
+    if _TEST_DB_SHA and _test_db_sha() != _TEST_DB_SHA[0]:
+        session.config.get_terminal_writer().line(
+            f"FAILED: a test changed {TEST_DB}: open a copy (the demo_db fixture)", red=True
+        )
+        session.exitstatus = 1

@@ -100,13 +100,12 @@ def test_a_search_cut_by_its_time_limit_is_not_found_within_the_limits(tmp_path)
     assert limits and "time limit of 0.001 s" in limits[0]["detail"], plan["search"]["causes"]
 
 
-def test_unreachable_is_shown_over_the_last_levels_yaw_grid():
+def test_unreachable_is_shown_over_the_last_levels_yaw_grid(demo_db):
     """Beyond the arm's reach at every goal yaw of every level: complete, after the
     widening ran to its last level (the yaw grid of the model)."""
-    with Database(TEST_DB) as db:
-        from planner.search import plan_task
+    from planner.search import plan_task
 
-        plan = plan_task(db, load_task(TASKS / "unreachable.toml"), Options(seed=0))
+    plan = plan_task(demo_db, load_task(TASKS / "unreachable.toml"), Options(seed=0))
     s = plan["search"]
     assert plan["status"] == "infeasible" and s["complete"] is True
     levels = s["widening"]
@@ -163,8 +162,10 @@ def test_the_levels_widen_every_cap():
 
 
 @pytest.fixture(scope="module")
-def paper_ctx():
-    with Database(TEST_DB) as db:
+def paper_ctx(tmp_path_factory):
+    path = tmp_path_factory.mktemp("paper") / "demo.sqlite"
+    shutil.copy(TEST_DB, path)  # opening the committed file would switch it to WAL
+    with Database(path) as db:
         problem = load_problem(db, load_task(TASKS / "paper.toml"))
     return problem
 
