@@ -280,6 +280,36 @@ def remove_crossings(v: np.ndarray, f: np.ndarray, where: str):
     return v, f, removed
 
 
+def meshfix_shell(v: np.ndarray, f: np.ndarray, where: str, why: str):
+    """Repair one self-intersecting shell with MeshFix (Attene 2010, through pymeshfix),
+    where ``remove_crossings`` gave up (``why``). Returns (v, f, operation).
+
+    pymeshfix is GPL-3.0 (its wheels' classifier says AGPL-3.0), so it is an optional
+    dependency of this BSD-3-Clause project (``pip install graspdb[meshfix]``), used only
+    when installed; without it the shell is refused, naming the install.
+    """
+    try:
+        import pymeshfix  # optional (GPL-3.0): imported only when our own repair gave up
+    except ImportError:
+        raise MeshError(
+            f"{where}: the mesh intersects itself and could not be repaired ({why}); "
+            "MeshFix can repair it: pip install pymeshfix"
+        ) from None
+    mv, mf = pymeshfix.clean_from_arrays(
+        np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int32)
+    )
+    mv, mf = np.asarray(mv, dtype=np.float64), np.asarray(mf, dtype=np.int64).reshape(-1, 3)
+    if len(mf) == 0 or not is_closed(mf) or len(crossing_faces(mv, mf)):
+        raise MeshError(
+            f"{where}: the mesh intersects itself and could not be repaired ({why}; "
+            "MeshFix left it open or crossing)"
+        )
+    if signed_volume(mv, mf) < 0:
+        mf = mf[:, ::-1].copy()
+    n = len(crossing_faces(v, f))
+    return mv, mf, f"MeshFix removed the self-intersections ({n} crossing faces) and refilled"
+
+
 # ------------------------------------------------------------------ shells
 
 

@@ -13,7 +13,8 @@ What meshes from CAD exports, scans and asset packs have, and what is done:
   dihedral term); a sheet that then encloses no volume (a stray face, an
   internal wall) is dropped;
 - a shell whose triangles cross each other has the crossing triangles removed
-  and the holes filled again (MeshFix's approach, at most a few rounds);
+  and the holes filled again (MeshFix's approach, at most a few rounds); where that
+  gives up, MeshFix itself (pymeshfix, an optional GPL dependency) repairs the shell;
 - a shell wound inside out is inverted, unless it lies inside another shell,
   where the file meant a cavity; several shells are united with manifold3d
   (exact booleans), which resolves the intersections between overlapping bodies.
@@ -45,6 +46,7 @@ from graspdb.mesh_ops import (
     fill_holes,
     fix_winding,
     is_closed,
+    meshfix_shell,
     remove_crossings,
     signed_volume,
     split_sheets,
@@ -176,9 +178,18 @@ def repair_mesh(
         if abs(signed_volume(sv, sf)) <= tol.MESH_MIN_VOLUME:
             dropped += 1
             continue
-        sv, sf, removed = remove_crossings(sv, sf, where)
-        if removed:
-            ops.append(f"removed {removed} self-intersecting faces and filled the gap")
+        try:
+            cv, cf, removed = remove_crossings(sv, sf, where)
+            why = "" if is_closed(cf) else "removing the crossing faces left it open"
+        except MeshError as exc:
+            why = str(exc).split("repaired (", 1)[-1].rstrip(")")
+        if why:  # ours gave up: MeshFix, if installed (mesh_ops.meshfix_shell)
+            sv, sf, what = meshfix_shell(sv, sf, where, why)
+            ops.append(what)
+        else:
+            sv, sf = cv, cf
+            if removed:
+                ops.append(f"removed {removed} self-intersecting faces and filled the gap")
         shells.append((sv, sf))
     if flipped:
         ops.append(f"made the winding consistent ({flipped} faces flipped)")

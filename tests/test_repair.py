@@ -336,3 +336,69 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
         timeout=1800,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+
+
+def _folded_tube(depth: float) -> tuple[np.ndarray, np.ndarray]:
+    """A socket-like tube (bore 5.1 mm, wall 1.4 mm, 10 mm tall, 64 facets, rings of
+    vertices up its outer wall) whose outer wall is pushed in by ``depth`` [m] over a
+    patch: one shell whose outer wall crosses its bore (a fold). Our repair gives up."""
+    import manifold3d as m3d
+
+    r_in, r_out, h, rings = 5.1, 6.5, 10.0, 6
+    prof = [(r_in, 0.0), (r_out, 0.0)] + [(r_out, h * k / rings) for k in range(1, rings)]
+    prof += [(r_out, h), (r_in, h)] + [(r_in, h * k / rings) for k in range(rings - 1, 0, -1)]
+    man = m3d.Manifold.revolve(m3d.CrossSection([np.asarray(prof)]), circular_segments=64)
+    out = man.to_mesh64()
+    v = np.asarray(out.vert_properties, dtype=np.float64)[:, :3] * 1e-3
+    f = np.asarray(out.tri_verts, dtype=np.int64)
+    r, th = np.linalg.norm(v[:, :2], axis=1), np.arctan2(v[:, 1], v[:, 0])
+    sel = (r > 6e-3) & (np.abs(th) < 0.15) & (v[:, 2] > 1e-3) & (v[:, 2] < 9e-3)
+    v[sel, :2] *= ((r[sel] - depth) / r[sel])[:, None]
+    return v, f
+
+
+def test_a_folded_shell_is_repaired_by_meshfix_and_measured():
+    from graspdb.mesh_ops import crossing_faces, is_closed, remove_crossings
+
+    v, f = _folded_tube(1.5e-3)
+    assert len(crossing_faces(v, f)) > 0
+    # ours alone gives up on it (it leaves the shell open)
+    cv, cf, _ = remove_crossings(v, f, "fold")
+    assert not is_closed(cf)
+    v2, f2, rep, _ = repair_mesh(v, f, "fold", max_distance=1.3e-3)
+    assert _closed(v2, f2) and len(crossing_faces(v2, f2)) == 0
+    assert any(op.startswith("MeshFix removed the self-intersections") for op in rep.operations)
+    # the fold (1.5 mm deep, 0.1 mm through the bore) is gone: measured as ever
+    assert 0.8e-3 < rep.hausdorff <= 1.3e-3 and rep.step > 0
+    a = repair_mesh(v, f, "fold", max_distance=1.3e-3)
+    assert geometry_sha256(a[0], a[1]) == geometry_sha256(v2, f2)  # deterministic
+    with pytest.raises(MeshError, match=r"moves the surface by up to .* --max-repair 1\.\d"):
+        repair_mesh(v, f, "fold")  # the default bound: 1 % of the diagonal, 0.21 mm
+
+
+def test_without_pymeshfix_the_fold_is_refused_naming_it(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pymeshfix", None)  # import fails
+    v, f = _folded_tube(1.5e-3)
+    with pytest.raises(MeshError, match=r"intersects itself .* pip install pymeshfix"):
+        repair_mesh(v, f, "fold", max_distance=np.inf)
+
+
+def test_cli_builds_a_folded_socket_and_refuses_one_that_moves_too_far(tmp_path):
+    runner = CliRunner()
+    db = tmp_path / "g.sqlite"
+    for name, depth in (("fold_small", 1.5e-3), ("fold_deep", 3e-3)):
+        v, f = _folded_tube(depth)
+        trimesh.Trimesh(v, f, process=False).export(tmp_path / f"{name}.stl")
+    args = ["--db", str(db), "--samples", "300", "--max-repair", "1.3"]
+    ok = runner.invoke(cli, ["build", str(tmp_path / "fold_small.stl"), *args])
+    assert ok.exit_code == 0, ok.output
+    assert "fold_small: built" in ok.output and "MeshFix removed" in ok.output
+    assert re.search(r"Hausdorff 1\.\d+ mm", ok.output)
+    before = _rows(db)
+    bad = runner.invoke(cli, ["build", str(tmp_path / "fold_deep.stl"), *args])
+    assert bad.exit_code == 2
+    lines = [ln for ln in bad.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "moves the surface by up to 1.5" in lines[0]
+    assert _rows(db) == before
