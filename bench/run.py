@@ -8,6 +8,7 @@ import sys
 SUITES = (
     "bench.bench_build",
     "bench.bench_repair",
+    "bench.bench_cad_build",
     "bench.bench_distributed",
     "bench.bench_plan",
     "bench.bench_sequence",

@@ -33,6 +33,8 @@ from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
+from graspdb.surface_distance import Surface, grid_samples
+from graspdb.surface_distance import inside as inside_solid
 from graspdb.transforms import Piece
 
 
@@ -83,30 +85,24 @@ def reflex_edges(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     bad = (~mesh.face_adjacency_convex) & (mesh.face_adjacency_angles > tol.REFLEX_ANGLE)
     # A sliver triangle (a boolean's T-junction) has no meaningful normal: its edges are
     # not reflex edges of the solid (its neighbours' are, and are found through them).
+    # Its height is over its own longest edge: a fine tessellation's small faces are not
+    # slivers because the mesh has a long edge elsewhere.
     fa = mesh.face_adjacency
     e = mesh.face_adjacency_edges
     length = np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1)
-    height = 2 * mesh.area_faces / np.maximum(mesh.edges_unique_length.max(), 1e-12)
+    tri = mesh.triangles
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    height = 2 * mesh.area_faces / np.maximum(longest, 1e-12)
     thin = (height[fa[:, 0]] < tol.DECOMPOSE_SLIVER) | (height[fa[:, 1]] < tol.DECOMPOSE_SLIVER)
     bad &= ~thin & (length > tol.DECOMPOSE_SLIVER)
     return e[bad], fa[bad]
 
 
-def _best_plane(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float] | None:
-    """The cutting plane (n, d) with n . x = d for a non-convex piece, or None.
-
-    Candidates per reflex edge: its dihedral angle's bisector, the bisector turned by
-    +-DECOMPOSE_TURN about the edge, and its two faces' planes. Score: the distinct
-    reflex *lines* a plane contains (a boolean's T-junctions split one edge into
-    collinear segments), 0 for a plane that passes through a vertex off those lines
-    (manifold3d's split through such coincidences was measured to add volume), and a
-    face's plane only when axis-aligned and holding three lines or more (a bore's flat
-    bottom: its whole rim; on a curved surface a face plane is a tangent plane and chips
-    off slivers). The first best plane in edge order wins: deterministic.
-    """
-    e, f = reflex_edges(mesh)
-    if not len(e):
-        return None
+def _candidates(mesh: trimesh.Trimesh, e: np.ndarray, f: np.ndarray, turned: bool = False):
+    """Candidate cutting planes of the reflex edges e (e, 2) with faces f (e, 2): unit
+    normals (c, 3), offsets (c,), and whether each is a face's plane (c,), deduplicated
+    (first occurrence kept, in edge order). turned: only the bisectors turned by
+    +-DECOMPOSE_TURN (the fallback when no other plane may cut)."""
     V, N = mesh.vertices, mesh.face_normals
     p0, p1 = V[e[:, 0]], V[e[:, 1]]
     u = p1 - p0
@@ -116,47 +112,152 @@ def _best_plane(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float] | None:
     bis = np.where(nb[:, None] > 1e-9, bis / np.maximum(nb, 1e-12)[:, None], N[f[:, 0]])
     c, s_ = math.cos(tol.DECOMPOSE_TURN), math.sin(tol.DECOMPOSE_TURN)
     side = np.cross(u, bis)  # both bis and side are perpendicular to the edge
-    cands = [bis, c * bis + s_ * side, c * bis - s_ * side, N[f[:, 0]], N[f[:, 1]]]
+    if turned:
+        cands = [c * bis + s_ * side, c * bis - s_ * side, np.full_like(bis, np.nan)]
+    else:
+        cands = [bis, np.full_like(bis, np.nan), np.full_like(bis, np.nan)]
+    # The axis planes that hold the edge: a ring of a surface of revolution about an axis
+    # (a fillet, a groove) lies in one, and one cut there removes the whole ring.
+    for a in np.eye(3):
+        cands.append(np.where((np.abs(u @ a) < 1e-9)[:, None], a, np.nan))
+    cands += [N[f[:, 0]], N[f[:, 1]]]
     k_c = len(cands)
     normals = np.stack(cands, axis=1).reshape(-1, 3)
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    offsets = np.einsum("ij,ij->i", normals, np.repeat(p0, k_c, axis=0))
-    eps = tol.DECOMPOSE_PLANE_TOL
-    on = (np.abs(p0 @ normals.T - offsets) < eps) & (np.abs(p1 @ normals.T - offsets) < eps)
-    line = _line_ids(p0, u)
-    score = np.array([len(np.unique(line[on[:, k]])) for k in range(on.shape[1])])
-    s = V @ normals.T - offsets  # (n_vertices, candidates)
-    near = np.abs(s) < eps
-    on_lines = np.zeros_like(near)
-    for k in range(on.shape[1]):  # vertices of the reflex lines the plane holds
-        ids = np.unique(line[on[:, k]])
-        ends = np.unique(e[np.isin(line, ids)].ravel())
-        on_lines[ends, k] = True
-    score = np.where((near & ~on_lines).any(axis=0), 0, score)
-    face = np.tile(np.arange(k_c) >= 3, len(e))
+    face = np.tile(np.arange(k_c) >= k_c - 2, len(e))
     aligned = np.isclose(np.abs(normals).max(axis=1), 1.0, rtol=0, atol=1e-12)
-    score = np.where(face & ((score < 3) | ~aligned), 0, score)
-    splits = ((s > eps).any(axis=0)) & ((s < -eps).any(axis=0))
-    score = np.where(splits, score, -1)
-    k = int(np.argmax(score))
-    if score[k] <= 0:  # only degenerate planes left: the plain bisector of the first edge
-        k = 0 if splits[0] else int(np.argmax(splits))
-        if not splits[k]:
-            return None
-    if face[k]:
-        # A face's plane is moved DECOMPOSE_OFFSET off that face, along its outward normal:
-        # manifold3d's split exactly through a coplanar face leaves a zero-thickness skin
-        # (measured on a blind bore's floor). The piece under it keeps a ring that thin
-        # and is taken as its hull (see _near_convex).
-        return normals[k], float(offsets[k]) + tol.DECOMPOSE_OFFSET
-    return normals[k], float(offsets[k])
+    # only an axis-aligned face plane may cut (see _best_plane)
+    keep = np.isfinite(normals).all(axis=1) & (~face | aligned)
+    normals, face = normals[keep], face[keep]
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = np.einsum("ij,ij->i", normals, np.repeat(p0, k_c, axis=0)[keep])
+    # one plane, however many edges propose it: canonical sign, then rounded
+    sgn = np.sign(normals[np.arange(len(normals)), np.argmax(np.abs(normals) > 1e-9, axis=1)])
+    key = np.round(np.hstack([normals * sgn[:, None] * 1e9, offsets[:, None] * sgn[:, None] * 1e8]))
+    key = np.hstack([key, face[:, None]])
+    _, first = np.unique(key, axis=0, return_index=True)
+    first = np.sort(first)
+    return normals[first], offsets[first], face[first]
 
 
-def _near_convex(mesh: trimesh.Trimesh) -> bool:
-    """True when the piece's hull adds no more than DECOMPOSE_OFFSET of thickness over its
-    surface (a sliver, or a face plane's offset ring): it is taken as its hull."""
-    hull = mesh.convex_hull
-    return hull.volume - abs(mesh.volume) <= tol.DECOMPOSE_OFFSET * hull.area
+def _best_plane(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float] | None:
+    """The cutting plane (n, d) with n . x = d for a non-convex piece, or None.
+
+    Candidates per reflex edge (``_candidates``): its dihedral angle's bisector, the
+    bisector turned by +-DECOMPOSE_TURN about the edge, the axis planes that hold it and
+    its two faces' planes. Score: the distinct reflex *lines* a plane contains (a
+    boolean's T-junctions split one edge into collinear segments), and a face's plane
+    only when axis-aligned and holding three lines or more (a bore's flat bottom: its
+    whole rim; on a curved surface a face plane is a tangent plane and chips off
+    slivers). A plane that passes through a vertex off those lines is not used
+    (manifold3d's split through such coincidences was measured to add volume). Among
+    the best, the one that leaves the most reflex lines on its smaller side wins (it
+    halves a bore's ring of radial planes, rather than chipping off one facet), then
+    the first in edge order: deterministic.
+    """
+    e, f = reflex_edges(mesh)
+    if not len(e):
+        return None
+    V = mesh.vertices
+    p0, p1 = V[e[:, 0]], V[e[:, 1]]
+    u = (p1 - p0) / np.linalg.norm(p1 - p0, axis=1, keepdims=True)
+    line = _line_ids(p0, u)
+    # one representative edge per line, for scoring: lines (l,), their end points
+    _, rep = np.unique(line, return_index=True)
+    a, b, mid = p0[rep], p1[rep], (p0[rep] + p1[rep]) / 2
+    for turned in (False, True):
+        plane = _first_valid(mesh, e, line, (a, b, mid), _candidates(mesh, e, f, turned))
+        if plane is not None:
+            return plane
+    # only degenerate planes left: the plain bisector of the first edge that splits
+    n, d = _candidates(mesh, e[:1], f[:1])[:2]
+    dist = V @ n[0] - d[0]
+    eps = tol.DECOMPOSE_PLANE_TOL
+    if (dist > eps).any() and (dist < -eps).any():
+        return n[0], float(d[0])
+    return None
+
+
+def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None:
+    """The best of the candidate planes ``cands`` (normals, offsets, face) that may cut
+    (ranked as ``_best_plane`` says), or None. e : the reflex edges, line : their line
+    ids, lines : the lines' (l, 3) end points and midpoints."""
+    V = mesh.vertices
+    a, b, mid = lines
+    normals, offsets, face = cands
+    eps = tol.DECOMPOSE_PLANE_TOL
+    score = np.zeros(len(normals), dtype=np.int64)
+    smaller = np.zeros(len(normals), dtype=np.int64)
+    for s in range(0, len(normals), 512):  # chunks: lines x candidates stays small
+        n_, d_ = normals[s : s + 512].T, offsets[s : s + 512]
+        on = (np.abs(a @ n_ - d_) < eps) & (np.abs(b @ n_ - d_) < eps)
+        score[s : s + 512] = on.sum(axis=0)
+        side = mid @ n_ - d_
+        smaller[s : s + 512] = np.minimum(
+            ((side > eps) & ~on).sum(axis=0), ((side < -eps) & ~on).sum(axis=0)
+        )
+    score = np.where(face & (score < 3), 0, score)
+    order = np.lexsort((np.arange(len(score)), -smaller, -score))
+    order = order[score[order] > 0]
+    ends_of = {}
+    for s in range(0, len(order), 64):  # the best first, until one may cut
+        k = order[s : s + 64]
+        d = V @ normals[k].T - offsets[k]
+        d = np.where(face[k], d - tol.DECOMPOSE_OFFSET, d)  # a face plane is moved off it
+        ok = (d > eps).any(axis=0) & (d < -eps).any(axis=0)
+        for j in np.flatnonzero(ok):
+            kk = int(k[j])
+            if not face[kk]:
+                near = np.flatnonzero(np.abs(d[:, j]) < eps)
+                if len(near):
+                    on = (np.abs(a @ normals[kk] - offsets[kk]) < eps) & (
+                        np.abs(b @ normals[kk] - offsets[kk]) < eps
+                    )
+                    ids = np.flatnonzero(on)
+                    key = tuple(ids)
+                    if key not in ends_of:
+                        ends_of[key] = np.unique(e[np.isin(line, ids)].ravel())
+                    if not np.isin(near, ends_of[key]).all():
+                        continue
+            if face[kk]:
+                # A face's plane is moved DECOMPOSE_OFFSET off that face, along its
+                # outward normal: manifold3d's split exactly through a coplanar face leaves
+                # a zero-thickness skin (measured on a blind bore's floor). The piece under
+                # it keeps a ring that thin and is taken as its hull (see _near_convex).
+                return normals[kk], float(offsets[kk]) + tol.DECOMPOSE_OFFSET
+            return normals[kk], float(offsets[kk])
+    return None
+
+
+def _near_convex(piece: trimesh.Trimesh) -> bool:
+    """True when the piece's hull departs from it by no more than DECOMPOSE_NEAR_CONVEX: no
+    vertex of the piece lies deeper inside the hull, and no sample of the hull's faces
+    (``_hull_samples``) lies farther from the piece (a slab across a hole has shallow
+    vertices but a hull that covers the hole). A finely tessellated curve has reflex
+    edges whose hull departs from it by micrometres: it is taken as its hull. This
+    decides the split only; the pieces' error is measured afterwards (``piece_error``)
+    and stored."""
+    hull = piece.convex_hull
+    if hull.volume - abs(piece.volume) <= 1e-15:  # convex (to rounding)
+        return True
+    near = tol.DECOMPOSE_NEAR_CONVEX
+    n_, d_ = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
+    for s in range(0, len(piece.vertices), 4096):
+        gap = d_[None, :] - piece.vertices[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
+        if gap.min(axis=1).max() > near:
+            return False
+    return bool(Surface(piece.triangles).distance(_hull_samples(hull))[0].max() <= near)
+
+
+def _hull_samples(hull: trimesh.Trimesh) -> np.ndarray:
+    """Points (p, 3) on a hull's faces: a barycentric grid
+    (``surface_distance.grid_samples``) of about DECOMPOSE_HULL_SAMPLES points over its
+    area, and every face's centroid. Deterministic."""
+    tris = hull.triangles
+    step = max(tol.DECOMPOSE_NEAR_CONVEX, math.sqrt(2 * hull.area / tol.DECOMPOSE_HULL_SAMPLES))
+    # (a face no longer than the step has only its corners on the grid: the piece's own
+    # vertices, at distance 0, so only its centroid is kept)
+    large = np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max(axis=1) > step
+    return np.vstack([grid_samples(tris[large], step)[0], tris.mean(axis=1)])
 
 
 def _line_ids(p0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -170,16 +271,17 @@ def _line_ids(p0: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.unique(key, axis=0, return_inverse=True)[1].ravel()
 
 
-def exact_pieces(mesh: trimesh.Trimesh, budget: float = tol.DECOMPOSE_SECONDS) -> list | None:
-    """Convex pieces of a watertight mesh, split at its reflex edges; None when it has
-    more than DECOMPOSE_MAX_REFLEX reflex edges, would need more than
-    DECOMPOSE_MAX_PIECES pieces, or takes longer than ``budget`` [s]."""
+def exact_pieces(mesh: trimesh.Trimesh, budget: float | None = None) -> list | None:
+    """Convex pieces of a watertight mesh, split at its reflex edges until each piece is
+    convex or within DECOMPOSE_NEAR_CONVEX of its hull; None when it has more than
+    DECOMPOSE_MAX_REFLEX reflex edges or would need more than DECOMPOSE_MAX_PIECES
+    pieces. The work is bounded by the piece count, not by a clock, so the pieces do not
+    depend on the machine's load (budget: unused, kept for callers)."""
     if len(reflex_edges(mesh)[0]) > tol.DECOMPOSE_MAX_REFLEX:
         return None
-    t_end = time.perf_counter() + budget
     todo, done = [mesh], []
     while todo:
-        if time.perf_counter() > t_end or len(done) + len(todo) > tol.DECOMPOSE_MAX_PIECES:
+        if len(done) + len(todo) > tol.DECOMPOSE_MAX_PIECES:
             return None
         m = todo.pop()
         plane = None if _near_convex(m) else _best_plane(m)
@@ -243,7 +345,7 @@ def piece_error(mesh: trimesh.Trimesh, pieces: list[Piece], seed: int = 0) -> tu
             )
         pts.append(v)
     P = np.vstack(pts)
-    excess = max(0.0, float(-trimesh.proximity.signed_distance(mesh, P).min()))
+    excess = _largest_outside(mesh, P)
     surf, _ = trimesh.sample.sample_surface(mesh, 4 * n, seed=seed)
     Q = np.vstack([surf, mesh.vertices])
     inside = np.full(len(Q), math.inf)
@@ -251,6 +353,29 @@ def piece_error(mesh: trimesh.Trimesh, pieces: list[Piece], seed: int = 0) -> tu
         inside = np.minimum(inside, (Q @ eq[:, :3].T + eq[:, 3]).max(axis=1))
     deficit = max(0.0, float(inside.max())) if len(Q) else 0.0
     return excess, deficit
+
+
+def _largest_outside(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
+    """The largest distance [m] to the mesh's surface of the points (p, 3) outside it
+    (0 if none is), with exact distances (``surface_distance.Surface``). A point whose
+    closest surface point lies inside a face (not on its edges) is outside exactly when
+    it is on that face's outer side (the mesh is closed and outward-wound); the others
+    are tested by winding number, farthest first, until one is outside."""
+    d, tri = Surface(mesh.triangles).distance(points)
+    tris = mesh.triangles[tri]
+    c = trimesh.triangles.closest_point(tris, points)
+    bary = trimesh.triangles.points_to_barycentric(tris, c)
+    interior = (bary > 1e-6).all(axis=1)
+    side = np.einsum("ij,ij->i", points - c, mesh.face_normals[tri])
+    best = float(d[interior & (side > 0)].max(initial=0.0))
+    rest = np.flatnonzero(~interior & (d > best))
+    rest = rest[np.argsort(-d[rest], kind="stable")]
+    for s in range(0, len(rest), 256):
+        batch = rest[s : s + 256]
+        out = ~inside_solid(mesh.vertices, mesh.faces, points[batch])
+        if out.any():
+            return max(best, float(d[batch[out]].max()))
+    return best
 
 
 # ---------------------------------------------------------------------- the part's pieces

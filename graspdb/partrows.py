@@ -29,7 +29,7 @@ from graspdb.store import GraspSetRows, GripperRow, PartRows
 
 # Bump when an algorithm changes what it stores: every part's build key changes
 # and ``graspdb build`` rebuilds it instead of reporting it unchanged.
-BUILDER_VERSION = "2"  # 2: exact convex pieces (graspdb/decompose.py), repaired meshes
+BUILDER_VERSION = "3"  # 3: exact pieces of curved parts within DECOMPOSE_NEAR_CONVEX (no coacd)
 
 Progress = Callable[[str, str, float], None]  # (part name, stage, fraction done in [0, 1])
 

@@ -10,6 +10,7 @@ distance from that projection to the nearest polygon edge.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -119,6 +120,30 @@ def stable_placements(
     if len(V) < 4:
         raise MeshError("the mesh has fewer than 4 vertices")
     com = np.asarray(com, dtype=np.float64).reshape(3)
+    # A pure function of its inputs, asked twice per task build (the task's pose checks,
+    # then the part's rows): the last few results are kept, keyed by the inputs' bytes.
+    key = hashlib.sha256(
+        b"".join(
+            np.ascontiguousarray(a).tobytes()
+            for a in (V, np.asarray(mesh.faces, dtype=np.int64), com, np.float64(min_margin))
+        )
+    ).hexdigest()
+    if key in _RECENT:
+        return _RECENT[key]
+    out = _stable_placements(mesh, V, com, min_margin)
+    _RECENT[key] = out
+    while len(_RECENT) > 8:
+        del _RECENT[next(iter(_RECENT))]
+    return out
+
+
+_RECENT: dict[str, PlacementSet] = {}  # stable_placements' last results (insertion order)
+
+
+def _stable_placements(
+    mesh: trimesh.Trimesh, V: np.ndarray, com: np.ndarray, min_margin: float
+) -> PlacementSet:
+    """stable_placements' computation."""
     try:
         hull = mesh.convex_hull
     except Exception as e:  # qhull failures come in several types

@@ -37,8 +37,10 @@ class Surface:
         step = diag / 50
         if sample_count(self.triangles, step) <= 20000:
             points = grid_samples(self.triangles, step)[0]
-        else:  # a fine mesh: its corners are close enough
-            points = self.triangles.reshape(-1, 3)
+        else:  # a fine mesh: its corners, and a grid on its triangles larger than the step
+            t = self.triangles
+            large = np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2).max(axis=1) > step
+            points = np.vstack([t.reshape(-1, 3), grid_samples(t[large], step)[0]])
         self.vertex_tree = cKDTree(points)
 
     def distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

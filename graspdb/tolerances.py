@@ -173,9 +173,15 @@ DECOMPOSE_PLANE_TOL = 1e-7  # [m] a point this close to a cutting plane is on it
 DECOMPOSE_SLIVER = 1e-6  # [m] a triangle thinner than this (a T-junction's) has no reliable normal
 DECOMPOSE_OFFSET = 1e-6  # [m] a face plane cut is moved this far off its face (see decompose.py)
 DECOMPOSE_TURN = 0.2  # [rad] the bisector of a reflex edge also tried turned by this about it
-DECOMPOSE_MAX_REFLEX = 400  # more reflex edges than this: coacd instead of exact pieces
+DECOMPOSE_MAX_REFLEX = 20000  # more reflex edges than this: coacd instead of exact pieces
 DECOMPOSE_MAX_PIECES = 256  # exact pieces at most (else coacd)
 DECOMPOSE_SECONDS = 2.0  # [s] budget of the exact split, and of coacd's threshold search
+# A piece whose hull departs from it by no more than this (sampled) is taken as its
+# hull: a fine tessellation of a curve (a bore of 240 facets) has reflex edges whose
+# hull departs from it by micrometres; half of PIECE_EXCESS_TARGET (a bore of 5 mm
+# radius: 32 wedges, 0.025 mm; each piece costs the pair checks).
+DECOMPOSE_NEAR_CONVEX = 5e-5  # [m]
+DECOMPOSE_HULL_SAMPLES = 500  # grid points on a piece's hull to measure that departure
 DECOMPOSE_MIN_VOLUME = 1e-13  # [m^3] slivers below this left out by the split (0.1 mm^3)
 PIECE_ERROR_SAMPLES = 100  # surface points per piece (and 4x on the mesh) to measure error
 PIECE_EXCESS_TARGET = 1e-4  # [m] coacd's threshold is lowered until its excess is this

@@ -80,3 +80,47 @@ def test_piece_error_sees_a_bulge_and_a_gap(parts):
         mesh, [(np.asarray(half.convex_hull.vertices), np.asarray(half.convex_hull.faces))]
     )
     assert d == pytest.approx(0.02, abs=1e-3) and lo == 0.0  # the upper 20 mm uncovered
+
+
+def _cad_pair(segments: int = 96):
+    from bench.cad_pair import plug, socket
+
+    return plug(segments=segments), socket(segments=segments)
+
+
+def test_a_fine_tessellation_has_reflex_edges():
+    """Small faces of a fine CAD tessellation are not slivers because the mesh has a long
+    edge elsewhere: the fillet under the pin's head is reflex (it was taken as convex,
+    its hull 2.6 mm proud of the shaft)."""
+    pin, _ = _cad_pair()
+    assert len(reflex_edges(pin)[0]) >= 96 * 8
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_curved_cad_parts_get_exact_pieces_within_the_target(which):
+    """A headed pin and a block with a chamfered bore (96 facets around): split at their
+    reflex edges until each piece's hull is within DECOMPOSE_NEAR_CONVEX of it, with no
+    coacd; the measured excess meets the target, the pieces are disjoint cells."""
+    mesh = _cad_pair()[which]
+    d = decompose(mesh)
+    assert d.method == "exact"
+    assert d.excess <= tol.PIECE_EXCESS_TARGET and d.deficit < 1e-6
+    assert len(d.pieces) <= tol.DECOMPOSE_MAX_PIECES
+    vol = sum(trimesh.Trimesh(v, f).volume for v, f in d.pieces)
+    assert vol == pytest.approx(mesh.volume, rel=2e-3)  # hulls of near-convex cells
+    again = decompose(mesh)
+    assert [p[0].tobytes() for p in again.pieces] == [p[0].tobytes() for p in d.pieces]
+
+
+def test_piece_excess_agrees_with_trimesh_signed_distance(parts):
+    """The excess measure (exact distances, sign from the closest face or the winding
+    number) equals trimesh's signed distance on the same points."""
+    from graspdb.decompose import _largest_outside
+
+    mesh = parts["socket"]
+    rng = np.random.default_rng(3)
+    lo, hi = mesh.bounds
+    pts = rng.uniform(lo - 0.005, hi + 0.005, size=(400, 3))
+    sd = trimesh.proximity.signed_distance(mesh, pts)
+    want = max(0.0, float(-sd.min()))
+    assert _largest_outside(mesh, pts) == pytest.approx(want, abs=1e-9)

@@ -1,0 +1,102 @@
+"""The build of a CAD-like plug and socket (10k triangles each), stage by stage.
+
+    python -m bench.bench_cad_build [--segments 240] [--clearance 0.1] [--repeat 1]
+
+Generates the pair (``bench.cad_pair``: a headed pin through a block's chamfered bore,
+0.1 mm clearance), runs the whole ``graspdb build --task`` on a fresh database under
+cProfile (process time, so other load on a shared machine counts less), and prints
+each stage's cumulative CPU seconds and its share of the build, then the wall and CPU
+totals and the parts' piece counts and fidelity. Nothing asserts times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sqlite3
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench.cad_pair import write
+from cli.main import main as cli_main
+
+# (label, module file, function): cumulative times, so nested stages overlap their parents
+STAGES = (
+    ("load + repair (per part)", "graspdb/parts.py", "parse_part"),
+    ("convex pieces: exact split", "graspdb/decompose.py", "exact_pieces"),
+    ("convex pieces: coacd", "graspdb/decompose.py", "_coacd"),
+    ("convex pieces: excess/deficit", "graspdb/decompose.py", "piece_error"),
+    ("stable placements", "graspdb/placements.py", "stable_placements"),
+    ("grasps (all)", "graspdb/grasps.py", "plan_grasps"),
+    ("  grasps: contact pairs", "graspdb/grasps.py", "_contact_pairs"),
+    ("  grasps: hand collision", "graspdb/grasps.py", "_collision_free"),
+    ("grasps clearing the table", "graspdb/placements.py", "grasps_clearing_table"),
+    ("task pose check: interference", "graspdb/sweep.py", "check_relative"),
+    ("task pose check: support", "graspdb/assembly.py", "check_supported"),
+    ("pair (all)", "graspdb/pairside.py", "pair_rows"),
+    ("  pair: insertion sweep", "graspdb/sweep.py", "evaluate_directions"),
+    ("  pair: gravity", "graspdb/gravity.py", "rest"),
+    ("imports", "<frozen importlib._bootstrap>", "_find_and_load"),
+)
+
+
+def _cumulative(stats: pstats.Stats, path: str, func: str) -> float:
+    total = 0.0
+    for (file, _, name), (_, _, _, ct, _) in stats.stats.items():
+        if name == func and file.endswith(path):
+            total = max(total, ct)  # recursive entries repeat the outermost time
+    return total
+
+
+def run_once(task: Path, db: Path) -> tuple[pstats.Stats, float, float]:
+    """Build the task into db under cProfile: (stats, wall s, CPU s)."""
+    argv = sys.argv
+    sys.argv = ["graspdb", "build", "--db", str(db), "--task", str(task)]
+    prof = cProfile.Profile(time.process_time)
+    wall, cpu = time.perf_counter(), time.process_time()
+    prof.enable()
+    try:
+        cli_main()
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise
+    finally:
+        prof.disable()
+        sys.argv = argv
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    return pstats.Stats(prof), wall, cpu
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--segments", type=int, default=240)
+    ap.add_argument("--clearance", type=float, default=0.1, help="[mm]")
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        task = write(Path(tmp), args.clearance, args.segments)
+        for k in range(args.repeat):
+            db = Path(tmp) / f"g{k}.sqlite"
+            stats, wall, cpu = run_once(task, db)
+            print(f"\nrun {k + 1}: wall {wall:.1f} s, CPU {cpu:.1f} s (this process)")
+            print(f"{'stage':34s} {'CPU s':>8s} {'share':>7s}")
+            for label, path, func in STAGES:
+                t = _cumulative(stats, path, func)
+                print(f"{label:34s} {t:8.2f} {100 * t / max(cpu, 1e-9):6.1f} %")
+            with sqlite3.connect(db) as con:
+                for name, method, ex, de, n in con.execute(
+                    "select name, pieces_method, pieces_excess, pieces_deficit,"
+                    " (select count(*) from convex_pieces c where c.part_id = p.id)"
+                    " from parts p order by name"
+                ):
+                    print(
+                        f"{name}: {n} pieces ({method}), excess {ex * 1e3:.4f} mm, "
+                        f"deficit {de * 1e3:.4f} mm"
+                    )
+
+
+if __name__ == "__main__":
+    main()
