@@ -12,9 +12,14 @@ chosen (a blind bore's bottom plane removes its whole rim at once; a bore's bise
 its radial planes), ties broken by the order of the edges, so the result is
 deterministic. Pieces are their own convex hulls.
 
-A mesh with too many reflex edges for that (a scan, a finely curved part) falls back to
-coacd, with the concavity threshold lowered until the measured excess meets the target
-or the budget is spent.
+A curved CAD part (a bore or a fillet tessellated in 240 facets) has thousands of reflex
+edges, each turning by a degree or two: the split stops at a piece whose hull departs
+from it by at most DECOMPOSE_NEAR_CONVEX (sampled; ``_near_convex``), which is then taken
+as its hull, and prefers, among equally good planes, the one that halves the reflex
+lines (a bore is cut into wedges by bisection, not chipped facet by facet). A mesh that
+would need more than DECOMPOSE_MAX_PIECES pieces (a scan) falls back to coacd, with the
+concavity threshold lowered until the measured excess meets the target or the budget
+is spent.
 
 Both ways, :func:`piece_error` measures the departure in both directions: the *excess*
 (how far the pieces stick out of the mesh: false collisions, refused tight fits) and the
@@ -271,12 +276,12 @@ def _line_ids(p0: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.unique(key, axis=0, return_inverse=True)[1].ravel()
 
 
-def exact_pieces(mesh: trimesh.Trimesh, budget: float | None = None) -> list | None:
+def exact_pieces(mesh: trimesh.Trimesh) -> list | None:
     """Convex pieces of a watertight mesh, split at its reflex edges until each piece is
     convex or within DECOMPOSE_NEAR_CONVEX of its hull; None when it has more than
     DECOMPOSE_MAX_REFLEX reflex edges or would need more than DECOMPOSE_MAX_PIECES
     pieces. The work is bounded by the piece count, not by a clock, so the pieces do not
-    depend on the machine's load (budget: unused, kept for callers)."""
+    depend on the machine's load."""
     if len(reflex_edges(mesh)[0]) > tol.DECOMPOSE_MAX_REFLEX:
         return None
     todo, done = [mesh], []

@@ -175,7 +175,7 @@ DECOMPOSE_OFFSET = 1e-6  # [m] a face plane cut is moved this far off its face (
 DECOMPOSE_TURN = 0.2  # [rad] the bisector of a reflex edge also tried turned by this about it
 DECOMPOSE_MAX_REFLEX = 20000  # more reflex edges than this: coacd instead of exact pieces
 DECOMPOSE_MAX_PIECES = 256  # exact pieces at most (else coacd)
-DECOMPOSE_SECONDS = 2.0  # [s] budget of the exact split, and of coacd's threshold search
+DECOMPOSE_SECONDS = 2.0  # [s] budget of coacd's threshold search (the exact split: its piece cap)
 # A piece whose hull departs from it by no more than this (sampled) is taken as its
 # hull: a fine tessellation of a curve (a bore of 240 facets) has reflex edges whose
 # hull departs from it by micrometres; half of PIECE_EXCESS_TARGET (a bore of 5 mm
