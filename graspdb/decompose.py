@@ -360,6 +360,9 @@ def piece_error(mesh: trimesh.Trimesh, pieces: list[Piece], seed: int = 0) -> tu
     return excess, deficit
 
 
+_ON_SURFACE = 1e-12  # [m] a point this close to the surface is on it (float rounding)
+
+
 def _largest_outside(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
     """The largest distance [m] to the mesh's surface of the points (p, 3) outside it
     (0 if none is), with exact distances (``surface_distance.Surface``). A point whose
@@ -372,6 +375,7 @@ def _largest_outside(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
     bary = trimesh.triangles.points_to_barycentric(tris, c)
     interior = (bary > 1e-6).all(axis=1)
     side = np.einsum("ij,ij->i", points - c, mesh.face_normals[tri])
+    d = np.where(d > _ON_SURFACE, d, 0.0)  # rounding of the closest point, not a distance
     best = float(d[interior & (side > 0)].max(initial=0.0))
     rest = np.flatnonzero(~interior & (d > best))
     rest = rest[np.argsort(-d[rest], kind="stable")]
