@@ -21,9 +21,10 @@ would need more than DECOMPOSE_MAX_PIECES pieces (a scan) falls back to coacd, w
 concavity threshold lowered until the measured excess meets the target or the budget
 is spent.
 
-Both ways, :func:`piece_error` measures the departure in both directions: the *excess*
-(how far the pieces stick out of the mesh: false collisions, refused tight fits) and the
-*deficit* (how far the mesh sticks out of the pieces: missed collisions).
+Both ways, :func:`graspdb.piece_error.piece_error` measures the departure in both
+directions: the *excess* (how far the pieces stick out of the mesh: false collisions,
+refused tight fits) and the *deficit* (how far the mesh sticks out of the pieces: missed
+collisions).
 """
 
 from __future__ import annotations
@@ -34,12 +35,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
+from graspdb.piece_error import piece_error
 from graspdb.surface_distance import Surface, grid_samples
-from graspdb.surface_distance import inside as inside_solid
 from graspdb.transforms import Piece
 
 
@@ -306,85 +306,6 @@ def exact_pieces(mesh: trimesh.Trimesh) -> list | None:
             continue
         todo.extend(_trimesh(c) for c in comps if c.volume() > tol.DECOMPOSE_MIN_VOLUME)
     return done
-
-
-# ---------------------------------------------------------------------- fidelity
-
-
-def _halfspaces(pieces: list[Piece]) -> list[np.ndarray]:
-    """Each piece's hull as (m, 4) rows [n, -d] with n . x <= d inside (unit n)."""
-    out = []
-    for v, _ in pieces:
-        try:
-            out.append(ConvexHull(v).equations)
-        except QhullError:  # a flat piece covers nothing
-            continue
-    return out
-
-
-def piece_error(mesh: trimesh.Trimesh, pieces: list[Piece], seed: int = 0) -> tuple[float, float]:
-    """(excess, deficit) [m] of convex pieces against a watertight mesh, sampled.
-
-    excess : the largest signed distance outside the mesh of PIECE_ERROR_SAMPLES points
-        per piece (its surface, by area, and its vertices);
-    deficit : the largest distance outside every piece of PIECE_ERROR_SAMPLES points of
-        the mesh's surface and its vertices (the distance to the farthest supporting plane
-        of the nearest piece: exact for a point near a face, a lower bound near an edge).
-    """
-    rng = np.random.default_rng(seed)
-    n = tol.PIECE_ERROR_SAMPLES
-    pts = []
-    for v, f in pieces:
-        hull = trimesh.Trimesh(v, f, process=False)
-        if hull.area > 0:
-            w = hull.area_faces / hull.area
-            idx = rng.choice(len(f), size=n, p=w)
-            uv = rng.random((n, 2))
-            flip = uv.sum(axis=1) > 1
-            uv[flip] = 1 - uv[flip]
-            tri = hull.triangles[idx]
-            pts.append(
-                tri[:, 0]
-                + uv[:, :1] * (tri[:, 1] - tri[:, 0])
-                + uv[:, 1:] * (tri[:, 2] - tri[:, 0])
-            )
-        pts.append(v)
-    P = np.vstack(pts)
-    excess = _largest_outside(mesh, P)
-    surf, _ = trimesh.sample.sample_surface(mesh, 4 * n, seed=seed)
-    Q = np.vstack([surf, mesh.vertices])
-    inside = np.full(len(Q), math.inf)
-    for eq in _halfspaces(pieces):
-        inside = np.minimum(inside, (Q @ eq[:, :3].T + eq[:, 3]).max(axis=1))
-    deficit = max(0.0, float(inside.max())) if len(Q) else 0.0
-    return excess, deficit
-
-
-_ON_SURFACE = 1e-12  # [m] a point this close to the surface is on it (float rounding)
-
-
-def _largest_outside(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
-    """The largest distance [m] to the mesh's surface of the points (p, 3) outside it
-    (0 if none is), with exact distances (``surface_distance.Surface``). A point whose
-    closest surface point lies inside a face (not on its edges) is outside exactly when
-    it is on that face's outer side (the mesh is closed and outward-wound); the others
-    are tested by winding number, farthest first, until one is outside."""
-    d, tri = Surface(mesh.triangles).distance(points)
-    tris = mesh.triangles[tri]
-    c = trimesh.triangles.closest_point(tris, points)
-    bary = trimesh.triangles.points_to_barycentric(tris, c)
-    interior = (bary > 1e-6).all(axis=1)
-    side = np.einsum("ij,ij->i", points - c, mesh.face_normals[tri])
-    d = np.where(d > _ON_SURFACE, d, 0.0)  # rounding of the closest point, not a distance
-    best = float(d[interior & (side > 0)].max(initial=0.0))
-    rest = np.flatnonzero(~interior & (d > best))
-    rest = rest[np.argsort(-d[rest], kind="stable")]
-    for s in range(0, len(rest), 256):
-        batch = rest[s : s + 256]
-        out = ~inside_solid(mesh.vertices, mesh.faces, points[batch])
-        if out.any():
-            return max(best, float(d[batch[out]].max()))
-    return best
 
 
 # ---------------------------------------------------------------------- the part's pieces

@@ -115,7 +115,7 @@ def test_curved_cad_parts_get_exact_pieces_within_the_target(which):
 def test_piece_excess_agrees_with_trimesh_signed_distance(parts):
     """The excess measure (exact distances, sign from the closest face or the winding
     number) equals trimesh's signed distance on the same points."""
-    from graspdb.decompose import _largest_outside
+    from graspdb.piece_error import _largest_outside
 
     mesh = parts["socket"]
     rng = np.random.default_rng(3)
