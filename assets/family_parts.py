@@ -13,6 +13,8 @@ import manifold3d as m3d
 import numpy as np
 import trimesh
 
+from assets.parts.make_parts import _box as box
+from assets.parts.make_parts import _mesh as to_mesh
 from assets.random_tasks import REACH, SPREAD
 from graspdb.placements import stable_placements
 from graspdb.support import resting_error
@@ -39,18 +41,6 @@ def polygon(shape: str, size: float, segments: int) -> np.ndarray:
 
 def prism(section: np.ndarray, z0: float, z1: float) -> m3d.Manifold:
     return m3d.CrossSection([section]).extrude(z1 - z0).translate((0.0, 0.0, z0))
-
-
-def box(lo, hi) -> m3d.Manifold:
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return m3d.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
-
-
-def to_mesh(man: m3d.Manifold) -> trimesh.Trimesh:
-    out = man.to_mesh()
-    mesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
-    mesh.merge_vertices()
-    return mesh
 
 
 def socket(outer: np.ndarray, hole: np.ndarray, height: float, floor: float | None):
