@@ -65,6 +65,9 @@ CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
 CLEARANCE = (0.05e-3, 0.5e-3)  # [m] radial / per-side clearance of a fit
 PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
 CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
+# round sections' tessellations, CAD-like; the test suite draws coarser ones (check-plan's
+# coacd loop takes over ten minutes on a 64-128-sided bore)
+ROUND_SEGMENTS = (64, 96, 128)
 
 
 @dataclass
@@ -143,10 +146,12 @@ def _fit(
     )
 
 
-def _plug_socket(rng, index: int, *, in_place: bool = False, pin: bool = False) -> tuple:
+def _plug_socket(
+    rng, index: int, *, in_place: bool = False, pin: bool = False, segments=None
+) -> tuple:
     """The meshes, parameters and poses of a plug-socket task (module doc)."""
     shape = "round" if pin else str(rng.choice(["round", "square"]))
-    segments = int(rng.choice([64, 96, 128]))
+    segments = int(rng.choice(list(segments or ROUND_SEGMENTS)))
     through = bool(rng.random() < 0.5)
     c = _loguniform(rng, *CLEARANCE)
     wide = in_place and index % 2 == 1
@@ -192,12 +197,12 @@ def _write(out: Path, meshes: dict, task: dict, meta: dict) -> FamilyTask:
     return ft
 
 
-def gen_fit(family: str, out: Path, seed: int, index: int) -> FamilyTask:
+def gen_fit(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
     """``plug_socket``, ``pin_lying`` or ``base_in_place`` (module doc)."""
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
     in_place, pin = family == "base_in_place", family == "pin_lying"
     sock, broken, plug, rel, variant, breakage, params = _plug_socket(
-        rng, index, in_place=in_place, pin=pin
+        rng, index, in_place=in_place, pin=pin, segments=segments
     )
     at = spot(rng)
     circles = [assembly_circle(at, [(sock, np.eye(4)), (plug, rel)])]
@@ -278,11 +283,11 @@ def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
     return _write(out, {fname: mesh}, _task(1, parts, assembly), meta)
 
 
-def gen_four_copy(out: Path, seed: int, index: int) -> FamilyTask:
+def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask:
     """A plate with four identical pegs in a row of blind holes (format 2)."""
     rng = np.random.default_rng([seed, FAMILIES.index("four_copy"), index])
     shape = str(rng.choice(["round", "square"]))
-    segments = int(rng.choice([64, 96, 128]))
+    segments = int(rng.choice(list(segments or ROUND_SEGMENTS)))
     p, c = rng.uniform(0.004, 0.008), _loguniform(rng, *CLEARANCE)
     thick, floor = rng.uniform(0.012, 0.02), 0.004
     pitch = 2 * p + 0.03
@@ -358,19 +363,25 @@ def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
     )
 
 
-def generate(family: str, out: Path, seed: int, index: int) -> FamilyTask:
-    """One task of ``family`` in the directory ``out`` (created)."""
+def generate(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+    """One task of ``family`` in the directory ``out`` (created); ``segments``: the round
+    sections' tessellations to draw from (default ``ROUND_SEGMENTS``)."""
     if family in ("plug_socket", "pin_lying", "base_in_place"):
-        return gen_fit(family, Path(out), seed, index)
+        return gen_fit(family, Path(out), seed, index, segments)
+    if family == "four_copy":
+        return gen_four_copy(Path(out), seed, index, segments)
     gens = dict(two_copy=gen_two_copy, four_copy=gen_four_copy, control=gen_control)
     if family not in gens:
         raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
     return gens[family](Path(out), seed, index)
 
 
-def sample(out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None = None):
+def sample(
+    out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None = None, segments=None
+):
     """``n`` tasks in ``out/<family><index>/``, the families in turn (``weights``: how many
-    of each per round, default one; ``control`` once every round of the others)."""
+    of each per round, default one; ``control`` once every round of the others;
+    ``segments`` as in ``generate``)."""
     weights = weights or {}
     order = [f for f in families for _ in range(weights.get(f, 1))]
     counts = dict.fromkeys(families, 0)
@@ -379,7 +390,7 @@ def sample(out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None
         fam = order[k % len(order)]
         i = counts[fam]
         counts[fam] += 1
-        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i))
+        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i, segments))
     return tasks
 
 

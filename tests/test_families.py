@@ -237,12 +237,16 @@ def test_a_sample_takes_the_families_in_turn(tmp_path):
 
 
 SAMPLE = 7  # tasks: one of each family, then a second plug and socket
+# round sections of 16-24 sides here: check-plan decomposes a 64-128-sided bore with coacd
+# for over ten minutes (its pieces are cached by mesh only after that); make bench runs the
+# CAD-like tessellations (bench/bench_families.py)
+SAMPLE_SEGMENTS = (16, 24)
 
 
 @pytest.mark.slow
 def test_a_sample_is_found_valid_or_answered_with_causes(tmp_path):
     """Issue 21's targets on a small sample, built into one database and planned."""
-    tasks = sample(tmp_path / "tasks", SAMPLE, 1)
+    tasks = sample(tmp_path / "tasks", SAMPLE, 1, segments=SAMPLE_SEGMENTS)
     out = run_tasks(tasks, tmp_path / "db.sqlite", Options(seed=1, time_limit=30.0), tmp_path)
     report = table(out)
     k = counts(out)
