@@ -39,7 +39,7 @@ import trimesh
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.piece_error import piece_error
-from graspdb.surface_distance import Surface, grid_samples
+from graspdb.surface_distance import all_within, grid_samples
 from graspdb.transforms import Piece
 
 
@@ -250,7 +250,7 @@ def _near_convex(piece: trimesh.Trimesh) -> bool:
         gap = d_[None, :] - piece.vertices[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
         if gap.min(axis=1).max() > near:
             return False
-    return bool(Surface(piece.triangles).distance(_hull_samples(hull))[0].max() <= near)
+    return all_within(piece.triangles, _hull_samples(hull), near)
 
 
 def _hull_samples(hull: trimesh.Trimesh) -> np.ndarray:

@@ -87,18 +87,42 @@ def _equations(pieces: list[Piece], pose: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def drop_distances(points: np.ndarray, equations: list[np.ndarray], table_z: float | None):
+def _may_enter(points: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Indices of the points whose way down can meet a support inside ``box`` = (lo (3,),
+    hi (3,)) [m]: xy within the box and not below it, by a margin (BOX_PRUNE_MARGIN) far
+    above rounding. The others' vertical lines miss it, so drop_distances' interval for
+    them is empty: leaving them out changes no result."""
+    if box is None:
+        return np.arange(len(points))
+    m = tol.BOX_PRUNE_MARGIN
+    lo, hi = box[0] - m, box[1] + m
+    ok = (points[:, :2] >= lo[:2]).all(axis=1) & (points[:, :2] <= hi[:2]).all(axis=1)
+    return np.flatnonzero(ok & (points[:, 2] >= lo[2]))
+
+
+def drop_distances(
+    points: np.ndarray,
+    equations: list[np.ndarray],
+    table_z: float | None,
+    boxes: list[tuple[np.ndarray, np.ndarray]] | None = None,
+):
     """(n,) how far [m] each point can move straight down before it enters a support
     (0 if inside one already, inf if nothing is under it). Entering means running more
     than SUPPORT_ENTRY inside it: a point on a support's underside or on the plane of
     one of its vertical sides (a part hanging under a floor, lying against a wall),
-    whose way down only grazes it, is not held by it."""
+    whose way down only grazes it, is not held by it.
+
+    boxes : optional, each support's bounding box (lo (3,), hi (3,)) [m], in the order of
+        ``equations``: only the points that can meet it are tested (the same result)."""
     t = np.full(len(points), np.inf)
     if table_z is not None:
         t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
-    for eq in equations:
+    for k, eq in enumerate(equations):
+        idx = _may_enter(points, None if boxes is None else boxes[k])
+        if not len(idx):
+            continue
         n, c = eq[:, :3], eq[:, 3]  # inside: n . x + c <= 0
-        s = points @ n.T + c  # (n, m) along x(t) = p - t z: s - t n_z <= 0
+        s = points[idx] @ n.T + c  # (n, m) along x(t) = p - t z: s - t n_z <= 0
         nz = n[:, 2]
         up, down, flat = nz > 1e-12, nz < -1e-12, np.abs(nz) <= 1e-12
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -107,7 +131,7 @@ def drop_distances(points: np.ndarray, equations: list[np.ndarray], table_z: flo
         t_out = np.where(down, q, np.inf).min(axis=1)
         e = tol.SUPPORT_ENTRY
         ok = (t_out - t_in > e) & ~((s > -e) & flat).any(axis=1)
-        t = np.where(ok, np.minimum(t, t_in), t)
+        t[idx] = np.where(ok, np.minimum(t[idx], t_in), t[idx])
     return t
 
 
@@ -128,13 +152,15 @@ def rest(
     pts = vertices if samples is None else np.vstack([vertices, samples])
     P = transform_points(np.asarray(pts, np.float64), pose)
     lo, hi = P[:, :2].min(axis=0), P[:, :2].max(axis=0)
-    eqs = []
+    eqs, boxes = [], []
     for pieces, T in supports:
         for v, f in pieces:
             W = transform_points(np.asarray(v, np.float64), T)
             if (W[:, :2].max(axis=0) >= lo).all() and (W[:, :2].min(axis=0) <= hi).all():
-                eqs.extend(_equations([(v, f)], T))  # only what lies under the footprint
-    t = drop_distances(P, eqs, table_z)
+                e = _equations([(v, f)], T)  # only what lies under the footprint
+                eqs.extend(e)
+                boxes.extend([(W.min(axis=0), W.max(axis=0))] * len(e))
+    t = drop_distances(P, eqs, table_z, boxes)
     g0 = float(t.min())
     if math.isinf(g0):
         return Rest(math.inf, -math.inf, np.zeros((0, 2)))

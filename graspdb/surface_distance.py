@@ -86,6 +86,34 @@ class Surface:
         return host
 
 
+def all_within(triangles: np.ndarray, points: np.ndarray, eps: float, chunk: int = 2048) -> bool:
+    """True when every point (n, 3) lies within ``eps`` [m] of the triangle soup (m, 3, 3).
+
+    The same answer as ``Surface(triangles).distance(points)[0].max() <= eps``, cheaper: a
+    triangle within ``eps`` of a point has its bounding box within ``eps`` of it, so only
+    those are candidates (no upper bound needed), and the points go in chunks that stop at
+    the first point farther than ``eps``.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return True
+    tris = np.ascontiguousarray(triangles, dtype=np.float64)
+    tree = triangle_tree(tris)
+    r = eps * (1 + 1e-9) + 1e-12
+    for s in range(0, len(points), chunk):
+        p = points[s : s + chunk]
+        ids, counts = tree.intersection_v(p - r, p + r)
+        if (counts == 0).any():
+            return False
+        ids, owner = ids.astype(np.int64), np.repeat(np.arange(len(p)), counts.astype(np.int64))
+        d = np.linalg.norm(trimesh.triangles.closest_point(tris[ids], p[owner]) - p[owner], axis=1)
+        near = np.zeros(len(p), dtype=bool)
+        near[owner[d <= eps]] = True
+        if not near.all():
+            return False
+    return True
+
+
 def grid_samples(triangles: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """Points on each triangle on a barycentric grid fine enough that every point of the
     triangle is within ``step`` of a sample (the grid's sub-triangles have edges <= step).

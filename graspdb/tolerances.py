@@ -255,3 +255,8 @@ CAD_CONTACT_REFUSE_BUDGET = 20_000  # ... and once a point is deeper than the bo
 # final (= its initial) and the parts placed against it are still within them.
 IN_PLACE_POS_TOL = 5e-4  # [m] base origin from assembly.at (xy) and from its placement (z)
 IN_PLACE_ANG_TOL = 5e-3  # [rad] tilt off the stable placement; a placed part's pose error
+
+# --- build speed (issue 21 item 6: gravity.py, sweep.py): exact pruning by bounding boxes.
+# Not a fidelity bound: a margin far above rounding, so that what is pruned provably
+# changes no result (a vertical line or a ray that misses a box by this much misses it).
+BOX_PRUNE_MARGIN = 1e-4  # [m]
