@@ -250,18 +250,39 @@ def _near_convex(piece: trimesh.Trimesh) -> bool:
         gap = d_[None, :] - piece.vertices[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
         if gap.min(axis=1).max() > near:
             return False
-    return all_within(piece.triangles, _hull_samples(hull), near)
+    # a hull face that is one of the piece's own faces is at distance 0 from it: only the
+    # others' samples are measured (the same answer, without the queries)
+    own = _own_faces(hull, piece)
+    return all_within(piece.triangles, _hull_samples(hull, ~own), near)
 
 
-def _hull_samples(hull: trimesh.Trimesh) -> np.ndarray:
+def _own_faces(hull: trimesh.Trimesh, piece: trimesh.Trimesh) -> np.ndarray:
+    """(h,) True for the hull's faces that are faces of the piece (the same three corner
+    points, bit for bit, in any order)."""
+    pts = np.vstack([hull.vertices, piece.vertices])
+    _, ids = np.unique(pts, axis=0, return_inverse=True)
+    ids = ids.ravel().astype(np.int64)
+    n = int(ids.max()) + 1
+
+    def keys(faces, offset):
+        f = np.sort(ids[np.asarray(faces, np.int64) + offset], axis=1)
+        return (f[:, 0] * n + f[:, 1]) * n + f[:, 2]
+
+    return np.isin(keys(hull.faces, 0), keys(piece.faces, len(hull.vertices)))
+
+
+def _hull_samples(hull: trimesh.Trimesh, which: np.ndarray | None = None) -> np.ndarray:
     """Points (p, 3) on a hull's faces: a barycentric grid
     (``surface_distance.grid_samples``) of about DECOMPOSE_HULL_SAMPLES points over its
-    area, and every face's centroid. Deterministic."""
+    area, and every face's centroid; only on the faces ``which`` (h,) bool when given (the
+    grid's step is the whole hull's). Deterministic."""
     tris = hull.triangles
     step = max(tol.DECOMPOSE_NEAR_CONVEX, math.sqrt(2 * hull.area / tol.DECOMPOSE_HULL_SAMPLES))
     # (a face no longer than the step has only its corners on the grid: the piece's own
     # vertices, at distance 0, so only its centroid is kept)
     large = np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max(axis=1) > step
+    if which is not None:
+        tris, large = tris[which], large[which]
     return np.vstack([grid_samples(tris[large], step)[0], tris.mean(axis=1)])
 
 

@@ -35,6 +35,7 @@ Directions are ranked by score = -retract distance (shortest first).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -180,25 +181,75 @@ class _PairPolytope:
     depth0: float  # [m] penetration depth at s = 0 (0 when apart)
 
 
+def _pair_polytope(vb: np.ndarray, vo: np.ndarray) -> _PairPolytope:
+    """``K - O`` for piece vertices vb (k, 3) and vo (l, 3) in one frame [m]."""
+    diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
+    try:
+        hull = ConvexHull(diff)
+    except QhullError as e:
+        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
+    # Qhull's triangulated output repeats a merged facet's plane once per triangle, bit
+    # for bit: one copy of each changes no max or min over the planes.
+    eq = np.unique(hull.equations, axis=0)  # n . x + c <= 0 inside, n unit
+    normals, offsets = np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+    return _PairPolytope(normals, offsets, max(float(offsets.min()), 0.0))
+
+
+def _digest(pieces: Sequence[Piece]) -> bytes:
+    h = hashlib.sha256()
+    for v, _ in pieces:
+        a = np.ascontiguousarray(v, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+# The last pair's polytopes, keyed by (base pieces, other pieces, pose) digests. A pair's
+# build sweeps both base choices: with the parts swapped (pose T^-1), every Minkowski
+# difference is the mirror -R^T M of the first (M = K - T O, so T^-1 M = T^-1 K - O),
+# and its planes are {-R^T n . y <= h}: the same polytope, without a second hull.
+_LAST: list[tuple[bytes, bytes, np.ndarray, list[_PairPolytope]]] = []
+
+
 def _polytopes(
     base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
 ) -> list[_PairPolytope]:
-    out = []
+    """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
+    kb, ko = _digest(base_pieces), _digest(other_pieces)
+    for k1, k2, T, polys in _LAST:
+        if (k1, k2) == (ko, kb) and np.allclose(T @ other_in_base, np.eye(4), rtol=0, atol=1e-12):
+            R = other_in_base[:3, :3]  # T^-1's rotation: there n . x <= h, here -R n . y <= h
+            no = len(base_pieces)
+            out = []
+            for i in range(no):  # this base piece i was the other piece i there
+                for j in range(len(other_pieces)):
+                    p = polys[j * no + i]
+                    out.append(_PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0))
+            return out
     others = [
         transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
     ]
-    for vb, _ in base_pieces:
-        vb = np.asarray(vb, dtype=np.float64)
-        for vo in others:
-            diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
-            try:
-                hull = ConvexHull(diff)
-            except QhullError as e:
-                raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
-            eq = hull.equations  # n . x + c <= 0 inside, n unit
-            normals, offsets = eq[:, :3], -eq[:, 3]
-            out.append(_PairPolytope(normals, offsets, max(float(offsets.min()), 0.0)))
+    out = [
+        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
+        for vb, _ in base_pieces
+        for vo in others
+    ]
+    _LAST[:] = [(kb, ko, np.array(other_in_base, dtype=np.float64), out)]
     return out
+
+
+def _ray_hits(
+    a: np.ndarray, offsets: np.ndarray, pos: np.ndarray, neg: np.ndarray, par: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The interval {s >= 0 : s a_k <= offsets_k for all k} per direction, for
+    a = n_k . d (m, nd) and its sign masks: lo, hi (nd,), lo > hi where empty."""
+    c = offsets[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = c / a
+    lo = np.maximum(np.where(neg, q, -np.inf).max(axis=0), 0.0)
+    hi = np.where(pos, q, np.inf).min(axis=0)
+    blocked = (par & (c < 0.0)).any(axis=0)  # parallel to a plane and outside it
+    return lo, np.where(blocked, -np.inf, hi)
 
 
 def _ray_intervals(
@@ -209,15 +260,19 @@ def _ray_intervals(
     Returns lo, hi (nd,) with lo > hi where the interval is empty.
     """
     a = normals @ D.T  # (m, nd)
-    c = offsets[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = c / a
-    neg, pos, par = a < -_PAR_EPS, a > _PAR_EPS, np.abs(a) <= _PAR_EPS
-    lo = np.maximum(np.where(neg, q, -np.inf).max(axis=0), 0.0)
-    hi = np.where(pos, q, np.inf).min(axis=0)
-    blocked = (par & (c < 0.0)).any(axis=0)  # parallel to a plane and outside it
-    hi = np.where(blocked, -np.inf, hi)
-    return lo, hi
+    return _ray_hits(a, offsets, a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS)
+
+
+def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float):
+    """The collision interval (planes moved in by the pair's contact tolerance) and the
+    near interval (moved out by clear_gap) of one pair, sharing n . d: (lo, hi) twice."""
+    a = p.normals @ D.T  # (m, nd)
+    pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
+    tol_p = max(contact_tol, p.depth0) + _TOL_EPS
+    return (
+        _ray_hits(a, p.offsets - tol_p, pos, neg, par),
+        _ray_hits(a, p.offsets + clear_gap, pos, neg, par),
+    )
 
 
 def _sweep(
@@ -227,11 +282,9 @@ def _sweep(
     valid = np.ones(len(D), dtype=bool)
     s_clear = np.zeros(len(D))
     for p in polys:
-        tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-        lo, hi = _ray_intervals(p.normals, p.offsets - tol_p, D)
+        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
         valid &= ~(hi > lo)  # some s > 0 deeper than contact: collision
-        lo, hi = _ray_intervals(p.normals, p.offsets + clear_gap, D)
-        s_clear = np.where(hi >= lo, np.maximum(s_clear, hi), s_clear)
+        s_clear = np.where(nhi >= nlo, np.maximum(s_clear, nhi), s_clear)
     return valid, s_clear
 
 
@@ -311,10 +364,9 @@ def pair_sweep(
     hit = np.full(nd, np.inf)
     near_lo, near_hi = np.full(nd, np.inf), np.full(nd, -np.inf)
     for p in polys:
-        tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-        lo, hi = _ray_intervals(p.normals, p.offsets - tol_p, D)
+        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
         hit = np.where(hi > lo, np.minimum(hit, lo), hit)
-        lo, hi = _ray_intervals(p.normals, p.offsets + clear_gap, D)
+        lo, hi = nlo, nhi
         near = hi >= lo
         near_lo = np.where(near, np.minimum(near_lo, lo), near_lo)
         near_hi = np.where(near, np.maximum(near_hi, hi), near_hi)

@@ -1,0 +1,139 @@
+"""The build's exact fast paths give the old computation's answers (issue 21 item 6).
+
+Each fast path is compared with the straightforward computation it replaces, on random
+convex pieces and random poses: the near-convex query, the gravity drop with box pruning,
+and the sweep's second base choice taken as the mirror of the first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull
+
+from graspdb import sweep
+from graspdb.gravity import drop_distances
+from graspdb.surface_distance import Surface, all_within
+from graspdb.transforms import transform_points
+
+
+def _piece(rng, n=30, scale=0.02, center=None):
+    v = rng.normal(size=(n, 3)) * scale * rng.uniform(0.3, 1.0, 3)
+    v = v + (rng.uniform(-0.03, 0.03, 3) if center is None else center)
+    h = ConvexHull(v)
+    return np.ascontiguousarray(v[h.vertices]), h
+
+
+def _pose(rng):
+    q = rng.normal(size=4)
+    R = trimesh.transformations.quaternion_matrix(q / np.linalg.norm(q))
+    R[:3, 3] = rng.uniform(-0.02, 0.02, 3)
+    return R
+
+
+def _inv(T):
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_all_within_matches_exact_distances(seed):
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
+    tris = mesh.triangles
+    pts = rng.normal(size=(400, 3))
+    pts = pts / np.linalg.norm(pts, axis=1, keepdims=True) * rng.uniform(0.0195, 0.0205, (400, 1))
+    d = Surface(tris).distance(pts)[0]
+    for eps in (np.quantile(d, [0.2, 0.5, 0.99, 1.0]).tolist() + [d.max() * 1.01, 1e-7]):
+        assert all_within(tris, pts, eps, chunk=64) == bool(d.max() <= eps)
+        # the points that are within: always true
+        assert all_within(tris, pts[d <= eps], eps, chunk=64)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_drop_with_boxes_matches_without(seed):
+    rng = np.random.default_rng(seed)
+    eqs, boxes = [], []
+    for _ in range(5):
+        v, h = _piece(rng)
+        eqs.append(h.equations)
+        boxes.append((v.min(axis=0), v.max(axis=0)))
+    pts = rng.uniform(-0.06, 0.06, (3000, 3))
+    a = drop_distances(pts, eqs, -0.05)
+    b = drop_distances(pts, eqs, -0.05, boxes)
+    assert np.array_equal(a, b)
+    assert np.isfinite(a).all() and (a < a.max()).any()  # some points do meet a piece
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_mirrored_side_matches_a_fresh_sweep(seed):
+    rng = np.random.default_rng(seed)
+    A = [(_piece(rng, scale=0.015)[0], None) for _ in range(3)]
+    B = [(_piece(rng, scale=0.015)[0], None) for _ in range(2)]
+    T = _pose(rng)
+    D = sweep.sphere_directions(40)
+    sweep._LAST.clear()
+    first = sweep.pair_sweep(A, B, T, D)
+    mirrored = sweep.pair_sweep(B, A, _inv(T), D)  # from the cache: the mirror
+    assert sweep._LAST[0][0] == sweep._digest(A)  # the first call's, reused
+    sweep._LAST.clear()
+    fresh = sweep.pair_sweep(B, A, _inv(T), D)
+    for m, f in zip(mirrored, fresh, strict=True):
+        assert np.allclose(m, f, rtol=1e-9, atol=1e-12)
+    # the swapped sweep is the first one seen from the other part: same hits along -D
+    sweep._LAST.clear()
+    assert np.isfinite(first[0]).any() or np.isfinite(first[1]).any()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_deduplicated_planes_give_the_same_polytope(seed):
+    rng = np.random.default_rng(seed)
+    box = trimesh.creation.box(extents=rng.uniform(0.01, 0.03, 3)).vertices  # coplanar facets
+    v, _ = _piece(rng, scale=0.01)
+    T = _pose(rng)
+    (p,) = sweep._polytopes([(box, None)], [(v, None)], T)
+    diff = (box[:, None] - transform_points(v, T)[None]).reshape(-1, 3)
+    eq = ConvexHull(diff).equations
+    D = sweep.sphere_directions(64)
+    for shift in (-1e-4, 0.0, 5e-3):
+        old = sweep._ray_intervals(eq[:, :3], -eq[:, 3] + shift, D)
+        new = sweep._ray_intervals(p.normals, p.offsets + shift, D)
+        assert np.array_equal(old[0], new[0]) and np.array_equal(old[1], new[1])
+    sweep._LAST.clear()
+
+
+def _old_near_convex(piece: trimesh.Trimesh) -> bool:
+    """decompose._near_convex before the fast path: exact distances of all hull samples."""
+    from graspdb import tolerances as tol
+    from graspdb.decompose import _hull_samples
+
+    hull = piece.convex_hull
+    if hull.volume - abs(piece.volume) <= 1e-15:
+        return True
+    near = tol.DECOMPOSE_NEAR_CONVEX
+    n_, d_ = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
+    if (d_[None, :] - piece.vertices @ n_.T).min(axis=1).max() > near:
+        return False
+    return bool(Surface(piece.triangles).distance(_hull_samples(hull))[0].max() <= near)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_near_convex_matches_the_exact_distances(seed):
+    from graspdb.decompose import _near_convex
+
+    rng = np.random.default_rng(seed)
+    answers = set()
+    for depth in (1e-5, 4e-5, 6e-5, 2e-4, 2e-3):
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
+        v = mesh.vertices.copy()
+        # dent a few vertices inward: shallow dents stay near-convex, deep ones do not
+        k = rng.choice(len(v), size=3, replace=False)
+        v[k] *= 1 - depth / 0.02
+        piece = trimesh.Trimesh(v, mesh.faces, process=False)
+        new, old = _near_convex(piece), _old_near_convex(piece)
+        assert new == old
+        answers.add(new)
+    assert answers == {True, False}  # both outcomes were exercised
