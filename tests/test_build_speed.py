@@ -47,7 +47,7 @@ def test_all_within_matches_exact_distances(seed):
     pts = rng.normal(size=(400, 3))
     pts = pts / np.linalg.norm(pts, axis=1, keepdims=True) * rng.uniform(0.0195, 0.0205, (400, 1))
     d = Surface(tris).distance(pts)[0]
-    for eps in (np.quantile(d, [0.2, 0.5, 0.99, 1.0]).tolist() + [d.max() * 1.01, 1e-7]):
+    for eps in np.quantile(d, [0.2, 0.5, 0.99, 1.0]).tolist() + [d.max() * 1.01, 1e-7]:
         assert all_within(tris, pts, eps, chunk=64) == bool(d.max() <= eps)
         # the points that are within: always true
         assert all_within(tris, pts[d <= eps], eps, chunk=64)
