@@ -49,7 +49,7 @@ from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
-from graspdb.transforms import Piece, check_rigid, transform_points
+from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane
 _TOL_EPS = 1e-9  # [m] added to a pair's assembled depth so that s = 0 itself is contact
@@ -204,38 +204,55 @@ def _digest(pieces: Sequence[Piece]) -> bytes:
     return h.digest()
 
 
-# The last pair's polytopes, keyed by (base pieces, other pieces, pose) digests. A pair's
-# build sweeps both base choices: with the parts swapped (pose T^-1), every Minkowski
-# difference is the mirror -R^T M of the first (M = K - T O, so T^-1 M = T^-1 K - O),
-# and its planes are {-R^T n . y <= h}: the same polytope, without a second hull.
-_LAST: list[tuple[bytes, bytes, np.ndarray, list[_PairPolytope]]] = []
+# A pair's build sweeps both base choices: with the parts swapped (pose T^-1) every
+# Minkowski difference is the mirror -R^T M of the first (M = K - T O, so T^-1 M =
+# T^-1 K - O), its planes {-R^T n . y <= h}: the same polytope without a second hull.
+# So that a result never depends on what was computed before (pure builds), each call
+# maps to one canonical problem, a function of its own inputs only: the order (base
+# digest, pose bytes) <= (other digest, inverse pose bytes), the hulls always computed
+# for it and mirrored for the other. The cache holds the last canonical problem's hulls.
+_LAST: list[tuple[tuple[bytes, bytes, bytes], list[_PairPolytope]]] = []
+
+
+def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
+    """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
+    others = [
+        transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
+    ]
+    return [
+        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
+        for vb, _ in base_pieces
+        for vo in others
+    ]
 
 
 def _polytopes(
     base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
 ) -> list[_PairPolytope]:
     """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
+    T = np.ascontiguousarray(other_in_base, dtype=np.float64)
+    T_inv = np.ascontiguousarray(inverse(T))
     kb, ko = _digest(base_pieces), _digest(other_pieces)
-    for k1, k2, T, polys in _LAST:
-        if (k1, k2) == (ko, kb) and np.allclose(T @ other_in_base, np.eye(4), rtol=0, atol=1e-12):
-            R = other_in_base[:3, :3]  # T^-1's rotation: there n . x <= h, here -R n . y <= h
-            no = len(base_pieces)
-            out = []
-            for i in range(no):  # this base piece i was the other piece i there
-                for j in range(len(other_pieces)):
-                    p = polys[j * no + i]
-                    out.append(_PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0))
-            return out
-    others = [
-        transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
+    mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
+    key = (ko, kb, T_inv.tobytes()) if mirrored else (kb, ko, T.tobytes())
+    hit = [polys for k, polys in _LAST if k == key]
+    if hit:
+        canon = hit[0]
+    else:
+        canon = (
+            _direct(other_pieces, base_pieces, T_inv)
+            if mirrored
+            else _direct(base_pieces, other_pieces, T)
+        )
+        _LAST[:] = [(key, canon)]
+    if not mirrored:
+        return canon
+    R, nb = T[:3, :3], len(base_pieces)  # there n . x <= h, here -R n . y <= h
+    return [
+        _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
+        for i in range(nb)  # this base piece i is the other piece i there
+        for p in canon[i::nb]  # there base piece j, other piece i: index j * nb + i
     ]
-    out = [
-        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
-        for vb, _ in base_pieces
-        for vo in others
-    ]
-    _LAST[:] = [(kb, ko, np.array(other_in_base, dtype=np.float64), out)]
-    return out
 
 
 def _ray_hits(

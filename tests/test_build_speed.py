@@ -15,7 +15,7 @@ from scipy.spatial import ConvexHull
 from graspdb import sweep
 from graspdb.gravity import drop_distances
 from graspdb.surface_distance import Surface, all_within
-from graspdb.transforms import transform_points
+from graspdb.transforms import inverse, transform_points
 
 
 def _piece(rng, n=30, scale=0.02, center=None):
@@ -30,13 +30,6 @@ def _pose(rng):
     R = trimesh.transformations.quaternion_matrix(q / np.linalg.norm(q))
     R[:3, 3] = rng.uniform(-0.02, 0.02, 3)
     return R
-
-
-def _inv(T):
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -74,18 +67,31 @@ def test_mirrored_side_matches_a_fresh_sweep(seed):
     A = [(_piece(rng, scale=0.015)[0], None) for _ in range(3)]
     B = [(_piece(rng, scale=0.015)[0], None) for _ in range(2)]
     T = _pose(rng)
+    T_inv = inverse(T)
     D = sweep.sphere_directions(40)
+    results = {}
+    for order in ((0, 1), (1, 0)):  # either side first: the same bits (no history)
+        sweep._LAST.clear()
+        for side in order:
+            args = (A, B, T) if side == 0 else (B, A, T_inv)
+            results[order, side] = sweep.pair_sweep(*args, D)
+    for side in (0, 1):
+        for x, y in zip(results[(0, 1), side], results[(1, 0), side], strict=True):
+            assert np.array_equal(x, y)
+    # one of the two sides is the mirror of the other's hulls: it agrees with hulls of its own
+    for args in ((A, B, T), (B, A, T_inv)):
+        sweep._LAST.clear()
+        polys = sweep._polytopes(*args)
+        fresh = sweep._direct(*args)
+        for p, f in zip(polys, fresh, strict=True):
+            for shift in (-1e-4, 5e-3):
+                x = sweep._ray_intervals(p.normals, p.offsets + shift, D)
+                y = sweep._ray_intervals(f.normals, f.offsets + shift, D)
+                assert np.allclose(x, y, rtol=1e-9, atol=1e-12)
+            assert p.depth0 == pytest.approx(f.depth0, abs=1e-12)
+    hit = results[(0, 1), 0][0]
+    assert np.isfinite(hit).any() or np.isfinite(results[(0, 1), 0][1]).any()
     sweep._LAST.clear()
-    first = sweep.pair_sweep(A, B, T, D)
-    mirrored = sweep.pair_sweep(B, A, _inv(T), D)  # from the cache: the mirror
-    assert sweep._LAST[0][0] == sweep._digest(A)  # the first call's, reused
-    sweep._LAST.clear()
-    fresh = sweep.pair_sweep(B, A, _inv(T), D)
-    for m, f in zip(mirrored, fresh, strict=True):
-        assert np.allclose(m, f, rtol=1e-9, atol=1e-12)
-    # the swapped sweep is the first one seen from the other part: same hits along -D
-    sweep._LAST.clear()
-    assert np.isfinite(first[0]).any() or np.isfinite(first[1]).any()
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -94,7 +100,7 @@ def test_deduplicated_planes_give_the_same_polytope(seed):
     box = trimesh.creation.box(extents=rng.uniform(0.01, 0.03, 3)).vertices  # coplanar facets
     v, _ = _piece(rng, scale=0.01)
     T = _pose(rng)
-    (p,) = sweep._polytopes([(box, None)], [(v, None)], T)
+    (p,) = sweep._direct([(box, None)], [(v, None)], T)
     diff = (box[:, None] - transform_points(v, T)[None]).reshape(-1, 3)
     eq = ConvexHull(diff).equations
     D = sweep.sphere_directions(64)
