@@ -35,6 +35,7 @@ Directions are ranked by score = -retract distance (shortest first).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,7 +49,7 @@ from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
-from graspdb.transforms import Piece, check_rigid, transform_points
+from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane
 _TOL_EPS = 1e-9  # [m] added to a pair's assembled depth so that s = 0 itself is contact
@@ -180,25 +181,92 @@ class _PairPolytope:
     depth0: float  # [m] penetration depth at s = 0 (0 when apart)
 
 
-def _polytopes(
-    base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
-) -> list[_PairPolytope]:
-    out = []
+def _pair_polytope(vb: np.ndarray, vo: np.ndarray) -> _PairPolytope:
+    """``K - O`` for piece vertices vb (k, 3) and vo (l, 3) in one frame [m]."""
+    diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
+    try:
+        hull = ConvexHull(diff)
+    except QhullError as e:
+        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
+    # Qhull's triangulated output repeats a merged facet's plane once per triangle, bit
+    # for bit: one copy of each changes no max or min over the planes.
+    eq = np.unique(hull.equations, axis=0)  # n . x + c <= 0 inside, n unit
+    normals, offsets = np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+    return _PairPolytope(normals, offsets, max(float(offsets.min()), 0.0))
+
+
+def _digest(pieces: Sequence[Piece]) -> bytes:
+    h = hashlib.sha256()
+    for v, _ in pieces:
+        a = np.ascontiguousarray(v, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+# A pair's build sweeps both base choices: with the parts swapped (pose T^-1) every
+# Minkowski difference is the mirror -R^T M of the first (M = K - T O, so T^-1 M =
+# T^-1 K - O), its planes {-R^T n . y <= h}: the same polytope without a second hull.
+# So that a result never depends on what was computed before (pure builds), each call
+# maps to one canonical problem, a function of its own inputs only: the order (base
+# digest, pose bytes) <= (other digest, inverse pose bytes), the hulls always computed
+# for it and mirrored for the other. The cache holds the last canonical problem's hulls.
+_LAST: list[tuple[tuple[bytes, bytes, bytes], list[_PairPolytope]]] = []
+
+
+def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
+    """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
     others = [
         transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
     ]
-    for vb, _ in base_pieces:
-        vb = np.asarray(vb, dtype=np.float64)
-        for vo in others:
-            diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
-            try:
-                hull = ConvexHull(diff)
-            except QhullError as e:
-                raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
-            eq = hull.equations  # n . x + c <= 0 inside, n unit
-            normals, offsets = eq[:, :3], -eq[:, 3]
-            out.append(_PairPolytope(normals, offsets, max(float(offsets.min()), 0.0)))
-    return out
+    return [
+        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
+        for vb, _ in base_pieces
+        for vo in others
+    ]
+
+
+def _polytopes(
+    base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
+) -> list[_PairPolytope]:
+    """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
+    T = np.ascontiguousarray(other_in_base, dtype=np.float64)
+    T_inv = np.ascontiguousarray(inverse(T))
+    kb, ko = _digest(base_pieces), _digest(other_pieces)
+    mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
+    key = (ko, kb, T_inv.tobytes()) if mirrored else (kb, ko, T.tobytes())
+    hit = [polys for k, polys in _LAST if k == key]
+    if hit:
+        canon = hit[0]
+    else:
+        canon = (
+            _direct(other_pieces, base_pieces, T_inv)
+            if mirrored
+            else _direct(base_pieces, other_pieces, T)
+        )
+        _LAST[:] = [(key, canon)]
+    if not mirrored:
+        return canon
+    R, nb = T[:3, :3], len(base_pieces)  # there n . x <= h, here -R n . y <= h
+    return [
+        _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
+        for i in range(nb)  # this base piece i is the other piece i there
+        for p in canon[i::nb]  # there base piece j, other piece i: index j * nb + i
+    ]
+
+
+def _ray_hits(
+    a: np.ndarray, offsets: np.ndarray, pos: np.ndarray, neg: np.ndarray, par: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The interval {s >= 0 : s a_k <= offsets_k for all k} per direction, for
+    a = n_k . d (m, nd) and its sign masks: lo, hi (nd,), lo > hi where empty."""
+    c = offsets[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = c / a
+    lo = np.maximum(np.where(neg, q, -np.inf).max(axis=0), 0.0)
+    hi = np.where(pos, q, np.inf).min(axis=0)
+    blocked = (par & (c < 0.0)).any(axis=0)  # parallel to a plane and outside it
+    return lo, np.where(blocked, -np.inf, hi)
 
 
 def _ray_intervals(
@@ -209,15 +277,19 @@ def _ray_intervals(
     Returns lo, hi (nd,) with lo > hi where the interval is empty.
     """
     a = normals @ D.T  # (m, nd)
-    c = offsets[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = c / a
-    neg, pos, par = a < -_PAR_EPS, a > _PAR_EPS, np.abs(a) <= _PAR_EPS
-    lo = np.maximum(np.where(neg, q, -np.inf).max(axis=0), 0.0)
-    hi = np.where(pos, q, np.inf).min(axis=0)
-    blocked = (par & (c < 0.0)).any(axis=0)  # parallel to a plane and outside it
-    hi = np.where(blocked, -np.inf, hi)
-    return lo, hi
+    return _ray_hits(a, offsets, a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS)
+
+
+def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float):
+    """The collision interval (planes moved in by the pair's contact tolerance) and the
+    near interval (moved out by clear_gap) of one pair, sharing n . d: (lo, hi) twice."""
+    a = p.normals @ D.T  # (m, nd)
+    pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
+    tol_p = max(contact_tol, p.depth0) + _TOL_EPS
+    return (
+        _ray_hits(a, p.offsets - tol_p, pos, neg, par),
+        _ray_hits(a, p.offsets + clear_gap, pos, neg, par),
+    )
 
 
 def _sweep(
@@ -227,11 +299,9 @@ def _sweep(
     valid = np.ones(len(D), dtype=bool)
     s_clear = np.zeros(len(D))
     for p in polys:
-        tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-        lo, hi = _ray_intervals(p.normals, p.offsets - tol_p, D)
+        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
         valid &= ~(hi > lo)  # some s > 0 deeper than contact: collision
-        lo, hi = _ray_intervals(p.normals, p.offsets + clear_gap, D)
-        s_clear = np.where(hi >= lo, np.maximum(s_clear, hi), s_clear)
+        s_clear = np.where(nhi >= nlo, np.maximum(s_clear, nhi), s_clear)
     return valid, s_clear
 
 
@@ -311,10 +381,9 @@ def pair_sweep(
     hit = np.full(nd, np.inf)
     near_lo, near_hi = np.full(nd, np.inf), np.full(nd, -np.inf)
     for p in polys:
-        tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-        lo, hi = _ray_intervals(p.normals, p.offsets - tol_p, D)
+        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
         hit = np.where(hi > lo, np.minimum(hit, lo), hit)
-        lo, hi = _ray_intervals(p.normals, p.offsets + clear_gap, D)
+        lo, hi = nlo, nhi
         near = hi >= lo
         near_lo = np.where(near, np.minimum(near_lo, lo), near_lo)
         near_hi = np.where(near, np.maximum(near_hi, hi), near_hi)
