@@ -272,7 +272,7 @@ def test_what_is_still_wrong_is_refused_one_line_exit_2_unchanged(built, tmp_pat
             tasks["two_l_pair"]
             .read_text()
             .replace(f"xyz = [{L_ON_L[0]!r}, 0.0, {L_ON_L[2]!r}]", "xyz = [0.0, 0.0, 0.0]"),
-            "interpenetrate",
+            "two copies of 'ell' at the identity relative pose",
         ),
     ]
     for i, (text, match) in enumerate(cases):
@@ -337,7 +337,7 @@ def test_the_service_plans_copies_of_one_stored_part(built, tmp_path, monkeypatc
         spec["part"] = "ell"
         del spec["mesh"]
     state = SimpleNamespace(db=LiveDatabase(f"sqlite:///{path}"), db_url=f"sqlite:///{path}")
-    kind, status, stopped, text, _ = run_job(state, ("plan", data, 0, 60.0, 0.01))
+    kind, status, stopped, text = run_job(state, ("plan", data, 0, 60.0, 0.01))[:4]
     monkeypatch.undo()  # check-plan keeps its environment and caches under the real cache
     assert (kind, status, stopped) == ("plan", "found", None), text
     plan = json.loads(text)

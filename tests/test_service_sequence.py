@@ -33,9 +33,10 @@ def test_worker_plans_a_format_2_request(assembly_db_path, tmp_path, monkeypatch
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     stored = {"box.stl": "box", "box_block.stl": "box_block", "lid.stl": "lid"}
-    kind, status, stopped, text, _ = run_job(
+    kind, status, stopped, text = run_job(
         _state(assembly_db_path), ("plan", _request("box", stored), 0, 60.0, 0.01)
-    )
+    )[:4]
+    monkeypatch.undo()  # check-plan keeps its environment and caches under the real cache
     assert (kind, status, stopped) == ("plan", "found", None), text
     plan = json.loads(text)
     assert plan["format"] == "graspdb-plan/2" and plan["search"]["sequence"] == [
