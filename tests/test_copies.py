@@ -228,7 +228,6 @@ def test_a_pairs_file_pairs_a_part_with_itself_serial_dask_and_rebuilt(tmp_path)
     """Pairs of a part with itself in a pairs file: the same rows built serially and on
     a local Dask cluster (whose tasks are keyed by part name); a forced rebuild of the
     part carries its pair with itself, in the same transaction."""
-    pytest.importorskip("distributed")
     kit.l_block(tmp_path / "ell.stl")
     kit.bar(tmp_path / "bar.stl", (0.05, 0.03, 0.04))
     cat = tmp_path / "pairs.toml"
@@ -326,7 +325,6 @@ def test_the_service_plans_copies_of_one_stored_part(built, tmp_path, monkeypatc
     import tomllib
     from types import SimpleNamespace
 
-    pytest.importorskip("fastapi")
     from planner.service.database import LiveDatabase
     from planner.service.worker import run_job
 
