@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 tokens_option = click.option(
@@ -50,10 +52,16 @@ def list_cmd(tokens):
 @tokens_option
 def remove_cmd(name, tokens):
     """Revoke NAME's token (a running server stops accepting it at its next request)."""
-    from planner.service.tokens import remove_token
+    from planner.service.tokens import parse_tokens, remove_token
 
     remove_token(tokens, name)
-    click.echo(f"removed {name!r} from {tokens}", err=True)
+    left = parse_tokens(Path(tokens).read_text(encoding="utf-8"), tokens).names
+    after = (
+        f"{len(left)} tokens left"
+        if left
+        else "no tokens left: a running server now answers 401 to every request that needs one"
+    )
+    click.echo(f"removed {name!r} from {tokens}; {after}", err=True)
 
 
 COMMANDS = [token_group]

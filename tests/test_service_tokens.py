@@ -164,12 +164,40 @@ def test_authenticator_follows_the_file(tmp_path, caplog):
     assert auth.client(f"Bearer {bob}".encode()) == "bob"
     remove_token(path, "alice")  # revoked while serving: refused at once
     assert auth.client(f"Bearer {alice}".encode()) is None
-    with open(path, "a") as f:  # a broken edit is logged; the tokens read before stay
+    good = path.read_bytes()
+    with open(path, "a") as f:  # a broken edit is logged and fails closed: nobody is in
         f.write("oops\n")
     with caplog.at_level("ERROR", logger="graspdb.service"):
-        assert auth.client(f"Bearer {bob}".encode()) == "bob"
-    assert "not reloaded" in caplog.text and "line 2" in caplog.text
-    assert bob not in caplog.text
+        assert auth.client(f"Bearer {bob}".encode()) is None
+    assert "no token is in force" in caplog.text and "line 2" in caplog.text
+    assert bob not in caplog.text and auth.refresh() == 0 and "line 2" in auth.problem
+    path.write_bytes(good)  # fixed: in force again, no restart
+    assert auth.client(f"Bearer {bob}".encode()) == "bob" and auth.problem is None
+
+
+@pytest.mark.parametrize("how", ["remove the last", "empty", "delete", "chmod 666", "binary"])
+def test_authenticator_fails_closed_when_no_token_is_left(tmp_path, caplog, how):
+    """Revoking the last token, emptying or deleting the file, or making it unsafe or
+    unreadable leaves no token valid (the bug: the old table stayed in force)."""
+    path = tmp_path / "tokens"
+    alice = add_token(path, "alice")
+    auth = Authenticator(path)
+    header = f"Bearer {alice}".encode()
+    assert auth.client(header) == "alice" and auth.refresh() == 1
+    if how == "remove the last":
+        remove_token(path, "alice")
+    elif how == "empty":
+        path.write_text("")
+    elif how == "delete":
+        path.unlink()
+    elif how == "chmod 666":
+        path.chmod(0o666)
+    else:
+        path.write_bytes(b"\xff\xfe" * 40)
+    with caplog.at_level("ERROR", logger="graspdb.service"):
+        assert auth.client(header) is None
+    assert auth.refresh() == 0 and auth.problem
+    assert "no token is in force" in caplog.text and alice not in caplog.text
 
 
 # -- config ------------------------------------------------------------------------------
@@ -232,6 +260,7 @@ def test_cli_token_add_list_remove(tmp_path):
     assert res.exit_code == 2 and "no token named 'bob'" in res.stderr
     res = runner.invoke(cli, ["token", "remove", "alice", "--tokens", str(path)])
     assert res.exit_code == 0 and "removed 'alice'" in res.stderr
+    assert "no tokens left" in res.stderr and "401" in res.stderr
 
 
 def test_cli_serve_refuses_before_starting(demo_db, tmp_path):

@@ -9,15 +9,17 @@ so a client without a token learns nothing but that it needs one.
 
 The access log is one JSON object a line on the ``graspdb.access`` logger: time,
 client (the token's *name*), remote address, method, route template, path, status,
-latency and, for plans, the plan's status. Neither the token nor the Authorization
-header is ever logged. What the routes know (the client's name, the plan status) they
-leave in the request's ``state``.
+latency, for plans the plan's status, and the request id (also the response's
+``X-Request-Id`` header, and what a 500 tells the client instead of the exception).
+Neither the token nor the Authorization header is ever logged. What the routes know
+(the client's name, the plan status) they leave in the request's ``state``.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import secrets
 import time
 from datetime import UTC, datetime
 
@@ -29,6 +31,7 @@ from planner.service.tokens import Authenticator
 
 access_log = logging.getLogger("graspdb.access")
 
+REQUEST_ID_HEADER = b"x-request-id"
 OPEN_PATHS = frozenset({"/healthz", "/docs", "/openapi.json", "/"})
 CLIENT_GONE = 499  # nginx's status for "the client closed the connection first"
 
@@ -46,11 +49,18 @@ class AccessMiddleware:
             return
         t0 = time.perf_counter()
         state = scope.setdefault("state", {})
+        # Names the request in the access log, the error log and the response's header;
+        # a 500's body carries it instead of the exception (planner.service.errors).
+        state["request_id"] = request_id = secrets.token_hex(8)
         status = [500]  # what the client was sent; 500 if the app raised before answering
 
         async def send_status(message):
             if message["type"] == "http.response.start":
                 status[0] = message["status"]
+                headers = list(message.get("headers", ()))
+                if all(key.lower() != REQUEST_ID_HEADER for key, _ in headers):
+                    headers.append((REQUEST_ID_HEADER, request_id.encode()))
+                    message = {**message, "headers": headers}
             await send(message)
 
         try:
@@ -81,6 +91,7 @@ class AccessMiddleware:
             "status": status,
             "latency_s": round(seconds, 4),
             "plan_status": state.get("plan_status"),
+            "request_id": state.get("request_id"),
         }
         access_log.info(json.dumps(line, separators=(",", ":")))
 

@@ -12,7 +12,7 @@ from fastapi import Request
 from fastapi.responses import JSONResponse, Response
 
 from planner.service.config import ServiceConfig
-from planner.service.errors import error_body
+from planner.service.errors import error_body, internal_body
 from planner.service.metrics import Metrics
 from planner.service.pool import Answer
 
@@ -66,7 +66,7 @@ def count_plan(request: Request, answer: Answer, client: str, seconds: float) ->
     metrics.plan_seconds.labels(outcome).observe(seconds)
 
 
-def plan_response(answer: Answer, limit: float, config: ServiceConfig) -> Response:
+def plan_response(answer: Answer, limit: float, config: ServiceConfig, request_id: str) -> Response:
     if answer.kind == "plan":
         status, stopped, text, timings, complete = answer.payload
         headers = {"Server-Timing": _server_timing(answer.waited, timings)}
@@ -85,8 +85,9 @@ def plan_response(answer: Answer, limit: float, config: ServiceConfig) -> Respon
         return Response(text, 200, headers, media_type="application/json")
     if answer.kind == "error":
         status, error, message, tb = answer.payload
-        if tb:
-            log.error("planner error: %s\n%s", message, tb)
+        if status == 500:  # the worker's exception stays in the log, under the request id
+            log.error("planner error, request id %s: %s: %s\n%s", request_id, error, message, tb)
+            return JSONResponse(internal_body(request_id), status_code=500)
         return JSONResponse(error_body(status, error, message), status_code=status)
     if answer.kind == "deadline":
         (deadline,) = answer.payload
@@ -100,11 +101,14 @@ def plan_response(answer: Answer, limit: float, config: ServiceConfig) -> Respon
             status_code=504,
         )
     (exitcode,) = answer.payload
+    log.error("request id %s: the planner worker exited (status %s)", request_id, exitcode)
     return JSONResponse(
         error_body(
             500,
             "WorkerCrashed",
-            f"the planner worker exited (status {exitcode}) during the query; it is being replaced",
+            f"the planner worker exited during the query; it is being replaced (request id "
+            f"{request_id})",
+            request_id=request_id,
         ),
         status_code=500,
     )

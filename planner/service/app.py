@@ -14,6 +14,7 @@ the client goes away first, the request leaves the queue unplanned.
 from __future__ import annotations
 
 import logging
+import secrets
 import time
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -40,7 +41,13 @@ from planner.service.answers import count_plan, plan_response, unless_client_lea
 from planner.service.config import ServiceConfig
 from planner.service.database import LiveDatabase
 from planner.service.docs import DOCS_HTML
-from planner.service.errors import ServiceError, error_body, one_line, status_for
+from planner.service.errors import (
+    ServiceError,
+    error_body,
+    internal_body,
+    one_line,
+    status_for,
+)
 from planner.service.intake import check_parts, checked_time_limit, read_body, task_json
 from planner.service.metrics import CONTENT_TYPE, Metrics
 from planner.service.pool import ANONYMOUS, WorkerPool
@@ -137,6 +144,7 @@ def create_app(config: ServiceConfig) -> FastAPI:
         redoc_url=None,
     )
     app.state.pool = None
+    app.state.auth = auth
     metrics = Metrics(lambda: app.state.pool)
     app.state.metrics = metrics
     _add_handlers(app)
@@ -233,7 +241,7 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
         if answer is None:  # nobody is listening; the access log and metrics say 499
             return Response(status_code=CLIENT_GONE)
         count_plan(request, answer, client, time.perf_counter() - t0)
-        return plan_response(answer, limit, config)
+        return plan_response(answer, limit, config, request.state.request_id)
 
     @app.get("/v1/parts", summary="List the stored parts", tags=["parts"])
     def list_stored_parts(request: Request) -> list[PartSummary]:
@@ -285,7 +293,17 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
             status = "degraded"
         else:
             status = "down"
-        doc = Health(status=status, time_limit=config.time_limit, version=_version(), **stats)
+        auth = request.app.state.auth
+        n_tokens = auth.refresh() if auth is not None else None
+        access = "off" if auth is None else "tokens" if n_tokens else "no tokens loaded"
+        doc = Health(
+            status=status,
+            time_limit=config.time_limit,
+            version=_version(),
+            auth=access,
+            tokens=n_tokens,
+            **stats,
+        )
         return JSONResponse(doc.model_dump(), status_code=503 if status == "down" else 200)
 
     @app.get("/docs", include_in_schema=False)
@@ -310,8 +328,10 @@ def _add_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(GraspdbError)
-    async def graspdb_error(_request: Request, exc: GraspdbError) -> JSONResponse:
+    async def graspdb_error(request: Request, exc: GraspdbError) -> JSONResponse:
         status = status_for(exc)
+        if status == 500:
+            return internal_error_response(request, exc)
         return JSONResponse(
             error_body(status, type(exc).__name__, one_line(exc)), status_code=status
         )
@@ -341,9 +361,21 @@ def _add_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(Exception)
-    async def internal_error(_request: Request, exc: Exception) -> JSONResponse:
-        log.exception("internal error")
-        return JSONResponse(
-            error_body(500, "InternalError", f"{type(exc).__name__}: {one_line(exc)}"),
-            status_code=500,
-        )
+    async def internal_error(request: Request, exc: Exception) -> JSONResponse:
+        return internal_error_response(request, exc)
+
+
+def internal_error_response(request: Request, exc: BaseException) -> JSONResponse:
+    """500: the exception and its traceback go to the log under the request's id; the
+    client gets the id alone."""
+    request_id = getattr(request.state, "request_id", None) or secrets.token_hex(8)
+    log.error(
+        "internal error, request id %s (%s %s)",
+        request_id,
+        request.method,
+        request.url.path,
+        exc_info=(type(exc), exc, exc.__traceback__),
+    )
+    return JSONResponse(
+        internal_body(request_id), status_code=500, headers={"X-Request-Id": request_id}
+    )

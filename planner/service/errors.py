@@ -62,3 +62,16 @@ def one_line(exc: BaseException) -> str:
 def error_body(status: int, error: str, message: str, **extra) -> dict:
     """The JSON error document."""
     return dict(status=status, error=error, message=message, **extra)
+
+
+def internal_body(request_id: str) -> dict:
+    """A 500's body: the request id only. The exception's type, message and traceback are
+    the server's log's (under the same id), never the client's: they can name files,
+    queries and library internals."""
+    return error_body(
+        500,
+        "InternalError",
+        f"an internal error in the server; its operator finds the details in the server's "
+        f"log under request id {request_id}",
+        request_id=request_id,
+    )

@@ -140,6 +140,11 @@ class ErrorBody(BaseModel):
     status: int = Field(description="The HTTP status, repeated.")
     error: str = Field(description="The kind: a graspdb.errors class name or a service word.")
     message: str = Field(description="One line naming the problem (and the valid choices).")
+    request_id: str | None = Field(
+        None,
+        description="500 only: the request's id (also its X-Request-Id header); the "
+        "server's log has the error under it. The exception itself is never sent.",
+    )
 
 
 class TimeLimitBody(ErrorBody):
@@ -180,3 +185,10 @@ class Health(BaseModel):
     restarts: int
     time_limit: float = Field(description="Default and maximum time_limit [s].")
     version: str
+    auth: str = Field(
+        "off",
+        description="'off' (no --tokens: loopback only), 'tokens' (tokens in force) or "
+        "'no tokens loaded' (the token file is empty, missing or unreadable: every request "
+        "that needs a token gets 401 until it is fixed; the server's log says why).",
+    )
+    tokens: int | None = Field(None, description="Tokens in force (null without --tokens).")

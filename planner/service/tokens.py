@@ -245,17 +245,23 @@ def list_tokens(path: str | os.PathLike) -> list[str]:
 
 class Authenticator:
     """The server's view of the token file, re-read when the file changes (a token added
-    or revoked takes effect at the next request, no restart). A change that does not
-    parse is logged and ignored: the tokens read before stay in force."""
+    or revoked takes effect at the next request, no restart).
+
+    Revocation fails closed: a file emptied, deleted, made unsafe or edited so that it no
+    longer parses leaves *no* token in force (every request that needs one gets 401) and
+    the reason is logged, until a good file is back. Only the file read at start must be
+    good: the server refuses to start on a bad one.
+    """
 
     def __init__(self, path: str | os.PathLike):
         self.path = os.path.abspath(path)  # the server may be started from anywhere
         self.table = load_tokens(self.path)
         self._signature = _signature(self.path)
+        self.problem: str | None = None  # why no token is in force, while none is
 
     def client(self, authorization: bytes | None) -> str | None:
         """The client name for an ``Authorization`` header value, or None."""
-        self._refresh()
+        self.refresh()
         if not authorization:
             return None
         scheme, _, token = authorization.strip().partition(b" ")
@@ -263,19 +269,24 @@ class Authenticator:
             return None
         return self.table.verify(token.strip())
 
-    def _refresh(self) -> None:
+    def refresh(self) -> int:
+        """Re-read the file if it changed; the number of tokens now in force."""
         sig = _signature(self.path)
         if sig == self._signature:
-            return
+            return len(self.table.entries)
         self._signature = sig
         try:
             self.table = load_tokens(self.path)
         except ServiceConfigError as exc:
+            self.table = TokenTable(self.path, ())
+            self.problem = str(exc)
             log.error(
-                "token file not reloaded, %d tokens stay in force: %s", len(self.table.entries), exc
+                "token file not usable, no token is in force (every request gets 401): %s", exc
             )
-            return
+            return 0
+        self.problem = None
         log.info("token file %s reloaded: %d tokens", self.path, len(self.table.entries))
+        return len(self.table.entries)
 
 
 def _signature(path: str) -> tuple | None:
