@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test bench lint format testdata clean
+.PHONY: demo test bench fuzz lint format testdata clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -20,6 +20,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run
+
+# The fuzz tests' long run (make test runs a short derandomised one): many more random
+# examples per API operation and input kind; failures are kept in .hypothesis/.
+fuzz: $(STAMP)
+	GRASPDB_FUZZ=long $(BIN)/python -m pytest tests/test_fuzz_api.py tests/test_fuzz_inputs.py -s -p no:randomly
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

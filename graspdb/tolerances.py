@@ -260,3 +260,9 @@ IN_PLACE_ANG_TOL = 5e-3  # [rad] tilt off the stable placement; a placed part's 
 # Not a fidelity bound: a margin far above rounding, so that what is pruned provably
 # changes no result (a vertical line or a ray that misses a box by this much misses it).
 BOX_PRUNE_MARGIN = 1e-4  # [m]
+
+# --- reliability under fuzz (issue 24): caps checked before work starts, so a hostile or
+# mistaken input is refused in bounded time and memory instead of exhausting either.
+# [s] finest trajectory sampling accepted: a 1 kHz controller's period (the Franka's);
+# 1e-9 s asked 10^7 samples a move and minutes of encoding in a service worker
+TRAJECTORY_MIN_DT = 1e-3

@@ -44,6 +44,11 @@ class Options:
         from planner.timing import check_dt
 
         check_dt(self.dt)  # a bad dt is refused before anything is planned
+        if self.dt < tol.TRAJECTORY_MIN_DT:  # a plan read may be finer; one made may not
+            raise PlanningError(
+                f"dt must be in [{tol.TRAJECTORY_MIN_DT:g}, {tol.TRAJECTORY_MAX_DT:g}] s to "
+                f"plan with (finer asks millions of samples a move), got {self.dt!r}"
+            )
         if self.seed < 0:
             raise PlanningError(f"seed must be a non-negative integer, got {self.seed}")
         if not self.time_limit > 0:

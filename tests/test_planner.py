@@ -317,7 +317,7 @@ def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     _check(second, tmp_path)
 
 
-@pytest.mark.parametrize("dt", ["0", "0.06", "-1", "nan"])
+@pytest.mark.parametrize("dt", ["0", "0.06", "-1", "nan", "1e-7"])
 def test_plan_cli_refuses_a_bad_dt_in_one_line(tmp_path, dt):
     db = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db)
@@ -327,7 +327,7 @@ def test_plan_cli_refuses_a_bad_dt_in_one_line(tmp_path, dt):
     )
     assert res.exit_code == 2, res.output
     lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and "dt must be in (0, 0.05]" in lines[0], res.output
+    assert len(lines) == 1 and "dt must be in " in lines[0] and "0.05]" in lines[0], res.output
     assert not out.exists()
 
 

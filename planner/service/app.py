@@ -36,6 +36,7 @@ from graspdb.report import part_detail, parts_summary
 from graspdb.task import parse_task
 from graspdb.tolerances import TRAJECTORY_DT
 from graspdb.tolerances import TRAJECTORY_MAX_DT as MAX_DT
+from graspdb.tolerances import TRAJECTORY_MIN_DT as MIN_DT
 from planner.service.access import CLIENT_GONE, OPEN_PATHS, AccessMiddleware
 from planner.service.answers import count_plan, plan_response, unless_client_leaves
 from planner.service.config import ServiceConfig
@@ -220,11 +221,11 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
         ),
         dt: float = Query(
             TRAJECTORY_DT,
-            gt=0,
+            ge=MIN_DT,  # finer asks 10^7 samples a move: minutes of a worker, gigabytes
             le=MAX_DT,
             allow_inf_nan=False,
             description="Sampling period [s] of every move's timed trajectory (as `--dt`), "
-            f"in (0, {MAX_DT:g}].",
+            f"in [{MIN_DT:g}, {MAX_DT:g}].",
         ),
     ) -> Response:
         t0 = time.perf_counter()
