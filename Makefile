@@ -24,7 +24,7 @@ bench: $(STAMP)
 # The fuzz tests' long run (make test runs a short derandomised one): many more random
 # examples per API operation and input kind; failures are kept in .hypothesis/.
 fuzz: $(STAMP)
-	GRASPDB_FUZZ=long $(BIN)/python -m pytest tests/test_fuzz_api.py tests/test_fuzz_inputs.py -s -p no:randomly
+	GRASPDB_FUZZ=long $(BIN)/python -m pytest tests/test_fuzz_api.py tests/test_fuzz_inputs.py -s
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -11,7 +11,9 @@ from graspdb.errors import GraspdbError
 
 
 class GraspdbGroup(click.Group):
-    """Turns library errors into a one-line message and the error's exit status."""
+    """Turns library errors into a one-line message and the error's exit status, and
+    click's own usage errors (a bad option value, a path that is a directory) into one
+    line and exit status 2 too, instead of click's four-line usage block."""
 
     def invoke(self, ctx: click.Context):
         ctx.ensure_object(dict)
@@ -20,6 +22,11 @@ class GraspdbGroup(click.Group):
         except GraspdbError as exc:
             click.echo(error_line(exc, ctx.obj.get("db")), err=True)
             ctx.exit(exc.exit_code)
+        except click.ClickException as exc:
+            sub = exc.ctx.command_path if getattr(exc, "ctx", None) else ctx.command_path
+            message = " ".join(exc.format_message().split())
+            click.echo(f"error: {message} (see '{sub} --help')", err=True)
+            ctx.exit(2)
 
 
 @click.group(cls=GraspdbGroup, context_settings={"help_option_names": ["-h", "--help"]})

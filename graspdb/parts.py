@@ -18,6 +18,8 @@ import trimesh
 
 from graspdb import tolerances as tol
 from graspdb.errors import MeshError
+from graspdb.inputs import read_capped
+from graspdb.mesh_header import check_declared_size
 from graspdb.repair import RepairReport, repair_mesh
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
@@ -124,10 +126,7 @@ def load_part(
     one whose size suggests the wrong unit (suggesting ``--scale``).
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise MeshError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    data = read_capped(path, tol.MESH_MAX_BYTES, "the file", MeshError)
     return parse_part(data, path.name, name or default_name(path), scale, max_repair)
 
 
@@ -152,12 +151,18 @@ def parse_part(
         )
     if not data:
         raise MeshError(f"{where}: the file is empty")
+    check_declared_size(data, suffix, where)
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=suffix[1:], force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise MeshError(f"{where}: not a readable {suffix[1:]} mesh ({_short(exc)})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"{where}: the mesh has no triangles")
+    if len(loaded.faces) > tol.MESH_MAX_FACES:
+        raise MeshError(
+            f"{where}: {len(loaded.faces)} triangles, over the cap of {tol.MESH_MAX_FACES} "
+            "(simplify the mesh first)"
+        )
     vertices = np.asarray(loaded.vertices, dtype=np.float64)
     if not np.isfinite(vertices).all():
         bad = int((~np.isfinite(vertices)).any(axis=1).sum())

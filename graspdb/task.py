@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PoseError, TaskError
-from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_PARTS
+from graspdb.inputs import read_capped
+from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_BYTES, TASK_MAX_PARTS
 from graspdb.transforms import quat_matrix, rpy_matrix
 
 TASK_FORMAT = "graspdb-task/1"
@@ -39,10 +40,19 @@ def _numbers(value, n: int, where: str) -> np.ndarray:
     for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise PoseError(f"{where}: expected numbers, got {v!r}")
-        if not math.isfinite(v):
-            raise PoseError(f"{where}: {v} is not a finite number")
-        out.append(float(v))
+        try:  # TOML and JSON integers are unbounded: 10**400 has no float
+            f = float(v)
+        except OverflowError:
+            f = math.inf
+        if not math.isfinite(f):
+            raise PoseError(f"{where}: {_short_number(v)} is not a finite number")
+        out.append(f)
     return np.array(out)
+
+
+def _short_number(v) -> str:
+    text = str(v)
+    return text if len(text) <= 24 else f"{text[:12]}...({len(text)} digits)"
 
 
 def parse_pose(spec, where: str) -> np.ndarray:
@@ -156,10 +166,9 @@ class Task:
 def load_task(path: str | Path) -> Task:
     """Read a TOML task file; mesh paths are resolved relative to it."""
     path = Path(path)
+    data = read_capped(path, TASK_MAX_BYTES, "the task", TaskError)
     try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise TaskError(f"{path}: cannot read the task ({exc.strerror or exc})") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise TaskError(
             f"{path}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "

@@ -266,3 +266,12 @@ BOX_PRUNE_MARGIN = 1e-4  # [m]
 # [s] finest trajectory sampling accepted: a 1 kHz controller's period (the Franka's);
 # 1e-9 s asked 10^7 samples a move and minutes of encoding in a service worker
 TRAJECTORY_MIN_DT = 1e-3
+# [bytes] the largest input files read, checked (fstat, then a bounded read) before any
+# parsing: a path to /dev/zero, a FIFO or a huge file is refused at once, not read
+TASK_MAX_BYTES = 1 << 20  # a task is ~1 kB; 64 parts with obstacles stay far below
+PLAN_MAX_BYTES = 1 << 29  # 512 MiB: a 64-part plan timed at 1 ms is ~100 MB of JSON
+MESH_MAX_BYTES = 1 << 28  # 256 MiB: a 5-million-triangle binary STL
+# triangles a mesh may have or declare (a binary STL's count, a PLY header's face
+# element), checked before the mesh is parsed: the repair and the grasp sampler are
+# O(faces) and CAD parts for the Franka Hand have 10^3..10^5
+MESH_MAX_FACES = 2_000_000

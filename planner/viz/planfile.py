@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PlanningError
+from graspdb.inputs import read_capped
+from graspdb.tolerances import PLAN_MAX_BYTES
 
 PLAN_FORMAT = "graspdb-plan/1"
 PLAN_FORMATS = (PLAN_FORMAT, "graspdb-plan/2")
@@ -29,12 +31,11 @@ class PlanFileError(PlanningError):
 def load_plan(path: str | Path) -> dict:
     """Read and check a plan file; returns the document (a dict)."""
     path = Path(path)
+    data = read_capped(path, PLAN_MAX_BYTES, "the plan", PlanFileError)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise PlanFileError(f"{path}: cannot read the plan ({exc.strerror or exc})") from None
-    try:
-        doc = json.loads(text)
+        doc = json.loads(data)
+    except RecursionError:
+        raise PlanFileError(f"{path}: not a plan (JSON nested too deeply)") from None
     except ValueError as exc:
         raise PlanFileError(f"{path}: not JSON ({exc})") from None
     return check_plan(doc, str(path))

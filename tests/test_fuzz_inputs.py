@@ -1,0 +1,280 @@
+"""The CLI's inputs fuzzed with Hypothesis: task TOML (formats 1 and 2), plan JSON (for
+export, view, render and graph), meshes and database files.
+
+Every generated input is bad on purpose (a mutation of a valid one chosen to break it),
+and the promise checked for each is the project's: exit status 2, one line on stderr
+starting with ``error:``, no traceback, the database byte for byte as it was, and
+bounded memory and time. Memory: the peak of what Python and numpy allocate while
+the command runs (tracemalloc) stays under MEMORY_CAP, which holds because every
+reader checks a size cap before it parses (graspdb.inputs, graspdb.mesh_header: the
+file's size, a mesh's declared triangle count). Time: each command runs under an
+alarm of HANG_S (a hang guard, not a speed assertion), and the task's own
+--time-limit bounds a plan.
+
+Findings are kept as ``@example``s of the test that found them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import signal
+import tomllib
+import tracemalloc
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from hypothesis import example, given
+from hypothesis import strategies as st
+
+from cli.main import cli
+from tests.conftest import ASSETS, TASKS, TEST_DB
+from tests.fuzzkit import fuzz_settings
+
+MEMORY_CAP = 256 << 20  # [bytes] traced peak of one bad input's command
+HANG_S = 120  # [s] a command still running then has hung
+
+PARTS = ASSETS / "parts"
+
+
+# -- the promise ----------------------------------------------------------------------------
+
+
+@contextmanager
+def _hang_guard(seconds: int = HANG_S):
+    def hung(*_):
+        raise TimeoutError(f"the command ran over {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def refused(args: list[str], *fragments: str, db: Path | None = None) -> str:
+    """Run ``graspdb ARGS`` in process; assert the promise; return the error line."""
+    before = _sha(db) if db is not None else None
+    tracemalloc.start()
+    try:
+        with _hang_guard():
+            res = CliRunner().invoke(cli, args)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    out = res.stderr + res.stdout
+    assert "Traceback" not in out, out
+    assert res.exit_code == 2, (res.exit_code, out, res.exception)
+    assert isinstance(res.exception, SystemExit), repr(res.exception)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    assert peak < MEMORY_CAP, f"{peak / 2**20:.0f} MiB traced for {args}"
+    if db is not None:
+        assert _sha(db) == before, "the database changed"
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def served_db(tmp_path_factory) -> Path:
+    """A copy of the test database, opened once (WAL mode is set on the first open), so
+    that its bytes stay the same while nothing is written."""
+    from graspdb.store import Database
+
+    path = tmp_path_factory.mktemp("fuzz-db") / "demo.sqlite"
+    shutil.copy(TEST_DB, path)
+    Database(path).close()
+    return path
+
+
+# -- task TOML --------------------------------------------------------------------------------
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return (
+            "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        )
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+
+
+def to_toml(task: dict) -> str:
+    """A task dict as TOML: one ``key = value`` line per top-level key, inline tables."""
+    return "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in task.items())
+
+
+def _base(name: str) -> dict:
+    data = tomllib.loads((TASKS / name).read_text())
+    for spec in data["parts"].values():
+        spec["mesh"] = str((TASKS / spec["mesh"]).resolve())
+    return data
+
+
+BASES = {"paper.toml": _base("paper.toml"), "stack.toml": _base("stack.toml")}
+
+
+def _required(task: dict) -> list[tuple]:
+    """Paths of keys whose absence makes the task invalid."""
+    paths = [("format",), ("table",), ("table", "height"), ("table", "center")]
+    paths += [("table", "size"), ("parts",), ("assembly",), ("assembly", "at")]
+    if task["format"] == "graspdb-task/1":
+        paths.append(("assembly", "relative"))
+    for name, spec in task["parts"].items():
+        paths += [("parts", name), ("parts", name, "mesh"), ("parts", name, "initial")]
+        paths.append(("parts", name, "initial", "xyz"))
+        if "assembled" in spec:
+            paths.append(("parts", name, "assembled"))
+    return paths
+
+
+def _numbers(task: dict) -> list[tuple]:
+    """Paths of number lists whose every entry must be a finite number."""
+    paths = [("table", "center"), ("table", "size"), ("assembly", "at")]
+    if "relative" in task["assembly"]:
+        paths += [("assembly", "relative", "xyz"), ("assembly", "relative", "rpy")]
+    for name, spec in task["parts"].items():
+        paths += [("parts", name, "initial", "xyz"), ("parts", name, "initial", "rpy")]
+        if "assembled" in spec:
+            paths.append(("parts", name, "assembled", "xyz"))
+    return paths
+
+
+def _get(d, path):
+    for k in path:
+        d = d[k]
+    return d
+
+
+def _poses(task: dict) -> list[tuple]:
+    out = [("parts", n, "initial") for n in task["parts"]]
+    if "relative" in task["assembly"]:
+        out.append(("assembly", "relative"))
+    return out
+
+
+BAD_VALUES = st.sampled_from(["", "0.1", True, [], {}, [1.0], {"x": 1.0}, 7])
+NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
+HUGE = st.sampled_from([1e308, -1e308, 1.7976931348623157e308, 10**30, -(10**400)])
+BAD_QUATS = st.sampled_from([[0.0, 0.0, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, 0.4]])
+NOT_ROTATIONS = st.sampled_from(
+    [
+        [[2.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]],  # scaled
+        [[1.0, 0.1, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]],  # sheared
+        [[-1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]],  # mirrored
+    ]
+)
+MESH_PATHS = st.sampled_from(
+    ["DIR", "/dev/zero", "/dev/null", "/dev/urandom", "FIFO", "HUGE", "MISSING", "EMPTY"]
+)
+
+
+@st.composite
+def bad_tasks(draw):
+    """(toml text, what was broken): a bundled task with one mutation that makes it bad."""
+    task = json.loads(json.dumps(BASES[draw(st.sampled_from(sorted(BASES)))]))
+    kind = draw(
+        st.sampled_from(
+            ["missing", "mistyped", "non-finite", "huge", "quat", "matrix", "parts", "robot"]
+            + ["mesh", "duplicate", "format"]
+        )
+    )
+    if kind == "missing":
+        path = draw(st.sampled_from(_required(task)))
+        del _get(task, path[:-1])[path[-1]]
+    elif kind == "mistyped":
+        path = draw(st.sampled_from(_required(task)))
+        _get(task, path[:-1])[path[-1]] = draw(BAD_VALUES)
+    elif kind in ("non-finite", "huge"):
+        path = draw(st.sampled_from(_numbers(task)))
+        values = _get(task, path)
+        values[draw(st.integers(0, len(values) - 1))] = draw(
+            NON_FINITE if kind == "non-finite" else HUGE
+        )
+        if kind == "huge" and path[:2] == ("table", "size"):
+            values[:] = [-abs(float(v)) for v in values]  # a huge table fits anything
+    elif kind == "quat":
+        pose = _get(task, draw(st.sampled_from(_poses(task))))
+        pose.pop("rpy", None)
+        pose["quat"] = draw(BAD_QUATS)
+    elif kind == "matrix":
+        pose = _get(task, draw(st.sampled_from(_poses(task))))
+        pose.clear()
+        pose["matrix"] = draw(NOT_ROTATIONS)
+    elif kind == "parts":
+        one = next(iter(task["parts"].values()))
+        n = draw(st.sampled_from([65, 100, 1, 0])) if task["format"].endswith("2") else 3
+        task["parts"] = {f"p{i}": json.loads(json.dumps(one)) for i in range(n)}
+    elif kind == "robot":
+        task.setdefault("robot", {})["model"] = draw(st.sampled_from(["ur5", "", "PANDA", "../x"]))
+    elif kind == "mesh":
+        name = draw(st.sampled_from(sorted(task["parts"])))
+        task["parts"][name]["mesh"] = draw(MESH_PATHS)
+    elif kind == "format":
+        task["format"] = draw(st.sampled_from(["graspdb-task/3", "graspdb-task/1 ", 1, ""]))
+    text = to_toml(task)
+    if kind == "duplicate":  # a key given twice is a TOML error
+        line = draw(st.sampled_from(text.splitlines()))
+        text = text + line + "\n"
+    return text, kind
+
+
+@pytest.fixture(scope="module")
+def special_paths(tmp_path_factory) -> dict[str, str]:
+    """What MESH_PATHS' names stand for: a directory, a FIFO, a 2 GiB sparse file, ..."""
+    tmp = tmp_path_factory.mktemp("fuzz-paths")
+    (tmp / "dir.stl").mkdir()
+    os.mkfifo(tmp / "fifo.stl")
+    with open(tmp / "huge.stl", "wb") as f:
+        f.truncate(2 << 30)  # sparse: no disk used, but 2 GiB to read
+    (tmp / "empty.stl").write_bytes(b"")
+    return {
+        "DIR": str(tmp / "dir.stl"),
+        "FIFO": str(tmp / "fifo.stl"),
+        "HUGE": str(tmp / "huge.stl"),
+        "MISSING": str(tmp / "missing.stl"),
+        "EMPTY": str(tmp / "empty.stl"),
+    }
+
+
+@fuzz_settings(40)
+@given(case=bad_tasks())
+@example(case=('"format" = "graspdb-task/1"\n"format" = "graspdb-task/1"\n', "duplicate"))
+@example(case=(to_toml({**BASES["paper.toml"], "table": {"height": -(10**400)}}), "huge"))
+def test_fuzz_bad_tasks_are_one_line_exit_2(case, tmp_path, served_db, special_paths):
+    text, kind = case
+    for name, real in special_paths.items():
+        text = text.replace(f'"{name}"', json.dumps(real))
+    n = len(list(tmp_path.iterdir()))  # tmp_path is shared by the examples
+    path = tmp_path / f"task{n}.toml"
+    path.write_text(text)
+    out = tmp_path / f"plan{n}.json"
+    args = ["plan", str(path), "--db", str(served_db), "--time-limit", "2", "--out", str(out)]
+    refused(args, db=served_db)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["DIR", "FIFO", "HUGE", "/dev/zero", "/dev/urandom"])
+def test_a_task_path_to_a_directory_device_fifo_or_huge_file(name, special_paths, served_db):
+    """The task file itself (not a mesh in it)."""
+    path = special_paths.get(name, name)
+    refused(["plan", path, "--db", str(served_db)], path, db=served_db)
