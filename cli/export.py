@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cli.options import reading_plan
+
 
 @click.command("export")
 @click.argument("plan_path", metavar="PLAN.json", type=click.Path(dir_okay=False))
@@ -20,7 +22,8 @@ def export_cmd(plan_path, fmt, out):
     """Write the timed trajectory of a found plan for a robot driver."""
     from planner.export import export_plan
 
-    info = export_plan(plan_path, fmt, out)
+    with reading_plan(plan_path):
+        info = export_plan(plan_path, fmt, out)
     click.echo(
         f"{info['format']}: {info['samples']} samples every {info['dt']:g} s "
         f"({info['duration_s']:.2f} s) and {info['events']} gripper commands written to {out}"

@@ -7,6 +7,7 @@ the commands): no import cycle.
 from __future__ import annotations
 
 import shlex
+from contextlib import contextmanager
 
 import click
 
@@ -51,3 +52,25 @@ def error_line(exc: GraspdbError, db: str | None) -> str:
         if exc.command[:2] == ["build", "--task"]:
             msg += " (or plan with --build)"
     return f"error: {msg}"
+
+
+@contextmanager
+def reading_plan(plan_path: str):
+    """A plan file's structural problems as one line (exit 2), not a traceback.
+
+    planfile.check_plan checks the keys every reader needs; deeper keys (a step's
+    circle, a trajectory's positions) are read where they are drawn or exported, so a
+    hand-edited or truncated plan can fail there with a KeyError or a TypeError. The
+    document is data from a file: such an error names the file and what was wrong."""
+    from planner.viz.planfile import PlanFileError
+
+    try:
+        yield
+    except KeyError as exc:
+        raise PlanFileError(f"{plan_path}: not a complete plan: no key {exc}") from None
+    except (IndexError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        what = " ".join(str(exc).split())[:160]
+        raise PlanFileError(
+            f"{plan_path}: not a well-formed plan: a value of the wrong shape or type "
+            f"({type(exc).__name__}: {what})"
+        ) from None

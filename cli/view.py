@@ -6,6 +6,8 @@ import signal
 
 import click
 
+from cli.options import reading_plan
+
 plan_arg = click.argument("plan_path", metavar="PLAN.json", type=click.Path(dir_okay=False))
 
 
@@ -19,7 +21,8 @@ def view_cmd(plan_path, port, host) -> None:
     """Animate a found plan in the browser (play, pause, step, scrub); Ctrl-C stops."""
     from planner.viz.viewer import open_viewer
 
-    viewer = open_viewer(plan_path, host, port)
+    with reading_plan(plan_path):
+        viewer = open_viewer(plan_path, host, port)
     # SIGTERM stops the server as cleanly as Ctrl-C does
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     click.echo(f"viewer at {viewer.url} (Ctrl-C to stop)")
@@ -37,7 +40,9 @@ def render_cmd(plan_path, out_dir, size) -> None:
     """PNG pictures of a found plan's keyframes: each grasp, each release, the end."""
     from planner.viz.render import parse_size, render_keyframes
 
-    for p in render_keyframes(plan_path, out_dir, parse_size(size)):
+    with reading_plan(plan_path):
+        pictures = render_keyframes(plan_path, out_dir, parse_size(size))
+    for p in pictures:
         click.echo(f"{p.path}  {p.title}")
 
 
@@ -48,7 +53,9 @@ def graph_cmd(plan_path, out) -> None:
     """Draw a found plan's regrasp graphs as SVG, one panel per part (the paper's Fig 4)."""
     from planner.viz.graph import write_graph
 
-    click.echo(f"graph written to {write_graph(plan_path, out)}")
+    with reading_plan(plan_path):
+        path = write_graph(plan_path, out)
+    click.echo(f"graph written to {path}")
 
 
 COMMANDS = [view_cmd, render_cmd, graph_cmd]

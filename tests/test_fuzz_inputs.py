@@ -278,3 +278,171 @@ def test_a_task_path_to_a_directory_device_fifo_or_huge_file(name, special_paths
     """The task file itself (not a mesh in it)."""
     path = special_paths.get(name, name)
     refused(["plan", path, "--db", str(served_db)], path, db=served_db)
+
+
+# -- plan JSON --------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def found_plan(tmp_path_factory) -> dict:
+    from graspdb.store import Database
+    from graspdb.task import load_task
+    from planner.search import Options, plan_task
+
+    tmp = tmp_path_factory.mktemp("fuzz-plan")
+    shutil.copy(TEST_DB, tmp / "demo.sqlite")
+    with Database(tmp / "demo.sqlite") as db:
+        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+    assert doc["status"] == "found"
+    return doc
+
+
+def _paths(node, prefix=()):
+    """Every (path, value) in a JSON tree (lists sampled: their first, second and last)."""
+    yield prefix, node
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(node, list):
+        for i in sorted({0, 1, len(node) - 1} & set(range(len(node)))):
+            yield from _paths(node[i], (*prefix, i))
+
+
+REPLACEMENTS = st.sampled_from(
+    [None, "", "x", 0, -1, 10**30, 1e308, math.nan, math.inf, -math.inf, True, [], {}]
+    + [[[]], [None] * 3, {"format": "graspdb-plan/1"}]
+)
+
+
+@st.composite
+def mutated_plans(draw, doc: dict) -> bytes:
+    """A found plan's JSON with one to three mutations: a node deleted, replaced by
+    another type or a non-finite or huge number, a list emptied or cut; or the text
+    itself truncated or nested deeply."""
+    kind = draw(st.sampled_from(["tree", "tree", "tree", "truncate", "nest"]))
+    if kind == "truncate":
+        text = json.dumps(doc)
+        return text[: draw(st.integers(0, len(text) - 1))].encode()
+    if kind == "nest":
+        depth = draw(st.sampled_from([10_000, 100_000]))
+        return ("[" * depth + "]" * depth).encode()
+    doc = json.loads(json.dumps(doc))
+    for _ in range(draw(st.integers(1, 3))):
+        paths = [p for p, _ in _paths(doc) if p]
+        path = draw(st.sampled_from(paths))
+        parent = _get(doc, path[:-1])
+        what = draw(st.sampled_from(["delete", "replace", "empty", "cut"]))
+        if what == "delete":
+            del parent[path[-1]]
+        elif what == "replace" or not isinstance(parent[path[-1]], list | dict):
+            parent[path[-1]] = draw(REPLACEMENTS)
+        elif what == "empty":
+            parent[path[-1]].clear()
+        else:
+            node = parent[path[-1]]
+            if isinstance(node, list) and node:
+                del node[draw(st.integers(0, len(node) - 1)) :]
+    return json.dumps(doc, allow_nan=True).encode()
+
+
+def plan_command(kind: str, plan: Path, tmp: Path) -> list[str]:
+    n = len(list(tmp.iterdir()))
+    return {
+        "export": ["export", str(plan), "--format", "csv", "--out", str(tmp / f"out{n}.csv")],
+        "jsonl": ["export", str(plan), "--format", "jsonl", "--out", str(tmp / f"out{n}.jsonl")],
+        "graph": ["graph", str(plan), "--out", str(tmp / f"graph{n}.svg")],
+        "render": ["render", str(plan), "--out", str(tmp / f"render{n}"), "--size", "64x64"],
+        "view": ["view", str(plan), "--port", "1"],
+    }[kind]
+
+
+class _NoServer:
+    """The viewer without its web server: it reads the plan (its scene) and returns."""
+
+    url = "http://127.0.0.1:1"
+
+    def __init__(self, doc: dict, host: str = "", port: int = 0) -> None:
+        from planner.viz.scene import PlanScene
+
+        self.scene = PlanScene(doc)
+
+    def wait(self) -> None:
+        return None
+
+
+def read_or_refused(args: list[str], must_read: bool = False) -> None:
+    """A plan that is still good after a mutation may be read (exit 0); one that is not
+    gets the promise. Nothing else: no traceback, no other status."""
+    tracemalloc.start()
+    try:
+        with _hang_guard():
+            res = CliRunner().invoke(cli, args)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    out = res.stderr + res.stdout
+    assert "Traceback" not in out, out
+    assert res.exit_code in ((0,) if must_read else (0, 2)), (res.exit_code, out[-2000:])
+    if res.exit_code == 2:
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+        assert isinstance(res.exception, SystemExit), repr(res.exception)
+    assert peak < MEMORY_CAP, f"{peak / 2**20:.0f} MiB traced for {args}"
+
+
+@pytest.mark.parametrize("kind", ["export", "jsonl", "graph", "view", "render"])
+def test_fuzz_plan_readers(kind, found_plan, tmp_path, monkeypatch):
+    import planner.viz.viewer as viewer
+
+    monkeypatch.setattr(viewer, "PlanViewer", _NoServer)
+    good = _write(tmp_path, json.dumps(found_plan).encode())
+    read_or_refused(plan_command(kind, good, tmp_path), must_read=True)  # the reader works
+
+    @fuzz_settings({"export": 10, "jsonl": 5, "graph": 8, "view": 8, "render": 3}[kind])
+    @given(data=mutated_plans(found_plan))
+    def run(data):
+        read_or_refused(plan_command(kind, _write(tmp_path, data), tmp_path))
+
+    run()
+
+
+def _write(tmp: Path, data: bytes) -> Path:
+    path = tmp / f"plan{len(list(tmp.iterdir()))}.json"
+    path.write_bytes(data)
+    return path
+
+
+def _first_step_with(doc: dict, key: str) -> int:
+    return next(i for i, step in enumerate(doc["steps"]) if key in step)
+
+
+def _graph(doc: dict) -> dict:
+    return next(iter(doc["search"]["graphs"].values()))
+
+
+def _cut_positions(d: dict) -> None:
+    d["steps"][_first_step_with(d, "trajectory")]["trajectory"]["positions"] = [[0.0], [1.0, 2.0]]
+
+
+# Mutations the fuzz found (graph: a path node without its 'circle'; view: a pair
+# unpacked from one number), kept as a fixed corpus with their neighbours.
+PLAN_CORPUS = {
+    "graph path node without circle": lambda d: _graph(d)["path"][0].pop("circle"),
+    "graph path node a number": lambda d: _graph(d)["path"].__setitem__(0, 1),
+    "graph circles ragged": lambda d: _graph(d)["circles"].append({"key": 1}),
+    "start one value": lambda d: d.update(start=[0.0]),
+    "positions ragged": _cut_positions,
+    "parts empty": lambda d: d["parts"].clear(),
+    "steps not a list": lambda d: d.update(steps={"0": 1}),
+}
+
+
+@pytest.mark.parametrize("kind", ["export", "graph", "view"])  # render reads as view does
+@pytest.mark.parametrize("mutation", sorted(PLAN_CORPUS))
+def test_plan_corpus(kind, mutation, found_plan, tmp_path, monkeypatch):
+    import planner.viz.viewer as viewer
+
+    monkeypatch.setattr(viewer, "PlanViewer", _NoServer)
+    doc = json.loads(json.dumps(found_plan))
+    PLAN_CORPUS[mutation](doc)
+    read_or_refused(plan_command(kind, _write(tmp_path, json.dumps(doc).encode()), tmp_path))
