@@ -22,6 +22,7 @@ import math
 import os
 import shutil
 import signal
+import struct
 import tomllib
 import tracemalloc
 from contextlib import contextmanager
@@ -33,6 +34,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 
 from cli.main import cli
+from graspdb import tolerances as tol
 from tests.conftest import ASSETS, TASKS, TEST_DB
 from tests.fuzzkit import fuzz_settings
 
@@ -446,3 +448,149 @@ def test_plan_corpus(kind, mutation, found_plan, tmp_path, monkeypatch):
     doc = json.loads(json.dumps(found_plan))
     PLAN_CORPUS[mutation](doc)
     read_or_refused(plan_command(kind, _write(tmp_path, json.dumps(doc).encode()), tmp_path))
+
+
+# -- meshes -----------------------------------------------------------------------------------
+
+
+def _binary_stl(tris: list) -> bytes:
+    body = b"".join(struct.pack("<12fH", 0, 0, 0, *[c for v in t for c in v], 0) for t in tris)
+    return b"\0" * 80 + struct.pack("<I", len(tris)) + body
+
+
+BLOCK = (PARTS / "block.stl").read_bytes()  # a binary STL
+ZERO_AREA = _binary_stl([[(0, 0, 0), (0.01, 0, 0), (0.02, 0, 0)]] * 12)  # collinear
+
+
+@st.composite
+def bad_meshes(draw) -> tuple[str, bytes]:
+    """(suffix, bytes) of a mesh broken on purpose."""
+    kind = draw(
+        st.sampled_from(
+            ["truncated", "magic", "zero-area", "declared", "ply-declared", "nan", "garbage"]
+            + ["off-declared", "ascii-cut"]
+        )
+    )
+    if kind == "truncated":  # a binary STL cut short of what its header declares
+        return ".stl", BLOCK[: draw(st.integers(0, len(BLOCK) - 1))]
+    if kind == "magic":
+        suffix = draw(st.sampled_from([".ply", ".off", ".glb", ".3mf", ".obj"]))
+        return suffix, draw(
+            st.sampled_from([b"plx\n", b"PK\x03\x04", b"glTF", b"\x7fELF"])
+        ) + BLOCK[4:]
+    if kind == "zero-area":
+        return ".stl", ZERO_AREA
+    if kind == "declared":  # a header declaring millions of triangles, a few bytes of data
+        n = draw(st.sampled_from([10**7, 2**32 - 1, tol.MESH_MAX_FACES + 1]))
+        return ".stl", BLOCK[:80] + struct.pack("<I", n) + BLOCK[
+            84 : 84 + 50 * draw(st.integers(0, 3))
+        ]
+    if kind == "ply-declared":
+        n = draw(st.sampled_from(["10000000", "99999999999", "-1", "x"]))
+        head = "ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
+        head += f"property float y\nproperty float z\nelement face {n}\n"
+        head += "property list uchar int vertex_indices\nend_header\n"
+        return ".ply", head.encode() + b"\0" * draw(st.integers(0, 64))
+    if kind == "off-declared":
+        return ".off", b"OFF\n10000000 20000000 0\n0 0 0\n"
+    if kind == "nan":
+        v = draw(st.sampled_from([math.nan, math.inf]))
+        return ".stl", _binary_stl([[(0, 0, 0), (0.03, 0, 0), (0, v, 0.03)]] * 4)
+    if kind == "ascii-cut":  # an ASCII STL cut inside a facet
+        text = "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.03 0 0\n"
+        return ".stl", text.encode()[: draw(st.integers(8, len(text)))]
+    return draw(st.sampled_from([".stl", ".obj", ".ply"])), draw(
+        st.binary(min_size=1, max_size=300)
+    )
+
+
+@fuzz_settings(25)
+@given(mesh=bad_meshes())
+@example(mesh=(".stl", BLOCK[:80] + struct.pack("<I", 10**7)))  # 10^7 declared, no data
+def test_fuzz_bad_meshes_are_one_line_exit_2(mesh, tmp_path, served_db):
+    suffix, data = mesh
+    path = tmp_path / f"part{len(list(tmp_path.iterdir()))}{suffix}"
+    path.write_bytes(data)
+    refused(["build", str(path), "--db", str(served_db)], path.name, db=served_db)
+
+
+def test_a_mesh_over_the_face_cap_is_refused_before_it_is_parsed(tmp_path, monkeypatch):
+    """The declared count is checked on the header: the parser never sees the file."""
+    import trimesh
+
+    from graspdb.errors import MeshError
+    from graspdb.parts import parse_part
+
+    def never(*a, **k):
+        raise AssertionError("parsed")
+
+    monkeypatch.setattr(trimesh, "load", never)
+    data = BLOCK[:80] + struct.pack("<I", 10**7) + b"\0" * (50 * 10**3)
+    with pytest.raises(MeshError, match="declaring 10000000 triangles"):
+        parse_part(data, "big.stl", "big")
+    head = b"ply\nformat ascii 1.0\nelement vertex 3\nelement face 10000000\nend_header\n"
+    with pytest.raises(MeshError, match="declares 10000000 face elements, over the cap"):
+        parse_part(head, "big.ply", "big")
+
+
+# -- database files ---------------------------------------------------------------------------
+
+
+def _foreign(path: Path) -> None:
+    import sqlite3
+
+    con = sqlite3.connect(path)
+    con.execute("create table invoices (id integer primary key, total real)")
+    con.commit()
+    con.close()
+
+
+def _newer(path: Path) -> None:
+    import sqlite3
+
+    con = sqlite3.connect(path)
+    con.execute("update alembic_version set version_num = 'f00dfeedbeef'")
+    con.commit()
+    con.close()
+
+
+DB_CASES = {
+    "truncated": lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 3]),
+    "header only": lambda p: p.write_bytes(p.read_bytes()[:100]),
+    "garbage": lambda p: p.write_bytes(b"not a database\n" * 400),
+    "foreign schema": lambda p: (p.unlink(), _foreign(p)),
+    "newer schema": _newer,
+    "header flipped": lambda p: p.write_bytes(b"SQLite format 4\0" + p.read_bytes()[16:]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DB_CASES))
+@pytest.mark.parametrize("command", ["parts", "plan"])
+def test_a_bad_database_file_is_one_line_and_left_as_it_was(case, command, tmp_path):
+    path = tmp_path / "bad.sqlite"
+    shutil.copy(TEST_DB, path)
+    DB_CASES[case](path)
+    args = ["parts", "--db", str(path)]
+    if command == "plan":
+        args = ["plan", str(TASKS / "paper.toml"), "--db", str(path), "--time-limit", "2"]
+    refused(args, db=path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.sqlite"]  # no -wal, no journal
+
+
+@fuzz_settings(10)
+@given(
+    offset=st.integers(100, TEST_DB.stat().st_size - 1),
+    junk=st.binary(min_size=1, max_size=4096),
+)
+def test_fuzz_a_corrupted_page_is_read_or_refused_never_written(offset, junk, tmp_path, served_db):
+    """Bytes overwritten anywhere past the header of a database already in WAL mode (a
+    good file is switched once, on its first open): the read either works (the page was
+    not needed) or is one line, exit 2; the file is never written."""
+    path = tmp_path / f"c{len(list(tmp_path.iterdir()))}.sqlite"
+    good = served_db.read_bytes()
+    data = bytearray(good)
+    data[offset : offset + len(junk)] = junk
+    path.write_bytes(bytes(data[: len(good)]))
+    before = _sha(path)
+    read_or_refused(["parts", "--db", str(path)])
+    assert _sha(path) == before
