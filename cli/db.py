@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from cli.options import db_option
+from cli.output import echo_json
 
 
 @click.group("db")
@@ -37,6 +38,40 @@ def current_cmd(db: str | None) -> None:
     rev = current_revision(database.engine)
     _, head = known_revisions()
     click.echo(f"database: {rev or 'empty'}  code head: {head}")
+
+
+@db_group.command("check")
+@db_option
+@click.option("--json", "as_json", is_flag=True, help="The report as JSON.")
+def check_cmd(db: str | None, as_json: bool) -> None:
+    """Check the file: SQLite's integrity and foreign keys, the schema revision, and that
+    every packed grasp list and pair is sound. Read-only. Exit 1 if a problem is found."""
+    from dataclasses import asdict
+
+    from graspdb.errors import SchemaError
+    from graspdb.store.check import check_database
+    from graspdb.store.db import _sqlite_path, resolve_url
+
+    url = resolve_url(db)
+    path = _sqlite_path(url)
+    if path is None:
+        raise SchemaError(f"{url}: db check reads SQLite files only")
+    report = check_database(path)
+    if as_json:
+        echo_json(dict(asdict(report), ok=report.ok))
+    else:
+        click.echo(f"{report.path}: schema {report.revision or '?'} (code head {report.head})")
+        for what, n in report.checked.items():
+            click.echo(f"  {what}: {n} checked, {report.counts.get(what, 0)} problems")
+        for what, found in report.problems.items():
+            more = report.counts[what] - len(found)
+            for line in found:
+                click.echo(f"  {what}: {line}")
+            if more:
+                click.echo(f"  {what}: ... and {more} more")
+        click.echo("ok" if report.ok else f"{sum(report.counts.values())} problems found")
+    if not report.ok:
+        raise SystemExit(1)
 
 
 COMMANDS = [db_group]
