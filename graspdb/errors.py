@@ -91,3 +91,9 @@ class MotionTimeout(MotionError):
     """A sampling planner stopped at its time budget without a path (not a proof)."""
 
     timed_out = True
+
+
+# --- reliability (issue 24)
+class DatabaseLockedError(SchemaError):
+    """A database another process kept locked for longer than
+    ``tolerances.SQLITE_BUSY_TIMEOUT`` (the service answers 503, as for an unreadable one)."""

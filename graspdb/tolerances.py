@@ -275,3 +275,6 @@ MESH_MAX_BYTES = 1 << 28  # 256 MiB: a 5-million-triangle binary STL
 # element), checked before the mesh is parsed: the repair and the grasp sampler are
 # O(faces) and CAD parts for the Franka Hand have 10^3..10^5
 MESH_MAX_FACES = 2_000_000
+# [s] how long a connection waits for another process's lock (a build committing) before
+# it gives up with one line naming the lock
+SQLITE_BUSY_TIMEOUT = 30.0

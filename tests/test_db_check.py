@@ -106,3 +106,23 @@ def test_not_a_graspdb_database_is_one_line_exit_2(tmp_path, content):
     res = _check(path)
     assert res.exit_code == 2, res.output
     assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("error: ")
+
+
+def test_a_database_locked_past_the_timeout_is_one_line(copy, monkeypatch):
+    """A writer holding the file (a rollback-journal database: a WAL one lets readers
+    in) for longer than the busy timeout: the reader waits that long, then says so."""
+    from graspdb import tolerances as tol
+
+    monkeypatch.setattr(tol, "SQLITE_BUSY_TIMEOUT", 0.5)
+    writer = sqlite3.connect(copy, isolation_level=None)
+    writer.execute("BEGIN EXCLUSIVE")
+    try:
+        before = _sha(copy)
+        res = CliRunner().invoke(cli, ["parts", "--db", str(copy)])
+    finally:
+        writer.execute("ROLLBACK")
+        writer.close()
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "stayed locked by another writer for 0.5 s" in lines[0], lines
+    assert _sha(copy) == before

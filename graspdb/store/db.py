@@ -20,7 +20,7 @@ from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from graspdb import tolerances as tol
-from graspdb.errors import SchemaError
+from graspdb.errors import DatabaseLockedError, SchemaError
 
 DEFAULT_URL = "sqlite:///graspdb.sqlite"
 ENV_VAR = "GRASPDB_DB"
@@ -39,7 +39,7 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur = dbapi_conn.cursor()
     # SQLite enforces foreign keys only when asked, per connection.
     cur.execute("PRAGMA foreign_keys=ON")
-    cur.execute("PRAGMA busy_timeout=30000")
+    cur.execute(f"PRAGMA busy_timeout={int(tol.SQLITE_BUSY_TIMEOUT * 1000)}")
     # 64 MiB of page cache (default 2 MiB): a build's inserts update indexes of tables
     # larger than that (a 40-part catalogue's grasp links: 300k rows, 40 MB)
     cur.execute(f"PRAGMA cache_size=-{int(tol.SQLITE_CACHE_KIB)}")
@@ -58,8 +58,14 @@ def make_engine(url: str) -> Engine:
                 with engine.connect() as conn:
                     conn.exec_driver_sql("PRAGMA schema_version").scalar()  # reads the header
             except DatabaseError as exc:
+                why = _first_line(exc)
+                if "locked" in why or "busy" in why:  # a writer held it past the timeout
+                    raise DatabaseLockedError(
+                        f"{engine.url.database} stayed locked by another writer for "
+                        f"{tol.SQLITE_BUSY_TIMEOUT:g} s ({why}): try again when it is done"
+                    ) from None
                 raise SchemaError(
-                    f"{engine.url.database} is not a SQLite database ({_first_line(exc)})"
+                    f"{engine.url.database} is not a SQLite database ({why})"
                 ) from None
     return engine
 
