@@ -27,7 +27,6 @@ from tests.fuzzkit import fuzz_settings
 from tests.test_service import Server
 
 schemathesis = pytest.importorskip("schemathesis")
-from schemathesis.checks import not_a_server_error  # noqa: E402
 from schemathesis.specs.openapi.checks import (  # noqa: E402
     content_type_conformance,
     negative_data_rejection,
@@ -36,8 +35,9 @@ from schemathesis.specs.openapi.checks import (  # noqa: E402
     status_code_conformance,
 )
 
+# not_a_server_error is replaced by _no_5xx: a plan's 504 (its time limit passed, or the
+# hard deadline after it) is a documented answer, not a server error.
 CHECKS = [
-    not_a_server_error,
     status_code_conformance,
     content_type_conformance,
     response_headers_conformance,
@@ -46,6 +46,7 @@ CHECKS = [
 ]
 OPEN_PATHS = {"/healthz"}  # documented paths that need no token
 SENT: Counter = Counter()  # (server, mode, operation) -> requests
+TIMED_OUT: Counter = Counter()  # plans answered 504, by kind
 EXAMPLES = 8  # per operation and generation mode in make test
 
 
@@ -149,8 +150,18 @@ def _call(case, server: str, mode: str, token: str | None = None):
             case.headers["Authorization"] = f"Bearer {token}"
     response = case.call(timeout=60)
     case.validate_response(response, checks=CHECKS)
-    assert response.status_code < 500, response.text
+    _no_5xx(case, response)
     return response, header_negated
+
+
+def _no_5xx(case, response) -> None:
+    """No 5xx but a plan's documented 504s: TimeLimit (the search stopped at the time
+    limit asked for, e.g. 5e-324 s) and Deadline (the worker overran it by the grace)."""
+    if response.status_code < 500:
+        return
+    timed_out = response.status_code == 504 and case.path == "/v1/plans"
+    assert timed_out and response.json()["error"] in ("TimeLimit", "Deadline"), response.text
+    TIMED_OUT[response.json()["error"]] += 1
 
 
 def _negated(case, location: str) -> bool:
@@ -224,6 +235,7 @@ def test_fuzzing_sent_requests_to_every_operation_and_mode(open_server, guarded_
         assert n >= (EXAMPLES // 2 if varied else 1), (server, mode, op, n)
     report = {" / ".join(k): n for k, n in sorted(SENT.items())}
     report["total"] = sum(SENT.values())
+    report.update({f"504 {kind}": n for kind, n in TIMED_OUT.items()})
     print("\nSchemathesis requests:", json.dumps(report, indent=1))
 
 
