@@ -31,9 +31,9 @@ def cli() -> None:
 def _register() -> None:
     # Each command module imports its heavy libraries inside its commands, so importing
     # them all here is cheap; a broken module fails loudly instead of vanishing.
-    from cli import build, db, export, plan, serve, show, token, view
+    from cli import build, db, export, plan, serve, show, simulate, token, view
 
-    for mod in (build, db, show, plan, export, view, serve, token):
+    for mod in (build, db, show, plan, export, view, serve, token, simulate):
         for command in mod.COMMANDS:
             cli.add_command(command)
 

@@ -260,3 +260,24 @@ IN_PLACE_ANG_TOL = 5e-3  # [rad] tilt off the stable placement; a placed part's 
 # Not a fidelity bound: a margin far above rounding, so that what is pruned provably
 # changes no result (a vertical line or a ray that misses a box by this much misses it).
 BOX_PRUNE_MARGIN = 1e-4  # [m]
+
+# --- physics replay (issue 23: planner/sim/, graspdb simulate)
+# [s] MuJoCo's timestep. A part near another moves at most ~0.1 m/s (approach, insert,
+# lower and retreat are slow straight moves), so 0.1 mm a step: below the smallest
+# clearance we build for (0.2 mm) and well below the contact model's time constant
+# (SIM_SOLREF_TIMECONST / 2, MuJoCo's stability rule for soft contacts).
+SIM_TIMESTEP = 0.001
+# [s] contact and equality stiffness: the time constant of their soft constraint, two
+# timesteps (MuJoCo's stability limit; its default 0.02 s lets a 140 N squeeze stretch the
+# Panda's finger coupling by centimetres), with impedance SIM_SOLIMP (default 0.9 0.95).
+SIM_SOLREF_TIMECONST = 0.002
+SIM_SOLIMP = (0.95, 0.99, 0.001)
+SIM_MIMIC_ARMATURE = 0.001  # [kg m^2 or kg] on each mimic joint: stiffens its equality
+SIM_IMPRATIO = 10.0  # friction-to-normal impedance ratio: MuJoCo Menagerie's 2F-85 no-slip value
+SIM_FRICTION = 0.5  # Coulomb mu unless a task part says `friction`: check-plan's cone
+SIM_DENSITY = 1000.0  # [kg/m^3] unless a task part says `density`
+SIM_GRASP_SETTLE = 0.2  # [s] held still after the fingers reach their force, before lifting
+SIM_RELEASE_SETTLE = 0.2  # [s] held still after the fingers open, before the retreat
+SIM_END_SETTLE = 0.5  # [s] simulated after the last step, before the final poses are taken
+SIM_POS_TOL = 0.002  # [m] default: a part's slip, unheld motion and final error, each at most
+SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
