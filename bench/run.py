@@ -17,6 +17,7 @@ SUITES = (
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",
+    "bench.bench_simulate",
 )
 
 

@@ -1,0 +1,192 @@
+"""graspdb simulate: the physics replay's model, measures, report and command line.
+
+The paper task's plan (the Panda) is planned once, checked with check-plan and replayed;
+the replay must measure what the plan does (time, finger forces, parts left alone) and
+must say no where physics does (a part too heavy for the grip slips out).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from graspdb.store import Database
+from graspdb.task import load_task
+from planner.robots import robot_spec
+from planner.search import Options, plan_task
+from planner.sim.replay import SimulationError, simulate_plan
+from planner.sim.report import Failure, Thresholds
+from planner.sim.robot_model import servo_gains
+from tests.conftest import ROOT, TASKS, TEST_DB, run_check_plan
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    """(database path, the paper task's found plan, checked by check-plan)."""
+    tmp = tmp_path_factory.mktemp("simulate")
+    path = tmp / "demo.sqlite"
+    shutil.copy(TEST_DB, path)
+    with Database(path) as db:
+        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+    assert doc["status"] == "found"
+    rep = run_check_plan(doc, tmp, require_timed=True)
+    assert rep["exit"] == 0 and rep["valid"], rep
+    return path, doc
+
+
+@pytest.fixture(scope="module")
+def paper_report(paper):
+    path, doc = paper
+    with Database(path) as db:
+        return simulate_plan(doc, db, where="paper")
+
+
+def test_gripper_force_and_servo_gains_come_from_the_data_files():
+    spec = robot_spec("panda")
+    g = servo_gains("panda", spec.urdf, spec.arm_joints, spec.gripper)
+    assert g.grip_force == 70.0 and g.kp.shape == (7,) and (g.effort > 0).all()
+    spec = robot_spec("gen3_robotiq_2f85")
+    g = servo_gains("gen3_robotiq_2f85", spec.urdf, spec.arm_joints, spec.gripper)
+    assert g.grip_force == 235.0 and g.effort.tolist() == [39, 39, 39, 39, 9, 9, 9]
+
+
+def test_replay_follows_the_plan_in_time_and_records_every_step(paper, paper_report):
+    _, doc = paper
+    r = paper_report
+    assert len(r.steps) == len(doc["steps"])
+    for st, rec in zip(doc["steps"], r.steps, strict=True):
+        assert rec.type == st["type"]
+        if st["type"] == "move":
+            tr = st["trajectory"]
+            duration = (len(tr["positions"]) - 1) * tr["dt"]
+            assert rec.t1 - rec.t0 == pytest.approx(duration, abs=r.timestep)
+            assert (rec.held is not None) == (st.get("holding") is not None)
+        else:  # the fingers take time to close and open
+            assert rec.t1 - rec.t0 >= 0.2
+    moves = sum(
+        (len(s["trajectory"]["positions"]) - 1) * s["trajectory"]["dt"]
+        for s in doc["steps"]
+        if s["type"] == "move"
+    )
+    assert r.sim_seconds > moves
+    assert r.wall_seconds > 0 and r.realtime_factor == pytest.approx(r.sim_seconds / r.wall_seconds)
+
+
+def test_parts_left_alone_stay_put(paper_report):
+    """Before anything touches them the parts rest where the task put them (settling on
+    the soft contacts moves them by micrometres)."""
+    first = paper_report.steps[0]
+    assert first.type == "move" and first.held is None
+    for name, dev in first.unheld.items():
+        assert dev.pos < 1e-4 and dev.ang < 1e-3, name
+
+
+def test_fingers_press_with_the_grip_force_while_carrying(paper_report):
+    held = [s for s in paper_report.steps if s.held and s.label == "lift"]
+    assert held
+    for s in held:
+        d = s.forces.to_dict()
+        assert d["samples"] > 10
+        for side in ("p0", "p1"):  # 70 N continuous (panda_hand.toml), each pad
+            assert d[side]["mean_n"] == pytest.approx(70.0, rel=0.1)
+
+
+def test_report_json_names_its_verdict_and_first_failure(paper_report):
+    d = paper_report.to_dict()
+    assert d["format"] == "graspdb-sim/1" and d["works"] == (d["failure"] is None)
+    assert set(d["final"]) == {"A", "B"} and d["sim_seconds"] > 0 and d["realtime_factor"] > 0
+    transfers = [s for s in d["steps"] if s.get("label") == "transfer"]
+    assert transfers and all("finger_forces" in s for s in transfers)
+    if d["failure"]:
+        f = d["failure"]
+        assert 0 <= f["step"] < len(d["steps"]) and f["part"] in ("A", "B")
+        assert f"part {f['part']}" in f["text"] and f"step {f['step']}" in f["text"]
+
+
+def test_a_part_too_heavy_for_the_grip_slips_out(paper):
+    """The plan is geometry: check-plan passes it whatever the part weighs. At 2e5 kg/m^3
+    the first part picked weighs ~22 kg, more than 2 x 0.5 x 70 N of friction holds."""
+    path, doc = paper
+    heavy = copy.deepcopy(doc)
+    first = next(s["part"] for s in doc["steps"] if s["type"] == "grasp")
+    heavy["task"]["parts"][first]["density"] = 2e5
+    lift = next(i for i, s in enumerate(doc["steps"]) if s.get("holding") == first)
+    th = Thresholds(0.005, math.radians(5))  # wide enough for the light part's own replay
+    with Database(path) as db:
+        light = simulate_plan(doc, db, thresholds=th)
+        r = simulate_plan(heavy, db, thresholds=th)
+    assert light.steps[lift].slip.pos < 0.002
+    assert r.parts[first]["mass_kg"] > 15
+    assert r.failure is not None and r.failure.kind == Failure.SLIP
+    assert r.failure.part == first and r.failure.step == lift
+    assert r.steps[lift].slip.pos > 0.01
+
+
+def test_not_a_timed_found_plan_is_refused(paper):
+    path, doc = paper
+    untimed = copy.deepcopy(doc)
+    for st in untimed["steps"]:
+        st.pop("trajectory", None)
+    with Database(path) as db, pytest.raises(SimulationError, match="no trajectory"):
+        simulate_plan(untimed, db)
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "cli", "simulate", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.parametrize("case", ["infeasible", "untimed", "robot", "part", "density", "json"])
+def test_bad_input_one_line_exit_2(paper, tmp_path, case):
+    path, doc = paper
+    bad = copy.deepcopy(doc)
+    if case == "infeasible":
+        bad["status"] = "infeasible"
+    elif case == "untimed":
+        del bad["steps"][0]["trajectory"]
+    elif case == "robot":
+        bad["robot"]["model"] = "ur5"
+    elif case == "part":
+        bad["parts"]["A"]["sha256"] = "0" * 64
+    elif case == "density":
+        bad["task"]["parts"]["A"]["density"] = -1
+    plan = tmp_path / "bad.json"
+    plan.write_text("{not json" if case == "json" else json.dumps(bad))
+    proc = _cli(plan, "--db", path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "Traceback" not in proc.stderr
+    want = {
+        "infeasible": "infeasible",
+        "untimed": "no trajectory",
+        "robot": "ur5",
+        "part": "not in the database",
+        "density": "density",
+        "json": "not JSON",
+    }[case]
+    assert want in lines[0]
+
+
+def test_cli_exit_status_is_the_verdict(paper, tmp_path):
+    path, doc = paper
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps(doc))
+    out = tmp_path / "report.json"
+    proc = _cli(plan, "--db", path, "--out", out, "--realtime-factor", "1", "--seed", "3")
+    rep = json.loads(out.read_text())
+    assert proc.returncode == (0 if rep["works"] else 1), proc.stderr
+    assert proc.stdout.startswith(rep["verdict"]) and rep["seed"] == 3
+    assert rep["target_realtime_factor"] == 1.0 and isinstance(rep["meets_target"], bool)
+    if not rep["works"]:
+        assert f"step {rep['failure']['step']}" in proc.stdout
