@@ -20,9 +20,9 @@ import tempfile
 from pathlib import Path
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
-from graspdb.build import build_task
 from graspdb.store import Database
 from graspdb.task import load_task, parse_task
+from planner.build import build_for_task
 from planner.search import Options, plan_task
 from planner.sim.replay import simulate_plan
 
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         tasks = []
         for name in (*PAIRS, *GEN3, *(() if args.skip_nparts else NPARTS)):
             task_path = TASKS / f"{name}.toml"
-            build_task(db, task_path)
+            build_for_task(db, task_path)
             tasks.append((name, load_task(task_path)))
         per = max(1, -(-args.random // len(PAIRS))) if args.random else 0
         n_random = 0

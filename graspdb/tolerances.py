@@ -281,3 +281,8 @@ SIM_RELEASE_SETTLE = 0.2  # [s] held still after the fingers open, before the re
 SIM_END_SETTLE = 0.5  # [s] simulated after the last step, before the final poses are taken
 SIM_POS_TOL = 0.002  # [m] default: a part's slip, unheld motion and final error, each at most
 SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
+# [m] each convex piece grows this far across its seams with the other pieces, into the
+# part (planner/sim/seams.py): far beyond a contact's penetration (~0.2 mm at 235 N), so
+# a pad next to a seam is never pushed out sideways through it
+SIM_SEAM_OVERLAP = 0.002
+SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam

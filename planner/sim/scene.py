@@ -1,7 +1,8 @@
 """The world of a plan as a compiled MuJoCo model: robot, parts, table and obstacles.
 
 - Parts are free bodies whose collision geoms are the database's exact convex pieces
-  (MuJoCo collides a mesh as its convex hull, so the raw mesh never is one). Their mass
+  (MuJoCo collides a mesh as its convex hull, so the raw mesh never is one), each grown
+  across its seams with the others (planner/sim/seams.py says why). Their mass
   is the task part's ``density`` [kg/m^3] (default ``SIM_DENSITY``) times the stored
   mesh's volume, with its centre of mass and inertia; their friction the task part's
   ``friction`` (default ``SIM_FRICTION``, check-plan's cone). MuJoCo takes the larger
@@ -26,6 +27,7 @@ from graspdb.errors import NotFoundError, TaskError
 from graspdb.store import Database, part_by_file, part_by_geometry, read_pieces
 from graspdb.task import parse_pose
 from planner.sim.robot_model import RobotSim, _quat, robot_world
+from planner.sim.seams import grown_pieces
 from planner.viz.planfile import pose
 
 WORLD_CONTYPE, WORLD_CONAFFINITY = 2, 3  # parts, table, obstacles: touch each other and the robot
@@ -118,10 +120,9 @@ def build_scene(doc: dict, db: Database) -> Scene:
         body.ipos = np.asarray(rec.com, dtype=float)
         J = density * np.asarray(rec.inertia, dtype=float)
         body.fullinertia = [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
-        for k, (V, F) in enumerate(pieces):
+        for k, V in enumerate(grown_pieces(pieces, rec.vertices, rec.faces)):
             mesh = world.add_mesh(name=f"part/{name}/{k}")
-            mesh.uservert = np.asarray(V, dtype=np.float32).ravel()
-            mesh.userface = np.asarray(F, dtype=np.int32).ravel()
+            mesh.uservert = np.asarray(V, dtype=np.float32).ravel()  # MuJoCo takes the hull
             mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # unused: explicit
             g = body.add_geom(name=f"part/{name}/{k}", type=mujoco.mjtGeom.mjGEOM_MESH)
             g.meshname = mesh.name
