@@ -263,15 +263,18 @@ BOX_PRUNE_MARGIN = 1e-4  # [m]
 
 # --- physics replay (issue 23: planner/sim/, graspdb simulate)
 # [s] MuJoCo's timestep. A part near another moves at most ~0.1 m/s (approach, insert,
-# lower and retreat are slow straight moves), so 0.1 mm a step: below the smallest
-# clearance we build for (0.2 mm) and well below the contact model's time constant
-# (SIM_SOLREF_TIMECONST / 2, MuJoCo's stability rule for soft contacts).
-SIM_TIMESTEP = 0.001
+# lower and retreat are slow straight moves): 0.05 mm a step, a quarter of the smallest
+# clearance we build for (0.2 mm). Contacts are as stiff as the step allows (time constant
+# two steps, MuJoCo's stability limit). What sets the step is grip creep: MuJoCo's soft
+# contacts let a held part creep along the pads by about 1.6 mm over the paper task's
+# 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
+# solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
+SIM_TIMESTEP = 0.0005
 # [s] contact and equality stiffness: the time constant of their soft constraint, two
-# timesteps (MuJoCo's stability limit; its default 0.02 s lets a 140 N squeeze stretch the
-# Panda's finger coupling by centimetres), with impedance SIM_SOLIMP (default 0.9 0.95).
-SIM_SOLREF_TIMECONST = 0.002
-SIM_SOLIMP = (0.95, 0.99, 0.001)
+# timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
+# coupling by centimetres), with impedance SIM_SOLIMP (MuJoCo's default 0.9 0.95 0.001).
+SIM_SOLREF_TIMECONST = 0.001
+SIM_SOLIMP = (0.99, 0.999, 0.0001)
 SIM_MIMIC_ARMATURE = 0.001  # [kg m^2 or kg] on each mimic joint: stiffens its equality
 SIM_IMPRATIO = 10.0  # friction-to-normal impedance ratio: MuJoCo Menagerie's 2F-85 no-slip value
 SIM_FRICTION = 0.5  # Coulomb mu unless a task part says `friction`: check-plan's cone

@@ -78,6 +78,16 @@ def test_replay_follows_the_plan_in_time_and_records_every_step(paper, paper_rep
     assert r.wall_seconds > 0 and r.realtime_factor == pytest.approx(r.sim_seconds / r.wall_seconds)
 
 
+def test_the_paper_plan_works_in_simulation(paper_report):
+    """Every part ends within 2 mm / 2 deg of its final pose, none slipped in the hand or
+    moved while unheld by more (the plan was checked by check-plan in the fixture)."""
+    r = paper_report
+    assert r.failure is None, r.failure.text(r.steps)
+    for name, dev in r.final.items():
+        assert dev.pos < 0.002 and dev.ang < math.radians(2), name
+    assert all(s.slip.pos < 0.002 for s in r.steps if s.held)
+
+
 def test_parts_left_alone_stay_put(paper_report):
     """Before anything touches them the parts rest where the task put them (settling on
     the soft contacts moves them by micrometres)."""
