@@ -91,6 +91,7 @@ def build_scene(doc: dict, db: Database) -> Scene:
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     opt.impratio = tol.SIM_IMPRATIO
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP  # resting parts cost nothing
     world.compiler.autolimits = True
     solref = [tol.SIM_SOLREF_TIMECONST, 1.0]
 
