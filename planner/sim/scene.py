@@ -8,11 +8,11 @@
   ``friction`` (default ``SIM_FRICTION``, check-plan's cone). MuJoCo takes the larger
   of two geoms' friction: the robot, table and obstacles carry 0, so a part's own rules.
 - Table and obstacles are static boxes.
-- Solver: elliptic friction cones, ``impratio`` SIM_IMPRATIO (no creeping of held
-  parts), the implicit-in-velocity integrator (stiff servos), ``multiccd`` (MuJoCo 4: on
-  unless disabled; not disabled here) so that flat
-  faces touch at several points (a pad resists torque), timestep SIM_TIMESTEP
-  (graspdb/tolerances.py says why).
+- Solver: elliptic friction cones, ``impratio`` SIM_IMPRATIO (MuJoCo Menagerie's 2F-85
+  value), the implicit-in-velocity integrator (stiff servos), ``multiccd`` (on in MuJoCo
+  4) so that flat faces touch at several points (a pad resists torque), island sleeping
+  (a part at rest costs nothing until something touches it), timestep SIM_TIMESTEP and
+  contacts as stiff as it allows (graspdb/tolerances.py says why).
 """
 
 from __future__ import annotations
