@@ -18,11 +18,13 @@ import pytest
 
 from graspdb.store import Database
 from graspdb.task import load_task
+from planner.build import build_for_task
 from planner.robots import robot_spec
 from planner.search import Options, plan_task
 from planner.sim.replay import SimulationError, simulate_plan
 from planner.sim.report import Failure, Thresholds
 from planner.sim.robot_model import servo_gains
+from tests.buildkit import box_stl
 from tests.conftest import ROOT, TASKS, TEST_DB, run_check_plan
 
 
@@ -200,3 +202,32 @@ def test_cli_exit_status_is_the_verdict(paper, tmp_path):
     assert rep["target_realtime_factor"] == 1.0 and isinstance(rep["meets_target"], bool)
     if not rep["works"]:
         assert f"step {rep['failure']['step']}" in proc.stdout
+
+
+def test_an_insertion_at_zero_clearance_jams(paper, tmp_path, check_plan):
+    """A 22 mm square peg into the socket's 22 mm hole: geometry allows it (touching is
+    not penetrating, check-plan passes the plan), physics does not: the peg jams at the
+    hole's edge, and the hand slides down it."""
+    path, _ = paper
+    db_path = tmp_path / "jam.sqlite"
+    shutil.copy(path, db_path)
+    shutil.copy(ROOT / "assets" / "parts" / "socket.stl", tmp_path / "socket.stl")
+    box_stl(tmp_path / "peg22.stl", [0.022, 0.022, 0.1])
+    task = tmp_path / "jam.toml"
+    task.write_text(
+        'format = "graspdb-task/1"\n[robot]\nmodel = "panda"\n'
+        "[table]\nheight = 0.0\ncenter = [0.5, 0.0]\nsize = [1.0, 1.2]\n"
+        '[parts.A]\nmesh = "socket.stl"\ninitial = { xyz = [0.45, -0.25, 0.0], rpy = [0, 0, 0] }\n'
+        '[parts.B]\nmesh = "peg22.stl"\ninitial = { xyz = [0.45, 0.25, 0.0], rpy = [0, 0, 0] }\n'
+        "[assembly]\nrelative = { xyz = [0, 0, 0], rpy = [0, 0, 0] }\nat = [0.5, 0.0]\n"
+    )
+    with Database(db_path) as db:
+        build_for_task(db, task)
+        doc = plan_task(db, load_task(task), Options(seed=0))
+        assert doc["status"] == "found"
+        rep = check_plan(doc)
+        assert rep["exit"] == 0 and rep["valid"], rep
+        r = simulate_plan(doc, db)
+    assert r.failure is not None and r.failure.part == "B"
+    assert doc["steps"][r.failure.step].get("label") == "insert"
+    assert r.failure.deviation.pos > 0.005
