@@ -24,6 +24,7 @@ from graspdb.store import Database
 from graspdb.task import load_task, parse_task
 from planner.build import build_for_task
 from planner.search import Options, plan_task
+from planner.sequence_plan import plan_sequence_task
 from planner.sim.replay import simulate_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         shutil.copy(ROOT / "tests" / "data" / "demo.sqlite", path)
         db = Database(path)
         tasks = []
-        for name in (*PAIRS, *GEN3, *(() if args.skip_nparts else NPARTS)):
+        for name in (*(() if args.skip_nparts else NPARTS), *PAIRS, *GEN3):
             task_path = TASKS / f"{name}.toml"
             build_for_task(db, task_path)
             tasks.append((name, load_task(task_path)))
@@ -66,7 +67,10 @@ def main(argv: list[str] | None = None) -> int:
         print("task             check-plan  simulation  sim s   wall s  x real time  first failure")
         rows = []
         for label, task in tasks:
-            plan = plan_task(db, task, Options(seed=args.seed))
+            if task.multi:  # graspdb-task/2: a sequence
+                plan = plan_sequence_task(db, task, Options(seed=args.seed))
+            else:
+                plan = plan_task(db, task, Options(seed=args.seed))
             if plan["status"] != "found":
                 print(f"{label:16s} {'not found':10s}")
                 rows.append((label, None, None, None))

@@ -278,6 +278,10 @@ SIM_SOLIMP = (0.99, 0.999, 0.0001)
 SIM_MIMIC_ARMATURE = 0.001  # [kg m^2 or kg] on each mimic joint: stiffens its equality
 SIM_IMPRATIO = 10.0  # friction-to-normal impedance ratio: MuJoCo Menagerie's 2F-85 no-slip value
 SIM_FRICTION = 0.5  # Coulomb mu unless a task part says `friction`: check-plan's cone
+# [m] torsional friction = mu x this: the radius of a contact patch (a quarter of the
+# Franka Hand's 17.5 mm pad, of the 2F-85's 22 mm one); without it the 2F-85 let the
+# paper task's L block, held 15 mm from its centre of mass at 235 N, turn 21 degrees
+SIM_PATCH_RADIUS = 0.005
 SIM_DENSITY = 1000.0  # [kg/m^3] unless a task part says `density`
 SIM_GRASP_SETTLE = 0.2  # [s] held still after the fingers reach their force, before lifting
 SIM_RELEASE_SETTLE = 0.2  # [s] held still after the fingers open, before the retreat

@@ -128,7 +128,10 @@ def build_scene(doc: dict, db: Database) -> Scene:
             g = body.add_geom(name=f"part/{name}/{k}", type=mujoco.mjtGeom.mjGEOM_MESH)
             g.meshname = mesh.name
             g.contype, g.conaffinity = WORLD_CONTYPE, WORLD_CONAFFINITY
-            g.friction = [mu, 0.005, 0.0001]
+            # torsional friction (condim 4): a pad touches over a patch, not a point, and
+            # resists twisting; rolling is not resisted (condim 6 would)
+            g.condim = 4
+            g.friction = [mu, mu * tol.SIM_PATCH_RADIUS, 0.0]
             g.mass = 0.0
         specs[name] = (body.mass, np.asarray(rec.com, dtype=float), density, mu)
 
