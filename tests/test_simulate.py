@@ -147,6 +147,10 @@ def test_not_a_timed_found_plan_is_refused(paper):
         st.pop("trajectory", None)
     with Database(path) as db, pytest.raises(SimulationError, match="no trajectory"):
         simulate_plan(untimed, db)
+    threaded = copy.deepcopy(doc)
+    threaded["task"]["parts"]["B"]["screw"] = {"axis": [0, 0, 1], "pitch": 0.004, "turns": 2}
+    with Database(path) as db, pytest.raises(SimulationError, match="threaded"):
+        simulate_plan(threaded, db)
 
 
 def _cli(*args):

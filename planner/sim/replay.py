@@ -282,6 +282,11 @@ def simulate_plan(
     is recorded, nothing is drawn."""
     th = thresholds or Thresholds(tol.SIM_POS_TOL, tol.SIM_ANG_TOL)
     trajs = _trajectories(doc, where)
+    threaded = [n for n, p in doc["task"].get("parts", {}).items() if "screw" in p]
+    if threaded:  # the pieces overlap on the helix by the thread's depth: no physics there
+        raise SimulationError(
+            f"{where}: part {threaded[0]} is threaded (screw): threads are not simulated"
+        )
     dts = [float(st["trajectory"]["dt"]) for st in doc["steps"] if st["type"] == "move"]
     if not dts or min(dts) <= 0:
         raise SimulationError(f"{where}: the plan has no timed move")
