@@ -18,6 +18,7 @@ SUITES = (
     "bench.bench_robot",
     "bench.bench_service",
     "bench.bench_faults",  # issue 24: builds killed mid-write, db check after each
+    "bench.bench_simulate",
 )
 
 

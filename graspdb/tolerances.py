@@ -278,3 +278,35 @@ MESH_MAX_FACES = 2_000_000
 # [s] how long a connection waits for another process's lock (a build committing) before
 # it gives up with one line naming the lock
 SQLITE_BUSY_TIMEOUT = 30.0
+# --- physics replay (issue 23: planner/sim/, graspdb simulate)
+# [s] MuJoCo's timestep. A part near another moves at most ~0.1 m/s (approach, insert,
+# lower and retreat are slow straight moves): 0.05 mm a step, a quarter of the smallest
+# clearance we build for (0.2 mm). Contacts are as stiff as the step allows (time constant
+# two steps, MuJoCo's stability limit). What sets the step is grip creep: MuJoCo's soft
+# contacts let a held part creep along the pads by about 1.6 mm over the paper task's
+# 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
+# solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
+SIM_TIMESTEP = 0.0005
+# [s] contact and equality stiffness: the time constant of their soft constraint, two
+# timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
+# coupling by centimetres), with impedance SIM_SOLIMP (MuJoCo's default 0.9 0.95 0.001).
+SIM_SOLREF_TIMECONST = 0.001
+SIM_SOLIMP = (0.99, 0.999, 0.0001)
+SIM_MIMIC_ARMATURE = 0.001  # [kg m^2 or kg] on each mimic joint: stiffens its equality
+SIM_IMPRATIO = 10.0  # friction-to-normal impedance ratio: MuJoCo Menagerie's 2F-85 no-slip value
+SIM_FRICTION = 0.5  # Coulomb mu unless a task part says `friction`: check-plan's cone
+# [m] torsional friction = mu x this: the radius of a contact patch (a quarter of the
+# Franka Hand's 17.5 mm pad, of the 2F-85's 22 mm one); without it the 2F-85 let the
+# paper task's L block, held 15 mm from its centre of mass at 235 N, turn 21 degrees
+SIM_PATCH_RADIUS = 0.005
+SIM_DENSITY = 1000.0  # [kg/m^3] unless a task part says `density`
+SIM_GRASP_SETTLE = 0.2  # [s] held still after the fingers reach their force, before lifting
+SIM_RELEASE_SETTLE = 0.2  # [s] held still after the fingers open, before the retreat
+SIM_END_SETTLE = 0.5  # [s] simulated after the last step, before the final poses are taken
+SIM_POS_TOL = 0.002  # [m] default: a part's slip, unheld motion and final error, each at most
+SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
+# [m] each convex piece grows this far across its seams with the other pieces, into the
+# part (planner/sim/seams.py): far beyond a contact's penetration (~0.2 mm at 235 N), so
+# a pad next to a seam is never pushed out sideways through it
+SIM_SEAM_OVERLAP = 0.002
+SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
