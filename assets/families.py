@@ -21,10 +21,10 @@ Families (``FAMILIES``):
   plug 0.05 mm below the table when assembled (a CAD file's contact).
 - ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
 - ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
-  one in two too wide for the jaw (90 mm), so it can only stay where it is.
+  one in two too wide for the jaws (90 mm), so it can only stay where it is.
 - ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
 - ``four_copy``: a plate with four identical pegs in blind holes (format 2).
-- ``control``: an 85 mm cube to stack on a block: wider than the jaw every way, it cannot
+- ``control``: a 95 mm cube to stack on a block: wider than the jaw every way, it cannot
   be grasped, so the task is infeasible by construction (the harness's negative case).
 """
 
@@ -58,7 +58,10 @@ from graspdb.task import pose_spec
 from graspdb.transforms import rot_z, translation
 
 FAMILIES = ("plug_socket", "pin_lying", "base_in_place", "two_copy", "four_copy", "control")
-JAW_MAX = 0.08  # [m] the Panda hand's widest opening (graspdb/gripper_data/panda_hand.toml)
+ROBOTS = ("panda", "gen3_robotiq_2f85")  # each task's robot is drawn from these
+# [m] the widest opening of the two grippers: the Panda hand's 80 mm, the 2F-85's 85 mm
+# (graspdb/gripper_data/*.toml); the control cube and the wide sockets exceed it
+JAW_MAX = 0.085
 # [m] the lowest contact above the table a grasp at the pads' centres reaches: half the
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
@@ -79,6 +82,7 @@ class FamilyTask:
 
     path: Path
     family: str
+    robot: str
     variant: str
     seed: int
     index: int
@@ -111,10 +115,17 @@ def _lowest_hold(mesh: trimesh.Trimesh, T: np.ndarray, round_lying: bool) -> flo
     return h / 2 if round_lying else h - 0.001
 
 
-def _task(fmt: int, parts: dict, assembly: dict) -> dict:
+def _robot(family: str, seed: int, index: int, robots) -> str:
+    """The task's robot model, drawn from ``robots`` by a generator of its own (so that
+    the parts' draws are the same whichever robots are asked)."""
+    rng = np.random.default_rng([seed, FAMILIES.index(family), index, 1000])
+    return str(robots[int(rng.integers(len(robots)))])
+
+
+def _task(fmt: int, parts: dict, assembly: dict, robot: str) -> dict:
     return {
         "format": f"graspdb-task/{fmt}",
-        "robot": {"model": "panda"},
+        "robot": {"model": robot},
         "table": dict(TABLE),
         "parts": parts,
         "assembly": assembly,
@@ -192,12 +203,14 @@ def _write(out: Path, meshes: dict, task: dict, meta: dict) -> FamilyTask:
     for fname, mesh in meshes.items():
         mesh.export(out / fname)
     (out / "task.toml").write_text(toml_text(task))
-    ft = FamilyTask(path=out / "task.toml", **meta)
+    ft = FamilyTask(path=out / "task.toml", robot=task["robot"]["model"], **meta)
     (out / "family.json").write_text(json.dumps(ft.to_json(), indent=1) + "\n")
     return ft
 
 
-def gen_fit(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def gen_fit(
+    family: str, out: Path, seed: int, index: int, segments=None, robot: str = "panda"
+) -> FamilyTask:
     """``plug_socket``, ``pin_lying`` or ``base_in_place`` (module doc)."""
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
     in_place, pin = family == "base_in_place", family == "pin_lying"
@@ -249,10 +262,10 @@ def gen_fit(family: str, out: Path, seed: int, index: int, segments=None) -> Fam
     meta = dict(family=family, variant="-".join(variant), seed=seed, index=index,
                 feasible=True, why=why, needs=needs, params=params,
                 broken=[files["socket"]] if broken is not None else [])  # fmt: skip
-    return _write(out, meshes, _task(1, parts, assembly), meta)
+    return _write(out, meshes, _task(1, parts, assembly, robot), meta)
 
 
-def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
+def gen_two_copy(out: Path, seed: int, index: int, robot: str = "panda") -> FamilyTask:
     """Two identical blocks stacked, or two L's closing a frame (format 1, one mesh)."""
     rng = np.random.default_rng([seed, FAMILIES.index("two_copy"), index])
     gap = rng.uniform(0.0, 0.5e-3)
@@ -280,10 +293,12 @@ def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
     )
     meta = dict(family="two_copy", variant=variant, seed=seed, index=index, feasible=True,
                 why=why, needs=["identical"], params=params)  # fmt: skip
-    return _write(out, {fname: mesh}, _task(1, parts, assembly), meta)
+    return _write(out, {fname: mesh}, _task(1, parts, assembly, robot), meta)
 
 
-def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def gen_four_copy(
+    out: Path, seed: int, index: int, segments=None, robot: str = "panda"
+) -> FamilyTask:
     """A plate with four identical pegs in a row of blind holes (format 2)."""
     rng = np.random.default_rng([seed, FAMILIES.index("four_copy"), index])
     shape = str(rng.choice(["round", "square"]))
@@ -332,15 +347,15 @@ def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask
     return _write(
         out,
         {files["plate"]: plate_mesh, files["peg"]: peg},
-        _task(2, parts, {"at": [float(at[0]), float(at[1])]}),
+        _task(2, parts, {"at": [float(at[0]), float(at[1])]}, robot),
         meta,
     )
 
 
-def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
+def gen_control(out: Path, seed: int, index: int, robot: str = "panda") -> FamilyTask:
     """An 85 mm cube to stack on a block: it cannot be grasped (infeasible)."""
     rng = np.random.default_rng([seed, FAMILIES.index("control"), index])
-    s = 0.085
+    s = 0.095
     block = to_mesh(box([-0.02, -0.02, 0.0], [0.02, 0.02, 0.03]))
     cube = to_mesh(box([-s / 2, -s / 2, 0.0], [s / 2, s / 2, s]))
     rel = translation(0.0, 0.0, 0.0305)
@@ -355,33 +370,43 @@ def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
         f"the cube is {s * 1e3:.0f} mm across between every pair of parallel faces, the jaw "
         f"opens to {JAW_MAX * 1e3:.0f} mm, and it must move (it is not at the assembly's spot)"
     )
-    meta = dict(family="control", variant="cube85", seed=seed, index=index, feasible=False,
+    meta = dict(family="control", variant="cube95", seed=seed, index=index, feasible=False,
                 why=why, needs=[], params=dict(cube=s))  # fmt: skip
     assembly = {"relative": pose_spec(rel), "at": [float(at[0]), float(at[1])]}
     return _write(
-        out, {files["block"]: block, files["cube"]: cube}, _task(1, parts, assembly), meta
+        out, {files["block"]: block, files["cube"]: cube}, _task(1, parts, assembly, robot), meta
     )
 
 
-def generate(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def generate(
+    family: str, out: Path, seed: int, index: int, segments=None, robots=ROBOTS
+) -> FamilyTask:
     """One task of ``family`` in the directory ``out`` (created); ``segments``: the round
-    sections' tessellations to draw from (default ``ROUND_SEGMENTS``)."""
+    sections' tessellations to draw from (default ``ROUND_SEGMENTS``); ``robots``: the
+    robot models to draw the task's from (default both)."""
+    robot = _robot(family, seed, index, robots) if family in FAMILIES else ""
     if family in ("plug_socket", "pin_lying", "base_in_place"):
-        return gen_fit(family, Path(out), seed, index, segments)
+        return gen_fit(family, Path(out), seed, index, segments, robot)
     if family == "four_copy":
-        return gen_four_copy(Path(out), seed, index, segments)
-    gens = dict(two_copy=gen_two_copy, four_copy=gen_four_copy, control=gen_control)
+        return gen_four_copy(Path(out), seed, index, segments, robot)
+    gens = dict(two_copy=gen_two_copy, control=gen_control)
     if family not in gens:
         raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
-    return gens[family](Path(out), seed, index)
+    return gens[family](Path(out), seed, index, robot)
 
 
 def sample(
-    out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None = None, segments=None
+    out: Path,
+    n: int,
+    seed: int,
+    families=FAMILIES,
+    weights: dict | None = None,
+    segments=None,
+    robots=ROBOTS,
 ):
     """``n`` tasks in ``out/<family><index>/``, the families in turn (``weights``: how many
     of each per round, default one; ``control`` once every round of the others;
-    ``segments`` as in ``generate``)."""
+    ``segments`` and ``robots`` as in ``generate``)."""
     weights = weights or {}
     order = [f for f in families for _ in range(weights.get(f, 1))]
     counts = dict.fromkeys(families, 0)
@@ -390,7 +415,7 @@ def sample(
         fam = order[k % len(order)]
         i = counts[fam]
         counts[fam] += 1
-        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i, segments))
+        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i, segments, robots))
     return tasks
 
 

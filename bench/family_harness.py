@@ -239,21 +239,22 @@ def _median(xs) -> float:
 
 
 def table(outcomes) -> str:
-    """The rates per family and overall, the targets, and every feasible task not found
-    (its family, variant, the features it is expected to need, the cause)."""
+    """The rates per family, per robot and overall, the targets, and every task not found
+    and valid (its robot, variant, the features it is expected to need, the cause)."""
     cols = ("n", "feas", "valid", "INVAL", "inf.c", "notfd", "ref.b", "ref.p", "ERR")
-    head = f"{'family':14s} " + " ".join(f"{c:>5s}" for c in cols)
+    head = f"{'family':18s} " + " ".join(f"{c:>5s}" for c in cols)
     lines = [head + f" {'found/feas':>10s} {'build s (cpu)':>14s} {'plan s (cpu)':>13s}"]
     fams = list(dict.fromkeys(o.task.family for o in outcomes))
-    for fam in [*fams, "all"]:
-        group = [o for o in outcomes if fam in ("all", o.task.family)]
+    robots = sorted({o.task.robot for o in outcomes})
+    for fam in [*fams, *robots, "all"]:
+        group = [o for o in outcomes if fam in ("all", o.task.family, o.task.robot)]
         k = counts(group)
         vals = (k["n"], k["feasible"], k["found_valid"], k["found_invalid"])
         vals += (k["infeasible_complete"], k["not_found"], k["refused_build"])
         vals += (k["refused_plan"], k["errors"])
         rate = f"{100 * k['rate']:.0f} %" if k["feasible"] else "-"
         lines.append(
-            f"{fam:14s} "
+            f"{fam:18s} "
             + " ".join(f"{v:5d}" for v in vals)
             + f" {rate:>10s} {_median(o.build_s for o in group):7.1f}"
             + f" ({_median(o.build_cpu for o in group):5.1f})"
@@ -278,7 +279,7 @@ def table(outcomes) -> str:
         tag = "feasible" if t.feasible else "infeasible by construction"
         needs = ",".join(t.needs) or "-"
         comp = "" if o.complete is None else f" complete={str(o.complete).lower()}"
-        lines.append(f"  {t.name} [{t.variant}; {tag}; needs {needs}] {o.result}{comp}:")
+        lines.append(f"  {t.name} [{t.robot}; {t.variant}; {tag}; needs {needs}] {o.result}{comp}:")
         lines.append(f"      {o.detail.strip().splitlines()[-1] if o.detail.strip() else '-'}")
     return "\n".join(lines)
 

@@ -230,6 +230,11 @@ WIDEN_SPOT_EDGE = 0.08  # [m] a spot keeps this far inside the table's edges
 WIDEN_SPOT_MIN_SHOULDER = 0.3  # [m] and this far from the shoulder, horizontally
 WIDEN_SPOT_REACH = 0.85  # fraction of the arm's reach a spot may be from the shoulder
 UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches
+# --- widening's time shares (issue 21 item 7: generated families): each level but the
+# last may use this fraction of the query's time left when it starts, so that a level
+# whose many candidates all fail (a lying pin's 8 yaws x bases) leaves the wider levels
+# time; the last level runs to the time limit.
+WIDEN_LEVEL_SHARE = (1 / 3, 1 / 2)  # per level but the last
 # --- grasp depth along the pads (graspdb/grasps.py, issue 21 item 3)
 # Depths at which a grasp's contacts sit on the pads: GRASP_DEPTH_LEVELS evenly spaced
 # offsets of the contact midpoint from the pads' centres (0) towards the fingertips, the

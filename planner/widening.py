@@ -8,7 +8,9 @@ can (``Context.grasp_ik``) and adds intermediate placements at spots elsewhere o
 reachable table; the last level has no per-circle cap, twice the middle layer's yaws
 and IK_RESTARTS_MAX restarts. ``widened`` runs them in turn, with fresh circles (a
 level's circles differ), until a plan is found, "no plan" is shown, the time limit is
-reached, or the levels are done.
+reached, or the levels are done. Each level but the last runs on its share of the time
+left (``tol.WIDEN_LEVEL_SHARE``): a level whose candidates all fail slowly does not
+spend the whole limit before the wider ones run.
 
 Complete ("no plan" holds over the stored model: every stored grasp and placement,
 the last level's yaw grid) means every failed attempt carries a proof (``Proof``):
@@ -23,7 +25,7 @@ import dataclasses
 from collections.abc import Callable
 
 from graspdb import tolerances as tol
-from planner.context import Context, Options
+from planner.context import Clock, Context, Options
 from planner.outcome import Proof, SearchResult
 
 
@@ -88,7 +90,7 @@ def complete(result: SearchResult, last: bool) -> bool:
 def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResult:
     """Run ``once`` (one search at ``ctx.options``) level after level (module doc); the
     last result, with ``complete``, the levels run and, when not complete, what cut it."""
-    base = ctx.options
+    base, clock = ctx.options, ctx.clock
     n = tol.WIDEN_LEVELS if base.widen else 1
     runs = []
     try:
@@ -97,14 +99,23 @@ def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResu
             if level:  # a level's circles differ (yaws, spots, caps): evaluate them anew
                 ctx.shared_circles, ctx.free_circles = {}, {}
             t0 = ctx.clock.elapsed()
-            result = once(ctx)
             last = level == n - 1
+            ctx.clock = clock if last else _level_clock(clock, level)
+            try:
+                result = once(ctx)
+            finally:
+                ctx.clock = clock
             result.complete = complete(result, last and base.widen)
+            # the level's share ran out, not the query's time: widen (not a proof)
+            spent = result.stopped is not None and not last and not clock.expired()
+            if spent:
+                result.stopped = None
             outcome = (
                 "found"
                 if result.best is not None
                 else ("shown" if result.complete else "not found")
             )
+            outcome += " (the level's time share ran out)" if spent else ""
             runs.append(
                 dict(describe(ctx.options), outcome=outcome,
                      attempts=len(result.attempts),
@@ -118,6 +129,15 @@ def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResu
         ctx.options = base
     result.widening = runs if base.widen else []
     return result
+
+
+def _level_clock(clock: Clock, level: int) -> Clock:
+    """The deadline of a level before the last: its share of the query's time left
+    (tol.WIDEN_LEVEL_SHARE), on the query's clock."""
+    out = Clock(clock.limit)
+    out.t0 = clock.t0
+    out.limit = clock.elapsed() + clock.remaining() * tol.WIDEN_LEVEL_SHARE[level]
+    return out
 
 
 def _limits(ctx: Context, result: SearchResult, widen: bool) -> list[str]:

@@ -15,6 +15,7 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import carton_sleeve, milk_carton
 from cli.main import cli
+from graspdb import tolerances as tol
 from graspdb.store import Database
 from graspdb.task import load_task
 from planner.context import Clock, Options
@@ -149,6 +150,27 @@ def test_widened_runs_levels_until_shown_or_cut(proof, cut, levels, complete):
     elif not complete:
         assert any("without a proof" in t for t in result.limits)
     assert [w["level"] for w in result.widening] == levels
+
+
+def test_a_level_whose_time_share_runs_out_widens():
+    """A level before the last runs on its share of the query's time left: when that
+    runs out (the level's clock, not the query's) the next level runs, and only the
+    last level, on the query's own clock, can show "no plan"."""
+    seen = []
+
+    def once(ctx):
+        last = ctx.options.level == tol.WIDEN_LEVELS - 1
+        seen.append((ctx.options.level, ctx.clock.limit))
+        stop = None if last else "time limit of 60 s reached"
+        return SearchResult([_failed(Proof.LEVEL if last else None)], stop, 0.0)
+
+    ctx = _fake_ctx(Options())
+    result = widened(ctx, once)
+    assert [lv for lv, _ in seen] == [0, 1, 2]
+    assert seen[0][1] == pytest.approx(60.0 * tol.WIDEN_LEVEL_SHARE[0], abs=0.5)
+    assert seen[0][1] < seen[1][1] < seen[2][1] == 60.0 and ctx.clock.limit == 60.0
+    assert result.complete is True and result.stopped is None
+    assert ["time share ran out" in w["outcome"] for w in result.widening] == [1, 1, 0]
 
 
 def test_the_levels_widen_every_cap():
