@@ -20,6 +20,12 @@ Families (``FAMILIES``):
   tab overlapping the socket's wall without a boolean (crossing faces), some with the
   plug 0.05 mm below the table when assembled (a CAD file's contact).
 - ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
+
+Every plug and peg is long enough to be stood up from lying by the task's gripper
+(``min_plug_length``: Panda 38.6 mm, 2F-85 44 mm): a shorter one lying on its side can
+be pinched where it lies but cannot be turned upright by pick and place (held along
+its axis from above, it stands only where the hand, now horizontal, clears the table),
+so such a task would be infeasible, not feasible by construction.
 - ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
   one in two too wide for the jaws (90 mm), so it can only stay where it is.
 - ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
@@ -52,6 +58,7 @@ from assets.family_parts import (
     socket,
     spot,
     to_mesh,
+    upright_hold,
 )
 from assets.random_tasks import toml_text
 from graspdb.task import pose_spec
@@ -62,6 +69,10 @@ ROBOTS = ("panda", "gen3_robotiq_2f85")  # each task's robot is drawn from these
 # [m] the widest opening of the two grippers: the Panda hand's 80 mm, the 2F-85's 85 mm
 # (graspdb/gripper_data/*.toml); the control cube and the wide sockets exceed it
 JAW_MAX = 0.085
+# [m] a plug or peg is at least this much longer than the height at which the task's
+# gripper can hold it upright with a horizontal approach (``upright_hold``): one that
+# lies on the table can then be stood up by pick and place, and held from above there
+UPRIGHT_MARGIN = 0.005
 # [m] the lowest contact above the table a grasp at the pads' centres reaches: half the
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
@@ -101,6 +112,11 @@ class FamilyTask:
 
 
 # -- tasks -----------------------------------------------------------------------------
+
+
+def min_plug_length(robot: str) -> float:
+    """[m] the shortest plug or peg the generator makes for ``robot`` (UPRIGHT_MARGIN)."""
+    return upright_hold(robot) + UPRIGHT_MARGIN
 
 
 def _loguniform(rng, lo: float, hi: float) -> float:
@@ -143,12 +159,14 @@ def _fit(
     height: float,
     through: bool,
     floor: float,
+    min_length: float,
 ):
-    """(socket solid, plug solid, plug length, plug's z in the socket frame)."""
+    """(socket solid, plug solid, plug length (at least ``min_length``), plug's z in the
+    socket frame)."""
     hole = polygon(shape, plug + c, segments)
     sock = socket(polygon(outer_shape, outer, segments), hole, height, None if through else floor)
     depth = height if through else height - floor
-    length = depth + rng.uniform(*PROTRUSION)
+    length = max(depth + rng.uniform(*PROTRUSION), min_length)
     return (
         sock,
         prism(polygon(shape, plug, segments), 0.0, length),
@@ -158,7 +176,7 @@ def _fit(
 
 
 def _plug_socket(
-    rng, index: int, *, in_place: bool = False, pin: bool = False, segments=None
+    rng, index: int, robot: str, *, in_place: bool = False, pin: bool = False, segments=None
 ) -> tuple:
     """The meshes, parameters and poses of a plug-socket task (module doc)."""
     shape = "round" if pin else str(rng.choice(["round", "square"]))
@@ -173,8 +191,9 @@ def _plug_socket(
     outer_shape = "round" if wide else str(rng.choice(["round", "square"]))
     floor = rng.uniform(0.002, min(0.004, height - 0.003))
     solid, plug_solid, length, z = _fit(
-        rng, shape, segments, plug, c, outer_shape, outer, height, through, floor
-    )
+        rng, shape, segments, plug, c, outer_shape, outer, height, through, floor,
+        min_plug_length(robot),
+    )  # fmt: skip
     variant = [shape, "through" if through else "blind"] + (["thin"] if thin else [])
     variant += ["wide"] if wide else []
     breakage = (
@@ -215,7 +234,7 @@ def gen_fit(
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
     in_place, pin = family == "base_in_place", family == "pin_lying"
     sock, broken, plug, rel, variant, breakage, params = _plug_socket(
-        rng, index, in_place=in_place, pin=pin, segments=segments
+        rng, index, robot, in_place=in_place, pin=pin, segments=segments
     )
     at = spot(rng)
     circles = [assembly_circle(at, [(sock, np.eye(4)), (plug, rel)])]
@@ -256,6 +275,8 @@ def gen_fit(
         f"of the socket by {(params['plug_length'] - params['socket_height']) * 1e3:.0f} mm or "
         "more; the socket stands upright on the table at the spot"
         + ("; it is there already" if in_place else f", {2 * params['outer'] * 1e3:.0f} mm across")
+        + f"; the plug is {params['plug_length'] * 1e3:.0f} mm long, so it can be stood up "
+        f"from lying (held horizontally {upright_hold(robot) * 1e3:.0f} mm up or higher)"
         + "; every spot is in the arm's reach"
     )
     meshes = {files["socket"]: broken if broken is not None else sock, files["plug"]: plug}
@@ -313,7 +334,7 @@ def gen_four_copy(
         plate = plate - prism(polygon(shape, p + c, segments), floor, thick + 0.01).translate(
             (float(x), 0.0, 0.0)
         )
-    length = thick - floor + rng.uniform(*PROTRUSION)
+    length = max(thick - floor + rng.uniform(*PROTRUSION), min_plug_length(robot))
     peg = to_mesh(prism(polygon(shape, p, segments), 0.0, length))
     plate_mesh = to_mesh(plate)
     assembled = {f"peg{k + 1}": translation(float(x), 0.0, floor) for k, x in enumerate(xs)}
@@ -340,7 +361,8 @@ def gen_four_copy(
     why = (
         f"clearance {c * 1e3:.3f} mm >= 0, pegs {2 * p * 1e3:.1f} mm across standing on the "
         f"holes' floors, sticking out {(length - thick + floor) * 1e3:.0f} mm, {pitch * 1e3:.0f} "
-        f"mm apart; the plate {2 * w * 1e3:.0f} mm across; spots in reach"
+        f"mm apart, {length * 1e3:.0f} mm long (stood up from lying if need be); the plate "
+        f"{2 * w * 1e3:.0f} mm across; spots in reach"
     )
     meta = dict(family="four_copy", variant=f"{shape}", seed=seed, index=index, feasible=True,
                 why=why, needs=needs, params=params)  # fmt: skip

@@ -7,6 +7,7 @@ spots in the arm's reach, apart from each other.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import manifold3d as m3d
@@ -16,9 +17,12 @@ import trimesh
 from assets.parts.make_parts import _box as box
 from assets.parts.make_parts import _mesh as to_mesh
 from assets.random_tasks import REACH, SPREAD
+from graspdb import tolerances as tol
+from graspdb.gripper import load_gripper
 from graspdb.placements import stable_placements
 from graspdb.support import resting_error
 from graspdb.transforms import rot_z, translation
+from planner.robots import robot_spec
 
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
 TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
@@ -60,10 +64,18 @@ def open_edges(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trime
     return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
 
 
+# [m] how far the crossing tab reaches into the socket's wall. A point inside both shells
+# counts as outside for a ray-parity inside test (check-plan's signed distance), so the
+# checker measures its convex pieces up to half this beyond the mesh: kept under its
+# 0.5 mm bound, as a CAD body's slight overlap is. At 2 mm no threshold of its coacd loop
+# met the bound, and it ran all four (over 20 minutes on a 96-sided socket).
+TAB_OVERLAP = 0.4e-3
+
+
 def crossing_tab(solid: m3d.Manifold, half: float, height: float):
-    """(broken, intended): the socket and a tab that overlaps its +x wall by 2 mm, as two
-    shells that cross each other (no boolean), and their union."""
-    tab = box([half - 0.002, -0.005, 0.0], [half + 0.004, 0.005, 0.6 * height])
+    """(broken, intended): the socket and a tab that reaches TAB_OVERLAP into its +x
+    wall, as two shells that cross each other (no boolean), and their union."""
+    tab = box([half - TAB_OVERLAP, -0.005, 0.0], [half + 0.004, 0.005, 0.6 * height])
     broken = trimesh.util.concatenate([to_mesh(solid), to_mesh(tab)])
     return broken, to_mesh(solid + tab)
 
@@ -133,3 +145,23 @@ def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray,
         for m, T in meshes_assembled
     )
     return at, r
+
+
+@functools.cache
+def upright_hold(robot: str, finger: float = 0.004) -> float:
+    """[m] the lowest height above the table at which the robot's gripper can hold a part
+    standing upright with its approach horizontal (the best roll about the approach,
+    the pads at ``finger``, the open hand TABLE_CLEARANCE above the table). A part lying
+    down is stood up by such a grasp (taken from above where it lies, the hand along
+    its axis): a lying plug shorter than this cannot be turned upright by pick and
+    place, so the generator makes lying plugs longer (``assets/families.py``)."""
+    g = load_gripper(robot_spec(robot).gripper)
+    pc = np.asarray(g.pad_center(finger), dtype=float)
+    rolls = np.linspace(0.0, 2 * math.pi, 72, endpoint=False)
+    base = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # hand z -> +x
+    H = np.repeat(np.eye(4)[None], len(rolls), axis=0)
+    for k, a in enumerate(rolls):
+        c, s = math.cos(a), math.sin(a)
+        H[k, :3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]) @ base
+        H[k, :3, 3] = -H[k, :3, :3] @ pc  # the pads' midpoint at the origin
+    return float(-g.min_z(H, finger).max()) + tol.TABLE_CLEARANCE

@@ -51,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {o.task.name} ({o.task.robot}): {o.result} (build {o.build_s:.1f} s, "
               f"plan {o.plan_s:.1f} s)", flush=True)  # fmt: skip
 
+    def checked(o, verdict) -> None:
+        valid, why = verdict
+        print(f"  {o.task.name}: check-plan {'valid' if valid else 'INVALID ' + why[:300]}",
+              flush=True)  # fmt: skip
+
     results = run_tasks(
         tasks,
         out / "db.sqlite",
@@ -59,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         check=not args.no_check,
         cli=args.cli,
         log=log,
+        checked=checked,
     )
     print(table(results))
     print(blockers(results))

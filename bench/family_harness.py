@@ -197,9 +197,12 @@ def run_cli(db_path: Path, ft: FamilyTask, options, tmp: Path, checker=None) -> 
     return out
 
 
-def run_tasks(tasks, db_path: Path, options, tmp: Path, *, check=True, cli=False, log=None):
+def run_tasks(
+    tasks, db_path: Path, options, tmp: Path, *, check=True, cli=False, log=None, checked=None
+):
     """Every task built into the database at ``db_path`` (created), planned and checked;
-    the outcomes in order. ``log``: called with each outcome as it is planned. check-plan
+    the outcomes in order. ``log``: called with each outcome as it is planned; ``checked``:
+    with each found one and check-plan's (valid, violations) as the check ends. check-plan
     runs in a subprocess beside the next task (one at a time: a second core's work)."""
     from graspdb.store import Database
 
@@ -213,6 +216,9 @@ def run_tasks(tasks, db_path: Path, options, tmp: Path, *, check=True, cli=False
             else:
                 outcomes.append(run_in_process(db, ft, options, tmp, checker))
             log and log(outcomes[-1])
+            o = outcomes[-1]
+            if checked is not None and o.pending is not None:
+                o.pending.add_done_callback(lambda f, o=o: checked(o, f.result()))
         return [o.settle() for o in outcomes]
 
 

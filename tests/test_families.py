@@ -4,10 +4,9 @@ The generators: the clearance asked is the one on the meshes (within 1e-6 m), ev
 initial pose rests stably on the table (the checker's rule), the meshes are watertight
 except those meant to be broken (and those are broken), the spots are in reach and
 apart, the copies share one mesh file, the base in place is at ``assembly.at``, and a
-seed gives the same bytes. The harness on a small sample, one database: no invalid plan
-(check-plan --require-timed), no build or plan error, no complete "infeasible" on a
-feasible task, none found where infeasible by construction, and issue 21's target of
-90 % of the feasible ones found. The bench (bench/bench_families.py) runs a larger one.
+seed gives the same bytes; every plug is long enough to be stood up by the task's
+gripper. The rates over a larger sample, with both robots, are make bench's
+(bench/bench_families.py).
 """
 
 from __future__ import annotations
@@ -18,7 +17,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from assets.families import FAMILIES, JAW_MAX, generate, sample
+from assets.families import FAMILIES, JAW_MAX, generate, min_plug_length, sample
+from assets.family_parts import upright_hold
 from assets.random_tasks import REACH
 from graspdb.support import resting_error
 from graspdb.task import parse_pose
@@ -139,6 +139,18 @@ def test_initial_poses_rest_stably_on_the_table(generated):
             assert err is None, (ft.name, name, err)
 
 
+def test_plugs_are_long_enough_to_be_stood_up_by_the_tasks_gripper(generated):
+    """A plug or peg lying down is stood up by a horizontal grasp: it must reach higher
+    than the lowest such grasp of the task's gripper (else the task is not feasible)."""
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        for name in data["parts"]:
+            if name == "plug" or name.startswith("peg"):
+                length = float(np.ptp(np.asarray(meshes[name].vertices)[:, 2]))
+                assert length >= min_plug_length(ft.robot) - 1e-9, (ft.name, length)
+                assert min_plug_length(ft.robot) > upright_hold(ft.robot) > 0.02
+
+
 def test_pins_lie_on_the_table(generated):
     for i in INDICES:
         ft = generated["pin_lying", i]
@@ -231,8 +243,3 @@ def test_a_sample_takes_the_families_in_turn(tmp_path):
     tasks = sample(tmp_path, 8, 1)
     assert [t.family for t in tasks] == [*FAMILIES, *FAMILIES[:2]]
     assert len({t.path.parent for t in tasks}) == 8
-
-
-# Issue 21's targets on a sample (found >= 90 % of the feasible, 0 invalid, 0 errors) are
-# measured by make bench (bench/bench_families.py), not asserted here: check-plan judges a
-# broken mesh as given, and on a 24-sided self-crossing socket it ran for over 12 minutes.
