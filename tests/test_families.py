@@ -4,9 +4,10 @@ The generators: the clearance asked is the one on the meshes (within 1e-6 m), ev
 initial pose rests stably on the table (the checker's rule), the meshes are watertight
 except those meant to be broken (and those are broken), the spots are in reach and
 apart, the copies share one mesh file, the base in place is at ``assembly.at``, and a
-seed gives the same bytes; every plug is long enough to be stood up by the task's
-gripper. The rates over a larger sample, with both robots, are make bench's
-(bench/bench_families.py).
+seed gives the same bytes. Planned (one database, fixed seeds): one small task of each
+family is found and passes check-plan --require-timed, and the control (a cube wider
+than the jaws) is shown infeasible with a complete search. The rates over a larger
+sample, with both robots, are make bench's (bench/bench_families.py).
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ import trimesh
 from assets.families import FAMILIES, JAW_MAX, generate, min_plug_length, sample
 from assets.family_parts import upright_hold
 from assets.random_tasks import REACH
+from bench.family_harness import run_tasks
 from graspdb.support import resting_error
 from graspdb.task import parse_pose
+from planner.search import Options
 
 INDICES = range(6)  # per family, for the generators' checks (meshes only: fast)
 FITS = ("plug_socket", "pin_lying", "base_in_place")
@@ -243,3 +246,58 @@ def test_a_sample_takes_the_families_in_turn(tmp_path):
     tasks = sample(tmp_path, 8, 1)
     assert [t.family for t in tasks] == [*FAMILIES, *FAMILIES[:2]]
     assert len({t.path.parent for t in tasks}) == 8
+
+
+# -- planned: a small fixed sample, one task of each family, planned and checked -------
+
+# (family, index) of seed PLAN_SEED, the Panda, octagonal "round" sections: small meshes
+# whose build, plan and check take seconds (the 64-128-sided ones are the bench's, their
+# check-plan takes minutes). Issue 21's rates over a larger sample are make bench's
+# (bench/bench_families.py).
+PLAN_SEED = 3
+PLANNED = (
+    ("plug_socket", 2),
+    ("pin_lying", 0),
+    ("base_in_place", 1),
+    ("two_copy", 0),
+    ("four_copy", 1),
+)
+CONTROL = ("control", 0)
+# [s] the plans' wall-clock limit: they take seconds of CPU, but the suite's 2 cores are
+# shared (on a loaded machine the four-copy task got 4 s of CPU in the default 60 s)
+PLAN_TIME_LIMIT = 300.0
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """The sample and the control built into one database and planned (library calls, as
+    the CLI makes them): family -> Outcome."""
+    root = tmp_path_factory.mktemp("planned")
+    tasks = [
+        generate(f, root / f"{f}{i:03d}", PLAN_SEED, i, segments=(8,), robots=("panda",))
+        for f, i in (*PLANNED, CONTROL)
+    ]
+    out = run_tasks(
+        tasks,
+        root / "db.sqlite",
+        Options(seed=PLAN_SEED, time_limit=PLAN_TIME_LIMIT),
+        root,
+        check=False,
+    )
+    return {o.task.family: o for o in out}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", [f for f, _ in PLANNED])
+def test_a_task_of_each_family_is_found_and_valid(planned, family, check_plan):
+    o = planned[family]
+    assert o.task.feasible and o.result == "found_valid", (o.task.name, o.result, o.detail)
+    report = check_plan(o.plan_path)
+    assert report["exit"] == 0 and report["valid"], (o.task.name, report.get("violations"))
+
+
+@pytest.mark.slow
+def test_the_control_is_shown_infeasible_over_the_whole_model(planned):
+    o = planned["control"]
+    assert o.task.feasible is False
+    assert o.result == "infeasible_complete" and o.complete is True, (o.result, o.detail)
