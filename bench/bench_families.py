@@ -53,8 +53,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def checked(o, verdict) -> None:
         valid, why = verdict
-        print(f"  {o.task.name}: check-plan {'valid' if valid else 'INVALID ' + why[:300]}",
-              flush=True)  # fmt: skip
+        what = {True: "valid", False: f"INVALID {why[:300]}", None: why}[valid]
+        print(f"  {o.task.name}: check-plan {what}", flush=True)
 
     results = run_tasks(
         tasks,

@@ -9,6 +9,7 @@ refused, 3 not found within the limits). Every found plan goes through
 ../shared/tools/check-plan --require-timed --json. The results (``RESULTS``):
 
 - ``found_valid`` / ``found_invalid``: found, and check-plan's verdict (invalid: a defect);
+- ``found_unchecked``: found, but check-plan gave no verdict within CHECK_TIMEOUT;
 - ``infeasible_complete``: not found, the search says it is complete (a proof);
 - ``not_found``: not found within the limits (``search.complete`` false or missing, exit 3);
 - ``refused_build`` / ``refused_plan``: a one-line graspdb error (exit 1 or 2);
@@ -41,6 +42,7 @@ CHECK = ROOT.parent / "shared" / "tools" / "check-plan"
 RESULTS = (
     "found_valid",
     "found_invalid",
+    "found_unchecked",
     "infeasible_complete",
     "not_found",
     "refused_build",
@@ -49,6 +51,7 @@ RESULTS = (
     "plan_error",
 )
 TARGET_FOUND = 0.9  # issue 21: found and valid among the feasible ones
+CHECK_TIMEOUT = 1800  # [s] wall-clock for one check-plan run (its coacd loop can take long)
 
 
 @dataclass
@@ -72,18 +75,23 @@ class Outcome:
         """Wait for check-plan, if it runs, and take its verdict."""
         if self.pending is not None:
             valid, self.detail = self.pending.result()
-            self.result, self.pending = ("found_valid" if valid else "found_invalid"), None
+            verdict = {True: "found_valid", False: "found_invalid", None: "found_unchecked"}
+            self.result, self.pending = verdict[valid], None
         return self
 
 
-def check_plan(path: Path) -> tuple[bool, str]:
-    """check-plan --require-timed --json on a plan file: (valid, the violations in short)."""
-    proc = subprocess.run(
-        [str(CHECK), str(path), "--require-timed", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
+def check_plan(path: Path) -> tuple[bool | None, str]:
+    """check-plan --require-timed --json on a plan file: (valid, the violations in short);
+    (None, why) when it gave no verdict within CHECK_TIMEOUT."""
+    try:
+        proc = subprocess.run(
+            [str(CHECK), str(path), "--require-timed", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=CHECK_TIMEOUT,
+        )
+    except subprocess.TimeoutExpired:
+        return None, f"check-plan gave no verdict within {CHECK_TIMEOUT} s"
     try:
         rep = json.loads(proc.stdout)
     except ValueError:
@@ -247,7 +255,7 @@ def _median(xs) -> float:
 def table(outcomes) -> str:
     """The rates per family, per robot and overall, the targets, and every task not found
     and valid (its robot, variant, the features it is expected to need, the cause)."""
-    cols = ("n", "feas", "valid", "INVAL", "inf.c", "notfd", "ref.b", "ref.p", "ERR")
+    cols = ("n", "feas", "valid", "INVAL", "unchk", "inf.c", "notfd", "ref.b", "ref.p", "ERR")
     head = f"{'family':18s} " + " ".join(f"{c:>5s}" for c in cols)
     lines = [head + f" {'found/feas':>10s} {'build s (cpu)':>14s} {'plan s (cpu)':>13s}"]
     fams = list(dict.fromkeys(o.task.family for o in outcomes))
@@ -255,7 +263,7 @@ def table(outcomes) -> str:
     for fam in [*fams, *robots, "all"]:
         group = [o for o in outcomes if fam in ("all", o.task.family, o.task.robot)]
         k = counts(group)
-        vals = (k["n"], k["feasible"], k["found_valid"], k["found_invalid"])
+        vals = (k["n"], k["feasible"], k["found_valid"], k["found_invalid"], k["found_unchecked"])
         vals += (k["infeasible_complete"], k["not_found"], k["refused_build"])
         vals += (k["refused_plan"], k["errors"])
         rate = f"{100 * k['rate']:.0f} %" if k["feasible"] else "-"
