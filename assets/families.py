@@ -20,11 +20,17 @@ Families (``FAMILIES``):
   tab overlapping the socket's wall without a boolean (crossing faces), some with the
   plug 0.05 mm below the table when assembled (a CAD file's contact).
 - ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
+
+Every plug and peg is long enough to be stood up from lying by the task's gripper
+(``min_plug_length``: Panda 38.6 mm, 2F-85 44 mm): a shorter one lying on its side can
+be pinched where it lies but cannot be turned upright by pick and place (held along
+its axis from above, it stands only where the hand, now horizontal, clears the table),
+so such a task would be infeasible, not feasible by construction.
 - ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
-  one in two too wide for the jaw (90 mm), so it can only stay where it is.
+  one in two too wide for the jaws (90 mm), so it can only stay where it is.
 - ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
 - ``four_copy``: a plate with four identical pegs in blind holes (format 2).
-- ``control``: an 85 mm cube to stack on a block: wider than the jaw every way, it cannot
+- ``control``: a 95 mm cube to stack on a block: wider than the jaw every way, it cannot
   be grasped, so the task is infeasible by construction (the harness's negative case).
 """
 
@@ -52,13 +58,21 @@ from assets.family_parts import (
     socket,
     spot,
     to_mesh,
+    upright_hold,
 )
 from assets.random_tasks import toml_text
 from graspdb.task import pose_spec
 from graspdb.transforms import rot_z, translation
 
 FAMILIES = ("plug_socket", "pin_lying", "base_in_place", "two_copy", "four_copy", "control")
-JAW_MAX = 0.08  # [m] the Panda hand's widest opening (graspdb/gripper_data/panda_hand.toml)
+ROBOTS = ("panda", "gen3_robotiq_2f85")  # each task's robot is drawn from these
+# [m] the widest opening of the two grippers: the Panda hand's 80 mm, the 2F-85's 85 mm
+# (graspdb/gripper_data/*.toml); the control cube and the wide sockets exceed it
+JAW_MAX = 0.085
+# [m] a plug or peg is at least this much longer than the height at which the task's
+# gripper can hold it upright with a horizontal approach (``upright_hold``): one that
+# lies on the table can then be stood up by pick and place, and held from above there
+UPRIGHT_MARGIN = 0.005
 # [m] the lowest contact above the table a grasp at the pads' centres reaches: half the
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
@@ -79,6 +93,7 @@ class FamilyTask:
 
     path: Path
     family: str
+    robot: str
     variant: str
     seed: int
     index: int
@@ -99,6 +114,11 @@ class FamilyTask:
 # -- tasks -----------------------------------------------------------------------------
 
 
+def min_plug_length(robot: str) -> float:
+    """[m] the shortest plug or peg the generator makes for ``robot`` (UPRIGHT_MARGIN)."""
+    return upright_hold(robot) + UPRIGHT_MARGIN
+
+
 def _loguniform(rng, lo: float, hi: float) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
@@ -111,10 +131,17 @@ def _lowest_hold(mesh: trimesh.Trimesh, T: np.ndarray, round_lying: bool) -> flo
     return h / 2 if round_lying else h - 0.001
 
 
-def _task(fmt: int, parts: dict, assembly: dict) -> dict:
+def _robot(family: str, seed: int, index: int, robots) -> str:
+    """The task's robot model, drawn from ``robots`` by a generator of its own (so that
+    the parts' draws are the same whichever robots are asked)."""
+    rng = np.random.default_rng([seed, FAMILIES.index(family), index, 1000])
+    return str(robots[int(rng.integers(len(robots)))])
+
+
+def _task(fmt: int, parts: dict, assembly: dict, robot: str) -> dict:
     return {
         "format": f"graspdb-task/{fmt}",
-        "robot": {"model": "panda"},
+        "robot": {"model": robot},
         "table": dict(TABLE),
         "parts": parts,
         "assembly": assembly,
@@ -132,12 +159,14 @@ def _fit(
     height: float,
     through: bool,
     floor: float,
+    min_length: float,
 ):
-    """(socket solid, plug solid, plug length, plug's z in the socket frame)."""
+    """(socket solid, plug solid, plug length (at least ``min_length``), plug's z in the
+    socket frame)."""
     hole = polygon(shape, plug + c, segments)
     sock = socket(polygon(outer_shape, outer, segments), hole, height, None if through else floor)
     depth = height if through else height - floor
-    length = depth + rng.uniform(*PROTRUSION)
+    length = max(depth + rng.uniform(*PROTRUSION), min_length)
     return (
         sock,
         prism(polygon(shape, plug, segments), 0.0, length),
@@ -147,7 +176,7 @@ def _fit(
 
 
 def _plug_socket(
-    rng, index: int, *, in_place: bool = False, pin: bool = False, segments=None
+    rng, index: int, robot: str, *, in_place: bool = False, pin: bool = False, segments=None
 ) -> tuple:
     """The meshes, parameters and poses of a plug-socket task (module doc)."""
     shape = "round" if pin else str(rng.choice(["round", "square"]))
@@ -162,8 +191,9 @@ def _plug_socket(
     outer_shape = "round" if wide else str(rng.choice(["round", "square"]))
     floor = rng.uniform(0.002, min(0.004, height - 0.003))
     solid, plug_solid, length, z = _fit(
-        rng, shape, segments, plug, c, outer_shape, outer, height, through, floor
-    )
+        rng, shape, segments, plug, c, outer_shape, outer, height, through, floor,
+        min_plug_length(robot),
+    )  # fmt: skip
     variant = [shape, "through" if through else "blind"] + (["thin"] if thin else [])
     variant += ["wide"] if wide else []
     breakage = (
@@ -192,17 +222,19 @@ def _write(out: Path, meshes: dict, task: dict, meta: dict) -> FamilyTask:
     for fname, mesh in meshes.items():
         mesh.export(out / fname)
     (out / "task.toml").write_text(toml_text(task))
-    ft = FamilyTask(path=out / "task.toml", **meta)
+    ft = FamilyTask(path=out / "task.toml", robot=task["robot"]["model"], **meta)
     (out / "family.json").write_text(json.dumps(ft.to_json(), indent=1) + "\n")
     return ft
 
 
-def gen_fit(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def gen_fit(
+    family: str, out: Path, seed: int, index: int, segments=None, robot: str = "panda"
+) -> FamilyTask:
     """``plug_socket``, ``pin_lying`` or ``base_in_place`` (module doc)."""
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
     in_place, pin = family == "base_in_place", family == "pin_lying"
     sock, broken, plug, rel, variant, breakage, params = _plug_socket(
-        rng, index, in_place=in_place, pin=pin, segments=segments
+        rng, index, robot, in_place=in_place, pin=pin, segments=segments
     )
     at = spot(rng)
     circles = [assembly_circle(at, [(sock, np.eye(4)), (plug, rel)])]
@@ -243,16 +275,18 @@ def gen_fit(family: str, out: Path, seed: int, index: int, segments=None) -> Fam
         f"of the socket by {(params['plug_length'] - params['socket_height']) * 1e3:.0f} mm or "
         "more; the socket stands upright on the table at the spot"
         + ("; it is there already" if in_place else f", {2 * params['outer'] * 1e3:.0f} mm across")
+        + f"; the plug is {params['plug_length'] * 1e3:.0f} mm long, so it can be stood up "
+        f"from lying (held horizontally {upright_hold(robot) * 1e3:.0f} mm up or higher)"
         + "; every spot is in the arm's reach"
     )
     meshes = {files["socket"]: broken if broken is not None else sock, files["plug"]: plug}
     meta = dict(family=family, variant="-".join(variant), seed=seed, index=index,
                 feasible=True, why=why, needs=needs, params=params,
                 broken=[files["socket"]] if broken is not None else [])  # fmt: skip
-    return _write(out, meshes, _task(1, parts, assembly), meta)
+    return _write(out, meshes, _task(1, parts, assembly, robot), meta)
 
 
-def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
+def gen_two_copy(out: Path, seed: int, index: int, robot: str = "panda") -> FamilyTask:
     """Two identical blocks stacked, or two L's closing a frame (format 1, one mesh)."""
     rng = np.random.default_rng([seed, FAMILIES.index("two_copy"), index])
     gap = rng.uniform(0.0, 0.5e-3)
@@ -280,10 +314,12 @@ def gen_two_copy(out: Path, seed: int, index: int) -> FamilyTask:
     )
     meta = dict(family="two_copy", variant=variant, seed=seed, index=index, feasible=True,
                 why=why, needs=["identical"], params=params)  # fmt: skip
-    return _write(out, {fname: mesh}, _task(1, parts, assembly), meta)
+    return _write(out, {fname: mesh}, _task(1, parts, assembly, robot), meta)
 
 
-def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def gen_four_copy(
+    out: Path, seed: int, index: int, segments=None, robot: str = "panda"
+) -> FamilyTask:
     """A plate with four identical pegs in a row of blind holes (format 2)."""
     rng = np.random.default_rng([seed, FAMILIES.index("four_copy"), index])
     shape = str(rng.choice(["round", "square"]))
@@ -298,7 +334,7 @@ def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask
         plate = plate - prism(polygon(shape, p + c, segments), floor, thick + 0.01).translate(
             (float(x), 0.0, 0.0)
         )
-    length = thick - floor + rng.uniform(*PROTRUSION)
+    length = max(thick - floor + rng.uniform(*PROTRUSION), min_plug_length(robot))
     peg = to_mesh(prism(polygon(shape, p, segments), 0.0, length))
     plate_mesh = to_mesh(plate)
     assembled = {f"peg{k + 1}": translation(float(x), 0.0, floor) for k, x in enumerate(xs)}
@@ -325,22 +361,23 @@ def gen_four_copy(out: Path, seed: int, index: int, segments=None) -> FamilyTask
     why = (
         f"clearance {c * 1e3:.3f} mm >= 0, pegs {2 * p * 1e3:.1f} mm across standing on the "
         f"holes' floors, sticking out {(length - thick + floor) * 1e3:.0f} mm, {pitch * 1e3:.0f} "
-        f"mm apart; the plate {2 * w * 1e3:.0f} mm across; spots in reach"
+        f"mm apart, {length * 1e3:.0f} mm long (stood up from lying if need be); the plate "
+        f"{2 * w * 1e3:.0f} mm across; spots in reach"
     )
     meta = dict(family="four_copy", variant=f"{shape}", seed=seed, index=index, feasible=True,
                 why=why, needs=needs, params=params)  # fmt: skip
     return _write(
         out,
         {files["plate"]: plate_mesh, files["peg"]: peg},
-        _task(2, parts, {"at": [float(at[0]), float(at[1])]}),
+        _task(2, parts, {"at": [float(at[0]), float(at[1])]}, robot),
         meta,
     )
 
 
-def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
+def gen_control(out: Path, seed: int, index: int, robot: str = "panda") -> FamilyTask:
     """An 85 mm cube to stack on a block: it cannot be grasped (infeasible)."""
     rng = np.random.default_rng([seed, FAMILIES.index("control"), index])
-    s = 0.085
+    s = 0.095
     block = to_mesh(box([-0.02, -0.02, 0.0], [0.02, 0.02, 0.03]))
     cube = to_mesh(box([-s / 2, -s / 2, 0.0], [s / 2, s / 2, s]))
     rel = translation(0.0, 0.0, 0.0305)
@@ -355,33 +392,43 @@ def gen_control(out: Path, seed: int, index: int) -> FamilyTask:
         f"the cube is {s * 1e3:.0f} mm across between every pair of parallel faces, the jaw "
         f"opens to {JAW_MAX * 1e3:.0f} mm, and it must move (it is not at the assembly's spot)"
     )
-    meta = dict(family="control", variant="cube85", seed=seed, index=index, feasible=False,
+    meta = dict(family="control", variant="cube95", seed=seed, index=index, feasible=False,
                 why=why, needs=[], params=dict(cube=s))  # fmt: skip
     assembly = {"relative": pose_spec(rel), "at": [float(at[0]), float(at[1])]}
     return _write(
-        out, {files["block"]: block, files["cube"]: cube}, _task(1, parts, assembly), meta
+        out, {files["block"]: block, files["cube"]: cube}, _task(1, parts, assembly, robot), meta
     )
 
 
-def generate(family: str, out: Path, seed: int, index: int, segments=None) -> FamilyTask:
+def generate(
+    family: str, out: Path, seed: int, index: int, segments=None, robots=ROBOTS
+) -> FamilyTask:
     """One task of ``family`` in the directory ``out`` (created); ``segments``: the round
-    sections' tessellations to draw from (default ``ROUND_SEGMENTS``)."""
+    sections' tessellations to draw from (default ``ROUND_SEGMENTS``); ``robots``: the
+    robot models to draw the task's from (default both)."""
+    robot = _robot(family, seed, index, robots) if family in FAMILIES else ""
     if family in ("plug_socket", "pin_lying", "base_in_place"):
-        return gen_fit(family, Path(out), seed, index, segments)
+        return gen_fit(family, Path(out), seed, index, segments, robot)
     if family == "four_copy":
-        return gen_four_copy(Path(out), seed, index, segments)
-    gens = dict(two_copy=gen_two_copy, four_copy=gen_four_copy, control=gen_control)
+        return gen_four_copy(Path(out), seed, index, segments, robot)
+    gens = dict(two_copy=gen_two_copy, control=gen_control)
     if family not in gens:
         raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
-    return gens[family](Path(out), seed, index)
+    return gens[family](Path(out), seed, index, robot)
 
 
 def sample(
-    out: Path, n: int, seed: int, families=FAMILIES, weights: dict | None = None, segments=None
+    out: Path,
+    n: int,
+    seed: int,
+    families=FAMILIES,
+    weights: dict | None = None,
+    segments=None,
+    robots=ROBOTS,
 ):
     """``n`` tasks in ``out/<family><index>/``, the families in turn (``weights``: how many
     of each per round, default one; ``control`` once every round of the others;
-    ``segments`` as in ``generate``)."""
+    ``segments`` and ``robots`` as in ``generate``)."""
     weights = weights or {}
     order = [f for f in families for _ in range(weights.get(f, 1))]
     counts = dict.fromkeys(families, 0)
@@ -390,7 +437,7 @@ def sample(
         fam = order[k % len(order)]
         i = counts[fam]
         counts[fam] += 1
-        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i, segments))
+        tasks.append(generate(fam, Path(out) / f"{fam}{i:03d}", seed, i, segments, robots))
     return tasks
 
 
