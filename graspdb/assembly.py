@@ -48,6 +48,7 @@ like one doubling.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import time
 from collections.abc import Sequence
@@ -344,10 +345,38 @@ def check_supported(
         )
 
 
+# _gravity's answers by a digest of all its inputs: a task's pose check and its pair's
+# build ask the same questions (a pure function's memo: the same answer either way)
+_GRAVITY: dict[bytes, str | None] = {}
+_GRAVITY_KEEP = 256
+
+
+def _gravity_key(side: _Side, base_pose, assembled, other: str, base: str) -> bytes:
+    h = hashlib.sha256(f"{other}\0{base}".encode())
+    o, b = side.other, side.base
+    arrays = [o.vertices, o.faces, o.com, [o.volume], b.vertices, b.com, [b.volume]]
+    arrays += [v for v, _ in side.base_pieces] + [base_pose, assembled]
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
 def _gravity(side: _Side, base_pose, assembled, other: str, base: str) -> str | None:
     """Why the other part, released at its assembled pose on the base in this placement,
     would not stay (it falls or tips: graspdb.gravity), or the assembly would tip over the
     base's edge; None if it stays."""
+    key = _gravity_key(side, base_pose, assembled, other, base)
+    if key not in _GRAVITY:
+        if len(_GRAVITY) >= _GRAVITY_KEEP:
+            _GRAVITY.pop(next(iter(_GRAVITY)))
+        _GRAVITY[key] = _gravity_of(side, base_pose, assembled, other, base)
+    return _GRAVITY[key]
+
+
+def _gravity_of(side: _Side, base_pose, assembled, other: str, base: str) -> str | None:
+    """_gravity, computed."""
     o = side.other
     samples = surface_points(o.vertices, o.faces, seed=0)
     r = rest(o.vertices, o.com, assembled, [(side.base_pieces, base_pose)], 0.0, samples)

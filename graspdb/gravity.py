@@ -88,16 +88,17 @@ def _equations(pieces: list[Piece], pose: np.ndarray) -> list[np.ndarray]:
 
 
 def _may_enter(points: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    """Indices of the points whose way down can meet a support inside ``box`` = (lo (3,),
-    hi (3,)) [m]: xy within the box and not below it, by a margin (BOX_PRUNE_MARGIN) far
-    above rounding. The others' vertical lines miss it, so drop_distances' interval for
-    them is empty: leaving them out changes no result."""
+    """Indices of the points whose way down can enter a support inside ``box`` = (lo (3,),
+    hi (3,)) [m]: xy within the box, by a margin (BOX_PRUNE_MARGIN) far above rounding,
+    and more than SUPPORT_ENTRY / 2 above its bottom. The others' vertical lines miss it,
+    or run less than SUPPORT_ENTRY / 2 inside it (it is all above lo z), so drop_distances
+    takes no entry from them: leaving them out changes no result."""
     if box is None:
         return np.arange(len(points))
     m = tol.BOX_PRUNE_MARGIN
     lo, hi = box[0] - m, box[1] + m
     ok = (points[:, :2] >= lo[:2]).all(axis=1) & (points[:, :2] <= hi[:2]).all(axis=1)
-    return np.flatnonzero(ok & (points[:, 2] >= lo[2]))
+    return np.flatnonzero(ok & (points[:, 2] > box[0][2] + 0.5 * tol.SUPPORT_ENTRY))
 
 
 def drop_distances(
@@ -117,20 +118,25 @@ def drop_distances(
     t = np.full(len(points), np.inf)
     if table_z is not None:
         t = np.where(points[:, 2] >= table_z, points[:, 2] - table_z, 0.0)
+    e = tol.SUPPORT_ENTRY
     for k, eq in enumerate(equations):
         idx = _may_enter(points, None if boxes is None else boxes[k])
         if not len(idx):
             continue
-        n, c = eq[:, :3], eq[:, 3]  # inside: n . x + c <= 0
-        s = points[idx] @ n.T + c  # (n, m) along x(t) = p - t z: s - t n_z <= 0
-        nz = n[:, 2]
-        up, down, flat = nz > 1e-12, nz < -1e-12, np.abs(nz) <= 1e-12
+        # Qhull repeats a merged facet's plane bit for bit (one copy changes no max or
+        # min); the planes grouped as facing up, down and vertical, each read once
+        eq = np.unique(eq, axis=0)
+        nz = eq[:, 2]
+        up, down = np.flatnonzero(nz > 1e-12), np.flatnonzero(nz < -1e-12)
+        flat = np.flatnonzero(np.abs(nz) <= 1e-12)
+        eq = eq[np.concatenate([up, down, flat])]
+        nu, nd = len(up), len(down)
+        s = points[idx] @ eq[:, :3].T + eq[:, 3]  # (n, m) along x(t) = p - t z: s - t n_z <= 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            q = s / nz
-        t_in = np.maximum(np.where(up, q, -np.inf).max(axis=1), 0.0)
-        t_out = np.where(down, q, np.inf).min(axis=1)
-        e = tol.SUPPORT_ENTRY
-        ok = (t_out - t_in > e) & ~((s > -e) & flat).any(axis=1)
+            t_in = (s[:, :nu] / eq[:nu, 2]).max(axis=1, initial=-np.inf)
+            t_out = (s[:, nu : nu + nd] / eq[nu : nu + nd, 2]).min(axis=1, initial=np.inf)
+        t_in = np.maximum(t_in, 0.0)
+        ok = (t_out - t_in > e) & ~(s[:, nu + nd :] > -e).any(axis=1)
         t[idx] = np.where(ok, np.minimum(t[idx], t_in), t[idx])
     return t
 

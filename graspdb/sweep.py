@@ -53,6 +53,9 @@ from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane
 _TOL_EPS = 1e-9  # [m] added to a pair's assembled depth so that s = 0 itself is contact
+# [m] a pair's bound is moved out by this much more than its polytope: far above the
+# rounding of either (1e-17 m at these sizes), far below any tolerance (_sweep)
+_BOUND_EPS = 1e-9
 
 
 class SweepLike(Protocol):
@@ -210,8 +213,9 @@ def _digest(pieces: Sequence[Piece]) -> bytes:
 # So that a result never depends on what was computed before (pure builds), each call
 # maps to one canonical problem, a function of its own inputs only: the order (base
 # digest, pose bytes) <= (other digest, inverse pose bytes), the hulls always computed
-# for it and mirrored for the other. The cache holds the last canonical problem's hulls.
-_LAST: list[tuple[tuple[bytes, bytes, bytes], list[_PairPolytope]]] = []
+# for it and mirrored for the other. The cache holds the last canonical problem's hulls,
+# each computed when first needed (:class:`_PairSet`).
+_LAST: list[tuple[tuple[bytes, bytes, bytes], dict[int, _PairPolytope]]] = []
 
 
 def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
@@ -226,33 +230,78 @@ def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
     ]
 
 
+class _PairSet:
+    """The piece pairs of one sweep query, base-major (base piece i, other piece j: index
+    ``i * n_other + j``): each pair's polytope (exact, its Qhull hull computed when first
+    asked for, mirrored when the canonical problem is the swapped one) and a cheap bound."""
+
+    def __init__(self, base_pieces, other_pieces, other_in_base: np.ndarray) -> None:
+        T = np.ascontiguousarray(other_in_base, dtype=np.float64)
+        T_inv = np.ascontiguousarray(inverse(T))
+        kb, ko = _digest(base_pieces), _digest(other_pieces)
+        self.mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
+        key = (ko, kb, T_inv.tobytes()) if self.mirrored else (kb, ko, T.tobytes())
+        hit = [polys for k, polys in _LAST if k == key]
+        self._canon: dict[int, _PairPolytope] = hit[0] if hit else {}
+        if not hit:
+            _LAST[:] = [(key, self._canon)]
+        self.base = [np.asarray(v, dtype=np.float64) for v, _ in base_pieces]
+        self.other = [transform_points(np.asarray(v, np.float64), T) for v, _ in other_pieces]
+        self._T, self._T_inv = T, T_inv
+        self._raw = (base_pieces, other_pieces)
+        self.nb, self.no = len(base_pieces), len(other_pieces)
+        self._planes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return self.nb * self.no
+
+    def polytope(self, k: int) -> _PairPolytope:
+        """Pair k's Minkowski difference, bit for bit as :func:`_direct` would give it for
+        the canonical problem (mirrored here when that is the swapped one)."""
+        i, j = divmod(k, self.no)
+        if not self.mirrored:
+            if k not in self._canon:
+                self._canon[k] = _pair_polytope(self.base[i], self.other[j])
+            return self._canon[k]
+        c = j * self.nb + i  # there base piece j (our other), other piece i (our base)
+        if c not in self._canon:
+            vb = np.asarray(self._raw[1][j][0], dtype=np.float64)
+            vo = transform_points(np.asarray(self._raw[0][i][0], np.float64), self._T_inv)
+            self._canon[c] = _pair_polytope(vb, vo)
+        p, R = self._canon[c], self._T[:3, :3]  # there n . x <= h, here -R n . y <= h
+        return _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
+
+    def bound(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Planes (normals (m, 3), offsets (m,)) of a polytope that contains pair k's
+        Minkowski difference M = K - O: M's facets parallel to K's and to -O's, with M's
+        support h_M(n) = h_K(n) + h_-O(n) (edge-edge facets left out: a superset, exact
+        up to rounding, far below _BOUND_EPS)."""
+        i, j = divmod(k, self.no)
+        vb, vo = self.base[i], self.other[j]
+        for key, v in (((0, i), vb), ((1, j), vo)):
+            if key not in self._planes:
+                self._planes[key] = _hull_planes(v)
+        (nk, hk), (no_, ho) = self._planes[0, i], self._planes[1, j]
+        normals = np.vstack([nk, -no_])
+        offsets = np.concatenate([hk - (vo @ nk.T).min(axis=0), ho + (vb @ -no_.T).max(axis=0)])
+        return normals, offsets
+
+
+def _hull_planes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A convex piece's hull (vertices v (k, 3) [m]) as unit normals (m, 3) and offsets (m,)."""
+    try:
+        eq = np.unique(ConvexHull(v).equations, axis=0)
+    except QhullError as e:
+        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
+    return np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+
+
 def _polytopes(
     base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
 ) -> list[_PairPolytope]:
     """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
-    T = np.ascontiguousarray(other_in_base, dtype=np.float64)
-    T_inv = np.ascontiguousarray(inverse(T))
-    kb, ko = _digest(base_pieces), _digest(other_pieces)
-    mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
-    key = (ko, kb, T_inv.tobytes()) if mirrored else (kb, ko, T.tobytes())
-    hit = [polys for k, polys in _LAST if k == key]
-    if hit:
-        canon = hit[0]
-    else:
-        canon = (
-            _direct(other_pieces, base_pieces, T_inv)
-            if mirrored
-            else _direct(base_pieces, other_pieces, T)
-        )
-        _LAST[:] = [(key, canon)]
-    if not mirrored:
-        return canon
-    R, nb = T[:3, :3], len(base_pieces)  # there n . x <= h, here -R n . y <= h
-    return [
-        _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
-        for i in range(nb)  # this base piece i is the other piece i there
-        for p in canon[i::nb]  # there base piece j, other piece i: index j * nb + i
-    ]
+    ps = _PairSet(base_pieces, other_pieces, other_in_base)
+    return [ps.polytope(k) for k in range(len(ps))]
 
 
 def _ray_hits(
@@ -293,13 +342,41 @@ def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float)
 
 
 def _sweep(
-    polys: Sequence[_PairPolytope], D: np.ndarray, contact_tol: float, clear_gap: float
+    pairs: _PairSet,
+    D: np.ndarray,
+    contact_tol: float,
+    clear_gap: float,
+    floor: float = -math.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Valid mask (nd,) and clear distance s_clear (nd,) [m] for directions ``D (nd, 3)``."""
+    """Valid mask (nd,) and clear distance s_clear (nd,) [m] for directions ``D (nd, 3)``;
+    s_clear is exact where it is >= ``floor`` [m], and some value below floor elsewhere
+    (the caller needs no more: a retract distance has a minimum).
+
+    The answer is the AND of every pair's "no collision" and the max of every pair's last
+    near s, so a pair can change it only where its bound (:meth:`_PairSet.bound`, planes
+    moved out by _BOUND_EPS more: a superset) may collide in a direction still valid, or
+    may be near beyond both floor and the s_clear found so far. Pairs are taken by their
+    bound's farthest near s, and the exact polytope (its Qhull hull) of a pair that cannot
+    change the answer in any direction is never computed: the same bits as taking every
+    pair.
+    """
+    n = len(pairs)
+    may_hit = np.zeros((n, len(D)), dtype=bool)
+    reach = np.full((n, len(D)), -np.inf)  # bound of the last near s (-inf: never near)
+    for k in range(n):
+        normals, offsets = pairs.bound(k)
+        a = normals @ D.T
+        pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
+        lo, hi = _ray_hits(a, offsets - contact_tol + _BOUND_EPS, pos, neg, par)
+        nlo, nhi = _ray_hits(a, offsets + clear_gap + _BOUND_EPS, pos, neg, par)
+        may_hit[k] = hi >= lo
+        reach[k] = np.where(nhi >= nlo, nhi, -np.inf)
     valid = np.ones(len(D), dtype=bool)
     s_clear = np.zeros(len(D))
-    for p in polys:
-        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
+    for k in np.argsort(-reach.max(axis=1), kind="stable").tolist():
+        if not ((may_hit[k] & valid) | (reach[k] >= np.maximum(s_clear, floor))).any():
+            continue
+        (lo, hi), (nlo, nhi) = _both(pairs.polytope(k), D, contact_tol, clear_gap)
         valid &= ~(hi > lo)  # some s > 0 deeper than contact: collision
         s_clear = np.where(nhi >= nlo, np.maximum(s_clear, nhi), s_clear)
     return valid, s_clear
@@ -313,8 +390,11 @@ def evaluate_directions(
     params: SweepLike,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid mask (nd,) and retract distance (nd,) [m] of unit directions D in the base frame."""
-    polys = _polytopes(base_pieces, other_pieces, other_in_base)
-    valid, s_clear = _sweep(polys, D, params.contact_tol, params.clear_gap)
+    pairs = _PairSet(base_pieces, other_pieces, other_in_base)
+    # below this, s_clear + retract_extra < retract_min by more than rounding: the
+    # retract distance is retract_min whatever s_clear is there
+    floor = params.retract_min - params.retract_extra - _BOUND_EPS
+    valid, s_clear = _sweep(pairs, D, params.contact_tol, params.clear_gap, floor)
     retract = np.maximum(s_clear + params.retract_extra, params.retract_min)
     return valid, retract
 
