@@ -29,8 +29,9 @@ from graspdb.store import GraspSetRows, GripperRow, PartRows
 
 # Bump when an algorithm changes what it stores: every part's build key changes
 # and ``graspdb build`` rebuilds it instead of reporting it unchanged.
-BUILDER_VERSION = "3"  # 2: exact convex pieces, repaired meshes; 3: grasps at pad depths,
-# exact pieces of curved parts within DECOMPOSE_NEAR_CONVEX (no coacd)
+BUILDER_VERSION = "4"  # 2: exact convex pieces, repaired meshes; 3: grasps at pad depths,
+# exact pieces of curved parts within DECOMPOSE_NEAR_CONVEX (no coacd); 4: the sweep's
+# Minkowski planes from the pieces' Gauss maps (retract distances differ by rounding)
 
 Progress = Callable[[str, str, float], None]  # (part name, stage, fraction done in [0, 1])
 

@@ -12,7 +12,8 @@ directions the caller asks for (:func:`assembly_rows` adds each placement's tabl
 
 The sweep is exact rather than sampled. For convex pieces ``O`` (other) and ``K`` (base),
 ``O + s d`` meets ``K`` iff ``s d`` lies in the Minkowski difference ``M = K - O``, a convex
-polytope ``{x : n_k . x <= h_k}`` (the hull of all vertex differences). The translational
+polytope ``{x : n_k . x <= h_k}`` (the hull of all vertex differences; its planes come
+from the pieces' Gauss maps, :mod:`graspdb.minkowski`). The translational
 penetration depth at ``s d`` is ``min_k (h_k - s n_k . d)`` when positive, so along the ray
 every piece pair reduces to a 1-D interval per set of shifted half-spaces:
 
@@ -43,19 +44,16 @@ from typing import Protocol
 
 import coal
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
+from graspdb.minkowski import Gauss, difference, gauss, moved
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane
 _TOL_EPS = 1e-9  # [m] added to a pair's assembled depth so that s = 0 itself is contact
-# [m] a pair's bound is moved out by this much more than its polytope: far above the
-# rounding of either (1e-17 m at these sizes), far below any tolerance (_sweep)
-_BOUND_EPS = 1e-9
 
 
 class SweepLike(Protocol):
@@ -184,17 +182,10 @@ class _PairPolytope:
     depth0: float  # [m] penetration depth at s = 0 (0 when apart)
 
 
-def _pair_polytope(vb: np.ndarray, vo: np.ndarray) -> _PairPolytope:
-    """``K - O`` for piece vertices vb (k, 3) and vo (l, 3) in one frame [m]."""
-    diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
-    try:
-        hull = ConvexHull(diff)
-    except QhullError as e:
-        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
-    # Qhull's triangulated output repeats a merged facet's plane once per triangle, bit
-    # for bit: one copy of each changes no max or min over the planes.
-    eq = np.unique(hull.equations, axis=0)  # n . x + c <= 0 inside, n unit
-    normals, offsets = np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+def _pair_polytope(gb: Gauss, go: Gauss) -> _PairPolytope:
+    """``K - O`` for a base and an other piece's Gauss maps in one frame
+    (:mod:`graspdb.minkowski`)."""
+    normals, offsets = difference(gb, go)
     return _PairPolytope(normals, offsets, max(float(offsets.min()), 0.0))
 
 
@@ -220,20 +211,16 @@ _LAST: list[tuple[tuple[bytes, bytes, bytes], dict[int, _PairPolytope]]] = []
 
 def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
     """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
-    others = [
-        transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
-    ]
-    return [
-        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
-        for vb, _ in base_pieces
-        for vo in others
-    ]
+    T = np.asarray(other_in_base, dtype=np.float64)
+    others = [moved(gauss(v), T) for v, _ in other_pieces]
+    return [_pair_polytope(gauss(vb), go) for vb, _ in base_pieces for go in others]
 
 
 class _PairSet:
     """The piece pairs of one sweep query, base-major (base piece i, other piece j: index
-    ``i * n_other + j``): each pair's polytope (exact, its Qhull hull computed when first
-    asked for, mirrored when the canonical problem is the swapped one) and a cheap bound."""
+    ``i * n_other + j``): each pair's polytope, computed when first asked for, for the
+    canonical problem (mirrored when that is the swapped one), from the pieces' Gauss
+    maps (each piece's computed once a query)."""
 
     def __init__(self, base_pieces, other_pieces, other_in_base: np.ndarray) -> None:
         T = np.ascontiguousarray(other_in_base, dtype=np.float64)
@@ -245,15 +232,24 @@ class _PairSet:
         self._canon: dict[int, _PairPolytope] = hit[0] if hit else {}
         if not hit:
             _LAST[:] = [(key, self._canon)]
-        self.base = [np.asarray(v, dtype=np.float64) for v, _ in base_pieces]
-        self.other = [transform_points(np.asarray(v, np.float64), T) for v, _ in other_pieces]
         self._T, self._T_inv = T, T_inv
         self._raw = (base_pieces, other_pieces)
         self.nb, self.no = len(base_pieces), len(other_pieces)
-        self._planes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._g: dict[tuple[int, int, bool], Gauss] = {}
 
     def __len__(self) -> int:
         return self.nb * self.no
+
+    def _gauss(self, side: int, i: int, move: bool) -> Gauss:
+        """Piece i of the base (side 0) or the other part (1), in its own frame, or moved
+        (the other's by T, the base's by T^-1: each into the other's frame)."""
+        key = (side, i, move)
+        if key not in self._g:
+            if move:
+                self._g[key] = moved(self._gauss(side, i, False), self._T if side else self._T_inv)
+            else:
+                self._g[key] = gauss(np.asarray(self._raw[side][i][0], dtype=np.float64))
+        return self._g[key]
 
     def polytope(self, k: int) -> _PairPolytope:
         """Pair k's Minkowski difference, bit for bit as :func:`_direct` would give it for
@@ -261,39 +257,13 @@ class _PairSet:
         i, j = divmod(k, self.no)
         if not self.mirrored:
             if k not in self._canon:
-                self._canon[k] = _pair_polytope(self.base[i], self.other[j])
+                self._canon[k] = _pair_polytope(self._gauss(0, i, False), self._gauss(1, j, True))
             return self._canon[k]
         c = j * self.nb + i  # there base piece j (our other), other piece i (our base)
         if c not in self._canon:
-            vb = np.asarray(self._raw[1][j][0], dtype=np.float64)
-            vo = transform_points(np.asarray(self._raw[0][i][0], np.float64), self._T_inv)
-            self._canon[c] = _pair_polytope(vb, vo)
+            self._canon[c] = _pair_polytope(self._gauss(1, j, False), self._gauss(0, i, True))
         p, R = self._canon[c], self._T[:3, :3]  # there n . x <= h, here -R n . y <= h
         return _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
-
-    def bound(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Planes (normals (m, 3), offsets (m,)) of a polytope that contains pair k's
-        Minkowski difference M = K - O: M's facets parallel to K's and to -O's, with M's
-        support h_M(n) = h_K(n) + h_-O(n) (edge-edge facets left out: a superset, exact
-        up to rounding, far below _BOUND_EPS)."""
-        i, j = divmod(k, self.no)
-        vb, vo = self.base[i], self.other[j]
-        for key, v in (((0, i), vb), ((1, j), vo)):
-            if key not in self._planes:
-                self._planes[key] = _hull_planes(v)
-        (nk, hk), (no_, ho) = self._planes[0, i], self._planes[1, j]
-        normals = np.vstack([nk, -no_])
-        offsets = np.concatenate([hk - (vo @ nk.T).min(axis=0), ho + (vb @ -no_.T).max(axis=0)])
-        return normals, offsets
-
-
-def _hull_planes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A convex piece's hull (vertices v (k, 3) [m]) as unit normals (m, 3) and offsets (m,)."""
-    try:
-        eq = np.unique(ConvexHull(v).equations, axis=0)
-    except QhullError as e:
-        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
-    return np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
 
 
 def _polytopes(
@@ -342,40 +312,12 @@ def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float)
 
 
 def _sweep(
-    pairs: _PairSet,
-    D: np.ndarray,
-    contact_tol: float,
-    clear_gap: float,
-    floor: float = -math.inf,
+    pairs: _PairSet, D: np.ndarray, contact_tol: float, clear_gap: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Valid mask (nd,) and clear distance s_clear (nd,) [m] for directions ``D (nd, 3)``;
-    s_clear is exact where it is >= ``floor`` [m], and some value below floor elsewhere
-    (the caller needs no more: a retract distance has a minimum).
-
-    The answer is the AND of every pair's "no collision" and the max of every pair's last
-    near s, so a pair can change it only where its bound (:meth:`_PairSet.bound`, planes
-    moved out by _BOUND_EPS more: a superset) may collide in a direction still valid, or
-    may be near beyond both floor and the s_clear found so far. Pairs are taken by their
-    bound's farthest near s, and the exact polytope (its Qhull hull) of a pair that cannot
-    change the answer in any direction is never computed: the same bits as taking every
-    pair.
-    """
-    n = len(pairs)
-    may_hit = np.zeros((n, len(D)), dtype=bool)
-    reach = np.full((n, len(D)), -np.inf)  # bound of the last near s (-inf: never near)
-    for k in range(n):
-        normals, offsets = pairs.bound(k)
-        a = normals @ D.T
-        pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
-        lo, hi = _ray_hits(a, offsets - contact_tol + _BOUND_EPS, pos, neg, par)
-        nlo, nhi = _ray_hits(a, offsets + clear_gap + _BOUND_EPS, pos, neg, par)
-        may_hit[k] = hi >= lo
-        reach[k] = np.where(nhi >= nlo, nhi, -np.inf)
+    """Valid mask (nd,) and clear distance s_clear (nd,) [m] for directions ``D (nd, 3)``."""
     valid = np.ones(len(D), dtype=bool)
     s_clear = np.zeros(len(D))
-    for k in np.argsort(-reach.max(axis=1), kind="stable").tolist():
-        if not ((may_hit[k] & valid) | (reach[k] >= np.maximum(s_clear, floor))).any():
-            continue
+    for k in range(len(pairs)):
         (lo, hi), (nlo, nhi) = _both(pairs.polytope(k), D, contact_tol, clear_gap)
         valid &= ~(hi > lo)  # some s > 0 deeper than contact: collision
         s_clear = np.where(nhi >= nlo, np.maximum(s_clear, nhi), s_clear)
@@ -391,10 +333,7 @@ def evaluate_directions(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid mask (nd,) and retract distance (nd,) [m] of unit directions D in the base frame."""
     pairs = _PairSet(base_pieces, other_pieces, other_in_base)
-    # below this, s_clear + retract_extra < retract_min by more than rounding: the
-    # retract distance is retract_min whatever s_clear is there
-    floor = params.retract_min - params.retract_extra - _BOUND_EPS
-    valid, s_clear = _sweep(pairs, D, params.contact_tol, params.clear_gap, floor)
+    valid, s_clear = _sweep(pairs, D, params.contact_tol, params.clear_gap)
     retract = np.maximum(s_clear + params.retract_extra, params.retract_min)
     return valid, retract
 

@@ -107,7 +107,10 @@ def test_deduplicated_planes_give_the_same_polytope(seed):
     for shift in (-1e-4, 0.0, 5e-3):
         old = sweep._ray_intervals(eq[:, :3], -eq[:, 3] + shift, D)
         new = sweep._ray_intervals(p.normals, p.offsets + shift, D)
-        assert np.array_equal(old[0], new[0]) and np.array_equal(old[1], new[1])
+        # the planes come from the Gauss maps (graspdb.minkowski), not Qhull: the same
+        # polytope up to rounding
+        assert np.allclose(old[0], new[0], rtol=0, atol=1e-9)
+        assert np.allclose(old[1], new[1], rtol=0, atol=1e-9)
     sweep._LAST.clear()
 
 
