@@ -162,6 +162,8 @@ def disassembly_summary(rep) -> str:
         f"{rep.nodes} sub-assemblies, {rep.edges} removals checked ({rep.rejected} "
         f"rejected), a disassembly sequence in {rep.sequences}, for {rep.gripper}"
     )
+    for note in rep.contacts:
+        line += f"; {note}"
     if not rep.sequences:
         line += f"\n  no sequence: {rep.why}"
     return line

@@ -110,7 +110,7 @@ def check_assembly(
     excess: Sequence[float],
     params: CheckParams | None = None,
     meshes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
-) -> None:
+) -> list[str]:
     """TaskError unless the assembled poses are usable: no two parts interpenetrate
     deeper than ``max_penetration`` (plus what their pieces are measured to stick out of
     their meshes), and every part touches another (within ``touch_gap``).
@@ -118,7 +118,9 @@ def check_assembly(
     meshes : each part's closed mesh (V (n, 3), F (m, 3)); given, two parts whose pieces
     overlap by more than INTERPENETRATION_MAX are measured on their meshes
     (:mod:`graspdb.exact_contact`): up to CAD_CONTACT_TOL is contact, deeper is refused
-    with that depth (the pieces' allowance no longer applies)."""
+    with that depth (the pieces' allowance no longer applies).
+    Returns what was taken as contact, one line per pair that overlaps (by more than
+    CAD_CONTACT_RESOLUTION), as a format-1 pair's build reports it."""
     if params is None:
         from graspdb.disassembly import DisassemblyParams
 
@@ -127,6 +129,7 @@ def check_assembly(
     lo, hi = _boxes(pieces, poses)
     n = len(names)
     touching = np.zeros(n, dtype=bool)
+    notes = []
     for i in range(n):
         for j in range(i + 1, n):
             gap = np.maximum(lo[j] - hi[i], lo[i] - hi[j])
@@ -151,6 +154,10 @@ def check_assembly(
                     f"at their assembled poses (max {limit * 1e3:.3g} mm): fix "
                     f"parts.{names[i]}.assembled or parts.{names[j]}.assembled"
                 )
+            if depth > tol.CAD_CONTACT_RESOLUTION:
+                notes.append(
+                    f"{names[i]}-{names[j]}: {depth * 1e3:.2f} mm overlap taken as contact"
+                )
             if depth > 0 or _distance(pieces[i], poses[i], pieces[j], poses[j]) <= params.touch_gap:
                 touching[i] = touching[j] = True
     for i in np.flatnonzero(~touching).tolist():
@@ -162,3 +169,4 @@ def check_assembly(
             f"{d * 1e3:.1f} mm from the nearest part ({names[j]}; touching is within "
             f"{params.touch_gap * 1e3:g} mm): fix parts.{names[i]}.assembled"
         )
+    return notes

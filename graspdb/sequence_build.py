@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import select
 
+from graspdb import tolerances as tol
 from graspdb.assembled import check_assembly, content_key
 from graspdb.build import stored_part
 from graspdb.decompose import Decomposition
@@ -58,6 +59,8 @@ class DisassemblyReport:
     seconds: float
     why: str = ""
     gripper: str = ""
+    # what was taken as contact (CAD_CONTACT_TOL), one line each, as a pair's report
+    contacts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,34 @@ class SequenceBuildReport:
     disassembly: DisassemblyReport
 
 
-def _report(rows: DisassemblyRows, status: str, seconds: float, gripper: str) -> DisassemblyReport:
+def table_contacts(rows: DisassemblyRows, vertices: Sequence[np.ndarray]) -> list[str]:
+    """What the usable stances take as contact with the table: per part whose lowest
+    point is below the table top in some (by more than CAD_CONTACT_RESOLUTION; the stances
+    allow ASSEMBLY_TABLE_TOL), the deepest, one line each. vertices : (n, 3) per part of
+    ``rows`` (its canonical order), part frame [m]."""
+    deepest: dict[int, tuple[float, int]] = {}
+    for st in rows.stances:
+        if st.status is not CandidateStatus.OK:
+            continue
+        for i, (T, V) in enumerate(zip(rows.poses, vertices, strict=True)):
+            W = np.asarray(st.frame, dtype=np.float64) @ np.asarray(T, dtype=np.float64)
+            below = -float((np.asarray(V, dtype=np.float64) @ W[2, :3]).min() + W[2, 3])
+            if below > tol.CAD_CONTACT_RESOLUTION and below > deepest.get(i, (0.0, 0))[0]:
+                deepest[i] = (below, st.idx)
+    return [
+        f"{rows.part_names[i]}#{i}: {d * 1e3:.2f} mm below the table taken as contact "
+        f"(in stance {k}; planned at the pose as given)"
+        for i, (d, k) in sorted(deepest.items())
+    ]
+
+
+def _report(
+    rows: DisassemblyRows,
+    status: str,
+    seconds: float,
+    gripper: str,
+    contacts: Sequence[str] = (),
+) -> DisassemblyReport:
     labels = [f"{n}#{k}" for k, n in enumerate(rows.part_names)]
     full = (1 << len(rows.part_names)) - 1
     roots = {n.stance: n for n in rows.nodes if n.mask == full}
@@ -92,6 +122,7 @@ def _report(rows: DisassemblyRows, status: str, seconds: float, gripper: str) ->
         seconds=seconds,
         why=why,
         gripper=gripper,
+        contacts=tuple(contacts),
     )
 
 
@@ -105,6 +136,7 @@ class SequenceRequest:
     geometry: list[list[str]] = field(default_factory=list)
     poses: list[list[np.ndarray]] = field(default_factory=list)
     names: dict[str, str] = field(default_factory=dict)
+    contacts: list[list[str]] = field(default_factory=list)  # per task: parts in contact
 
 
 def sequence_request(
@@ -168,7 +200,7 @@ def sequence_request(
         shas = [loaded[tp.mesh].geometry_sha256 for tp in task.parts]
         poses = [task.assembled[tp.name] for tp in task.parts]
         # Refuse interpenetrating or floating parts before anything is written.
-        check_assembly(
+        notes = check_assembly(
             [tp.name for tp in task.parts],
             [pieces[s] for s in shas],
             poses,
@@ -179,6 +211,7 @@ def sequence_request(
         req.tasks.append(task)
         req.geometry.append(shas)
         req.poses.append(poses)
+        req.contacts.append(notes)
     return parts, fresh, req
 
 
@@ -214,7 +247,8 @@ def build_disassemblies(
 
     dis_params = dis_params or DisassemblyParams()
     out = []
-    for shas, poses in zip(req.geometry, req.poses, strict=True):
+    notes = req.contacts or [[] for _ in req.geometry]
+    for shas, poses, pair_notes in zip(req.geometry, req.poses, notes, strict=True):
         with db.session() as s:
             cache: dict[str, SeqPart] = {}
             for sha in shas:
@@ -227,7 +261,9 @@ def build_disassemblies(
             old = find_disassembly(s, key)
             if old is not None and not force:
                 rows = read_disassembly(s, old)
-                rep = _report(rows, "unchanged", 0.0, gripper.name)
+                rep = _report(
+                    rows, "unchanged", 0.0, gripper.name, _contacts(rows, seq, pair_notes)
+                )
             else:
                 content = content_key(shas, poses)
                 had = s.scalar(
@@ -243,11 +279,18 @@ def build_disassemblies(
             with db.transaction() as s:
                 write_disassembly(s, rows, gid)
             status = "rebuilt" if had is not None else "built"
-            rep = _report(rows, status, rows.build_seconds, gripper.name)
+            contacts = _contacts(rows, seq, pair_notes)
+            rep = _report(rows, status, rows.build_seconds, gripper.name, contacts)
         out.append(rep)
         if on_report is not None:
             on_report(rep)
     return out
+
+
+def _contacts(rows: DisassemblyRows, seq: Sequence[SeqPart], pair_notes) -> list[str]:
+    """The parts' overlaps taken as contact, then the table's (:func:`table_contacts`)."""
+    by_name = {p.record.name: p.record.vertices for p in seq}
+    return [*pair_notes, *table_contacts(rows, [by_name[n] for n in rows.part_names])]
 
 
 def build_sequence_task(

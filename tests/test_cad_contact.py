@@ -149,3 +149,38 @@ def test_a_carton_in_a_bottomless_sleeve_is_held_by_the_table(tmp_path, below):
     rel[2, 3] = 0.01  # 10 mm up: nothing holds it in a sleeve without a floor
     with pytest.raises(BuildError, match="would fall|would tip"):
         check_supported(a, b, rel, pa, pb, sa, sb)
+
+
+def test_a_format_2_build_reports_its_cad_contacts(tmp_path):
+    """graspdb-task/2: a block on a plate overlapping it by 0.05 mm, and a bar beside the
+    plate standing 0.05 mm below the plate's bottom (the table, with the plate on it):
+    built, and both reported as contact, in --json and in the text output."""
+    from tests.copykit import bar, task_2
+
+    plate = bar(tmp_path / "plate.stl", (0.06, 0.06, 0.02))
+    block = bar(tmp_path / "block.stl", (0.03, 0.03, 0.02))
+    post = bar(tmp_path / "post.stl", (0.02, 0.02, 0.03))
+    task = task_2(
+        tmp_path / "stack.toml",
+        [
+            ("plate", plate, ((0.5, -0.2, 0.0), 0.0), (0.0, 0.0, 0.0)),
+            ("block", block, ((0.4, 0.2, 0.0), 0.0), (0.0, 0.0, 0.02 - 5e-5)),
+            ("post", post, ((0.6, 0.2, 0.0), 0.0), (0.04, 0.0, -5e-5)),
+        ],
+    )
+    db = tmp_path / "stack.sqlite"
+    res = CliRunner().invoke(cli, ["build", "--task", str(task), "--db", str(db), "--json"])
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(ln) for ln in res.output.splitlines() if ln.startswith("{")]
+    dis = next(r for r in lines if r["kind"] == "disassembly")
+    assert dis["stances"] >= 1
+    notes = dis["contacts"]
+    assert any(n.startswith("plate-block: 0.05 mm overlap taken as contact") for n in notes), notes
+    assert any("post#" in n and "0.05 mm below the table taken as contact" in n for n in notes)
+    assert not any("plate#" in n or "block#" in n for n in notes if "below the table" in n)
+    # the text output names them too, and an unchanged rebuild still does
+    res = CliRunner().invoke(cli, ["build", "--task", str(task), "--db", str(db)])
+    assert res.exit_code == 0, res.output
+    line = next(ln for ln in res.output.splitlines() if "stances usable" in ln)
+    assert "unchanged" in line and "plate-block: 0.05 mm overlap taken as contact" in line
+    assert "0.05 mm below the table taken as contact" in line
