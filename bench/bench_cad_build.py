@@ -1,12 +1,16 @@
 """The build of a CAD-like plug and socket (10k triangles each), stage by stage.
 
     python -m bench.bench_cad_build [--segments 240] [--clearance 0.1] [--repeat 1]
+                                    [--workers N]
 
 Generates the pair (``bench.cad_pair``: a headed pin through a block's chamfered bore,
 0.1 mm clearance), runs the whole ``graspdb build --task`` on a fresh database under
 cProfile (process time, so other load on a shared machine counts less), and prints
 each stage's cumulative CPU seconds and its share of the build, then the wall and CPU
-totals and the parts' piece counts and fidelity. Nothing asserts times.
+totals and the parts' piece counts and fidelity. With ``--workers N`` the parts (and
+the pair) are built on a local Dask cluster of N processes (``graspdb build --workers``):
+the profile then sees this process only (the task's checks), the wall time is the
+build's. Nothing asserts times.
 """
 
 from __future__ import annotations
@@ -51,10 +55,12 @@ def _cumulative(stats: pstats.Stats, path: str, func: str) -> float:
     return total
 
 
-def run_once(task: Path, db: Path) -> tuple[pstats.Stats, float, float]:
+def run_once(task: Path, db: Path, workers: int = 0) -> tuple[pstats.Stats, float, float]:
     """Build the task into db under cProfile: (stats, wall s, CPU s)."""
     argv = sys.argv
     sys.argv = ["graspdb", "build", "--db", str(db), "--task", str(task)]
+    if workers:
+        sys.argv += ["--workers", str(workers)]
     prof = cProfile.Profile(time.process_time)
     wall, cpu = time.perf_counter(), time.process_time()
     prof.enable()
@@ -75,12 +81,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--segments", type=int, default=240)
     ap.add_argument("--clearance", type=float, default=0.1, help="[mm]")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: serial)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         task = write(Path(tmp), args.clearance, args.segments)
         for k in range(args.repeat):
             db = Path(tmp) / f"g{k}.sqlite"
-            stats, wall, cpu = run_once(task, db)
+            stats, wall, cpu = run_once(task, db, args.workers)
             print(f"\nrun {k + 1}: wall {wall:.1f} s, CPU {cpu:.1f} s (this process)")
             print(f"{'stage':34s} {'CPU s':>8s} {'share':>7s}")
             for label, path, func in STAGES:

@@ -146,3 +146,34 @@ def test_near_convex_matches_the_exact_distances(seed):
         assert new == old
         answers.add(new)
     assert answers == {True, False}  # both outcomes were exercised
+
+
+def test_gravity_answers_are_remembered_by_their_inputs():
+    """assembly._gravity's memo: the answer of the computation, for a pose or a part that
+    differs in any input a different answer (a block on a plate stays, lifted it falls)."""
+    from types import SimpleNamespace
+
+    from graspdb import assembly
+
+    def part(name, extents):
+        m = trimesh.creation.box(extents=extents)
+        m.apply_translation([0.0, 0.0, extents[2] / 2])
+        return SimpleNamespace(
+            name=name, vertices=m.vertices, faces=m.faces, com=m.center_mass, volume=m.volume
+        )
+
+    plate, block = part("plate", (0.06, 0.06, 0.02)), part("block", (0.03, 0.03, 0.02))
+    side = assembly._Side(
+        "A", plate, block, np.eye(4), None, [], None, [(plate.vertices, None)], []
+    )
+    on, above = np.eye(4), np.eye(4)
+    on[2, 3], above[2, 3] = 0.02, 0.03
+    assembly._GRAVITY.clear()
+    answers = []
+    for pose in (on, above, on.copy()):
+        got = assembly._gravity(side, np.eye(4), pose, "block", "plate")
+        assert got == assembly._gravity_of(side, np.eye(4), pose, "block", "plate")
+        answers.append(got)
+    assert answers[0] is None and answers[1] is not None and "fall" in answers[1]
+    assert answers[2] is None and len(assembly._GRAVITY) == 2  # the copy was remembered
+    assembly._GRAVITY.clear()
