@@ -116,10 +116,15 @@ def edge_planes(k: Gauss, o: Gauss) -> tuple[np.ndarray, np.ndarray]:
     ba, dc = np.cross(b, a), np.cross(d, c)
     ba /= np.linalg.norm(ba, axis=1, keepdims=True)
     dc /= np.linalg.norm(dc, axis=1, keepdims=True)
-    cba, dba = ba @ c.T, ba @ d.T  # (e_K, e_O): sides of -O's arc ends from K's circle
-    adc, bdc = a @ dc.T, b @ dc.T  # and of K's arc ends from -O's
-    cross = (cba * dba < -_CROSS_EPS) & (adc * bdc < -_CROSS_EPS) & (cba * bdc > _CROSS_EPS)
-    ik, jo = np.nonzero(cross)
+    # (e_K, e_O): sides of K's arc ends from -O's circle. A CAD piece's arcs are short,
+    # so few pairs pass this test; the other two are made for those pairs only.
+    adc, bdc = a @ dc.T, b @ dc.T
+    ik, jo = np.nonzero(adc * bdc < -_CROSS_EPS)
+    bdc = bdc[ik, jo]
+    cba = np.einsum("ij,ij->i", ba[ik], c[jo])  # sides of -O's arc ends from K's circle
+    dba = np.einsum("ij,ij->i", ba[ik], d[jo])
+    keep = (cba * dba < -_CROSS_EPS) & (cba * bdc > _CROSS_EPS)
+    ik, jo = ik[keep], jo[keep]
     n = np.cross(k.u[ik], o.u[jo])
     nn = np.linalg.norm(n, axis=1)
     ok = nn > _PARALLEL

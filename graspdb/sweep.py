@@ -299,16 +299,31 @@ def _ray_intervals(
     return _ray_hits(a, offsets, a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS)
 
 
+def _hits(a: np.ndarray, a_pos: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ray_hits` for a = n_k . d (m, nd), ``a_pos`` = a where a > _PAR_EPS else 0,
+    offsets c (m,), bit for bit. Only planes the origin is outside of (c < 0, few) can
+    raise lo above 0 or block a ray; for the others (c >= 0) only the exits c / a of the
+    planes the ray heads out of count, so they get one division and a NaN-skipping min
+    (c / 0 = inf, 0 / 0 = NaN: not an exit) instead of the full interval."""
+    out = c < 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hi = np.fmin.reduce(np.where(out, np.inf, c)[:, None] / a_pos, axis=0)
+    hi = np.where(np.isnan(hi), np.inf, hi)  # no exit at all in that direction
+    rows = np.flatnonzero(out)
+    if not len(rows):
+        return np.zeros(a.shape[1]), hi
+    s = a[rows]
+    lo, h = _ray_hits(s, c[rows], s > _PAR_EPS, s < -_PAR_EPS, np.abs(s) <= _PAR_EPS)
+    return lo, np.minimum(hi, h)
+
+
 def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float):
     """The collision interval (planes moved in by the pair's contact tolerance) and the
     near interval (moved out by clear_gap) of one pair, sharing n . d: (lo, hi) twice."""
     a = p.normals @ D.T  # (m, nd)
-    pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
+    a_pos = np.where(a > _PAR_EPS, a, 0.0)
     tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-    return (
-        _ray_hits(a, p.offsets - tol_p, pos, neg, par),
-        _ray_hits(a, p.offsets + clear_gap, pos, neg, par),
-    )
+    return _hits(a, a_pos, p.offsets - tol_p), _hits(a, a_pos, p.offsets + clear_gap)
 
 
 def _sweep(

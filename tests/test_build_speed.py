@@ -177,3 +177,27 @@ def test_gravity_answers_are_remembered_by_their_inputs():
     assert answers[0] is None and answers[1] is not None and "fall" in answers[1]
     assert answers[2] is None and len(assembly._GRAVITY) == 2  # the copy was remembered
     assembly._GRAVITY.clear()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exit_only_intervals_match_the_full_ray_intervals(seed):
+    # sweep._hits (the full interval only for planes the origin is outside of) against
+    # sweep._ray_hits over all planes, bit for bit: polytopes around, at and off the
+    # origin, with exact-zero offsets and planes parallel to some directions
+    rng = np.random.default_rng(seed)
+    v, _ = _piece(rng, n=40, center=rng.uniform(-0.01, 0.01, 3) * (seed % 3))
+    h = ConvexHull(v)
+    n, c = h.equations[:, :3], -h.equations[:, 3]
+    D = sweep.sphere_directions(64)
+    n = np.vstack([n, D[:3], -D[4:6]])  # planes parallel to some directions
+    c = np.concatenate([c, [0.0, 0.01, -0.002, 0.0, 0.003]])
+    c[:3] = 0.0  # the origin on a plane
+    a = n @ D.T
+    a_pos = np.where(a > sweep._PAR_EPS, a, 0.0)
+    for shift in (-0.02, -1e-4, 0.0, 5e-3):
+        cs = c + shift
+        want = sweep._ray_hits(
+            a, cs, a > sweep._PAR_EPS, a < -sweep._PAR_EPS, np.abs(a) <= sweep._PAR_EPS
+        )
+        got = sweep._hits(a, a_pos, cs)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
