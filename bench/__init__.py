@@ -1,0 +1,1 @@
+import cli  # noqa: F401  (its BLAS thread default, before anything loads numpy)
