@@ -7,6 +7,11 @@ and the sweep's second base choice taken as the mirror of the first.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -16,6 +21,8 @@ from graspdb import sweep
 from graspdb.gravity import drop_distances
 from graspdb.surface_distance import Surface, all_within
 from graspdb.transforms import inverse, transform_points
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _piece(rng, n=30, scale=0.02, center=None):
@@ -201,3 +208,16 @@ def test_exit_only_intervals_match_the_full_ray_intervals(seed):
         )
         got = sweep._hits(a, a_pos, cs)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("given", [None, "2"])
+def test_the_command_uses_one_blas_thread_unless_told(given):
+    # cli sets OPENBLAS_NUM_THREADS before numpy loads, and leaves a user's value alone
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given:
+        env["OPENBLAS_NUM_THREADS"] = given
+    code = "import cli, os, sys; print(os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out == [given or "1", "False"]
