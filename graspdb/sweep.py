@@ -12,7 +12,8 @@ directions the caller asks for (:func:`assembly_rows` adds each placement's tabl
 
 The sweep is exact rather than sampled. For convex pieces ``O`` (other) and ``K`` (base),
 ``O + s d`` meets ``K`` iff ``s d`` lies in the Minkowski difference ``M = K - O``, a convex
-polytope ``{x : n_k . x <= h_k}`` (the hull of all vertex differences). The translational
+polytope ``{x : n_k . x <= h_k}`` (the hull of all vertex differences; its planes come
+from the pieces' Gauss maps, :mod:`graspdb.minkowski`). The translational
 penetration depth at ``s d`` is ``min_k (h_k - s n_k . d)`` when positive, so along the ray
 every piece pair reduces to a 1-D interval per set of shifted half-spaces:
 
@@ -43,12 +44,12 @@ from typing import Protocol
 
 import coal
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.exact_contact import cached_contact
 from graspdb.hand import coal_convex
+from graspdb.minkowski import Gauss, difference, gauss, moved
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane
@@ -181,17 +182,10 @@ class _PairPolytope:
     depth0: float  # [m] penetration depth at s = 0 (0 when apart)
 
 
-def _pair_polytope(vb: np.ndarray, vo: np.ndarray) -> _PairPolytope:
-    """``K - O`` for piece vertices vb (k, 3) and vo (l, 3) in one frame [m]."""
-    diff = (vb[:, None, :] - vo[None, :, :]).reshape(-1, 3)
-    try:
-        hull = ConvexHull(diff)
-    except QhullError as e:
-        raise BuildError(f"degenerate convex piece in the assembly sweep ({e})") from e
-    # Qhull's triangulated output repeats a merged facet's plane once per triangle, bit
-    # for bit: one copy of each changes no max or min over the planes.
-    eq = np.unique(hull.equations, axis=0)  # n . x + c <= 0 inside, n unit
-    normals, offsets = np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+def _pair_polytope(gb: Gauss, go: Gauss) -> _PairPolytope:
+    """``K - O`` for a base and an other piece's Gauss maps in one frame
+    (:mod:`graspdb.minkowski`)."""
+    normals, offsets = difference(gb, go)
     return _PairPolytope(normals, offsets, max(float(offsets.min()), 0.0))
 
 
@@ -210,49 +204,74 @@ def _digest(pieces: Sequence[Piece]) -> bytes:
 # So that a result never depends on what was computed before (pure builds), each call
 # maps to one canonical problem, a function of its own inputs only: the order (base
 # digest, pose bytes) <= (other digest, inverse pose bytes), the hulls always computed
-# for it and mirrored for the other. The cache holds the last canonical problem's hulls.
-_LAST: list[tuple[tuple[bytes, bytes, bytes], list[_PairPolytope]]] = []
+# for it and mirrored for the other. The cache holds the last canonical problem's hulls,
+# each computed when first needed (:class:`_PairSet`).
+_LAST: list[tuple[tuple[bytes, bytes, bytes], dict[int, _PairPolytope]]] = []
 
 
 def _direct(base_pieces, other_pieces, other_in_base) -> list[_PairPolytope]:
     """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
-    others = [
-        transform_points(np.asarray(v, dtype=np.float64), other_in_base) for v, _ in other_pieces
-    ]
-    return [
-        _pair_polytope(np.asarray(vb, dtype=np.float64), vo)
-        for vb, _ in base_pieces
-        for vo in others
-    ]
+    T = np.asarray(other_in_base, dtype=np.float64)
+    others = [moved(gauss(v), T) for v, _ in other_pieces]
+    return [_pair_polytope(gauss(vb), go) for vb, _ in base_pieces for go in others]
+
+
+class _PairSet:
+    """The piece pairs of one sweep query, base-major (base piece i, other piece j: index
+    ``i * n_other + j``): each pair's polytope, computed when first asked for, for the
+    canonical problem (mirrored when that is the swapped one), from the pieces' Gauss
+    maps (each piece's computed once a query)."""
+
+    def __init__(self, base_pieces, other_pieces, other_in_base: np.ndarray) -> None:
+        T = np.ascontiguousarray(other_in_base, dtype=np.float64)
+        T_inv = np.ascontiguousarray(inverse(T))
+        kb, ko = _digest(base_pieces), _digest(other_pieces)
+        self.mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
+        key = (ko, kb, T_inv.tobytes()) if self.mirrored else (kb, ko, T.tobytes())
+        hit = [polys for k, polys in _LAST if k == key]
+        self._canon: dict[int, _PairPolytope] = hit[0] if hit else {}
+        if not hit:
+            _LAST[:] = [(key, self._canon)]
+        self._T, self._T_inv = T, T_inv
+        self._raw = (base_pieces, other_pieces)
+        self.nb, self.no = len(base_pieces), len(other_pieces)
+        self._g: dict[tuple[int, int, bool], Gauss] = {}
+
+    def __len__(self) -> int:
+        return self.nb * self.no
+
+    def _gauss(self, side: int, i: int, move: bool) -> Gauss:
+        """Piece i of the base (side 0) or the other part (1), in its own frame, or moved
+        (the other's by T, the base's by T^-1: each into the other's frame)."""
+        key = (side, i, move)
+        if key not in self._g:
+            if move:
+                self._g[key] = moved(self._gauss(side, i, False), self._T if side else self._T_inv)
+            else:
+                self._g[key] = gauss(np.asarray(self._raw[side][i][0], dtype=np.float64))
+        return self._g[key]
+
+    def polytope(self, k: int) -> _PairPolytope:
+        """Pair k's Minkowski difference, bit for bit as :func:`_direct` would give it for
+        the canonical problem (mirrored here when that is the swapped one)."""
+        i, j = divmod(k, self.no)
+        if not self.mirrored:
+            if k not in self._canon:
+                self._canon[k] = _pair_polytope(self._gauss(0, i, False), self._gauss(1, j, True))
+            return self._canon[k]
+        c = j * self.nb + i  # there base piece j (our other), other piece i (our base)
+        if c not in self._canon:
+            self._canon[c] = _pair_polytope(self._gauss(1, j, False), self._gauss(0, i, True))
+        p, R = self._canon[c], self._T[:3, :3]  # there n . x <= h, here -R n . y <= h
+        return _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
 
 
 def _polytopes(
     base_pieces: Sequence[Piece], other_pieces: Sequence[Piece], other_in_base: np.ndarray
 ) -> list[_PairPolytope]:
     """Polytopes of all piece pairs, base-major (base piece i, other piece j)."""
-    T = np.ascontiguousarray(other_in_base, dtype=np.float64)
-    T_inv = np.ascontiguousarray(inverse(T))
-    kb, ko = _digest(base_pieces), _digest(other_pieces)
-    mirrored = (kb, T.tobytes()) > (ko, T_inv.tobytes())
-    key = (ko, kb, T_inv.tobytes()) if mirrored else (kb, ko, T.tobytes())
-    hit = [polys for k, polys in _LAST if k == key]
-    if hit:
-        canon = hit[0]
-    else:
-        canon = (
-            _direct(other_pieces, base_pieces, T_inv)
-            if mirrored
-            else _direct(base_pieces, other_pieces, T)
-        )
-        _LAST[:] = [(key, canon)]
-    if not mirrored:
-        return canon
-    R, nb = T[:3, :3], len(base_pieces)  # there n . x <= h, here -R n . y <= h
-    return [
-        _PairPolytope(-(p.normals @ R.T), p.offsets, p.depth0)
-        for i in range(nb)  # this base piece i is the other piece i there
-        for p in canon[i::nb]  # there base piece j, other piece i: index j * nb + i
-    ]
+    ps = _PairSet(base_pieces, other_pieces, other_in_base)
+    return [ps.polytope(k) for k in range(len(ps))]
 
 
 def _ray_hits(
@@ -280,26 +299,41 @@ def _ray_intervals(
     return _ray_hits(a, offsets, a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS)
 
 
+def _hits(a: np.ndarray, a_pos: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ray_hits` for a = n_k . d (m, nd), ``a_pos`` = a where a > _PAR_EPS else 0,
+    offsets c (m,), bit for bit. Only planes the origin is outside of (c < 0, few) can
+    raise lo above 0 or block a ray; for the others (c >= 0) only the exits c / a of the
+    planes the ray heads out of count, so they get one division and a NaN-skipping min
+    (c / 0 = inf, 0 / 0 = NaN: not an exit) instead of the full interval."""
+    out = c < 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hi = np.fmin.reduce(np.where(out, np.inf, c)[:, None] / a_pos, axis=0)
+    hi = np.where(np.isnan(hi), np.inf, hi)  # no exit at all in that direction
+    rows = np.flatnonzero(out)
+    if not len(rows):
+        return np.zeros(a.shape[1]), hi
+    s = a[rows]
+    lo, h = _ray_hits(s, c[rows], s > _PAR_EPS, s < -_PAR_EPS, np.abs(s) <= _PAR_EPS)
+    return lo, np.minimum(hi, h)
+
+
 def _both(p: _PairPolytope, D: np.ndarray, contact_tol: float, clear_gap: float):
     """The collision interval (planes moved in by the pair's contact tolerance) and the
     near interval (moved out by clear_gap) of one pair, sharing n . d: (lo, hi) twice."""
     a = p.normals @ D.T  # (m, nd)
-    pos, neg, par = a > _PAR_EPS, a < -_PAR_EPS, np.abs(a) <= _PAR_EPS
+    a_pos = np.where(a > _PAR_EPS, a, 0.0)
     tol_p = max(contact_tol, p.depth0) + _TOL_EPS
-    return (
-        _ray_hits(a, p.offsets - tol_p, pos, neg, par),
-        _ray_hits(a, p.offsets + clear_gap, pos, neg, par),
-    )
+    return _hits(a, a_pos, p.offsets - tol_p), _hits(a, a_pos, p.offsets + clear_gap)
 
 
 def _sweep(
-    polys: Sequence[_PairPolytope], D: np.ndarray, contact_tol: float, clear_gap: float
+    pairs: _PairSet, D: np.ndarray, contact_tol: float, clear_gap: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid mask (nd,) and clear distance s_clear (nd,) [m] for directions ``D (nd, 3)``."""
     valid = np.ones(len(D), dtype=bool)
     s_clear = np.zeros(len(D))
-    for p in polys:
-        (lo, hi), (nlo, nhi) = _both(p, D, contact_tol, clear_gap)
+    for k in range(len(pairs)):
+        (lo, hi), (nlo, nhi) = _both(pairs.polytope(k), D, contact_tol, clear_gap)
         valid &= ~(hi > lo)  # some s > 0 deeper than contact: collision
         s_clear = np.where(nhi >= nlo, np.maximum(s_clear, nhi), s_clear)
     return valid, s_clear
@@ -313,8 +347,8 @@ def evaluate_directions(
     params: SweepLike,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid mask (nd,) and retract distance (nd,) [m] of unit directions D in the base frame."""
-    polys = _polytopes(base_pieces, other_pieces, other_in_base)
-    valid, s_clear = _sweep(polys, D, params.contact_tol, params.clear_gap)
+    pairs = _PairSet(base_pieces, other_pieces, other_in_base)
+    valid, s_clear = _sweep(pairs, D, params.contact_tol, params.clear_gap)
     retract = np.maximum(s_clear + params.retract_extra, params.retract_min)
     return valid, retract
 

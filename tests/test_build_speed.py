@@ -7,6 +7,11 @@ and the sweep's second base choice taken as the mirror of the first.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -16,6 +21,8 @@ from graspdb import sweep
 from graspdb.gravity import drop_distances
 from graspdb.surface_distance import Surface, all_within
 from graspdb.transforms import inverse, transform_points
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _piece(rng, n=30, scale=0.02, center=None):
@@ -107,7 +114,10 @@ def test_deduplicated_planes_give_the_same_polytope(seed):
     for shift in (-1e-4, 0.0, 5e-3):
         old = sweep._ray_intervals(eq[:, :3], -eq[:, 3] + shift, D)
         new = sweep._ray_intervals(p.normals, p.offsets + shift, D)
-        assert np.array_equal(old[0], new[0]) and np.array_equal(old[1], new[1])
+        # the planes come from the Gauss maps (graspdb.minkowski), not Qhull: the same
+        # polytope up to rounding
+        assert np.allclose(old[0], new[0], rtol=0, atol=1e-9)
+        assert np.allclose(old[1], new[1], rtol=0, atol=1e-9)
     sweep._LAST.clear()
 
 
@@ -143,3 +153,71 @@ def test_near_convex_matches_the_exact_distances(seed):
         assert new == old
         answers.add(new)
     assert answers == {True, False}  # both outcomes were exercised
+
+
+def test_gravity_answers_are_remembered_by_their_inputs():
+    """assembly._gravity's memo: the answer of the computation, for a pose or a part that
+    differs in any input a different answer (a block on a plate stays, lifted it falls)."""
+    from types import SimpleNamespace
+
+    from graspdb import assembly
+
+    def part(name, extents):
+        m = trimesh.creation.box(extents=extents)
+        m.apply_translation([0.0, 0.0, extents[2] / 2])
+        return SimpleNamespace(
+            name=name, vertices=m.vertices, faces=m.faces, com=m.center_mass, volume=m.volume
+        )
+
+    plate, block = part("plate", (0.06, 0.06, 0.02)), part("block", (0.03, 0.03, 0.02))
+    side = assembly._Side(
+        "A", plate, block, np.eye(4), None, [], None, [(plate.vertices, None)], []
+    )
+    on, above = np.eye(4), np.eye(4)
+    on[2, 3], above[2, 3] = 0.02, 0.03
+    assembly._GRAVITY.clear()
+    answers = []
+    for pose in (on, above, on.copy()):
+        got = assembly._gravity(side, np.eye(4), pose, "block", "plate")
+        assert got == assembly._gravity_of(side, np.eye(4), pose, "block", "plate")
+        answers.append(got)
+    assert answers[0] is None and answers[1] is not None and "fall" in answers[1]
+    assert answers[2] is None and len(assembly._GRAVITY) == 2  # the copy was remembered
+    assembly._GRAVITY.clear()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exit_only_intervals_match_the_full_ray_intervals(seed):
+    # sweep._hits (the full interval only for planes the origin is outside of) against
+    # sweep._ray_hits over all planes, bit for bit: polytopes around, at and off the
+    # origin, with exact-zero offsets and planes parallel to some directions
+    rng = np.random.default_rng(seed)
+    v, _ = _piece(rng, n=40, center=rng.uniform(-0.01, 0.01, 3) * (seed % 3))
+    h = ConvexHull(v)
+    n, c = h.equations[:, :3], -h.equations[:, 3]
+    D = sweep.sphere_directions(64)
+    n = np.vstack([n, D[:3], -D[4:6]])  # planes parallel to some directions
+    c = np.concatenate([c, [0.0, 0.01, -0.002, 0.0, 0.003]])
+    c[:3] = 0.0  # the origin on a plane
+    a = n @ D.T
+    a_pos = np.where(a > sweep._PAR_EPS, a, 0.0)
+    for shift in (-0.02, -1e-4, 0.0, 5e-3):
+        cs = c + shift
+        want = sweep._ray_hits(
+            a, cs, a > sweep._PAR_EPS, a < -sweep._PAR_EPS, np.abs(a) <= sweep._PAR_EPS
+        )
+        got = sweep._hits(a, a_pos, cs)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("given", [None, "2"])
+def test_the_command_uses_one_blas_thread_unless_told(given):
+    # cli sets OPENBLAS_NUM_THREADS before numpy loads, and leaves a user's value alone
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given:
+        env["OPENBLAS_NUM_THREADS"] = given
+    code = "import cli, os, sys; print(os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out == [given or "1", "False"]
