@@ -3,9 +3,14 @@
 
 from __future__ import annotations
 
+import os
+
+# One OpenBLAS thread, as the graspdb command uses (cli/__init__.py): the products are
+# small, and with a worker a core more threads only spin. Before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import hashlib
 import json
-import os
 import shutil
 import subprocess
 from pathlib import Path
