@@ -1,7 +1,8 @@
 """Distances between triangle surfaces: point-to-surface and a sampled one-sided Hausdorff.
 
 Used by the mesh repair (``repair.py``) to say how far a repaired surface lies
-from the surface the file gave. Vectorised: candidate triangles for every point
+from the surface the file gave, and by the convex split (``decompose.py``) to say how
+far a piece's hull lies from the piece. Vectorised: candidate triangles for every point
 come from one bulk R-tree query (``rtree.Index.intersection_v``), then exact
 point-triangle distances for all (point, candidate) pairs at once.
 """
@@ -89,29 +90,90 @@ class Surface:
 def all_within(triangles: np.ndarray, points: np.ndarray, eps: float, chunk: int = 2048) -> bool:
     """True when every point (n, 3) lies within ``eps`` [m] of the triangle soup (m, 3, 3).
 
-    The same answer as ``Surface(triangles).distance(points)[0].max() <= eps``, cheaper: a
-    triangle within ``eps`` of a point has its bounding box within ``eps`` of it, so only
-    those are candidates (no upper bound needed), and the points go in chunks that stop at
-    the first point farther than ``eps``.
+    The same answer as ``Surface(triangles).distance(points)[0].max() <= eps``, cheaper.
+    A point is shown within ``eps`` by the exact distance to one triangle within it:
+    first the triangles of its nearest :func:`medial_samples` (rounds of _GUESS_K
+    neighbours), then, for the points left, every triangle whose bounding box is within
+    ``eps`` of it (an R-tree query; a triangle within ``eps`` of a point has its box
+    within ``eps`` of it). A point no candidate shows within ``eps`` is farther: False at
+    the first such point's block.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         return True
     tris = np.ascontiguousarray(triangles, dtype=np.float64)
-    tree = triangle_tree(tris)
+    diag = float(np.linalg.norm(np.ptp(tris.reshape(-1, 3), axis=0)))
+    samples, owner = medial_samples(tris, diag / _MEDIAL_DIVISIONS)
+    nearest = cKDTree(samples)
+    tree = None  # built only when some point needs it
     r = eps * (1 + 1e-9) + 1e-12
-    for s in range(0, len(points), chunk):
-        p = points[s : s + chunk]
-        ids, counts = tree.intersection_v(p - r, p + r)
-        if (counts == 0).any():
-            return False
-        ids, owner = ids.astype(np.int64), np.repeat(np.arange(len(p)), counts.astype(np.int64))
-        d = np.linalg.norm(trimesh.triangles.closest_point(tris[ids], p[owner]) - p[owner], axis=1)
-        near = np.zeros(len(p), dtype=bool)
-        near[owner[d <= eps]] = True
-        if not near.all():
-            return False
+    for s in range(0, len(points), _GUESS_BLOCK):
+        p = points[s : s + _GUESS_BLOCK]
+        rest = np.arange(len(p))
+        for k in _GUESS_K:
+            if not len(rest):
+                break
+            k = min(k, len(samples))
+            nn = nearest.query(p[rest], k=k)[1].reshape(len(rest), k)
+            rest = rest[~_any_within(tris, p, rest, owner[nn], eps)[rest]]
+        for c in range(0, len(rest), chunk):
+            q = rest[c : c + chunk]
+            tree = tree or triangle_tree(tris)
+            ids, counts = tree.intersection_v(p[q] - r, p[q] + r)
+            if (counts == 0).any():
+                return False
+            owner = np.repeat(q, counts.astype(np.int64))
+            if not _mark(tris, p, owner, ids.astype(np.int64), eps)[q].all():
+                return False
     return True
+
+
+# all_within's first candidates: the triangles of a point's nearest medial samples, in
+# rounds of this many neighbours (most points are shown within eps by the first round)
+_GUESS_K = (2, 8, 32)
+_GUESS_BLOCK = 16384  # points per block (a False answer stops at the first bad block)
+_MEDIAL_DIVISIONS = 50  # medial samples' spacing: the soup's diagonal over this at most
+
+
+def _any_within(tris, p, rows, cand, eps) -> np.ndarray:
+    """(len(p),) True for the points p[rows] within eps of one of their candidate triangles
+    cand (len(rows), k) (exact point-triangle distances)."""
+    owner = np.repeat(rows, cand.shape[1])
+    return _mark(tris, p, owner, cand.ravel(), eps)
+
+
+def _mark(tris, p, owner, ids, eps) -> np.ndarray:
+    """(len(p),) True for the points p[owner] within eps of the triangles tris[ids]."""
+    d = np.linalg.norm(trimesh.triangles.closest_point(tris[ids], p[owner]) - p[owner], axis=1)
+    near = np.zeros(len(p), dtype=bool)
+    near[owner[d <= eps]] = True
+    return near
+
+
+def medial_samples(
+    triangles: np.ndarray, step: float, cap: int = 16
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points along each triangle's median from the corner opposite its shortest edge to
+    that edge's midpoint, spaced by the shortest edge's length or ``step`` [m], whichever
+    is less (but at least step / cap), both ends included.
+
+    A CAD disc or fan is tessellated into slivers (10 mm by 0.1 mm) that meet at one
+    corner: a point on one is nearer its median's samples than any neighbour's, where a
+    grid over the slivers puts a neighbour's samples as near. Used to find candidate
+    triangles (``all_within``), never as distances. triangles : (k, 3, 3). Returns
+    (points (p, 3), triangle index of each (p,)).
+    """
+    e = np.linalg.norm(triangles - np.roll(triangles, -1, axis=1), axis=2)  # edge i: i -> i+1
+    k = e.argmin(axis=1)
+    rows = np.arange(len(triangles))
+    apex = triangles[rows, (k + 2) % 3]
+    mid = (triangles[rows, k] + triangles[rows, (k + 1) % 3]) / 2
+    spacing = np.maximum(np.minimum(step, e[rows, k]), step / cap)
+    n = np.maximum(1, np.ceil(np.linalg.norm(mid - apex, axis=1) / spacing)).astype(np.int64)
+    owner = np.repeat(rows, n + 1)
+    first = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    t = (np.arange(len(owner)) - first) / np.repeat(n, n + 1)
+    return apex[owner] + t[:, None] * (mid - apex)[owner], owner
 
 
 def grid_samples(triangles: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,47 @@
+"""The part build's exact fast paths give the straightforward computation's answers
+(issue 21 item 6): each is compared with the computation it replaces, on random inputs
+and on the shapes that made the old one slow (a CAD disc tessellated into slivers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspdb.surface_distance import Surface, all_within, medial_samples
+
+
+def _fan(rng, n=120, radius=0.008):
+    """A CAD disc: n slivers from one rim vertex to the others (10 mm by 0.2 mm)."""
+    a = np.sort(rng.uniform(0, 2 * np.pi, n + 2))
+    rim = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros_like(a)], axis=1)
+    return np.stack([np.repeat(rim[:1], n, axis=0), rim[1:-1], rim[2:]], axis=1)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_all_within_matches_exact_distances_on_slivers_and_soups(seed):
+    rng = np.random.default_rng(seed)
+    fan = _fan(rng)
+    soup = rng.uniform(-0.01, 0.01, (40, 3, 3))
+    soup[::3, 1] = soup[::3, 0] + rng.normal(size=(len(soup[::3]), 3)) * 1e-4  # slivers
+    for tris in (fan, soup, np.vstack([fan, soup])):
+        # points on the triangles, and near them, and far
+        k = rng.integers(0, len(tris), 600)
+        uv = rng.random((600, 2))
+        uv[uv.sum(axis=1) > 1] = 1 - uv[uv.sum(axis=1) > 1]
+        t = tris[k]
+        pts = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+        pts += rng.normal(size=pts.shape) * rng.choice([0.0, 1e-5, 1e-3], (600, 1))
+        d = Surface(tris).distance(pts)[0]
+        for eps in np.quantile(d, [0.0, 0.5, 0.9, 1.0]).tolist() + [5e-5, 1e-7]:
+            assert all_within(tris, pts, eps, chunk=97) == bool(d.max() <= eps)
+            assert all_within(tris, pts[d <= eps], eps)
+
+
+def test_medial_samples_lie_on_their_triangles():
+    rng = np.random.default_rng(0)
+    tris = np.vstack([_fan(rng), rng.uniform(-0.01, 0.01, (30, 3, 3))])
+    pts, owner = medial_samples(tris, 5e-4)
+    # each sample is on its own triangle: its distance to that triangle is 0
+    for i in rng.choice(len(pts), 200, replace=False):
+        assert Surface(tris[owner[i]][None]).distance(pts[i][None])[0][0] < 1e-10
+    assert set(owner.tolist()) == set(range(len(tris)))
