@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trimesh
 
+from graspdb import mesh_rays
 from graspdb.surface_distance import Surface, all_within, medial_samples
 
 
@@ -45,3 +47,46 @@ def test_medial_samples_lie_on_their_triangles():
     for i in rng.choice(len(pts), 200, replace=False):
         assert Surface(tris[owner[i]][None]).distance(pts[i][None])[0][0] < 1e-10
     assert set(owner.tolist()) == set(range(len(tris)))
+
+
+def _all_pairs_hits(triangles, origins, dirs, t_hi):
+    """Moeller-Trumbore on every (ray, face) pair: what _ray_hits computed before."""
+    v0 = triangles[:, 0]
+    e1, e2 = triangles[:, 1] - v0, triangles[:, 2] - v0
+    det_eps = 1e-12 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    d = dirs[:, None, :]
+    p = np.cross(d, e2[None])
+    det = np.einsum("fi,cfi->cf", e1, p)
+    ok = np.abs(det) > det_eps[None]
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    sv = origins[:, None, :] - v0[None]
+    u = np.einsum("cfi,cfi->cf", sv, p) * inv
+    q = np.cross(sv, e1[None])
+    v = np.einsum("ci,cfi->cf", dirs, q) * inv
+    t = np.einsum("fi,cfi->cf", e2, q) * inv
+    eps = mesh_rays._BARY_EPS
+    hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1.0 + eps)
+    hit &= (t > mesh_rays._SELF_HIT) & (t <= t_hi + 1e-9)
+    r, f = np.nonzero(hit)
+    return r, f, t[r, f]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ray_hits_match_every_pair_tested(seed):
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.creation.annulus(0.004, 0.009, 0.01, sections=int(rng.integers(16, 90)))
+    tris = np.vstack([mesh.triangles, _fan(rng) + [0, 0, 0.005]])
+    if seed % 2:
+        tris = np.vstack([tris, rng.uniform(-0.01, 0.01, (50, 3, 3))])
+    pts, face = mesh_rays.sample_surface(mesh, 300, rng)
+    dirs = -mesh.face_normals[face]
+    # and lines through vertices and along edges' directions: the slack's cases
+    corner = mesh.vertices[rng.integers(0, len(mesh.vertices), 40)]
+    aim = rng.normal(size=(40, 3))
+    aim /= np.linalg.norm(aim, axis=1, keepdims=True)
+    pts, dirs = np.vstack([pts, corner - 0.01 * aim]), np.vstack([dirs, aim])
+    got = mesh_rays._ray_hits(tris, pts, dirs, 0.03)
+    want = _all_pairs_hits(tris, pts, dirs, 0.03)
+    assert len(want[0]) > 100
+    for g, w in zip(got, want, strict=True):
+        assert np.array_equal(g, w)
