@@ -92,18 +92,18 @@ def all_within(triangles: np.ndarray, points: np.ndarray, eps: float, chunk: int
 
     The same answer as ``Surface(triangles).distance(points)[0].max() <= eps``, cheaper.
     A point is shown within ``eps`` by the exact distance to one triangle within it:
-    first the triangles of its nearest :func:`medial_samples` (rounds of _GUESS_K
-    neighbours), then, for the points left, every triangle whose bounding box is within
-    ``eps`` of it (an R-tree query; a triangle within ``eps`` of a point has its box
-    within ``eps`` of it). A point no candidate shows within ``eps`` is farther: False at
-    the first such point's block.
+    first the triangles of its nearest :func:`guide_samples` (rounds of _GUESS_K
+    neighbours), then, for the points left, every triangle (a few points) or every one
+    whose bounding box is within ``eps`` of it (an R-tree query; a triangle within
+    ``eps`` of a point has its box within ``eps`` of it). A point no candidate shows
+    within ``eps`` is farther: False at the first such point's block.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         return True
     tris = np.ascontiguousarray(triangles, dtype=np.float64)
     diag = float(np.linalg.norm(np.ptp(tris.reshape(-1, 3), axis=0)))
-    samples, owner = medial_samples(tris, diag / _MEDIAL_DIVISIONS)
+    samples, owner = guide_samples(tris, diag / _MEDIAL_DIVISIONS)
     nearest = cKDTree(samples)
     tree = None  # built only when some point needs it
     r = eps * (1 + 1e-9) + 1e-12
@@ -116,14 +116,19 @@ def all_within(triangles: np.ndarray, points: np.ndarray, eps: float, chunk: int
             k = min(k, len(samples))
             nn = nearest.query(p[rest], k=k)[1].reshape(len(rest), k)
             rest = rest[~_any_within(tris, p, rest, owner[nn], eps)[rest]]
+        if len(rest) * len(tris) <= _BRUTE_PAIRS:  # a few points left: every triangle
+            every = np.broadcast_to(np.arange(len(tris)), (len(rest), len(tris)))
+            if not _any_within(tris, p, rest, every, eps)[rest].all():
+                return False
+            continue
         for c in range(0, len(rest), chunk):
             q = rest[c : c + chunk]
             tree = tree or triangle_tree(tris)
             ids, counts = tree.intersection_v(p[q] - r, p[q] + r)
             if (counts == 0).any():
                 return False
-            owner = np.repeat(q, counts.astype(np.int64))
-            if not _mark(tris, p, owner, ids.astype(np.int64), eps)[q].all():
+            owner_q = np.repeat(q, counts.astype(np.int64))
+            if not _mark(tris, p, owner_q, ids.astype(np.int64), eps)[q].all():
                 return False
     return True
 
@@ -132,7 +137,8 @@ def all_within(triangles: np.ndarray, points: np.ndarray, eps: float, chunk: int
 # rounds of this many neighbours (most points are shown within eps by the first round)
 _GUESS_K = (2, 8, 32)
 _GUESS_BLOCK = 16384  # points per block (a False answer stops at the first bad block)
-_MEDIAL_DIVISIONS = 50  # medial samples' spacing: the soup's diagonal over this at most
+_MEDIAL_DIVISIONS = 50  # guide samples' spacing: the soup's diagonal over this at most
+_BRUTE_PAIRS = 1_000_000  # points left x triangles up to which all pairs are measured
 
 
 def _any_within(tris, p, rows, cand, eps) -> np.ndarray:
@@ -148,6 +154,19 @@ def _mark(tris, p, owner, ids, eps) -> np.ndarray:
     near = np.zeros(len(p), dtype=bool)
     near[owner[d <= eps]] = True
     return near
+
+
+def guide_samples(triangles: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the triangles (k, 3, 3) whose nearest ones tell a point's candidate
+    triangles (``all_within``): :func:`medial_samples` of all, and a :func:`grid_samples`
+    grid on those whose shortest edge is longer than ``step`` [m] (where the median
+    leaves most of the triangle far from its samples). Returns (points (p, 3), triangle
+    of each (p,))."""
+    short = np.linalg.norm(triangles - np.roll(triangles, -1, axis=1), axis=2).min(axis=1)
+    wide = np.flatnonzero(short > step)
+    g, g_owner = grid_samples(triangles[wide], step)
+    m, m_owner = medial_samples(triangles, step)
+    return np.vstack([m, g]), np.concatenate([m_owner, wide[g_owner]])
 
 
 def medial_samples(
