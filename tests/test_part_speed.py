@@ -9,7 +9,8 @@ import pytest
 import trimesh
 
 from graspdb import mesh_rays
-from graspdb.surface_distance import Surface, all_within, medial_samples
+from graspdb.piece_error import _below_edge, _largest_outside
+from graspdb.surface_distance import Surface, all_within, inside, medial_samples
 
 
 def _fan(rng, n=120, radius=0.008):
@@ -90,3 +91,47 @@ def test_ray_hits_match_every_pair_tested(seed):
     assert len(want[0]) > 100
     for g, w in zip(got, want, strict=True):
         assert np.array_equal(g, w)
+
+
+def _notched(rng):
+    """A block with a bore and a notch: convex and reflex edges, float-noisy vertices."""
+    block = trimesh.creation.box((0.03, 0.02, 0.015))
+    bore = trimesh.creation.cylinder(0.004, 0.03, sections=int(rng.integers(12, 60)))
+    notch = trimesh.creation.box((0.01, 0.03, 0.01))
+    notch.apply_translation([0.015, 0.0, 0.0075])
+    return block.difference(bore).difference(notch)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_below_edge_points_are_inside_by_winding_number(seed):
+    rng = np.random.default_rng(seed)
+    mesh = _notched(rng)
+    e = mesh.vertices[mesh.edges_unique]
+    t = rng.random((4000, 1))
+    pts = e[rng.integers(0, len(e), 4000)]
+    pts = pts[:, 0] + t * (pts[:, 1] - pts[:, 0]) + rng.normal(size=(4000, 3)) * 1e-3
+    d, tri = Surface(mesh.triangles).distance(pts)
+    tris = mesh.triangles[tri]
+    c = trimesh.triangles.closest_point(tris, pts)
+    bary = trimesh.triangles.points_to_barycentric(tris, c)
+    below = _below_edge(mesh, pts, c, tri, bary, d)
+    assert below.sum() > 50
+    assert inside(mesh.vertices, mesh.faces, pts[below]).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_largest_outside_matches_the_winding_number_of_every_point(seed):
+    rng = np.random.default_rng(seed)
+    mesh = _notched(rng)
+    hull = mesh.convex_hull
+    pts = np.vstack(
+        [
+            trimesh.sample.sample_surface(hull, 800, seed=seed)[0],
+            trimesh.sample.sample_surface(mesh, 800, seed=seed)[0]
+            + rng.normal(size=(800, 3)) * 1e-4,
+        ]
+    )
+    d = Surface(mesh.triangles).distance(pts)[0]
+    out = ~inside(mesh.vertices, mesh.faces, pts)
+    want = float(np.where(d > 1e-12, d, 0.0)[out].max(initial=0.0))
+    assert _largest_outside(mesh, pts) == pytest.approx(want, rel=0, abs=1e-15)
