@@ -336,6 +336,7 @@ def plan_grasps(
     radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
     q_pair = grasp_quality(c.ang1, arm_pair, mu, radius)  # (m,) at the pads' centres
     found = []  # per level: (candidate indices, hand poses, clearances, level)
+    checks = _HandChecks(gripper, pieces)
     for lv, frac in enumerate(levels):
         T = _hand_poses(R, mid[pair], pad, frac * reach)
         if lv == 0:
@@ -348,7 +349,7 @@ def plan_grasps(
             todo = todo[reach[todo] > 0]
             q = q_pair[pair[todo]] * (1.0 - GRASP_DEPTH_WEIGHT * frac)
             todo = todo[~_dominated(found, pad, q_pair[pair], levels, T[todo], pad[todo], q)]
-        ok, clearance = _collision_free(T[todo], c.w[pair][todo], gripper, pieces)
+        ok, clearance = _collision_free(T[todo], c.w[pair][todo], gripper, checks)
         cand = todo[ok]
         if len(levels) > 1:
             table.cover(cand, frac * reach)
@@ -523,7 +524,7 @@ def _contact_pairs(mesh, normals, rng, n_samples: int, gripper: Gripper, mu: flo
 
 
 def _collision_free(
-    T: np.ndarray, w: np.ndarray, gripper: Gripper, pieces: Sequence[Piece]
+    T: np.ndarray, w: np.ndarray, gripper: Gripper, checks: _HandChecks
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 5: the hand poses ``T (n, 4, 4)`` (contact widths ``w (n,)``) whose palm and
     closing fingers miss the part; returns (kept indices, their clearance per side [m]).
@@ -531,17 +532,39 @@ def _collision_free(
     The fingers are checked over the stroke from width / 2 + JAW_CLEARANCE (where the jaw
     opens that far) and, for those that collide there, from width / 2 +
     JAW_CLEARANCE_MIN, down to GRASP_CLOSED_EPS off the contacts (one swept check each).
+    checks : the part's checkers (built once for all the depth levels).
     """
     closed = w / 2.0 + GRASP_CLOSED_EPS
-    palm = HandCollision(gripper, pieces)
-    ok = np.flatnonzero(~palm.collides(T, closed, fingers=False))
+    ok = np.flatnonzero(~checks.palm().collides(T, closed, fingers=False))
     clearance = np.zeros(len(T))
     for cl in (JAW_CLEARANCE, JAW_CLEARANCE_MIN):
         todo = ok[(clearance[ok] == 0.0) & (w[ok] + 2.0 * cl <= gripper.jaw_max + 1e-12)]
         if not len(todo):
             continue
-        hc = HandCollision(gripper, pieces, sweep=cl - GRASP_CLOSED_EPS)
-        free = todo[~hc.collides(T[todo], closed[todo], palm=False)]
+        free = todo[~checks.sweep(cl).collides(T[todo], closed[todo], palm=False)]
         clearance[free] = cl
     keep = np.flatnonzero(clearance > 0.0)
     return keep, clearance[keep]
+
+
+class _HandChecks:
+    """The hand checkers against one part's convex pieces, each built when first asked
+    for and then kept (building one converts every piece to coal): the palm at the
+    closed opening, and the fingers swept from a clearance [m] down to the contacts."""
+
+    def __init__(self, gripper: Gripper, pieces: Sequence[Piece]):
+        self.gripper, self.pieces = gripper, pieces
+        self._palm: HandCollision | None = None
+        self._sweeps: dict[float, HandCollision] = {}
+
+    def palm(self) -> HandCollision:
+        if self._palm is None:
+            self._palm = HandCollision(self.gripper, self.pieces)
+        return self._palm
+
+    def sweep(self, clearance: float) -> HandCollision:
+        if clearance not in self._sweeps:
+            self._sweeps[clearance] = HandCollision(
+                self.gripper, self.pieces, sweep=clearance - GRASP_CLOSED_EPS
+            )
+        return self._sweeps[clearance]

@@ -179,6 +179,11 @@ class HandCollision:
         if not use.any():
             return out
         req, res, eye, fns = self._req, self._res, self._eye, self._fns
+        # one transform object of each kind, set per pose (building one costs more than
+        # a GJK call)
+        tf_obs, tf_pos, tf_neg = coal.Transform3s(), coal.Transform3s(), coal.Transform3s()
+        tf_side = {0.0: eye, 1.0: tf_pos, -1.0: tf_neg}
+        shift = np.zeros(3)
         for s in range(0, n, _CHECK_BLOCK):
             blk = slice(s, min(s + _CHECK_BLOCK, n))
             cand = self._candidates(poses[blk], f[blk], use)
@@ -191,13 +196,11 @@ class HandCollision:
                 k = int(cand[a, 0])
                 T = poses[k]
                 Rt = T[:3, :3].T
-                tf_obs = coal.Transform3s(Rt, -Rt @ T[:3, 3])  # obstacle frame in the hand frame
-                fk = float(f[k])
-                tf_side = {
-                    0.0: eye,
-                    1.0: coal.Transform3s(np.array([0.0, fk, 0.0])),
-                    -1.0: coal.Transform3s(np.array([0.0, -fk, 0.0])),
-                }
+                tf_obs.setTransform(Rt, -Rt @ T[:3, 3])  # obstacle frame in the hand frame
+                shift[1] = f[k]
+                tf_pos.setTranslation(shift)
+                shift[1] = -f[k]
+                tf_neg.setTranslation(shift)
                 for i, j in cand[a:b, 1:].tolist():
                     res.clear()
                     self.gjk_calls += 1
