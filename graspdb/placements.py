@@ -104,6 +104,38 @@ def _facets(hull: trimesh.Trimesh) -> list[np.ndarray]:
     return groups
 
 
+def _wide_enough(HV: np.ndarray, normals: list, min_margin: float) -> np.ndarray:
+    """(f,) False for the facets (unit normals, f of them) whose support polygon is
+    provably too narrow for ``min_margin``: a point at distance r inside a convex polygon
+    has a disc of radius r in it, so the polygon's width along every in-plane direction
+    is at least 2 r, and the margin is at most half the smallest width measured. Two
+    in-plane directions are measured, over the hull vertices HV (v, 3) near the plane
+    (a wider tolerance than the polygon's: a superset, so a width never too small). A
+    finely tessellated curve has thousands of facets a fraction of a millimetre wide."""
+    if not normals:
+        return np.zeros(0, dtype=bool)
+    N = np.asarray(normals)  # (f, 3)
+    pick = np.eye(3)[np.argmin(np.abs(N), axis=1)]  # the axis least along each normal
+    u1 = np.cross(N, pick)
+    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
+    u2 = np.cross(N, u1)
+    out = np.ones(len(N), dtype=bool)
+    for s in range(0, len(N), _WIDTH_BLOCK):
+        blk = slice(s, s + _WIDTH_BLOCK)
+        h = HV @ N[blk].T  # (v, b)
+        on = h >= h.max(axis=0) - 2.0 * PLACEMENT_PLANE_TOL - 1e-12
+        width = np.full(h.shape[1], np.inf)
+        for u in (u1[blk], u2[blk]):
+            x = HV @ u.T
+            spread = np.where(on, x, -np.inf).max(axis=0) - np.where(on, x, np.inf).min(axis=0)
+            width = np.minimum(width, spread)
+        out[blk] = width / 2.0 >= min_margin - 1e-9
+    return out
+
+
+_WIDTH_BLOCK = 512  # facets per block of _wide_enough (memory: hull vertices x this)
+
+
 def stable_placements(
     mesh: trimesh.Trimesh, com: np.ndarray, min_margin: float = PLACEMENT_MIN_MARGIN
 ) -> PlacementSet:
@@ -151,11 +183,15 @@ def _stable_placements(
     if hull.volume <= 0:
         raise MeshError("the convex hull is flat")
     HV = np.asarray(hull.vertices, dtype=np.float64)
-    rows = []
+    normals = []
     for g in _facets(hull):
         w = np.asarray(hull.area_faces)[g]
         n = (np.asarray(hull.face_normals)[g] * w[:, None]).sum(axis=0)
-        n /= np.linalg.norm(n)
+        normals.append(n / np.linalg.norm(n))
+    rows = []
+    for n, wide in zip(normals, _wide_enough(HV, normals, min_margin), strict=True):
+        if not wide:  # its support polygon is too narrow for the margin (a CAD strip)
+            continue
         h = HV @ n
         on = HV[h >= h.max() - PLACEMENT_PLANE_TOL]
         R = rotation_to_down(n)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspdb import mesh_rays
+from assets.parts.make_parts import make_parts
+from graspdb import mesh_rays, placements
 from graspdb.piece_error import _below_edge, _largest_outside
 from graspdb.surface_distance import Surface, all_within, inside, medial_samples
 
@@ -135,3 +136,20 @@ def test_largest_outside_matches_the_winding_number_of_every_point(seed):
     out = ~inside(mesh.vertices, mesh.faces, pts)
     want = float(np.where(d > 1e-12, d, 0.0)[out].max(initial=0.0))
     assert _largest_outside(mesh, pts) == pytest.approx(want, rel=0, abs=1e-15)
+
+
+def test_narrow_facets_pruned_give_the_same_placements(monkeypatch):
+    from bench.cad_pair import plug, socket
+
+    shapes = [plug(segments=60), socket(segments=60), *make_parts().values()]
+    for mesh in shapes:
+        com = mesh.center_mass
+        got = placements._stable_placements(mesh, mesh.vertices, com, 0.003)
+        with monkeypatch.context() as m:
+            m.setattr(placements, "_wide_enough", lambda HV, n, mm: np.ones(len(n), bool))
+            want = placements._stable_placements(mesh, mesh.vertices, com, 0.003)
+        for field in ("part_in_table", "margin", "normal", "probability", "area"):
+            assert np.array_equal(getattr(got, field), getattr(want, field))
+    assert not placements._wide_enough(
+        plug(segments=60).convex_hull.vertices, [np.array([1.0, 0.0, 0.0])], 0.003
+    ).any()
