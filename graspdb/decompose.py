@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
@@ -246,14 +247,42 @@ def _near_convex(piece: trimesh.Trimesh) -> bool:
         return True
     near = tol.DECOMPOSE_NEAR_CONVEX
     n_, d_ = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
-    for s in range(0, len(piece.vertices), 4096):
-        gap = d_[None, :] - piece.vertices[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
+    deep = _maybe_deep(piece, hull, n_, d_, near)
+    for s in range(0, len(deep), 4096):
+        gap = d_[None, :] - deep[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
         if gap.min(axis=1).max() > near:
             return False
     # a hull face that is one of the piece's own faces is at distance 0 from it: only the
     # others' samples are measured (the same answer, without the queries)
     own = _own_faces(hull, piece)
     return all_within(piece.triangles, _hull_samples(hull, ~own), near)
+
+
+def _maybe_deep(piece, hull, n_, d_, near: float) -> np.ndarray:
+    """The piece's vertices (k, 3) that may lie deeper than ``near`` inside its hull
+    (faces' unit normals n_ (h, 3), offsets d_ (h,)): not the hull's own vertices (on a
+    hull plane), nor those within ``near`` of the plane of one of the hull faces nearest
+    them (their centroids'). A vertex is deeper only when every plane is farther."""
+    v = np.asarray(piece.vertices, dtype=np.float64)
+    on = _rows_in(v, np.asarray(hull.vertices, dtype=np.float64))
+    v = v[~on]
+    if not len(v):
+        return v
+    k = min(_NEAR_FACES, len(n_))
+    nn = cKDTree(hull.triangles_center).query(v, k=k)[1].reshape(len(v), k)
+    gap = d_[nn] - np.einsum("vj,vkj->vk", v, n_[nn])
+    return v[~(gap <= near).any(axis=1)]
+
+
+_NEAR_FACES = 8  # hull faces (nearest centroids) tried per vertex before all of them
+
+
+def _rows_in(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a),) True for the rows of a (n, 3) equal, bit for bit, to a row of b (m, 3)."""
+    pts = np.vstack([a, b])
+    _, ids = np.unique(pts, axis=0, return_inverse=True)
+    ids = ids.ravel()
+    return np.isin(ids[: len(a)], ids[len(a) :])
 
 
 def _own_faces(hull: trimesh.Trimesh, piece: trimesh.Trimesh) -> np.ndarray:
