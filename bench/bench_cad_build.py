@@ -1,12 +1,16 @@
 """The build of a CAD-like plug and socket (10k triangles each), stage by stage.
 
     python -m bench.bench_cad_build [--segments 240] [--clearance 0.1] [--repeat 1]
+                                    [--per-part]
 
 Generates the pair (``bench.cad_pair``: a headed pin through a block's chamfered bore,
 0.1 mm clearance), runs the whole ``graspdb build --task`` on a fresh database under
 cProfile (process time, so other load on a shared machine counts less), and prints
 each stage's cumulative CPU seconds and its share of the build, then the wall and CPU
-totals and the parts' piece counts and fidelity. Nothing asserts times.
+totals and the parts' piece counts and fidelity. ``--per-part`` first builds each part
+alone (load, repair, pieces, placements, grasps for the Panda's hand: what ``graspdb
+build`` stores for it, no database, no pair) and prints its wall and CPU seconds, and
+its stages' CPU seconds. Nothing asserts times.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ STAGES = (
     ("load + repair (per part)", "graspdb/parts.py", "parse_part"),
     ("convex pieces: exact split", "graspdb/decompose.py", "exact_pieces"),
     ("convex pieces: coacd", "graspdb/decompose.py", "_coacd"),
-    ("convex pieces: excess/deficit", "graspdb/decompose.py", "piece_error"),
+    ("convex pieces: excess/deficit", "graspdb/piece_error.py", "piece_error"),
     ("stable placements", "graspdb/placements.py", "stable_placements"),
     ("grasps (all)", "graspdb/grasps.py", "plan_grasps"),
     ("  grasps: contact pairs", "graspdb/grasps.py", "_contact_pairs"),
@@ -70,14 +74,66 @@ def run_once(task: Path, db: Path) -> tuple[pstats.Stats, float, float]:
     return pstats.Stats(prof), wall, cpu
 
 
+def per_part(task: Path) -> None:
+    """Each part of the pair built alone: wall and CPU seconds, and per stage."""
+    from graspdb import decompose, grasps, partrows, placements
+    from graspdb.gripper import load_gripper
+    from graspdb.parts import load_part
+
+    cpu: dict[str, float] = {}
+
+    def timed(mod, name: str, label: str) -> None:
+        fn = getattr(mod, name)
+
+        def wrapper(*a, **k):
+            t = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                cpu[label] = cpu.get(label, 0.0) + time.process_time() - t
+
+        setattr(mod, name, wrapper)
+
+    stages = (
+        (decompose, "exact_pieces", "exact split"),
+        (decompose, "piece_error", "piece error"),
+        (partrows, "stable_placements", "placements"),
+        (grasps, "_contact_pairs", "contact pairs"),
+        (grasps, "_collision_free", "hand collision"),
+        (partrows, "plan_grasps", "grasps"),
+        (partrows, "grasps_clearing_table", "clearing table"),
+    )
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in stages]
+    for mod, name, label in stages:
+        timed(mod, name, label)
+    try:
+        gripper = load_gripper("panda_hand")
+        for name in ("plug", "socket"):
+            cpu.clear()
+            wall, c0 = time.perf_counter(), time.process_time()
+            part = load_part(task.parent / f"{name}.stl", name)
+            cpu["load + repair"] = time.process_time() - c0
+            partrows.part_rows(part, gripper, partrows.BuildParams())
+            wall, c = time.perf_counter() - wall, time.process_time() - c0
+            split = ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
+            print(f"part {name}: wall {wall:.1f} s, CPU {c:.1f} s ({split})")
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+        placements._RECENT.clear()  # the full build below computes its own
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--segments", type=int, default=240)
     ap.add_argument("--clearance", type=float, default=0.1, help="[mm]")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--per-part", action="store_true", help="first build each part alone")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         task = write(Path(tmp), args.clearance, args.segments)
+        if args.per_part:
+            per_part(task)
         for k in range(args.repeat):
             db = Path(tmp) / f"g{k}.sqlite"
             stats, wall, cpu = run_once(task, db)
