@@ -122,10 +122,13 @@ class HandCollision:
         R, t = poses[:, :3, :3], poses[:, :3, 3]
         sy = finger[:, None] * self._sides[None, pid]  # (n, p) finger shift along hand y
         g = self.margin + 1e-9
-        # obstacle boxes in each hand frame, R^T (v - t): boxes vs the hand pieces' boxes
-        ov = (self._obs_v[None] - t[:, None, :]) @ R  # row vectors: (v - t)^T R
-        olo = np.minimum.reduceat(ov, self._obs_start, axis=1)  # (n, o, 3)
-        ohi = np.maximum.reduceat(ov, self._obs_start, axis=1)
+        # obstacle boxes in each hand frame, R^T (v - t): boxes vs the hand pieces' boxes.
+        # A box's extreme corner along each axis takes each coordinate's extreme product
+        # (the sum is separable, rounding monotonic): its corners' bounds, without them
+        # (as the corners' matrix product gives them, to its rounding: 1e-17 m).
+        olo, ohi = _moved_box(
+            self._obs_lo[None] - t[:, None, :], self._obs_hi[None] - t[:, None, :], R
+        )
         hlo = np.repeat(self._hand_lo[None, pid], len(poses), axis=0)
         hhi = np.repeat(self._hand_hi[None, pid], len(poses), axis=0)
         hlo[:, :, 1] += sy
@@ -135,11 +138,11 @@ class HandCollision:
             axis=3,
         )  # (n, p, o)
         # hand boxes in the obstacles' frame, R v + t (+ finger shift along R's y column)
-        corners = self._hand_v.reshape(-1, 8, 3)[pid].reshape(-1, 3)
-        hv = corners[None] @ R.transpose(0, 2, 1) + t[:, None, :]
-        starts = np.arange(0, len(corners), 8)
-        plo = np.minimum.reduceat(hv, starts, axis=1)  # (n, p, 3)
-        phi = np.maximum.reduceat(hv, starts, axis=1)
+        RT = R.transpose(0, 2, 1)
+        zero = np.zeros((len(poses), len(pid), 3))
+        plo, phi = _moved_box(self._hand_lo[pid][None] + zero, self._hand_hi[pid][None] + zero, RT)
+        plo += t[:, None, :]  # (n, p, 3)
+        phi += t[:, None, :]
         shift = sy[:, :, None] * R[:, None, :, 1]  # (n, p, 3)
         plo += shift
         phi += shift
@@ -208,6 +211,19 @@ class HandCollision:
                         out[k] = True
                         break
         return out
+
+
+def _moved_box(lo: np.ndarray, hi: np.ndarray, R: np.ndarray):
+    """Bounds (n, b, 3) of the boxes [lo, hi] (n, b, 3) mapped by the row vectors' ``x @
+    R[n]`` (R (n, 3, 3)): per output axis k, the sum over i of the smaller (larger) of
+    lo_i R_ik and hi_i R_ik, the value at the box's extreme corner."""
+    a = lo[:, :, :, None] * R[:, None, :, :]  # (n, b, i, k)
+    b = hi[:, :, :, None] * R[:, None, :, :]
+    low, high = np.minimum(a, b), np.maximum(a, b)
+    return (
+        low[:, :, 0] + low[:, :, 1] + low[:, :, 2],
+        high[:, :, 0] + high[:, :, 1] + high[:, :, 2],
+    )
 
 
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ import trimesh
 
 from assets.parts.make_parts import make_parts
 from graspdb import mesh_rays, placements
+from graspdb.hand import _moved_box, box_corners
 from graspdb.piece_error import _below_edge, _largest_outside
 from graspdb.surface_distance import Surface, all_within, inside, medial_samples
 
@@ -153,3 +154,25 @@ def test_narrow_facets_pruned_give_the_same_placements(monkeypatch):
     assert not placements._wide_enough(
         plug(segments=60).convex_hull.vertices, [np.array([1.0, 0.0, 0.0])], 0.003
     ).any()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_moved_box_is_the_bounds_of_the_moved_corners(seed):
+    rng = np.random.default_rng(seed)
+    n, b = 200, 7
+    lo = rng.uniform(-0.05, 0.05, (n, b, 3))
+    hi = lo + rng.uniform(0.0, 0.03, (n, b, 3))
+    q = rng.normal(size=(n, 4))
+    R = np.array(
+        [trimesh.transformations.quaternion_matrix(x / np.linalg.norm(x))[:3, :3] for x in q]
+    )
+    got_lo, got_hi = _moved_box(lo, hi, R)
+    corners = box_corners(lo.reshape(-1, 3), hi.reshape(-1, 3)).reshape(n, b * 8, 3)
+    # the corners moved with the products summed in order: the same numbers, bit for bit
+    moved = np.einsum("nci,nik->nck", corners, R).reshape(n, b, 8, 3)
+    assert np.array_equal(got_lo, moved.min(axis=2))
+    assert np.array_equal(got_hi, moved.max(axis=2))
+    # as the checker did (a matrix product: its own rounding, 1e-17 m here, far below
+    # the 1e-9 m slack of the boxes' comparisons)
+    moved = (corners @ R).reshape(n, b, 8, 3)
+    assert np.abs(got_lo - moved.min(axis=2)).max() < 1e-15
