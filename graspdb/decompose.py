@@ -344,9 +344,10 @@ def exact_pieces(mesh: trimesh.Trimesh) -> list | None:
             done.append(m)
             continue
         n, d = plane
-        halves = _manifold(m).split_by_plane(tuple(float(x) for x in n), d)
+        solid = _manifold(m)
+        halves = solid.split_by_plane(tuple(float(x) for x in n), d)
         comps = [c for half in halves for c in half.decompose()]
-        whole = _manifold(m).volume()
+        whole = solid.volume()
         ok = all(c.status().name == "NoError" for c in comps)
         if not ok or abs(sum(c.volume() for c in comps) - whole) > 1e-9 * whole:
             # manifold3d's split was measured to lose volume in some degenerate spots
