@@ -183,6 +183,50 @@ def _best_plane(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float] | None:
     return None
 
 
+def _line_scores_exact(a, b, mid, n_, d_) -> tuple[np.ndarray, np.ndarray]:
+    """Per candidate (columns of n_ (3, k), d_ (k,)): the lines (l, 3 ends a, b) on its
+    plane, and the fewer of the other lines' midpoints on either side: (k,) int each."""
+    eps = tol.DECOMPOSE_PLANE_TOL
+    on = (np.abs(a @ n_ - d_) < eps) & (np.abs(b @ n_ - d_) < eps)
+    side = mid @ n_ - d_
+    return on.sum(axis=0), np.minimum(
+        ((side > eps) & ~on).sum(axis=0), ((side < -eps) & ~on).sum(axis=0)
+    )
+
+
+def _line_scores(a, b, mid, normals, offsets) -> tuple[np.ndarray, np.ndarray]:
+    """``_line_scores_exact`` of every candidate (normals (k, 3), offsets (k,)), by chunks
+    of 512, with the same answers: only the midpoints' products are computed for all
+    (lines x candidates). A line on a plane has its midpoint within eps (+ rounding, far
+    below ``slack``) of it, so the end points are tested only where the midpoint is that
+    close (a few per plane). Their products are taken one by one (rounding may differ
+    from the matrix product's by far less than ``slack``): a chunk with one within
+    ``slack`` of eps is computed as before, whole."""
+    eps = tol.DECOMPOSE_PLANE_TOL
+    scale = np.abs(np.vstack([a, b])).max(initial=0.0) * 3 + np.abs(offsets).max(initial=0.0)
+    slack = 1e-12 + 64 * np.finfo(np.float64).eps * scale
+    score = np.zeros(len(normals), dtype=np.int64)
+    smaller = np.zeros(len(normals), dtype=np.int64)
+    for s in range(0, len(normals), 512):  # chunks: lines x candidates stays small
+        n_, d_ = normals[s : s + 512].T, offsets[s : s + 512]
+        side = mid @ n_ - d_
+        r, c = np.nonzero(np.abs(side) < eps + slack)
+        pa = np.einsum("ij,ij->i", a[r], n_.T[c]) - d_[c]
+        pb = np.einsum("ij,ij->i", b[r], n_.T[c]) - d_[c]
+        if (np.abs(np.abs(pa) - eps) <= slack).any() or (np.abs(np.abs(pb) - eps) <= slack).any():
+            score[s : s + 512], smaller[s : s + 512] = _line_scores_exact(a, b, mid, n_, d_)
+            continue
+        on = (np.abs(pa) < eps) & (np.abs(pb) < eps)
+        r, c = r[on], c[on]
+        k = n_.shape[1]
+        score[s : s + 512] = np.bincount(c, minlength=k)
+        sv = side[r, c]
+        pos = (side > eps).sum(axis=0) - np.bincount(c[sv > eps], minlength=k)
+        neg = (side < -eps).sum(axis=0) - np.bincount(c[sv < -eps], minlength=k)
+        smaller[s : s + 512] = np.minimum(pos, neg)
+    return score, smaller
+
+
 def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None:
     """The best of the candidate planes ``cands`` (normals, offsets, face) that may cut
     (ranked as ``_best_plane`` says), or None. e : the reflex edges, line : their line
@@ -191,16 +235,7 @@ def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None
     a, b, mid = lines
     normals, offsets, face = cands
     eps = tol.DECOMPOSE_PLANE_TOL
-    score = np.zeros(len(normals), dtype=np.int64)
-    smaller = np.zeros(len(normals), dtype=np.int64)
-    for s in range(0, len(normals), 512):  # chunks: lines x candidates stays small
-        n_, d_ = normals[s : s + 512].T, offsets[s : s + 512]
-        on = (np.abs(a @ n_ - d_) < eps) & (np.abs(b @ n_ - d_) < eps)
-        score[s : s + 512] = on.sum(axis=0)
-        side = mid @ n_ - d_
-        smaller[s : s + 512] = np.minimum(
-            ((side > eps) & ~on).sum(axis=0), ((side < -eps) & ~on).sum(axis=0)
-        )
+    score, smaller = _line_scores(a, b, mid, normals, offsets)
     score = np.where(face & (score < 3), 0, score)
     order = np.lexsort((np.arange(len(score)), -smaller, -score))
     order = order[score[order] > 0]

@@ -176,3 +176,43 @@ def test_moved_box_is_the_bounds_of_the_moved_corners(seed):
     # the 1e-9 m slack of the boxes' comparisons)
     moved = (corners @ R).reshape(n, b, 8, 3)
     assert np.abs(got_lo - moved.min(axis=2)).max() < 1e-15
+
+
+def _scores_by_chunks(a, b, mid, normals, offsets):
+    from graspdb.decompose import _line_scores_exact
+
+    got = [
+        _line_scores_exact(a, b, mid, normals[s : s + 512].T, offsets[s : s + 512])
+        for s in range(0, len(normals), 512)
+    ]
+    return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_line_scores_match_every_product(seed, monkeypatch):
+    from bench.cad_pair import socket
+    from graspdb import decompose
+
+    rng = np.random.default_rng(seed)
+    mesh = socket(segments=int(rng.integers(60, 120)))
+    e, f = decompose.reflex_edges(mesh)
+    p0, p1 = mesh.vertices[e[:, 0]], mesh.vertices[e[:, 1]]
+    a, b, mid = p0, p1, (p0 + p1) / 2
+    normals, offsets, _ = decompose._candidates(mesh, e, f, bool(seed % 2))
+    # and planes whose offsets put end points at eps from them (the exact fallback's case)
+    # or just inside or outside it
+    k = rng.integers(0, len(normals), 600)
+    eps = decompose.tol.DECOMPOSE_PLANE_TOL
+    shift = rng.choice([eps, -eps, 0.999 * eps, 1.001 * eps, 0.5 * eps], 600)
+    shifted = (normals[k], offsets[k] + shift)
+    exact = []
+    slow = decompose._line_scores_exact
+    monkeypatch.setattr(decompose, "_line_scores_exact", lambda *x: exact.append(1) or slow(*x))
+    for n_, d_, fallback in ((normals, offsets, False), (*shifted, True)):
+        exact.clear()
+        got = decompose._line_scores(a, b, mid, n_, d_)
+        assert bool(exact) == fallback  # the fast path, then the exact one, are tested
+        want = _scores_by_chunks(a, b, mid, n_, d_)
+        assert (want[0] > 0).sum() > 100
+        for g, w in zip(got, want, strict=True):
+            assert np.array_equal(g, w)
