@@ -122,22 +122,8 @@ class HandCollision:
         R, t = poses[:, :3, :3], poses[:, :3, 3]
         sy = finger[:, None] * self._sides[None, pid]  # (n, p) finger shift along hand y
         g = self.margin + 1e-9
-        # obstacle boxes in each hand frame, R^T (v - t): boxes vs the hand pieces' boxes.
-        # A box's extreme corner along each axis takes each coordinate's extreme product
-        # (the sum is separable, rounding monotonic): its corners' bounds, without them
-        # (as the corners' matrix product gives them, to its rounding: 1e-17 m).
-        olo, ohi = _moved_box(
-            self._obs_lo[None] - t[:, None, :], self._obs_hi[None] - t[:, None, :], R
-        )
-        hlo = np.repeat(self._hand_lo[None, pid], len(poses), axis=0)
-        hhi = np.repeat(self._hand_hi[None, pid], len(poses), axis=0)
-        hlo[:, :, 1] += sy
-        hhi[:, :, 1] += sy
-        near = np.all(
-            (hlo[:, :, None, :] <= ohi[:, None] + g) & (olo[:, None] <= hhi[:, :, None, :] + g),
-            axis=3,
-        )  # (n, p, o)
-        # hand boxes in the obstacles' frame, R v + t (+ finger shift along R's y column)
+        # hand boxes in the obstacles' frame, R v + t (+ finger shift along R's y column):
+        # (n, p) boxes, the cheap test, first
         RT = R.transpose(0, 2, 1)
         zero = np.zeros((len(poses), len(pid), 3))
         plo, phi = _moved_box(self._hand_lo[pid][None] + zero, self._hand_hi[pid][None] + zero, RT)
@@ -146,11 +132,28 @@ class HandCollision:
         shift = sy[:, :, None] * R[:, None, :, 1]  # (n, p, 3)
         plo += shift
         phi += shift
-        near &= np.all(
+        near = np.all(
             (plo[:, :, None, :] <= self._obs_hi[None, None] + g)
             & (self._obs_lo[None, None] <= phi[:, :, None, :] + g),
             axis=3,
-        )
+        )  # (n, p, o)
+        # obstacle boxes in each hand frame, R^T (v - t), vs the hand pieces' boxes: only
+        # the (pose, obstacle) pairs left (elementwise, so the same bounds as for all).
+        # A box's extreme corner along each axis takes each coordinate's extreme product
+        # (the sum is separable, rounding monotonic): its corners' bounds, without them
+        # (as the corners' matrix product gives them, to its rounding: 1e-17 m).
+        k, jp, o = np.nonzero(near)
+        if len(k):
+            pair, inv = np.unique(k * len(self._obs_lo) + o, return_inverse=True)
+            pk, po = pair // len(self._obs_lo), pair % len(self._obs_lo)
+            olo, ohi = _moved_box(
+                (self._obs_lo[po] - t[pk])[:, None], (self._obs_hi[po] - t[pk])[:, None], R[pk]
+            )
+            olo, ohi = olo[inv, 0], ohi[inv, 0]  # (c, 3)
+            hlo, hhi = self._hand_lo[pid[jp]], self._hand_hi[pid[jp]]
+            hlo[:, 1] += sy[k, jp]
+            hhi[:, 1] += sy[k, jp]
+            near[k, jp, o] = np.all((hlo <= ohi + g) & (olo <= hhi + g), axis=1)
         rows = np.argwhere(near)
         rows[:, 1] = pid[rows[:, 1]]  # back to the hand's piece numbers
         return rows

@@ -216,3 +216,130 @@ def test_line_scores_match_every_product(seed, monkeypatch):
         assert (want[0] > 0).sum() > 100
         for g, w in zip(got, want, strict=True):
             assert np.array_equal(g, w)
+
+
+def _rotations(rng, n, spread=None):
+    """n random rotation matrices (n, 3, 3), from unit quaternions (spread: about this
+    angle [rad] from the identity)."""
+    q = rng.normal(size=(n, 4))
+    if spread is not None:
+        q[:, 0], q[:, 1:] = 1.0, q[:, 1:] * spread / 2
+    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def _all_box_pairs(hc, poses, finger, use):
+    """Both box tests on every (pose, hand piece, obstacle piece): what _candidates did."""
+    pid = np.flatnonzero(use)
+    R, t = poses[:, :3, :3], poses[:, :3, 3]
+    sy = finger[:, None] * hc._sides[None, pid]
+    g = hc.margin + 1e-9
+    olo, ohi = _moved_box(hc._obs_lo[None] - t[:, None, :], hc._obs_hi[None] - t[:, None, :], R)
+    hlo = np.repeat(hc._hand_lo[None, pid], len(poses), axis=0)
+    hhi = np.repeat(hc._hand_hi[None, pid], len(poses), axis=0)
+    hlo[:, :, 1] += sy
+    hhi[:, :, 1] += sy
+    near = np.all(
+        (hlo[:, :, None, :] <= ohi[:, None] + g) & (olo[:, None] <= hhi[:, :, None, :] + g), axis=3
+    )
+    zero = np.zeros((len(poses), len(pid), 3))
+    RT = R.transpose(0, 2, 1)
+    plo, phi = _moved_box(hc._hand_lo[pid][None] + zero, hc._hand_hi[pid][None] + zero, RT)
+    shift = sy[:, :, None] * R[:, None, :, 1]
+    plo, phi = plo + t[:, None, :] + shift, phi + t[:, None, :] + shift
+    return near, (plo, phi)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_hand_candidates_match_both_box_tests_on_every_pair(seed):
+    from graspdb.gripper import load_gripper
+    from graspdb.hand import HandCollision
+
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    for _ in range(30):  # tilted blocks and slabs around the origin
+        box = trimesh.creation.box(rng.uniform(0.002, 0.03, 3))
+        T = np.eye(4)
+        T[:3, :3] = _rotations(rng, 1)[0]
+        T[:3, 3] = rng.uniform(-0.04, 0.04, 3)
+        obstacles.append((box.apply_transform(T).vertices, box.faces))
+    n = 2000
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = _rotations(rng, n)
+    poses[:, :3, 3] = rng.uniform(-0.06, 0.06, (n, 3)) - 0.07 * poses[:, :3, 2]
+    finger = rng.uniform(0.0, 0.04, n)
+    for margin, sweep in ((0.0, 0.0), (0.002, 0.01)):
+        hc = HandCollision(load_gripper("panda_hand"), obstacles, margin=margin, sweep=sweep)
+        for use in (np.ones(len(hc._sides), bool), hc._sides != 0):
+            got = hc._candidates(poses, finger, use)
+            near, (plo, phi) = _all_box_pairs(hc, poses, finger, use)
+            g = margin + 1e-9
+            near &= np.all(
+                (plo[:, :, None, :] <= hc._obs_hi[None, None] + g)
+                & (hc._obs_lo[None, None] <= phi[:, :, None, :] + g),
+                axis=3,
+            )
+            want = np.argwhere(near)
+            want[:, 1] = np.flatnonzero(use)[want[:, 1]]
+            assert len(want) > 100
+            assert np.array_equal(got, want)
+
+
+def _dominated_all_tests(found, pad, q_cand, levels, T, pad_t, q):
+    """_dominated with every test on every pair the tree gives: what it computed before."""
+    import math
+
+    from scipy.spatial import cKDTree
+
+    from graspdb import grasps
+
+    idx = np.concatenate([f[0] for f in found])
+    F = np.concatenate([f[1] for f in found])
+    lv = levels[np.concatenate([f[3] for f in found])]
+    fq = q_cand[idx] * (1.0 - grasps.GRASP_DEPTH_WEIGHT * lv)
+    fc = F[:, :3, 3] + np.einsum("nij,nj->ni", F[:, :3, :3], pad[idx])
+    cc = T[:, :3, 3] + np.einsum("nij,nj->ni", T[:, :3, :3], pad_t)
+    hits = cKDTree(grasps._embed(fc, F[:, :3, :3]), balanced_tree=False).sparse_distance_matrix(
+        cKDTree(grasps._embed(cc, T[:, :3, :3]), balanced_tree=False),
+        math.sqrt(2.0) * (1 + 1e-9),
+        output_type="ndarray",
+    )
+    i, j = hits["i"].astype(np.int64), hits["j"].astype(np.int64)
+    near = np.einsum("ki,ki->k", fc[i] - cc[j], fc[i] - cc[j]) < grasps.GRASP_DEDUP_POS**2
+    tr = np.einsum("kab,kab->k", F[i, :3, :3], T[j, :3, :3])
+    near &= ((tr - 1.0) / 2.0 > math.cos(grasps.GRASP_DEDUP_ANG)) & (fq[i] >= q[j])
+    out = np.zeros(len(T), dtype=bool)
+    out[j[near]] = True
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_dominated_matches_every_test_on_every_pair(seed):
+    from graspdb.grasps import _dominated
+
+    rng = np.random.default_rng(seed)
+    bases = _rotations(rng, 6)
+
+    def hands(n):
+        # few orientations, jittered: many pairs near the angle and position bounds
+        T = np.tile(np.eye(4), (n, 1, 1))
+        base = bases[rng.integers(0, 6, n)]
+        T[:, :3, :3] = base @ _rotations(rng, n, spread=0.05)
+        T[:, :3, 3] = rng.uniform(-0.003, 0.003, (n, 3))
+        return T
+
+    N, levels = 400, np.array([0.0, 0.01, 0.02])
+    pad, q_cand = rng.uniform(-0.002, 0.002, (N, 3)), rng.random(N)
+    found = [(rng.integers(0, N, 150), hands(150), None, np.full(150, lv)) for lv in (1, 2)]
+    T, pad_t, q = hands(500), rng.uniform(-0.002, 0.002, (500, 3)), rng.random(500)
+    got = _dominated(found, pad, q_cand, levels, T, pad_t, q)
+    want = _dominated_all_tests(found, pad, q_cand, levels, T, pad_t, q)
+    assert 20 < want.sum() < 480
+    assert np.array_equal(got, want)
