@@ -434,8 +434,10 @@ def _dominated(found, pad, q_cand, levels, T, pad_t, q) -> np.ndarray:
     )
     i, j = hits["i"].astype(np.int64), hits["j"].astype(np.int64)
     near = np.einsum("ki,ki->k", fc[i] - cc[j], fc[i] - cc[j]) < GRASP_DEDUP_POS**2
+    near &= fq[i] >= q[j]
+    i, j = i[near], j[near]  # the rotations' test only on the pairs left (elementwise)
     tr = np.einsum("kab,kab->k", F[i, :3, :3], T[j, :3, :3])
-    near &= ((tr - 1.0) / 2.0 > math.cos(GRASP_DEDUP_ANG)) & (fq[i] >= q[j])
+    near = (tr - 1.0) / 2.0 > math.cos(GRASP_DEDUP_ANG)
     out = np.zeros(len(T), dtype=bool)
     out[j[near]] = True
     return out
