@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
@@ -182,6 +183,50 @@ def _best_plane(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float] | None:
     return None
 
 
+def _line_scores_exact(a, b, mid, n_, d_) -> tuple[np.ndarray, np.ndarray]:
+    """Per candidate (columns of n_ (3, k), d_ (k,)): the lines (l, 3 ends a, b) on its
+    plane, and the fewer of the other lines' midpoints on either side: (k,) int each."""
+    eps = tol.DECOMPOSE_PLANE_TOL
+    on = (np.abs(a @ n_ - d_) < eps) & (np.abs(b @ n_ - d_) < eps)
+    side = mid @ n_ - d_
+    return on.sum(axis=0), np.minimum(
+        ((side > eps) & ~on).sum(axis=0), ((side < -eps) & ~on).sum(axis=0)
+    )
+
+
+def _line_scores(a, b, mid, normals, offsets) -> tuple[np.ndarray, np.ndarray]:
+    """``_line_scores_exact`` of every candidate (normals (k, 3), offsets (k,)), by chunks
+    of 512, with the same answers: only the midpoints' products are computed for all
+    (lines x candidates). A line on a plane has its midpoint within eps (+ rounding, far
+    below ``slack``) of it, so the end points are tested only where the midpoint is that
+    close (a few per plane). Their products are taken one by one (rounding may differ
+    from the matrix product's by far less than ``slack``): a chunk with one within
+    ``slack`` of eps is computed as before, whole."""
+    eps = tol.DECOMPOSE_PLANE_TOL
+    scale = np.abs(np.vstack([a, b])).max(initial=0.0) * 3 + np.abs(offsets).max(initial=0.0)
+    slack = 1e-12 + 64 * np.finfo(np.float64).eps * scale
+    score = np.zeros(len(normals), dtype=np.int64)
+    smaller = np.zeros(len(normals), dtype=np.int64)
+    for s in range(0, len(normals), 512):  # chunks: lines x candidates stays small
+        n_, d_ = normals[s : s + 512].T, offsets[s : s + 512]
+        side = mid @ n_ - d_
+        r, c = np.nonzero(np.abs(side) < eps + slack)
+        pa = np.einsum("ij,ij->i", a[r], n_.T[c]) - d_[c]
+        pb = np.einsum("ij,ij->i", b[r], n_.T[c]) - d_[c]
+        if (np.abs(np.abs(pa) - eps) <= slack).any() or (np.abs(np.abs(pb) - eps) <= slack).any():
+            score[s : s + 512], smaller[s : s + 512] = _line_scores_exact(a, b, mid, n_, d_)
+            continue
+        on = (np.abs(pa) < eps) & (np.abs(pb) < eps)
+        r, c = r[on], c[on]
+        k = n_.shape[1]
+        score[s : s + 512] = np.bincount(c, minlength=k)
+        sv = side[r, c]
+        pos = (side > eps).sum(axis=0) - np.bincount(c[sv > eps], minlength=k)
+        neg = (side < -eps).sum(axis=0) - np.bincount(c[sv < -eps], minlength=k)
+        smaller[s : s + 512] = np.minimum(pos, neg)
+    return score, smaller
+
+
 def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None:
     """The best of the candidate planes ``cands`` (normals, offsets, face) that may cut
     (ranked as ``_best_plane`` says), or None. e : the reflex edges, line : their line
@@ -190,16 +235,7 @@ def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None
     a, b, mid = lines
     normals, offsets, face = cands
     eps = tol.DECOMPOSE_PLANE_TOL
-    score = np.zeros(len(normals), dtype=np.int64)
-    smaller = np.zeros(len(normals), dtype=np.int64)
-    for s in range(0, len(normals), 512):  # chunks: lines x candidates stays small
-        n_, d_ = normals[s : s + 512].T, offsets[s : s + 512]
-        on = (np.abs(a @ n_ - d_) < eps) & (np.abs(b @ n_ - d_) < eps)
-        score[s : s + 512] = on.sum(axis=0)
-        side = mid @ n_ - d_
-        smaller[s : s + 512] = np.minimum(
-            ((side > eps) & ~on).sum(axis=0), ((side < -eps) & ~on).sum(axis=0)
-        )
+    score, smaller = _line_scores(a, b, mid, normals, offsets)
     score = np.where(face & (score < 3), 0, score)
     order = np.lexsort((np.arange(len(score)), -smaller, -score))
     order = order[score[order] > 0]
@@ -246,14 +282,42 @@ def _near_convex(piece: trimesh.Trimesh) -> bool:
         return True
     near = tol.DECOMPOSE_NEAR_CONVEX
     n_, d_ = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
-    for s in range(0, len(piece.vertices), 4096):
-        gap = d_[None, :] - piece.vertices[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
+    deep = _maybe_deep(piece, hull, n_, d_, near)
+    for s in range(0, len(deep), 4096):
+        gap = d_[None, :] - deep[s : s + 4096] @ n_.T  # (k, faces) >= 0 inside
         if gap.min(axis=1).max() > near:
             return False
     # a hull face that is one of the piece's own faces is at distance 0 from it: only the
     # others' samples are measured (the same answer, without the queries)
     own = _own_faces(hull, piece)
     return all_within(piece.triangles, _hull_samples(hull, ~own), near)
+
+
+def _maybe_deep(piece, hull, n_, d_, near: float) -> np.ndarray:
+    """The piece's vertices (k, 3) that may lie deeper than ``near`` inside its hull
+    (faces' unit normals n_ (h, 3), offsets d_ (h,)): not the hull's own vertices (on a
+    hull plane), nor those within ``near`` of the plane of one of the hull faces nearest
+    them (their centroids'). A vertex is deeper only when every plane is farther."""
+    v = np.asarray(piece.vertices, dtype=np.float64)
+    on = _rows_in(v, np.asarray(hull.vertices, dtype=np.float64))
+    v = v[~on]
+    if not len(v):
+        return v
+    k = min(_NEAR_FACES, len(n_))
+    nn = cKDTree(hull.triangles_center).query(v, k=k)[1].reshape(len(v), k)
+    gap = d_[nn] - np.einsum("vj,vkj->vk", v, n_[nn])
+    return v[~(gap <= near).any(axis=1)]
+
+
+_NEAR_FACES = 8  # hull faces (nearest centroids) tried per vertex before all of them
+
+
+def _rows_in(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a),) True for the rows of a (n, 3) equal, bit for bit, to a row of b (m, 3)."""
+    pts = np.vstack([a, b])
+    _, ids = np.unique(pts, axis=0, return_inverse=True)
+    ids = ids.ravel()
+    return np.isin(ids[: len(a)], ids[len(a) :])
 
 
 def _own_faces(hull: trimesh.Trimesh, piece: trimesh.Trimesh) -> np.ndarray:
@@ -315,9 +379,10 @@ def exact_pieces(mesh: trimesh.Trimesh) -> list | None:
             done.append(m)
             continue
         n, d = plane
-        halves = _manifold(m).split_by_plane(tuple(float(x) for x in n), d)
+        solid = _manifold(m)
+        halves = solid.split_by_plane(tuple(float(x) for x in n), d)
         comps = [c for half in halves for c in half.decompose()]
-        whole = _manifold(m).volume()
+        whole = solid.volume()
         ok = all(c.status().name == "NoError" for c in comps)
         if not ok or abs(sum(c.volume() for c in comps) - whole) > 1e-9 * whole:
             # manifold3d's split was measured to lose volume in some degenerate spots

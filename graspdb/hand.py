@@ -122,32 +122,38 @@ class HandCollision:
         R, t = poses[:, :3, :3], poses[:, :3, 3]
         sy = finger[:, None] * self._sides[None, pid]  # (n, p) finger shift along hand y
         g = self.margin + 1e-9
-        # obstacle boxes in each hand frame, R^T (v - t): boxes vs the hand pieces' boxes
-        ov = (self._obs_v[None] - t[:, None, :]) @ R  # row vectors: (v - t)^T R
-        olo = np.minimum.reduceat(ov, self._obs_start, axis=1)  # (n, o, 3)
-        ohi = np.maximum.reduceat(ov, self._obs_start, axis=1)
-        hlo = np.repeat(self._hand_lo[None, pid], len(poses), axis=0)
-        hhi = np.repeat(self._hand_hi[None, pid], len(poses), axis=0)
-        hlo[:, :, 1] += sy
-        hhi[:, :, 1] += sy
-        near = np.all(
-            (hlo[:, :, None, :] <= ohi[:, None] + g) & (olo[:, None] <= hhi[:, :, None, :] + g),
-            axis=3,
-        )  # (n, p, o)
-        # hand boxes in the obstacles' frame, R v + t (+ finger shift along R's y column)
-        corners = self._hand_v.reshape(-1, 8, 3)[pid].reshape(-1, 3)
-        hv = corners[None] @ R.transpose(0, 2, 1) + t[:, None, :]
-        starts = np.arange(0, len(corners), 8)
-        plo = np.minimum.reduceat(hv, starts, axis=1)  # (n, p, 3)
-        phi = np.maximum.reduceat(hv, starts, axis=1)
+        # hand boxes in the obstacles' frame, R v + t (+ finger shift along R's y column):
+        # (n, p) boxes, the cheap test, first
+        RT = R.transpose(0, 2, 1)
+        zero = np.zeros((len(poses), len(pid), 3))
+        plo, phi = _moved_box(self._hand_lo[pid][None] + zero, self._hand_hi[pid][None] + zero, RT)
+        plo += t[:, None, :]  # (n, p, 3)
+        phi += t[:, None, :]
         shift = sy[:, :, None] * R[:, None, :, 1]  # (n, p, 3)
         plo += shift
         phi += shift
-        near &= np.all(
+        near = np.all(
             (plo[:, :, None, :] <= self._obs_hi[None, None] + g)
             & (self._obs_lo[None, None] <= phi[:, :, None, :] + g),
             axis=3,
-        )
+        )  # (n, p, o)
+        # obstacle boxes in each hand frame, R^T (v - t), vs the hand pieces' boxes: only
+        # the (pose, obstacle) pairs left (elementwise, so the same bounds as for all).
+        # A box's extreme corner along each axis takes each coordinate's extreme product
+        # (the sum is separable, rounding monotonic): its corners' bounds, without them
+        # (as the corners' matrix product gives them, to its rounding: 1e-17 m).
+        k, jp, o = np.nonzero(near)
+        if len(k):
+            pair, inv = np.unique(k * len(self._obs_lo) + o, return_inverse=True)
+            pk, po = pair // len(self._obs_lo), pair % len(self._obs_lo)
+            olo, ohi = _moved_box(
+                (self._obs_lo[po] - t[pk])[:, None], (self._obs_hi[po] - t[pk])[:, None], R[pk]
+            )
+            olo, ohi = olo[inv, 0], ohi[inv, 0]  # (c, 3)
+            hlo, hhi = self._hand_lo[pid[jp]], self._hand_hi[pid[jp]]
+            hlo[:, 1] += sy[k, jp]
+            hhi[:, 1] += sy[k, jp]
+            near[k, jp, o] = np.all((hlo <= ohi + g) & (olo <= hhi + g), axis=1)
         rows = np.argwhere(near)
         rows[:, 1] = pid[rows[:, 1]]  # back to the hand's piece numbers
         return rows
@@ -179,6 +185,11 @@ class HandCollision:
         if not use.any():
             return out
         req, res, eye, fns = self._req, self._res, self._eye, self._fns
+        # one transform object of each kind, set per pose (building one costs more than
+        # a GJK call)
+        tf_obs, tf_pos, tf_neg = coal.Transform3s(), coal.Transform3s(), coal.Transform3s()
+        tf_side = {0.0: eye, 1.0: tf_pos, -1.0: tf_neg}
+        shift = np.zeros(3)
         for s in range(0, n, _CHECK_BLOCK):
             blk = slice(s, min(s + _CHECK_BLOCK, n))
             cand = self._candidates(poses[blk], f[blk], use)
@@ -191,13 +202,11 @@ class HandCollision:
                 k = int(cand[a, 0])
                 T = poses[k]
                 Rt = T[:3, :3].T
-                tf_obs = coal.Transform3s(Rt, -Rt @ T[:3, 3])  # obstacle frame in the hand frame
-                fk = float(f[k])
-                tf_side = {
-                    0.0: eye,
-                    1.0: coal.Transform3s(np.array([0.0, fk, 0.0])),
-                    -1.0: coal.Transform3s(np.array([0.0, -fk, 0.0])),
-                }
+                tf_obs.setTransform(Rt, -Rt @ T[:3, 3])  # obstacle frame in the hand frame
+                shift[1] = f[k]
+                tf_pos.setTranslation(shift)
+                shift[1] = -f[k]
+                tf_neg.setTranslation(shift)
                 for i, j in cand[a:b, 1:].tolist():
                     res.clear()
                     self.gjk_calls += 1
@@ -205,6 +214,19 @@ class HandCollision:
                         out[k] = True
                         break
         return out
+
+
+def _moved_box(lo: np.ndarray, hi: np.ndarray, R: np.ndarray):
+    """Bounds (n, b, 3) of the boxes [lo, hi] (n, b, 3) mapped by the row vectors' ``x @
+    R[n]`` (R (n, 3, 3)): per output axis k, the sum over i of the smaller (larger) of
+    lo_i R_ik and hi_i R_ik, the value at the box's extreme corner."""
+    a = lo[:, :, :, None] * R[:, None, :, :]  # (n, b, i, k)
+    b = hi[:, :, :, None] * R[:, None, :, :]
+    low, high = np.minimum(a, b), np.maximum(a, b)
+    return (
+        low[:, :, 0] + low[:, :, 1] + low[:, :, 2],
+        high[:, :, 0] + high[:, :, 1] + high[:, :, 2],
+    )
 
 
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
