@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -50,8 +51,16 @@ from graspdb import tolerances as tol
     is_flag=True,
     help="Build the task's parts and pair (for its robot's gripper) first if they are missing.",
 )
+@click.option(
+    "--simulate",
+    is_flag=True,
+    help="Replay each found plan in MuJoCo before answering (graspdb simulate, 2 mm / 2 deg); "
+    "one that fails is dropped and the search goes on. Verdicts in search.simulation.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON to stdout.")
-def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_first, as_json):
+def plan_cmd(
+    task_path, db, out, seed, time_limit, dt, best, rotations, build_first, simulate, as_json
+):
     """Plan the assembly in TASK.toml; exit 0 if a plan is found, 1 if it is shown that
     none exists, 3 if none was found within the limits (time, caps: search.complete false).
 
@@ -71,6 +80,10 @@ def plan_cmd(task_path, db, out, seed, time_limit, dt, best, rotations, build_fi
         with Database(db, create=True) as database:
             build_for_task(database, task)
     with Database(db) as database:
+        if simulate:  # MuJoCo is loaded only when asked for
+            from planner.sim.verify import simulation_verifier
+
+            opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
         if task.multi:  # graspdb-task/2: a sequence, planned by planner.sequence
             from planner.sequence_plan import plan_sequence_task
             from planner.sequence_plan import summary as sequence_summary

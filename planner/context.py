@@ -5,6 +5,7 @@ turns a failed motion into a reason."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -33,6 +34,9 @@ class Options:
     max_candidates: int | None = None  # stop after this many (candidate, yaw) attempts
     dt: float = tol.TRAJECTORY_DT  # [s] sampling period of the moves' trajectories
     widen: bool = True  # before "not found", widen the search (planner.widening)
+    # a found plan's document -> planner.verify.Verdict (graspdb plan --simulate): a
+    # rejected plan is not answered, the search goes on (planner.verify)
+    verify: Callable[[dict], object] | None = field(default=None, repr=False, compare=False)
     # set per widening level (planner.widening.level_options), not by users:
     tries_per_circle: int | None = None  # IK attempts per circle (None: 3 x per_circle)
     ik_restarts: int = tol.IK_RESTARTS  # IK restarts per grasp at a circle
@@ -139,6 +143,9 @@ class Context:
     # (part name, pose bytes) -> its grasps whose open hand clears the table there and are
     # in reach (PartPlanner._usable: the same initial pose in every attempt)
     usable: dict = field(default_factory=dict)
+    # Options.verify's verdicts, in order (the plan's search.simulation), and by steps' hash
+    verdicts: list = field(default_factory=list)
+    verdicts_seen: dict = field(default_factory=dict)
     # (the links rigid with the hand and the fingers, every robot frame): hand_blocked
     _hand_links: tuple[set, set] | None = None
 

@@ -31,6 +31,7 @@ class Stage(StrEnum):
     GOAL = "goal"  # the goal poses themselves are unusable
     MOTION = "motion"  # a part's regrasp graph ran out of paths
     DONE = "done"  # a plan
+    VERIFY = "verify"  # a plan, rejected by Options.verify (planner.verify)
 
 
 @dataclass

@@ -47,6 +47,7 @@ class Cause(StrEnum):
     TIME_LIMIT = "the query's time limit was reached (not a proof)"
     BASE_GOAL = "the base's goal pose is unusable"
     OFFLINE = "rejected when the pair was built"
+    VERIFY = "the found plan fails in simulation (physics replay, not a proof)"
 
 
 # the causes a part's graph can prove (the others rest on motions, or ran out of time)

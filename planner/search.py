@@ -49,6 +49,7 @@ from planner.plan import PlanStatus, StepRecorder, plan_document
 from planner.problem import Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost
 from planner.robots import robot_for
+from planner.verify import record, verified
 from planner.widening import widened
 from planner.world import Overlap, World
 
@@ -307,7 +308,8 @@ def in_place_attempts(
         if _roles(problem, cand)[1] in stuck_names:
             continue
         label = f"{_label(problem, cand, idx, yaw)} (base in place)"
-        out.append(attempt_in_place(ctx, problem, cand, yaw, label))
+        found = attempt_in_place(ctx, problem, cand, yaw, label)
+        out.append(verified(ctx, found, lambda r: document(ctx, problem, r)))
     return out, len(out)
 
 
@@ -474,8 +476,10 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
     attempts += candidate_loop(
         accepted,
         yaws_for,
-        lambda idx, cand, yaw: attempt_widened(
-            ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)
+        lambda idx, cand, yaw: verified(
+            ctx,
+            attempt_widened(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
+            lambda r: document(ctx, problem, r),
         ),
         best=ctx.options.best,
         expired=ctx.clock.expired,
@@ -507,6 +511,7 @@ def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
     """The plan (found or infeasible) with the search's account."""
     task = problem.task
     search_info = search_account(ctx, result)
+    record(ctx, search_info)
     best = result.best
     parts_out = {
         name: dict(mesh=str(p.mesh_path), sha256=p.file_sha256, initial=p.initial)

@@ -49,6 +49,7 @@ from planner.part_planner import Cause, Goal, PartFailure, PartPlanner
 from planner.plan import StepRecorder
 from planner.regrasp import MotionFailed, path_cost, reachable
 from planner.sequence_problem import SequenceProblem
+from planner.verify import verified
 from planner.widening import widened
 
 OK = CandidateStatus.OK
@@ -461,5 +462,7 @@ def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[
         if ins is not None:
             d = pp.goal.pose[:3, 3] - ins[:3, 3]
             a.directions[n] = np.round(d / np.linalg.norm(d), 3).tolist()
-    out.append(a)
+    from planner.sequence_plan import document  # it imports this module
+
+    out.append(verified(ctx, a, lambda r: document(ctx, problem, r)))
     return out

@@ -20,6 +20,7 @@ from planner.outcome import SearchResult, found_account, robot_info, search_acco
 from planner.plan import PLAN_FORMAT_2, PlanStatus, infeasible_summary, plan_document
 from planner.sequence import search, stance_label
 from planner.sequence_problem import SequenceProblem, load_sequence_problem
+from planner.verify import record
 
 
 def _graph_info(problem: SequenceProblem) -> dict:
@@ -49,6 +50,7 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
     """The plan (found or infeasible) with the search's account."""
     task = problem.task
     search_info = search_account(ctx, result)
+    record(ctx, search_info)
     search_info["disassembly"] = _graph_info(problem)
     parts_out = {
         tp.name: dict(

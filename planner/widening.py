@@ -27,6 +27,7 @@ from collections.abc import Callable
 from graspdb import tolerances as tol
 from planner.context import Clock, Context, Options
 from planner.outcome import Proof, SearchResult
+from planner.part_planner import Cause
 
 
 def level_options(base: Options, level: int) -> Options:
@@ -147,8 +148,14 @@ def _limits(ctx: Context, result: SearchResult, widen: bool) -> list[str]:
         out.append(f"{result.stopped} at {_caps_text(o)}")
     if result.cut:
         out.append(f"{result.cut} at {_caps_text(o)}")
-    if not out:
-        unproven = sum(a.proof is None for a in result.attempts if not a.found)
+    capped = bool(out)
+    rejected = sum(a.cause is Cause.VERIFY for a in result.attempts)
+    if rejected:  # found plans that Options.verify (the physics replay) rejected
+        out.append(f"{rejected} found plans failed in simulation (graspdb plan --simulate)")
+    if not capped:
+        unproven = sum(
+            a.proof is None and a.cause is not Cause.VERIFY for a in result.attempts if not a.found
+        )
         if not widen:
             out.append(f"the search was not widened beyond {_caps_text(o)}")
         if unproven:
