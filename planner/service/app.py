@@ -227,6 +227,11 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
             description="Sampling period [s] of every move's timed trajectory (as `--dt`), "
             f"in [{MIN_DT:g}, {MAX_DT:g}].",
         ),
+        simulate: bool = Query(
+            False,
+            description="Replay each found plan in MuJoCo before answering (as `--simulate`); "
+            "one that fails is dropped and the search goes on (verdicts in search.simulation).",
+        ),
     ) -> Response:
         t0 = time.perf_counter()
         body = await read_body(request, config.max_body)
@@ -237,7 +242,7 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
         client = getattr(request.state, "client", ANONYMOUS)
         pool: WorkerPool = request.app.state.pool
         answer = await unless_client_leaves(
-            request, pool.run(("plan", data, seed, limit, dt), limit, client)
+            request, pool.run(("plan", data, seed, limit, dt, simulate), limit, client)
         )
         if answer is None:  # nobody is listening; the access log and metrics say 499
             return Response(status_code=CLIENT_GONE)

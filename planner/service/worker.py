@@ -17,7 +17,7 @@ import time
 import traceback
 from multiprocessing.connection import Connection
 
-# A job: ("plan", task dict, seed, time_limit [s], dt [s]) or None (stop).
+# A job: ("plan", task dict, seed, time_limit [s], dt [s][, simulate]) or None (stop).
 # An answer: ("plan", status, stopped or None, plan JSON text, timings [s],
 #          search.complete: True / False for an infeasible plan, None for a found one)
 #         or ("error", http status, error type, one-line message, traceback or None).
@@ -74,10 +74,10 @@ def run_job(state: _State, job: tuple) -> tuple:
     from planner.service.errors import one_line, status_for
 
     try:
-        kind, data, seed, time_limit, dt = job
+        kind, data, seed, time_limit, dt, *more = job
         if kind != "plan":
             raise ValueError(f"unknown job kind {kind!r}")
-        return _plan(state, data, seed, time_limit, dt)
+        return _plan(state, data, seed, time_limit, dt, simulate=bool(more and more[0]))
     except GraspdbError as exc:
         why = _service_wording(exc, state.db_url)
         return ("error", status_for(exc), type(exc).__name__, why, None)
@@ -91,7 +91,9 @@ def run_job(state: _State, job: tuple) -> tuple:
         )
 
 
-def _plan(state: _State, data: dict, seed: int, time_limit: float, dt: float) -> tuple:
+def _plan(
+    state: _State, data: dict, seed: int, time_limit: float, dt: float, simulate: bool = False
+) -> tuple:
     from graspdb.task import parse_task
     from planner.problem import load_problem
     from planner.search import Options, plan_problem
@@ -101,6 +103,10 @@ def _plan(state: _State, data: dict, seed: int, time_limit: float, dt: float) ->
     task = dataclasses.replace(task, source=BUILD_HINT_SOURCE)
     options = Options(seed=seed, time_limit=time_limit, dt=dt)
     with state.db.use() as db:
+        if simulate:  # MuJoCo only when asked for (graspdb plan --simulate)
+            from planner.sim.verify import simulation_verifier
+
+            options = dataclasses.replace(options, verify=simulation_verifier(db, seed=seed))
         if task.multi:  # graspdb-task/2: the sequence planner
             from planner.sequence_plan import plan_sequence_problem
             from planner.sequence_problem import load_sequence_problem
