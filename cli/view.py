@@ -17,12 +17,19 @@ plan_arg = click.argument("plan_path", metavar="PLAN.json", type=click.Path(dir_
 @click.option(
     "--host", default="127.0.0.1", show_default=True, help="Address to bind (0.0.0.0: all)."
 )
-def view_cmd(plan_path, port, host) -> None:
+@click.option(
+    "--simulated",
+    "report",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="A graspdb simulate report of the plan (--out): its part poses as green ghosts.",
+)
+def view_cmd(plan_path, port, host, report) -> None:
     """Animate a found plan in the browser (play, pause, step, scrub); Ctrl-C stops."""
     from planner.viz.viewer import open_viewer
 
     with reading_plan(plan_path):
-        viewer = open_viewer(plan_path, host, port)
+        viewer = open_viewer(plan_path, host, port, report)
     # SIGTERM stops the server as cleanly as Ctrl-C does
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     click.echo(f"viewer at {viewer.url} (Ctrl-C to stop)")
@@ -36,12 +43,19 @@ def view_cmd(plan_path, port, host) -> None:
 @plan_arg
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder.")
 @click.option("--size", default="800x600", show_default=True, help="WIDTHxHEIGHT in pixels.")
-def render_cmd(plan_path, out_dir, size) -> None:
+@click.option(
+    "--simulated",
+    "report",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="A graspdb simulate report of the plan (--out): one more picture, of its final state.",
+)
+def render_cmd(plan_path, out_dir, size, report) -> None:
     """PNG pictures of a found plan's keyframes: each grasp, each release, the end."""
     from planner.viz.render import parse_size, render_keyframes
 
     with reading_plan(plan_path):
-        pictures = render_keyframes(plan_path, out_dir, parse_size(size))
+        pictures = render_keyframes(plan_path, out_dir, parse_size(size), report)
     for p in pictures:
         click.echo(f"{p.path}  {p.title}")
 

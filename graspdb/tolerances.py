@@ -307,6 +307,7 @@ SIM_PATCH_RADIUS = 0.005
 SIM_DENSITY = 1000.0  # [kg/m^3] unless a task part says `density`
 SIM_GRASP_SETTLE = 0.2  # [s] held still after the fingers reach their force, before lifting
 SIM_RELEASE_SETTLE = 0.2  # [s] held still after the fingers open, before the retreat
+SIM_POSE_PERIOD = 0.05  # [s] the report's part poses over time: 20 a second (view, render)
 SIM_END_SETTLE = 0.5  # [s] simulated after the last step, before the final poses are taken
 SIM_POS_TOL = 0.002  # [m] default: a part's slip, unheld motion and final error, each at most
 SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations

@@ -363,7 +363,7 @@ class _NoServer:
 
     url = "http://127.0.0.1:1"
 
-    def __init__(self, doc: dict, host: str = "", port: int = 0) -> None:
+    def __init__(self, doc: dict, host: str = "", port: int = 0, simulated=None) -> None:
         from planner.viz.scene import PlanScene
 
         self.scene = PlanScene(doc)

@@ -36,6 +36,7 @@ from planner.sim.report import (
     Failure,
     FingerForces,
     FirstFailure,
+    PoseTrack,
     SimReport,
     StepResult,
     Thresholds,
@@ -112,6 +113,8 @@ class _Replay:
         self._limit_finger(self.gripper.finger_of(f0))
         mujoco.mj_forward(self.m, self.d)
         self.unstable = False
+        self.track = PoseTrack(tol.SIM_POSE_PERIOD)
+        self._sample()
 
     def _equalise(self) -> None:
         """Start the mimic joints where their equalities want them (linear ones)."""
@@ -175,11 +178,20 @@ class _Replay:
                 if self.unstable:
                     return
 
+    def _sample(self) -> None:
+        """The parts' poses now, into the track (position, unit quaternion wxyz)."""
+        self.track.t.append(float(self.d.time))
+        for name, part in self.sc.parts.items():
+            row = [*map(float, self.d.xpos[part.body]), *map(float, self.d.xquat[part.body])]
+            self.track.parts.setdefault(name, []).append(row)
+
     def _measure(self, rec: StepResult) -> None:
         d, sc = self.d, self.sc
         if any(d.warning[w].number for w in _BAD) or not np.isfinite(d.qpos).all():
             self.unstable = True
             return
+        if d.time >= self.track.t[-1] + self.track.period - 1e-9:
+            self._sample()
         for name, part in sc.parts.items():
             P = body_pose(d, part.body)
             if name == self.held:
@@ -323,6 +335,8 @@ def simulate_plan(
     if not rp.unstable:
         rp.settle(tol.SIM_END_SETTLE, end)
     end.t1 = rp.d.time
+    if not rp.unstable and rp.track.t[-1] < rp.d.time:
+        rp._sample()  # the final state
     wall = time.perf_counter() - t0
     final = {}
     for name, part in scene.parts.items():
@@ -348,6 +362,7 @@ def simulate_plan(
         build_seconds=build_s,
         failure=failure,
         target_realtime_factor=target_realtime_factor,
+        poses=rp.track,
     )
 
 

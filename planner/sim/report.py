@@ -133,6 +133,29 @@ class FirstFailure:
 
 
 @dataclass
+class PoseTrack:
+    """Every part's simulated pose every ``period`` [s] of simulated time (and at the
+    end): t (n,) [s]; parts: name -> (n, 7) rows x, y, z [m], qw, qx, qy, qz (the
+    body's frame, its mesh frame, in the world). JSON: mm to 0.01 mm, quaternions to
+    1e-5 (compact: the viewer's ghost parts need no more)."""
+
+    period: float
+    t: list[float] = field(default_factory=list)
+    parts: dict[str, list[list[float]]] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "period_s": self.period,
+            "t": [round(t, 4) for t in self.t],
+            "parts": {
+                n: [[round(v * 1e3, 2) for v in r[:3]] + [round(v, 5) for v in r[3:]] for r in rows]
+                for n, rows in self.parts.items()
+            },
+            "columns": ["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"],
+        }
+
+
+@dataclass
 class SimReport:
     """The replay of one plan. sim_seconds: simulated time; wall_seconds: the time the
     stepping took (build_seconds: building the model); final: each part's error from
@@ -151,6 +174,8 @@ class SimReport:
     build_seconds: float
     failure: FirstFailure | None
     target_realtime_factor: float | None = None
+    # the parts' simulated poses over time (``PoseTrack``), for graspdb view and render
+    poses: PoseTrack | None = None
 
     @property
     def verdict(self) -> Verdict:
@@ -201,6 +226,7 @@ class SimReport:
             "parts": self.parts,
             "final": {k: v.to_dict() for k, v in self.final.items()},
             "steps": [s.to_dict() for s in self.steps],
+            **({"poses": self.poses.to_dict()} if self.poses is not None else {}),
         }
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from planner.viz.planfile import PlanFileError, load_plan, require_found
 from planner.viz.raster import fit_camera, render, write_png
 from planner.viz.scene import Mesh, PlanScene, scene_bounds
+from planner.viz.simulated import load_report
 
 INSET = 0.36  # inset width and height as a fraction of the picture's
 MIN_SIZE = 64  # [px] smallest picture side accepted
@@ -48,14 +49,18 @@ def _slug(text: str) -> str:
 
 
 def render_frame(
-    scene: PlanScene, k: int, size: tuple[int, int], bounds: np.ndarray | None = None
+    scene: PlanScene,
+    k: int,
+    size: tuple[int, int],
+    bounds: np.ndarray | None = None,
+    parts: dict[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Frame k as an (h, w, 3) uint8 picture with a close-up inset.
 
     bounds : (2, 3) world box [m] the main camera frames (default: this frame's robot
-    and parts)."""
+    and parts); parts : name -> (4, 4) poses to draw the parts at (default the frame's)."""
     w, h = size
-    meshes = scene.meshes_at(k)
+    meshes = scene.meshes_at(k, parts)
     lo, hi = scene_bounds(meshes) if bounds is None else bounds
     img = render(meshes, fit_camera(lo, hi, w, h))
     iw, ih = int(w * INSET), int(h * INSET)
@@ -86,12 +91,18 @@ def _box(meshes: list[Mesh]) -> np.ndarray:
 
 
 def render_keyframes(
-    plan_path: str | Path, out_dir: str | Path, size: tuple[int, int] = (800, 600)
+    plan_path: str | Path,
+    out_dir: str | Path,
+    size: tuple[int, int] = (800, 600),
+    simulated: str | Path | None = None,
 ) -> list[Picture]:
-    """Write ``NN_<kind>_<what>.png`` for each keyframe of the plan into out_dir."""
+    """Write ``NN_<kind>_<what>.png`` for each keyframe of the plan into out_dir; with
+    ``simulated`` (a ``graspdb simulate`` report of the plan) one more, of the parts where
+    the physics replay left them (kind 'simulated')."""
     doc = load_plan(plan_path)
     require_found(doc, "keyframes", str(plan_path))
     scene = PlanScene(doc)
+    sim = None if simulated is None else load_report(simulated, scene)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # one camera for all pictures: the union of every keyframe's robot and parts
@@ -105,4 +116,10 @@ def render_keyframes(
         path = out / f"{i:02d}_{_slug(what)}.png"
         write_png(path, render_frame(scene, kf.frame, size, bounds))
         pictures.append(Picture(path, kf.frame, kf.kind, kf.title))
+    if sim is not None:
+        k = len(scene.frames) - 1
+        verdict = "works" if sim.works else f"fails: {sim.failure}"
+        path = out / f"{len(pictures):02d}_simulated_final.png"
+        write_png(path, render_frame(scene, k, size, bounds, sim.final()))
+        pictures.append(Picture(path, k, "simulated", f"the simulated final state ({verdict})"))
     return pictures

@@ -360,11 +360,12 @@ class PlanScene:
             return "untimed plan (no trajectories): played at 30 frames/s"
         return f"**t = {t:.2f} s** of {self.duration:.2f} s"
 
-    def meshes_at(self, k: int) -> list[Mesh]:
-        """Everything in the world at frame k: static, parts, robot."""
+    def meshes_at(self, k: int, parts: dict[str, np.ndarray] | None = None) -> list[Mesh]:
+        """Everything in the world at frame k: static, parts (at ``parts``' poses, name ->
+        (4, 4), when given: a physics replay's), robot."""
         fr = self.frames[k]
         out = list(self.static)
-        for name, T in fr.parts.items():
+        for name, T in (fr.parts if parts is None else parts).items():
             out.extend(m.transformed(T) for m in self.parts[name])
         out.extend(self.robot.posed(fr.q, fr.finger))
         return out

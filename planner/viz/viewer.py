@@ -32,10 +32,13 @@ import viser.transforms as vtf
 
 from planner.viz.planfile import load_plan, require_found
 from planner.viz.scene import PlanScene
+from planner.viz.simulated import load_report
 
 FPS = 30.0  # animation frames per second at speed 1
 STEP_MARK = "\u25b6"
 CAMERA_FOV = 45.0  # [deg] vertical field of view of the initial camera
+GHOST_COLOUR = (0.2, 0.8, 0.35)  # the physics replay's parts (--simulated): green
+GHOST_OPACITY = 0.45
 
 
 def _wxyz(T: np.ndarray) -> np.ndarray:
@@ -53,8 +56,16 @@ def _node(name: str) -> str:
 class PlanViewer:
     """A running viewer. url: where to open it; stop(): shut the server down."""
 
-    def __init__(self, doc: dict, host: str = "127.0.0.1", port: int = 8080) -> None:
+    def __init__(
+        self,
+        doc: dict,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        simulated: str | Path | None = None,
+    ) -> None:
         self.scene = PlanScene(doc)
+        # a physics replay's part poses, drawn as translucent ghosts beside the plan's
+        self.sim = None if simulated is None else load_report(simulated, self.scene)
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner: keep quiet
             self.server = viser.ViserServer(
                 host=host, port=port, label="graspdb plan", verbose=False
@@ -111,6 +122,18 @@ class PlanViewer:
                     color=_rgb255(m.rgb),
                     flat_shading=True,
                 )
+        self.ghost_nodes = {}
+        for name, meshes in s.parts.items() if self.sim is not None else ():
+            self.ghost_nodes[name] = sc.add_frame(f"/simulated/{_node(name)}", show_axes=False)
+            for m in meshes:
+                sc.add_mesh_simple(
+                    f"/simulated/{_node(name)}/{_node(m.name)}",
+                    m.vertices,
+                    m.faces,
+                    color=_rgb255(GHOST_COLOUR),
+                    opacity=GHOST_OPACITY,
+                    flat_shading=True,
+                )
         # a camera looking at the workspace from the front right, above the table
         t = s.doc["task"].get("table", {})
         cx, cy = (float(v) for v in t.get("center", [0.5, 0.0]))
@@ -135,6 +158,10 @@ class PlanViewer:
             for name, T in fr.parts.items():
                 h = self.part_nodes[name]
                 h.position, h.wxyz = T[:3, 3], _wxyz(T)
+            if self.sim is not None:
+                for name, T in self.sim.at_frame(k).items():
+                    h = self.ghost_nodes[name]
+                    h.position, h.wxyz = T[:3, 3], _wxyz(T)
         self.frame = k
         self._setting_slider = True
         try:
@@ -247,8 +274,14 @@ class PlanViewer:
             self.server.stop()
 
 
-def open_viewer(plan_path: str | Path, host: str = "127.0.0.1", port: int = 8080) -> PlanViewer:
-    """Start the viewer of a found plan (returns at once; the server runs in threads)."""
+def open_viewer(
+    plan_path: str | Path,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    simulated: str | Path | None = None,
+) -> PlanViewer:
+    """Start the viewer of a found plan (returns at once; the server runs in threads);
+    ``simulated``: a ``graspdb simulate`` report of it, its part poses shown as ghosts."""
     doc = load_plan(plan_path)
     require_found(doc, "motion", str(plan_path))
-    return PlanViewer(doc, host, port)
+    return PlanViewer(doc, host, port, simulated)
