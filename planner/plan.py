@@ -225,4 +225,8 @@ def summary(doc: dict) -> str:
             f"  execution: {ex['duration_s']:.2f} s ({moves} timed moves, dt {ex['dt']:g} s, "
             f"{ex['stops']} stops at waypoints)"
         )
+    sim = s.get("simulation")
+    if sim:  # graspdb plan --simulate
+        failed = sum(e.get("verdict") == "fails" for e in sim)
+        lines.append(f"  simulation: works ({len(sim)} replayed, {failed} of them failed)")
     return "\n".join(lines)

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 from graspdb.task import load_task, parse_task
 from planner.part_planner import Cause
+from planner.plan import summary
 from planner.search import Options, plan_task
 from planner.sim.verify import simulation_verifier
 from planner.verify import Verdict
@@ -68,6 +69,7 @@ def test_a_rejected_plan_sends_the_search_to_the_next_candidate(demo_db, check_p
     assert sim[0]["first_failure"] == "part A slipped (test)" and sim[0]["kind"] == "slip"
     dropped = next(c for c in doc["search"]["candidates"] if c["label"] == shown[0])
     assert dropped["stage"] == "verify" and dropped["cause"] == str(Cause.VERIFY)
+    assert "simulation: works (2 replayed, 1 of them failed)" in summary(doc)
     rep = check_plan(doc)
     assert rep["exit"] == 0 and rep["valid"], rep
 
