@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ompl import geometric as og
 
 from planner.ik import IK
 from planner.motion import JointPlanner
@@ -29,6 +30,7 @@ from planner.robots import robot_spec
 from planner.world import World
 
 TABLE = dict(center=[0.5, 0.0], size=[1.0, 1.2], height=0.0)
+MPLIB_RANGE = 0.1  # [rad] MPlib's plan_qpos default rrt_range
 MPLIB_VENV = Path.home() / ".cache" / "graspdb-bench" / "mplib-venv"
 
 
@@ -131,11 +133,31 @@ def bench_ik(robot: Robot, n: int = 300) -> dict:
     return dict(success=ok / n, median_ms=float(np.median(times)) * 1e3, targets=n)
 
 
-def bench_rrt(robot: Robot, queries: list[dict], repeats: int) -> dict:
+class FixedRangePlanner(JointPlanner):
+    """Our JointPlanner with RRTConnect's range set (rad, joint-space L2, as MPlib's
+    ``rrt_range``) instead of OMPL's automatic 0.2 x the space's extent; bench only, to
+    compare with MPlib at the same setting."""
+
+    def __init__(self, world: World, rrt_range: float):
+        super().__init__(world)
+        self.rrt_range = rrt_range
+
+    def _setup(self, finger, margin, tight):
+        ss, space = super()._setup(finger, margin, tight)
+        p = og.RRTConnect(ss.getSpaceInformation())
+        p.setRange(self.rrt_range)
+        ss.setPlanner(p)
+        return ss, space
+
+
+def bench_rrt(
+    robot: Robot, queries: list[dict], repeats: int, rrt_range: float | None = None
+) -> dict:
+    """rrt_range None: our planner as shipped (OMPL's automatic range)."""
     out = {}
     for qd in queries:
         w = make_world(robot, qd["obstacles"])
-        jp = JointPlanner(w)
+        jp = JointPlanner(w) if rrt_range is None else FixedRangePlanner(w, rrt_range)
         times, solve, simp, check, wps = [], [], [], [], []
         for seed in range(repeats):
             t0 = time.perf_counter()
@@ -237,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"IK: {k['success'] * 100:.1f} % success, median {k['median_ms']:.3f} ms")
     queries = query_configs(robot)
     ours = bench_rrt(robot, queries, args.repeats)
+    ours01 = bench_rrt(robot, queries, args.repeats, rrt_range=MPLIB_RANGE)
     theirs = None
     if not args.no_mplib:
         try:
@@ -245,31 +268,41 @@ def main(argv: list[str] | None = None) -> int:
             print(f"MPlib: not run ({e})")
     print(
         f"{'query':10s} {'ours ms':>8s} {'solve':>7s} {'simpl':>7s} {'check':>7s} {'wps':>4s}"
-        + ("  mplib ms (range 0.1 / auto)  ratio ours/mplib" if theirs else "")
+        f"  {'ours @0.1':>9s}"
+        + ("  mplib ms (auto / @0.1)  ratio ours/mplib (auto / @0.1)" if theirs else "")
     )
     for name, o in ours.items():
         line = (
             f"{name:10s} {o['total_ms']:8.1f} {o['solve_ms']:7.1f} {o['simplify_ms']:7.1f} "
-            f"{o['check_ms']:7.1f} {o['waypoints']:4.0f}"
+            f"{o['check_ms']:7.1f} {o['waypoints']:4.0f}  {ours01[name]['total_ms']:9.1f}"
         )
         if theirs:
             m = theirs[name]
             line += (
-                f"  {m['median_ms']:8.1f} / {m['auto_range_ms']:6.1f}"
-                f"  {o['total_ms'] / m['median_ms']:.2f} / {o['total_ms'] / m['auto_range_ms']:.2f}"
+                f"  {m['auto_range_ms']:8.1f} / {m['median_ms']:6.1f}"
+                f"  {o['total_ms'] / m['auto_range_ms']:.2f} / "
+                f"{ours01[name]['total_ms'] / m['median_ms']:.2f}"
             )
             if m.get("failures"):
-                line += f"  (mplib failed {m['failures']}/{args.repeats})"
+                line += f"  (mplib @0.1 failed {m['failures']}/{args.repeats})"
         print(line)
+    a = float(np.median([o["total_ms"] for o in ours.values()]))
+    a01 = float(np.median([o["total_ms"] for o in ours01.values()]))
+    summary = (
+        f"median over queries, same range settings side by side (solve + simplify, ours also "
+        f"the 0.01 rad check): automatic range: ours {a:.1f} ms"
+    )
     if theirs:
-        a = float(np.median([o["total_ms"] for o in ours.values()]))
         b = float(np.median([m["median_ms"] for m in theirs.values()]))
         c = float(np.median([m["auto_range_ms"] for m in theirs.values()]))
-        print(
-            f"median over queries: ours {a:.1f} ms (solve + simplify + 0.01 rad check), "
-            f"MPlib {b:.1f} ms (range 0.1) / {c:.1f} ms (auto range); "
-            f"ratio {a / b:.2f} / {a / c:.2f}"
+        summary += (
+            f", MPlib {c:.1f} ms, ratio {a / c:.2f}; range {MPLIB_RANGE}: ours {a01:.1f} ms, "
+            f"MPlib {b:.1f} ms, ratio {a01 / b:.2f}"
+            f" (and the old mixed figure, ours auto / MPlib 0.1: {a / b:.2f})"
         )
+    else:
+        summary += f"; range {MPLIB_RANGE}: ours {a01:.1f} ms (MPlib not run)"
+    print(summary)
     return 0
 
 
