@@ -18,7 +18,8 @@ Checked, and printed as figures:
   plan on any worker (the project's determinism promise, also checked here: one
   digest per task and seed), so each distinct plan is checked once, in a checker
   thread while the soak runs and the rest at the end; every answer's digest (the plan
-  but ``search.seconds``) is among the checked ones;
+  but the ``seconds`` entries under ``search``) is among the checked ones (past
+  ``--max-checks`` distinct plans the rest go unchecked, and the report says how many);
 - no worker replaced, and memory: each worker's RSS (psutil) is sampled every
   ``--sample`` s; its baseline is the median over the second tenth of the run (after
   warm-up: caches, the robot model), its end the median over the last tenth; the
@@ -46,12 +47,15 @@ from bench.bench_service import _start, _stop
 from bench.servekit import build, check_plan, plan_digest, request_for, rss_mib, worker_pids
 
 CLIENT_TIMEOUT = 300.0  # [s] per request; the server's own limits answer first
+PROGRESS = 30.0  # [s] between progress lines
 
 
 class Soak:
     """The shared state of one soak run: statuses, plans, checks, memory samples."""
 
-    def __init__(self) -> None:
+    def __init__(self, max_checks: int) -> None:
+        self.max_checks = max_checks
+        self.skipped: set[str] = set()  # distinct plans past max_checks: not checked
         self.lock = threading.Lock()
         self.statuses: Counter[int] = Counter()
         self.bad: list[str] = []  # one line per unexpected answer
@@ -78,9 +82,13 @@ class Soak:
             self.found += 1
             d = plan_digest(plan)
             self.digests.setdefault((kind, seed), set()).add(d)
-            if d not in self.queued:
+            if d in self.queued or d in self.skipped:
+                return
+            if len(self.queued) < self.max_checks:
                 self.queued.add(d)
                 self.to_check.put((d, plan))
+            else:  # a sample: the checker takes ~1-10 s a plan on 2 shared cores
+                self.skipped.add(d)
 
 
 def client(soak: Soak, url: str, token: str, rng: random.Random, t_end: float, args) -> None:
@@ -119,8 +127,18 @@ def checker(soak: Soak, stop: threading.Event) -> None:
 
 def sampler(soak: Soak, server_pid: int, period: float, stop: threading.Event) -> None:
     t0 = time.monotonic()
+    last = t0
     while not stop.wait(period):
         t = time.monotonic() - t0
+        if time.monotonic() - last >= PROGRESS:
+            last = time.monotonic()
+            with soak.lock:
+                n, found, distinct = sum(soak.statuses.values()), soak.found, len(soak.queued)
+            print(
+                f"  {t:5.0f} s: {n} requests, {found} found, {distinct} distinct plans, "
+                f"{len(soak.reports)} checked",
+                flush=True,
+            )
         for pid in [server_pid, *worker_pids(server_pid)]:
             mib = rss_mib(pid)
             if mib is not None:
@@ -158,12 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan-seeds", type=int, default=6, help="distinct plan seeds asked")
     ap.add_argument("--pause", type=float, default=0.1, help="[s] between a client's requests")
     ap.add_argument("--sample", type=float, default=2.0, help="[s] between RSS samples")
+    ap.add_argument(
+        "--max-checks", type=int, default=60, help="distinct plans checked; more: a sample"
+    )
     ap.add_argument("--bound-mib", type=float, default=32.0)
     ap.add_argument("--bound-frac", type=float, default=0.10)
     args = ap.parse_args(argv)
     from planner.service.tokens import add_token
 
-    soak = Soak()
+    soak = Soak(args.max_checks)
     rng = random.Random(args.seed)
     seconds = args.minutes * 60
     with tempfile.TemporaryDirectory(prefix="bench-soak-") as tmp:
@@ -232,8 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"  check-plan --require-timed: {len(soak.reports)} distinct plans checked, "
-        f"{len(invalid)} invalid, {len(unchecked)} unchecked; every found answer's digest "
-        f"is a checked plan; same task+seed, other plan: {nondet or 'never'}"
+        f"{len(invalid)} invalid, {len(unchecked)} unchecked, {len(soak.skipped)} past "
+        f"--max-checks not checked (a sample); same task+seed, other plan: {nondet or 'never'}"
     )
     print(f"  workers: {workers0} at start, {workers1} at end, restarts {health.get('restarts')}")
     for line in mem:

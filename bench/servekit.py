@@ -76,11 +76,20 @@ def db_check(db: Path) -> dict:
     return json.loads(res.stdout)
 
 
+def _clockless(x):
+    """x without its clock readings: every ``seconds`` key, at any depth."""
+    if isinstance(x, dict):
+        return {k: _clockless(v) for k, v in x.items() if k != "seconds"}
+    if isinstance(x, list):
+        return [_clockless(v) for v in x]
+    return x
+
+
 def plan_digest(plan: dict) -> str:
-    """sha256 of the plan but its clock readings (``search.seconds``): two answers with
-    one digest are the same plan, so checking one checks both."""
-    search = {k: v for k, v in plan.get("search", {}).items() if k != "seconds"}
-    text = json.dumps({**plan, "search": search}, sort_keys=True)
+    """sha256 of the plan but its clock readings (the ``seconds`` entries under
+    ``search``: total, per stage, per candidate): two answers with one digest are the
+    same plan, so checking one checks both."""
+    text = json.dumps({**plan, "search": _clockless(plan.get("search", {}))}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
