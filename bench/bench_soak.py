@@ -8,7 +8,8 @@ One server (``--workers`` workers, a token file with one token per client),
 paper-task plans (seed drawn from ``--plan-seeds`` values), ``GET /v1/parts`` and
 ``GET /healthz``. At half time ``graspdb build --task regrasp.toml`` writes the socket
 and peg into the served file; from then on the clients also ask for regrasp plans,
-which must be found (the server sees the build written in place).
+which must be found (the server sees the build written in place; one is asked at
+once when the build ends, however long it took).
 
 Checked, and printed as figures:
 
@@ -222,6 +223,12 @@ def main(argv: list[str] | None = None) -> int:
             if res.returncode != 0:
                 soak.bad.append(f"halfway build exit {res.returncode}: {res.stderr[-300:]}")
             else:
+                # the build's rows, seen by the live server at once (one regrasp plan
+                # from here, whatever the clients' draws and however long the build took)
+                with httpx.Client(base_url=url, timeout=CLIENT_TIMEOUT) as c:
+                    headers = {"Authorization": f"Bearer {secrets[0]}"}
+                    r = c.post("/v1/plans", json=request_for("regrasp.toml"), headers=headers)
+                    soak.answer("regrasp", 0, r)
                 soak.new_pair.set()
             for c in clients:
                 c.join()
@@ -269,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         or workers0 != workers1
         or any(m.startswith("FAIL") for m in mem)
         or not soak.new_pair.is_set()
+        or not any(k[0] == "regrasp" for k in soak.digests)
     )
     print(f"soak: {'FAILED' if failed else 'passed'}")
     return 1 if failed else 0

@@ -1,10 +1,11 @@
 """``graspdb serve`` killed with SIGKILL mid-plan: the short version of
 bench/bench_faults.py's service rounds (20 there, seeded random moments).
 
-The server process is killed while a worker plans: the client's connection drops, the
-orphaned workers exit by themselves, a server restarted on the same file answers a plan
-that check-plan accepts, and ``graspdb db check`` holds. A worker killed mid-plan is
-tests/test_service_ops.py's test_workers_killed_mid_plan_and_idle_are_replaced.
+The server (one worker, to start fast) is killed while its worker plans: the client's
+connection drops, the orphaned worker exits by itself, a server restarted on the same
+file answers a plan that check-plan accepts, and ``graspdb db check`` holds. A worker
+killed mid-plan is tests/test_service_ops.py's
+test_workers_killed_mid_plan_and_idle_are_replaced.
 Nothing asserts a wall-clock time: waits are bounded.
 """
 
@@ -49,11 +50,11 @@ def _alive(pid: int) -> bool:
 def test_server_killed_mid_plan_restarts_on_the_same_file(tmp_path, check_plan):
     path = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, path)  # a copy: serving switches the file to WAL
-    srv = Server(path, tmp_path, "--workers", "2", "--queue", "2")
+    srv = Server(path, tmp_path, "--workers", "1", "--queue", "1")
     try:
-        srv.wait_ready(2)
+        srv.wait_ready(1)
         pids = _workers(srv.proc.pid)
-        assert len(pids) == 2, pids
+        assert len(pids) == 1, pids
         out: list = []
 
         def post() -> None:
@@ -85,7 +86,7 @@ def test_server_killed_mid_plan_restarts_on_the_same_file(tmp_path, check_plan):
         srv.stop()
     report = check_database(path)
     assert report.ok, report
-    again = Server(path, tmp_path, "--workers", "2", "--queue", "2")
+    again = Server(path, tmp_path, "--workers", "1", "--queue", "0")
     try:
         resp = again.client.post("/v1/plans", json=PAPER)
         assert resp.status_code == 200 and resp.json()["status"] == "found", resp.text
