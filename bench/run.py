@@ -17,7 +17,8 @@ SUITES = (
     "bench.bench_timing",
     "bench.bench_robot",
     "bench.bench_service",
-    "bench.bench_faults",  # issue 24: builds killed mid-write, db check after each
+    "bench.bench_soak",  # issue 24: 10 min of serve, a build halfway, RSS per worker
+    "bench.bench_faults",  # issue 24: builds, serve workers and the server SIGKILLed
     "bench.bench_simulate",
 )
 
