@@ -195,7 +195,9 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"build failed: {res.stderr[-2000:]}")
         token_file = Path(tmp) / "tokens"
         secrets = [add_token(token_file, f"soak{k}") for k in range(args.clients)]
-        proc, url = _start(db, args.workers, args.clients, Path(tmp) / "serve.log", token_file)
+        # queue room for every client and the one regrasp plan asked after the build
+        log = Path(tmp) / "serve.log"
+        proc, url = _start(db, args.workers, args.clients + 1, log, token_file)
         stop = threading.Event()
         helpers = [
             threading.Thread(target=checker, args=(soak, stop)),

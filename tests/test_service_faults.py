@@ -46,6 +46,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow  # two server starts: ~1-2 min on 2 cores under load 6, less when quiet
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="process tree from /proc")
 def test_server_killed_mid_plan_restarts_on_the_same_file(tmp_path, check_plan):
     path = tmp_path / "demo.sqlite"
