@@ -426,8 +426,10 @@ def test_access_log_is_one_json_line_per_request(ops, tokens):
         "status",
         "latency_s",
         "plan_status",
+        "request_id",
     }
     assert lines and all(set(r) == keys for r in lines)
+    assert all(len(r["request_id"]) == 16 for r in lines)  # the X-Request-Id sent back
     plans = [r for r in lines if r["route"] == "/v1/plans" and r["client"] == "bob"]
     assert plans and plans[-1]["status"] == 200 and plans[-1]["plan_status"] == "found"
     assert plans[-1]["latency_s"] > 0 and plans[-1]["remote"] == "127.0.0.1"
