@@ -120,79 +120,24 @@ def db_content(path) -> list[str]:
         con.close()
 
 
-# The checker's reports within one session, by the plan's bytes, the flags and the bytes
-# of every file the plan names: it is deterministic, and many tests check the same plan.
-_CHECKED: dict[str, dict] = {}
-
-
-def _files_named(obj) -> list[Path]:
-    """Every existing file a plan names (its meshes), in a fixed order."""
-    out: list[Path] = []
-    if isinstance(obj, dict):
-        for key in sorted(obj):
-            out += _files_named(obj[key])
-    elif isinstance(obj, list):
-        for item in obj:
-            out += _files_named(item)
-    elif isinstance(obj, str) and 0 < len(obj) < 4096 and ("/" in obj or "\\" in obj):
-        try:
-            if Path(obj).is_file():
-                out.append(Path(obj))
-        except OSError:
-            pass
-    return out
-
-
-def _check_key(text: str, flags: list[str]) -> str | None:
-    try:
-        plan = json.loads(text)
-    except ValueError:
-        return None  # not a plan: run the checker, which says why
-    h = hashlib.sha256(text.encode())
-    h.update(repr(flags).encode())
-    for path in _files_named(plan):
-        h.update(str(path).encode())
-        h.update(hashlib.sha256(path.read_bytes()).digest())
-    return h.hexdigest()
-
-
 def run_check_plan(plan: dict | Path, tmp_path: Path, require_timed: bool = True) -> dict:
     """Run ../shared/tools/check-plan on a plan; returns its JSON report (+ 'exit').
 
     require_timed: pass --require-timed (every move must carry a valid trajectory): every
-    plan the project calls found is timed, so this is the default. A plan already checked
-    in this session, with the same files, gets a copy of its report."""
+    plan the project calls found is timed, so this is the default."""
     if isinstance(plan, dict):
-        text = json.dumps(plan)
         path = tmp_path / f"plan-{os.getpid()}-{id(plan)}.json"
-        path.write_text(text)
+        path.write_text(json.dumps(plan))
     else:
         path = plan
-        text = Path(plan).read_text(errors="replace")
-    flags = ["--json"] + (["--require-timed"] if require_timed else [])
-    key = _check_key(text, flags)
-    if key is not None and key in _CHECKED:
-        _log_check("hit", key)
-        return json.loads(json.dumps(_CHECKED[key]))
-    proc = subprocess.run(
-        [str(CHECK_PLAN), str(path), *flags], capture_output=True, text=True, timeout=1800
-    )
+    args = [str(CHECK_PLAN), str(path), "--json"] + (["--require-timed"] if require_timed else [])
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=1800)
     try:
         report = json.loads(proc.stdout)
     except ValueError:
         report = {"valid": False, "error": proc.stdout[-2000:] + proc.stderr[-2000:]}
     report["exit"] = proc.returncode
-    if key is not None:
-        _CHECKED[key] = json.loads(json.dumps(report))
-        _log_check("run", key)
     return report
-
-
-def _log_check(what: str, key: str) -> None:
-    """GRASPDB_CHECK_LOG=FILE: one line per checker call, to see what the cache saves."""
-    if os.environ.get("GRASPDB_CHECK_LOG"):
-        with open(os.environ["GRASPDB_CHECK_LOG"], "a") as log:
-            log.write(f"{what} {key[:12]} {os.environ.get('PYTEST_CURRENT_TEST', '')}\n")
 
 
 @pytest.fixture
