@@ -65,9 +65,9 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def refused(args: list[str], *fragments: str, db: Path | None = None) -> str:
-    """Run ``graspdb ARGS`` in process; assert the promise; return the error line."""
-    before = _sha(db) if db is not None else None
+def _invoke_bounded(args: list[str]):
+    """Run ``graspdb ARGS`` in process under the hang guard and the memory trace:
+    (result, its output, peak traced bytes); asserts no traceback."""
     tracemalloc.start()
     try:
         with _hang_guard():
@@ -77,6 +77,13 @@ def refused(args: list[str], *fragments: str, db: Path | None = None) -> str:
         tracemalloc.stop()
     out = res.stderr + res.stdout
     assert "Traceback" not in out, out
+    return res, out, peak
+
+
+def refused(args: list[str], *fragments: str, db: Path | None = None) -> str:
+    """Run ``graspdb ARGS`` in process; assert the promise; return the error line."""
+    before = _sha(db) if db is not None else None
+    res, out, peak = _invoke_bounded(args)
     assert res.exit_code == 2, (res.exit_code, out, res.exception)
     assert isinstance(res.exception, SystemExit), repr(res.exception)
     lines = res.stderr.strip().splitlines()
@@ -375,15 +382,7 @@ class _NoServer:
 def read_or_refused(args: list[str], must_read: bool = False) -> None:
     """A plan that is still good after a mutation may be read (exit 0); one that is not
     gets the promise. Nothing else: no traceback, no other status."""
-    tracemalloc.start()
-    try:
-        with _hang_guard():
-            res = CliRunner().invoke(cli, args)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    out = res.stderr + res.stdout
-    assert "Traceback" not in out, out
+    res, out, peak = _invoke_bounded(args)
     assert res.exit_code in ((0,) if must_read else (0, 2)), (res.exit_code, out[-2000:])
     if res.exit_code == 2:
         lines = res.stderr.strip().splitlines()
