@@ -21,12 +21,7 @@ import shutil
 from collections import Counter
 
 import pytest
-
-from tests.conftest import TEST_DB
-from tests.fuzzkit import fuzz_settings
-from tests.test_service import Server
-
-schemathesis = pytest.importorskip("schemathesis")
+import schemathesis  # noqa: E402  (the test extra installs it: never skipped)
 from schemathesis.specs.openapi.checks import (  # noqa: E402
     content_type_conformance,
     negative_data_rejection,
@@ -34,6 +29,10 @@ from schemathesis.specs.openapi.checks import (  # noqa: E402
     response_schema_conformance,
     status_code_conformance,
 )
+
+from tests.conftest import TEST_DB
+from tests.fuzzkit import fuzz_settings
+from tests.test_service import Server
 
 # not_a_server_error is replaced by _no_5xx: a plan's 504 (its time limit passed, or the
 # hard deadline after it) is a documented answer, not a server error.

@@ -10,13 +10,12 @@ from __future__ import annotations
 import logging
 import shutil
 
+import httpx  # noqa: E402  (the test extra installs it: never skipped)
 import pytest
 
 from graspdb.errors import PlanningError
 from tests.conftest import TEST_DB
 from tests.test_service import Server, _error
-
-httpx = pytest.importorskip("httpx")
 
 # Every kind of route that needs a token: a listing, a part, a plan, metrics, unknown.
 GUARDED = [

@@ -17,14 +17,13 @@ import signal
 import threading
 import time
 
+import httpx  # noqa: E402  (the test extra installs both: never skipped)
+import psutil  # noqa: E402
 import pytest
 
 from graspdb.store.check import check_database
 from tests.conftest import TEST_DB
 from tests.test_service import CLIENT_TIMEOUT, Server, request_for
-
-httpx = pytest.importorskip("httpx")
-psutil = pytest.importorskip("psutil")
 
 REGRASP = request_for("regrasp.toml")  # seconds of planning: holds a worker
 PAPER = request_for("paper.toml")
