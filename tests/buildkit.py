@@ -134,13 +134,13 @@ def check_consistent(db: Path) -> dict[str, int]:
 
 
 def readme_worker_environ() -> str:
-    """The environment the README gives ``dask worker`` processes started by hand (the
+    """The environment docs/cluster-builds.md gives ``dask worker`` processes started by hand (the
     value of DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON), as written there."""
     import re
 
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "cluster-builds.md").read_text()
     found = re.search(r'DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON="(\{[^"]*\})"', text)
-    assert found, "README: no environment for dask worker processes"
+    assert found, "docs/cluster-builds.md: no environment for dask worker processes"
     return found.group(1)
 
 
@@ -154,14 +154,14 @@ class DaskProcesses:
         self.procs: list[subprocess.Popen] = []
         self.workers: dict[str, subprocess.Popen] = {}
         self.env = dict(os.environ, PYTHONPATH=str(ROOT))
-        # Workers get the environment the README tells users to give them.
+        # Workers get the environment docs/cluster-builds.md tells users to give them.
         self.worker_env = dict(
             self.env, DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON=readme_worker_environ()
         )
         self.scheduler = self._spawn(
             "scheduler",
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
-            # as the README starts it: it unpickles our tasks, so it imports the builder once
+            # as docs/cluster-builds.md starts it: it unpickles our tasks, so it imports the builder
             + ["--preload", "graspdb.fanout"]
             # Its HTTP server (health, metrics) runs even without the dashboard: loopback too.
             + ["--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(self.file)],

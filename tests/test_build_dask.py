@@ -234,8 +234,8 @@ def test_a_local_cluster_starts_in_the_background_and_its_errors_surface_at_firs
 
 
 def test_hand_started_workers_with_the_readmes_environment_keep_adaptive_malloc(dask_procs):
-    """The README's DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON is what --workers gives its
-    own workers, and a ``dask worker`` (with its nanny) started with it runs without
+    """docs/cluster-builds.md's DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON is what --workers gives
+    its own workers, and a ``dask worker`` (with its nanny) started with it runs without
     MALLOC_TRIM_THRESHOLD_ (Dask merges an environment given this way into its defaults:
     leaving the key out would keep Dask's value)."""
     import ast
