@@ -122,7 +122,7 @@ def scheduler_with_workers(tmp: Path, n: int):
     """A ``dask scheduler`` and ``n`` ``dask worker`` processes on loopback; its address."""
     from graspdb.fanout import worker_environ
 
-    # the workers get the environment `graspdb build --workers` gives its own (README)
+    # the workers get the environment `graspdb build --workers` gives (docs/cluster-builds.md)
     env = dict(
         os.environ,
         PYTHONPATH=str(ROOT),
@@ -148,7 +148,7 @@ def scheduler_with_workers(tmp: Path, n: int):
         for _ in range(n):
             procs.append(
                 subprocess.Popen(
-                    # as the README starts them: one thread, the builder preloaded
+                    # as docs/cluster-builds.md starts them: one thread, the builder preloaded
                     [str(DASK), "worker", address, "--nthreads", "1", "--preload",
                      "graspdb.fanout", *loopback],
                     cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -299,7 +299,7 @@ def build_cmd(
     With --task TASK.toml (repeatable): build the tasks' parts (named by their file
     stems) and the assembly candidates of each task's pair at its relative pose
     (graspdb-task/1), or the assembly's stances and disassembly graph (graspdb-task/2).
-    With --pairs FILE.toml: build every part and pair the file lists (README: "Pairs
+    With --pairs FILE.toml: build every part and pair the file lists (docs/cluster-builds.md: "Pairs
     files"). A part holds grasps for each gripper it was built for: --gripper adds that
     gripper's and keeps the others'; --part NAME builds a stored part from its stored
     mesh. With --task, the grasps are for the task's robot's gripper. Unchanged parts

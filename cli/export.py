@@ -15,7 +15,7 @@ from cli.options import reading_plan
     default="csv",
     show_default=True,
     metavar="csv|jsonl|joint-trajectory",
-    help="What to write (README: Exporting a plan).",
+    help="What to write (docs/usage.md: Timed plans).",
 )
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="File to write.")
 def export_cmd(plan_path, fmt, out):

@@ -217,7 +217,7 @@ def worker_environ() -> dict:
     is told to unset a variable: Dask merges a configuration given in the environment
     into its defaults, so leaving the key out would keep Dask's value. ``dask worker``
     processes started by hand take this through
-    ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (README; tested)."""
+    ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (docs/cluster-builds.md; tested)."""
     import dask
     import distributed  # noqa: F401 (loads Dask's defaults for the nanny)
 
