@@ -3,7 +3,8 @@ headless Chromium (screenshot + console through the DevTools protocol).
 
 One paper-task plan (and one infeasible plan) is made per module. Chromium comes
 from Debian's ``chromium`` package: installed here when missing and we are root
-(CI machines are fresh Debian with root), otherwise those tests skip.
+(CI machines are fresh Debian with root), otherwise those tests skip, or fail
+under ``CI=true``.
 """
 
 from __future__ import annotations
@@ -311,7 +312,10 @@ def chromium() -> str:
         )
         path = shutil.which("chromium")
     if path is None:
-        pytest.skip("headless Chromium is needed: apt-get install chromium (as root)")
+        why = "headless Chromium is needed: apt-get install chromium (as root)"
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"CI=true: {why}")  # CI must run the browser tests, never skip them
+        pytest.skip(why)
     return path
 
 
