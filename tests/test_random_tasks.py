@@ -1,6 +1,7 @@
 """Randomised tasks (assets/random_tasks.py): each bundled pair in random stable initial
-poses at a random spot, seed 1. Every plan is either found and valid (check-plan,
-timed) or infeasible with its causes; the bench (bench/bench_random.py) does 20 a pair."""
+poses at a random spot, seed 1. Each pair's found count is the measured one (`FOUND`),
+every found plan is valid (check-plan, timed), and every other answer is a complete
+proof naming its cause; the bench (bench/bench_random.py) does 20 a pair."""
 
 from __future__ import annotations
 
@@ -39,16 +40,41 @@ def test_random_tasks_are_deterministic_and_rest_on_the_table(db):
             assert resting_error(part.vertices, part.com, tp.initial, task.table) is None
 
 
+# Per pair, the found count with seed 1, 2 tasks a pair (measured 2026-12-22: 10 of 12).
+# The cereal box's two random poses lie flat, 135 x 190 mm across, wider than the
+# Franka Hand's 80 mm jaw both ways: shown infeasible (complete) at the initial pose.
+FOUND = {"paper": 2, "regrasp": 2, "cup": 2, "wall": 2, "slider": 2, "cereal": 0}
+NO_GRASP = "no collision-free, reachable grasp at its initial pose"
+
+
+@pytest.fixture(scope="module")
+def planned(db):
+    """pair -> its random tasks' plans (seed 1)."""
+    out = {}
+    for name in PAIRS:
+        tasks = enumerate(random_tasks(db, name, 2, 1))
+        parsed = [parse_task(d, base_dir=TASKS, source=f"{name}_{i}") for i, d in tasks]
+        out[name] = [plan_task(db, t, Options(seed=1)) for t in parsed]
+    return out
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", PAIRS)
-def test_random_tasks_found_valid_or_infeasible_with_causes(db, tmp_path, name):
-    for i, data in enumerate(random_tasks(db, name, 2, 1)):
-        task = parse_task(data, base_dir=TASKS, source=f"{name}_{i}")
-        plan = plan_task(db, task, Options(seed=1))
+def test_random_tasks_are_found_at_the_measured_rate(planned):
+    found = {n: sum(p["status"] == "found" for p in plans) for n, plans in planned.items()}
+    assert found == FOUND
+    for name, plans in planned.items():
+        for p in plans:
+            if p["status"] == "found":
+                continue
+            # never a cap or a time limit: an answer that is not a plan is a proof here
+            assert p["search"]["complete"] is True, (name, p["search"]["causes"])
+            assert NO_GRASP in {c["cause"] for c in p["search"]["causes"]}, name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in PAIRS if FOUND[n]])
+def test_random_tasks_found_are_valid(planned, tmp_path, name):
+    for i, plan in enumerate(planned[name]):
         if plan["status"] == "found":
             rep = run_check_plan(plan, tmp_path)
             assert rep["exit"] == 0 and rep["valid"], (name, i, rep.get("violations"))
-        else:
-            causes = plan["search"]["causes"]
-            assert causes and all(c["cause"] and c["count"] > 0 for c in causes)
-            assert all(c["outcome"] for c in plan["search"]["candidates"])
