@@ -596,6 +596,26 @@ def rewrap(src: str) -> tuple[str, list[int]]:
     return "".join(out), left
 
 
+def unignore() -> list[str]:
+    """.gitignore's ``build/`` (setuptools' output) is anchored to the root, where it is made:
+    unanchored it would ignore graspdb/build/. Refuses if a target is still ignored."""
+    changed = []
+    gi = ROOT / ".gitignore"
+    if gi.exists():
+        text = gi.read_text()
+        new = re.sub(r"(?m)^build/$", "/build/", text)
+        if new != text:
+            gi.write_text(new)
+            changed.append(".gitignore")
+    targets = sorted({str(Path(n).parent) + "/__init__.py" for n in MOVES.values()})
+    ignored = subprocess.run(
+        ["git", "check-ignore", *targets], cwd=ROOT, capture_output=True, text=True
+    ).stdout.split()
+    if ignored:
+        raise Refused(f".gitignore ignores {', '.join(ignored)}")
+    return changed
+
+
 def ruff(args: list[str], files: list[str]) -> None:
     if files:
         subprocess.run([sys.executable, "-m", "ruff", *args, *files], cwd=ROOT, check=False)
@@ -609,11 +629,11 @@ def run() -> int:
             print(f"restructure: refused: {r}", file=sys.stderr)
         return 2
     mapping = Mapping()
+    changed = unignore()
     for old, new in list(MOVES.items()) + list(DATA_MOVES.items()):
         (ROOT / new).parent.mkdir(parents=True, exist_ok=True)
         git("mv", old, new)
     files = tracked()
-    changed = []
     for f in files:
         if not in_scope(f):
             continue
@@ -760,6 +780,12 @@ def check(base: str) -> int:
     bad = 0
     seen = set()
     for f in before:
+        if f == ".gitignore":
+            want = re.sub(r"(?m)^build/$", "/build/", git("show", f"{base}:{f}"))
+            if want != (ROOT / f).read_text():
+                print("check: .gitignore: not the base's with build/ anchored")
+                bad += 1
+            continue
         if not in_scope(f) and f not in paths:
             continue
         target = paths.get(f, f)
