@@ -183,8 +183,10 @@ PACKAGES = {
     "graspdb/geometry": Room(
         "collision geometry",
         "Shapes and contacts, below every stage: distances between surfaces, a part's convex "
-        "pieces and their error, exact mesh contact, the Minkowski difference and "
-        "translational sweep of convex pieces, support polygons on the table.",
+        "pieces and their error (piece_error: the fidelity measure), exact mesh contact "
+        "(signed distance, proven overlap depth) where pieces overlap, the exact insertion "
+        "sweep and its Minkowski differences from the pieces' Gauss maps, support polygons "
+        "on the table.",
     ),
     "graspdb/grippers": Room(
         "grippers",
@@ -218,9 +220,9 @@ PACKAGES = {
     ),
     "graspdb/store": Room(
         "storing",
-        "The graspdb store: SQLAlchemy models, the database handle and a typed read/write "
-        "API; arrays as bytes, plain records, graspdb db check, summaries of what is stored "
-        "(report). The schema is built by migrations/.",
+        "The graspdb store: the schema (SQLAlchemy models, built by migrations/), the "
+        "database handle and transactions, arrays as bytes, typed records and the read/write "
+        "API, graspdb db check (check, read-only) and summaries of what is stored (report).",
     ),
     "planner": Room(
         "the online planner",
@@ -259,7 +261,8 @@ PACKAGES = {
         "the assembly level",
         "The assembly level: two parts (search, goal_yaws: base choices x candidates x goal "
         "yaws) and N parts (sequence, sequence_plan), what is already in place (in_place), "
-        "the widening before an answer of not found (widening), typed attempts and causes "
+        "the widening levels, their time shares and whether an infeasible answer is complete "
+        "(widening), typed attempts and their proofs "
         "(outcome) and the found-plan verifier hook (verify).",
     ),
     "planner/plans": Room(
@@ -274,8 +277,9 @@ PACKAGES = {
     ),
     "planner/sim": Room(
         "physics replay",
-        "Physics replay: a plan as a MuJoCo model, replayed and measured (graspdb plan "
-        "--simulate, graspdb simulate; cli/simulate.py, bench/bench_simulate.py).",
+        "Physics replay: a plan as a MuJoCo model, its servoed replay, what it measures and "
+        "the report; the simulation as a found-plan verifier (graspdb plan --simulate). Its "
+        "front ends: cli/simulate.py, planner/viz/simulated.py, bench/bench_simulate.py.",
     ),
     "planner/service": Room(
         "service",
@@ -337,6 +341,12 @@ class Mapping:
         """Every dotted module name and path of the table in ``s``, rewritten (one pass)."""
         s = self._path.sub(lambda m: self.paths[m.group(1)], s)
         return self._dotted.sub(lambda m: self.modules[m.group(1)], s)
+
+    def touched(self, line: str) -> bool:
+        """Whether ``line`` names a new module or path (so the rewrite may have lengthened it)."""
+        return any(n in line for n in self.modules.values()) or any(
+            p in line for p in self.paths.values()
+        )
 
     def name(self, s: str) -> str:
         return self._dotted.sub(lambda m: self.modules[m.group(1)], s)
@@ -501,7 +511,7 @@ def first_sentence(path: Path) -> str:
 def init_text(pkg: str) -> str:
     """A generated subpackage __init__.py: what it offers and its modules."""
     room = PACKAGES[pkg]
-    body = textwrap.fill(room.offers, MAX_LINE - 4)
+    body = textwrap.fill(room.offers, MAX_LINE - 4, break_on_hyphens=False)
     items = []
     for mod in sorted((ROOT / pkg).glob("*.py")):
         if mod.name == "__init__.py":
@@ -511,6 +521,7 @@ def init_text(pkg: str) -> str:
                 f"- ``{mod.stem}``: {first_sentence(mod)}",
                 MAX_LINE - 4,
                 subsequent_indent="  ",
+                break_on_hyphens=False,
             )
         )
     return f'"""{body}\n\nModules:\n\n' + "\n".join(items) + '\n"""\n'
@@ -561,22 +572,34 @@ def docstring_lines(src: str) -> set[int]:
     return out
 
 
-def rewrap(src: str) -> tuple[str, list[int]]:
-    """Comment and docstring lines over MAX_LINE split at a space; the lines left too long."""
+def rewrap(src: str, mapping: Mapping) -> tuple[str, list[int]]:
+    """Comment and docstring lines the rewrite pushed over MAX_LINE, split at a space.
+
+    Only lines naming a new module or path, and never a pragma comment (noqa, type:, fmt:).
+    Returns the text and the too-long lines left (for a person to wrap)."""
     docs = docstring_lines(src)
     comments = {}
+    tokens: dict[int, list[tuple[tokenize.TokenInfo, int]]] = {}  # line -> (token, depth)
+    depth = 0
     for tok in tokenize.generate_tokens(io.StringIO(src).readline):
         if tok.type == tokenize.COMMENT:
             comments[tok.start[0]] = tok.start[1]
+        if tok.type == tokenize.OP and tok.string in ")]}":
+            depth -= 1
+        tokens.setdefault(tok.start[0], []).append((tok, depth))
+        if tok.type == tokenize.OP and tok.string in "([{":
+            depth += 1
     lines = src.splitlines(keepends=True)
     out, left = [], []
     for no, line in enumerate(lines, 1):
         body = line.rstrip("\n")
-        if len(body) <= MAX_LINE:
+        if len(body) <= MAX_LINE or not mapping.touched(body):
             out.append(line)
             continue
         indent = body[: len(body) - len(body.lstrip())]
-        if no in comments:
+        if no in comments and re.search(r"#\s*(noqa|type:|fmt:|pragma)", body):
+            pass
+        elif no in comments:
             col = comments[no]
             cut = body.rfind(" ", col + 2, MAX_LINE + 1)
             if cut > col + 2:
@@ -591,9 +614,52 @@ def rewrap(src: str) -> tuple[str, list[int]]:
                 out.append(body[:cut].rstrip() + "\n")
                 out.append(indent + body[cut + 1 :] + "\n")
                 continue
+        else:
+            split = _split_code(body, tokens.get(no, []))
+            if split:
+                out.append(split)
+                continue
         out.append(line)
         left.append(no)
     return "".join(out), left
+
+
+def _split_code(body: str, toks: list[tuple[tokenize.TokenInfo, int]]) -> str | None:
+    """A code line inside brackets split after a comma, or inside a string at a space."""
+    if not toks:
+        return None
+    first_depth = toks[0][1]
+    indent = body[: len(body) - len(body.lstrip())]
+    cont = indent if first_depth > 0 else indent + "    "
+    commas = [
+        t
+        for t, d in toks
+        if t.type == tokenize.OP
+        and t.string == ","
+        and d > 0
+        and t.end[1] <= MAX_LINE
+        and t.end[1] > len(indent) + 10
+        and t.start[0] == t.end[0]
+    ]
+    if commas and body[commas[-1].end[1] :].strip():
+        c = commas[-1].end[1]
+        return body[:c] + "\n" + cont + body[c:].lstrip() + "\n"
+    for t, d in toks:
+        if t.type != tokenize.STRING or d == 0 or t.start[0] != t.end[0]:
+            continue
+        a, b = t.start[1], t.end[1]
+        if not (a < MAX_LINE < b):
+            continue
+        prefix = re.match(r"[A-Za-z]*", t.string).group(0)
+        q = t.string[len(prefix)]
+        if prefix.lower() not in ("", "f", "r", "fr", "rf") or t.string[len(prefix) :][:3] == q * 3:
+            return None
+        cut = body.rfind(" ", a + len(prefix) + 2, MAX_LINE - 1)
+        inner = body[a + len(prefix) + 1 : cut + 1]
+        if cut < 0 or inner.count("{") != inner.count("}") or inner.endswith("\\"):
+            return None
+        return body[: cut + 1] + q + "\n" + cont + prefix + q + body[cut + 1 :] + "\n"
+    return None
 
 
 def unignore() -> list[str]:
@@ -656,7 +722,7 @@ def run() -> int:
     too_long = []
     for f in py:
         src = (ROOT / f).read_text()
-        new, left = rewrap(src)
+        new, left = rewrap(src, mapping)
         if new != src:
             (ROOT / f).write_text(new)
         too_long += [f"{f}:{n}" for n in left]
@@ -768,6 +834,14 @@ def compare(old_src: str, new_src: str, old_mods: set[str], new_mods: set[str], 
     return "\n".join(difflib.unified_diff(a, b, "before (mapped)", "after", lineterm="", n=1))
 
 
+def _utf8(data: bytes) -> bool:
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
 def check(base: str) -> int:
     mapping = Mapping()
     before = git("ls-tree", "-r", "--name-only", base).splitlines()
@@ -794,7 +868,15 @@ def check(base: str) -> int:
             print(f"check: {f}: missing after the move (expected {target})")
             bad += 1
             continue
-        old_b = git("show", f"{base}:{f}")
+        raw = subprocess.run(
+            ["git", "show", f"{base}:{f}"], cwd=ROOT, capture_output=True, check=True
+        ).stdout
+        if b"\0" in raw or not _utf8(raw):
+            if raw != (ROOT / target).read_bytes():
+                print(f"check: {f} -> {target}: content changed")
+                bad += 1
+            continue
+        old_b = raw.decode()
         new_t = (ROOT / target).read_text()
         if f.endswith(".py") and f not in SELF:
             diff = compare(old_b, new_t, old_mods, new_mods, mapping)
