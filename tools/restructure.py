@@ -5,6 +5,7 @@ A repeatable script, run on a clean tree (the merged main)::
     python tools/restructure.py table            # is every module in the table? (changes nothing)
     python tools/restructure.py run              # move, rewrite, write __init__s, stage the result
     python tools/restructure.py check --base REV # the moves are pure (REV: the tree before the run)
+    python tools/restructure.py docs             # later: regenerate the __init__s and the table
 
 ``run`` refuses (exit 2, one line a problem) on a dirty tree, on a module of graspdb/ or
 planner/ that the table does not place (add one line to MOVES or STAY), on a new directory
@@ -504,7 +505,8 @@ def package_data(src: str) -> str:
 def first_sentence(path: Path) -> str:
     doc = ast.get_docstring(ast.parse(path.read_text())) or ""
     para = " ".join(doc.split("\n\n")[0].split())
-    m = re.search(r"(?<!\be\.g)(?<!\bi\.e)\.(\s|$)", para)
+    # A sentence ends at a full stop before a capital (not "Fig. 4", "e.g. x") or at the end.
+    m = re.search(r"(?<!\bFig)(?<!\be\.g)(?<!\bi\.e)(?<!\betc)\.(?=\s+[A-Z`(]|$)", para)
     return para[: m.start() + 1] if m else para
 
 
@@ -912,6 +914,20 @@ def check(base: str) -> int:
     return 1 if bad else 0
 
 
+def docs() -> int:
+    """Regenerate the generated __init__.py files and docs/internals.md's table (idempotent)."""
+    missing = [p for p in PACKAGES if not (ROOT / p).is_dir()]
+    if missing:
+        raise Refused(f"not moved yet (no {', '.join(missing)}): run first")
+    for pkg in PACKAGES:
+        if pkg not in KEEP_INIT:
+            (ROOT / pkg / "__init__.py").write_text(init_text(pkg))
+    path = ROOT / INTERNALS
+    path.write_text(internals(path.read_text()))
+    print("restructure: __init__.py files and the 'Who owns what' table regenerated")
+    return 0
+
+
 def table() -> int:
     reasons = problems(tracked())
     for r in reasons:
@@ -929,6 +945,9 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("check", help="the moves are pure: compare against the base tree")
     c.add_argument("--base", default="HEAD", help="the commit before the run (default HEAD)")
     sub.add_parser("owns", help="print the generated 'Who owns what' rows")
+    sub.add_parser(
+        "docs", help="after the move: regenerate the subpackages' __init__.py and the table"
+    )
     args = parser.parse_args(argv)
     try:
         if args.cmd == "table":
@@ -937,6 +956,8 @@ def main(argv: list[str] | None = None) -> int:
             return run()
         if args.cmd == "check":
             return check(args.base)
+        if args.cmd == "docs":
+            return docs()
         print(owns_table())
         return 0
     except Refused as exc:
