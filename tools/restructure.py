@@ -147,6 +147,12 @@ MOVES = {
     "planner/outcome.py": "planner/assembly/outcome.py",
     "planner/widening.py": "planner/assembly/widening.py",
     "planner/verify.py": "planner/assembly/verify.py",
+    # Modules of the branches merged in the same session (build speed, screw threads). A
+    # line whose module is not in the tree is skipped, so the table may run ahead of it.
+    "graspdb/exact_sweep.py": "graspdb/geometry/exact_sweep.py",
+    "graspdb/screw_sweep.py": "graspdb/geometry/screw_sweep.py",
+    "graspdb/screw.py": "graspdb/parts/screw.py",
+    "graspdb/localpool.py": "graspdb/build/localpool.py",
 }
 
 # Data directories: each moves with the module that finds it next to itself.
@@ -380,7 +386,7 @@ def problems(files: list[str]) -> list[str]:
                 out.append(f"{f}: a file the table does not know")
     for old, new in MOVES.items():
         if old not in present:
-            out.append(f"{old}: in the table but not in the tree (remove its line)")
+            continue  # skipped (see absent())
         if new in present:
             out.append(f"{new}: the target of {old} exists")
         pkg = str(Path(new).parent)
@@ -402,6 +408,11 @@ def problems(files: list[str]) -> list[str]:
     dup = {n for n in news if news.count(n) > 1}
     out += [f"{n}: the target of two modules" for n in sorted(dup)]
     return out
+
+
+def absent(files: list[str]) -> list[str]:
+    """The table's modules that this tree does not have (skipped: nothing to move)."""
+    return [old for old in MOVES if old not in set(files)]
 
 
 def dirty() -> list[str]:
@@ -698,7 +709,10 @@ def run() -> int:
         return 2
     mapping = Mapping()
     changed = unignore()
+    skipped = absent(files)
     for old, new in list(MOVES.items()) + list(DATA_MOVES.items()):
+        if old in skipped:
+            continue
         (ROOT / new).parent.mkdir(parents=True, exist_ok=True)
         git("mv", old, new)
     files = tracked()
@@ -735,7 +749,10 @@ def run() -> int:
             (ROOT / INTERNALS).write_text(new)
             changed.append(INTERNALS)
     git("add", "-A", "--", *sorted(set(changed) | set(inits)))
-    print(f"restructure: moved {len(MOVES)} modules and {len(DATA_MOVES)} data directories")
+    moved = len(MOVES) - len(skipped)
+    print(f"restructure: moved {moved} modules and {len(DATA_MOVES)} data directories")
+    for old in skipped:
+        print(f"restructure: not in this tree, skipped: {old}")
     print(f"restructure: rewrote {len(changed)} files, wrote {len(inits)} __init__.py files")
     for t in too_long:
         print(f"restructure: still over {MAX_LINE} columns (wrap by hand): {t}")
@@ -910,7 +927,8 @@ def check(base: str) -> int:
             print(f"check: {f}: not written")
             bad += 1
     n = sum(1 for f in before if f.endswith(".py") and in_scope(f))
-    print(f"check: {n} Python files compared, {len(MOVES)} moved; {bad} problem(s)")
+    moved = sum(1 for f in MOVES if f in before)
+    print(f"check: {n} Python files compared, {moved} moved; {bad} problem(s)")
     return 1 if bad else 0
 
 
@@ -932,8 +950,10 @@ def table() -> int:
     reasons = problems(tracked())
     for r in reasons:
         print(f"restructure: {r}", file=sys.stderr)
+    for old in absent(tracked()):
+        print(f"restructure: not in this tree (its line is skipped): {old}")
     if not reasons:
-        print(f"restructure: the table places every module ({len(MOVES)} moves)")
+        print(f"restructure: the table places every module ({len(MOVES)} lines)")
     return 2 if reasons else 0
 
 
