@@ -58,6 +58,7 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
+from graspdb.exact_sweep import needs_exact
 from graspdb.gravity import assembly_tips, rest, surface_points
 from graspdb.gripper import Gripper
 from graspdb.insertion_grasps import GraspCheck, placed_pieces
@@ -84,6 +85,7 @@ class _Side:
     grasps: GraspsLike  # the other part's
     base_pieces: Sequence[Piece]
     other_pieces: Sequence[Piece]
+    exact: tuple | None = None  # the sweep on the meshes (graspdb.sweep.evaluate_directions)
 
 
 def assembly_rows(
@@ -134,11 +136,17 @@ def assembly_rows(
         names=(part_a.name, part_b.name),
         meshes=((part_a.vertices, part_a.faces), (part_b.vertices, part_b.faces)),
     )
+    exact = None  # pieces that bulge past the fidelity bound: sweep the meshes
+    if needs_exact(_excess(part_a), _excess(part_b)):
+        exact = ((part_a.vertices, part_a.faces), (part_b.vertices, part_b.faces), relative)
     sides = [
-        _Side("A", part_a, part_b, relative, placements_a, clear_a, grasps_b, pieces_a, pieces_b),
+        _Side(
+            "A", part_a, part_b, relative, placements_a, clear_a, grasps_b, pieces_a, pieces_b,
+            exact and (*exact, "A"),
+        ),
         _Side(
             "B", part_b, part_a, inverse(relative), placements_b, clear_b, grasps_a, pieces_b,
-            pieces_a,
+            pieces_a, exact and (*exact, "B"),
         ),
     ]  # fmt: skip
     rows: list[tuple[tuple, CandidateRow]] = []
@@ -205,7 +213,7 @@ def _side_rows(
     D = candidate_directions(params.n_directions, normals)
     n_std = len(D) - len(P)
     valid, retract = evaluate_directions(
-        side.base_pieces, side.other_pieces, side.other_in_base, D, params
+        side.base_pieces, side.other_pieces, side.other_in_base, D, params, side.exact
     )
 
     check = GraspCheck(side.grasps, gripper, params)

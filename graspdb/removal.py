@@ -44,11 +44,12 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from graspdb import tolerances as tol
+from graspdb.exact_sweep import line_sweep, needs_exact
 from graspdb.gripper import Gripper
 from graspdb.hand import HandCollision, hand_min_z, open_finger
 from graspdb.pairparams import GraspsLike, PartLike, PlacementsLike
 from graspdb.sweep import pair_sweep
-from graspdb.transforms import Piece, transform_points
+from graspdb.transforms import Piece, inverse, transform_points
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")  # the first six candidate directions
 
@@ -179,18 +180,43 @@ class Removals:
         if (p, q) not in self._pairs:
             a, b = min(p, q), max(p, q)
             nd = len(self.D)
-            both = pair_sweep(
-                self.placed[b],
-                self.placed[a],
-                np.eye(4),
-                np.vstack([self.D, -self.D]),
-                self.params.contact_tol,
-                self.params.clear_gap,
+            both = (
+                self._exact_pair(a, b)
+                if self._exact(a, b)
+                else pair_sweep(
+                    self.placed[b],
+                    self.placed[a],
+                    np.eye(4),
+                    np.vstack([self.D, -self.D]),
+                    self.params.contact_tol,
+                    self.params.clear_gap,
+                )
             )
             self.pair_sweeps += 1
             self._pairs[(a, b)] = tuple(x[:nd] for x in both)
             self._pairs[(b, a)] = tuple(x[nd:] for x in both)
         return self._pairs[(p, q)]
+
+    def _exact(self, a: int, b: int) -> bool:
+        """Do a's or b's pieces bulge past the fidelity bound (exact_sweep.needs_exact)?"""
+        return needs_exact(*(getattr(self.parts[i].record, "pieces_excess", None) for i in (a, b)))
+
+    def _exact_pair(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``pair``'s (hit, near_lo, near_hi) (2 nd,) on the meshes, certified: b moving
+        along D and along -D (a moving along D) in a's frame (graspdb.exact_sweep)."""
+        ra, rb = self.parts[a].record, self.parts[b].record
+        Ra = self.poses[a][:3, :3]
+        ls = line_sweep(
+            (ra.vertices, ra.faces),
+            (rb.vertices, rb.faces),
+            inverse(self.poses[a]) @ self.poses[b],
+            np.vstack([self.D, -self.D]) @ Ra,  # rows R_a^T d: a's frame
+            self.params.contact_tol,
+            self.params.clear_gap,
+        )
+        nd = len(self.D)
+        # (b, a) first: b moving along D; then (a, b): b along -D, a along D
+        return tuple(np.concatenate([x[nd:], x[:nd]]) for x in (ls.hit, ls.near_lo, ls.near_hi))
 
     def directions(self, p: int, others: Sequence[int], frame: np.ndarray | None) -> Directions:
         """Part p removed from the sub-assembly ``others + [p]`` (module doc); with

@@ -48,6 +48,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.exact_contact import cached_contact
+from graspdb.exact_sweep import pair_directions
 from graspdb.hand import coal_convex
 from graspdb.minkowski import Gauss, difference, gauss, moved
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
@@ -345,8 +346,15 @@ def evaluate_directions(
     other_in_base: np.ndarray,
     D: np.ndarray,
     params: SweepLike,
+    exact: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Valid mask (nd,) and retract distance (nd,) [m] of unit directions D in the base frame."""
+    """Valid mask (nd,) and retract distance (nd,) [m] of unit directions D in the base frame.
+
+    exact : ``(mesh_a, mesh_b, relative, base)`` when a part's pieces are not within the
+    fidelity bound of its mesh (:func:`graspdb.exact_sweep.needs_exact`): the sweep runs
+    on the meshes, certified (:func:`graspdb.exact_sweep.pair_directions`)."""
+    if exact is not None:
+        return pair_directions(*exact[:3], D, params, base=exact[3])
     pairs = _PairSet(base_pieces, other_pieces, other_in_base)
     valid, s_clear = _sweep(pairs, D, params.contact_tol, params.clear_gap)
     retract = np.maximum(s_clear + params.retract_extra, params.retract_min)

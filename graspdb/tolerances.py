@@ -316,3 +316,11 @@ SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
 # a pad next to a seam is never pushed out sideways through it
 SIM_SEAM_OVERLAP = 0.002
 SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
+# --- exact sweeps on the meshes (issue 21 item 2: graspdb/exact_sweep.py), for parts whose
+# convex pieces stick out of their meshes by more than CAD_CONTACT_TOL (coacd's)
+# [m] a certified radius below this along a line is no progress: that direction counts
+# as blocked (uncertified), never as free (a contact at the tolerance while sliding)
+EXACT_SWEEP_MIN_STEP = 1e-6
+EXACT_SWEEP_MAX_SAMPLES = 4000  # poses along one direction at most (then: blocked)
+EXACT_SWEEP_PROBE = 512  # vertices of each part tried first for a real overlap (a stride)
+EXACT_SWEEP_BUDGET = 40_000  # signed distances of one exact depth along a sweep at most
