@@ -9,6 +9,7 @@ SUITES = (
     "bench.bench_build",
     "bench.bench_repair",
     "bench.bench_cad_build",
+    "bench.bench_exact_sweep",  # issue 21: the insertion sweep on the meshes vs the pieces
     "bench.bench_distributed",
     "bench.bench_plan",
     "bench.bench_sequence",

@@ -107,11 +107,12 @@ class _Walker:
         """B's vertices in A's frame and A's in B's, at s along d."""
         return self.B_at0 + s * d, (self.A.V - (self.t + s * d)) @ self.R
 
-    def at(self, s: float, d: np.ndarray, ahead: float = 0.0) -> _Pose:
-        """The certified radii at s along d, or a hit (module doc). ``ahead`` > s: where the
-        surfaces meet at s and no vertex is deeper than the limit, the vertices are first
-        probed at s + 2^k limit up to ``ahead`` (a real overlap anywhere on the ray blocks
-        it: cheaper than the depth's branch and bound)."""
+    def at(self, s: float, d: np.ndarray, ahead: float = 0.0, exact: bool = True) -> _Pose:
+        """The certified radii at s along d, or a hit (module doc). Where the surfaces meet
+        at s and no vertex is deeper than the limit: with ``ahead`` > s, the vertices are
+        first probed on to there (:meth:`probe`: a real overlap anywhere on the ray blocks
+        it, cheaper than the depth's branch and bound); without ``exact``, no branch and
+        bound (uncertified)."""
         self.calls += 1
         t = self.t + s * d
         self.res.clear()
@@ -125,21 +126,18 @@ class _Walker:
         deep = self._vertex_depth(Bv, Av)
         if deep > self.limit:
             return _Pose(s, depth=deep)
-        step = 2 * self.limit
-        while s + step <= ahead:
-            deep_ahead = self._vertex_depth(*self._vertices(s + step, d))
-            if deep_ahead > self.limit:
-                return _Pose(s + step, depth=deep_ahead)
-            step *= 2
+        if ahead > s:
+            hit = self.probe(s, d, ahead)
+            if hit is not None:
+                return hit
+        if not exact:
+            return _Pose(s, depth=math.nan)
         # the certified depth: the branch and bound of both surfaces, to half the limit
         # (a bound near the limit would leave no room to move)
         half = self.limit / 2
-        fb, ub = deepest(
-            self.B.triangles @ self.R.T + t, self.A, half, budget=tol.EXACT_SWEEP_BUDGET
-        )
-        fa, ua = deepest(
-            (self.A.triangles - t) @ self.R, self.B, half, budget=tol.EXACT_SWEEP_BUDGET
-        )
+        budget = tol.EXACT_SWEEP_BUDGET
+        fb, ub = deepest(self.B.triangles @ self.R.T + t, self.A, half, budget=budget)
+        fa, ua = deepest((self.A.triangles - t) @ self.R, self.B, half, budget=budget)
         found, upper = max(fa, fb, deep), max(ua, ub, 0.0)
         if found > self.limit:
             return _Pose(s, depth=found)
@@ -147,7 +145,24 @@ class _Walker:
             return _Pose(s, depth=math.nan)
         return _Pose(s, self.limit - upper)
 
-    def _vertex_depth(self, Bv: np.ndarray, Av: np.ndarray) -> float:
+    def probe(self, s: float, d: np.ndarray, end: float) -> _Pose | None:
+        """A real overlap deeper than the limit on (s, end], from the vertices (a strided
+        subset: EXACT_SWEEP_PROBE each), or None. The subset's deepest vertex v is
+        1-Lipschitz in s, so stepping by ``limit * 1.5 - v`` (at least limit / 2) misses
+        no place where it goes deeper than 1.5 limit."""
+        x, v = s, self._probe_depth(s, d)
+        while x < end:
+            x = min(x + max(1.5 * self.limit - v, self.limit / 2), end)
+            v = self._probe_depth(x, d)
+            if v > self.limit:
+                return _Pose(x, depth=v)
+        return None
+
+    def _probe_depth(self, s: float, d: np.ndarray) -> float:
+        """[m] the deepest of the strided vertex subsets at s (-inf: none in a box)."""
+        return self._vertex_depth(*self._vertices(s, d), subset_only=True)
+
+    def _vertex_depth(self, Bv: np.ndarray, Av: np.ndarray, subset_only: bool = False) -> float:
         """[m] the deepest vertex of either mesh inside the other (a real point; -inf when
         none is in the other's box): a strided subset of EXACT_SWEEP_PROBE first, then
         all, each only when the subset found nothing deeper than the limit."""
@@ -156,7 +171,7 @@ class _Walker:
             box = ((pts >= host.lo) & (pts <= host.hi)).all(axis=1)
             sets.append((pts[box], host))
         best = -math.inf
-        for full in (False, True):
+        for full in (False,) if subset_only else (False, True):
             for pts, host in sets:
                 if not len(pts):
                     continue
@@ -176,13 +191,15 @@ class _Walker:
         if start.depth is not None:
             return 0.0, start.depth, poses
         covered, guess = _radius(start), _radius(start)
-        probed = False
+        probed, depths = False, 0
         while covered < s_end:
             if len(poses) > tol.EXACT_SWEEP_MAX_SAMPLES:
                 return covered, math.nan, poses
             s = min(covered + 0.9 * guess, s_end)
-            p = self.at(s, d, ahead=s_end if not probed else 0.0)
-            probed = probed or p.rho_near == -math.inf  # the surfaces met: probed ahead
+            exact = depths < tol.EXACT_SWEEP_MAX_DEPTHS
+            p = self.at(s, d, ahead=s_end if not probed else 0.0, exact=exact)
+            if p.rho_near == -math.inf:  # the surfaces met: probed ahead, a depth
+                probed, depths = True, depths + 1
             poses.append(p)
             if p.depth is not None:
                 return p.s, p.depth, poses
@@ -239,7 +256,7 @@ def line_sweep(
     base, other : closed, outward-wound meshes (V (n, 3) [m], F (m, 3)) in their frames.
     """
     T = np.ascontiguousarray(other_in_base, dtype=np.float64)
-    D = np.asarray(D, dtype=np.float64).reshape(-1, 3)
+    D = np.asarray(D, dtype=np.float64).reshape(-1, 3) + 0.0  # -0.0 folded: one key
     A, B = exact_mesh(*base), exact_mesh(*other)
     c0 = cached_contact(*base, *other, T)  # the assembled pose: what its check measured
     limit = max(min(contact_tol, tol.CAD_CONTACT_TOL), c0.upper)

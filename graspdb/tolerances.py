@@ -324,3 +324,4 @@ EXACT_SWEEP_MIN_STEP = 1e-6
 EXACT_SWEEP_MAX_SAMPLES = 4000  # poses along one direction at most (then: blocked)
 EXACT_SWEEP_PROBE = 512  # vertices of each part tried first for a real overlap (a stride)
 EXACT_SWEEP_BUDGET = 40_000  # signed distances of one exact depth along a sweep at most
+EXACT_SWEEP_MAX_DEPTHS = 16  # exact depths (touching poses) along one direction at most

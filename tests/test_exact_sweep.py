@@ -213,3 +213,26 @@ def test_a_format_2_removal_runs_on_the_meshes(coacd_socket):
     assert np.isinf(hit).tolist() == [True, True, False, False]
     hit_s, _, _ = rem.pair(0, 1)  # the socket moving off the pin: the same lines
     assert np.isinf(hit_s).tolist() == [True, True, False, False]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tilted_lines_out_of_random_bores_match_the_geometry(seed):
+    """A family: a 128-sided pin in a bore of random clearance (0.05-0.5 mm), leaving
+    along a line tilted so that its foot shifts by l sideways by the time it clears the
+    bore's top (20.05 mm of travel up). The rim then sits l - clearance into the wall: a
+    line with l - c = -0.03 mm (never touching) is free, one with l - c = 0.13-0.2 mm
+    (deeper than the bound only for the last few millimetres) is refused on a real point
+    between the bound and l - c deep."""
+    rng = np.random.default_rng(seed)
+    c = float(rng.uniform(5e-5, 5e-4))
+    s, p = socket(radius=R + c), pin()
+    az = rng.uniform(0.0, 2 * np.pi)
+    D = []
+    into = float(rng.uniform(1.3e-4, 2e-4))  # past the bound: only near the bore's top
+    for shift in (c - 3e-5, c + into):
+        theta = np.arctan(shift / (0.02 - FOOT))
+        D.append([np.sin(theta) * np.cos(az), np.sin(theta) * np.sin(az), np.cos(theta)])
+    ls = line_sweep((s.vertices, s.faces), (p.vertices, p.faces), _T(z=FOOT), np.array(D))
+    assert not np.isfinite(ls.hit[0]), (c, ls)
+    assert np.isfinite(ls.hit[1]) and tol.CAD_CONTACT_TOL < ls.depth[1] <= into + 2e-5, (c, ls)
+    assert ls.uncertified == 0
