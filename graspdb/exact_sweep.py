@@ -2,8 +2,9 @@
 
 Parts whose convex pieces stick out of their meshes by more than the fidelity bound
 (``CAD_CONTACT_TOL``; coacd's pieces on a curved CAD part: millimetres) cannot be swept
-with their pieces (:mod:`graspdb.sweep`): a pin with 0.05 mm clearance in a bore would
-look blocked, and an overlap smaller than the pieces' allowance would pass. Here the
+with their pieces (:mod:`graspdb.sweep`): the pieces' overlap at the assembled pose is
+their allowance, so a pin with 0.05 mm clearance in such a bore may be refused, or let
+out at 37 degrees through the bore's wall (measured: tests/test_exact_sweep.py). Here the
 other part's closed mesh B moves by ``s d`` (s >= 0, d unit, in the base's frame) from
 its assembled pose against the base's closed mesh A, and every s of the ray is
 certified, never sampled:
@@ -27,13 +28,19 @@ s_sep with no hole (a pose is accepted only if its interval reaches back to what
 already covered, else the next pose is placed nearer), so the whole ray is certified.
 A pose is refused only on a real point: a vertex of one mesh deeper than the limit in
 the other (a strided subset first, then all), or the branch and bound's measured depth.
-Where neither holds (a contact sliding at the limit: the radius falls below
-EXACT_SWEEP_MIN_STEP, the poses exceed EXACT_SWEEP_MAX_SAMPLES or the depth its budget)
-the direction counts as blocked, on the safe side, and is counted as ``uncertified``.
+The first time the surfaces meet along a line, before any branch and bound, the vertex
+subsets are probed on to s_sep by Lipschitz steps (``limit * 1.5 - v`` for a deepest
+vertex v: no place where they go 1.5 limit deep is stepped over): a real overlap
+anywhere on the ray blocks it, and a tilted line out of a bore only overlaps near its
+far end. Where neither a certificate nor a real point is found (a contact sliding at
+the limit: the radius falls below EXACT_SWEEP_MIN_STEP; more than EXACT_SWEEP_MAX_SAMPLES
+poses, or EXACT_SWEEP_MAX_DEPTHS touching poses, each a branch and bound of seconds) the
+direction counts as blocked, on the safe side, and is counted as ``uncertified``.
 
-The step adapts: about ``g + limit`` a pose (0.15 mm for a 0.05 mm clearance, 25 ms on a
-1000-triangle pair), a clear_gap's worth once the parts are apart. Sideways directions
-end at their first overlapping pose (one vertex probe).
+Cost: about ``1.8 (g + limit)`` of travel a pose (0.36 mm for a 0.1 mm clearance),
+10-20 ms each on a 10k-triangle pair (one coal distance); a clear_gap's worth once the
+parts are apart. Sideways directions end at their first overlapping pose (one vertex
+probe). Each direction's walk is memoised (a pair's two base choices share the axes).
 """
 
 from __future__ import annotations
