@@ -4,8 +4,10 @@ Conventions are those of docs/internals.md: ``relative (4, 4)`` is B's part fram
 poses are 4x4 float64, lengths in metres. Everything here is a pure function of its
 inputs (no database, no randomness): the same inputs give identical rows.
 
-Insertion directions come from the exact sweep of :mod:`graspdb.sweep`; the inputs'
-protocols, the parameters and the key are in :mod:`graspdb.pairparams`.
+Insertion directions come from the exact sweep of :mod:`graspdb.sweep` (on the meshes,
+:mod:`graspdb.exact_sweep`, when a part's pieces stick out of its mesh by more than
+CAD_CONTACT_TOL); the inputs' protocols, the parameters and the key are in
+:mod:`graspdb.pairparams`.
 
 Candidates (:func:`assembly_rows`)
 ----------------------------------

@@ -22,6 +22,8 @@ from a sub-assembly along d:
 - d is a removal direction when nothing blocks it. Only the parts whose bounding boxes
   come within r of p's are swept against it (the others cannot be met), so the result is
   exact for the straight path to the retracted pose.
+- a pair with a part whose pieces stick out of its mesh by more than CAD_CONTACT_TOL
+  (coacd's) is swept on the meshes instead, certified (:mod:`graspdb.exact_sweep`).
 
 Grasps
 ------
