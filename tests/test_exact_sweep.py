@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 
+import fcl  # an independent cross-check of the certified lines (docs/internals.md)
 import manifold3d as m3d
 import numpy as np
 import pytest
@@ -56,6 +57,26 @@ def _part(name, mesh, excess) -> _Part:
     return _Part(name, V, F, np.asarray(mesh.center_mass), float(mesh.volume), excess)
 
 
+def _fcl_meets(a, b, T: np.ndarray, d: np.ndarray, s_max: float, step: float = 5e-5):
+    """The s in [0, s_max] (at ``step``) at which python-fcl finds meshes a and b, b at T
+    moved by s d, intersecting (their surfaces cross)."""
+
+    def obj(m):
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(m.vertices), len(m.faces))
+        bvh.addSubModel(np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64))
+        bvh.endModel()
+        return fcl.CollisionObject(bvh)
+
+    A, B = obj(a), obj(b)
+    out = []
+    for s_ in np.arange(0.0, s_max, step):
+        B.setTransform(fcl.Transform(T[:3, :3], T[:3, 3] + s_ * d))
+        if fcl.collide(A, B, fcl.CollisionRequest(), fcl.CollisionResult()):
+            out.append(float(s_))
+    return out
+
+
 @pytest.fixture(scope="module")
 def coacd_socket():
     """The socket's pieces from coacd (the exact split forbidden, one coarse run: 4 s)."""
@@ -89,6 +110,9 @@ def test_a_pin_with_005_mm_clearance_in_a_coacd_socket_is_inserted(coacd_socket)
     meshes = ((s.vertices, s.faces), (p.vertices, p.faces), T, "A")
     valid, retract = evaluate_directions(dec.pieces, pieces_p, T, D, params, exact=meshes)
     assert valid.tolist() == [True, True, False, False]
+    # python-fcl agrees: up the bore nothing meets, at 37 degrees the wall is met
+    assert _fcl_meets(s, p, T, D[0], 0.03, step=2e-4) == []
+    assert _fcl_meets(s, p, T, D[3], 0.005, step=2e-4)
     # up: past the socket's top (20 mm) by the clear gap and the extra travel
     assert retract[0] >= 0.02 - FOOT + params.clear_gap + params.retract_extra - 1e-9
 
@@ -236,3 +260,8 @@ def test_tilted_lines_out_of_random_bores_match_the_geometry(seed):
     assert not np.isfinite(ls.hit[0]), (c, ls)
     assert np.isfinite(ls.hit[1]) and tol.CAD_CONTACT_TOL < ls.depth[1] <= into + 2e-5, (c, ls)
     assert ls.uncertified == 0
+    # python-fcl, every 0.05 mm: the free line never meets the bore, the refused one does
+    # (from where the pin first touches the wall, before the refused point)
+    assert _fcl_meets(s, p, _T(z=FOOT), np.array(D[0]), 0.025) == []
+    met = _fcl_meets(s, p, _T(z=FOOT), np.array(D[1]), 0.025)
+    assert met and met[0] <= ls.hit[1]
