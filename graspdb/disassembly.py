@@ -62,7 +62,7 @@ from graspdb.sweep import candidate_directions
 from graspdb.transforms import inverse, transform_points
 
 # Bump when the algorithm changes what it stores: every assembly's key changes.
-DISASSEMBLY_VERSION = "1"
+DISASSEMBLY_VERSION = "2"  # 2: removals on the meshes where the pieces bulge (exact_sweep)
 OK, REJECTED = CandidateStatus.OK, CandidateStatus.REJECTED
 
 

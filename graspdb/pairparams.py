@@ -24,7 +24,8 @@ from graspdb.errors import BuildError
 
 # Bump when the candidates' algorithm (graspdb.assembly) changes what it stores: every
 # pair's key changes.
-ASSEMBLY_VERSION = "2"  # 2: gravity (support, tipping), exact pieces, per-grasp clearance
+ASSEMBLY_VERSION = "3"  # 2: gravity (support, tipping), exact pieces, per-grasp clearance;
+# 3: sweeps on the meshes where the pieces bulge past CAD_CONTACT_TOL (exact_sweep)
 
 
 class PartLike(Protocol):
