@@ -29,14 +29,7 @@ from graspdb.store import (
     GraspSetRecord,
     PartRecord,
     PlacementArrays,
-    find_assembly,
-    part_by_file,
-    part_by_geometry,
-    read_candidates,
-    read_grasps,
-    read_gripper,
-    read_pieces,
-    read_placements,
+    reads,
 )
 from graspdb.task import Task, resting_error
 from planner.robot import RobotSpec
@@ -119,24 +112,22 @@ def export_mesh(rec: PartRecord, source: bytes | None = None) -> Path:
 def _load_stored(db: Database, task: Task, tp) -> tuple[PartRecord, str | None]:
     """(record, file sha256) of a task part: by its mesh file's sha256, else by the
     geometry of the mesh (loaded and repaired as the builder does), or by stored name."""
-    from graspdb.store import get_part
-
     if tp.mesh is None:
-        with db.session() as s:
-            return get_part(s, tp.stored), None
+        with db.read() as c:
+            return reads.get_part(c, tp.stored), None
     try:
         data = tp.mesh.read_bytes()
     except OSError as exc:
         raise TaskError(f"parts.{tp.name}.mesh: cannot read {tp.mesh} ({exc.strerror})") from None
     file_sha = hashlib.sha256(data).hexdigest()
-    with db.session() as s:
-        rec = part_by_file(s, file_sha)
+    with db.read() as c:
+        rec = reads.part_by_file(c, file_sha)
     if rec is None:  # the same shape stored from another file or format
         from graspdb.parts import parse_part
 
         part = parse_part(data, tp.mesh.name, tp.mesh.stem, max_repair=math.inf)
-        with db.session() as s:
-            rec = part_by_geometry(s, part.geometry_sha256)
+        with db.read() as c:
+            rec = reads.part_by_geometry(c, part.geometry_sha256)
     if rec is None:
         raise NotFoundError(
             f"part {tp.name} ({tp.mesh.name}) is not in the database",
@@ -177,21 +168,21 @@ def _freeze(obj):
 
 
 def _read_part(db: Database, part_id: int, set_id: int):
-    with db.session() as s:
-        grasps = read_grasps(s, set_id)
-        return _freeze((grasps, read_placements(s, part_id, grasps), read_pieces(s, part_id)))
+    with db.read() as c:
+        grasps = reads.read_grasps(c, set_id)
+        return _freeze(
+            (grasps, reads.read_placements(c, part_id, grasps), reads.read_pieces(c, part_id))
+        )
 
 
 def _read_candidates(db: Database, assembly_id: int):
-    with db.session() as s:
-        return read_candidates(s, assembly_id)
+    with db.read() as c:
+        return reads.read_candidates(c, assembly_id)
 
 
 def _export(db: Database, rec: PartRecord) -> tuple[Path, str]:
-    from graspdb.store import read_source
-
-    with db.session() as s:
-        source = read_source(s, rec.id)
+    with db.read() as c:
+        source = reads.read_source(c, rec.id)
     path = export_mesh(rec, source)
     return path, hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -272,8 +263,8 @@ def load_problem(db: Database, task: Task) -> Problem:
     spec, parts, gripper = load_parts(db, task)
     digest = next(iter(parts.values())).grasp_set.gripper_digest  # one for all (load_parts)
     a, b = (parts[tp.name].record.name for tp in task.parts)
-    with db.session() as s:
-        asm = find_assembly(s, a, b, task.relative, gripper=digest)
+    with db.read() as c:
+        asm = reads.find_assembly(c, a, b, task.relative, gripper=digest)
     if asm is None:
         raise NotFoundError(
             f"the assembly of {a} and {b} at this relative pose is not in the database "
@@ -291,5 +282,5 @@ def load_problem(db: Database, task: Task) -> Problem:
 
 
 def _read_gripper(db: Database, digest: str) -> Gripper:
-    with db.session() as s:
-        return Gripper.from_dict(read_gripper(s, digest))
+    with db.read() as c:
+        return Gripper.from_dict(reads.read_gripper(c, digest))

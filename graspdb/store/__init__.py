@@ -1,104 +1,75 @@
-"""The graspdb store: SQLAlchemy models, the database handle and a typed read/write API."""
+"""The graspdb store: SQLAlchemy models, the database handle and a typed read/write API.
 
-from graspdb.store.assemblies import (
-    AssemblyRecord,
-    count_rows,
-    delete_assembly,
-    find_assembly,
-    get_assembly,
-    list_assemblies,
-    read_candidates,
-    write_assembly,
-)
-from graspdb.store.db import Database, resolve_url, upgrade
-from graspdb.store.disassembly import (
-    DisassemblyRecord,
-    delete_disassembly,
-    disassemblies_by_content,
-    find_disassembly,
-    list_disassemblies,
-    read_disassembly,
-    write_disassembly,
-)
-from graspdb.store.grasp_sets import get_grasp_set, read_grasps, read_gripper, write_grasp_set
-from graspdb.store.parts import (
-    delete_part,
-    find_part,
-    get_part,
-    list_parts,
-    part_by_file,
-    part_by_geometry,
-    part_names,
-    read_pieces,
-    read_placements,
-    read_source,
-    write_part,
-)
-from graspdb.store.records import (
-    AssemblyRows,
-    CandidateRow,
-    CandidateStatus,
-    DisassemblyRows,
-    EdgeRow,
-    GraspArrays,
-    GraspSetRecord,
-    GraspSetRows,
-    GripperRow,
-    NodeRow,
-    PartRecord,
-    PartRows,
-    PlacementArrays,
-    RemovalRow,
-    StanceRow,
-)
+Names are imported from their modules when first used (PEP 562): ``from graspdb.store
+import Database`` does not load SQLAlchemy, which the session API's modules import and
+the online path does not need (it reads through ``graspdb.store.reads``).
+"""
 
-__all__ = [
-    "DisassemblyRecord",
-    "DisassemblyRows",
-    "EdgeRow",
-    "NodeRow",
-    "RemovalRow",
-    "StanceRow",
-    "delete_disassembly",
-    "disassemblies_by_content",
-    "find_disassembly",
-    "list_disassemblies",
-    "read_disassembly",
-    "write_disassembly",
-    "AssemblyRecord",
-    "AssemblyRows",
-    "CandidateRow",
-    "CandidateStatus",
-    "find_assembly",
-    "get_assembly",
-    "list_assemblies",
-    "read_candidates",
-    "write_assembly",
-    "Database",
-    "GraspArrays",
-    "GraspSetRecord",
-    "GraspSetRows",
-    "GripperRow",
-    "PartRecord",
-    "PartRows",
-    "PlacementArrays",
-    "count_rows",
-    "delete_assembly",
-    "delete_part",
-    "find_part",
-    "get_grasp_set",
-    "get_part",
-    "list_parts",
-    "part_by_file",
-    "part_by_geometry",
-    "part_names",
-    "read_grasps",
-    "read_gripper",
-    "read_pieces",
-    "read_placements",
-    "read_source",
-    "resolve_url",
-    "upgrade",
-    "write_grasp_set",
-    "write_part",
-]
+from __future__ import annotations
+
+import importlib
+
+_WHERE = {
+    "AssemblyRecord": "assemblies",
+    "count_rows": "assemblies",
+    "delete_assembly": "assemblies",
+    "find_assembly": "assemblies",
+    "get_assembly": "assemblies",
+    "list_assemblies": "assemblies",
+    "read_candidates": "assemblies",
+    "write_assembly": "assemblies",
+    "Database": "db",
+    "resolve_url": "db",
+    "upgrade": "db",
+    "DisassemblyRecord": "disassembly",
+    "delete_disassembly": "disassembly",
+    "disassemblies_by_content": "disassembly",
+    "find_disassembly": "disassembly",
+    "list_disassemblies": "disassembly",
+    "read_disassembly": "disassembly",
+    "write_disassembly": "disassembly",
+    "get_grasp_set": "grasp_sets",
+    "read_grasps": "grasp_sets",
+    "read_gripper": "grasp_sets",
+    "write_grasp_set": "grasp_sets",
+    "delete_part": "parts",
+    "find_part": "parts",
+    "get_part": "parts",
+    "list_parts": "parts",
+    "part_by_file": "parts",
+    "part_by_geometry": "parts",
+    "part_names": "parts",
+    "read_pieces": "parts",
+    "read_placements": "parts",
+    "read_source": "parts",
+    "write_part": "parts",
+    "AssemblyRows": "records",
+    "CandidateRow": "records",
+    "CandidateStatus": "records",
+    "DisassemblyRows": "records",
+    "EdgeRow": "records",
+    "GraspArrays": "records",
+    "GraspSetRecord": "records",
+    "GraspSetRows": "records",
+    "GripperRow": "records",
+    "NodeRow": "records",
+    "PartRecord": "records",
+    "PartRows": "records",
+    "PlacementArrays": "records",
+    "RemovalRow": "records",
+    "StanceRow": "records",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'graspdb.store' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"graspdb.store.{_WHERE[name]}"), name)
+    globals()[name] = value  # once: the next lookup is a plain global
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

@@ -3,6 +3,11 @@
 The schema is owned by the Alembic migrations in ``migrations/``. A new database
 is created by running them to head; an older one must be migrated explicitly
 (``graspdb db upgrade``); a newer one (written by a later graspdb) is refused.
+
+A SQLite file opened for reading is checked, and read (``Database.read``, the reads of
+``graspdb.store.reads``), through ``sqlite3`` alone; SQLAlchemy is imported when a
+session or the engine is first asked for (writers, migrations, the ORM API): its import
+is most of a ``graspdb plan`` process's budget (tests/test_online_imports.py).
 """
 
 from __future__ import annotations
@@ -10,32 +15,36 @@ from __future__ import annotations
 import functools
 import os
 import re
+import sqlite3
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-
-from sqlalchemy import create_engine, event, inspect, text
-from sqlalchemy.engine import URL, Engine
-from sqlalchemy.exc import DatabaseError, OperationalError
-from sqlalchemy.orm import Session, sessionmaker
+from typing import TYPE_CHECKING
+from urllib.parse import quote, unquote
 
 from graspdb import tolerances as tol
 from graspdb.errors import DatabaseLockedError, SchemaError
 
+if TYPE_CHECKING:
+    from sqlalchemy.engine import Engine
+    from sqlalchemy.orm import Session
+
 DEFAULT_URL = "sqlite:///graspdb.sqlite"
 ENV_VAR = "GRASPDB_DB"
+# A SQLite file URL without options: its path is read without SQLAlchemy's URL parser.
+_PLAIN_SQLITE = re.compile(r"sqlite(?:\+pysqlite)?:///([^?]*)")
 
 
 def resolve_url(db: str | os.PathLike | None) -> str:
     """The database URL: ``db`` (a URL or a file path), else $GRASPDB_DB, else ./graspdb.sqlite."""
     value = str(db) if db else os.environ.get(ENV_VAR) or DEFAULT_URL
     if "://" not in value:  # a plain path, quoted: a '%', '?' or '#' in it is part of its name
-        path = str(Path(value).expanduser())
-        value = URL.create("sqlite", database=path).render_as_string(hide_password=False)
+        # as SQLAlchemy's URL.create("sqlite", database=path).render_as_string() quotes it
+        value = "sqlite:///" + quote(str(Path(value).expanduser()), safe=" +/")
     return value
 
 
-def _sqlite_pragmas(dbapi_conn, _record) -> None:
+def _sqlite_pragmas(dbapi_conn, _record=None) -> None:
     cur = dbapi_conn.cursor()
     # SQLite enforces foreign keys only when asked, per connection.
     cur.execute("PRAGMA foreign_keys=ON")
@@ -50,6 +59,10 @@ def make_engine(url: str) -> Engine:
     """An engine with foreign keys on. A file that is not a SQLite database raises
     SchemaError here; nothing is written to it (``use_wal`` switches the journal once
     the schema is known to be ours)."""
+    # SQLAlchemy is heavy (0.3-0.4 s): imported only by what needs an engine
+    from sqlalchemy import create_engine, event
+    from sqlalchemy.exc import DatabaseError
+
     engine = create_engine(url)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
@@ -58,16 +71,37 @@ def make_engine(url: str) -> Engine:
                 with engine.connect() as conn:
                     conn.exec_driver_sql("PRAGMA schema_version").scalar()  # reads the header
             except DatabaseError as exc:
-                why = _first_line(exc)
-                if "locked" in why or "busy" in why:  # a writer held it past the timeout
-                    raise DatabaseLockedError(
-                        f"{engine.url.database} stayed locked by another writer for "
-                        f"{tol.SQLITE_BUSY_TIMEOUT:g} s ({why}): try again when it is done"
-                    ) from None
-                raise SchemaError(
-                    f"{engine.url.database} is not a SQLite database ({why})"
-                ) from None
+                raise _unreadable(exc, engine.url.database) from None
     return engine
+
+
+def _unreadable(exc: Exception, name) -> SchemaError:
+    """The error for a file whose header cannot be read: locked past the busy timeout,
+    or not a SQLite database."""
+    why = _first_line(exc)
+    if "locked" in why or "busy" in why:  # a writer held it past the timeout
+        return DatabaseLockedError(
+            f"{name} stayed locked by another writer for "
+            f"{tol.SQLITE_BUSY_TIMEOUT:g} s ({why}): try again when it is done"
+        )
+    return SchemaError(f"{name} is not a SQLite database ({why})")
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    """A sqlite3 connection to an existing file (never creates one), pragmas set, in
+    autocommit mode (``Database.read`` opens its own read transaction); its header read,
+    so that a file that is not a SQLite database raises SchemaError here."""
+    try:
+        conn = sqlite3.connect(f"file:{quote(str(path))}?mode=rw", uri=True, isolation_level=None)
+    except sqlite3.DatabaseError as exc:
+        raise SchemaError(f"cannot open {path}: {_first_line(exc)}") from None
+    try:
+        _sqlite_pragmas(conn)
+        conn.execute("PRAGMA schema_version").fetchone()  # reads the header
+    except sqlite3.DatabaseError as exc:
+        conn.close()
+        raise _unreadable(exc, path) from None
+    return conn
 
 
 def _is_file(engine: Engine) -> bool:
@@ -139,18 +173,34 @@ def current_revision(engine: Engine) -> str | None:
     Raises SchemaError for a file that is not a database, or a database that has
     tables but is not graspdb's.
     """
+    from sqlalchemy.exc import DatabaseError  # the engine's errors (SQLAlchemy is loaded)
+
     try:
         with engine.connect() as conn:
-            tables = inspect(conn).get_table_names()
-            if "alembic_version" not in tables:
-                if tables:
-                    raise SchemaError(
-                        f"{engine.url.database or engine.url} is not a graspdb database "
-                        f"(it has tables {', '.join(sorted(tables)[:5])} but no alembic_version)"
-                    )
-                return None
-            rows = conn.execute(text("SELECT version_num FROM alembic_version")).all()
-    except (DatabaseError, OperationalError) as exc:
+            return revision_of(conn.connection.driver_connection, engine.url.database or engine.url)
+    except DatabaseError as exc:
+        raise SchemaError(f"cannot read the database: {_first_line(exc)}") from None
+
+
+def revision_of(conn, name) -> str | None:
+    """``current_revision`` on a DB-API (sqlite3) connection; ``name`` words the error."""
+    try:
+        tables = [
+            r[0]
+            for r in conn.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' "
+                "AND name NOT LIKE 'sqlite~_%' ESCAPE '~' ORDER BY name"
+            )
+        ]
+        if "alembic_version" not in tables:
+            if tables:
+                raise SchemaError(
+                    f"{name} is not a graspdb database "
+                    f"(it has tables {', '.join(sorted(tables)[:5])} but no alembic_version)"
+                )
+            return None
+        rows = conn.execute("SELECT version_num FROM alembic_version").fetchall()
+    except sqlite3.DatabaseError as exc:
         raise SchemaError(f"cannot read the database: {_first_line(exc)}") from None
     return rows[0][0] if rows else None
 
@@ -214,23 +264,32 @@ def check_schema(engine: Engine, create: bool) -> None:
     the command that migrates it; a newer one is refused.
     """
     rev = current_revision(engine)
-    known, head = known_revisions(engine)
+    if rev is None and create:
+        upgrade(engine)
+        return
+    _check_revision(rev, engine.url.database or engine.url)
+
+
+def _check_revision(rev: str | None, name) -> None:
+    """SchemaError unless ``rev`` is the head revision (an empty database: None)."""
+    known, head = known_revisions()
     if rev == head:
         return
     if rev is None:
-        if not create:
-            raise SchemaError(
-                f"{engine.url.database or engine.url} is empty: build parts first "
-                "(graspdb build MESH...)"
-            )
-        upgrade(engine)
-        return
+        raise SchemaError(f"{name} is empty: build parts first (graspdb build MESH...)")
     if rev not in known:
         raise _newer(rev, head)
     raise SchemaError(
         f"the database schema ({rev}) is older than this graspdb's ({head}): "
         "run 'graspdb db upgrade' to migrate it"
     )
+
+
+def driver(session: Session) -> sqlite3.Connection:
+    """The session's DB-API (sqlite3) connection, in its transaction, with its pending
+    ORM changes flushed: the reads of ``graspdb.store.reads`` run on it."""
+    session.flush()
+    return session.connection().connection.driver_connection
 
 
 def fetch_rows(session: Session, stmt) -> list[tuple]:
@@ -274,7 +333,8 @@ def insert_rows(session: Session, table, columns: Sequence[str], rows: Iterable[
 
 
 class Database:
-    """An open graspdb database: an engine and a session factory.
+    """An open graspdb database: reads through sqlite3 (``read``), sessions and an engine
+    (SQLAlchemy, made when first asked for).
 
     ``create=True`` creates a missing SQLite file (building does); readers pass
     False so that a mistyped path is an error, not a new empty database.
@@ -287,26 +347,71 @@ class Database:
             raise SchemaError(f"no database at {path} (build one with 'graspdb build MESH...')")
         if path is not None and create:
             path.parent.mkdir(parents=True, exist_ok=True)
-        self.engine = make_engine(self.url)
-        if check:
-            check_schema(self.engine, create=create)
-            use_wal(self.engine)
-        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._path = path
+        self._engine: Engine | None = None
+        self._sessions = None
+        if path is None or create:  # in memory, another URL, or one that may be created
+            if check:
+                check_schema(self.engine, create=create)
+                use_wal(self.engine)
+            else:
+                self.engine  # noqa: B018 (an unreadable file fails here, as it always did)
+            return
+        conn = _connect(path)  # an existing file, read as it is: no SQLAlchemy
+        try:
+            if check:
+                _check_revision(revision_of(conn, path), path)
+                conn.execute("PRAGMA journal_mode=WAL")
+        finally:
+            conn.close()
+
+    @property
+    def engine(self) -> Engine:
+        """The SQLAlchemy engine (made on first use)."""
+        if self._engine is None:
+            self._engine = make_engine(self.url)
+        return self._engine
+
+    @contextmanager
+    def read(self) -> Iterator[sqlite3.Connection]:
+        """A DB-API (sqlite3) connection for ``graspdb.store.reads``, in one read
+        transaction (one snapshot of the database for the block)."""
+        if self._path is None:  # in memory or another URL: the engine's own connection
+            raw = self.engine.raw_connection()
+            try:
+                yield raw.driver_connection
+            finally:
+                raw.close()
+            return
+        conn = _connect(self._path)
+        try:
+            conn.execute("BEGIN")
+            yield conn
+        finally:
+            conn.close()  # ends the read transaction
 
     @contextmanager
     def session(self) -> Iterator[Session]:
         """A session for reading (no transaction held open longer than the block)."""
-        with self._sessions() as s:
+        with self._sessionmaker()() as s:
             yield s
 
     @contextmanager
     def transaction(self) -> Iterator[Session]:
         """One transaction: committed at the end of the block, rolled back on any error."""
-        with self._sessions() as s, s.begin():
+        with self._sessionmaker()() as s, s.begin():
             yield s
 
+    def _sessionmaker(self):
+        if self._sessions is None:
+            from sqlalchemy.orm import sessionmaker  # heavy: only for sessions
+
+            self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        return self._sessions
+
     def close(self) -> None:
-        self.engine.dispose()
+        if self._engine is not None:
+            self._engine.dispose()
 
     def __enter__(self) -> Database:
         return self
@@ -316,11 +421,16 @@ class Database:
 
 
 def _sqlite_path(url: str) -> Path | None:
+    """The file of a SQLite URL; None for another database or one in memory."""
     if not url.startswith("sqlite"):
         return None
-    from sqlalchemy.engine import make_url
+    plain = _PLAIN_SQLITE.fullmatch(url)
+    if plain:
+        database = unquote(plain[1])
+    else:  # options or a driver: SQLAlchemy's parser (heavy; such URLs are rare)
+        from sqlalchemy.engine import make_url
 
-    database = make_url(url).database
+        database = make_url(url).database
     if database in (None, "", ":memory:"):
         return None
     return Path(database)

@@ -14,11 +14,11 @@ import numpy as np
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from graspdb import tolerances as tol
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack_each, pack_positions, unpack_many
-from graspdb.store.db import fetch_rows, insert_rows
+from graspdb.store import reads
+from graspdb.store.arrays import pack_each, pack_positions
+from graspdb.store.db import driver, insert_rows
 from graspdb.store.records import GraspArrays, GraspSetRecord, GraspSetRows, GripperRow, PartRecord
 
 F8 = "<f8"
@@ -143,41 +143,9 @@ def get_grasp_set(rec: PartRecord, gripper: str | None = None) -> GraspSetRecord
 
 def read_gripper(session: Session, digest: str) -> dict:
     """The stored gripper record (``Gripper.to_dict``) with this digest; NotFoundError."""
-    spec = session.scalar(select(m.Gripper.spec_json).where(m.Gripper.digest == digest))
-    if spec is None:
-        raise NotFoundError(f"no gripper with digest {digest[:12]} in the database")
-    return json.loads(spec)
+    return reads.read_gripper(driver(session), digest)
 
 
 def read_grasps(session: Session, grasp_set_id: int) -> GraspArrays:
     """The grasps of one set (``PartRecord.grasp_sets[k].id``), ordered by idx."""
-    cols = [
-        m.Grasp.id,
-        m.Grasp.p0_x,
-        m.Grasp.p0_y,
-        m.Grasp.p0_z,
-        m.Grasp.p1_x,
-        m.Grasp.p1_y,
-        m.Grasp.p1_z,
-        m.Grasp.width,
-        m.Grasp.quality,
-        # grasps stored before migration 0005 opened by the old constant
-        func.coalesce(m.Grasp.clearance, tol.JAW_CLEARANCE),
-    ]
-    rows = fetch_rows(
-        session,
-        select(*cols, m.Grasp.hand_in_part)
-        .where(m.Grasp.grasp_set_id == grasp_set_id)
-        .order_by(m.Grasp.idx),
-    )
-    num = np.array([r[:-1] for r in rows], dtype=np.float64).reshape(-1, len(cols))
-    return GraspArrays(
-        ids=num[:, 0].astype(np.int64),
-        p0=num[:, 1:4].copy(),
-        p1=num[:, 4:7].copy(),
-        width=num[:, 7].copy(),
-        quality=num[:, 8].copy(),
-        clearance=num[:, 9].copy(),
-        hand_in_part=unpack_many([r[-1] for r in rows], F8, (4, 4)),
-        set_id=grasp_set_id,
-    )
+    return reads.read_grasps(driver(session), grasp_set_id)

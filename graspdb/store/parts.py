@@ -18,14 +18,13 @@ import numpy as np
 from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
-from graspdb.errors import NotFoundError, SchemaError, choices
 from graspdb.store import models as m
-from graspdb.store.arrays import pack, unpack, unpack_many, unpack_positions
-from graspdb.store.db import fetch_rows
+from graspdb.store import reads
+from graspdb.store.arrays import pack
+from graspdb.store.db import driver
 from graspdb.store.grasp_sets import write_grasp_set
 from graspdb.store.records import (
     GraspArrays,
-    GraspSetRecord,
     PartRecord,
     PartRows,
     PlacementArrays,
@@ -129,158 +128,49 @@ def write_part(session: Session, rows: PartRows) -> int:
     return pid
 
 
-def _record(session: Session, row: m.Part) -> PartRecord:
-    sets = session.execute(
-        select(m.GraspSet, m.Gripper)
-        .join(m.Gripper)
-        .where(m.GraspSet.part_id == row.id)
-        .order_by(m.GraspSet.id)
-    ).all()
-    return PartRecord(
-        id=row.id,
-        name=row.name,
-        geometry_sha256=row.geometry_sha256,
-        file_sha256=row.file_sha256,
-        source_name=row.source_name,
-        scale=row.scale,
-        vertices=unpack(row.vertices, F8, (row.n_vertices, 3)),
-        faces=unpack(row.faces, I4, (row.n_faces, 3)).astype(np.int64),
-        volume=row.volume,
-        com=np.array([row.com_x, row.com_y, row.com_z]),
-        inertia=unpack(row.inertia, F8, (3, 3)),
-        params=json.loads(row.params_json),
-        build_key=row.build_key,
-        repaired=row.repaired,
-        n_placements=row.n_placements,
-        build_seconds=row.build_seconds,
-        grasp_sets=tuple(
-            GraspSetRecord(
-                id=gs.id,
-                gripper_name=g.name,
-                gripper_digest=g.digest,
-                build_key=gs.build_key,
-                params=json.loads(gs.params_json),
-                n_grasps=gs.n_grasps,
-                build_seconds=gs.build_seconds,
-            )
-            for gs, g in sets
-        ),
-        repair=None if row.repair_json is None else json.loads(row.repair_json),
-        pieces_method=row.pieces_method,
-        pieces_excess=row.pieces_excess,
-        pieces_deficit=row.pieces_deficit,
-    )
+# The reads are graspdb.store.reads' (one implementation, on the session's connection).
 
 
 def part_names(session: Session) -> list[str]:
-    return list(session.scalars(select(m.Part.name).order_by(m.Part.name)).all())
+    return reads.part_names(driver(session))
 
 
 def list_parts(session: Session) -> list[PartRecord]:
-    rows = session.scalars(select(m.Part).order_by(m.Part.name)).all()
-    return [_record(session, p) for p in rows]
+    return reads.list_parts(driver(session))
 
 
 def find_part(session: Session, name: str | None = None, sha256: str | None = None):
     """A part by name or by geometry sha256 (a unique prefix of 8+ hex digits works)."""
-    q = select(m.Part)
-    if name is not None:
-        row = session.scalars(q.where(m.Part.name == name)).first()
-    elif sha256 is not None:
-        rows = session.scalars(q.where(m.Part.geometry_sha256.startswith(sha256.lower()))).all()
-        row = rows[0] if len(rows) == 1 and len(sha256) >= 8 else None
-    else:
-        raise ValueError("find_part needs a name or a sha256")
-    return None if row is None else _record(session, row)
+    return reads.find_part(driver(session), name=name, sha256=sha256)
 
 
 def get_part(session: Session, key: str) -> PartRecord:
     """A part by name, else by geometry sha256 (prefix); NotFoundError lists the stored ones."""
-    rec = find_part(session, name=key)
-    if rec is None and len(key) >= 8 and all(c in "0123456789abcdef" for c in key.lower()):
-        rec = find_part(session, sha256=key)
-    if rec is None:
-        names = part_names(session)
-        raise NotFoundError(
-            f"no part {key!r} in the database; stored parts: {choices(names)}"
-            if names
-            else f"no part {key!r}: the database has no parts (graspdb build MESH...)"
-        )
-    return rec
+    return reads.get_part(driver(session), key)
 
 
 def read_source(session: Session, part_id: int) -> bytes | None:
     """The stored mesh file's bytes as given (None for parts stored before they were kept)."""
-    return session.scalar(select(m.Part.source_bytes).where(m.Part.id == part_id))
+    return reads.read_source(driver(session), part_id)
 
 
 def part_by_geometry(session: Session, geometry_sha256: str) -> PartRecord | None:
-    return find_part(session, sha256=geometry_sha256) if geometry_sha256 else None
+    return reads.part_by_geometry(driver(session), geometry_sha256)
 
 
 def part_by_file(session: Session, file_sha256: str) -> PartRecord | None:
     """The part built, at scale 1, from a mesh file with these bytes (sha256), or None."""
-    row = session.scalars(
-        select(m.Part)
-        .where(m.Part.file_sha256 == file_sha256, m.Part.scale == 1.0)
-        .order_by(m.Part.id)
-    ).first()
-    return None if row is None else _record(session, row)
+    return reads.part_by_file(driver(session), file_sha256)
 
 
 def read_pieces(session: Session, part_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    rows = fetch_rows(
-        session,
-        select(
-            m.ConvexPiece.n_vertices,
-            m.ConvexPiece.vertices,
-            m.ConvexPiece.n_faces,
-            m.ConvexPiece.faces,
-        )
-        .where(m.ConvexPiece.part_id == part_id)
-        .order_by(m.ConvexPiece.idx),
-    )
-    return [
-        (unpack(v, F8, (nv, 3)), unpack(f, I4, (nf, 3)).astype(np.int64)) for nv, v, nf, f in rows
-    ]
+    return reads.read_pieces(driver(session), part_id)
 
 
-def read_placements(session: Session, part_id: int, grasps: GraspArrays | None = None):
+def read_placements(
+    session: Session, part_id: int, grasps: GraspArrays | None = None
+) -> PlacementArrays:
     """A part's placements; with ``grasps`` (one gripper's set, see
     ``grasp_sets.read_grasps``) each one's grasps that clear the table, as positions in
     them (without: no grasp lists)."""
-    rows = session.execute(
-        select(m.Placement.id, m.Placement.margin, m.Placement.part_in_table)
-        .where(m.Placement.part_id == part_id)
-        .order_by(m.Placement.idx)
-    ).all()
-    ids = np.array([r[0] for r in rows], dtype=np.int64)
-    per = [np.zeros(0, np.int64) for _ in ids]
-    if grasps is not None and len(grasps):
-        lists = dict(
-            (pid, (n, blob))
-            for pid, n, blob in fetch_rows(
-                session,
-                select(
-                    m.PlacementGrasp.placement_id,
-                    m.PlacementGrasp.n_grasps,
-                    m.PlacementGrasp.grasps,
-                )
-                .join(m.Placement)
-                .where(
-                    m.Placement.part_id == part_id, m.PlacementGrasp.grasp_set_id == grasps.set_id
-                ),
-            )
-        )
-        if len(lists) != len(ids):
-            raise SchemaError(
-                f"corrupt database: {len(lists)} placement grasp lists of grasp set "
-                f"{grasps.set_id} for a part with {len(ids)} placements"
-            )
-        per = [unpack_positions(lists[pid][1], lists[pid][0], len(grasps)) for pid in ids.tolist()]
-    return PlacementArrays(
-        ids=ids,
-        part_in_table=unpack_many([r[2] for r in rows], F8, (4, 4)),
-        margin=np.array([r[1] for r in rows], dtype=np.float64),
-        grasps=per,
-    )
+    return reads.read_placements(driver(session), part_id, grasps)

@@ -227,6 +227,25 @@ class CandidateRow:
     score: float = 0.0  # ordering heuristic (higher first), see graspdb/assembly.py
 
 
+@dataclass(frozen=True, eq=False)
+class AssemblyRecord:
+    """A stored pair: B's pose in A's frame (``relative`` (4, 4)), its build key and
+    parameters, and the gripper whose grasps its candidates use."""
+
+    id: int
+    part_a: str
+    part_b: str
+    relative: np.ndarray
+    key: str
+    params: dict
+    penetration: float
+    n_candidates: int
+    n_accepted: int
+    build_seconds: float
+    gripper_name: str = ""
+    gripper_digest: str = ""
+
+
 @dataclass(eq=False)
 class AssemblyRows:
     """Everything stored for one ordered pair (A, B), relative pose and gripper.
