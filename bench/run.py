@@ -10,6 +10,7 @@ SUITES = (
     "bench.bench_repair",
     "bench.bench_cad_build",
     "bench.bench_distributed",
+    "bench.bench_floor",  # issue 25: the whole plan process against the floor
     "bench.bench_plan",
     "bench.bench_sequence",
     "bench.bench_random",

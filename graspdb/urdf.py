@@ -6,6 +6,9 @@ planner reads its robots through pinocchio, not through this module.
 
 from __future__ import annotations
 
+import os
+import re
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -22,17 +25,37 @@ def package_share(package: str, share: str = "cmeel.prefix/share") -> Path:
     Panda: example-robot-data); ``package://`` mesh URIs resolve against this folder.
     Raises NotFoundError with the install command when the package is missing.
     """
-    from importlib.metadata import PackageNotFoundError, distribution
+    root = _installed_at(package)
+    if root is None:  # not a plain .dist-info on sys.path: ask importlib.metadata
+        from importlib.metadata import PackageNotFoundError, distribution
 
-    try:
-        path = Path(str(distribution(package).locate_file(share)))
-    except PackageNotFoundError:
-        path = None
+        try:
+            root = Path(str(distribution(package).locate_file("")))
+        except PackageNotFoundError:
+            root = None
+    path = None if root is None else root / share
     if path is None or not path.is_dir():
         raise NotFoundError(
             f"the package {package!r} (with {share}/) is not installed: pip install {package}"
         )
     return path
+
+
+def _installed_at(package: str) -> Path | None:
+    """The sys.path folder holding the distribution's ``NAME-VERSION.dist-info`` (where
+    ``importlib.metadata`` would find it), or None. Looked up without importing
+    importlib.metadata (email, zipfile, csv: 25-35 ms of a 0.4 s ``graspdb plan``)."""
+    prefix = re.sub(r"[-_.]+", "_", package).lower() + "-"
+    for entry in sys.path:
+        try:
+            with os.scandir(entry or ".") as it:
+                if any(
+                    e.name.lower().startswith(prefix) and e.name.endswith(".dist-info") for e in it
+                ):
+                    return Path(entry or ".")
+        except OSError:  # a zip, a path hook, a missing folder
+            continue
+    return None
 
 
 def robot_share_dir() -> Path:

@@ -158,8 +158,8 @@ def jsonable(x):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
+    if isinstance(x, np.ndarray):  # tolist gives Python scalars, except of object arrays
+        return x.tolist() if x.dtype != object else jsonable(x.tolist())
     if isinstance(x, np.bool_):
         return bool(x)
     if isinstance(x, np.integer):

@@ -1,0 +1,95 @@
+"""The whole ``graspdb plan`` process against the floor (issue 25, item 1).
+
+    python -m bench.bench_floor [--repeat 7]
+
+The floor is a bare Python importing what any planner process must: numpy, sqlite3,
+pinocchio and coal. Our time is ``graspdb plan`` of the paper task on a copy of the
+test database, as a process timed from the outside (start, imports, the database read,
+the search, the plan JSON written). Runs alternate (floor, ours, floor, ...) so that
+both see the same load, printed with the ratio; the target is at most 2x the floor.
+
+Bytecode: with PYTHONDONTWRITEBYTECODE set (as in this project's sessions), every run
+would compile the project's sources again, which an installed graspdb never does; the
+runs here write bytecode into a temporary PYTHONPYCACHEPREFIX instead, warmed once.
+Then ``-X importtime`` of one run: the imports beyond the floor's, by cumulative time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+FLOOR = "import numpy, sqlite3, pinocchio, coal"
+
+
+def _run(cmd: list[str], env: dict) -> float:
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    secs = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise SystemExit(f"bench_floor: {' '.join(cmd[1:4])} failed: {done.stderr.strip()}")
+    return secs
+
+
+def _imports(cmd: list[str], env: dict) -> dict[str, int]:
+    """Module -> its own import microseconds (``-X importtime``, self column)."""
+    done = subprocess.run(
+        [cmd[0], "-X", "importtime", *cmd[1:]], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    out: dict[str, int] = {}
+    for line in done.stderr.splitlines():
+        parts = line.removeprefix("import time:").split("|")
+        if len(parts) == 3 and parts[0].strip().isdigit():
+            out[parts[2].strip()] = int(parts[0])
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=7)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        db = Path(tmp) / "demo.sqlite"
+        shutil.copy(ROOT / "tests" / "data" / "demo.sqlite", db)
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
+        floor = [sys.executable, "-c", FLOOR]
+        ours = [sys.executable, "-m", "cli", "plan", "assets/tasks/paper.toml", "--db", str(db)]
+        _run(floor, env), _run(ours, env)  # bytecode written, files cached
+        t_floor, t_ours = [], []
+        for _ in range(args.repeat):
+            t_floor.append(_run(floor, env))
+            t_ours.append(_run(ours, env))
+        load = os.getloadavg()
+        f, o = statistics.median(t_floor), statistics.median(t_ours)
+        print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+        print("process                                   median s   min s")
+        print(f"floor ({FLOOR})  {f:7.3f}  {min(t_floor):7.3f}")
+        print(f"graspdb plan assets/tasks/paper.toml      {o:7.3f}  {min(t_ours):7.3f}")
+        ratio_min = min(t_ours) / min(t_floor)
+        print(f"ratio (median, min)                       {o / f:7.2f}  {ratio_min:7.2f}")
+        floor_imports = _imports(floor, env)
+        extra: dict[str, int] = {}
+        for name, us in _imports(ours, env).items():
+            if name not in floor_imports:
+                top = name.split(".")[0]
+                extra[top] = extra.get(top, 0) + us
+        top = sorted(extra.items(), key=lambda kv: -kv[1])[:8]
+        print(
+            f"imports beyond the floor's: {sum(extra.values()) / 1000:.0f} ms "
+            "(-X importtime, own time by package: "
+            + ", ".join(f"{k} {v / 1000:.0f}" for k, v in top)
+            + ")"
+        )
+
+
+if __name__ == "__main__":
+    main()
