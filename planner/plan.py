@@ -152,12 +152,15 @@ def plan_document(
     return jsonable(doc)
 
 
+_PLAIN = frozenset((str, int, float, bool, type(None)))
+
+
 def jsonable(x):
     """numpy arrays and scalars inside nested dicts/lists -> plain Python (for json.dumps)."""
     if isinstance(x, dict):
         return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
+    if isinstance(x, list | tuple):  # plain items as they are: a trajectory has thousands
+        return [v if type(v) in _PLAIN else jsonable(v) for v in x]
     if isinstance(x, np.ndarray):  # tolist gives Python scalars, except of object arrays
         return x.tolist() if x.dtype != object else jsonable(x.tolist())
     if isinstance(x, np.bool_):

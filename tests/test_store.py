@@ -98,3 +98,62 @@ def test_bulk_inserts_through_sqlite3_are_in_the_sessions_transaction(demo_db):
     with demo_db.transaction() as s:
         insert_rows(s, m.Gripper.__table__, cols, [row])
     assert n_grippers() == before + 1
+
+
+def test_cursor_reads_match_the_orm_rows(demo_db):
+    """graspdb.store.reads (the online path, plain SQL on sqlite3) reads what the ORM's
+    mapped rows hold: parts, grasp sets, grasps, placements and candidates."""
+    import numpy as np
+    from sqlalchemy import select
+
+    from graspdb.store import models as m
+    from graspdb.store import reads
+
+    with demo_db.read() as c, demo_db.session() as s:
+        parts = reads.list_parts(c)
+        assert [p.name for p in parts] == sorted(s.scalars(select(m.Part.name)))
+        for rec in parts:
+            row = s.get(m.Part, rec.id)
+            assert (rec.geometry_sha256, rec.build_key, rec.n_placements) == (
+                row.geometry_sha256,
+                row.build_key,
+                row.n_placements,
+            )
+            assert rec.vertices.shape == (row.n_vertices, 3)
+            assert reads.find_part(c, sha256=rec.geometry_sha256[:10]).id == rec.id
+            for gs in rec.grasp_sets:
+                g = reads.read_grasps(c, gs.id)
+                orm = s.scalars(
+                    select(m.Grasp).where(m.Grasp.grasp_set_id == gs.id).order_by(m.Grasp.idx)
+                ).all()
+                assert len(g) == gs.n_grasps == len(orm) > 0
+                assert g.ids.tolist() == [x.id for x in orm]
+                assert np.array_equal(g.width, [x.width for x in orm])
+                p = reads.read_placements(c, rec.id, g)
+                assert len(p) == rec.n_placements and all(len(x) <= len(g) for x in p.grasps)
+        for asm in reads.list_assemblies(c):
+            cands = reads.read_candidates(c, asm.id)
+            orm = s.scalars(
+                select(m.AssemblyCandidate)
+                .where(m.AssemblyCandidate.assembly_id == asm.id)
+                .order_by(m.AssemblyCandidate.idx)
+            ).all()
+            assert [str(x.status) for x in cands] == [x.status for x in orm]
+            assert [x.score for x in cands] == [x.score for x in orm]
+
+
+def test_a_read_block_sees_one_snapshot(demo_db):
+    """Database.read holds one read transaction: a write committed meanwhile is seen by
+    the next block, not by the open one."""
+    import sqlite3
+
+    path = demo_db.url.removeprefix("sqlite:///")
+    with demo_db.read() as c:
+        before = c.execute("SELECT count(*) FROM grippers").fetchone()[0]
+        other = sqlite3.connect(path)
+        other.execute("INSERT INTO grippers (name, digest, spec_json) VALUES ('x', 'y', '{}')")
+        other.commit()
+        other.close()
+        assert c.execute("SELECT count(*) FROM grippers").fetchone()[0] == before
+    with demo_db.read() as c:
+        assert c.execute("SELECT count(*) FROM grippers").fetchone()[0] == before + 1

@@ -1,0 +1,103 @@
+"""``graspdb plan`` as a process loads only what the online path uses (issue 25): its
+installed packages are the floor's (numpy, pinocchio, coal), OMPL, ruckig and click;
+no SQLAlchemy (the store's reads go through sqlite3), FastAPI, Dask, trimesh or
+importlib.metadata. The import set is asserted, not the time (bench/bench_floor.py
+measures that)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+from conftest import ROOT, TASKS, TEST_DB
+
+# Run the command in a fresh interpreter, then report what it imported.
+PROBE = """
+import json, sys, sysconfig
+from cli.main import cli
+try:
+    cli(sys.argv[1:], prog_name="graspdb")
+    rc = 0
+except SystemExit as exc:
+    rc = exc.code
+site = (sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"])
+installed = sorted(
+    {n.split(".")[0] for n, m in list(sys.modules.items())
+     if (getattr(m, "__file__", None) or "").startswith(site)}
+)
+print(json.dumps({"rc": rc, "modules": sorted(sys.modules), "installed": installed}))
+"""
+
+# Installed packages the plan command may load: the floor, the planner's libraries, the
+# CLI's, and the site hooks every interpreter of this environment loads.
+ALLOWED = {"numpy", "pinocchio", "coal", "ompl", "ruckig", "click", "cmeel_pth", "_distutils_hack"}
+NEVER = (
+    "sqlalchemy",
+    "alembic",
+    "fastapi",
+    "starlette",
+    "uvicorn",
+    "pydantic",
+    "dask",
+    "distributed",
+    "trimesh",
+    "scipy",
+    "mujoco",
+    "matplotlib",
+    "httpx",
+    "importlib.metadata",
+    "graspdb.store.models",  # the ORM's mapped classes
+)
+
+
+def _probe(tmp_path, *args: str) -> dict:
+    db = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, db)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *args, "--db", str(db)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_plan_loads_only_what_the_online_path_uses(tmp_path, check_plan):
+    plan = tmp_path / "paper.json"
+    got = _probe(tmp_path, "plan", str(TASKS / "paper.toml"), "--out", str(plan))
+    assert got["rc"] == 0  # a plan was found: the whole online path ran
+    report = check_plan(plan)
+    assert report["exit"] == 0, report
+    installed = {m for m in got["installed"] if not m.startswith("__editable__")}
+    assert installed <= ALLOWED, f"plan loaded {sorted(installed - ALLOWED)}"
+    assert {"numpy", "pinocchio", "coal", "ompl"} <= installed
+    loaded = set(got["modules"])
+    assert not [m for m in NEVER if m in loaded]
+    assert {"graspdb.store.reads", "planner.search", "sqlite3"} <= loaded
+
+
+def test_store_names_resolve_lazily():
+    """``from graspdb.store import X`` gives the module's own object, and only the
+    modules that define what was asked for are imported."""
+    code = (
+        "import sys\n"
+        "from graspdb.store import Database, CandidateRow, reads\n"
+        "import graspdb.store.db as d, graspdb.store.records as r\n"
+        "assert Database is d.Database and CandidateRow is r.CandidateRow\n"
+        "assert 'sqlalchemy' not in sys.modules, 'sqlalchemy'\n"
+        "from graspdb.store import write_part, __all__\n"
+        "assert 'sqlalchemy' in sys.modules and 'write_part' in __all__\n"
+        "import graspdb.store as s\n"
+        "try:\n"
+        "    s.no_such_name\n"
+        "except AttributeError as exc:\n"
+        "    assert 'no_such_name' in str(exc)\n"
+        "else:\n"
+        "    raise AssertionError('no AttributeError')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
