@@ -19,8 +19,12 @@ def se3(T: np.ndarray) -> pin.SE3:
 
 
 def link_convex(geom: coal.BVHModelBase) -> coal.ConvexBase:
-    """The convex hull of a robot link's collision mesh, as the checker uses (coal's qhull)."""
-    geom.buildConvexHull(False, "Qt")
+    """The convex hull of a robot link's collision mesh, as the checker uses (coal's qhull).
+
+    Built once per mesh: the robot model (and its meshes) lives for the process, and
+    every query's World asks again (qhull on the arm's links: ~5 ms a query)."""
+    if geom.convex is None:
+        geom.buildConvexHull(False, "Qt")
     return geom.convex
 
 

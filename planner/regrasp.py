@@ -337,15 +337,18 @@ def prioritise(
     cands = np.asarray(cands, dtype=np.int64)
     by_q = cands[np.lexsort((cands, -quality[cands]))]
     groups = [preferred] if isinstance(preferred, set) else list(preferred)
-    lists = [[g for g in by_q if g in grp] for grp in groups if grp]
+    # membership by np.isin, not per numpy scalar in a set (thousands of grasps a circle)
+    lists = [
+        by_q[np.isin(by_q, np.fromiter(grp, np.int64, len(grp)))].tolist() for grp in groups if grp
+    ]
     out, seen = [], set()
     for k in range(max((len(x) for x in lists), default=0)):
         for lst in lists:
             if k < len(lst) and lst[k] not in seen:
                 seen.add(lst[k])
                 out.append(lst[k])
-    out.extend(g for g in by_q if g not in seen)
-    return np.array(out, dtype=np.int64)
+    first = np.array(out, dtype=np.int64)
+    return np.concatenate([first, by_q[~np.isin(by_q, first)]])
 
 
 def path_holds(path: list[tuple[str, int]]) -> list[tuple[int, str, str]]:

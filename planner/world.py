@@ -109,6 +109,7 @@ class World:
         self._x = np.zeros(self.model.nq)  # full-model configuration buffer
         n = robot.n
         # fast path: arm joints first, then fingers that all take the finger value itself
+        self._static_pairs: list[list[tuple[int, str]]] | None = None  # see _rebuild
         self._contiguous = bool(
             (robot.arm_idx_q == np.arange(n)).all()
             and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
@@ -218,24 +219,32 @@ class World:
             gm.addGeometryObject(
                 pin.GeometryObject(o.name, o.joint, o.frame, o.placement, o.geometry)
             )
-        classes = []
+        n_static = len(self._static)
+        if self._static_pairs is None:  # robot, table, obstacles: classed once (held or not)
+            self._static_pairs = [
+                [(j, c) for j in range(i + 1, n_static) if (c := self._pair_class(a, objs[j]))]
+                for i, a in enumerate(objs[:n_static])
+            ]
+        pairs, classes = [], []
         for i in range(len(objs)):
-            for j in range(i + 1, len(objs)):
+            if i < n_static:
+                for j, c in self._static_pairs[i]:
+                    pairs.append((i, j))
+                    classes.append(c)
+            for j in range(max(i + 1, n_static), len(objs)):
                 c = self._pair_class(objs[i], objs[j])
                 if c is not None:
-                    gm.addCollisionPair(pin.CollisionPair(i, j))
+                    pairs.append((i, j))
                     classes.append(c)
+        for i, j in pairs:
+            gm.addCollisionPair(pin.CollisionPair(i, j))
         self._objs = objs
         self._gmodel = gm
         self._env_pair = np.array([c == "env" for c in classes], dtype=bool)
         self._mesh_pair = np.array(
-            [
-                objs[p.first].kind == "mesh" or objs[p.second].kind == "mesh"
-                for p in gm.collisionPairs
-            ],
-            dtype=bool,
+            [objs[i].kind == "mesh" or objs[j].kind == "mesh" for i, j in pairs], dtype=bool
         )
-        self._owner_pairs = [(objs[p.first].owner, objs[p.second].owner) for p in gm.collisionPairs]
+        self._owner_pairs = [(objs[i].owner, objs[j].owner) for i, j in pairs]
         self._part_geom_ids = {
             name: [k for k, o in enumerate(objs) if o.kind in ("part", "mesh") and o.owner == name]
             for name in self._parts
