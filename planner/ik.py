@@ -152,11 +152,13 @@ class IK:
             Tt = pin.SE3(Tb[:3, :3], Tb[:3, 3])
         r = self.robot
         lo, hi = r.lower, r.upper
+        bounds = list(zip(lo.tolist(), hi.tolist(), strict=True))
         q = np.minimum(np.maximum(np.asarray(q0, dtype=np.float64), lo), hi)
         eye = self._eye
         best = np.inf
         best_it = 0
-        # the loop is written for few numpy calls (each costs ~1 us, the kinematics ~3 us)
+        # the loop is written for few numpy calls (each costs ~1 us, the kinematics ~3 us);
+        # the 7-vector tests below are plain Python on lists, which is cheaper still
         for it in range(max_iters):
             self.iterations += 1
             M, J = r.frame_jacobian(q, self.fid)
@@ -173,11 +175,13 @@ class IK:
                 break
             Jl = pin.Jlog6(iMd.inverse()) @ J  # d log6 / dq (sign folded into the step)
             dq = Jl.T @ _solve(Jl @ Jl.T + eye, e)
-            out = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
-            if out.any():
-                Jl[:, out] = 0.0
-                dq = Jl.T @ _solve(Jl @ Jl.T + eye, e)
-            m = max(dq.max(), -dq.min())
+            # a joint at a limit: drop those the step pushes outwards
+            if any(v <= a or v >= b for v, (a, b) in zip(q.tolist(), bounds, strict=True)):
+                out = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
+                if out.any():
+                    Jl[:, out] = 0.0
+                    dq = Jl.T @ _solve(Jl @ Jl.T + eye, e)
+            m = max(map(abs, dq.tolist()))  # = max(dq.max(), -dq.min()), exactly
             if m > IK_STEP_CAP:
                 dq *= IK_STEP_CAP / m
             q = np.minimum(np.maximum(q + dq, lo), hi)

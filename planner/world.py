@@ -60,6 +60,7 @@ from planner.geometry import (
 from planner.robot import Robot
 
 _MARGIN_CACHE = 4  # GeometryData + manager kept per distinct margin value
+_WORLD_STATES = 8  # geometry models kept, by (parts, held part): see World._rebuild
 _MESH_CONTACTS = 4096  # contacts (triangles) kept of a held part touching a part's mesh
 
 
@@ -110,6 +111,7 @@ class World:
         n = robot.n
         # fast path: arm joints first, then fingers that all take the finger value itself
         self._static_pairs: list[list[tuple[int, str]]] | None = None  # see _rebuild
+        self._states: dict[tuple, tuple] = {}  # see _rebuild
         self._contiguous = bool(
             (robot.arm_idx_q == np.arange(n)).all()
             and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
@@ -212,7 +214,18 @@ class World:
         return None if other.kind == "table" else "env"
 
     def _rebuild(self) -> None:
-        """New GeometryModel (objects and pairs); called when parts are added or (de)tached."""
+        """New GeometryModel (objects and pairs); called when parts are added or (de)tached.
+
+        A search attaches and detaches the same parts over and over: the models (and their
+        checkers) of the last few states (parts, held part) are kept, and one returned to
+        gets only its parts' placements set again, to what a new model would have."""
+        key = (self._held, tuple((n, id(p)) for n, p in self._parts.items()))
+        kept = self._states.get(key)
+        if kept is not None:
+            (self._objs, self._gmodel, self._env_pair, self._mesh_pair, self._owner_pairs,
+             self._part_geom_ids, self._checkers) = kept  # fmt: skip
+            self._place_parts()
+            return
         gm = pin.GeometryModel()
         objs = self._static + self._part_objects()
         for o in objs:
@@ -250,6 +263,25 @@ class World:
             for name in self._parts
         }
         self._checkers: dict[float, Checker] = {}
+        if len(self._states) >= _WORLD_STATES:
+            self._states.pop(next(iter(self._states)))
+        self._states[key] = (
+            objs, gm, self._env_pair, self._mesh_pair, self._owner_pairs,
+            self._part_geom_ids, self._checkers,
+        )  # fmt: skip
+
+    def _place_parts(self) -> None:
+        """Every part's geometry placements from its pose (held: from its grasp), as
+        ``_part_objects`` makes them."""
+        binv = self.robot.base_inv
+        for name, p in self._parts.items():
+            if name == self._held:
+                place = self._hand_in_joint * se3(np.linalg.inv(p.ee_in_part))
+            else:
+                place = se3(binv @ p.pose)
+            for k in self._part_geom_ids[name]:
+                self._gmodel.geometryObjects[k].placement = place
+                self._objs[k].placement = place
 
     def _checker(self, margin: float) -> Checker:
         c = self._checkers.get(margin)
