@@ -337,17 +337,21 @@ def prioritise(
     cands = np.asarray(cands, dtype=np.int64)
     by_q = cands[np.lexsort((cands, -quality[cands]))]
     groups = [preferred] if isinstance(preferred, set) else list(preferred)
-    # membership by np.isin, not per numpy scalar in a set (thousands of grasps a circle)
-    lists = [
-        by_q[np.isin(by_q, np.fromiter(grp, np.int64, len(grp)))].tolist() for grp in groups if grp
-    ]
-    out, seen = [], set()
-    for k in range(max((len(x) for x in lists), default=0)):
-        for lst in lists:
-            if k < len(lst) and lst[k] not in seen:
-                seen.add(lst[k])
-                out.append(lst[k])
-    first = np.array(out, dtype=np.int64)
+    # vectorised (a circle offers thousands of grasps): the turns are the entries ordered
+    # by (rank in its list, list), each grasp kept where it first comes
+    lists = [by_q[np.isin(by_q, np.fromiter(grp, np.int64, len(grp)))] for grp in groups if grp]
+    first = np.zeros(0, dtype=np.int64)
+    if lists:
+        turns = np.concatenate(lists)[
+            np.lexsort(
+                (
+                    np.concatenate([np.full(len(x), i) for i, x in enumerate(lists)]),
+                    np.concatenate([np.arange(len(x)) for x in lists]),
+                )
+            )
+        ]
+        _, at = np.unique(turns, return_index=True)
+        first = turns[np.sort(at)]
     return np.concatenate([first, by_q[~np.isin(by_q, first)]])
 
 

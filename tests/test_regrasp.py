@@ -123,6 +123,32 @@ def test_prioritise_takes_turns_between_preferred_circles():
     assert prioritise(np.array([3, 1, 2]), q, set()).tolist() == [1, 2, 3]
 
 
+def _prioritise_by_hand(cands, quality, preferred):
+    """prioritise as its docstring says it, one grasp at a time (the reference)."""
+    by_q = sorted(int(g) for g in cands)
+    by_q.sort(key=lambda g: -quality[g])
+    groups = [preferred] if isinstance(preferred, set) else list(preferred)
+    lists = [[g for g in by_q if g in grp] for grp in groups if grp]
+    out: list[int] = []
+    for k in range(max((len(x) for x in lists), default=0)):
+        for lst in lists:
+            if k < len(lst) and lst[k] not in out:
+                out.append(lst[k])
+    return out + [g for g in by_q if g not in out]
+
+
+def test_prioritise_matches_the_turns_taken_one_grasp_at_a_time():
+    rng = np.random.default_rng(3)
+    for case in range(400):
+        q = rng.integers(0, 4, size=60).astype(float)  # ties: the index breaks them
+        cands = np.unique(rng.integers(0, 60, size=rng.integers(0, 40)))
+        groups = [set(rng.integers(0, 70, size=rng.integers(0, 30)).tolist()) for _ in range(3)]
+        preferred = groups[0] if case % 4 == 0 else groups[: case % 4]
+        got = prioritise(cands, q, preferred)
+        assert got.dtype == np.int64
+        assert got.tolist() == _prioritise_by_hand(cands, q, preferred), case
+
+
 def test_reachable_uses_the_robots_shoulder_and_reach():
     robot = SimpleNamespace(base=np.eye(4), shoulder_in_base=np.array([0, 0, 0.3]), reach=0.5)
     H = np.tile(np.eye(4), (3, 1, 1))
