@@ -6,7 +6,8 @@ The floor is a bare Python importing what any planner process must: numpy, sqlit
 pinocchio and coal. Our time is ``graspdb plan`` of the paper task on a copy of the
 test database, as a process timed from the outside (start, imports, the database read,
 the search, the plan JSON written). Runs alternate (floor, ours, floor, ...) so that
-both see the same load, printed with the ratio; the target is at most 2x the floor.
+both see the same load, printed with the ratio (wall time, and CPU time, which a loaded
+machine inflates less); the target is at most 2x the floor.
 
 Bytecode: with PYTHONDONTWRITEBYTECODE set (as in this project's sessions), every run
 would compile the project's sources again, which an installed graspdb never does; the
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -30,13 +32,16 @@ ROOT = Path(__file__).resolve().parents[1]
 FLOOR = "import numpy, sqlite3, pinocchio, coal"
 
 
-def _run(cmd: list[str], env: dict) -> float:
+def _run(cmd: list[str], env: dict) -> tuple[float, float]:
+    """(wall s, CPU s: user + system) of one run of ``cmd``."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     secs = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise SystemExit(f"bench_floor: {' '.join(cmd[1:4])} failed: {done.stderr.strip()}")
-    return secs
+    return secs, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def _imports(cmd: list[str], env: dict) -> dict[str, int]:
@@ -69,13 +74,13 @@ def main(argv: list[str] | None = None) -> None:
             t_floor.append(_run(floor, env))
             t_ours.append(_run(ours, env))
         load = os.getloadavg()
-        f, o = statistics.median(t_floor), statistics.median(t_ours)
         print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
-        print("process                                   median s   min s")
-        print(f"floor ({FLOOR})  {f:7.3f}  {min(t_floor):7.3f}")
-        print(f"graspdb plan assets/tasks/paper.toml      {o:7.3f}  {min(t_ours):7.3f}")
-        ratio_min = min(t_ours) / min(t_floor)
-        print(f"ratio (median, min)                       {o / f:7.2f}  {ratio_min:7.2f}")
+        print("process (median of runs)                       wall s   CPU s (user + system)")
+        fw, fc = (statistics.median(x) for x in zip(*t_floor, strict=True))
+        ow, oc = (statistics.median(x) for x in zip(*t_ours, strict=True))
+        print(f"floor: python -c '{FLOOR}'  {fw:6.3f}  {fc:6.3f}")
+        print(f"graspdb plan assets/tasks/paper.toml            {ow:6.3f}  {oc:6.3f}")
+        print(f"ratio (target <= 2)                             {ow / fw:6.2f}  {oc / fc:6.2f}")
         floor_imports = _imports(floor, env)
         extra: dict[str, int] = {}
         for name, us in _imports(ours, env).items():
