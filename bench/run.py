@@ -11,6 +11,7 @@ SUITES = (
     "bench.bench_cad_build",
     "bench.bench_exact_sweep",  # issue 21: the insertion sweep on the meshes vs the pieces
     "bench.bench_distributed",
+    "bench.bench_floor",  # issue 25: the whole plan process against the floor
     "bench.bench_plan",
     "bench.bench_sequence",
     "bench.bench_random",
