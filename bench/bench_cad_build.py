@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import sqlite3
 import sys
@@ -58,12 +59,16 @@ def _cumulative(stats: pstats.Stats, path: str, func: str) -> float:
     return total
 
 
-def run_once(task: Path, db: Path, workers: int = 0) -> tuple[pstats.Stats, float, float]:
-    """Build the task into db under cProfile: (stats, wall s, CPU s)."""
+def run_once(
+    task: Path, db: Path, workers: int = 0, jobs: int | None = None
+) -> tuple[pstats.Stats, float, float]:
+    """Build the task into db under cProfile: (stats, wall s, CPU s of this process)."""
     argv = sys.argv
     sys.argv = ["graspdb", "build", "--db", str(db), "--task", str(task)]
     if workers:
         sys.argv += ["--workers", str(workers)]
+    if jobs is not None:
+        sys.argv += ["--jobs", str(jobs)]
     prof = cProfile.Profile(time.process_time)
     wall, cpu = time.perf_counter(), time.process_time()
     prof.enable()
@@ -128,21 +133,51 @@ def per_part(task: Path) -> None:
         placements._RECENT.clear()  # the full build below computes its own
 
 
+def compare(tmp: Path, task: Path, repeat: int) -> None:
+    """Serial and default (parallel) builds of the task, alternating: walls, their ratio,
+    and whether both databases hold the same rows (``bench.dbcontent``)."""
+    from bench.dbcontent import digests
+
+    walls: dict[str, list[float]] = {"serial": [], "default": []}
+    for k in range(repeat):
+        for label, jobs in (("serial", 1), ("default", None)):
+            db = tmp / f"{label}{k}.sqlite"
+            _, wall, _ = run_once(task, db, jobs=jobs)
+            walls[label].append(wall)
+            print(f"run {k + 1} {label}: wall {wall:.1f} s, load {os.getloadavg()[0]:.2f}")
+        same = digests(tmp / f"serial{k}.sqlite") == digests(tmp / f"default{k}.sqlite")
+        print(f"run {k + 1}: same rows: {same}")
+    s, d = min(walls["serial"]), min(walls["default"])
+    print(f"best wall: serial {s:.1f} s, default {d:.1f} s, ratio {d / s:.2f}")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--segments", type=int, default=240)
     ap.add_argument("--clearance", type=float, default=0.1, help="[mm]")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: serial)")
+    ap.add_argument(
+        "--jobs", type=int, default=None, help="graspdb build --jobs (default: the CLI's)"
+    )
+    ap.add_argument(
+        "--compare", action="store_true",
+        help="build serially (--jobs 1) and with the default jobs, one after the other: "
+        "wall ratio, and whether the databases hold the same rows",
+    )  # fmt: skip
     ap.add_argument("--per-part", action="store_true", help="first build each part alone")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         task = write(Path(tmp), args.clearance, args.segments)
         if args.per_part:
             per_part(task)
+        print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        if args.compare:
+            compare(Path(tmp), task, args.repeat)
+            return
         for k in range(args.repeat):
             db = Path(tmp) / f"g{k}.sqlite"
-            stats, wall, cpu = run_once(task, db, args.workers)
+            stats, wall, cpu = run_once(task, db, args.workers, args.jobs)
             print(f"\nrun {k + 1}: wall {wall:.1f} s, CPU {cpu:.1f} s (this process)")
             print(f"{'stage':34s} {'CPU s':>8s} {'share':>7s}")
             for label, path, func in STAGES:

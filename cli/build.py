@@ -255,6 +255,14 @@ def summary(rep) -> str:
     help="Build on a local Dask cluster of N worker processes.",
 )
 @click.option(
+    "--jobs",
+    type=int,
+    default=None,
+    metavar="N",
+    help="Build up to N parts at once on forked processes of this machine; 1: one after "
+    "another, in this process [default: one a CPU, at most one a part].",
+)
+@click.option(
     "--scheduler",
     default=None,
     metavar="tcp://HOST:PORT",
@@ -289,6 +297,7 @@ def build_cmd(
     tasks,
     pairs_file,
     workers,
+    jobs,
     scheduler,
     gripper,
     stored,
@@ -304,8 +313,9 @@ def build_cmd(
     gripper's and keeps the others'; --part NAME builds a stored part from its stored
     mesh. With --task, the grasps are for the task's robot's gripper. Unchanged parts
     and pairs are skipped; a rebuilt part's stored pairs are rebuilt with it.
-    --workers N or --scheduler ADDRESS computes on a Dask cluster; only this process
-    writes the database.
+    Parts are computed on forked processes of this machine (--jobs N), or on a Dask
+    cluster with --workers N or --scheduler ADDRESS; only this process writes the
+    database, the same rows in every case.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
     from graspdb.build import build, load_parts, stored_parts
@@ -351,7 +361,7 @@ def build_cmd(
     if stored:  # no database to create: the parts must be in it
         with Database(db) as database:
             parts, pairs = stored_parts(database, list(stored)), []
-    with open_executor(workers, scheduler, out.stages) as executor:
+    with open_executor(workers, scheduler, out.stages, jobs) as executor:
         with Database(db, create=True) as database:
             try:
                 if tasks:

@@ -132,6 +132,22 @@ def _side_of(x: PartRows | GraspSetBuild | PairSide, gripper: Gripper) -> PairSi
 # ---------------------------------------------------------------------- in process
 
 
+class Outcome:
+    """One input of an executor's ``map``: its value, computed in a worker
+    (``graspdb.localpool.ForkExecutor``) or, when that failed or nothing was forked,
+    computed here by :meth:`get`, so that an error is raised here, where and as a
+    serial computation raises it."""
+
+    def __init__(self, fn: Callable, args: tuple):
+        self.fn, self.args = fn, args
+        self.ok, self.value = False, None
+
+    def get(self):
+        if not self.ok:
+            self.value, self.ok = self.fn(*self.args), True
+        return self.value
+
+
 @dataclass(eq=False)
 class _Job:
     fn: Callable
@@ -172,6 +188,11 @@ class SerialExecutor:
 
     def cancel(self, job: _Job) -> None:
         job.cancelled = True
+
+    def map(self, fn: Callable, arglists) -> list:
+        """``fn(*args)`` for each of ``arglists``, each computed when its ``get()`` is
+        called (:class:`Outcome`; a forked pool computes them at once)."""
+        return [Outcome(fn, tuple(a)) for a in arglists]
 
     def _ready(self, job: _Job) -> bool:
         return all(a.done for a in job.args if isinstance(a, _Job))
@@ -359,6 +380,10 @@ class DaskExecutor:
         with contextlib.suppress(Exception):
             fut.cancel()
 
+    def map(self, fn: Callable, arglists) -> list[Outcome]:
+        """As ``SerialExecutor.map``: in this process (a task's loads and checks)."""
+        return [Outcome(fn, tuple(a)) for a in arglists]
+
     def as_completed(self) -> Iterator[tuple[object, object, BaseException | None]]:
         from distributed import as_completed
 
@@ -391,7 +416,11 @@ def _is_convex(part: Part) -> bool:
 
 def describe(exc: BaseException) -> str:
     """One line for a task that did not come back (its workers died, the cluster failed)."""
-    from distributed.scheduler import KilledWorker
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(exc, BrokenProcessPool):  # graspdb.localpool: a forked worker died
+        return "lost: the build process computing it died"
+    from distributed.scheduler import KilledWorker  # Dask only: not loaded for local builds
 
     if isinstance(exc, KilledWorker):
         return "lost: every worker that ran it died (see the workers' logs)"
@@ -404,17 +433,31 @@ def _first_line(exc: BaseException) -> str:
 
 
 def open_executor(
-    workers: int | None = None, scheduler: str | None = None, progress: Progress | None = None
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    jobs: int | None = None,
 ):
-    """The executor for ``--workers N`` / ``--scheduler ADDRESS``, serial without either.
+    """The executor for ``--workers N`` / ``--scheduler ADDRESS`` (Dask), else for
+    ``--jobs N``: forked processes of this machine (``graspdb.localpool``; None: one a
+    CPU, at most one a part; 1: serial, in this process).
 
-    Raises BuildError for ``workers < 1``, both given, a malformed address or a scheduler
-    that cannot be reached (checked here, before anything is built).
+    Raises BuildError for ``workers`` or ``jobs`` < 1, Dask and ``jobs`` both given, a
+    malformed address or a scheduler that cannot be reached (checked here, before
+    anything is built).
     """
     if workers is None and scheduler is None:
-        return SerialExecutor(progress)
+        if jobs is not None and (isinstance(jobs, bool) or int(jobs) < 1):
+            raise BuildError(f"--jobs must be at least 1, got {jobs}")
+        if jobs == 1:
+            return SerialExecutor(progress)
+        from graspdb.localpool import ForkExecutor  # imports this module
+
+        return ForkExecutor(jobs, progress)
     if workers is not None and scheduler is not None:
         raise BuildError(
             "give --workers (a local cluster) or --scheduler (a running one), not both"
         )
+    if jobs is not None:
+        raise BuildError("--jobs is for a build on this machine: give it or --workers/--scheduler")
     return DaskExecutor(workers=workers, scheduler=scheduler)

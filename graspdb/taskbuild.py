@@ -24,6 +24,7 @@ from graspdb.build import stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError
+from graspdb.fanout import SerialExecutor, transport_part
 from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
@@ -56,6 +57,7 @@ def task_request(
     *,
     force: bool = False,
     max_repair: float | None = None,
+    executor=None,
 ) -> tuple[list[Part], list[PairRequest], dict[str, Decomposition]]:
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
@@ -63,12 +65,20 @@ def task_request(
     The pieces depend on the part's parameters only (``partrows.part_key``), not on the
     gripper: stored ones are reused whatever gripper is built (unless ``force``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
+    executor : a ``graspdb.fanout`` executor whose ``map`` loads the meshes and computes
+        the pieces (on forked processes, ``graspdb.localpool``); None: one after another.
     Raises TaskError, MeshError, PoseError, and BuildError (two meshes under one name, a
     relative pose that interpenetrates or that gravity cannot hold), all before anything
     is written.
     """
     params = params or BuildParams()
+    executor = executor or SerialExecutor()
     read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
+    meshes = list(dict.fromkeys(tp.mesh for task in read for tp in task.parts))
+    # Loaded (and below, decomposed) at once on a pool; any error is raised by get(),
+    # in the order a serial build meets it.
+    loads = executor.map(load_part, [(m, None, 1.0, max_repair) for m in meshes])
+    pre = dict(zip(meshes, loads, strict=True))
     loaded: dict[Path, Part] = {}
     shapes: dict[str, _Shape] = {}  # geometry sha256 -> its shape
     parts: list[Part] = []
@@ -79,7 +89,7 @@ def task_request(
             both = []
             for tp in task.parts:
                 if tp.mesh not in loaded:
-                    loaded[tp.mesh] = load_part(tp.mesh, max_repair=max_repair)
+                    loaded[tp.mesh] = pre[tp.mesh].get()
                 part = loaded[tp.mesh]
                 geo = part.geometry_sha256
                 if geo not in shapes:
@@ -89,8 +99,9 @@ def task_request(
                 both.append(shapes[geo])
             wanted.append((task, both[0], both[1]))
     computed: dict[str, Decomposition] = {}
-    for sh in fresh:
-        dec = decomposition(sh.part, seed=params.seed, threshold=params.coacd_threshold)
+    args = [(transport_part(sh.part), params.seed, params.coacd_threshold) for sh in fresh]
+    for sh, out in zip(fresh, executor.map(decomposition, args), strict=True):
+        dec = out.get()
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
     requests = []
     for task, a, b in wanted:
