@@ -260,8 +260,9 @@ def build_tasks(
         gripper = task_gripper_default(read)
     pair_tasks = [t for t in read if not t.multi]
     parts, requests, pieces = task_request(
-        db, pair_tasks, params, force=force, max_repair=max_repair, executor=executor
-    )
+        db, pair_tasks, params, force=force, max_repair=max_repair, executor=executor,
+        gripper=gripper,
+    )  # fmt: skip
     multi = [t for t in read if t.multi]  # graspdb-task/2: parts, then disassembly graphs
     if multi:
         more, fresh, assemblies = sequence_request(

@@ -194,6 +194,13 @@ class SerialExecutor:
         called (:class:`Outcome`; a forked pool computes them at once)."""
         return [Outcome(fn, tuple(a)) for a in arglists]
 
+    # Whether a part's rows computed ahead (``taskbuild.pieces_and_rows``) are adopted:
+    # only where they are computed in parallel (graspdb.localpool.ForkExecutor).
+    eager_parts = False
+
+    def adopt(self, pieces, gripper: dict, params, rows) -> None:
+        raise NotImplementedError("only an executor with eager_parts adopts rows")
+
     def _ready(self, job: _Job) -> bool:
         return all(a.done for a in job.args if isinstance(a, _Job))
 
@@ -383,6 +390,8 @@ class DaskExecutor:
     def map(self, fn: Callable, arglists) -> list[Outcome]:
         """As ``SerialExecutor.map``: in this process (a task's loads and checks)."""
         return [Outcome(fn, tuple(a)) for a in arglists]
+
+    eager_parts = False  # rows are computed on the cluster, as submitted
 
     def as_completed(self) -> Iterator[tuple[object, object, BaseException | None]]:
         from distributed import as_completed

@@ -32,6 +32,8 @@ from graspdb.errors import BuildError
 from graspdb.fanout import Outcome, SerialExecutor, _Job
 from graspdb.parts import Part
 
+_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated worker to exit
+
 
 def available_cpus() -> int:
     """CPUs this process may run on (its affinity mask, else the machine's count)."""
@@ -53,6 +55,11 @@ def _guarded(fn: Callable, args: tuple) -> tuple[bool, object]:
     return True, value
 
 
+def _given(rows):
+    """A part item's task when its rows were computed ahead (``ForkExecutor.adopt``)."""
+    return rows
+
+
 class ForkExecutor(SerialExecutor):
     """Items on up to ``jobs`` forked worker processes (None: one a CPU), at most one
     a part to compute."""
@@ -64,6 +71,7 @@ class ForkExecutor(SerialExecutor):
         self.jobs_max = available_cpus() if jobs is None else int(jobs)
         self._pool: ProcessPoolExecutor | None = None
         self._futs: dict[int, Future] = {}  # id(job) -> its future, while it may be needed
+        self._adopted: list[tuple] = []  # (pieces, gripper dict, params, rows): see adopt
 
     def __exit__(self, *exc) -> None:
         self._close(kill=any(e is not None for e in exc))
@@ -87,9 +95,13 @@ class ForkExecutor(SerialExecutor):
         if kill:
             # No public way to stop a worker that is computing (terminate_workers is
             # Python 3.14's): its processes, if the pool still lists them.
-            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            for proc in procs:
                 with contextlib.suppress(Exception):
                     proc.terminate()
+            for proc in procs:  # reaped here: none is left behind as a zombie
+                with contextlib.suppress(Exception):
+                    proc.join(_REAP_TIMEOUT)
         pool.shutdown(wait=not kill, cancel_futures=True)
 
     def map(self, fn: Callable, arglists: Sequence[tuple]) -> list[Outcome]:
@@ -115,9 +127,31 @@ class ForkExecutor(SerialExecutor):
 
     # ------------------------------------------------------------------ items
 
+    @property
+    def eager_parts(self) -> bool:
+        """Parts' rows computed ahead with their pieces are adopted (``adopt``)."""
+        return self.jobs_max >= 2
+
+    def adopt(self, pieces, gripper: dict, params, rows) -> None:
+        """Rows computed ahead by ``taskbuild.pieces_and_rows``: the part item with these
+        very ``pieces`` (the same object), this gripper and these parameters, built whole
+        (no other gripper's grasps, no stored base), takes them rather than computing
+        them again (``fanout.part_task`` is pure: the same inputs, the same rows)."""
+        self._adopted.append((pieces, gripper, params, rows))
+
+    def part(self, label, part, gripper, params, pieces=None, also=(), base=None) -> _Job:
+        for k, (dec, g, p, rows) in enumerate(self._adopted):
+            if pieces is not None and pieces is dec and not also and base is None:
+                if g == gripper and p == params:
+                    del self._adopted[k]
+                    job = _Job(_given, (rows,), False)
+                    self.jobs.append(job)
+                    return job
+        return super().part(label, part, gripper, params, pieces, also, base)
+
     def as_completed(self) -> Iterator[tuple[_Job, object, BaseException | None]]:
-        parts = [j for j in self.jobs if not j.is_pair and not j.cancelled]
-        n = min(self.jobs_max, len(parts))
+        todo = [j for j in self.jobs if j.fn is not _given and not j.cancelled]
+        n = min(self.jobs_max, len([j for j in todo if not j.is_pair]) or len(todo))
         if n < 2:
             yield from super().as_completed()
             return
@@ -143,6 +177,10 @@ class ForkExecutor(SerialExecutor):
                 continue
             if any(futs[id(d)].exception() is not None for d in deps):
                 continue  # its part was lost: the runner fails the pair
+            if j.fn is _given:  # rows computed ahead: no worker needed
+                futs[id(j)] = fut = Future()
+                fut.set_result(j.args[0])
+                continue
             args = tuple(futs[id(a)].result() if isinstance(a, _Job) else a for a in j.args)
             if not j.is_pair:
                 args = (*args[:4], None, *args[5:])  # no progress from a worker

@@ -24,7 +24,8 @@ from graspdb.build import stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError
-from graspdb.fanout import SerialExecutor, transport_part
+from graspdb.fanout import SerialExecutor, part_task, transport_part
+from graspdb.gripper import Gripper
 from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
@@ -37,8 +38,9 @@ from graspdb.transforms import Piece
 class _Shape:
     """One geometry the tasks use: its part (as loaded), stored name, pieces, excess."""
 
-    def __init__(self, part: Part, name: str, pieces: list[Piece] | None, excess: float):
+    def __init__(self, part: Part, name: str, pieces: list[Piece] | None, excess: float, new=False):
         self.part, self.name, self.pieces, self.excess = part, name, pieces, excess
+        self.new = new  # no part of this name or geometry is stored: built whole
         self._stable = None
 
     def stable(self, params: BuildParams):
@@ -58,6 +60,7 @@ def task_request(
     force: bool = False,
     max_repair: float | None = None,
     executor=None,
+    gripper: Gripper | None = None,
 ) -> tuple[list[Part], list[PairRequest], dict[str, Decomposition]]:
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
@@ -67,6 +70,8 @@ def task_request(
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
     executor : a ``graspdb.fanout`` executor whose ``map`` loads the meshes and computes
         the pieces (on forked processes, ``graspdb.localpool``); None: one after another.
+    gripper : the gripper the parts will be built for: on a pool, a new part's rows are
+        computed with its pieces (``pieces_and_rows``) and handed to the executor.
     Raises TaskError, MeshError, PoseError, and BuildError (two meshes under one name, a
     relative pose that interpenetrates or that gravity cannot hold), all before anything
     is written.
@@ -99,15 +104,30 @@ def task_request(
                 both.append(shapes[geo])
             wanted.append((task, both[0], both[1]))
     computed: dict[str, Decomposition] = {}
-    args = [(transport_part(sh.part), params.seed, params.coacd_threshold) for sh in fresh]
-    for sh, out in zip(fresh, executor.map(decomposition, args), strict=True):
-        dec = out.get()
+    # On a pool, a new part's rows are computed with its pieces (what the build's part
+    # task computes from them: the executor adopts them), so that each process runs
+    # one part's whole build rather than waiting for the others' pieces.
+    eager = gripper is not None and executor.eager_parts and len(fresh) >= 2
+    spec = gripper.to_dict() if eager else None
+    args = [(transport_part(sh.part), params, spec if sh.new else None) for sh in fresh]
+    for sh, out in zip(fresh, executor.map(pieces_and_rows, args), strict=True):
+        dec, rows = out.get()
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
+        if rows is not None:
+            executor.adopt(dec, spec, params, rows)
     requests = []
     for task, a, b in wanted:
         _check(task, a, b, params)  # two copies of one shape (a is b) too
         requests.append(PairRequest(a.name, b.name, task.relative, where=task.source))
     return parts, requests, computed
+
+
+def pieces_and_rows(part: Part, params: BuildParams, gripper: dict | None):
+    """A part's decomposition and, given a gripper (``Gripper.to_dict``), its rows as the
+    build's part task computes them on these pieces (``fanout.part_task``: rows or an
+    ItemError); (Decomposition, rows or None). Raises what ``decomposition`` raises."""
+    dec = decomposition(part, seed=params.seed, threshold=params.coacd_threshold)
+    return dec, (None if gripper is None else part_task(part, gripper, params, dec))
 
 
 def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -> _Shape:
@@ -130,7 +150,7 @@ def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -
     kept = stored is not None and stored.build_key == part_key(part, params) and not force
     if kept:  # same part key: its stored pieces are the ones a build would compute
         return _Shape(part, part.name, read_pieces(s, stored.id), stored.pieces_excess or 0.0)
-    return _Shape(part, part.name, None, 0.0)
+    return _Shape(part, part.name, None, 0.0, new=stored is None)
 
 
 def _check(task: Task, a: _Shape, b: _Shape, params: BuildParams) -> None:

@@ -63,16 +63,43 @@ def _no_times(text: str) -> str:
     return re.sub(r"in \d+\.\d+ s", "in T s", text)
 
 
-def test_a_task_built_on_two_processes_stores_the_serial_rows_with_their_ids(tmp_path, pools):
-    """paper.toml: the loads, the L's exact pieces, both parts and the pair on workers."""
+def test_a_task_built_on_two_processes_stores_the_serial_rows_with_their_ids(
+    tmp_path, pools, monkeypatch
+):
+    """paper.toml: the meshes loaded, then each part's pieces and rows, on two workers
+    (the rows adopted by the part items), then the pair here."""
+    adopted = []
+    given = localpool._given
+
+    def spy(rows):
+        adopted.append(rows)
+        return given(rows)
+
+    monkeypatch.setattr(localpool, "_given", spy)
     task = TASKS / "paper.toml"
     code, out1 = _build("--task", task, "--db", tmp_path / "s.sqlite", "--jobs", "1")
     assert code == 0, out1
-    assert pools == []  # --jobs 1: nothing forked
+    assert pools == [] and adopted == []  # --jobs 1: nothing forked, nothing ahead
     code, out2 = _build("--task", task, "--db", tmp_path / "p.sqlite", "--jobs", "2")
     assert code == 0, out2
-    assert pools == [2, 2, 2], "the loads, pieces and parts were not computed on 2 workers"
+    assert pools == [2, 2], "the loads and the parts were not computed on 2 workers"
+    assert len(adopted) == 2, "the parts' rows computed with their pieces were not used"
     assert _no_times(out1) == _no_times(out2)
+    assert raw_rows(tmp_path / "s.sqlite") == raw_rows(tmp_path / "p.sqlite")
+
+
+def test_a_rebuilt_task_part_is_computed_by_its_item_not_ahead(tmp_path, pools):
+    """A part stored already (rebuilt with --force) is not computed ahead: its item may
+    carry another gripper's grasps; the rows are a serial rebuild's."""
+    task = TASKS / "paper.toml"
+    for name in ("s", "p"):
+        code, out = _build("--task", task, "--db", tmp_path / f"{name}.sqlite", "--jobs", "1")
+        assert code == 0, out
+    code, out1 = _build("--task", task, "--db", tmp_path / "s.sqlite", "--jobs", "1", "--force")
+    assert code == 0, out1
+    code, out2 = _build("--task", task, "--db", tmp_path / "p.sqlite", "--jobs", "2", "--force")
+    assert code == 0, out2 and "rebuilt" in out2
+    assert pools == [2, 2, 2]  # loads, pieces, then the parts' items
     assert raw_rows(tmp_path / "s.sqlite") == raw_rows(tmp_path / "p.sqlite")
 
 
