@@ -23,7 +23,7 @@ from graspdb.assembly import check_supported
 from graspdb.build import stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
-from graspdb.errors import BuildError
+from graspdb.errors import BuildError, GraspdbError
 from graspdb.fanout import SerialExecutor, part_task, transport_part
 from graspdb.gripper import Gripper
 from graspdb.partrows import BuildParams, part_key
@@ -41,15 +41,15 @@ class _Shape:
     def __init__(self, part: Part, name: str, pieces: list[Piece] | None, excess: float, new=False):
         self.part, self.name, self.pieces, self.excess = part, name, pieces, excess
         self.new = new  # no part of this name or geometry is stored: built whole
-        self._stable = None
+        self.placements = None  # its stable placements, once known
 
     def stable(self, params: BuildParams):
         """The part's stable placements (as its build computes them)."""
-        if self._stable is None:
-            self._stable = stable_placements(
+        if self.placements is None:
+            self.placements = stable_placements(
                 self.part.mesh, self.part.com, min_margin=params.min_margin
             )
-        return self._stable
+        return self.placements
 
 
 def task_request(
@@ -111,10 +111,12 @@ def task_request(
     spec = gripper.to_dict() if eager else None
     args = [(transport_part(sh.part), params, spec if sh.new else None) for sh in fresh]
     for sh, out in zip(fresh, executor.map(pieces_and_rows, args), strict=True):
-        dec, rows = out.get()
+        dec, rows, stable = out.get()
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
         if rows is not None:
             executor.adopt(dec, spec, params, rows)
+        if stable is not None:
+            sh.placements = stable
     requests = []
     for task, a, b in wanted:
         _check(task, a, b, params)  # two copies of one shape (a is b) too
@@ -125,9 +127,18 @@ def task_request(
 def pieces_and_rows(part: Part, params: BuildParams, gripper: dict | None):
     """A part's decomposition and, given a gripper (``Gripper.to_dict``), its rows as the
     build's part task computes them on these pieces (``fanout.part_task``: rows or an
-    ItemError); (Decomposition, rows or None). Raises what ``decomposition`` raises."""
+    ItemError) and its stable placements (which the rows' build computed: for the pose
+    checks); (Decomposition, rows or None, PlacementSet or None). Raises what
+    ``decomposition`` raises."""
     dec = decomposition(part, seed=params.seed, threshold=params.coacd_threshold)
-    return dec, (None if gripper is None else part_task(part, gripper, params, dec))
+    if gripper is None:
+        return dec, None, None
+    rows = part_task(part, gripper, params, dec)
+    try:  # stable_placements' cache: what the rows' build computed
+        stable = stable_placements(part.mesh, part.com, min_margin=params.min_margin)
+    except GraspdbError:  # raised again by the pose checks, where a serial build does
+        stable = None
+    return dec, rows, stable
 
 
 def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -> _Shape:
