@@ -201,6 +201,9 @@ class SerialExecutor:
     def adopt(self, pieces, gripper: dict, params, rows) -> None:
         raise NotImplementedError("only an executor with eager_parts adopts rows")
 
+    def pairs_ahead(self, pairs) -> None:
+        raise NotImplementedError("only an executor with eager_parts computes pairs ahead")
+
     def _ready(self, job: _Job) -> bool:
         return all(a.done for a in job.args if isinstance(a, _Job))
 

@@ -28,8 +28,10 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
+import numpy as np
+
 from graspdb.errors import BuildError
-from graspdb.fanout import Outcome, SerialExecutor, _Job
+from graspdb.fanout import ItemError, Outcome, SerialExecutor, _Job, pair_task
 from graspdb.parts import Part
 
 _REAP_TIMEOUT = 5.0  # [s] to wait for a terminated worker to exit
@@ -55,8 +57,9 @@ def _guarded(fn: Callable, args: tuple) -> tuple[bool, object]:
     return True, value
 
 
-def _given(rows):
-    """A part item's task when its rows were computed ahead (``ForkExecutor.adopt``)."""
+def _given(rows, *parts):
+    """An item's task when its rows were computed ahead (``ForkExecutor.adopt`` and
+    ``pairs_ahead``; a pair's also takes its parts' rows, to come after them)."""
     return rows
 
 
@@ -72,6 +75,7 @@ class ForkExecutor(SerialExecutor):
         self._pool: ProcessPoolExecutor | None = None
         self._futs: dict[int, Future] = {}  # id(job) -> its future, while it may be needed
         self._adopted: list[tuple] = []  # (pieces, gripper dict, params, rows): see adopt
+        self._ahead: list[tuple] = []  # (a, b, relative, gripper, params, future): pairs_ahead
 
     def __exit__(self, *exc) -> None:
         self._close(kill=any(e is not None for e in exc))
@@ -139,6 +143,37 @@ class ForkExecutor(SerialExecutor):
         them again (``fanout.part_task`` is pure: the same inputs, the same rows)."""
         self._adopted.append((pieces, gripper, params, rows))
 
+    def pairs_ahead(self, pairs: Sequence[tuple]) -> None:
+        """Start ``fanout.pair_task(a, b, relative, gripper, params)`` for each of
+        ``pairs`` (a, b: part rows handed to ``adopt``) on a pool, now (while the task's
+        poses are checked here); the pair item of those very rows, relative pose,
+        gripper and parameters takes the result (see :meth:`pair`)."""
+        if not pairs:
+            return
+        pool = self._open(min(self.jobs_max, len(pairs)))
+        for a, b, rel, g, p in pairs:
+            self._ahead.append((a, b, rel, g, p, pool.submit(pair_task, a, b, rel, g, p)))
+
+    def pair(self, label, a, b, relative, gripper, params) -> _Job:
+        rows = [x.args[0] if isinstance(x, _Job) and x.fn is _given else None for x in (a, b)]
+        for k, (ra, rb, rel, g, p, fut) in enumerate(self._ahead):
+            same = rows[0] is ra and rows[1] is rb and g == gripper and p == params
+            if same and np.array_equal(rel, relative):
+                del self._ahead[k]
+                try:
+                    value = fut.result()
+                except Exception:  # a worker died: the item computes it
+                    break
+                if isinstance(value, ItemError):
+                    break  # its message names the pair's label: the item computes it
+                # After its parts, as the pair it stands for (the same order of results)
+                job = _Job(_given, (value, a, b), True)
+                for dep in (a, b):
+                    dep.users += 1
+                self.jobs.append(job)
+                return job
+        return super().pair(label, a, b, relative, gripper, params)
+
     def part(self, label, part, gripper, params, pieces=None, also=(), base=None) -> _Job:
         for k, (dec, g, p, rows) in enumerate(self._adopted):
             if pieces is not None and pieces is dec and not also and base is None:
@@ -150,6 +185,9 @@ class ForkExecutor(SerialExecutor):
         return super().part(label, part, gripper, params, pieces, also, base)
 
     def as_completed(self) -> Iterator[tuple[_Job, object, BaseException | None]]:
+        if self._ahead:  # pairs computed ahead that no item took: stop them
+            self._ahead.clear()
+            self._close(kill=True)
         todo = [j for j in self.jobs if j.fn is not _given and not j.cancelled]
         n = min(self.jobs_max, len([j for j in todo if not j.is_pair]) or len(todo))
         if n < 2:

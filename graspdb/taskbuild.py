@@ -26,13 +26,14 @@ from graspdb.decompose import Decomposition
 from graspdb.errors import BuildError, GraspdbError
 from graspdb.fanout import SerialExecutor, part_task, transport_part
 from graspdb.gripper import Gripper
+from graspdb.pairparams import AssemblyParams
 from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
-from graspdb.store import Database, part_by_geometry, read_pieces
+from graspdb.store import Database, PartRows, part_by_geometry, read_pieces
 from graspdb.sweep import check_relative
 from graspdb.task import Task, load_task
-from graspdb.transforms import Piece
+from graspdb.transforms import Piece, check_rigid
 
 
 class _Shape:
@@ -110,18 +111,38 @@ def task_request(
     eager = gripper is not None and executor.eager_parts and len(fresh) >= 2
     spec = gripper.to_dict() if eager else None
     args = [(transport_part(sh.part), params, spec if sh.new else None) for sh in fresh]
+    ahead: dict[str, PartRows] = {}  # shape name -> its rows computed ahead
     for sh, out in zip(fresh, executor.map(pieces_and_rows, args), strict=True):
         dec, rows, stable = out.get()
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
         if rows is not None:
             executor.adopt(dec, spec, params, rows)
+            if isinstance(rows, PartRows):
+                ahead[sh.name] = rows
         if stable is not None:
             sh.placements = stable
+    if ahead:  # each pair of two parts computed ahead, on the pool, while poses are checked
+        _pairs_ahead(executor, wanted, ahead, spec)
     requests = []
     for task, a, b in wanted:
         _check(task, a, b, params)  # two copies of one shape (a is b) too
         requests.append(PairRequest(a.name, b.name, task.relative, where=task.source))
     return parts, requests, computed
+
+
+def _pairs_ahead(executor, wanted, ahead: dict[str, PartRows], spec: dict) -> None:
+    """Start each task's pair whose two parts' rows were computed ahead (the pair item
+    the build plans takes its rows: ``ForkExecutor.pair_ahead``), at the relative pose
+    the plan checks it to be, with the plan's default AssemblyParams."""
+    todo = []
+    for task, a, b in wanted:
+        if a.name in ahead and b.name in ahead:
+            try:
+                rel = check_rigid(task.relative, "the relative pose")
+            except GraspdbError:  # the plan refuses it, with its own words
+                continue
+            todo.append((ahead[a.name], ahead[b.name], rel, spec, AssemblyParams()))
+    executor.pairs_ahead(todo)
 
 
 def pieces_and_rows(part: Part, params: BuildParams, gripper: dict | None):

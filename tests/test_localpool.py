@@ -67,13 +67,14 @@ def test_a_task_built_on_two_processes_stores_the_serial_rows_with_their_ids(
     tmp_path, pools, monkeypatch
 ):
     """paper.toml: the meshes loaded, then each part's pieces and rows, on two workers
-    (the rows adopted by the part items), then the pair here."""
+    (the rows adopted by the part items), then the pair on one while the poses are
+    checked here (adopted by the pair item)."""
     adopted = []
     given = localpool._given
 
-    def spy(rows):
+    def spy(rows, *parts):
         adopted.append(rows)
-        return given(rows)
+        return given(rows, *parts)
 
     monkeypatch.setattr(localpool, "_given", spy)
     task = TASKS / "paper.toml"
@@ -82,8 +83,8 @@ def test_a_task_built_on_two_processes_stores_the_serial_rows_with_their_ids(
     assert pools == [] and adopted == []  # --jobs 1: nothing forked, nothing ahead
     code, out2 = _build("--task", task, "--db", tmp_path / "p.sqlite", "--jobs", "2")
     assert code == 0, out2
-    assert pools == [2, 2], "the loads and the parts were not computed on 2 workers"
-    assert len(adopted) == 2, "the parts' rows computed with their pieces were not used"
+    assert pools == [2, 2, 1], "the loads, the parts and the pair were not computed ahead"
+    assert len(adopted) == 3, "the rows computed ahead (2 parts, the pair) were not used"
     assert _no_times(out1) == _no_times(out2)
     assert raw_rows(tmp_path / "s.sqlite") == raw_rows(tmp_path / "p.sqlite")
 
@@ -149,6 +150,22 @@ def test_a_bad_mesh_loaded_in_a_worker_is_the_serial_one_line_error(tmp_path, po
     assert pools == [2]
     assert code1 == code2 == 2
     assert out2 == out1 and len(out2.strip().splitlines()) == 1 and "b.stl" in out2
+    for db in ("s.sqlite", "p.sqlite"):
+        assert not (tmp_path / db).exists() or raw_rows(tmp_path / db).get("parts", []) == []
+
+
+def test_a_refused_pose_stops_the_pair_computed_ahead_and_writes_nothing(tmp_path, pools):
+    """The block inside the L: refused by the pose check, after the parts' rows and
+    while their pair is computed ahead: the serial error, no worker left, no row."""
+    text = (TASKS / "paper.toml").read_text().replace("../parts/", f"{TASKS.parent}/parts/")
+    text = text.replace("xyz = [0.008, 0.0, 0.0205]", "xyz = [0.0, 0.0, 0.0]")
+    (tmp_path / "task.toml").write_text(text)
+    task = tmp_path / "task.toml"
+    code1, out1 = _build("--task", task, "--db", tmp_path / "s.sqlite", "--jobs", "1")
+    code2, out2 = _build("--task", task, "--db", tmp_path / "p.sqlite", "--jobs", "2")
+    assert pools == [2, 2, 1]
+    assert code1 == code2 == 2 and out1 == out2 and "interpenetrate" in out2, out2
+    assert _children() == []
     for db in ("s.sqlite", "p.sqlite"):
         assert not (tmp_path / db).exists() or raw_rows(tmp_path / db).get("parts", []) == []
 
