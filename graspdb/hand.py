@@ -110,6 +110,8 @@ class HandCollision:
         self._res = coal.CollisionResult()
         self._eye = coal.Transform3s()
         self.gjk_calls = 0  # statistics, for benchmarks
+        # collisions found per (hand piece, obstacle piece): the order pairs are tried in
+        self._hits = [[0] * len(self._obs_geoms) for _ in hand_geoms]
 
     def _candidates(self, poses: np.ndarray, finger: np.ndarray, use: np.ndarray) -> np.ndarray:
         """(c, 3) int rows (pose, hand piece, obstacle piece) that may touch, sorted.
@@ -184,7 +186,7 @@ class HandCollision:
         use = np.where(self._sides == PALM, palm, fingers)
         if not use.any():
             return out
-        req, res, eye, fns = self._req, self._res, self._eye, self._fns
+        req, res, eye, fns, hits = self._req, self._res, self._eye, self._fns, self._hits
         # one transform object of each kind, set per pose (building one costs more than
         # a GJK call)
         tf_obs, tf_pos, tf_neg = coal.Transform3s(), coal.Transform3s(), coal.Transform3s()
@@ -207,11 +209,17 @@ class HandCollision:
                 tf_pos.setTranslation(shift)
                 shift[1] = -f[k]
                 tf_neg.setTranslation(shift)
-                for i, j in cand[a:b, 1:].tolist():
+                pairs = cand[a:b, 1:].tolist()
+                if len(pairs) > 1:
+                    # The pairs that hit most often first: a pose collides if any pair
+                    # does, so the order changes how soon that is known, not the answer.
+                    pairs.sort(key=lambda ij: -hits[ij[0]][ij[1]])
+                for i, j in pairs:
                     res.clear()
                     self.gjk_calls += 1
                     if fns[i][j](tf_side[self._sides[i]], tf_obs, req, res):
                         out[k] = True
+                        hits[i][j] += 1
                         break
         return out
 
