@@ -1,7 +1,7 @@
 """The build of a CAD-like plug and socket (10k triangles each), stage by stage.
 
     python -m bench.bench_cad_build [--segments 240] [--clearance 0.1] [--repeat 1]
-                                    [--workers N] [--per-part]
+                                    [--workers N | --jobs N] [--per-part] [--compare]
 
 Generates the pair (``bench.cad_pair``: a headed pin through a block's chamfered bore,
 0.1 mm clearance), runs the whole ``graspdb build --task`` on a fresh database under
@@ -13,7 +13,12 @@ the profile then sees this process only (the task's checks), the wall time is th
 build's. ``--per-part`` first builds each part
 alone (load, repair, pieces, placements, grasps for the Panda's hand: what ``graspdb
 build`` stores for it, no database, no pair) and prints its wall and CPU seconds, and
-its stages' CPU seconds. Nothing asserts times.
+its stages' CPU seconds. The build runs as ``graspdb build`` does by default: the parts
+on forked processes of this machine (``graspdb.localpool``), whose time the profile does
+not see (only this process's); ``--jobs 1`` builds in this process. ``--compare`` builds
+serially (``--jobs 1``) and by default, ``--repeat`` times, alternating, and prints each
+wall time, the load average, the best walls' ratio and whether the two databases hold
+the same rows (``bench.dbcontent``). Nothing asserts times.
 """
 
 from __future__ import annotations

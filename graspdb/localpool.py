@@ -30,11 +30,10 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 
 import numpy as np
 
+from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.fanout import ItemError, Outcome, SerialExecutor, _Job, pair_task
 from graspdb.parts import Part
-
-_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated worker to exit
 
 
 def available_cpus() -> int:
@@ -105,7 +104,7 @@ class ForkExecutor(SerialExecutor):
                     proc.terminate()
             for proc in procs:  # reaped here: none is left behind as a zombie
                 with contextlib.suppress(Exception):
-                    proc.join(_REAP_TIMEOUT)
+                    proc.join(tol.LOCAL_POOL_REAP_TIMEOUT)
         pool.shutdown(wait=not kill, cancel_futures=True)
 
     def map(self, fn: Callable, arglists: Sequence[tuple]) -> list[Outcome]:

@@ -316,3 +316,6 @@ SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
 # a pad next to a seam is never pushed out sideways through it
 SIM_SEAM_OVERLAP = 0.002
 SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
+
+# ---- local parallel builds (graspdb/localpool.py, issue 21 item 6) ----
+LOCAL_POOL_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated build worker to exit
