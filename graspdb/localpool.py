@@ -188,7 +188,7 @@ class ForkExecutor(SerialExecutor):
             self._ahead.clear()
             self._close(kill=True)
         todo = [j for j in self.jobs if j.fn is not _given and not j.cancelled]
-        n = min(self.jobs_max, len([j for j in todo if not j.is_pair]) or len(todo))
+        n = min(self.jobs_max, sum(not j.is_pair for j in todo) or len(todo))
         if n < 2:
             yield from super().as_completed()
             return
