@@ -343,3 +343,51 @@ def test_dominated_matches_every_test_on_every_pair(seed):
     want = _dominated_all_tests(found, pad, q_cand, levels, T, pad_t, q)
     assert 20 < want.sum() < 480
     assert np.array_equal(got, want)
+
+
+def _every_pair_collides(hc, poses, finger, use) -> tuple[np.ndarray, int]:
+    """((n,) whether any candidate (pose, hand piece, obstacle piece) collides, every pair
+    tested by coal in candidate order: what ``collides`` computed before it tried the
+    pairs that hit most often first; and how many GJK calls that took)."""
+    import coal
+
+    out = np.zeros(len(poses), dtype=bool)
+    calls = 0  # the GJK calls of stopping at each pose's first hit, in candidate order
+    tf_obs, tf_side = coal.Transform3s(), coal.Transform3s()
+    for k, i, j in hc._candidates(poses, finger, use).tolist():
+        T = poses[k]
+        Rt = T[:3, :3].T
+        tf_obs.setTransform(Rt, -Rt @ T[:3, 3])
+        tf_side.setTranslation(np.array([0.0, hc._sides[i] * finger[k], 0.0]))
+        res = coal.CollisionResult()
+        calls += not out[k]
+        out[k] |= bool(hc._fns[i][j](tf_side, tf_obs, hc._req, res))
+    return out, calls
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_hand_collision_tries_the_most_hitting_pairs_first_with_the_same_answers(seed):
+    from graspdb.gripper import load_gripper
+    from graspdb.hand import HandCollision
+
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    for _ in range(12):  # tilted blocks around the origin, the hand among them
+        box = trimesh.creation.box(rng.uniform(0.005, 0.03, 3))
+        T = np.eye(4)
+        T[:3, :3] = _rotations(rng, 1)[0]
+        T[:3, 3] = rng.uniform(-0.03, 0.03, 3)
+        obstacles.append((box.apply_transform(T).vertices, box.faces))
+    n = 1500
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = _rotations(rng, n)
+    poses[:, :3, 3] = rng.uniform(-0.05, 0.05, (n, 3)) - 0.07 * poses[:, :3, 2]
+    finger = rng.uniform(0.0, 0.04, n)
+    hc = HandCollision(load_gripper("panda_hand"), obstacles, sweep=0.005)
+    use = np.ones(len(hc._sides), bool)
+    want, in_order = _every_pair_collides(hc, poses, finger, use)
+    assert 100 < want.sum() < n - 100
+    for _ in range(2):  # the second time with the hit counts of the first
+        calls = hc.gjk_calls
+        assert np.array_equal(hc.collides(poses, finger), want)
+    assert hc.gjk_calls - calls < in_order  # fewer GJK calls than in candidate order
