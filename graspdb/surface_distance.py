@@ -17,10 +17,10 @@ from scipy.spatial import cKDTree
 
 def triangle_tree(triangles: np.ndarray) -> rtree.index.Index:
     """An R-tree of the triangles' (k, 3, 3) bounding boxes, ids = positions."""
-    lo, hi = triangles.min(axis=1), triangles.max(axis=1)
+    box = np.hstack([triangles.min(axis=1), triangles.max(axis=1)]).tolist()  # the same floats
     prop = rtree.index.Property()
     prop.dimension = 3
-    return rtree.index.Index(((i, (*lo[i], *hi[i]), None) for i in range(len(lo))), properties=prop)
+    return rtree.index.Index(((i, b, None) for i, b in enumerate(box)), properties=prop)
 
 
 class Surface:
