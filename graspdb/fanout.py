@@ -432,8 +432,10 @@ def describe(exc: BaseException) -> str:
 
     if isinstance(exc, BrokenProcessPool):  # graspdb.localpool: a forked worker died
         return "lost: the build process computing it died"
-    from distributed.scheduler import KilledWorker  # Dask only: not loaded for local builds
-
+    try:  # Dask only: not loaded for local builds (nor needed when not installed)
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        KilledWorker = ()  # noqa: N806 (isinstance of nothing)
     if isinstance(exc, KilledWorker):
         return "lost: every worker that ran it died (see the workers' logs)"
     return f"lost: {type(exc).__name__}: {_first_line(exc)}"
