@@ -23,30 +23,34 @@ from graspdb.assembly import check_supported
 from graspdb.build import stored_part
 from graspdb.buildplan import PairRequest
 from graspdb.decompose import Decomposition
-from graspdb.errors import BuildError
+from graspdb.errors import BuildError, GraspdbError
+from graspdb.fanout import SerialExecutor, part_task, transport_part
+from graspdb.gripper import Gripper
+from graspdb.pairparams import AssemblyParams
 from graspdb.partrows import BuildParams, part_key
 from graspdb.parts import Part, decomposition, load_part
 from graspdb.placements import stable_placements
-from graspdb.store import Database, part_by_geometry, read_pieces
+from graspdb.store import Database, PartRows, part_by_geometry, read_pieces
 from graspdb.sweep import check_relative
 from graspdb.task import Task, load_task
-from graspdb.transforms import Piece
+from graspdb.transforms import Piece, check_rigid
 
 
 class _Shape:
     """One geometry the tasks use: its part (as loaded), stored name, pieces, excess."""
 
-    def __init__(self, part: Part, name: str, pieces: list[Piece] | None, excess: float):
+    def __init__(self, part: Part, name: str, pieces: list[Piece] | None, excess: float, new=False):
         self.part, self.name, self.pieces, self.excess = part, name, pieces, excess
-        self._stable = None
+        self.new = new  # no part of this name or geometry is stored: built whole
+        self.placements = None  # its stable placements, once known
 
     def stable(self, params: BuildParams):
         """The part's stable placements (as its build computes them)."""
-        if self._stable is None:
-            self._stable = stable_placements(
+        if self.placements is None:
+            self.placements = stable_placements(
                 self.part.mesh, self.part.com, min_margin=params.min_margin
             )
-        return self._stable
+        return self.placements
 
 
 def task_request(
@@ -56,6 +60,8 @@ def task_request(
     *,
     force: bool = False,
     max_repair: float | None = None,
+    executor=None,
+    gripper: Gripper | None = None,
 ) -> tuple[list[Part], list[PairRequest], dict[str, Decomposition]]:
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
@@ -63,12 +69,22 @@ def task_request(
     The pieces depend on the part's parameters only (``partrows.part_key``), not on the
     gripper: stored ones are reused whatever gripper is built (unless ``force``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
+    executor : a ``graspdb.fanout`` executor whose ``map`` loads the meshes and computes
+        the pieces (on forked processes, ``graspdb.localpool``); None: one after another.
+    gripper : the gripper the parts will be built for: on a pool, a new part's rows are
+        computed with its pieces (``pieces_and_rows``) and handed to the executor.
     Raises TaskError, MeshError, PoseError, and BuildError (two meshes under one name, a
     relative pose that interpenetrates or that gravity cannot hold), all before anything
     is written.
     """
     params = params or BuildParams()
+    executor = executor or SerialExecutor()
     read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
+    meshes = list(dict.fromkeys(tp.mesh for task in read for tp in task.parts))
+    # Loaded (and below, decomposed) at once on a pool; any error is raised by get(),
+    # in the order a serial build meets it.
+    loads = executor.map(load_part, [(m, None, 1.0, max_repair) for m in meshes])
+    pre = dict(zip(meshes, loads, strict=True))
     loaded: dict[Path, Part] = {}
     shapes: dict[str, _Shape] = {}  # geometry sha256 -> its shape
     parts: list[Part] = []
@@ -79,7 +95,7 @@ def task_request(
             both = []
             for tp in task.parts:
                 if tp.mesh not in loaded:
-                    loaded[tp.mesh] = load_part(tp.mesh, max_repair=max_repair)
+                    loaded[tp.mesh] = pre[tp.mesh].get()
                 part = loaded[tp.mesh]
                 geo = part.geometry_sha256
                 if geo not in shapes:
@@ -89,14 +105,61 @@ def task_request(
                 both.append(shapes[geo])
             wanted.append((task, both[0], both[1]))
     computed: dict[str, Decomposition] = {}
-    for sh in fresh:
-        dec = decomposition(sh.part, seed=params.seed, threshold=params.coacd_threshold)
+    # On a pool, a new part's rows are computed with its pieces (what the build's part
+    # task computes from them: the executor adopts them), so that each process runs
+    # one part's whole build rather than waiting for the others' pieces.
+    eager = gripper is not None and executor.eager_parts and len(fresh) >= 2
+    spec = gripper.to_dict() if eager else None
+    args = [(transport_part(sh.part), params, spec if sh.new else None) for sh in fresh]
+    ahead: dict[str, PartRows] = {}  # shape name -> its rows computed ahead
+    for sh, out in zip(fresh, executor.map(pieces_and_rows, args), strict=True):
+        dec, rows, stable = out.get()
         computed[sh.name], sh.pieces, sh.excess = dec, dec.pieces, dec.excess
+        if rows is not None:
+            executor.adopt(dec, spec, params, rows)
+            if isinstance(rows, PartRows):
+                ahead[sh.name] = rows
+        if stable is not None:
+            sh.placements = stable
+    if ahead:  # each pair of two parts computed ahead, on the pool, while poses are checked
+        _pairs_ahead(executor, wanted, ahead, spec)
     requests = []
     for task, a, b in wanted:
         _check(task, a, b, params)  # two copies of one shape (a is b) too
         requests.append(PairRequest(a.name, b.name, task.relative, where=task.source))
     return parts, requests, computed
+
+
+def _pairs_ahead(executor, wanted, ahead: dict[str, PartRows], spec: dict) -> None:
+    """Start each task's pair whose two parts' rows were computed ahead (the pair item
+    the build plans takes its rows: ``ForkExecutor.pair_ahead``), at the relative pose
+    the plan checks it to be, with the plan's default AssemblyParams."""
+    todo = []
+    for task, a, b in wanted:
+        if a.name in ahead and b.name in ahead:
+            try:
+                rel = check_rigid(task.relative, "the relative pose")
+            except GraspdbError:  # the plan refuses it, with its own words
+                continue
+            todo.append((ahead[a.name], ahead[b.name], rel, spec, AssemblyParams()))
+    executor.pairs_ahead(todo)
+
+
+def pieces_and_rows(part: Part, params: BuildParams, gripper: dict | None):
+    """A part's decomposition and, given a gripper (``Gripper.to_dict``), its rows as the
+    build's part task computes them on these pieces (``fanout.part_task``: rows or an
+    ItemError) and its stable placements (which the rows' build computed: for the pose
+    checks); (Decomposition, rows or None, PlacementSet or None). Raises what
+    ``decomposition`` raises."""
+    dec = decomposition(part, seed=params.seed, threshold=params.coacd_threshold)
+    if gripper is None:
+        return dec, None, None
+    rows = part_task(part, gripper, params, dec)
+    try:  # stable_placements' cache: what the rows' build computed
+        stable = stable_placements(part.mesh, part.com, min_margin=params.min_margin)
+    except GraspdbError:  # raised again by the pose checks, where a serial build does
+        stable = None
+    return dec, rows, stable
 
 
 def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -> _Shape:
@@ -119,7 +182,7 @@ def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -
     kept = stored is not None and stored.build_key == part_key(part, params) and not force
     if kept:  # same part key: its stored pieces are the ones a build would compute
         return _Shape(part, part.name, read_pieces(s, stored.id), stored.pieces_excess or 0.0)
-    return _Shape(part, part.name, None, 0.0)
+    return _Shape(part, part.name, None, 0.0, new=stored is None)
 
 
 def _check(task: Task, a: _Shape, b: _Shape, params: BuildParams) -> None:

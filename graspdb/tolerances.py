@@ -325,3 +325,6 @@ EXACT_SWEEP_MAX_SAMPLES = 4000  # poses along one direction at most (then: block
 EXACT_SWEEP_PROBE = 512  # vertices of each part tried first for a real overlap (a stride)
 EXACT_SWEEP_BUDGET = 40_000  # signed distances of one exact depth along a sweep at most
 EXACT_SWEEP_MAX_DEPTHS = 16  # exact depths (touching poses) along one direction at most
+
+# ---- local parallel builds (graspdb/localpool.py, issue 21 item 6) ----
+LOCAL_POOL_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated build worker to exit
