@@ -179,7 +179,7 @@ def run_build(
     the last one's end on the workers, the build's rate without its fixed costs)."""
     from graspdb.build import build
     from graspdb.catalogue import load_catalogue
-    from graspdb.fanout import open_executor
+    from graspdb.localpool import open_executor
     from graspdb.store import Database
 
     for suffix in ("", "-wal", "-shm"):

@@ -320,8 +320,8 @@ def build_cmd(
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
     from graspdb.build import build, load_parts, stored_parts
     from graspdb.catalogue import load_catalogue
-    from graspdb.fanout import open_executor
     from graspdb.gripper import DEFAULT_GRIPPER, load_gripper
+    from graspdb.localpool import open_executor
     from graspdb.partrows import BuildParams
     from graspdb.store import Database
     from planner.build import build_for_tasks

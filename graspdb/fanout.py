@@ -444,34 +444,3 @@ def describe(exc: BaseException) -> str:
 def _first_line(exc: BaseException) -> str:
     lines = str(exc).strip().splitlines()
     return lines[0][:200] if lines else type(exc).__name__
-
-
-def open_executor(
-    workers: int | None = None,
-    scheduler: str | None = None,
-    progress: Progress | None = None,
-    jobs: int | None = None,
-):
-    """The executor for ``--workers N`` / ``--scheduler ADDRESS`` (Dask), else for
-    ``--jobs N``: forked processes of this machine (``graspdb.localpool``; None: one a
-    CPU, at most one a part; 1: serial, in this process).
-
-    Raises BuildError for ``workers`` or ``jobs`` < 1, Dask and ``jobs`` both given, a
-    malformed address or a scheduler that cannot be reached (checked here, before
-    anything is built).
-    """
-    if workers is None and scheduler is None:
-        if jobs is not None and (isinstance(jobs, bool) or int(jobs) < 1):
-            raise BuildError(f"--jobs must be at least 1, got {jobs}")
-        if jobs == 1:
-            return SerialExecutor(progress)
-        from graspdb.localpool import ForkExecutor  # imports this module
-
-        return ForkExecutor(jobs, progress)
-    if workers is not None and scheduler is not None:
-        raise BuildError(
-            "give --workers (a local cluster) or --scheduler (a running one), not both"
-        )
-    if jobs is not None:
-        raise BuildError("--jobs is for a build on this machine: give it or --workers/--scheduler")
-    return DaskExecutor(workers=workers, scheduler=scheduler)

@@ -32,7 +32,8 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
-from graspdb.fanout import ItemError, Outcome, SerialExecutor, _Job, pair_task
+from graspdb.fanout import DaskExecutor, ItemError, Outcome, SerialExecutor, _Job, pair_task
+from graspdb.partrows import Progress
 from graspdb.parts import Part
 
 
@@ -261,3 +262,32 @@ class ForkExecutor(SerialExecutor):
         fut = self._futs.get(id(job))
         if fut is not None:
             fut.cancel()  # not started yet: never computed
+
+
+def open_executor(
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    jobs: int | None = None,
+):
+    """The executor for ``--workers N`` / ``--scheduler ADDRESS`` (Dask), else for
+    ``--jobs N``: forked processes of this machine (``graspdb.localpool``; None: one a
+    CPU, at most one a part; 1: serial, in this process).
+
+    Raises BuildError for ``workers`` or ``jobs`` < 1, Dask and ``jobs`` both given, a
+    malformed address or a scheduler that cannot be reached (checked here, before
+    anything is built).
+    """
+    if workers is None and scheduler is None:
+        if jobs is not None and (isinstance(jobs, bool) or int(jobs) < 1):
+            raise BuildError(f"--jobs must be at least 1, got {jobs}")
+        if jobs == 1:
+            return SerialExecutor(progress)
+        return ForkExecutor(jobs, progress)
+    if workers is not None and scheduler is not None:
+        raise BuildError(
+            "give --workers (a local cluster) or --scheduler (a running one), not both"
+        )
+    if jobs is not None:
+        raise BuildError("--jobs is for a build on this machine: give it or --workers/--scheduler")
+    return DaskExecutor(workers=workers, scheduler=scheduler)
