@@ -24,6 +24,7 @@ import numpy as np
 
 from graspdb.errors import PoseError, TaskError
 from graspdb.inputs import read_capped
+from graspdb.screw import Screw, parse_screw
 from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_BYTES, TASK_MAX_PARTS
 from graspdb.transforms import quat_matrix, rpy_matrix
 
@@ -142,6 +143,7 @@ class Task:
     source: str = "<task>"
     format: str = TASK_FORMAT
     poses: dict[str, np.ndarray] | None = None  # format 2: the parts' assembled poses
+    screws: dict[str, Screw] = field(default_factory=dict)  # format 2: threaded parts' helices
 
     @property
     def assembled(self) -> dict[str, np.ndarray]:
@@ -292,6 +294,7 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
     parts = []
     raw_parts = {}
     poses: dict[str, np.ndarray] = {}
+    screws: dict[str, Screw] = {}
     names = ["A", "B"] if set(parts_in) == {"A", "B"} and not multi else list(parts_in)
     for name in names:
         spec = parts_in[name]
@@ -305,6 +308,12 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
                     f"{TASK_FORMAT_2} task needs its pose in the assembly frame"
                 )
             poses[name] = parse_pose(spec["assembled"], f"parts.{name}.assembled")
+        if "screw" in spec:  # screw joints are format 2 only (check-plan refuses them in 1)
+            if not multi:
+                raise TaskError(
+                    f"{source}: parts.{name}.screw: screw joints need format 2 ({TASK_FORMAT_2})"
+                )
+            screws[name] = parse_screw(spec["screw"], f"{source}: parts.{name}.screw")
         mesh = stored = None
         if base_dir is not None:
             if not isinstance(spec.get("mesh"), str):
@@ -339,7 +348,7 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
         obstacles.append(Obstacle(size, parse_pose(o.get("pose"), f"obstacles[{i}].pose")))
     return Task(
         model, base, start, table, parts, relative, at, obstacles, raw, source, str(fmt),
-        poses if multi else None,
+        poses if multi else None, screws,
     )  # fmt: skip
 
 

@@ -316,3 +316,8 @@ SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
 # a pad next to a seam is never pushed out sideways through it
 SIM_SEAM_OVERLAP = 0.002
 SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
+# --- screw joints (issue 26: graspdb/screw.py, screw_sweep.py, planner/screw_moves.py)
+SCREW_DEPTH = 2e-3  # [m] a `screw` key's default depth (the format's)
+SCREW_AXIS_MIN_NORM = 1e-9  # a `screw` axis shorter than this is zero (check-plan's)
+SCREW_POS_TOL = 1e-3  # [m] on the helix: check-plan's pose tolerance
+SCREW_ANG_TOL = 0.01  # [rad] on the helix: check-plan's angle tolerance
