@@ -172,3 +172,117 @@ def stud_plate(
         x = (k - (n - 1) / 2) * STUD_PITCH
         plate = plate + external(thread, stud + SINK, thickness - SINK).translate((x, 0.0, 0.0))
     return _mesh(plate)
+
+
+def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    h = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
+    return np.asarray(h.vertices), np.asarray(h.faces, dtype=np.int64)
+
+
+def _wedges(
+    rb: float, sides: int, size: float, height: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Convex pieces of a size x size x height block less a ``sides``-gon bore of radius
+    ``rb`` (``_cylinder``'s, turned half a side): per side, the region between it, the
+    rays through its corners and the outside (convex: a cone under 180 degrees cut by
+    the side's line and the square)."""
+    a = (np.arange(sides + 1) + 0.5) * (2 * math.pi / sides)  # the rotated bore polygon
+    ring = rb * np.c_[np.cos(a), np.sin(a)]
+    out = []
+    for k in range(sides):
+        pts = [ring[k], ring[k + 1]]
+        for ang in (a[k], a[k + 1]):  # where the rays through the bore's corners leave
+            d = np.array([math.cos(ang), math.sin(ang)])
+            pts.append(d * (size / 2) / np.abs(d).max())
+        for cx in (-1, 1):
+            for cy in (-1, 1):
+                c = np.array([cx, cy]) * size / 2
+                ang = math.atan2(c[1], c[0]) % (2 * math.pi)
+                if a[k] % (2 * math.pi) <= ang <= a[k + 1] % (2 * math.pi) or (
+                    a[k + 1] > 2 * math.pi and (ang >= a[k] or ang <= a[k + 1] - 2 * math.pi)
+                ):
+                    pts.append(c)
+        P = np.array(pts)
+        out.append(
+            _hull(np.vstack([np.c_[P, np.zeros(len(P))], np.c_[P, np.full(len(P), height)]]))
+        )
+    return out
+
+
+def nut_pieces(
+    thread: Thread = Thread(), height: float = 0.016, size: float = 0.03,
+    clearance: float = 3e-4, shift: float = 0.0,
+) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Convex pieces covering ``nut`` (same arguments), made from its construction rather
+    than by a decomposition (which takes a minute on a thread): the body's wedges between
+    the bore's sides and the outside, and the hull of each pair of consecutive ridge
+    profiles, cut at the nut's faces. They stick out of the mesh only where a ridge's
+    twisted sides bulge (micrometres). For tests of the helix sweep."""
+    rb = thread.major + clearance
+    sides = SEGMENTS_PER_TURN
+    out = _wedges(rb, sides, size, height)
+    p = thread.pitch
+    z0 = shift + p / 2 - math.ceil((shift + 1.5 * p) / p) * p
+    n = int(math.floor((height - z0 + p - 0.8 * p) / p * sides)) + 1
+    theta = np.arange(n) * (2 * math.pi / sides)
+    zc = z0 + 0.4 * p + theta / (2 * math.pi) * p
+    ang = thread.sign * theta
+    prof = np.array([[rb + SINK, -0.4 * p], [thread.minor + clearance, 0.0], [rb + SINK, 0.4 * p]])
+    for k in range(n - 1):
+        ks = [k, k + 1]
+        V = np.array(
+            [[r * math.cos(ang[i]), r * math.sin(ang[i]), zc[i] + dz] for i in ks for r, dz in prof]
+        )
+        if V[:, 2].max() <= 0.0 or V[:, 2].min() >= height:
+            continue
+        h = trimesh.convex.convex_hull(V)
+        if V[:, 2].min() < 0.0:
+            h = h.slice_plane([0, 0, 0], [0, 0, 1], cap=True)
+        if V[:, 2].max() > height:
+            h = h.slice_plane([0, 0, height], [0, 0, -1], cap=True)
+        if h is not None and len(h.vertices) >= 4 and h.volume > 1e-15:
+            out.append(_hull(h.vertices))
+    return out
+
+
+def bolt_pieces(
+    thread: Thread = Thread(), shank: float = 0.016, head_radius: float = 0.013,
+    head_height: float = 0.02,
+) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Convex pieces covering ``bolt`` (same arguments), from its construction: the core,
+    the head and the hull of each pair of consecutive ridge profiles (as ``nut_pieces``)."""
+
+    def prism(r, z0, h, sides):
+        a = (np.arange(sides) + 0.5) * (2 * math.pi / sides)
+        ring = r * np.c_[np.cos(a), np.sin(a)]
+        return _hull(
+            np.vstack([np.c_[ring, np.full(sides, z0)], np.c_[ring, np.full(sides, z0 + h)]])
+        )
+
+    out = [
+        prism(thread.minor, 0.0, shank + SINK, SEGMENTS_PER_TURN),
+        prism(head_radius, shank, head_height, 48),
+    ]
+    p, sides = thread.pitch, SEGMENTS_PER_TURN
+    n = max(2, int(math.floor((shank + SINK - 0.8 * p) / p * sides)) + 1)
+    theta = np.arange(n) * (2 * math.pi / sides)
+    zc = 0.4 * p + theta / (2 * math.pi) * p
+    ang = thread.sign * theta
+    prof = np.array(
+        [[thread.minor - SINK, -0.4 * p], [thread.major, 0.0], [thread.minor - SINK, 0.4 * p]]
+    )
+    for k in range(n - 1):
+        V = [
+            [r * math.cos(ang[i]), r * math.sin(ang[i]), zc[i] + dz]
+            for i in (k, k + 1)
+            for r, dz in prof
+        ]
+        out.append(_hull(np.array(V)))
+    return out
+
+
+def bore_block_pieces(
+    thread: Thread = Thread(), overlap: float = 1e-3, height: float = 0.02, size: float = 0.04
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Convex pieces of ``bore_block`` (same arguments): exact, one wedge per bore side."""
+    return _wedges(thread.major - overlap, 48, size, height)

@@ -321,3 +321,6 @@ SCREW_DEPTH = 2e-3  # [m] a `screw` key's default depth (the format's)
 SCREW_AXIS_MIN_NORM = 1e-9  # a `screw` axis shorter than this is zero (check-plan's)
 SCREW_POS_TOL = 1e-3  # [m] on the helix: check-plan's pose tolerance
 SCREW_ANG_TOL = 0.01  # [rad] on the helix: check-plan's angle tolerance
+# [m] the helix sweep's samples: no point of the turning part moves farther between two
+# (graspdb/screw_sweep.py: every pose between them overlaps at most half of it deeper)
+SCREW_SWEEP_STEP = 5e-4
