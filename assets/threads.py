@@ -116,7 +116,7 @@ def _box(lo, hi) -> m3d.Manifold:
 def external(thread: Thread, length: float, z0: float = 0.0) -> m3d.Manifold:
     """A threaded rod from z0 over ``length``: the core at the minor radius and the
     ridge out to the major."""
-    core = _cylinder(thread.minor, length, z0)
+    core = _cylinder(thread.minor, length, z0, SEGMENTS_PER_TURN)
     return core + ridge(thread, z0, length, thread.minor - SINK, thread.major)
 
 
@@ -140,7 +140,7 @@ def nut(
     the nut's (unturned), or anywhere on its helix from there."""
     rb = thread.major + clearance  # the bore's radius: the external crest's, plus clearance
     body = _box([-size / 2, -size / 2, 0.0], [size / 2, size / 2, height])
-    body = body - _cylinder(rb, height + 0.02, -0.01)
+    body = body - _cylinder(rb, height + 0.02, -0.01, SEGMENTS_PER_TURN)
     # the internal ridge: a whole turn beyond each face, cut off by the body's faces
     p = thread.pitch
     z0 = shift + p / 2 - math.ceil((shift + 1.5 * p) / p) * p  # at or below -p, in phase
@@ -154,7 +154,7 @@ def bore_block(
     """A size x size block with a plain through-bore of radius major - ``overlap``: the
     bolt's crests cut into its wall by ``overlap`` [m]."""
     body = _box([-size / 2, -size / 2, 0.0], [size / 2, size / 2, height])
-    return _mesh(body - _cylinder(thread.major - overlap, height + 0.02, -0.01, 48))
+    return _mesh(body - _cylinder(thread.major - overlap, height + 0.02, -0.01, SEGMENTS_PER_TURN))
 
 
 STUD_PITCH = 0.05  # [m] between the studs of a plate
@@ -284,5 +284,5 @@ def bolt_pieces(
 def bore_block_pieces(
     thread: Thread = Thread(), overlap: float = 1e-3, height: float = 0.02, size: float = 0.04
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Convex pieces of ``bore_block`` (same arguments): exact, one wedge per bore side."""
-    return _wedges(thread.major - overlap, 48, size, height)
+    """Convex pieces of ``bore_block`` (same arguments): exact, one wedge per side of its bore."""
+    return _wedges(thread.major - overlap, SEGMENTS_PER_TURN, size, height)

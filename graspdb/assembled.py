@@ -48,10 +48,18 @@ def canonical_order(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> lis
     return sorted(range(len(poses)), key=lambda i: (geometry[i], _pose_key(poses[i])))
 
 
-def content_key(geometry: Sequence[str], poses: Sequence[np.ndarray]) -> str:
-    """sha256 over the parts' geometries and assembled poses (canonical order)."""
+def content_key(
+    geometry: Sequence[str], poses: Sequence[np.ndarray], screws: Sequence | None = None
+) -> str:
+    """sha256 over the parts' geometries and assembled poses (canonical order), and their
+    screw joints (``graspdb.screw.Screw`` or None each, the parts' order) when any: an
+    assembly without threads keeps the key it had before screw joints existed."""
     order = canonical_order(geometry, poses)
-    blob = json.dumps([[geometry[i], list(_pose_key(poses[i]))] for i in order])
+    entries = [[geometry[i], list(_pose_key(poses[i]))] for i in order]
+    if screws is not None and any(s is not None for s in screws):
+        for e, i in zip(entries, order, strict=True):
+            e.append(None if screws[i] is None else screws[i].to_dict())
+    blob = json.dumps(entries)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -62,13 +70,14 @@ def assembly_key(
     gripper_digest: str,
     params: KeyParams,
     version: str = "",
+    screws: Sequence | None = None,
 ) -> str:
     """sha256 over the content key, the parts' build keys (the grasps stored per removal
     index into their builds), the gripper, the parameters and the code's ``version``."""
     order = canonical_order(geometry, poses)
     blob = json.dumps(
         dict(
-            content=content_key(geometry, poses),
+            content=content_key(geometry, poses, screws),
             builds=[build_keys[i] for i in order],
             gripper=gripper_digest,
             params=params.to_dict(),
@@ -103,6 +112,14 @@ def _distance(pa: Sequence[Piece], Ta: np.ndarray, pb: Sequence[Piece], Tb: np.n
     return best
 
 
+def _thread_depth(screws: Sequence | None, i: int, j: int) -> tuple[float, int] | None:
+    """(depth, part) of the deeper screw joint of parts i and j, or None: neither threaded."""
+    if screws is None:
+        return None
+    got = [(screws[k].depth, k) for k in (i, j) if screws[k] is not None]
+    return max(got) if got else None
+
+
 def check_assembly(
     names: Sequence[str],
     pieces: Sequence[Sequence[Piece]],
@@ -110,6 +127,7 @@ def check_assembly(
     excess: Sequence[float],
     params: CheckParams | None = None,
     meshes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+    screws: Sequence | None = None,
 ) -> list[str]:
     """TaskError unless the assembled poses are usable: no two parts interpenetrate
     deeper than ``max_penetration`` (plus what their pieces are measured to stick out of
@@ -120,7 +138,11 @@ def check_assembly(
     (:mod:`graspdb.exact_contact`): up to CAD_CONTACT_TOL is contact, deeper is refused
     with that depth (the pieces' allowance no longer applies).
     Returns what was taken as contact, one line per pair that overlaps (by more than
-    CAD_CONTACT_RESOLUTION), as a format-1 pair's build reports it."""
+    CAD_CONTACT_RESOLUTION), as a format-1 pair's build reports it.
+
+    screws : per part its screw joint (``graspdb.screw.Screw``) or None: seated on its
+    helix (s = 0), a threaded part may overlap the others by its ``depth`` (the format's
+    rule; measured on the meshes), deeper is refused naming the thread."""
     if params is None:
         from graspdb.disassembly import DisassemblyParams
 
@@ -138,9 +160,22 @@ def check_assembly(
             rel = inverse(poses[i]) @ poses[j]
             depth = penetration_depth(pieces[i], pieces[j], rel)
             limit = params.max_penetration + excess[i] + excess[j]
+            thread = _thread_depth(screws, i, j)
+            if thread is not None:
+                limit += thread[0]
             if meshes is not None and depth > tol.INTERPENETRATION_MAX:
                 c = cached_contact(*meshes[i], *meshes[j], rel)
-                if not c.is_contact:
+                if thread is not None and not c.is_contact:
+                    if c.depth > max(thread[0], tol.CAD_CONTACT_TOL):
+                        raise TaskError(
+                            f"the thread of {names[thread[1]]} overlaps "
+                            f"{names[j if thread[1] == i else i]} by {c.depth * 1e3:.2f} mm "
+                            "at its assembled pose (measured on the meshes), deeper than its "
+                            f"screw depth {thread[0] * 1e3:.2f} mm: fix "
+                            f"parts.{names[thread[1]]}.screw.depth or the assembled poses"
+                        )
+                    depth = limit = c.depth
+                elif not c.is_contact:
                     raise TaskError(
                         f"parts {names[i]} and {names[j]} interpenetrate by "
                         f"{c.depth * 1e3:.2f} mm at their assembled poses (measured on the "

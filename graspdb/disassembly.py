@@ -49,6 +49,7 @@ from graspdb.disassembly_search import search_stance
 from graspdb.errors import BuildError
 from graspdb.gripper import Gripper
 from graspdb.removal import Removals, SeqPart
+from graspdb.screw_removal import ScrewRemovals
 from graspdb.standing import Standing, listing, members
 from graspdb.store.records import (
     CandidateStatus,
@@ -100,10 +101,13 @@ def disassembly_key(
     poses: Sequence[np.ndarray],
     gripper_digest: str,
     params: DisassemblyParams,
+    screws: Sequence | None = None,
 ) -> str:
     """The key of an assembly's rows (:func:`graspdb.assembled.assembly_key` with
-    DISASSEMBLY_VERSION)."""
-    return assembly_key(geometry, build_keys, poses, gripper_digest, params, DISASSEMBLY_VERSION)
+    DISASSEMBLY_VERSION); screws : the parts' screw joints (None each: not threaded)."""
+    return assembly_key(
+        geometry, build_keys, poses, gripper_digest, params, DISASSEMBLY_VERSION, screws
+    )
 
 
 # ---------------------------------------------------------------------- the disassembler
@@ -112,7 +116,9 @@ def disassembly_key(
 class Disassembler:
     """Stances and removal checks of one assembly (module doc), parts in canonical order.
 
-    parts : the parts;  poses : their (4, 4) poses in the assembly frame
+    parts : the parts;  poses : their (4, 4) poses in the assembly frame;  screws : per
+    part its screw joint (``graspdb.screw.Screw``) or None (threaded parts come off only
+    by unscrewing: :mod:`graspdb.screw_removal`)
     """
 
     def __init__(
@@ -121,6 +127,7 @@ class Disassembler:
         poses: Sequence[np.ndarray],
         gripper: Gripper,
         params: DisassemblyParams | None = None,
+        screws: Sequence | None = None,
     ):
         self.parts, self.poses = list(parts), [np.asarray(T, np.float64) for T in poses]
         self.params = params or DisassemblyParams()
@@ -132,6 +139,8 @@ class Disassembler:
         D = candidate_directions(self.params.n_directions, ups)
         self.up = [len(D) - len(ups) + k for k in range(len(ups))]
         self.removals = Removals(self.parts, self.poses, gripper, self.params, D)
+        self.screws = list(screws) if screws is not None else [None] * self.n
+        self.screwed = ScrewRemovals(self.parts, self.poses, gripper, self.params, D, self.screws)
         self.checks = 0
 
     # ------------------------------------------------------------ stances
@@ -204,6 +213,8 @@ class Disassembler:
     def edge(self, sidx: int, mask: int, p: int) -> EdgeRow:
         """Take part p out of the sub-assembly ``mask`` in stance ``sidx`` (one check)."""
         self.checks += 1
+        if self.screws[p] is not None:  # a threaded part comes off only by unscrewing
+            return self.screwed.edge(self, sidx, mask, p)
         A = self.candidates[sidx][0]
         others = [q for q in members(mask) if q != p]
         dirs = self.removals.directions(p, others, A)
@@ -238,10 +249,13 @@ def disassembly_rows(
     poses: Sequence[np.ndarray],
     gripper: Gripper,
     params: DisassemblyParams | None = None,
+    screws: Sequence | None = None,
 ) -> DisassemblyRows:
     """Everything stored for an assembly (module doc).
 
-    parts : the parts, in any order;  poses : (4, 4) each, in the assembly frame.
+    parts : the parts, in any order;  poses : (4, 4) each, in the assembly frame;
+    screws : per part (same order) its screw joint or None; stored in the rows' params
+    (``screws``, canonical order) when any part is threaded.
     Raises TaskError for interpenetrating or untouching assembled poses.
     """
     t0 = time.perf_counter()
@@ -250,6 +264,8 @@ def disassembly_rows(
     order = canonical_order(geometry, poses)
     parts = [parts[i] for i in order]
     poses = [np.asarray(poses[i], np.float64) for i in order]
+    screws = [None] * len(parts) if screws is None else [screws[i] for i in order]
+    threaded = any(s is not None for s in screws)
     names = [p.name for p in parts]
     labels = [f"{n}#{k}" for k, n in enumerate(names)]
     check_assembly(
@@ -259,8 +275,9 @@ def disassembly_rows(
         [float(getattr(p.record, "pieces_excess", None) or 0.0) for p in parts],
         params,
         meshes=[(p.record.vertices, p.record.faces) for p in parts],
+        screws=screws,
     )
-    dis = Disassembler(parts, poses, gripper, params)
+    dis = Disassembler(parts, poses, gripper, params, screws)
     stances = dis.stances()
     nodes: list[NodeRow] = []
     edges: list[EdgeRow] = []
@@ -281,13 +298,21 @@ def disassembly_rows(
     geometry = [p.record.geometry_sha256 for p in parts]
     return DisassemblyRows(
         key=disassembly_key(
-            geometry, [p.build_key for p in parts], poses, gripper.digest(), params
+            geometry,
+            [p.build_key for p in parts],
+            poses,
+            gripper.digest(),
+            params,
+            screws if threaded else None,
         ),
-        content=content_key(geometry, poses),
+        content=content_key(geometry, poses, screws if threaded else None),
         part_names=names,
         poses=poses,
         gripper_digest=gripper.digest(),
-        params=params.to_dict(),
+        params=dict(
+            params.to_dict(),
+            **({"screws": [s and s.to_dict() for s in screws]} if threaded else {}),
+        ),
         stances=stances,
         nodes=nodes,
         edges=edges,
@@ -296,6 +321,7 @@ def disassembly_rows(
             pair_sweeps=dis.removals.pair_sweeps,
             hand_checks=dis.removals.hand_checks,
             rest_calls=dis.standing.rest_calls,
+            **({"helix_sweeps": dis.screwed.helix_sweeps} if threaded else {}),
             stances=per_stance,
         ),
         build_seconds=time.perf_counter() - t0,

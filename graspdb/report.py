@@ -214,7 +214,8 @@ def _task_labels(db: Database, path: str):
             shas.append(rec.geometry_sha256)
     poses = [task.assembled[tp.name] for tp in task.parts]
     order = canonical_order(shas, poses)
-    return content_key(shas, poses), [task.parts[i].name for i in order]
+    screws = [task.screws.get(tp.name) for tp in task.parts] if task.screws else None
+    return content_key(shas, poses, screws), [task.parts[i].name for i in order]
 
 
 def disassembly_detail(db: Database, key: str, gripper: str | None = None) -> dict:

@@ -137,6 +137,7 @@ class SequenceRequest:
     poses: list[list[np.ndarray]] = field(default_factory=list)
     names: dict[str, str] = field(default_factory=dict)
     contacts: list[list[str]] = field(default_factory=list)  # per task: parts in contact
+    screws: list[list] = field(default_factory=list)  # per task: each part's Screw or None
 
 
 def sequence_request(
@@ -199,6 +200,7 @@ def sequence_request(
                 pieces[sha], excess[sha] = fresh[part.name].pieces, fresh[part.name].excess
         shas = [loaded[tp.mesh].geometry_sha256 for tp in task.parts]
         poses = [task.assembled[tp.name] for tp in task.parts]
+        screws = [task.screws.get(tp.name) for tp in task.parts]
         # Refuse interpenetrating or floating parts before anything is written.
         notes = check_assembly(
             [tp.name for tp in task.parts],
@@ -207,8 +209,10 @@ def sequence_request(
             [excess[s] for s in shas],
             dis_params,
             meshes=[(loaded[tp.mesh].vertices, loaded[tp.mesh].faces) for tp in task.parts],
+            screws=screws,
         )
         req.tasks.append(task)
+        req.screws.append(screws)
         req.geometry.append(shas)
         req.poses.append(poses)
         req.contacts.append(notes)
@@ -248,7 +252,11 @@ def build_disassemblies(
     dis_params = dis_params or DisassemblyParams()
     out = []
     notes = req.contacts or [[] for _ in req.geometry]
-    for shas, poses, pair_notes in zip(req.geometry, req.poses, notes, strict=True):
+    screws_of = req.screws or [None for _ in req.geometry]
+    for shas, poses, pair_notes, screws in zip(
+        req.geometry, req.poses, notes, screws_of, strict=True
+    ):
+        threaded = screws if screws and any(s is not None for s in screws) else None
         with db.session() as s:
             cache: dict[str, SeqPart] = {}
             for sha in shas:
@@ -256,7 +264,7 @@ def build_disassemblies(
                     cache[sha] = _seq_part(s, get_part(s, req.names[sha]), gripper)
             seq = [cache[sha] for sha in shas]
             key = disassembly_key(
-                shas, [p.build_key for p in seq], poses, gripper.digest(), dis_params
+                shas, [p.build_key for p in seq], poses, gripper.digest(), dis_params, threaded
             )
             old = find_disassembly(s, key)
             if old is not None and not force:
@@ -265,7 +273,7 @@ def build_disassemblies(
                     rows, "unchanged", 0.0, gripper.name, _contacts(rows, seq, pair_notes)
                 )
             else:
-                content = content_key(shas, poses)
+                content = content_key(shas, poses, threaded)
                 had = s.scalar(
                     select(m.Disassembly.id)
                     .where(m.Disassembly.content == content)
@@ -275,7 +283,7 @@ def build_disassemblies(
                 gid = s.scalar(select(m.Gripper.id).where(m.Gripper.digest == gripper.digest()))
                 rep = None
         if rep is None:
-            rows = disassembly_rows(seq, poses, gripper, dis_params)
+            rows = disassembly_rows(seq, poses, gripper, dis_params, threaded)
             with db.transaction() as s:
                 write_disassembly(s, rows, gid)
             status = "rebuilt" if had is not None else "built"

@@ -324,3 +324,7 @@ SCREW_ANG_TOL = 0.01  # [rad] on the helix: check-plan's angle tolerance
 # [m] the helix sweep's samples: no point of the turning part moves farther between two
 # (graspdb/screw_sweep.py: every pose between them overlaps at most half of it deeper)
 SCREW_SWEEP_STEP = 5e-4
+# a grasp that turns a threaded part: its approach axis within this of the screw axis
+# [rad], its pads' centre within this of the axis [m] (the wrist turns it about the axis)
+SCREW_GRASP_TILT = 0.15
+SCREW_GRASP_OFFSET = 0.004

@@ -62,6 +62,7 @@ class SequenceCause(StrEnum):
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
     GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"
+    SCREW = "a threaded part: its screw moves along the helix are not planned yet"
 
 
 @dataclass
@@ -246,6 +247,12 @@ class Build:
             if self._expired():
                 return None
             name = problem.order[i]
+            if e.kind == "screw":  # issue 26: turning it in along its thread (not a proof)
+                self.failed.add((placed, i))
+                self._attempt(name, placed, f"{name} is threaded: it goes in only along its "
+                              "helix (screw moves), which this planner does not plan yet",
+                              SequenceCause.SCREW, Stage.GOAL)  # fmt: skip
+                continue
             hit = self._in_the_way(i, placed)
             if hit:
                 self.failed.add((placed, i))

@@ -131,6 +131,7 @@ def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
         [task.assembled[n] for n in order],
         [float(parts[n].record.pieces_excess or 0.0) for n in order],
         meshes=[(parts[n].record.vertices, parts[n].record.faces) for n in order],
+        screws=[task.screws.get(n) for n in order],
     )
     # the graph of the robot's gripper's grasps (their build keys, as the builder's)
     key = disassembly_key(
@@ -139,6 +140,7 @@ def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
         poses,
         by_task[names[0]].grasp_set.gripper_digest,
         DisassemblyParams(),
+        [task.screws.get(n) for n in names] if task.screws else None,
     )
     with db.session() as s:
         rec = find_disassembly(s, key)
