@@ -328,3 +328,12 @@ SCREW_SWEEP_STEP = 5e-4
 # [rad], its pads' centre within this of the axis [m] (the wrist turns it about the axis)
 SCREW_GRASP_TILT = 0.15
 SCREW_GRASP_OFFSET = 0.004
+# [m], [rad] the largest move of the hand between two waypoints of a screw move: well
+# within check-plan's helix test (1 mm, 0.01 rad) at every configuration between them
+SCREW_IK_STEP = 2.5e-4
+SCREW_IK_ANGLE = 0.005
+# IK on a helix: the format infers s from the axial offset, so an axial error e reads as a
+# turn of 2 pi e / pitch (6 um is 0.01 rad at a 4 mm pitch): the waypoints converge tight
+SCREW_IK_POS_TOL = 1e-6  # [m]
+SCREW_IK_ROT_TOL = 1e-4  # [rad]
+SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each ~0.005 rad)
