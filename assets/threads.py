@@ -286,3 +286,38 @@ def bore_block_pieces(
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Convex pieces of ``bore_block`` (same arguments): exact, one wedge per side of its bore."""
     return _wedges(thread.major - overlap, SEGMENTS_PER_TURN, size, height)
+
+
+BUNDLED_TURNS = 2.0  # the bundled bolt's thread: 2 turns of the 4 mm pitch into its block
+
+
+def bundled() -> dict[str, trimesh.Trimesh]:
+    """The bundled threaded parts (``assets/tasks/bolt.toml``): an 8 mm shank bolt (2
+    turns), its left-handed twin, a block with a plain bore the crests cut 1 mm into, a
+    nut it turns into, and a plate with two studs."""
+    th, h = Thread(), Thread().pitch * BUNDLED_TURNS
+    return {
+        "bolt": bolt(th, shank=h),
+        "bolt_left": bolt(Thread(hand="left"), shank=h),
+        "thread_block": bore_block(th, overlap=1e-3, height=h),
+        "nut": nut(th, height=h, shift=5e-4),
+        "stud_plate": stud_plate(2, th, stud=h),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """python -m assets.threads [OUTDIR]: write the bundled threaded parts (binary STL)."""
+    import sys
+    from pathlib import Path
+
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0]) if argv else Path(__file__).parent / "parts"
+    out.mkdir(parents=True, exist_ok=True)
+    for name, mesh in bundled().items():
+        assert mesh.is_watertight and mesh.volume > 0, name
+        mesh.export(out / f"{name}.stl")
+        print(f"{name}: {len(mesh.faces)} faces, extents {np.round(mesh.extents, 4).tolist()}")
+
+
+if __name__ == "__main__":
+    main()

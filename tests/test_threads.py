@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from assets.threads import Thread, bolt, bore_block, nut, stud_plate
+from assets.threads import Thread, bolt, bore_block, bundled, nut, stud_plate
+from graspdb.task import load_task
+from tests.conftest import PARTS, TASKS
 
 
 @pytest.mark.parametrize("hand", ["right", "left"])
@@ -37,3 +39,12 @@ def test_parts_are_watertight_and_deterministic():
     assert bolt().export(file_type="stl") != bolt(Thread(hand="left")).export(file_type="stl")
     lo, hi = stud_plate(3).bounds
     assert np.isclose(hi[0] - lo[0], 0.16) and np.isclose(lo[2], 0.0)
+
+
+def test_bundled_parts_are_the_generators_and_the_task_reads_its_screw():
+    for name, mesh in bundled().items():
+        assert mesh.is_watertight, name
+        assert (PARTS / f"{name}.stl").read_bytes() == mesh.export(file_type="stl"), name
+    task = load_task(TASKS / "bolt.toml")
+    sc = task.screws["bolt"]
+    assert sc.turns == 2.0 and sc.pitch == 0.004 and sc.depth == 0.0015
