@@ -249,9 +249,7 @@ class Build:
             name = problem.order[i]
             if e.kind == "screw":  # issue 26: turning it in along its thread (not a proof)
                 self.failed.add((placed, i))
-                self._attempt(name, placed, f"{name} is threaded: it goes in only along its "
-                              "helix (screw moves), which this planner does not plan yet",
-                              SequenceCause.SCREW, Stage.GOAL)  # fmt: skip
+                self._attempt(name, placed, _screw_outcome(name), SequenceCause.SCREW, Stage.GOAL)
                 continue
             hit = self._in_the_way(i, placed)
             if hit:
@@ -294,6 +292,13 @@ class Build:
                                      tol.CONTACT_TOL)  # fmt: skip
 
 
+def _screw_outcome(name: str) -> str:
+    return (
+        f"{name} is threaded: it goes in only along its helix (screw moves), which this "
+        "planner does not plan yet"
+    )
+
+
 def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
     """What the build found that no plan can get past: stances in which the assembly
     does not stand, and in the usable ones, when no sequence exists, every removal that
@@ -307,7 +312,16 @@ def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
             out.append(Attempt(label, Stage.OFFLINE, problem.label(st.reason),
                                SequenceCause.NO_STANCE, proof=Proof.MODEL))  # fmt: skip
             continue
-        if not st.searched or g.usable(st):
+        if not st.searched:
+            continue
+        if g.usable(st):  # issue 26: a threaded part's edge needs screw moves (not a proof)
+            threaded = sorted(
+                {e.part for e in rows.edges if e.stance == st.idx and e.kind == "screw"}
+            )
+            for i in threaded:
+                name = problem.order[i]
+                out.append(Attempt(f"{label}: {name}", Stage.OFFLINE, _screw_outcome(name),
+                                   SequenceCause.SCREW, part=name))  # fmt: skip
             continue
         dead = {
             (n.stance, n.mask)
