@@ -190,9 +190,12 @@ def check_assembly(
                     f"parts.{names[i]}.assembled or parts.{names[j]}.assembled"
                 )
             if depth > tol.CAD_CONTACT_RESOLUTION:
-                notes.append(
-                    f"{names[i]}-{names[j]}: {depth * 1e3:.2f} mm overlap taken as contact"
-                )
+                what = (
+                    "taken as contact" if thread is None else
+                    f"allowed on the helix of {names[thread[1]]} (screw depth "
+                    f"{thread[0] * 1e3:.2f} mm)"
+                )  # fmt: skip
+                notes.append(f"{names[i]}-{names[j]}: {depth * 1e3:.2f} mm overlap {what}")
             if depth > 0 or _distance(pieces[i], poses[i], pieces[j], poses[j]) <= params.touch_gap:
                 touching[i] = touching[j] = True
     for i in np.flatnonzero(~touching).tolist():

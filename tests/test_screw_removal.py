@@ -128,4 +128,5 @@ def test_screws_enter_the_content_key():
     pieces = [bore_block_pieces(TH, overlap=1e-3, height=H), bolt_pieces(TH, shank=H)]
     A = np.eye(4)
     A[2, 3] = GAP
-    check_assembly(names, pieces, [np.eye(4), A], [0.0, 0.0], screws=[None, _screw()])
+    notes = check_assembly(names, pieces, [np.eye(4), A], [0.0, 0.0], screws=[None, _screw()])
+    assert any("overlap allowed on the helix of bolt (screw depth 1.50 mm)" in n for n in notes)

@@ -291,7 +291,7 @@ class DisassemblyEdge(Base):
     part_idx: Mapped[int] = mapped_column(Integer)
     child_id: Mapped[int] = mapped_column(ForeignKey("disassembly_nodes.id", ondelete="CASCADE"))
     status: Mapped[str] = mapped_column(String(16))  # 'ok' or 'rejected'
-    kind: Mapped[str] = mapped_column(String(16))  # 'ok', 'blocked', 'falls' or 'grasps'
+    kind: Mapped[str] = mapped_column(String(16))  # 'ok', 'screw', 'blocked', 'falls', 'grasps'
     reason: Mapped[str] = mapped_column(Text)  # a template: {i} names part i
     score: Mapped[float] = mapped_column(Float)
 

@@ -271,7 +271,9 @@ class EdgeRow:
     """A removal tried: ``part`` taken out of the sub-assembly ``parent`` (a bit mask over
     the assembly's parts) in stance ``stance``, leaving ``parent`` without it.
 
-    status OK: ``removals`` are its directions, best first. REJECTED: ``reason`` (a
+    status OK: ``removals`` are its directions, best first (kind 'screw': a threaded part
+    unscrewed along its helix, its directions from the thread's start,
+    :mod:`graspdb.screw_removal`). REJECTED: ``reason`` (a
     template in which ``{i}`` names part i) says why and ``kind`` what failed first:
     'blocked' (no free direction), 'falls' (what stays would not stand) or 'grasps'.
     """
