@@ -245,28 +245,23 @@ def nut_pieces(
     return out
 
 
-def bolt_pieces(
-    thread: Thread = Thread(), shank: float = 0.016, head_radius: float = 0.013,
-    head_height: float = 0.02,
-) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
-    """Convex pieces covering ``bolt`` (same arguments), from its construction: the core,
-    the head and the hull of each pair of consecutive ridge profiles (as ``nut_pieces``)."""
+def _prism(r: float, z0: float, h: float, sides: int) -> tuple[np.ndarray, np.ndarray]:
+    """The hull of ``_cylinder``'s polygon prism (turned half a side)."""
+    a = (np.arange(sides) + 0.5) * (2 * math.pi / sides)
+    ring = r * np.c_[np.cos(a), np.sin(a)]
+    return _hull(np.vstack([np.c_[ring, np.full(sides, z0)], np.c_[ring, np.full(sides, z0 + h)]]))
 
-    def prism(r, z0, h, sides):
-        a = (np.arange(sides) + 0.5) * (2 * math.pi / sides)
-        ring = r * np.c_[np.cos(a), np.sin(a)]
-        return _hull(
-            np.vstack([np.c_[ring, np.full(sides, z0)], np.c_[ring, np.full(sides, z0 + h)]])
-        )
 
-    out = [
-        prism(thread.minor, 0.0, shank + SINK, SEGMENTS_PER_TURN),
-        prism(head_radius, shank, head_height, 48),
-    ]
+def external_pieces(
+    thread: Thread, length: float, z0: float = 0.0, x: float = 0.0
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Convex pieces covering ``external(thread, length, z0)`` moved by ``x`` along x: the
+    core and the hull of each pair of consecutive ridge profiles."""
+    out = [_prism(thread.minor, z0, length, SEGMENTS_PER_TURN)]
     p, sides = thread.pitch, SEGMENTS_PER_TURN
-    n = max(2, int(math.floor((shank + SINK - 0.8 * p) / p * sides)) + 1)
+    n = max(2, int(math.floor((length - 0.8 * p) / p * sides)) + 1)
     theta = np.arange(n) * (2 * math.pi / sides)
-    zc = 0.4 * p + theta / (2 * math.pi) * p
+    zc = z0 + 0.4 * p + theta / (2 * math.pi) * p
     ang = thread.sign * theta
     prof = np.array(
         [[thread.minor - SINK, -0.4 * p], [thread.major, 0.0], [thread.minor - SINK, 0.4 * p]]
@@ -278,6 +273,31 @@ def bolt_pieces(
             for r, dz in prof
         ]
         out.append(_hull(np.array(V)))
+    out = [(v + np.array([x, 0.0, 0.0]), f) for v, f in out]
+    return out
+
+
+def bolt_pieces(
+    thread: Thread = Thread(), shank: float = 0.016, head_radius: float = 0.013,
+    head_height: float = 0.02,
+) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Convex pieces covering ``bolt`` (same arguments), from its construction: the head
+    and the threaded shank's (``external_pieces``)."""
+    return [_prism(head_radius, shank, head_height, 48), *external_pieces(thread, shank + SINK)]
+
+
+def stud_plate_pieces(
+    n: int, thread: Thread = Thread(), stud: float = 0.02, thickness: float = 0.01,
+    width: float = 0.05,
+) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Convex pieces covering ``stud_plate`` (same arguments)."""
+    half = (n - 1) * STUD_PITCH / 2 + 0.03
+    lo, hi = np.array([-half, -width / 2, 0.0]), np.array([half, width / 2, thickness])
+    out = [_hull(np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                           for z in (lo[2], hi[2])]))]  # fmt: skip
+    for k in range(n):
+        x = (k - (n - 1) / 2) * STUD_PITCH
+        out += external_pieces(thread, stud + SINK, thickness - SINK, x)
     return out
 
 

@@ -113,15 +113,23 @@ def helix_sweep(
     eye = coal.Transform3s()
     # (bound - allowed, bound, sampled depth, s, mate, relative pose, allowed), worst first
     worst = None
-    samples, real_step = 0, 0.0
+    samples, real_step = max(len(S) for S, _, _ in plan), max(st for _, st, _ in plan)
+    # the whole part's box along the helix (assembly frame): mates outside it are not met
+    sw = [np.einsum("kij,vj->kvi", P[:, :3, :3], np.asarray(v)) + P[:, None, :3, 3]
+          for (v, _), (_, _, P) in zip(pieces, plan, strict=True)]  # fmt: skip
+    grow = max(st for _, st, _ in plan)
+    plo = np.min([w.min(axis=(0, 1)) for w in sw], axis=0) - grow
+    phi = np.max([w.max(axis=(0, 1)) for w in sw], axis=0) + grow
     for mate in mates:
         allowed = max(tol.SWEEP_CONTACT_TOL, screw.depth + excess + mate.excess)
+        MV = transform_points(np.vstack([np.asarray(v) for v, _ in mate.pieces]), mate.pose)
+        if (MV.min(axis=0) > phi).any() or (MV.max(axis=0) < plo).any():
+            continue
         inv_m = inverse(np.asarray(mate.pose, dtype=np.float64))
         mg = [coal_convex(v, f) for v, f in mate.pieces]
         mlo = np.array([np.min(v, axis=0) for v, _ in mate.pieces])
         mhi = np.array([np.max(v, axis=0) for v, _ in mate.pieces])
         for a, (v, _), (S, st, poses) in zip(geo, pieces, plan, strict=True):
-            samples, real_step = max(samples, len(S)), max(real_step, st)
             rel = inv_m @ poses  # (k, 4, 4): the piece's part in the mate's frame
             # the piece's box at every sample, grown by its step: pruned only where no pose
             # between samples can reach the mate's piece either (farther than the step
@@ -140,6 +148,8 @@ def helix_sweep(
                     mate, rel[k], allowed)  # fmt: skip
             if worst is None or cand[0] > worst[0]:
                 worst = cand
+    if worst is None:  # no mate comes near the helix
+        return HelixSweep(True, -grow, 0.0, "", -grow / 2.0, 0.0, samples, real_step)
     _, bound, deepest, at, worst_mate, worst_rel, allowed_at = worst
     who = worst_mate.name
     if bound <= allowed_at:

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from assets.threads import (
+    SINK,
+    STUD_PITCH,
     Thread,
     bolt,
     bolt_pieces,
@@ -15,6 +17,7 @@ from assets.threads import (
     bore_block_pieces,
     nut,
     nut_pieces,
+    stud_plate_pieces,
 )
 from graspdb.exact_contact import cached_contact
 from graspdb.screw import Hand, Screw
@@ -109,3 +112,28 @@ def test_samples_bound_the_motion():
     P = sc.at(S)[:, :3, :3] @ np.array([0.02, 0.0, 0.0]) + sc.at(S)[:, :3, 3]
     assert np.linalg.norm(np.diff(P, axis=0), axis=1).max() <= 5e-4
     assert S[0] == 0.0 and S[-1] == 2.5
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_nuts_turn_onto_a_plates_studs(n):
+    """A plate with n studs, a nut on each (2 turns): each nut's helix clears the plate
+    and the other nuts; the other hand, or pushed straight, it does not."""
+    th, h, t = Thread(), 0.008, 0.01
+    plate = Mate(stud_plate_pieces(n, th, stud=h, thickness=t), np.eye(4), 0.0, name="plate")
+    shift = -SINK - GAP  # the stud's thread in the frame of the nut seated GAP above the plate
+    nuts = []
+    for k in range(n):
+        T = np.eye(4)
+        T[:3, 3] = [(k - (n - 1) / 2) * STUD_PITCH, 0.0, t + GAP]
+        nuts.append(Mate(nut_pieces(th, height=h, shift=shift), T, 3e-5, name=f"nut{k}"))
+    right = Screw(np.array([0.0, 0.0, 1.0]), np.zeros(3), th.pitch, h / th.pitch, Hand.RIGHT, 5e-4)
+    left = Screw(right.axis, right.point, right.pitch, right.turns, Hand.LEFT, right.depth)
+    for k in (0, n - 1):
+        mates = [plate] + [m for j, m in enumerate(nuts) if j != k]
+        r = helix_sweep(right, nuts[k].pieces, nuts[k].pose, mates, excess=3e-5, name=f"nut{k}")
+        assert r.ok, r.reason
+        bad = helix_sweep(left, nuts[k].pieces, nuts[k].pose, mates, excess=3e-5, name=f"nut{k}")
+        assert not bad.ok and f"the thread of nut{k} overlaps plate" in bad.reason
+    push = nuts[0].pose.copy()
+    push[2, 3] += th.pitch / 2
+    assert penetration_depth(plate.pieces, nuts[0].pieces, push) > right.depth
