@@ -328,3 +328,24 @@ EXACT_SWEEP_MAX_DEPTHS = 16  # exact depths (touching poses) along one direction
 
 # ---- local parallel builds (graspdb/localpool.py, issue 21 item 6) ----
 LOCAL_POOL_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated build worker to exit
+# --- screw joints (issue 26: graspdb/screw.py, screw_sweep.py, planner/screw_moves.py)
+SCREW_DEPTH = 2e-3  # [m] a `screw` key's default depth (the format's)
+SCREW_AXIS_MIN_NORM = 1e-9  # a `screw` axis shorter than this is zero (check-plan's)
+SCREW_POS_TOL = 1e-3  # [m] on the helix: check-plan's pose tolerance
+SCREW_ANG_TOL = 0.01  # [rad] on the helix: check-plan's angle tolerance
+# [m] the helix sweep's samples: no point of the turning part moves farther between two
+# (graspdb/screw_sweep.py: every pose between them overlaps at most half of it deeper)
+SCREW_SWEEP_STEP = 5e-4
+# a grasp that turns a threaded part: its approach axis within this of the screw axis
+# [rad], its pads' centre within this of the axis [m] (the wrist turns it about the axis)
+SCREW_GRASP_TILT = 0.15
+SCREW_GRASP_OFFSET = 0.004
+# [m], [rad] the largest move of the hand between two waypoints of a screw move: well
+# within check-plan's helix test (1 mm, 0.01 rad) at every configuration between them
+SCREW_IK_STEP = 2.5e-4
+SCREW_IK_ANGLE = 0.005
+# IK on a helix: the format infers s from the axial offset, so an axial error e reads as a
+# turn of 2 pi e / pitch (6 um is 0.01 rad at a 4 mm pitch): the waypoints converge tight
+SCREW_IK_POS_TOL = 1e-6  # [m]
+SCREW_IK_ROT_TOL = 1e-4  # [rad]
+SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each ~0.005 rad)
