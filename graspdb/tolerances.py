@@ -292,6 +292,16 @@ SQLITE_BUSY_TIMEOUT = 30.0
 # 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
 # solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
 SIM_TIMESTEP = 0.0005
+# [s] the step while no part is held and the fingers are still (transit, approach,
+# retreat, the end's settling). What needs the fine step is a held part: its creep is
+# set by the contacts' time constant (two steps; at 0.5 ms with a 2 ms time constant the
+# paper task's L block creeps 1.6 mm, as at 1 ms), and a held part is what moves near
+# another. Unheld, the parts rest, the open fingers move at most ~0.1 m/s near them (0.1
+# mm a step, caught as a penetration), and a 2 ms time constant sinks a resting part by
+# micrometres more. (At 2 ms the bundled cup plan's insert, whose peg has crept 0.8 mm
+# in its 0.5 mm clearance, jammed where at 0.5 and 1 ms it seats: the cup had come to
+# rest 0.4 mm elsewhere. At 1 ms every verdict of 16 bench plans is the 0.5 ms one.)
+SIM_TIMESTEP_FREE = 0.001
 # [s] contact and equality stiffness: the time constant of their soft constraint, two
 # timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
 # coupling by centimetres), with impedance SIM_SOLIMP (MuJoCo's default 0.9 0.95 0.001).

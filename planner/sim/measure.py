@@ -13,19 +13,20 @@ from planner.sim.scene import Scene, SimPart
 
 def body_pose(data: mujoco.MjData, body: int) -> np.ndarray:
     """(4, 4) the body's frame (its URDF link or mesh frame) in the world."""
-    T = np.eye(4)
+    T = np.empty((4, 4))
     T[:3, :3] = data.xmat[body].reshape(3, 3)
     T[:3, 3] = data.xpos[body]
+    T[3] = (0.0, 0.0, 0.0, 1.0)
     return T
 
 
 def deviation(A: np.ndarray, B: np.ndarray, point: np.ndarray) -> tuple[float, float]:
     """(distance [m] of ``point`` (3,), given in the frame, between poses A and B (4, 4);
     the angle [rad] of the rotation from A to B)."""
-    pa = A[:3, :3] @ point + A[:3, 3]
-    pb = B[:3, :3] @ point + B[:3, 3]
-    c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
-    return float(np.linalg.norm(pa - pb)), float(math.acos(min(1.0, max(-1.0, c))))
+    RA, RB = A[:3, :3], B[:3, :3]
+    dp = (RA - RB) @ point + (A[:3, 3] - B[:3, 3])
+    c = (float(np.einsum("ij,ij->", RA, RB)) - 1.0) / 2.0  # trace(RA^T RB)
+    return float(math.sqrt(dp @ dp)), float(math.acos(min(1.0, max(-1.0, c))))
 
 
 def finger_forces(
@@ -33,21 +34,19 @@ def finger_forces(
 ) -> tuple[float, float]:
     """Normal forces [N] of the gripper's contacts with ``part``, summed on the -closing
     (p0) and +closing (p1) side of the hand; ``closing`` (3,) the closing axis in the
-    hand frame."""
-    H = body_pose(data, scene.ee_body)
-    axis = H[:3, :3] @ closing
-    centre = H[:3, 3]
-    sides = [0.0, 0.0]
-    f6 = np.zeros(6)
-    for i in range(data.ncon):
-        c = data.contact[i]
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if not (
-            (g1 in scene.gripper_geoms and g2 in part.geoms)
-            or (g2 in scene.gripper_geoms and g1 in part.geoms)
-        ):
-            continue
-        mujoco.mj_contactForce(scene.model, data, i, f6)
-        side = 1 if float((c.pos - centre) @ axis) > 0 else 0
-        sides[side] += abs(float(f6[0]))
-    return sides[0], sides[1]
+    hand frame. (With elliptic cones a contact's first constraint row is its normal
+    force, what mj_contactForce returns first.)"""
+    if data.ncon == 0:
+        return 0.0, 0.0
+    con = data.contact
+    g = con.geom  # (ncon, 2)
+    grip, mine = scene.gripper_mask, part.geom_mask
+    sel = ((grip[g[:, 0]] & mine[g[:, 1]]) | (grip[g[:, 1]] & mine[g[:, 0]])) & (
+        con.efc_address >= 0
+    )
+    if not sel.any():
+        return 0.0, 0.0
+    axis = data.xmat[scene.ee_body].reshape(3, 3) @ closing
+    f = np.abs(data.efc_force[con.efc_address[sel]])
+    side = (con.pos[sel] - data.xpos[scene.ee_body]) @ axis > 0
+    return float(f[~side].sum()), float(f[side].sum())

@@ -81,14 +81,19 @@ def _trajectories(doc: dict, where: str) -> list[np.ndarray | None]:
 
 
 class _Replay:
-    """The running simulation of one plan."""
+    """The running simulation of one plan.
+
+    The servo references are actuator states (planner/sim/robot_model.py): a piece of
+    motion is a *chunk*, n steps from reference r0 at constant reference velocity, which
+    MuJoCo runs in one call; the measures are taken after each chunk (every plan sample).
+    """
 
     def __init__(self, scene: Scene, doc: dict, dt: float) -> None:
         self.sc, self.m = scene, scene.model
         self.d = mujoco.MjData(self.m)
         self.kin = mujoco.MjData(self.m)  # the plan's kinematics (never stepped)
-        self.n_sub = max(1, int(np.ceil(dt / tol.SIM_TIMESTEP - 1e-9)))
-        self.m.opt.timestep = dt / self.n_sub
+        self.dt = dt
+        self.n_sub = self._timestep(fine=True)
         spec = robot_spec(doc["robot"]["model"])
         self.gripper = load_gripper(spec.gripper)
         self.closing = self.gripper.hand_axes[:, 1]
@@ -98,6 +103,7 @@ class _Replay:
             n: pose(p["initial"], f"parts.{n}.initial") for n, p in doc["parts"].items()
         }
         self.held: str | None = None
+        self.asleep: dict[str, tuple[float, float]] = {}  # deviations of sleeping parts
         self.ee_in_part: np.ndarray | None = None
         self.rel0: np.ndarray | None = None
         first = next((s for s in doc["steps"] if s["type"] == "move"), None)
@@ -108,13 +114,23 @@ class _Replay:
         self.d.qpos[scene.finger_qpos] = f0
         self._equalise()
         self.q = q0
-        self.d.ctrl[scene.arm_act] = q0
-        self.d.ctrl[scene.finger_act] = f0
+        self.d.act[scene.arm_ref] = q0
+        self.d.act[scene.finger_ref] = f0
         self._limit_finger(self.gripper.finger_of(f0))
         mujoco.mj_forward(self.m, self.d)
         self.unstable = False
         self.track = PoseTrack(tol.SIM_POSE_PERIOD)
         self._sample()
+
+    def _timestep(self, fine: bool) -> int:
+        """Set the step for what comes (SIM_TIMESTEP while a part is held or the fingers
+        move, SIM_TIMESTEP_FREE otherwise; graspdb/tolerances.py says why), a whole
+        number ``n_sub`` of them in a plan sample interval ``dt``; returns n_sub."""
+        h = tol.SIM_TIMESTEP if fine else tol.SIM_TIMESTEP_FREE
+        n = max(1, int(np.ceil(self.dt / h - 1e-9)))
+        self.m.opt.timestep = self.dt / n
+        self.n_sub = n
+        return n
 
     def _equalise(self) -> None:
         """Start the mimic joints where their equalities want them (linear ones)."""
@@ -161,22 +177,18 @@ class _Replay:
         eff = sc.robot.gains.effort
         return np.clip(out[sc.arm_dof], -eff, eff)
 
-    def _run(self, C: np.ndarray, F: np.ndarray, rec: StepResult, T=None) -> None:
-        """Step with arm controls C (n, 7), finger controls F (n,) and feed-forward arm
-        torques T (n // n_sub, 7) (one per sample interval; None: zero), measuring every
-        ``n_sub`` steps."""
-        m, d, sc = self.m, self.d, self.sc
-        d.qfrc_applied[:] = 0.0
-        for j in range(len(C)):
-            if T is not None and j % self.n_sub == 0:
-                d.qfrc_applied[sc.arm_dof] = T[j // self.n_sub]
-            d.ctrl[sc.arm_act] = C[j]
-            d.ctrl[sc.finger_act] = F[j]
-            mujoco.mj_step(m, d)
-            if (j + 1) % self.n_sub == 0:
-                self._measure(rec)
-                if self.unstable:
-                    return
+    def _chunk(self, n, arm0, arm_rate, f0, f_rate, tau, rec: StepResult) -> None:
+        """``n`` steps from arm references arm0 (7,) [rad] at arm_rate (7,) [rad/s] and
+        finger reference f0 at f_rate (the driving joint's units, per s), with
+        feed-forward arm torques tau (7,) [N m] (None: zero); then the measures."""
+        d, sc = self.d, self.sc
+        d.act[sc.arm_ref] = arm0
+        d.ctrl[sc.arm_act] = arm_rate
+        d.act[sc.finger_ref] = f0
+        d.ctrl[sc.finger_act] = f_rate
+        d.qfrc_applied[sc.arm_dof] = 0.0 if tau is None else tau
+        mujoco.mj_step(self.m, d, n)
+        self._measure(rec)
 
     def _sample(self) -> None:
         """The parts' poses now, into the track (position, unit quaternion wxyz)."""
@@ -193,52 +205,68 @@ class _Replay:
         if d.time >= self.track.t[-1] + self.track.period - 1e-9:
             self._sample()
         for name, part in sc.parts.items():
-            P = body_pose(d, part.body)
             if name == self.held:
                 H = body_pose(d, sc.ee_body)
-                rec.slip.add(*deviation(H @ self.rel0, P, part.com))
+                rec.slip.add(*deviation(H @ self.rel0, body_pose(d, part.body), part.com))
                 if rec.forces is not None:
                     rec.forces.samples.append(finger_forces(sc, d, part, self.closing))
-            else:
-                rec.unheld.setdefault(name, Deviation()).add(
-                    *deviation(self.plan_pose[name], P, part.com)
-                )
+                continue
+            # a part asleep (MuJoCo's island sleeping) has not moved since it was last
+            # measured asleep: its deviation is the one measured then
+            dev = self.asleep.get(name) if not d.body_awake[part.body] else None
+            if dev is None:
+                dev = deviation(self.plan_pose[name], body_pose(d, part.body), part.com)
+                if not d.body_awake[part.body]:
+                    self.asleep[name] = dev
+                else:
+                    self.asleep.pop(name, None)
+            rec.unheld.setdefault(name, Deviation()).add(*dev)
 
-    def _hold(self, seconds: float) -> tuple[np.ndarray, np.ndarray]:
-        n = max(self.n_sub, int(round(seconds / self.m.opt.timestep / self.n_sub)) * self.n_sub)
-        return np.tile(self.q, (n, 1)), np.full(n, self.d.ctrl[self.sc.finger_act])
+    def _hold(self, seconds: float, rec: StepResult) -> None:
+        """Hold the arm and the finger reference still for ``seconds``."""
+        n = max(1, int(round(seconds / self.m.opt.timestep / self.n_sub)))
+        f = float(self.d.act[self.sc.finger_ref])
+        for _ in range(n):
+            self._chunk(self.n_sub, self.q, 0.0, f, 0.0, None, rec)
+            if self.unstable:
+                return
 
-    def _fingers(self, f_from: float, f_to: float, then: float, settle: float):
-        """Controls moving the pads from f_from to f_to [m] at the gripper's speed, then
-        holding the finger control ``then`` (a joint value) for ``settle`` s."""
-        g, ts = self.gripper, self.m.opt.timestep
-        n = max(self.n_sub, int(np.ceil(abs(f_to - f_from) / self.sc.robot.gains.close_speed / ts)))
-        f = np.asarray(g.joint_value(np.linspace(f_from, f_to, n)), dtype=float)
-        k = max(self.n_sub, int(round(settle / ts)))
-        n_all = int(np.ceil((n + k) / self.n_sub)) * self.n_sub
-        F = np.concatenate([f, np.full(n_all - n, then)])
-        return np.tile(self.q, (n_all, 1)), F
+    def _fingers(self, f_from: float, f_to: float, then: float, settle: float, rec) -> None:
+        """Move the pads from f_from to f_to [m] at the gripper's speed (the reference
+        piecewise linear in the driving joint, a piece per plan sample), then hold the
+        finger reference ``then`` (a joint value) for ``settle`` s."""
+        g, ts, n_sub = self.gripper, self.m.opt.timestep, self.n_sub
+        n = max(n_sub, int(np.ceil(abs(f_to - f_from) / self.sc.robot.gains.close_speed / ts)))
+        ends = np.unique(np.r_[np.arange(0, n, n_sub), n])  # chunk boundaries [steps]
+        ref = np.asarray(g.joint_value(f_from + (f_to - f_from) * ends / n), dtype=float)
+        for i in range(len(ends) - 1):
+            k = int(ends[i + 1] - ends[i])
+            self._chunk(k, self.q, 0.0, ref[i], (ref[i + 1] - ref[i]) / (k * ts), None, rec)
+            if self.unstable:
+                return
+        k = max(n_sub, int(round(settle / ts)))
+        left = int(np.ceil((n + k) / n_sub)) * n_sub - n
+        while left > 0 and not self.unstable:
+            c = left % n_sub or n_sub  # back on the plan's sample grid first
+            self._chunk(c, self.q, 0.0, then, 0.0, None, rec)
+            left -= c
 
     def move(self, P: np.ndarray, dt: float, rec: StepResult) -> None:
-        n = max(1, int(round(dt / self.m.opt.timestep)))
-        s = np.arange(1, n + 1) / n  # (n,) fractions of each sample interval
+        self.dt = dt
+        n = self._timestep(fine=self.held is not None)
         dq = np.diff(P, axis=0)  # (m - 1, 7)
-        R = (P[:-1, None, :] + s[None, :, None] * dq[:, None, :]).reshape(-1, 7)
-        V = np.repeat(dq / dt, n, axis=0)
-        C = R + V * self.ff
-        F = np.full(len(C), self.d.ctrl[self.sc.finger_act])
+        V = dq / dt  # (m - 1, 7) each interval's reference velocity
+        f = float(self.d.act[self.sc.finger_ref])
         # computed-torque feed-forward at each interval's midpoint: the interval's
         # velocity, the mean of the accelerations at its two samples
-        vel = np.vstack([np.zeros(7), dq / dt, np.zeros(7)])  # (m + 1, 7), at rest at the ends
+        vel = np.vstack([np.zeros(7), V, np.zeros(7)])  # (m + 1, 7), at rest at the ends
         acc = np.diff(vel, axis=0) / dt  # (m, 7) at the samples
         mid = 0.5 * (P[:-1] + P[1:])
-        T = np.array(
-            [
-                self._feedforward(mid[k], dq[k] / dt, 0.5 * (acc[k] + acc[k + 1]))
-                for k in range(len(dq))
-            ]
-        )
-        self._run(C, F, rec, T)
+        for k in range(len(dq)):
+            tau = self._feedforward(mid[k], V[k], 0.5 * (acc[k] + acc[k + 1]))
+            self._chunk(n, P[k] + V[k] * self.ff, V[k], f, 0.0, tau, rec)
+            if self.unstable:
+                break
         self.q = P[-1]
         if self.held is not None:
             self.plan_pose[self.held] = self._plan_ee(P[-1]) @ np.linalg.inv(self.ee_in_part)
@@ -250,33 +278,37 @@ class _Replay:
 
     def grasp(self, part: str, finger: float, ee_in_part: np.ndarray, rec: StepResult) -> None:
         g = self.gripper
+        self._timestep(fine=True)
         f_contact = float(g.finger_of(finger))
         tau = self._limit_finger(f_contact)
         kp = self.m.actuator_gainprm[self.sc.finger_act, 0]
         squeeze = float(finger) + self._closing_sign() * 2.0 * tau / kp  # saturates the servo
-        C, F = self._fingers(
-            float(g.finger_of(self.finger)), f_contact, squeeze, tol.SIM_GRASP_SETTLE
+        self._fingers(
+            float(g.finger_of(self.finger)), f_contact, squeeze, tol.SIM_GRASP_SETTLE, rec
         )
-        self._run(C, F, rec)
         self.finger = float(finger)
         self.held, self.ee_in_part = part, ee_in_part
+        self.asleep.clear()
         H = body_pose(self.d, self.sc.ee_body)
         self.rel0 = np.linalg.inv(H) @ body_pose(self.d, self.sc.parts[part].body)
 
     def release(self, finger: float, rec: StepResult) -> None:
         g = self.gripper
         self.held = None
-        C, F = self._fingers(
+        self.asleep.clear()
+        self._timestep(fine=True)
+        self._fingers(
             float(g.finger_of(self.finger)),
             float(g.finger_of(finger)),
             float(finger),
             tol.SIM_RELEASE_SETTLE,
+            rec,
         )
-        self._run(C, F, rec)
         self.finger = float(finger)
 
     def settle(self, seconds: float, rec: StepResult) -> None:
-        self._run(*self._hold(seconds), rec)
+        self._timestep(fine=False)
+        self._hold(seconds, rec)
 
 
 def simulate_plan(
@@ -305,6 +337,7 @@ def simulate_plan(
     t_build = time.perf_counter()
     scene = build_scene(doc, db)
     rp = _Replay(scene, doc, dts[0])
+    fine_step = float(rp.m.opt.timestep)
     build_s = time.perf_counter() - t_build
     t0 = time.perf_counter()
     steps: list[StepResult] = []
@@ -352,7 +385,8 @@ def simulate_plan(
         plan=where,
         robot=doc["robot"]["model"],
         thresholds=th,
-        timestep=float(rp.m.opt.timestep),
+        timestep=fine_step,
+        timestep_free=rp.dt / max(1, int(np.ceil(rp.dt / tol.SIM_TIMESTEP_FREE - 1e-9))),
         seed=seed,
         steps=steps,
         final=final,

@@ -174,6 +174,7 @@ class SimReport:
     build_seconds: float
     failure: FirstFailure | None
     target_realtime_factor: float | None = None
+    timestep_free: float | None = None  # [s] the step while nothing is held (``timestep``: held)
     # the parts' simulated poses over time (``PoseTrack``), for graspdb view and render
     poses: PoseTrack | None = None
 
@@ -214,6 +215,7 @@ class SimReport:
                 "deg": math.degrees(self.thresholds.ang),
             },
             "timestep_s": self.timestep,
+            "timestep_free_s": self.timestep_free,
             "seed": self.seed,
             "sim_seconds": _r(self.sim_seconds),
             "wall_seconds": _r(self.wall_seconds),

@@ -187,7 +187,14 @@ def _below(robot: mujoco.MjSpec, link: str) -> list[str]:
 
 
 def _servo(robot: mujoco.MjSpec, joint: str, kp: float, kv: float, effort: float) -> None:
+    """A position servo whose reference is the actuator's state: ``act`` integrates
+    ``ctrl`` (a reference velocity) and the force, kp act - kp q - kv qd, uses the
+    integrated value of the step (``actearly``). A reference that runs linearly between
+    two plan samples is then one state and one constant control, and MuJoCo steps it
+    without Python in between (``mj_step(m, d, n)``)."""
     act = robot.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR
+    act.actearly = True
     act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
     act.gainprm[0] = kp
     act.biastype = mujoco.mjtBias.mjBIAS_AFFINE

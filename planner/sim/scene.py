@@ -46,6 +46,7 @@ class SimPart:
     density: float
     friction: float
     geoms: frozenset[int]
+    geom_mask: np.ndarray  # (ngeom,) bool: its geoms
 
 
 @dataclass
@@ -58,10 +59,13 @@ class Scene:
     arm_qpos: np.ndarray  # (7,) qpos addresses of the arm joints
     arm_dof: np.ndarray  # (7,) dof addresses
     arm_act: np.ndarray  # (7,) actuator ids
+    arm_ref: np.ndarray  # (7,) their states' addresses in ``act``: the servo references
     finger_qpos: int
     finger_act: int
+    finger_ref: int  # the finger servo's state address in ``act``
     ee_body: int
     gripper_geoms: frozenset[int]
+    gripper_mask: np.ndarray  # (ngeom,) bool: the gripper's geoms
 
 
 def _part_number(spec: dict, key: str, default: float, name: str) -> float:
@@ -167,17 +171,23 @@ def _scene(model: mujoco.MjModel, robot: RobotSim, specs: dict) -> Scene:
         b = bid(f"part/{name}")
         geoms = frozenset(np.flatnonzero(model.geom_bodyid == b).tolist())
         qpos = int(model.jnt_qposadr[jid(f"part/{name}")])
-        parts[name] = SimPart(name, b, qpos, com, float(mass), density, mu, geoms)
+        mask = model.geom_bodyid == b
+        parts[name] = SimPart(name, b, qpos, com, float(mass), density, mu, geoms, mask)
     grip = {bid(n) for n in robot.gripper_bodies}
+    arm_act = np.array([aid(j) for j in robot.arm_joints])
+    grip_mask = np.isin(model.geom_bodyid, list(grip))
     return Scene(
         model=model,
         robot=robot,
         parts=parts,
         arm_qpos=model.jnt_qposadr[arm].copy(),
         arm_dof=model.jnt_dofadr[arm].copy(),
-        arm_act=np.array([aid(j) for j in robot.arm_joints]),
+        arm_act=arm_act,
+        arm_ref=model.actuator_actadr[arm_act].copy(),
         finger_qpos=int(model.jnt_qposadr[jid(robot.finger_joint)]),
         finger_act=aid(robot.finger_joint),
+        finger_ref=int(model.actuator_actadr[aid(robot.finger_joint)]),
         ee_body=bid(robot.ee_body),
-        gripper_geoms=frozenset(np.flatnonzero(np.isin(model.geom_bodyid, list(grip))).tolist()),
+        gripper_geoms=frozenset(np.flatnonzero(grip_mask).tolist()),
+        gripper_mask=grip_mask,
     )
