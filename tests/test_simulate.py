@@ -16,8 +16,9 @@ import sys
 
 import pytest
 
+from assets.random_tasks import random_tasks
 from graspdb.store import Database
-from graspdb.task import load_task
+from graspdb.task import load_task, parse_task
 from planner.build import build_for_task
 from planner.robots import robot_spec
 from planner.search import Options, plan_task
@@ -138,6 +139,72 @@ def test_a_part_too_heavy_for_the_grip_slips_out(paper):
     assert r.failure is not None and r.failure.kind == Failure.SLIP
     assert r.failure.part == first and r.failure.step == lift
     assert r.steps[lift].slip.pos > 0.01
+
+
+def _plan_checked(db, task, check_plan) -> dict:
+    doc = plan_task(db, task, Options(seed=0))
+    assert doc["status"] == "found"
+    rep = check_plan(doc)
+    assert rep["exit"] == 0 and rep["valid"], rep
+    return doc
+
+
+@pytest.mark.parametrize(
+    "name", ["wall", "cereal", pytest.param("cup", marks=pytest.mark.slow), "random"]
+)
+def test_bundled_and_random_tasks_work_in_simulation(paper, tmp_path, check_plan, name):
+    """Plans that check-plan accepts and that physics should carry out: a bundled task
+    (seed 0) or a random stable-pose variant of the paper task (assets/random_tasks.py,
+    seed 0). bench/bench_simulate.py replays all of them and reports the rate."""
+    path, _ = paper
+    db_path = tmp_path / "db.sqlite"
+    shutil.copy(path, db_path)
+    with Database(db_path) as db:
+        if name == "random":
+            data = random_tasks(db, "paper", 1, 0)[0]
+            task = parse_task(data, TASKS, "paper_random")
+        else:
+            build_for_task(db, TASKS / f"{name}.toml")
+            task = load_task(TASKS / f"{name}.toml")
+        doc = _plan_checked(db, task, check_plan)
+        r = simulate_plan(doc, db, where=name)
+    assert r.failure is None, r.failure.text(r.steps)
+    for part, dev in r.final.items():
+        assert not dev.beyond(r.thresholds), part
+
+
+def _slowed(doc: dict, part: str, label: str, k: float) -> dict:
+    """The plan with ``part``'s ``label`` move k times slower (its samples k dt apart)."""
+    out = copy.deepcopy(doc)
+    for st in out["steps"]:
+        if st.get("holding") == part and st.get("label") == label:
+            st["trajectory"]["dt"] *= k
+    return out
+
+
+def test_a_heavy_part_held_off_its_centre_slips_when_carried_fast(paper):
+    """The first part raised to 40 000 kg/m^3 (4.5 kg) and held where the plan holds
+    it, off its centre of mass: the grip holds it at rest (the lift) but not through
+    the transfer at the plan's speed, where the hand turns at about 2.7 rad/s; carried
+    three times slower, the same grasp holds it. check-plan passed the plan (fixture):
+    it is geometry and does not see the mass."""
+    path, doc = paper
+    first = next(s["part"] for s in doc["steps"] if s["type"] == "grasp")
+    heavy = copy.deepcopy(doc)
+    heavy["task"]["parts"][first]["density"] = 4e4
+    lift, transfer = (
+        next(i for i, s in enumerate(doc["steps"]) if s.get("holding") == first and s["label"] == k)
+        for k in ("lift", "transfer")
+    )
+    with Database(path) as db:
+        fast = simulate_plan(heavy, db)
+        slow = simulate_plan(_slowed(heavy, first, "transfer", 3.0), db)
+    th = fast.thresholds
+    assert fast.parts[first]["mass_kg"] > 4
+    assert not fast.steps[lift].slip.beyond(th)  # held at rest
+    assert fast.failure is not None and fast.failure.kind == Failure.SLIP
+    assert fast.failure.part == first and fast.failure.step == transfer
+    assert not slow.steps[transfer].slip.beyond(th), slow.steps[transfer].slip
 
 
 def test_not_a_timed_found_plan_is_refused(paper):
