@@ -149,13 +149,12 @@ def _plan_checked(db, task, check_plan) -> dict:
     return doc
 
 
-@pytest.mark.parametrize(
-    "name", ["wall", "cereal", pytest.param("cup", marks=pytest.mark.slow), "random"]
-)
+@pytest.mark.parametrize("name", ["wall", "cereal", "random"])
 def test_bundled_and_random_tasks_work_in_simulation(paper, tmp_path, check_plan, name):
     """Plans that check-plan accepts and that physics should carry out: a bundled task
     (seed 0) or a random stable-pose variant of the paper task (assets/random_tasks.py,
-    seed 0). bench/bench_simulate.py replays all of them and reports the rate."""
+    seed 0). bench/bench_simulate.py replays all of them (the cup's plan alone takes
+    longer than a test may) and reports the rate."""
     path, _ = paper
     db_path = tmp_path / "db.sqlite"
     shutil.copy(path, db_path)
