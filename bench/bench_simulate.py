@@ -64,7 +64,10 @@ def main(argv: list[str] | None = None) -> int:
                     break
                 tasks.append((f"{name}_{i:02d}", parse_task(data, TASKS, f"{name}_{i:02d}")))
                 n_random += 1
-        print("task             check-plan  simulation  sim s   wall s  x real time  first failure")
+        print(
+            "task             check-plan  simulation  sim s   wall s  x real time  x per CPU s  "
+            "first failure"
+        )
         rows = []
         for label, task in tasks:
             if task.multi:  # graspdb-task/2: a sequence
@@ -73,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                 plan = plan_task(db, task, Options(seed=args.seed))
             if plan["status"] != "found":
                 print(f"{label:16s} {'not found':10s}")
-                rows.append((label, None, None, None))
+                rows.append((label, None, None, None, None))
                 continue
             valid = _checked(plan, tmp)
             rep = simulate_plan(plan, db, where=label)
@@ -81,10 +84,12 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{label:16s} {'valid' if valid else 'INVALID':10s}  {rep.verdict.value:10s} "
                 f"{rep.sim_seconds:6.1f} {rep.wall_seconds:7.1f}  {rep.realtime_factor:8.1f}x  "
-                f"{fail}",
+                f"{rep.cpu_realtime_factor:10.1f}x  {fail}",
                 flush=True,
             )
-            rows.append((label, valid, rep.failure is None, rep.realtime_factor))
+            rows.append(
+                (label, valid, rep.failure is None, rep.realtime_factor, rep.cpu_realtime_factor)
+            )
         found = [r for r in rows if r[1] is not None]
         works = [r for r in found if r[2]]
         accepted_fail = [r for r in found if r[1] and not r[2]]
@@ -93,8 +98,11 @@ def main(argv: list[str] | None = None) -> int:
             f"plans work in simulation; {len(accepted_fail)} accepted by check-plan fail in it"
         )
         if found:
-            rtf = sorted(r[3] for r in found)
-            print(f"real-time factor: min {rtf[0]:.1f}x, median {rtf[len(rtf) // 2]:.1f}x")
+            rtf, cpu = sorted(r[3] for r in found), sorted(r[4] for r in found)
+            print(
+                f"real-time factor: min {rtf[0]:.1f}x, median {rtf[len(rtf) // 2]:.1f}x "
+                f"(per CPU second: min {cpu[0]:.1f}x, median {cpu[len(cpu) // 2]:.1f}x)"
+            )
         db.close()
     return 0
 

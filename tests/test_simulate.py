@@ -114,6 +114,9 @@ def test_report_json_names_its_verdict_and_first_failure(paper_report):
     d = paper_report.to_dict()
     assert d["format"] == "graspdb-sim/1" and d["works"] == (d["failure"] is None)
     assert set(d["final"]) == {"A", "B"} and d["sim_seconds"] > 0 and d["realtime_factor"] > 0
+    assert d["cpu_realtime_factor"] > 0 and d["cpu_seconds"] > 0
+    # the fine step while holding, the coarser one while nothing is held (tolerances.py)
+    assert d["timestep_s"] == pytest.approx(5e-4) and d["timestep_free_s"] == pytest.approx(1e-3)
     transfers = [s for s in d["steps"] if s.get("label") == "transfer"]
     assert transfers and all("finger_forces" in s for s in transfers)
     if d["failure"]:

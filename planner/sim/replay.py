@@ -1,6 +1,8 @@
 """Replaying a found, timed plan in MuJoCo (``simulate_plan``): the arm servoed to the
 plan's trajectory samples, the fingers closing with the gripper's force, the parts free.
 
+Steps: SIM_TIMESTEP while a part is held or the fingers move, SIM_TIMESTEP_FREE
+otherwise (graspdb/tolerances.py says why), a whole number of them per plan sample.
 Time: each move lasts as its trajectory does; between two samples (``dt`` apart) the
 servo's reference runs linearly from one to the next, with their finite-difference
 velocity as its velocity reference. A grasp, which takes no time in the format, closes
@@ -339,7 +341,7 @@ def simulate_plan(
     rp = _Replay(scene, doc, dts[0])
     fine_step = float(rp.m.opt.timestep)
     build_s = time.perf_counter() - t_build
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     steps: list[StepResult] = []
     for i, (st, P) in enumerate(zip(doc["steps"], trajs, strict=True)):
         rec = StepResult(
@@ -370,7 +372,7 @@ def simulate_plan(
     end.t1 = rp.d.time
     if not rp.unstable and rp.track.t[-1] < rp.d.time:
         rp._sample()  # the final state
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     final = {}
     for name, part in scene.parts.items():
         F = pose(doc["parts"][name]["final"], f"parts.{name}.final")
@@ -393,6 +395,7 @@ def simulate_plan(
         parts=parts,
         sim_seconds=float(rp.d.time),
         wall_seconds=wall,
+        cpu_seconds=cpu,
         build_seconds=build_s,
         failure=failure,
         target_realtime_factor=target_realtime_factor,

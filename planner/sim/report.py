@@ -174,6 +174,7 @@ class SimReport:
     build_seconds: float
     failure: FirstFailure | None
     target_realtime_factor: float | None = None
+    cpu_seconds: float | None = None  # the process's CPU time while stepping
     timestep_free: float | None = None  # [s] the step while nothing is held (``timestep``: held)
     # the parts' simulated poses over time (``PoseTrack``), for graspdb view and render
     poses: PoseTrack | None = None
@@ -185,6 +186,14 @@ class SimReport:
     @property
     def realtime_factor(self) -> float:
         return self.sim_seconds / self.wall_seconds if self.wall_seconds > 0 else math.inf
+
+    @property
+    def cpu_realtime_factor(self) -> float | None:
+        """Simulated over CPU seconds: the speed on an idle core (the wall-clock factor
+        also measures what else the machine runs)."""
+        if self.cpu_seconds is None:
+            return None
+        return self.sim_seconds / self.cpu_seconds if self.cpu_seconds > 0 else math.inf
 
     def summary(self) -> str:
         head = (
@@ -221,6 +230,10 @@ class SimReport:
             "wall_seconds": _r(self.wall_seconds),
             "build_seconds": _r(self.build_seconds),
             "realtime_factor": _r(self.realtime_factor),
+            "cpu_seconds": None if self.cpu_seconds is None else _r(self.cpu_seconds),
+            "cpu_realtime_factor": None
+            if self.cpu_realtime_factor is None
+            else _r(self.cpu_realtime_factor),
             "target_realtime_factor": self.target_realtime_factor,
             "meets_target": None
             if self.target_realtime_factor is None

@@ -11,8 +11,9 @@
 - Solver: elliptic friction cones, ``impratio`` SIM_IMPRATIO (MuJoCo Menagerie's 2F-85
   value), the implicit-in-velocity integrator (stiff servos), ``multiccd`` (on in MuJoCo
   4) so that flat faces touch at several points (a pad resists torque), island sleeping
-  (a part at rest costs nothing until something touches it), timestep SIM_TIMESTEP and
-  contacts as stiff as it allows (graspdb/tolerances.py says why).
+  (a part at rest costs nothing until something touches it), timestep SIM_TIMESTEP
+  (the replay takes SIM_TIMESTEP_FREE while nothing is held) and contacts as stiff as
+  the step allows (graspdb/tolerances.py says why).
 """
 
 from __future__ import annotations
