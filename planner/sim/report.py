@@ -198,7 +198,12 @@ class SimReport:
     def summary(self) -> str:
         head = (
             f"{self.verdict.value}: {self.sim_seconds:.2f} s simulated in "
-            f"{self.wall_seconds:.2f} s ({self.realtime_factor:.1f}x real time)"
+            f"{self.wall_seconds:.2f} s ({self.realtime_factor:.1f}x real time"
+            + (
+                f", {self.cpu_realtime_factor:.1f}x per CPU second)"
+                if self.cpu_realtime_factor is not None
+                else ")"
+            )
         )
         return head + (f"; {self.failure.text(self.steps)}" if self.failure else "")
 
