@@ -293,14 +293,16 @@ SQLITE_BUSY_TIMEOUT = 30.0
 # solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
 SIM_TIMESTEP = 0.0005
 # [s] the step while no part is held and the fingers are still (transit, approach,
-# retreat, the end's settling). What needs the fine step is a held part: its creep is
-# set by the contacts' time constant (two steps; at 0.5 ms with a 2 ms time constant the
-# paper task's L block creeps 1.6 mm, as at 1 ms), and a held part is what moves near
-# another. Unheld, the parts rest, the open fingers move at most ~0.1 m/s near them (0.1
-# mm a step, caught as a penetration), and a 2 ms time constant sinks a resting part by
-# micrometres more. (At 2 ms the bundled cup plan's insert, whose peg has crept 0.8 mm
-# in its 0.5 mm clearance, jammed where at 0.5 and 1 ms it seats: the cup had come to
-# rest 0.4 mm elsewhere. At 1 ms every verdict of 16 bench plans is the 0.5 ms one.)
+# retreat, the end's settling). What needs the fine step is a held part: its creep grows
+# with the contacts' time constant (two steps; at 0.5 ms with a 2 ms time constant the
+# paper task's L block creeps 1.6 mm, 1.8 mm at 1 ms), and a held part is what moves
+# near another. Unheld, the parts rest, the open fingers move at most ~0.1 m/s near them
+# (0.1 mm a step, caught as a penetration), and a 2 ms time constant sinks a resting
+# part by micrometres more. Verdicts on marginal plans hang on such micrometres: of 16
+# bench plans (seed 1) 14 keep their all-0.5 ms verdict at 1 ms, and two whose insert
+# jammed there (the cup's peg crept 0.8 mm in its 0.5 mm clearance; the slider slides
+# flush along the channel's floor) seat, their base having come to rest 0.04-0.4 mm
+# elsewhere; at 2 ms the bundled cup plan went the other way.
 SIM_TIMESTEP_FREE = 0.001
 # [s] contact and equality stiffness: the time constant of their soft constraint, two
 # timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
