@@ -301,8 +301,8 @@ SIM_TIMESTEP = 0.0005
 # part by micrometres more. Verdicts on marginal plans hang on such micrometres: of 16
 # bench plans (seed 1) 14 keep their all-0.5 ms verdict at 1 ms, and two whose insert
 # jammed there (the cup's peg crept 0.8 mm in its 0.5 mm clearance; the slider slides
-# flush along the channel's floor) seat, their base having come to rest 0.04-0.4 mm
-# elsewhere; at 2 ms the bundled cup plan went the other way.
+# flush along the channel's floor) seat, their base having come to rest about 0.04 mm
+# (and 0.05 degrees) elsewhere; at 2 ms the bundled cup plan went the other way.
 SIM_TIMESTEP_FREE = 0.001
 # [s] contact and equality stiffness: the time constant of their soft constraint, two
 # timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
