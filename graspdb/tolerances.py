@@ -290,7 +290,10 @@ SQLITE_BUSY_TIMEOUT = 30.0
 # two steps, MuJoCo's stability limit). What sets the step is grip creep: MuJoCo's soft
 # contacts let a held part creep along the pads by about 1.6 mm over the paper task's
 # 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
-# solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
+# solver, solimp, condim and the integrator), which failed five of the six bundled Panda
+# pairs at 1 ms. It goes with the hand's turning rate times its speed (a transfer played
+# twice as slowly creeps half as far): friction is a velocity constraint with no anchor,
+# held back only by its damping (the time constant).
 SIM_TIMESTEP = 0.0005
 # [s] the step while no part is held and the fingers are still (transit, approach,
 # retreat, the end's settling). What needs the fine step is a held part: its creep grows
