@@ -28,11 +28,11 @@ import mujoco
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.errors import PlanningError
 from graspdb.gripper import load_gripper
 from graspdb.store import Database
 from planner.robots import robot_spec
 from planner.sim.measure import body_pose, deviation, finger_forces
+from planner.sim.plansteps import SimulationError, trajectories
 from planner.sim.report import (
     Deviation,
     Failure,
@@ -44,42 +44,9 @@ from planner.sim.report import (
     Thresholds,
 )
 from planner.sim.scene import Scene, build_scene
-from planner.viz.planfile import PlanFileError, pose, require_found
+from planner.viz.planfile import PlanFileError, pose
 
 _BAD = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS)
-
-
-class SimulationError(PlanningError):
-    """A plan that cannot be replayed (no trajectories, malformed steps)."""
-
-
-def _trajectories(doc: dict, where: str) -> list[np.ndarray | None]:
-    """Each step's trajectory positions (m, 7) (None for grasps and releases)."""
-    require_found(doc, "motion to simulate", where)
-    steps = doc.get("steps")
-    if not isinstance(steps, list) or not steps:
-        raise SimulationError(f"{where}: the plan has no steps")
-    out = []
-    for i, st in enumerate(steps):
-        kind = st.get("type") if isinstance(st, dict) else None
-        if kind in ("grasp", "release"):
-            if st.get("part") not in doc["parts"] or "finger" not in st:
-                raise SimulationError(f"{where}: step {i} ({kind}) names no known part or finger")
-            out.append(None)
-            continue
-        if kind != "move":
-            raise SimulationError(f"{where}: step {i} is not a move, grasp or release")
-        tr = st.get("trajectory")
-        if not isinstance(tr, dict) or "positions" not in tr or "dt" not in tr:
-            raise SimulationError(
-                f"{where}: step {i} ({st.get('label')}) has no trajectory: only timed plans "
-                "can be simulated (graspdb plan times every plan it finds)"
-            )
-        P = np.asarray(tr["positions"], dtype=float)
-        if P.ndim != 2 or P.shape[1] != 7 or len(P) < 2 or not np.isfinite(P).all():
-            raise SimulationError(f"{where}: step {i}: trajectory.positions is not (m >= 2, 7)")
-        out.append(P)
-    return out
 
 
 class _Replay:
@@ -327,7 +294,7 @@ def simulate_plan(
     found or not timed; TaskError for an unknown robot. MuJoCo is deterministic: ``seed``
     is recorded, nothing is drawn."""
     th = thresholds or Thresholds(tol.SIM_POS_TOL, tol.SIM_ANG_TOL)
-    trajs = _trajectories(doc, where)
+    trajs = trajectories(doc, where)
     threaded = [n for n, p in doc["task"].get("parts", {}).items() if "screw" in p]
     if threaded:  # the pieces overlap on the helix by the thread's depth: no physics there
         raise SimulationError(
