@@ -290,8 +290,23 @@ SQLITE_BUSY_TIMEOUT = 30.0
 # two steps, MuJoCo's stability limit). What sets the step is grip creep: MuJoCo's soft
 # contacts let a held part creep along the pads by about 1.6 mm over the paper task's
 # 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
-# solver and solimp), which failed five of the six bundled Panda pairs at 1 ms.
+# solver, solimp, condim and the integrator), which failed five of the six bundled Panda
+# pairs at 1 ms. It goes with the hand's turning rate times its speed (a transfer played
+# twice as slowly creeps half as far): friction is a velocity constraint with no anchor,
+# held back only by its damping (the time constant).
 SIM_TIMESTEP = 0.0005
+# [s] the step while no part is held and the fingers are still (transit, approach,
+# retreat, the end's settling). What needs the fine step is a held part: its creep grows
+# with the contacts' time constant (two steps; at 0.5 ms with a 2 ms time constant the
+# paper task's L block creeps 1.6 mm, 1.8 mm at 1 ms), and a held part is what moves
+# near another. Unheld, the parts rest, the open fingers move at most ~0.1 m/s near them
+# (0.1 mm a step, caught as a penetration), and a 2 ms time constant sinks a resting
+# part by micrometres more. Verdicts on marginal plans hang on such micrometres: of 16
+# bench plans (seed 1) 14 keep their all-0.5 ms verdict at 1 ms, and two whose insert
+# jammed there (the cup's peg crept 0.8 mm in its 0.5 mm clearance; the slider slides
+# flush along the channel's floor) seat, their base having come to rest about 0.04 mm
+# (and 0.05 degrees) elsewhere; at 2 ms the bundled cup plan went the other way.
+SIM_TIMESTEP_FREE = 0.001
 # [s] contact and equality stiffness: the time constant of their soft constraint, two
 # timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
 # coupling by centimetres), with impedance SIM_SOLIMP (MuJoCo's default 0.9 0.95 0.001).
