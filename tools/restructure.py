@@ -153,6 +153,8 @@ MOVES = {
     "graspdb/screw_sweep.py": "graspdb/geometry/screw_sweep.py",
     "graspdb/screw.py": "graspdb/parts/screw.py",
     "graspdb/localpool.py": "graspdb/build/localpool.py",
+    "graspdb/screw_removal.py": "graspdb/sequences/screw_removal.py",
+    "planner/screw_moves.py": "planner/world/screw_moves.py",
 }
 
 # Data directories: each moves with the module that finds it next to itself.
