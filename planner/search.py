@@ -395,6 +395,8 @@ def ungraspable_parts(ctx: Context, problem: Problem) -> list[Attempt]:
     when the part is graspable)."""
     out = []
     w = ctx.world
+    if w.held is not None:  # a level cut by its time share can stop with a part in hand
+        w.detach(w.held)
     for part in problem.parts.values():
         others = [o for o in problem.parts.values() if o is not part]
         for o in others:

@@ -3,18 +3,23 @@ candidates and yaws, pruning and re-search, deferral of timed-out motions, cause
 
 from __future__ import annotations
 
+import shutil
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
+from graspdb.store import Database
+from graspdb.task import load_task
 from planner.context import Clock, Options
 from planner.outcome import Attempt, Stage, cause_counts
 from planner.part_circles import Failed
 from planner.part_planner import Cause, PartFailure, PartPlanner
+from planner.problem import load_problem
 from planner.regrasp import Circle, Layer, MotionFailed
-from planner.search import candidate_loop
+from planner.search import candidate_loop, setup, ungraspable_parts
+from tests.conftest import TASKS, TEST_DB
 
 
 def _attempt(idx, yaw, found):
@@ -264,3 +269,17 @@ def test_the_infeasible_summary_lists_causes_then_online_candidates_first():
         assert lines[3] == "candidates:" and lines[4] == "  online 0: no path"
         assert lines[15] == "  offline 0: rejected"
         assert lines[-1] == "  ... and 2 more (see search.candidates in the plan)"
+
+
+def test_a_level_cut_with_a_part_in_hand_does_not_break_the_next_one(tmp_path):
+    """A widening level stopped by its time share can leave the world holding a part;
+    the next level's grasp check starts from the empty hand (it raised "part 'B' is
+    held", a 500 of the service under a short time limit)."""
+    shutil.copy(TEST_DB, tmp_path / "db.sqlite")
+    with Database(tmp_path / "db.sqlite") as db:
+        problem = load_problem(db, load_task(TASKS / "paper.toml"))
+    ctx = setup(problem, Options(seed=1))
+    ctx.world.attach("B", np.eye(4))
+    assert ctx.world.held == "B"
+    assert ungraspable_parts(ctx, problem) == []  # both parts graspable where they lie
+    assert ctx.world.held is None
