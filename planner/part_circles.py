@@ -21,7 +21,7 @@ from graspdb import tolerances as tol
 from graspdb.hand import hand_min_z, open_finger
 from graspdb.task import resting_error
 from graspdb.transforms import rot_z, translation
-from planner.regrasp import Circle, Layer, prioritise, reachable
+from planner.regrasp import Circle, Layer, by_chain, chain_costs, prioritise, reachable
 
 FAR = translation(0.0, 0.0, -100.0)  # [m] a pose no robot link reaches: "out of the way"
 
@@ -88,9 +88,12 @@ class PartCircles:
         """The graph's circles. Each offers its grasps best first, but those that could
         join it to the other end come first: the initial pose's that are also goal grasps,
         the goal's that are also initial grasps, a placement's that are either (taking
-        turns). Only the first ``per_circle`` of a circle are nodes until it is evaluated,
-        so a graph of the best grasps alone could miss every connection (a peg whose best
-        grasps are at its middle, inserted holding its top)."""
+        turns). Before all of them, the grasps on the chains with the fewest regrasps over
+        the stored model (``chain_costs``: every offered grasp taken as valid). Only the
+        first ``per_circle`` of a circle are nodes until it is evaluated, so a graph of
+        the best grasps alone could miss every connection (a peg whose best grasps are
+        at its middle, inserted holding its top; a peg upside down, turned over through
+        a placement on its side by two of its few grasps off the middle of a face)."""
         ctx, part = self.ctx, self.part
         all_g = np.arange(len(part.grasps), dtype=np.int64)
         init_pose = ctx.world.part_pose(part.name)
@@ -98,7 +101,9 @@ class PartCircles:
         gc = np.asarray(self.goal.grasps, dtype=np.int64)  # filtered offline for this goal
         gc = gc[reachable(self.goal.pose @ self.hand_in_part[gc], ctx.robot)]
         ends = [set(init.tolist()), set(gc.tolist())]
-        out = [Circle("init", Layer.INIT, init_pose, prioritise(init, self.quality, ends[1]))]
+        self._chain = chain_costs(init, gc, part.placements.grasps, len(part.grasps))
+        order = self._by_chain(Layer.INIT, None, prioritise(init, self.quality, ends[1]))
+        out = [Circle("init", Layer.INIT, init_pose, order)]
         x0, y0 = init_pose[0, 3], init_pose[1, 3]
         R = ctx.options.rotations
         # the initial xy, then (when the search widens) spots elsewhere on the table
@@ -113,13 +118,14 @@ class PartCircles:
             # (stored; yaw does not change that). Stability on this table and overlaps are
             # checked when the search first reaches the circle.
             cands = prioritise(part.placements.grasps[p], self.quality, ends)
+            cands = self._by_chain(Layer.MIDDLE, p, cands)
             for tag, x, y in spots:
                 for k in range(R):
                     yaw = 2 * math.pi * k / R
                     pose = translation(x, y, self.table.height) @ rot_z(yaw)
                     pose = pose @ part.placements.part_in_table[p]
                     out.append(Circle(f"{tag}p{p}y{k}", Layer.MIDDLE, pose, cands, p, yaw))
-        goal = prioritise(gc, self.quality, ends[0])
+        goal = self._by_chain(Layer.GOAL, None, prioritise(gc, self.quality, ends[0]))
         out.append(Circle("goal", Layer.GOAL, self.goal.pose, goal))
         if self.shared is not None:
             for i, c in enumerate(out):
@@ -127,6 +133,24 @@ class PartCircles:
                 if c.layer is not Layer.GOAL and old is not None and old.evaluated:
                     out[i] = old
         return out
+
+    def _by_chain(self, layer: Layer, placement: int | None, order: np.ndarray) -> np.ndarray:
+        """``order`` with the grasps on the fewest-regrasp chains through this circle
+        first (``chain_costs`` of the last ``circles``; the given order otherwise)."""
+        chain = self._chain
+        if chain is None or not len(order):
+            return order
+        from_init, to_goal = chain
+        if layer is Layer.INIT:
+            return by_chain(order, to_goal)
+        if layer is Layer.GOAL:
+            return by_chain(order, from_init)
+        here = np.asarray(self.part.placements.grasps[placement], dtype=np.int64)
+        if not len(here):
+            return order
+        # taken up here after from_init[g] regrasps, or put down here holding g
+        cost = np.minimum(from_init + 1 + to_goal[here].min(), from_init[here].min() + 1 + to_goal)
+        return by_chain(order, cost)
 
     def evaluate(self, c: Circle, batch: int = tol.EVAL_BATCH) -> bool:
         """IK (collision-free, hand open, the part in place) and the closing fingers for
@@ -147,7 +171,9 @@ class PartCircles:
             cands = c.candidates
             if c.layer is Layer.MIDDLE:
                 cands = cands[reachable(c.pose @ self.hand_in_part[cands], ctx.robot)]
-            c.order = prioritise(cands, self.quality, preferred)
+            c.order = self._by_chain(
+                c.layer, c.placement, prioritise(cands, self.quality, preferred)
+            )
         here = ctx.world.part_pose(part.name)
         ctx.world.set_part_pose(part.name, c.pose)
         seed = next(reversed(c.valid.values())) if c.valid else ctx.start

@@ -118,6 +118,7 @@ class PartPlanner(PartCircles, PartMotions):
         self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
         self.hopeless_proven = False  # what the last ``hopeless`` that held rested on
         self.narrow: float | None = None  # a grasp failed: the hand left this narrow
+        self._chain: tuple[np.ndarray, np.ndarray] | None = None  # set by ``circles``
 
     def share_free(self, free: dict, movers: list[str]) -> None:
         """Share ``free`` (see _grasp_solution) for the circles other than the goal, whose

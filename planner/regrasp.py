@@ -348,6 +348,46 @@ def prioritise(
     return np.array(out, dtype=np.int64)
 
 
+def chain_costs(
+    init: np.ndarray, goal: np.ndarray, placements: list[np.ndarray], n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fewest regrasps over the stored model, every offered grasp taken as valid (no IK,
+    any yaw): ``from_init (n,)``, the regrasps from the initial pose to holding grasp g,
+    and ``to_goal (n,)``, from holding g to the goal (inf: none). ``init``, ``goal``:
+    the grasp indices usable there; ``placements``: each placement's (table-clearing)
+    grasp indices; n: the part's grasp count. A grasp g at placement p lies on a chain
+    of ``from_init[g] + 1 + to_goal[p's best]`` regrasps (or the other way round)."""
+    M = np.zeros((len(placements), n), dtype=bool)  # placement x grasp
+    for p, g in enumerate(placements):
+        M[p, np.asarray(g, dtype=np.int64)] = True
+    return _levels(init, M, n), _levels(goal, M, n)
+
+
+def _levels(ends: np.ndarray, M: np.ndarray, n: int) -> np.ndarray:
+    """(n,) regrasps from holding one of ``ends`` to holding each grasp (see chain_costs):
+    a breadth-first search over the placement x grasp incidence ``M (m, n)``."""
+    d = np.full(n, np.inf)
+    frontier = np.zeros(n, dtype=bool)
+    frontier[np.asarray(ends, dtype=np.int64)] = True
+    d[frontier] = 0.0
+    used = np.zeros(len(M), dtype=bool)
+    k = 0
+    while frontier.any() and len(M):
+        k += 1
+        enter = M[:, frontier].any(axis=1) & ~used  # placements put down in, holding one
+        used |= enter
+        frontier = M[enter].any(axis=0) & ~np.isfinite(d)  # grasps taken up there
+        d[frontier] = k
+    return d
+
+
+def by_chain(order: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """``order`` (grasp indices) stably sorted by ``cost`` (per grasp index): grasps on
+    the fewest-regrasp chains first, the given order within a cost."""
+    order = np.asarray(order, dtype=np.int64)
+    return order[np.argsort(cost[order], kind="stable")]
+
+
 def path_holds(path: list[tuple[str, int]]) -> list[tuple[int, str, str]]:
     """A node path -> holds [(grasp, from circle, to circle)]; consecutive holds are
     joined by a regrasp in the circle where one ends and the next starts."""
@@ -367,6 +407,8 @@ def path_holds(path: list[tuple[str, int]]) -> list[tuple[int, str, str]]:
 
 __all__ = [
     "Circle",
+    "by_chain",
+    "chain_costs",
     "Layer",
     "MotionFailed",
     "RegraspGraph",

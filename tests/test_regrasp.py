@@ -13,6 +13,8 @@ from planner.regrasp import (
     Circle,
     Layer,
     RegraspGraph,
+    by_chain,
+    chain_costs,
     path_cost,
     path_holds,
     prioritise,
@@ -121,6 +123,32 @@ def test_prioritise_takes_turns_between_preferred_circles():
     order = prioritise(np.arange(6), q, [{4, 5}, {2, 3}])
     assert order.tolist() == [4, 2, 5, 3, 0, 1]
     assert prioritise(np.array([3, 1, 2]), q, set()).tolist() == [1, 2, 3]
+
+
+def test_chain_costs_count_the_fewest_regrasps_over_the_model():
+    # init {0}; placements {0, 1}, {1, 2}, {2, 3}; goal {3}: 0 -> 1 -> 2 -> 3 is three
+    # regrasps; grasp 4 is in no placement, grasp 5 only where nothing joins it
+    places = [np.array([0, 1]), np.array([1, 2]), np.array([2, 3]), np.array([5])]
+    from_init, to_goal = chain_costs(np.array([0]), np.array([3]), places, 6)
+    assert from_init.tolist() == [0, 1, 2, 3, np.inf, np.inf]
+    assert to_goal.tolist() == [3, 2, 1, 0, np.inf, np.inf]
+    assert by_chain(np.array([4, 5, 2, 0, 1]), to_goal).tolist() == [2, 1, 0, 4, 5]
+
+
+def test_the_chain_grasps_first_keep_a_capped_graph_connected():
+    # the initial pose's best grasps 0-3 are in no placement: its only way on is 8, put
+    # down in the one placement, where the goal's grasps can be taken up; a cap of 4
+    # grasps a circle leaves 8 out unless the chain grasps come first
+    q = np.linspace(1.0, 0.1, 10)
+    init, mid, goal = np.array([0, 1, 2, 3, 8]), np.arange(4, 10), np.array([4, 5, 6, 7, 9])
+    ends = [set(init.tolist()), set(goal.tolist())]
+    plain = circles(init, [prioritise(mid, q, ends)], goal)
+    assert RegraspGraph(plain, q, 4).shortest() is None
+    from_init, to_goal = chain_costs(init, goal, [mid], 10)
+    at_mid = np.minimum(from_init + 1 + to_goal[mid].min(), from_init[mid].min() + 1 + to_goal)
+    cs = circles(by_chain(init, to_goal), [by_chain(prioritise(mid, q, ends), at_mid)], goal)
+    path = RegraspGraph(cs, q, 4).shortest()
+    assert path_holds(path) == [(8, "init", "m0"), (4, "m0", "goal")]
 
 
 def test_reachable_uses_the_robots_shoulder_and_reach():
