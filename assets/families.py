@@ -19,7 +19,11 @@ Families (``FAMILIES``):
   one socket in three thinner than 10 mm; some with two faces missing (open edges) or a
   tab overlapping the socket's wall without a boolean (crossing faces), some with the
   plug 0.05 mm below the table when assembled (a CAD file's contact).
-- ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
+- ``pin_lying``: a round pin lying on the table, to be picked and put in a socket: 5-8 mm
+  across where the task's gripper can pinch a 5 mm pin lying down (the Panda), else from
+  the smallest it can pinch plus PINCH_MARGIN a side (``pin_radii``; the 2F-85's
+  fingertips reach 4.5 mm past its pads, so it pinches a lying pin 13.2 mm across or
+  more: ``family_parts.lying_pinch_radius``). A thinner one cannot be stood up by it.
 
 Every plug and peg is long enough to be stood up from lying by the task's gripper
 (``min_plug_length``: Panda 38.6 mm, 2F-85 44 mm): a shorter one lying on its side can
@@ -50,6 +54,7 @@ from assets.family_parts import (
     assembly_circle,
     box,
     crossing_tab,
+    lying_pinch_radius,
     open_edges,
     place,
     polygon,
@@ -77,6 +82,11 @@ UPRIGHT_MARGIN = 0.005
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
 CLEARANCE = (0.05e-3, 0.5e-3)  # [m] radial / per-side clearance of a fit
+PIN_RADIUS = (0.0025, 0.004)  # [m] a lying pin's radius, where the gripper pinches it ...
+# [m] ... else from the gripper's smallest lying pinch radius plus this (room for the
+# polygon's facets and for contacts a few degrees off the horizontal diameter: a 3.75
+# degree roll lowers the 2F-85's fingertip 0.7 mm), over the same span
+PINCH_MARGIN = 0.001
 PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
 CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
 # round sections' tessellations, CAD-like; the test suite draws coarser ones (check-plan's
@@ -117,6 +127,15 @@ class FamilyTask:
 def min_plug_length(robot: str) -> float:
     """[m] the shortest plug or peg the generator makes for ``robot`` (UPRIGHT_MARGIN)."""
     return upright_hold(robot) + UPRIGHT_MARGIN
+
+
+def pin_radii(robot: str) -> tuple[float, float]:
+    """[m] the radii a lying pin is drawn from for ``robot``: PIN_RADIUS where its gripper
+    pinches that thin a pin lying down, else PIN_RADIUS's span from its smallest lying
+    pinch radius (``lying_pinch_radius``) plus PINCH_MARGIN."""
+    lo, hi = PIN_RADIUS
+    r = lying_pinch_radius(robot)
+    return (lo, hi) if r <= lo else (r + PINCH_MARGIN, r + PINCH_MARGIN + hi - lo)
 
 
 def _loguniform(rng, lo: float, hi: float) -> float:
@@ -186,7 +205,7 @@ def _plug_socket(
     wide = in_place and index % 2 == 1
     thin = index % 3 == 0 and not pin
     height = rng.uniform(0.006, 0.0095) if thin or wide else rng.uniform(0.012, 0.03)
-    plug = rng.uniform(0.0025, 0.004) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
+    plug = rng.uniform(*pin_radii(robot)) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
     outer = 0.045 if wide else min(0.034, plug + c + rng.uniform(0.005, 0.015))
     outer_shape = "round" if wide else str(rng.choice(["round", "square"]))
     floor = rng.uniform(0.002, min(0.004, height - 0.003))
@@ -277,6 +296,12 @@ def gen_fit(
         + ("; it is there already" if in_place else f", {2 * params['outer'] * 1e3:.0f} mm across")
         + f"; the plug is {params['plug_length'] * 1e3:.0f} mm long, so it can be stood up "
         f"from lying (held horizontally {upright_hold(robot) * 1e3:.0f} mm up or higher)"
+        + (
+            f"; lying, it is pinched with the hand clear of the table (this gripper: "
+            f"{2 * lying_pinch_radius(robot) * 1e3:.1f} mm across or more)"
+            if pin
+            else ""
+        )
         + "; every spot is in the arm's reach"
     )
     meshes = {files["socket"]: broken if broken is not None else sock, files["plug"]: plug}

@@ -27,6 +27,8 @@ from planner.robots import robot_spec
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
 TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
 SEPARATION = 0.04  # [m] between footprints (parts and the assembly), room for the fingers
+STEP_PINCH = 1e-4  # [m] radius steps of ``lying_pinch_radius``
+PINCH_PITCHES = np.radians(np.arange(-30.0, 31.0, 5.0))  # [rad] approach pitched along the pin
 
 
 # -- solids ----------------------------------------------------------------------------
@@ -165,3 +167,37 @@ def upright_hold(robot: str, finger: float = 0.004) -> float:
         H[k, :3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]) @ base
         H[k, :3, 3] = -H[k, :3, :3] @ pc  # the pads' midpoint at the origin
     return float(-g.min_z(H, finger).max()) + tol.TABLE_CLEARANCE
+
+
+@functools.cache
+def lying_pinch_radius(robot: str) -> float:
+    """[m] the smallest radius (on STEP_PINCH steps) of a round pin lying on the table
+    whose sides the robot's gripper can pinch with its hand TABLE_CLEARANCE above the
+    table: the contacts at the height of the pin's axis (its radius), the closing axis
+    horizontal, the approach straight down or pitched along the pin (PINCH_PITCHES), the
+    contacts anywhere along the pads (``pad_reach``, PAD_EDGE_MARGIN inside their ends),
+    the hand closed on the pin and open by JAW_CLEARANCE. No other grasp of a lying pin
+    can stand it up (one on its end faces closes along its axis, which then stands
+    vertical), so a thinner lying pin cannot be inserted upright by this gripper
+    (``assets/families.py`` draws pins from ``pin_radii``)."""
+    g = load_gripper(robot_spec(robot).gripper)
+    A = np.asarray(g.hand_axes)  # columns: the grasp frame's x, closing, approach
+    for r in np.arange(STEP_PINCH, g.max_finger, STEP_PINCH):
+        r = float(r)
+        reach = float(g.pad_reach(r)) - tol.PAD_EDGE_MARGIN
+        mids = np.asarray(g.pad_center(r))[None] + np.outer(np.linspace(0, reach, 5), [0, 0, 1])
+        H = []
+        for p in PINCH_PITCHES:
+            close = np.array([1.0, 0.0, 0.0])  # across the pin, which lies along world y
+            approach = np.array([0.0, math.sin(p), -math.cos(p)])
+            R = np.c_[np.cross(close, approach), close, approach] @ A.T  # the hand in the world
+            for m in mids:
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R, -R @ m + [0.0, 0.0, r]  # contacts' midpoint at r
+                H.append(T)
+        H = np.array(H)
+        opened = min(r + tol.JAW_CLEARANCE, g.max_finger)
+        z = np.minimum(g.min_z(H, r), g.min_z(H, opened))
+        if z.max() >= tol.TABLE_CLEARANCE - 1e-9:  # a nanometre for rounding
+            return r
+    return math.inf

@@ -58,7 +58,7 @@ OK = CandidateStatus.OK
 class SequenceCause(StrEnum):
     """Why an assembly (or one way of building it) has no plan, besides a part's own."""
 
-    NO_STANCE = "the assembly stands on the table in no stance"
+    NO_STANCE = "the assembly does not stand on the table in this stance"
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
     GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"

@@ -18,8 +18,18 @@ import numpy as np
 import pytest
 import trimesh
 
-from assets.families import FAMILIES, JAW_MAX, generate, min_plug_length, sample
-from assets.family_parts import upright_hold
+from assets.families import (
+    FAMILIES,
+    JAW_MAX,
+    PIN_RADIUS,
+    PINCH_MARGIN,
+    ROBOTS,
+    generate,
+    min_plug_length,
+    pin_radii,
+    sample,
+)
+from assets.family_parts import lying_pinch_radius, upright_hold
 from assets.random_tasks import REACH
 from bench.family_harness import run_tasks
 from graspdb.support import resting_error
@@ -127,7 +137,21 @@ def test_round_sections_are_finely_tessellated_and_sockets_thin_ones_too(generat
     assert any(ft.params["through"] for ft in fits) and not all(ft.params["through"] for ft in fits)
     assert any(ft.params["socket_height"] < 0.01 for ft in fits)
     pins = [generated["pin_lying", i] for i in INDICES]
-    assert all(0.005 <= 2 * ft.params["plug"] <= 0.008 for ft in pins)
+    assert {ft.robot for ft in pins} == set(ROBOTS)  # both robots' ranges are drawn
+    for ft in pins:
+        lo, hi = pin_radii(ft.robot)
+        assert lo <= ft.params["plug"] <= hi, ft.name
+
+
+def test_lying_pins_are_drawn_as_thin_as_the_tasks_gripper_can_pinch():
+    """5-8 mm across where the gripper pinches a 5 mm pin lying down (the Panda's pads
+    reach their fingertips' ends); the 2F-85's fingertips reach 4.5 mm past its pads,
+    so with the hand 2 mm above the table it pinches a lying pin from 13.2 mm across
+    (its grasps: none of a 12.2 mm pin lying down clears the table, 10 of a 15.2 mm)."""
+    assert pin_radii("panda") == PIN_RADIUS and lying_pinch_radius("panda") <= PIN_RADIUS[0]
+    r = lying_pinch_radius("gen3_robotiq_2f85")
+    assert r > PIN_RADIUS[1]  # no 5-8 mm pin lying down is pinched clear of the table
+    assert pin_radii("gen3_robotiq_2f85") == pytest.approx((r + PINCH_MARGIN, r + 0.0025))
 
 
 def test_initial_poses_rest_stably_on_the_table(generated):
