@@ -25,11 +25,14 @@ Families (``FAMILIES``):
   fingertips reach 4.5 mm past its pads, so it pinches a lying pin 13.2 mm across or
   more: ``family_parts.lying_pinch_radius``). A thinner one cannot be stood up by it.
 
-Every plug and peg is long enough to be stood up from lying by the task's gripper
-(``min_plug_length``: Panda 38.6 mm, 2F-85 44 mm): a shorter one lying on its side can
-be pinched where it lies but cannot be turned upright by pick and place (held along
-its axis from above, it stands only where the hand, now horizontal, clears the table),
-so such a task would be infeasible, not feasible by construction.
+Every plug and peg is long enough to be stood up from lying by the task's robot
+(``min_plug_length``: Panda 50.9 mm, Gen3 with the 2F-85 44.1 mm): a shorter one lying
+on its side can be pinched where it lies but cannot be turned upright by pick and place
+(held along its axis from above, it stands only where the hand, now horizontal, and the
+wrist clear the table), so such a task would be infeasible, not feasible by
+construction. For the same reason a socket or a plate starts upright, or on a side at
+least that tall (``turnable``): one upside down, or a thin one on its edge, cannot be
+turned over.
 - ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
   one in two too wide for the jaws (90 mm), so it can only stay where it is.
 - ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
@@ -127,6 +130,19 @@ class FamilyTask:
 def min_plug_length(robot: str) -> float:
     """[m] the shortest plug or peg the generator makes for ``robot`` (UPRIGHT_MARGIN)."""
     return upright_hold(robot) + UPRIGHT_MARGIN
+
+
+def turnable(mesh: trimesh.Trimesh, poses: np.ndarray, robot: str) -> np.ndarray:
+    """The rest poses (k, 4, 4) of a socket or plate from which ``robot`` can put it
+    upright (its z up, how it is assembled): upright already, or standing at least
+    ``min_plug_length`` tall, so that a horizontal hold at its top turns it over, as
+    for a lying plug. A 6 mm socket 40 mm across on its edge is neither: held
+    horizontally at its top the Panda's wrist is in the table (it needs 46 mm)."""
+    V = np.asarray(mesh.vertices)
+    keep = [
+        T for T in poses if T[2, 2] > 1 - 1e-9 or np.ptp(V @ T[2, :3]) >= min_plug_length(robot)
+    ]
+    return np.array(keep)
 
 
 def pin_radii(robot: str) -> tuple[float, float]:
@@ -263,7 +279,10 @@ def gen_fit(
     plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5)
     poses = place(
         rng,
-        {"socket": (sock, rest_poses(sock)), "plug": (plug, rest_poses(plug, lying=plug_lying))},
+        {
+            "socket": (sock, turnable(sock, rest_poses(sock), robot)),
+            "plug": (plug, rest_poses(plug, lying=plug_lying)),
+        },
         circles,
         fixed,
     )
@@ -368,7 +387,7 @@ def gen_four_copy(
         assembly_circle(at, [(plate_mesh, np.eye(4))] + [(peg, T) for T in assembled.values()])
     ]
     lying = shape == "round" and rng.random() < 0.5
-    todo = {"plate": (plate_mesh, rest_poses(plate_mesh))}
+    todo = {"plate": (plate_mesh, turnable(plate_mesh, rest_poses(plate_mesh), robot))}
     todo |= {n: (peg, rest_poses(peg, lying=lying)) for n in assembled}
     poses = place(rng, todo, circles)
     stem = f"four_copy{index:03d}"

@@ -22,7 +22,8 @@ from graspdb.gripper import load_gripper
 from graspdb.placements import stable_placements
 from graspdb.support import resting_error
 from graspdb.transforms import rot_z, translation
-from planner.robots import robot_spec
+from planner.robots import robot_for, robot_spec
+from planner.world import World
 
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
 TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
@@ -151,13 +152,18 @@ def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray,
 
 @functools.cache
 def upright_hold(robot: str, finger: float = 0.004) -> float:
-    """[m] the lowest height above the table at which the robot's gripper can hold a part
-    standing upright with its approach horizontal (the best roll about the approach,
-    the pads at ``finger``, the open hand TABLE_CLEARANCE above the table). A part lying
-    down is stood up by such a grasp (taken from above where it lies, the hand along
-    its axis): a lying plug shorter than this cannot be turned upright by pick and
-    place, so the generator makes lying plugs longer (``assets/families.py``)."""
-    g = load_gripper(robot_spec(robot).gripper)
+    """[m] the lowest height above the table at which the robot can hold a part standing
+    upright with its hand's approach horizontal (the best roll about the approach, the
+    pads at ``finger``): the open hand TABLE_CLEARANCE above the table, and so are the
+    links rigid with the hand (the wrist: ``World.wrist_in_table``, whatever the arm
+    does; the Panda's is 12 mm lower than its hand). A part lying down is stood up by
+    such a grasp (taken from above where it lies, the hand along its axis): a lying plug
+    shorter than this cannot be turned upright by pick and place, so the generator makes
+    lying plugs longer (``assets/families.py``), and turns only sockets at least that
+    tall over (``assets.families.turnable``)."""
+    spec = robot_spec(robot)
+    g = load_gripper(spec.gripper)
+    world = World(robot_for(spec, np.eye(4)), TABLE["center"], TABLE["size"], TABLE["height"])
     pc = np.asarray(g.pad_center(finger), dtype=float)
     rolls = np.linspace(0.0, 2 * math.pi, 72, endpoint=False)
     base = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # hand z -> +x
@@ -165,8 +171,19 @@ def upright_hold(robot: str, finger: float = 0.004) -> float:
     for k, a in enumerate(rolls):
         c, s = math.cos(a), math.sin(a)
         H[k, :3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]) @ base
-        H[k, :3, 3] = -H[k, :3, :3] @ pc  # the pads' midpoint at the origin
-    return float(-g.min_z(H, finger).max()) + tol.TABLE_CLEARANCE
+        # the pads' midpoint above the table's centre (its edges far from the wrist)
+        H[k, :3, 3] = -H[k, :3, :3] @ pc + [*TABLE["center"], TABLE["height"]]
+    lo = -g.min_z(H, finger) + tol.TABLE_CLEARANCE  # (72,) the hand's, per roll
+    # the wrist's, per roll, by bisection on the height (it clears above some height)
+    clear = world.contact_tol + tol.TABLE_CLEARANCE  # wrist_in_table's margin for 2 mm
+    a, b = np.zeros(len(rolls)), np.full(len(rolls), 0.3)
+    for _ in range(30):
+        mid = (a + b) / 2
+        Hm = H.copy()
+        Hm[:, 2, 3] += mid
+        hit = world.wrist_in_table(Hm, margin=clear)
+        a, b = np.where(hit, mid, a), np.where(hit, b, mid)
+    return float(np.maximum(lo, b).min())
 
 
 @functools.cache

@@ -143,6 +143,9 @@ class Context:
     # (part name, pose bytes) -> its grasps whose open hand clears the table there and are
     # in reach (PartPlanner._usable: the same initial pose in every attempt)
     usable: dict = field(default_factory=dict)
+    # (attempt key, yaw) tried at an earlier widening level without a plan: the next
+    # level tries its other yaws first (planner.widening.untried_first)
+    tried_yaws: set = field(default_factory=set)
     # Options.verify's verdicts, in order (the plan's search.simulation), and by steps' hash
     verdicts: list = field(default_factory=list)
     verdicts_seen: dict = field(default_factory=dict)

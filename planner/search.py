@@ -50,7 +50,7 @@ from planner.problem import Problem, load_problem
 from planner.regrasp import MotionFailed, path_cost
 from planner.robots import robot_for
 from planner.verify import record, verified
-from planner.widening import widened
+from planner.widening import note_tried, untried_first, widened
 from planner.world import Overlap, World
 
 if TYPE_CHECKING:  # the N-part problem's module imports this one's setup
@@ -455,7 +455,18 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
 
     def yaws_for(idx, cand):
         base, other = (problem.parts[n] for n in _roles(problem, cand))
-        return yaw_order(ctx, problem.task, cand, base, other)
+        yaws, why = yaw_order(ctx, problem.task, cand, base, other)
+        return untried_first(ctx, ("candidate", idx), yaws), why
+
+    def try_one(idx, cand, yaw):
+        out = verified(
+            ctx,
+            attempt_widened(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
+            lambda r: document(ctx, problem, r),
+        )
+        if not out.found:
+            note_tried(ctx, ("candidate", idx), yaw)
+        return out
 
     def rejected(idx, cand, why):
         part, text = why
@@ -476,11 +487,7 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
     attempts += candidate_loop(
         accepted,
         yaws_for,
-        lambda idx, cand, yaw: verified(
-            ctx,
-            attempt_widened(ctx, problem, cand, yaw, _label(problem, cand, idx, yaw)),
-            lambda r: document(ctx, problem, r),
-        ),
+        try_one,
         best=ctx.options.best,
         expired=ctx.clock.expired,
         max_attempts=None if m is None else max(0, m - n_placed),

@@ -50,7 +50,7 @@ from planner.plan import StepRecorder
 from planner.regrasp import MotionFailed, path_cost, reachable
 from planner.sequence_problem import SequenceProblem
 from planner.verify import verified
-from planner.widening import widened
+from planner.widening import note_tried, untried_first, widened
 
 OK = CandidateStatus.OK
 
@@ -365,6 +365,7 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
             if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
                 break
             yaws, why = yaw_order(ctx, problem, st, b, k)
+            yaws = untried_first(ctx, ("stance", st.idx, b, k), yaws)
             if not yaws:
                 name = problem.order[b]
                 attempts.append(
@@ -379,7 +380,10 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
                     and tries[0] >= ctx.options.max_candidates
                 ):
                     break
-                attempts.extend(_one(ctx, problem, st, b, k, yaw, tries))
+                out = _one(ctx, problem, st, b, k, yaw, tries)
+                if not any(a.found for a in out):
+                    note_tried(ctx, ("stance", st.idx, b, k), yaw)
+                attempts.extend(out)
     return SearchResult(attempts, _stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts, tries))
 
 

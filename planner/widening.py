@@ -8,7 +8,8 @@ can (``Context.grasp_ik``) and adds intermediate placements at spots elsewhere o
 reachable table; the last level has no per-circle cap, twice the middle layer's yaws
 and IK_RESTARTS_MAX restarts. ``widened`` runs them in turn, with fresh circles (a
 level's circles differ), until a plan is found, "no plan" is shown, the time limit is
-reached, or the levels are done. Each level but the last runs on its share of the time
+reached, or the levels are done. A level tries the goal yaws the levels before it did
+not try first (``untried_first``). Each level but the last runs on its share of the time
 left (``tol.WIDEN_LEVEL_SHARE``): a level whose candidates all fail slowly does not
 spend the whole limit before the wider ones run.
 
@@ -130,6 +131,20 @@ def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResu
         ctx.options = base
     result.widening = runs if base.widen else []
     return result
+
+
+def untried_first(ctx: Context, key, yaws: list[float]) -> list[float]:
+    """``yaws`` (ranked) with those an earlier level tried for ``key`` (a candidate, a
+    stance and base) without a plan moved to the end, in their order: a yaw whose
+    motions failed slowly at one level (every goal grasp's retreat through a
+    singularity) does not take the next level's share before its new yaws are tried."""
+    done = [y for y in yaws if (key, round(y, 9)) in ctx.tried_yaws]
+    return [y for y in yaws if (key, round(y, 9)) not in ctx.tried_yaws] + done
+
+
+def note_tried(ctx: Context, key, yaw: float) -> None:
+    """Remember that ``key`` was tried at ``yaw`` without a plan (``untried_first``)."""
+    ctx.tried_yaws.add((key, round(yaw, 9)))
 
 
 def _level_clock(clock: Clock, level: int) -> Clock:

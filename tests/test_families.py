@@ -174,8 +174,23 @@ def test_plugs_are_long_enough_to_be_stood_up_by_the_tasks_gripper(generated):
         for name in data["parts"]:
             if name == "plug" or name.startswith("peg"):
                 length = float(np.ptp(np.asarray(meshes[name].vertices)[:, 2]))
-                assert length >= min_plug_length(ft.robot) - 1e-9, (ft.name, length)
+                # STL stores float32: 4 nm at 50 mm
+                assert length >= min_plug_length(ft.robot) - 1e-8, (ft.name, length)
                 assert min_plug_length(ft.robot) > upright_hold(ft.robot) > 0.02
+
+
+def test_sockets_and_plates_start_where_they_can_be_turned_upright(generated):
+    """Upright already, or standing at least as tall as a plug must be long (held
+    horizontally at its top, the hand and the wrist clear the table): not upside down,
+    nor a thin socket on its edge."""
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        for name in ("socket", "plate"):
+            if name not in data["parts"]:
+                continue
+            T = parse_pose(data["parts"][name]["initial"], name)
+            height = np.ptp(np.asarray(meshes[name].vertices) @ T[2, :3])
+            assert T[2, 2] > 1 - 1e-9 or height >= min_plug_length(ft.robot) - 1e-8, ft.name
 
 
 def test_pins_lie_on_the_table(generated):

@@ -25,7 +25,7 @@ from planner.part_planner import Cause, Goal, PartPlanner
 from planner.problem import load_problem
 from planner.regrasp import RegraspGraph
 from planner.search import setup
-from planner.widening import level_options, widened
+from planner.widening import level_options, note_tried, untried_first, widened
 from tests.buildkit import box_stl
 from tests.conftest import TASKS, TEST_DB
 
@@ -171,6 +171,18 @@ def test_a_level_whose_time_share_runs_out_widens():
     assert seen[0][1] < seen[1][1] < seen[2][1] == 60.0 and ctx.clock.limit == 60.0
     assert result.complete is True and result.stopped is None
     assert ["time share ran out" in w["outcome"] for w in result.widening] == [1, 1, 0]
+
+
+def test_a_level_tries_the_yaws_the_levels_before_it_did_not_first():
+    """Level 0 tried yaw 0 of a candidate without a plan (every goal grasp's retreat
+    failed, slowly): level 1, with twice the yaws, tries the new ones first, then yaw 0;
+    another candidate's order is its own."""
+    ctx = SimpleNamespace(tried_yaws=set())
+    eight = [2 * np.pi * k / 8 for k in (0, 3, 1)]
+    note_tried(ctx, ("candidate", 0), eight[0])
+    sixteen = [2 * np.pi * k / 16 for k in (0, 6, 1, 2)]  # 0, 135, 22.5, 45 deg, ranked
+    assert untried_first(ctx, ("candidate", 0), sixteen) == sixteen[1:] + sixteen[:1]
+    assert untried_first(ctx, ("candidate", 1), sixteen) == sixteen
 
 
 def test_the_levels_widen_every_cap():
