@@ -145,6 +145,26 @@ def turnable(mesh: trimesh.Trimesh, poses: np.ndarray, robot: str) -> np.ndarray
     return np.array(keep)
 
 
+def pinchable_lying(shape: str, size: float, robot: str) -> bool:
+    """Whether ``robot`` pinches a plug or peg of this section (``size`` [m]: radius, or
+    half-side) lying on the table: its contacts can be as high as a pin's it pinches
+    (``pin_radii``): the axis of a round one, the top edge of a square one's side."""
+    return (size if shape == "round" else 2 * size) >= pin_radii(robot)[0] - 1e-12
+
+
+def plug_poses(mesh, shape: str, size: float, robot: str, lying: bool) -> np.ndarray:
+    """A plug's or peg's rest poses (k, 4, 4): lying on its side (``lying``, a round
+    one), or its stable placements from which it can be inserted: upright, and where it
+    lies pinchable (``pinchable_lying``) a square one on a side or upside down (turned
+    over through a placement on its side). Not a round one upside down: it has no stable
+    placement on its side to be turned over through (a 64-128-gon's facets are too
+    narrow), and one pick turns it over only if held horizontally at both ends."""
+    if lying:
+        return rest_poses(mesh, lying=True)
+    turn = shape == "square" and pinchable_lying(shape, size, robot)
+    return np.array([T for T in rest_poses(mesh) if T[2, 2] > 1 - 1e-9 or turn])
+
+
 def pin_radii(robot: str) -> tuple[float, float]:
     """[m] the radii a lying pin is drawn from for ``robot``: PIN_RADIUS where its gripper
     pinches that thin a pin lying down, else PIN_RADIUS's span from its smallest lying
@@ -276,12 +296,13 @@ def gen_fit(
     fixed = {}
     if in_place:
         fixed["socket"] = translation(at[0], at[1], 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
-    plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5)
+    pinch = pinchable_lying(params["shape"], params["plug"], robot)
+    plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5 and pinch)
     poses = place(
         rng,
         {
             "socket": (sock, turnable(sock, rest_poses(sock), robot)),
-            "plug": (plug, rest_poses(plug, lying=plug_lying)),
+            "plug": (plug, plug_poses(plug, params["shape"], params["plug"], robot, plug_lying)),
         },
         circles,
         fixed,
@@ -386,9 +407,9 @@ def gen_four_copy(
     circles = [
         assembly_circle(at, [(plate_mesh, np.eye(4))] + [(peg, T) for T in assembled.values()])
     ]
-    lying = shape == "round" and rng.random() < 0.5
+    lying = shape == "round" and rng.random() < 0.5 and pinchable_lying(shape, p, robot)
     todo = {"plate": (plate_mesh, turnable(plate_mesh, rest_poses(plate_mesh), robot))}
-    todo |= {n: (peg, rest_poses(peg, lying=lying)) for n in assembled}
+    todo |= {n: (peg, plug_poses(peg, shape, p, robot, lying)) for n in assembled}
     poses = place(rng, todo, circles)
     stem = f"four_copy{index:03d}"
     files = {"plate": f"{stem}_plate.stl", "peg": f"{stem}_peg.stl"}

@@ -27,6 +27,7 @@ from assets.families import (
     generate,
     min_plug_length,
     pin_radii,
+    pinchable_lying,
     sample,
 )
 from assets.family_parts import lying_pinch_radius, upright_hold
@@ -191,6 +192,27 @@ def test_sockets_and_plates_start_where_they_can_be_turned_upright(generated):
             T = parse_pose(data["parts"][name]["initial"], name)
             height = np.ptp(np.asarray(meshes[name].vertices) @ T[2, :3])
             assert T[2, 2] > 1 - 1e-9 or height >= min_plug_length(ft.robot) - 1e-8, ft.name
+
+
+def test_plugs_and_pegs_start_where_they_can_be_inserted_from(generated):
+    """Upright, or lying (or, square, upside down) only where the task's gripper pinches
+    them lying down (the 2F-85 not below 7.6 mm, a square one's top edge); never a
+    round one upside down (no placement on its side to turn it over through)."""
+    seen = set()
+    for ft in generated.values():
+        data, _ = _load(ft)
+        for name in data["parts"]:
+            if name != "plug" and not name.startswith("peg"):
+                continue
+            up = parse_pose(data["parts"][name]["initial"], name)[2, 2]
+            if up > 1 - 1e-9:
+                continue
+            p = ft.params
+            shape, size = p["shape"], p["plug"] if "plug" in p else p["peg"]
+            assert pinchable_lying(shape, size, ft.robot), (ft.name, name, size)
+            assert shape == "square" or abs(up) < 1e-9, (ft.name, name)  # round: lying only
+            seen.add(ft.robot)
+    assert seen == set(ROBOTS)  # both robots' tasks have some
 
 
 def test_pins_lie_on_the_table(generated):
