@@ -19,13 +19,20 @@ Families (``FAMILIES``):
   one socket in three thinner than 10 mm; some with two faces missing (open edges) or a
   tab overlapping the socket's wall without a boolean (crossing faces), some with the
   plug 0.05 mm below the table when assembled (a CAD file's contact).
-- ``pin_lying``: a 5-8 mm round pin lying on the table, to be picked and put in a socket.
+- ``pin_lying``: a round pin lying on the table, to be picked and put in a socket: 5-8 mm
+  across where the task's gripper can pinch a 5 mm pin lying down (the Panda), else from
+  the smallest it can pinch plus PINCH_MARGIN a side (``pin_radii``; the 2F-85's
+  fingertips reach 4.5 mm past its pads, so it pinches a lying pin 13.2 mm across or
+  more: ``family_parts.lying_pinch_radius``). A thinner one cannot be stood up by it.
 
-Every plug and peg is long enough to be stood up from lying by the task's gripper
-(``min_plug_length``: Panda 38.6 mm, 2F-85 44 mm): a shorter one lying on its side can
-be pinched where it lies but cannot be turned upright by pick and place (held along
-its axis from above, it stands only where the hand, now horizontal, clears the table),
-so such a task would be infeasible, not feasible by construction.
+Every plug and peg is long enough to be stood up from lying by the task's robot
+(``min_plug_length``: Panda 50.9 mm, Gen3 with the 2F-85 44.1 mm): a shorter one lying
+on its side can be pinched where it lies but cannot be turned upright by pick and place
+(held along its axis from above, it stands only where the hand, now horizontal, and the
+wrist clear the table), so such a task would be infeasible, not feasible by
+construction. For the same reason a socket or a plate starts upright, or on a side at
+least that tall (``turnable``): one upside down, or a thin one on its edge, cannot be
+turned over.
 - ``base_in_place``: the socket already stands at ``assembly.at`` (upright, random yaw);
   one in two too wide for the jaws (90 mm), so it can only stay where it is.
 - ``two_copy``: two identical blocks or L's stacked (format 1, one mesh file for A and B).
@@ -50,6 +57,7 @@ from assets.family_parts import (
     assembly_circle,
     box,
     crossing_tab,
+    lying_pinch_radius,
     open_edges,
     place,
     polygon,
@@ -77,6 +85,11 @@ UPRIGHT_MARGIN = 0.005
 # Franka pad's 18.5 mm length plus the 2 mm table clearance (only for `needs`).
 CENTRE_CONTACT_MIN_Z = 0.0185 / 2 + 0.002
 CLEARANCE = (0.05e-3, 0.5e-3)  # [m] radial / per-side clearance of a fit
+PIN_RADIUS = (0.0025, 0.004)  # [m] a lying pin's radius, where the gripper pinches it ...
+# [m] ... else from the gripper's smallest lying pinch radius plus this (room for the
+# polygon's facets and for contacts a few degrees off the horizontal diameter: a 3.75
+# degree roll lowers the 2F-85's fingertip 0.7 mm), over the same span
+PINCH_MARGIN = 0.001
 PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
 CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
 # round sections' tessellations, CAD-like; the test suite draws coarser ones (check-plan's
@@ -117,6 +130,48 @@ class FamilyTask:
 def min_plug_length(robot: str) -> float:
     """[m] the shortest plug or peg the generator makes for ``robot`` (UPRIGHT_MARGIN)."""
     return upright_hold(robot) + UPRIGHT_MARGIN
+
+
+def turnable(mesh: trimesh.Trimesh, poses: np.ndarray, robot: str) -> np.ndarray:
+    """The rest poses (k, 4, 4) of a socket or plate from which ``robot`` can put it
+    upright (its z up, how it is assembled): upright already, or standing at least
+    ``min_plug_length`` tall, so that a horizontal hold at its top turns it over, as
+    for a lying plug. A 6 mm socket 40 mm across on its edge is neither: held
+    horizontally at its top the Panda's wrist is in the table (it needs 46 mm)."""
+    V = np.asarray(mesh.vertices)
+    keep = [
+        T for T in poses if T[2, 2] > 1 - 1e-9 or np.ptp(V @ T[2, :3]) >= min_plug_length(robot)
+    ]
+    return np.array(keep)
+
+
+def pinchable_lying(shape: str, size: float, robot: str) -> bool:
+    """Whether ``robot`` pinches a plug or peg of this section (``size`` [m]: radius, or
+    half-side) lying on the table: its contacts can be as high as a pin's it pinches
+    (``pin_radii``): the axis of a round one, the top edge of a square one's side."""
+    return (size if shape == "round" else 2 * size) >= pin_radii(robot)[0] - 1e-12
+
+
+def plug_poses(mesh, shape: str, size: float, robot: str, lying: bool) -> np.ndarray:
+    """A plug's or peg's rest poses (k, 4, 4): lying on its side (``lying``, a round
+    one), or its stable placements from which it can be inserted: upright, and where it
+    lies pinchable (``pinchable_lying``) a square one on a side or upside down (turned
+    over through a placement on its side). Not a round one upside down: it has no stable
+    placement on its side to be turned over through (a 64-128-gon's facets are too
+    narrow), and one pick turns it over only if held horizontally at both ends."""
+    if lying:
+        return rest_poses(mesh, lying=True)
+    turn = shape == "square" and pinchable_lying(shape, size, robot)
+    return np.array([T for T in rest_poses(mesh) if T[2, 2] > 1 - 1e-9 or turn])
+
+
+def pin_radii(robot: str) -> tuple[float, float]:
+    """[m] the radii a lying pin is drawn from for ``robot``: PIN_RADIUS where its gripper
+    pinches that thin a pin lying down, else PIN_RADIUS's span from its smallest lying
+    pinch radius (``lying_pinch_radius``) plus PINCH_MARGIN."""
+    lo, hi = PIN_RADIUS
+    r = lying_pinch_radius(robot)
+    return (lo, hi) if r <= lo else (r + PINCH_MARGIN, r + PINCH_MARGIN + hi - lo)
 
 
 def _loguniform(rng, lo: float, hi: float) -> float:
@@ -186,7 +241,7 @@ def _plug_socket(
     wide = in_place and index % 2 == 1
     thin = index % 3 == 0 and not pin
     height = rng.uniform(0.006, 0.0095) if thin or wide else rng.uniform(0.012, 0.03)
-    plug = rng.uniform(0.0025, 0.004) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
+    plug = rng.uniform(*pin_radii(robot)) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
     outer = 0.045 if wide else min(0.034, plug + c + rng.uniform(0.005, 0.015))
     outer_shape = "round" if wide else str(rng.choice(["round", "square"]))
     floor = rng.uniform(0.002, min(0.004, height - 0.003))
@@ -241,10 +296,14 @@ def gen_fit(
     fixed = {}
     if in_place:
         fixed["socket"] = translation(at[0], at[1], 0.0) @ rot_z(rng.uniform(0, 2 * math.pi))
-    plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5)
+    pinch = pinchable_lying(params["shape"], params["plug"], robot)
+    plug_lying = pin or (params["shape"] == "round" and rng.random() < 0.5 and pinch)
     poses = place(
         rng,
-        {"socket": (sock, rest_poses(sock)), "plug": (plug, rest_poses(plug, lying=plug_lying))},
+        {
+            "socket": (sock, turnable(sock, rest_poses(sock), robot)),
+            "plug": (plug, plug_poses(plug, params["shape"], params["plug"], robot, plug_lying)),
+        },
         circles,
         fixed,
     )
@@ -277,6 +336,12 @@ def gen_fit(
         + ("; it is there already" if in_place else f", {2 * params['outer'] * 1e3:.0f} mm across")
         + f"; the plug is {params['plug_length'] * 1e3:.0f} mm long, so it can be stood up "
         f"from lying (held horizontally {upright_hold(robot) * 1e3:.0f} mm up or higher)"
+        + (
+            f"; lying, it is pinched with the hand clear of the table (this gripper: "
+            f"{2 * lying_pinch_radius(robot) * 1e3:.1f} mm across or more)"
+            if pin
+            else ""
+        )
         + "; every spot is in the arm's reach"
     )
     meshes = {files["socket"]: broken if broken is not None else sock, files["plug"]: plug}
@@ -342,9 +407,9 @@ def gen_four_copy(
     circles = [
         assembly_circle(at, [(plate_mesh, np.eye(4))] + [(peg, T) for T in assembled.values()])
     ]
-    lying = shape == "round" and rng.random() < 0.5
-    todo = {"plate": (plate_mesh, rest_poses(plate_mesh))}
-    todo |= {n: (peg, rest_poses(peg, lying=lying)) for n in assembled}
+    lying = shape == "round" and rng.random() < 0.5 and pinchable_lying(shape, p, robot)
+    todo = {"plate": (plate_mesh, turnable(plate_mesh, rest_poses(plate_mesh), robot))}
+    todo |= {n: (peg, plug_poses(peg, shape, p, robot, lying)) for n in assembled}
     poses = place(rng, todo, circles)
     stem = f"four_copy{index:03d}"
     files = {"plate": f"{stem}_plate.stl", "peg": f"{stem}_peg.stl"}

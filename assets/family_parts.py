@@ -22,11 +22,14 @@ from graspdb.gripper import load_gripper
 from graspdb.placements import stable_placements
 from graspdb.support import resting_error
 from graspdb.transforms import rot_z, translation
-from planner.robots import robot_spec
+from planner.robots import robot_for, robot_spec
+from planner.world import World
 
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
 TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])
 SEPARATION = 0.04  # [m] between footprints (parts and the assembly), room for the fingers
+STEP_PINCH = 1e-4  # [m] radius steps of ``lying_pinch_radius``
+PINCH_PITCHES = np.radians(np.arange(-30.0, 31.0, 5.0))  # [rad] approach pitched along the pin
 
 
 # -- solids ----------------------------------------------------------------------------
@@ -149,13 +152,18 @@ def assembly_circle(at: np.ndarray, meshes_assembled: list) -> tuple[np.ndarray,
 
 @functools.cache
 def upright_hold(robot: str, finger: float = 0.004) -> float:
-    """[m] the lowest height above the table at which the robot's gripper can hold a part
-    standing upright with its approach horizontal (the best roll about the approach,
-    the pads at ``finger``, the open hand TABLE_CLEARANCE above the table). A part lying
-    down is stood up by such a grasp (taken from above where it lies, the hand along
-    its axis): a lying plug shorter than this cannot be turned upright by pick and
-    place, so the generator makes lying plugs longer (``assets/families.py``)."""
-    g = load_gripper(robot_spec(robot).gripper)
+    """[m] the lowest height above the table at which the robot can hold a part standing
+    upright with its hand's approach horizontal (the best roll about the approach, the
+    pads at ``finger``): the open hand TABLE_CLEARANCE above the table, and so are the
+    links rigid with the hand (the wrist: ``World.wrist_in_table``, whatever the arm
+    does; the Panda's is 12 mm lower than its hand). A part lying down is stood up by
+    such a grasp (taken from above where it lies, the hand along its axis): a lying plug
+    shorter than this cannot be turned upright by pick and place, so the generator makes
+    lying plugs longer (``assets/families.py``), and turns only sockets at least that
+    tall over (``assets.families.turnable``)."""
+    spec = robot_spec(robot)
+    g = load_gripper(spec.gripper)
+    world = World(robot_for(spec, np.eye(4)), TABLE["center"], TABLE["size"], TABLE["height"])
     pc = np.asarray(g.pad_center(finger), dtype=float)
     rolls = np.linspace(0.0, 2 * math.pi, 72, endpoint=False)
     base = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # hand z -> +x
@@ -163,5 +171,50 @@ def upright_hold(robot: str, finger: float = 0.004) -> float:
     for k, a in enumerate(rolls):
         c, s = math.cos(a), math.sin(a)
         H[k, :3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]) @ base
-        H[k, :3, 3] = -H[k, :3, :3] @ pc  # the pads' midpoint at the origin
-    return float(-g.min_z(H, finger).max()) + tol.TABLE_CLEARANCE
+        # the pads' midpoint above the table's centre (its edges far from the wrist)
+        H[k, :3, 3] = -H[k, :3, :3] @ pc + [*TABLE["center"], TABLE["height"]]
+    lo = -g.min_z(H, finger) + tol.TABLE_CLEARANCE  # (72,) the hand's, per roll
+    # the wrist's, per roll, by bisection on the height (it clears above some height)
+    clear = world.contact_tol + tol.TABLE_CLEARANCE  # wrist_in_table's margin for 2 mm
+    a, b = np.zeros(len(rolls)), np.full(len(rolls), 0.3)
+    for _ in range(30):
+        mid = (a + b) / 2
+        Hm = H.copy()
+        Hm[:, 2, 3] += mid
+        hit = world.wrist_in_table(Hm, margin=clear)
+        a, b = np.where(hit, mid, a), np.where(hit, b, mid)
+    return float(np.maximum(lo, b).min())
+
+
+@functools.cache
+def lying_pinch_radius(robot: str) -> float:
+    """[m] the smallest radius (on STEP_PINCH steps) of a round pin lying on the table
+    whose sides the robot's gripper can pinch with its hand TABLE_CLEARANCE above the
+    table: the contacts at the height of the pin's axis (its radius), the closing axis
+    horizontal, the approach straight down or pitched along the pin (PINCH_PITCHES), the
+    contacts anywhere along the pads (``pad_reach``, PAD_EDGE_MARGIN inside their ends),
+    the hand closed on the pin and open by JAW_CLEARANCE. No other grasp of a lying pin
+    can stand it up (one on its end faces closes along its axis, which then stands
+    vertical), so a thinner lying pin cannot be inserted upright by this gripper
+    (``assets/families.py`` draws pins from ``pin_radii``)."""
+    g = load_gripper(robot_spec(robot).gripper)
+    A = np.asarray(g.hand_axes)  # columns: the grasp frame's x, closing, approach
+    for r in np.arange(STEP_PINCH, g.max_finger, STEP_PINCH):
+        r = float(r)
+        reach = float(g.pad_reach(r)) - tol.PAD_EDGE_MARGIN
+        mids = np.asarray(g.pad_center(r))[None] + np.outer(np.linspace(0, reach, 5), [0, 0, 1])
+        H = []
+        for p in PINCH_PITCHES:
+            close = np.array([1.0, 0.0, 0.0])  # across the pin, which lies along world y
+            approach = np.array([0.0, math.sin(p), -math.cos(p)])
+            R = np.c_[np.cross(close, approach), close, approach] @ A.T  # the hand in the world
+            for m in mids:
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R, -R @ m + [0.0, 0.0, r]  # contacts' midpoint at r
+                H.append(T)
+        H = np.array(H)
+        opened = min(r + tol.JAW_CLEARANCE, g.max_finger)
+        z = np.minimum(g.min_z(H, r), g.min_z(H, opened))
+        if z.max() >= tol.TABLE_CLEARANCE - 1e-9:  # a nanometre for rounding
+            return r
+    return math.inf

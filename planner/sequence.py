@@ -50,7 +50,7 @@ from planner.plan import StepRecorder
 from planner.regrasp import MotionFailed, path_cost, reachable
 from planner.sequence_problem import SequenceProblem
 from planner.verify import verified
-from planner.widening import widened
+from planner.widening import note_tried, untried_first, widened
 
 OK = CandidateStatus.OK
 
@@ -58,7 +58,7 @@ OK = CandidateStatus.OK
 class SequenceCause(StrEnum):
     """Why an assembly (or one way of building it) has no plan, besides a part's own."""
 
-    NO_STANCE = "the assembly stands on the table in no stance"
+    NO_STANCE = "the assembly does not stand on the table in this stance"
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
     GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"
@@ -386,6 +386,7 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
             if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
                 break
             yaws, why = yaw_order(ctx, problem, st, b, k)
+            yaws = untried_first(ctx, ("stance", st.idx, b, k), yaws)
             if not yaws:
                 name = problem.order[b]
                 attempts.append(
@@ -400,7 +401,10 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
                     and tries[0] >= ctx.options.max_candidates
                 ):
                     break
-                attempts.extend(_one(ctx, problem, st, b, k, yaw, tries))
+                out = _one(ctx, problem, st, b, k, yaw, tries)
+                if not any(a.found for a in out):
+                    note_tried(ctx, ("stance", st.idx, b, k), yaw)
+                attempts.extend(out)
     return SearchResult(attempts, _stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts, tries))
 
 

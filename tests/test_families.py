@@ -18,8 +18,19 @@ import numpy as np
 import pytest
 import trimesh
 
-from assets.families import FAMILIES, JAW_MAX, generate, min_plug_length, sample
-from assets.family_parts import upright_hold
+from assets.families import (
+    FAMILIES,
+    JAW_MAX,
+    PIN_RADIUS,
+    PINCH_MARGIN,
+    ROBOTS,
+    generate,
+    min_plug_length,
+    pin_radii,
+    pinchable_lying,
+    sample,
+)
+from assets.family_parts import lying_pinch_radius, upright_hold
 from assets.random_tasks import REACH
 from bench.family_harness import run_tasks
 from graspdb.support import resting_error
@@ -127,7 +138,21 @@ def test_round_sections_are_finely_tessellated_and_sockets_thin_ones_too(generat
     assert any(ft.params["through"] for ft in fits) and not all(ft.params["through"] for ft in fits)
     assert any(ft.params["socket_height"] < 0.01 for ft in fits)
     pins = [generated["pin_lying", i] for i in INDICES]
-    assert all(0.005 <= 2 * ft.params["plug"] <= 0.008 for ft in pins)
+    assert {ft.robot for ft in pins} == set(ROBOTS)  # both robots' ranges are drawn
+    for ft in pins:
+        lo, hi = pin_radii(ft.robot)
+        assert lo <= ft.params["plug"] <= hi, ft.name
+
+
+def test_lying_pins_are_drawn_as_thin_as_the_tasks_gripper_can_pinch():
+    """5-8 mm across where the gripper pinches a 5 mm pin lying down (the Panda's pads
+    reach their fingertips' ends); the 2F-85's fingertips reach 4.5 mm past its pads,
+    so with the hand 2 mm above the table it pinches a lying pin from 13.2 mm across
+    (its grasps: none of a 12.2 mm pin lying down clears the table, 10 of a 15.2 mm)."""
+    assert pin_radii("panda") == PIN_RADIUS and lying_pinch_radius("panda") <= PIN_RADIUS[0]
+    r = lying_pinch_radius("gen3_robotiq_2f85")
+    assert r > PIN_RADIUS[1]  # no 5-8 mm pin lying down is pinched clear of the table
+    assert pin_radii("gen3_robotiq_2f85") == pytest.approx((r + PINCH_MARGIN, r + 0.0025))
 
 
 def test_initial_poses_rest_stably_on_the_table(generated):
@@ -150,8 +175,44 @@ def test_plugs_are_long_enough_to_be_stood_up_by_the_tasks_gripper(generated):
         for name in data["parts"]:
             if name == "plug" or name.startswith("peg"):
                 length = float(np.ptp(np.asarray(meshes[name].vertices)[:, 2]))
-                assert length >= min_plug_length(ft.robot) - 1e-9, (ft.name, length)
+                # STL stores float32: 4 nm at 50 mm
+                assert length >= min_plug_length(ft.robot) - 1e-8, (ft.name, length)
                 assert min_plug_length(ft.robot) > upright_hold(ft.robot) > 0.02
+
+
+def test_sockets_and_plates_start_where_they_can_be_turned_upright(generated):
+    """Upright already, or standing at least as tall as a plug must be long (held
+    horizontally at its top, the hand and the wrist clear the table): not upside down,
+    nor a thin socket on its edge."""
+    for ft in generated.values():
+        data, meshes = _load(ft)
+        for name in ("socket", "plate"):
+            if name not in data["parts"]:
+                continue
+            T = parse_pose(data["parts"][name]["initial"], name)
+            height = np.ptp(np.asarray(meshes[name].vertices) @ T[2, :3])
+            assert T[2, 2] > 1 - 1e-9 or height >= min_plug_length(ft.robot) - 1e-8, ft.name
+
+
+def test_plugs_and_pegs_start_where_they_can_be_inserted_from(generated):
+    """Upright, or lying (or, square, upside down) only where the task's gripper pinches
+    them lying down (the 2F-85 not below 7.6 mm, a square one's top edge); never a
+    round one upside down (no placement on its side to turn it over through)."""
+    seen = set()
+    for ft in generated.values():
+        data, _ = _load(ft)
+        for name in data["parts"]:
+            if name != "plug" and not name.startswith("peg"):
+                continue
+            up = parse_pose(data["parts"][name]["initial"], name)[2, 2]
+            if up > 1 - 1e-9:
+                continue
+            p = ft.params
+            shape, size = p["shape"], p["plug"] if "plug" in p else p["peg"]
+            assert pinchable_lying(shape, size, ft.robot), (ft.name, name, size)
+            assert shape == "square" or abs(up) < 1e-9, (ft.name, name)  # round: lying only
+            seen.add(ft.robot)
+    assert seen == set(ROBOTS)  # both robots' tasks have some
 
 
 def test_pins_lie_on_the_table(generated):
