@@ -4,7 +4,7 @@
 
 Each generator writes, in a directory of its own, the meshes (binary STL, metres; the
 booleans by manifold3d) and a task (``task.toml``, graspdb-task/1 or /2) with every part
-in a random stable pose (``graspdb.placements``, or lying for pins, checked with the
+in a random stable pose (``graspdb.offers.placements``, or lying for pins, checked with the
 checker's resting rule) at a random yaw and a random spot in the arm's reach (the annulus
 of ``assets/random_tasks.py``), apart from each other and from the assembly's spot.
 Deterministic for (family, seed, index). ``family.json`` beside it says what the task is
@@ -69,13 +69,13 @@ from assets.family_parts import (
     upright_hold,
 )
 from assets.random_tasks import toml_text
-from graspdb.task import pose_spec
+from graspdb.parts.task import pose_spec
 from graspdb.transforms import rot_z, translation
 
 FAMILIES = ("plug_socket", "pin_lying", "base_in_place", "two_copy", "four_copy", "control")
 ROBOTS = ("panda", "gen3_robotiq_2f85")  # each task's robot is drawn from these
 # [m] the widest opening of the two grippers: the Panda hand's 80 mm, the 2F-85's 85 mm
-# (graspdb/gripper_data/*.toml); the control cube and the wide sockets exceed it
+# (graspdb/grippers/gripper_data/*.toml); the control cube and the wide sockets exceed it
 JAW_MAX = 0.085
 # [m] a plug or peg is at least this much longer than the height at which the task's
 # gripper can hold it upright with a horizontal approach (``upright_hold``): one that

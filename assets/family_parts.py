@@ -18,12 +18,12 @@ from assets.parts.make_parts import _box as box
 from assets.parts.make_parts import _mesh as to_mesh
 from assets.random_tasks import REACH, SPREAD
 from graspdb import tolerances as tol
-from graspdb.gripper import load_gripper
-from graspdb.placements import stable_placements
-from graspdb.support import resting_error
+from graspdb.geometry.support import resting_error
+from graspdb.grippers.gripper import load_gripper
+from graspdb.offers.placements import stable_placements
 from graspdb.transforms import rot_z, translation
-from planner.robots import robot_for, robot_spec
-from planner.world import World
+from planner.robot.robots import robot_for, robot_spec
+from planner.world.collision import World
 
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
 TABLE_LO, TABLE_HI = np.array([0.0, -0.6]), np.array([1.0, 0.6])

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from graspdb.store import Database
-from planner.build import build_for_task
+from planner.robot.build import build_for_task
 
 TASKS = Path(__file__).parent / "tasks"
 # unreachable.toml uses the paper's pair, regrasp_gen3.toml paper_gen3.toml's

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspdb.parts.task import pose_spec
 from graspdb.store import Database, get_part, part_by_geometry, read_placements
-from graspdb.task import pose_spec
 from graspdb.transforms import rot_z, translation
 
 TASKS = Path(__file__).parent / "tasks"
@@ -50,7 +50,7 @@ def random_tasks(db: Database, name: str, n: int, seed: int) -> list[dict]:
     rng = np.random.default_rng([seed, sum(map(ord, name))])
     names = list(base["parts"])
     stored = []
-    from graspdb.parts import load_part
+    from graspdb.parts.part import load_part
 
     with db.session() as s:
         for pn in names:

@@ -16,12 +16,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from graspdb.build import build_pair, build_parts
-from graspdb.gripper import load_gripper
-from graspdb.partrows import BuildParams, part_rows
-from graspdb.parts import load_part
+from graspdb.build.builder import build_pair, build_parts
+from graspdb.build.partrows import BuildParams, part_rows
+from graspdb.grippers.gripper import load_gripper
+from graspdb.parts.part import load_part
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = ("l_block", "block", "peg", "socket")

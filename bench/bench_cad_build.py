@@ -14,7 +14,7 @@ build's. ``--per-part`` first builds each part
 alone (load, repair, pieces, placements, grasps for the Panda's hand: what ``graspdb
 build`` stores for it, no database, no pair) and prints its wall and CPU seconds, and
 its stages' CPU seconds. The build runs as ``graspdb build`` does by default: the parts
-on forked processes of this machine (``graspdb.localpool``), whose time the profile does
+on forked processes of this machine (``graspdb.build.localpool``), whose time the profile does
 not see (only this process's); ``--jobs 1`` builds in this process. ``--compare`` builds
 serially (``--jobs 1``) and by default, ``--repeat`` times, alternating, and prints each
 wall time, the load average, the best walls' ratio and whether the two databases hold
@@ -38,20 +38,20 @@ from cli.main import main as cli_main
 
 # (label, module file, function): cumulative times, so nested stages overlap their parents
 STAGES = (
-    ("load + repair (per part)", "graspdb/parts.py", "parse_part"),
-    ("convex pieces: exact split", "graspdb/decompose.py", "exact_pieces"),
-    ("convex pieces: coacd", "graspdb/decompose.py", "_coacd"),
-    ("convex pieces: excess/deficit", "graspdb/piece_error.py", "piece_error"),
-    ("stable placements", "graspdb/placements.py", "stable_placements"),
-    ("grasps (all)", "graspdb/grasps.py", "plan_grasps"),
-    ("  grasps: contact pairs", "graspdb/grasps.py", "_contact_pairs"),
-    ("  grasps: hand collision", "graspdb/grasps.py", "_collision_free"),
-    ("grasps clearing the table", "graspdb/placements.py", "grasps_clearing_table"),
-    ("task pose check: interference", "graspdb/sweep.py", "check_relative"),
-    ("task pose check: support", "graspdb/assembly.py", "check_supported"),
-    ("pair (all)", "graspdb/pairside.py", "pair_rows"),
-    ("  pair: insertion sweep", "graspdb/sweep.py", "evaluate_directions"),
-    ("  pair: gravity", "graspdb/gravity.py", "rest"),
+    ("load + repair (per part)", "graspdb/parts/part.py", "parse_part"),
+    ("convex pieces: exact split", "graspdb/geometry/decompose.py", "exact_pieces"),
+    ("convex pieces: coacd", "graspdb/geometry/decompose.py", "_coacd"),
+    ("convex pieces: excess/deficit", "graspdb/geometry/piece_error.py", "piece_error"),
+    ("stable placements", "graspdb/offers/placements.py", "stable_placements"),
+    ("grasps (all)", "graspdb/offers/grasps.py", "plan_grasps"),
+    ("  grasps: contact pairs", "graspdb/offers/grasps.py", "_contact_pairs"),
+    ("  grasps: hand collision", "graspdb/offers/grasps.py", "_collision_free"),
+    ("grasps clearing the table", "graspdb/offers/placements.py", "grasps_clearing_table"),
+    ("task pose check: interference", "graspdb/geometry/sweep.py", "check_relative"),
+    ("task pose check: support", "graspdb/pairs/assembly.py", "check_supported"),
+    ("pair (all)", "graspdb/build/pairside.py", "pair_rows"),
+    ("  pair: insertion sweep", "graspdb/geometry/sweep.py", "evaluate_directions"),
+    ("  pair: gravity", "graspdb/offers/gravity.py", "rest"),
     ("imports", "<frozen importlib._bootstrap>", "_find_and_load"),
 )
 
@@ -91,9 +91,11 @@ def run_once(
 
 def per_part(task: Path) -> None:
     """Each part of the pair built alone: wall and CPU seconds, and per stage."""
-    from graspdb import decompose, grasps, partrows, placements
-    from graspdb.gripper import load_gripper
-    from graspdb.parts import load_part
+    from graspdb.build import partrows
+    from graspdb.geometry import decompose
+    from graspdb.grippers.gripper import load_gripper
+    from graspdb.offers import grasps, placements
+    from graspdb.parts.part import load_part
 
     cpu: dict[str, float] = {}
 

@@ -27,13 +27,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from graspdb.build import build_tasks
+from graspdb.build.builder import build_tasks
 from graspdb.errors import GraspdbError
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.context import Options
-from planner.search import plan_task
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.search import plan_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.query.context import Options
 from tests import copykit as kit
 from tests.conftest import CHECK_PLAN
 

@@ -120,7 +120,7 @@ def make_corpus(folder: Path, seed: int = 0) -> Path:
 @contextlib.contextmanager
 def scheduler_with_workers(tmp: Path, n: int):
     """A ``dask scheduler`` and ``n`` ``dask worker`` processes on loopback; its address."""
-    from graspdb.fanout import worker_environ
+    from graspdb.build.fanout import worker_environ
 
     # the workers get the environment `graspdb build --workers` gives (docs/cluster-builds.md)
     env = dict(
@@ -134,7 +134,8 @@ def scheduler_with_workers(tmp: Path, n: int):
     try:
         procs.append(
             subprocess.Popen(
-                [str(DASK), "scheduler", "--port", "0", "--preload", "graspdb.fanout", *loopback,
+                [str(DASK), "scheduler", "--port", "0", "--preload", "graspdb.build.fanout",
+                *loopback,
                  "--scheduler-file", str(file)],
                 cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             )
@@ -150,7 +151,7 @@ def scheduler_with_workers(tmp: Path, n: int):
                 subprocess.Popen(
                     # as docs/cluster-builds.md starts them: one thread, the builder preloaded
                     [str(DASK), "worker", address, "--nthreads", "1", "--preload",
-                     "graspdb.fanout", *loopback],
+                     "graspdb.build.fanout", *loopback],
                     cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 )
             )  # fmt: skip
@@ -177,9 +178,9 @@ def run_build(
     sum of the items' own compute seconds (more than the serial sum: the items competed
     for the cores), and, on a cluster, the compute span: from the first task's start to
     the last one's end on the workers, the build's rate without its fixed costs)."""
-    from graspdb.build import build
-    from graspdb.catalogue import load_catalogue
-    from graspdb.localpool import open_executor
+    from graspdb.build.builder import build
+    from graspdb.build.catalogue import load_catalogue
+    from graspdb.build.localpool import open_executor
     from graspdb.store import Database
 
     for suffix in ("", "-wal", "-shm"):
@@ -222,8 +223,9 @@ def machine_check(cat: Path) -> float:
     built by one process, then by two at once; 2 x t(one) / t(two), 2.0 at best."""
     mesh = next(cat.parent.glob("socket*.stl"))
     code = (
-        "from graspdb.partrows import BuildParams, part_rows; from graspdb.gripper import "
-        f"panda_hand; from graspdb.parts import load_part; p = load_part({str(mesh)!r}); "
+        "from graspdb.build.partrows import BuildParams, part_rows; from graspdb.grippers.gripper "
+        "import "
+        f"panda_hand; from graspdb.parts.part import load_part; p = load_part({str(mesh)!r}); "
         "g = panda_hand(); import time; t = time.perf_counter(); "
         "[part_rows(p, g, BuildParams()) for _ in range(3)]; print(time.perf_counter() - t)"
     )

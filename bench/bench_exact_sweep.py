@@ -1,5 +1,5 @@
-"""The insertion sweep of a CAD pair on its meshes (graspdb/exact_sweep.py) against the
-pieces' sweep (graspdb/sweep.py), on the 10k-triangle plug and socket of
+"""The insertion sweep of a CAD pair on its meshes (graspdb/geometry/exact_sweep.py) against the
+pieces' sweep (graspdb/geometry/sweep.py), on the 10k-triangle plug and socket of
 ``bench.cad_pair``.
 
     python -m bench.bench_exact_sweep [--segments 240] [--clearance 0.1] [--directions 64]
@@ -19,10 +19,10 @@ import time
 import numpy as np
 
 from bench.cad_pair import plug, socket
-from graspdb import exact_sweep
-from graspdb.decompose import decompose
-from graspdb.pairparams import AssemblyParams
-from graspdb.sweep import candidate_directions, evaluate_directions
+from graspdb.geometry import exact_sweep
+from graspdb.geometry.decompose import decompose
+from graspdb.geometry.sweep import candidate_directions, evaluate_directions
+from graspdb.pairs.pairparams import AssemblyParams
 
 
 def _timed(fn, *args):

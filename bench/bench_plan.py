@@ -19,9 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3")

@@ -22,10 +22,10 @@ import time
 from pathlib import Path
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
-from graspdb.build import build_task
+from graspdb.build.builder import build_task
+from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from graspdb.task import load_task, parse_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 
 CHECK = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check-plan"
 

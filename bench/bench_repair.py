@@ -1,10 +1,10 @@
-"""Mesh repair: graspdb.repair against trimesh's repair and pymeshfix, on real broken meshes.
+"""Mesh repair: graspdb.parts.repair against trimesh's repair and pymeshfix, on real broken meshes.
 
     python -m bench.bench_repair [--repeat 3]
 
 For each mesh (robosuite's broken object meshes and three synthetic defects) and
 each method: whether the result is closed and consistently wound, the two-sided
-Hausdorff distance to the input surface (``graspdb.repair.measure``, the same
+Hausdorff distance to the input surface (``graspdb.parts.repair.measure``, the same
 measure for every method), the volume and the median time. pymeshfix (AGPL-3.0,
 so not a dependency of this BSD-3 project) is measured only if it is importable.
 """
@@ -20,8 +20,8 @@ import numpy as np
 import trimesh
 
 from graspdb.errors import MeshError
-from graspdb.mesh_ops import weld
-from graspdb.repair import measure, repair_mesh
+from graspdb.parts.mesh_ops import weld
+from graspdb.parts.repair import measure, repair_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 THIRD = ROOT / "assets" / "thirdparty" / "robosuite"

@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 from ompl import geometric as og
 
-from planner.ik import IK
-from planner.motion import JointPlanner
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.world import World
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.collision import World
+from planner.world.ik import IK
+from planner.world.motion import JointPlanner
 
 TABLE = dict(center=[0.5, 0.0], size=[1.0, 1.2], height=0.0)
 MPLIB_RANGE = 0.1  # [rad] MPlib's plan_qpos default rrt_range

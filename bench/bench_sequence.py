@@ -29,16 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.assembled import canonical_order
-from graspdb.disassembly import Disassembler
-from graspdb.disassembly_search import search_stance
-from graspdb.gripper import panda_hand
-from graspdb.sequence_build import build_sequence_task, stored_parts
-from graspdb.standing import members
+from graspdb.build.sequence_build import build_sequence_task, stored_parts
+from graspdb.grippers.gripper import panda_hand
+from graspdb.parts.task import load_task
+from graspdb.sequences.assembled import canonical_order
+from graspdb.sequences.disassembly import Disassembler
+from graspdb.sequences.disassembly_search import search_stance
+from graspdb.sequences.standing import members
 from graspdb.store import CandidateStatus, Database
-from graspdb.task import load_task
-from planner.context import Options
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.query.context import Options
 
 ROOT = Path(__file__).resolve().parents[1]
 RANDOM_CAP = 20000  # removal checks at most per random run

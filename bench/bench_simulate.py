@@ -20,11 +20,11 @@ import tempfile
 from pathlib import Path
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
+from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from graspdb.task import load_task, parse_task
-from planner.build import build_for_task
-from planner.search import Options, plan_task
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.search import Options, plan_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.robot.build import build_for_task
 from planner.sim.replay import simulate_plan
 
 ROOT = Path(__file__).resolve().parents[1]

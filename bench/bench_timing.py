@@ -5,11 +5,11 @@
 Per found task, the sum over its moves of:
 
 - ``stop at every waypoint``: each path segment on its own, rest to rest, with the
-  same jerk-limited profiles (planner.timing, stop_all);
+  same jerk-limited profiles (planner.timing.trajectory, stop_all);
 - ``ours``: the plan's trajectories (search.execution.duration_s);
 - ``bound``: the time-optimal duration along each path with the velocity and
   acceleration limits only (no jerk limit, corners passed at whatever speed the two
-  segments allow; planner.profile.lower_bound): no trajectory that follows the paths
+  segments allow; planner.timing.profile.lower_bound): no trajectory that follows the paths
   can be faster. The target is ours <= 1.3 x bound.
 
 Then the planner's cost: the time parameterisation of the whole plan (collision
@@ -28,14 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.profile import lower_bound
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.search import Options, plan_task
-from planner.timeplan import robot_limits
-from planner.timing import time_path
+from planner.assembly.search import Options, plan_task
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.timing.profile import lower_bound
+from planner.timing.timeplan import robot_limits
+from planner.timing.trajectory import time_path
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("paper", "regrasp")

@@ -2,8 +2,8 @@
 
 Each task is built (its parts, pair or disassembly graph, for its robot's gripper) into
 one database and planned, in this process through the library functions the CLI calls
-(``planner.build.build_for_task``, ``planner.search.plan_task`` or, for format 2,
-``planner.sequence_plan.plan_sequence_task``) or, with ``cli=True``, by ``python -m cli
+(``planner.robot.build.build_for_task``, ``planner.assembly.search.plan_task`` or, for format 2,
+``planner.assembly.sequence_plan.plan_sequence_task``) or, with ``cli=True``, by ``python -m cli
 build --task`` and ``python -m cli plan`` (the exit codes: 0 found, 1 infeasible, 2
 refused, 3 not found within the limits). Every found plan goes through
 ../shared/tools/check-plan --require-timed --json. The results (``RESULTS``):
@@ -125,10 +125,10 @@ def _classify_plan(doc: dict, path: Path, out: Outcome, checker) -> None:
 def run_in_process(db, ft: FamilyTask, options, tmp: Path, checker=None) -> Outcome:
     """Build, plan and check one task with the library (``db`` an open Database;
     ``checker`` an executor for check-plan, None: no check; ``Outcome.settle`` waits)."""
-    from graspdb.task import load_task
-    from planner.build import build_for_task
-    from planner.search import plan_task
-    from planner.sequence_plan import plan_sequence_task
+    from graspdb.parts.task import load_task
+    from planner.assembly.search import plan_task
+    from planner.assembly.sequence_plan import plan_sequence_task
+    from planner.robot.build import build_for_task
 
     out = Outcome(ft, "build_error")
     t0, c0 = time.perf_counter(), time.process_time()

@@ -78,7 +78,7 @@ class _Output:
             self.stages.enabled = not self.as_json
 
     def on_report(self, rep) -> None:
-        from graspdb.sequence_build import DisassemblyReport
+        from graspdb.build.sequence_build import DisassemblyReport
 
         self.stages.close()
         if isinstance(rep, DisassemblyReport):  # after the plan's items: not counted
@@ -114,8 +114,8 @@ def _size() -> dict:
 
 def item_record(rep) -> dict:
     """One finished item as JSON: a part, a pair or an assembly's disassembly graph."""
-    from graspdb.build import BuildReport
-    from graspdb.sequence_build import DisassemblyReport
+    from graspdb.build.builder import BuildReport
+    from graspdb.build.sequence_build import DisassemblyReport
 
     if isinstance(rep, DisassemblyReport):
         return dict(kind="disassembly", **dataclasses.asdict(rep))
@@ -170,8 +170,8 @@ def disassembly_summary(rep) -> str:
 
 
 def summary(rep) -> str:
-    from graspdb.build import BuildReport
-    from graspdb.sequence_build import DisassemblyReport
+    from graspdb.build.builder import BuildReport
+    from graspdb.build.sequence_build import DisassemblyReport
 
     if isinstance(rep, DisassemblyReport):
         return disassembly_summary(rep)
@@ -273,7 +273,7 @@ def summary(rep) -> str:
     "gripper",
     default=None,
     metavar="NAME",
-    help="The gripper to build grasps for (graspdb/gripper_data/NAME.toml) "
+    help="The gripper to build grasps for (graspdb/grippers/gripper_data/NAME.toml) "
     "[default: panda_hand; with --task, the task's robot's].",
 )
 @click.option(
@@ -318,13 +318,13 @@ def build_cmd(
     database, the same rows in every case.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
-    from graspdb.build import build, load_parts, stored_parts
-    from graspdb.catalogue import load_catalogue
-    from graspdb.gripper import DEFAULT_GRIPPER, load_gripper
-    from graspdb.localpool import open_executor
-    from graspdb.partrows import BuildParams
+    from graspdb.build.builder import build, load_parts, stored_parts
+    from graspdb.build.catalogue import load_catalogue
+    from graspdb.build.localpool import open_executor
+    from graspdb.build.partrows import BuildParams
+    from graspdb.grippers.gripper import DEFAULT_GRIPPER, load_gripper
     from graspdb.store import Database
-    from planner.build import build_for_tasks
+    from planner.robot.build import build_for_tasks
 
     if stored and (meshes or names or scale != 1.0 or tasks or pairs_file is not None):
         raise click.UsageError("--part builds stored parts: give no MESH, --task, --pairs, "

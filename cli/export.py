@@ -20,7 +20,7 @@ from cli.options import reading_plan
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="File to write.")
 def export_cmd(plan_path, fmt, out):
     """Write the timed trajectory of a found plan for a robot driver."""
-    from planner.export import export_plan
+    from planner.plans.export import export_plan
 
     with reading_plan(plan_path):
         info = export_plan(plan_path, fmt, out)

@@ -67,15 +67,15 @@ def plan_cmd(
     A graspdb-task/1 task (two parts) gives a graspdb-plan/1 plan; a graspdb-task/2
     task (two or more) a graspdb-plan/2 plan with its assembly sequence."""
     # Imported here so that other commands do not load pinocchio, coal and OMPL.
+    from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from graspdb.task import load_task
-    from planner.plan import summary
-    from planner.search import Options, plan_task
+    from planner.assembly.search import Options, plan_task
+    from planner.plans.plan import summary
 
     task = load_task(task_path)
     opts = Options(seed=seed, time_limit=time_limit, best=best, rotations=rotations, dt=dt)
     if build_first:
-        from planner.build import build_for_task
+        from planner.robot.build import build_for_task
 
         with Database(db, create=True) as database:
             build_for_task(database, task)
@@ -84,9 +84,9 @@ def plan_cmd(
             from planner.sim.verify import simulation_verifier
 
             opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
-        if task.multi:  # graspdb-task/2: a sequence, planned by planner.sequence
-            from planner.sequence_plan import plan_sequence_task
-            from planner.sequence_plan import summary as sequence_summary
+        if task.multi:  # graspdb-task/2: a sequence, planned by planner.assembly.sequence
+            from planner.assembly.sequence_plan import plan_sequence_task
+            from planner.assembly.sequence_plan import summary as sequence_summary
 
             doc = plan_sequence_task(database, task, opts)
             summary = sequence_summary

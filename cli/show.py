@@ -15,8 +15,8 @@ from cli.output import echo_json, table
 @json_option
 def parts_cmd(db, as_json) -> None:
     """List the stored parts."""
-    from graspdb.report import disassemblies_summary, pairs_summary, parts_summary
     from graspdb.store import Database
+    from graspdb.store.report import disassemblies_summary, pairs_summary, parts_summary
 
     with Database(db) as database:
         rows = parts_summary(database)
@@ -75,7 +75,7 @@ def repair_line(d: dict) -> str:
         return d["repaired"] or "not recorded (stored before graspdb kept repair reports)"
     if not r["operations"]:
         return "none (the mesh was closed and consistently wound)"
-    from graspdb.repair import RepairReport
+    from graspdb.parts.repair import RepairReport
 
     rep = RepairReport.from_json(json.dumps(r))
     return (
@@ -114,15 +114,15 @@ def repair_line(d: dict) -> str:
 def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
     """Show a part (by name or sha256 prefix), a pair as PART_A+PART_B, or an assembly of
     more parts (its stances and disassembly graph) by its TASK.toml or as A+B+C..."""
-    from graspdb.report import pair_detail, part_detail
     from graspdb.store import Database
+    from graspdb.store.report import pair_detail, part_detail
 
     if _is_assembly(key):
-        from graspdb.report import disassembly_detail
+        from graspdb.store.report import disassembly_detail
 
         if gripper is None and key.endswith(".toml"):
-            from graspdb.task import load_task
-            from planner.build import task_gripper
+            from graspdb.parts.task import load_task
+            from planner.robot.build import task_gripper
 
             gripper = task_gripper(load_task(key)).name
         with Database(db) as database:
@@ -227,7 +227,7 @@ def _is_assembly(key: str) -> bool:
     from pathlib import Path
 
     if key.endswith(".toml") and Path(key).is_file():
-        from graspdb.task import load_task
+        from graspdb.parts.task import load_task
 
         if load_task(key).multi:
             return True

@@ -14,7 +14,7 @@ REST_TOL = 1e-3  # [m] a resting part's lowest point is within this of the table
 REST_MARGIN = 1e-3  # [m] centre of mass inside the support polygon by this (the checker's)
 TASK_MAX_PARTS = 64  # parts of a graspdb-task/2 task at most (check-plan's limit)
 
-# --- gravity (graspdb/gravity.py)
+# --- gravity (graspdb/offers/gravity.py)
 DROP = 3e-3  # [m] a released part moved this far down must meet what holds it (checker)
 SUPPORT_MIN_DEPTH = 1.5e-3  # [m] ... and go this deep into it (the checker asks for 1 mm)
 SUPPORT_CONTACT_BAND = 2e-4  # [m] points this close to the first contact are in contact
@@ -28,7 +28,7 @@ MESH_MIN_VOLUME = 1e-9  # [m^3] degenerate below this
 MESH_ON_TABLE_TOL = 1e-6  # [m] the lowest vertex of a bundled asset is at z = 0
 GEOMETRY_HASH_QUANTUM = 1e-8  # [m] vertices are rounded to this before hashing
 
-# --- mesh repair (graspdb/repair.py)
+# --- mesh repair (graspdb/parts/repair.py)
 # [m] vertices closer than this are one vertex, and a vertex this close to an open edge
 # closes a crack there. Measured: the float32 rounding gaps in a robosuite STL are 2-9 nm.
 REPAIR_WELD_TOL = 1e-6
@@ -68,7 +68,7 @@ GRASP_DEDUP_ANG = 0.15  # [rad] ... and this in hand orientation are near-duplic
 # 0.5-1 mm into a neighbouring feature pass online that the builder had refused. Checks
 # that are not about touching the part (the hand above the table) use the exact value.
 GRASP_CLOSED_EPS = 0.0005
-# [m] a linkage gripper's fingers (graspdb/linkage_sweep.py) are checked over a stroke as
+# [m] a linkage gripper's fingers (graspdb/grippers/linkage_sweep.py) are checked over a stroke as
 # the links at openings along their arcs, each grown by how far its points move around
 # it; a piece of the stroke whose growth is down to this and still touches counts as a
 # collision (the sweep is conservative by at most this, a fifth of GRASP_CLOSED_EPS)
@@ -98,7 +98,7 @@ ASSEMBLY_DIRECTION_DEDUP = 0.35  # [rad] directions closer than this to a kept o
 # CAD data puts a pin standing on the table a few hundredths of a millimetre into it)
 ASSEMBLY_TABLE_TOL = 1e-4
 
-# --- assemblies of more than two parts (graspdb/disassembly.py)
+# --- assemblies of more than two parts (graspdb/sequences/disassembly.py)
 # [m] a part farther than this from every other part at its assembled pose touches none
 # (is not in the assembly): a peg in a hole with up to this clearance is in it
 ASSEMBLY_TOUCH_GAP = 3e-3
@@ -136,7 +136,7 @@ END_MARGIN_RADIUS = 0.15
 # each way, room to reach any angle from anywhere without crossing a bound
 CONTINUOUS_JOINT_RANGE = 6.283185307179586
 
-# --- IK (damped least squares, planner/ik.py)
+# --- IK (damped least squares, planner/world/ik.py)
 IK_STEP_CAP = 0.5  # [rad] largest joint change per iteration (keeps DLS inside its linear range)
 IK_DAMPING = 1e-4  # DLS damping lambda^2; small: the cap already bounds steps
 IK_MAX_ITERS = 100  # iterations per attempt
@@ -169,7 +169,7 @@ TRANSFER_COST = 1.0
 REGRASP_COST = 5.0
 QUALITY_COST = 0.2  # start/end edges: this times (1 - grasp quality)
 
-# --- convex decomposition (graspdb/decompose.py)
+# --- convex decomposition (graspdb/geometry/decompose.py)
 REFLEX_ANGLE = 1e-4  # [rad] an edge where the solid turns inwards by more is a reflex edge
 DECOMPOSE_PLANE_TOL = 1e-7  # [m] a point this close to a cutting plane is on it
 DECOMPOSE_SLIVER = 1e-6  # [m] a triangle thinner than this (a T-junction's) has no reliable normal
@@ -196,7 +196,7 @@ CONTACT_TOL = 2e-4  # [m] penetration tolerated by the planner's collision world
 DASK_CONNECT_TIMEOUT = 10.0  # [s] an unreachable --scheduler is an error after this long
 SQLITE_CACHE_KIB = 65536  # [KiB] SQLite page cache a connection may use at most
 
-# --- trajectories (planner/timing.py; the limits themselves are the robot's data)
+# --- trajectories (planner/timing/trajectory.py; the limits themselves are the robot's data)
 TRAJECTORY_DT = 0.01  # [s] default sampling of a move's timed trajectory
 TRAJECTORY_MAX_DT = 0.05  # [s] coarsest sampling accepted (the plan format's)
 TIMING_LIMIT_FRACTION = 0.995  # of each velocity / acceleration / jerk limit planned for
@@ -218,7 +218,7 @@ TRAJECTORY_UNCHECKED_DEVIATION = 1e-4
 # entry of the 4 x 4) puts both copies in the same space: refused before any build.
 COPIES_SAME_POSE_TOL = 1e-6
 # --- complete answers (issue 21 item 5): the online search widens before "not found"
-# (planner/widening.py). Level 0 is the defaults above; each next level doubles the
+# (planner/assembly/widening.py). Level 0 is the defaults above; each next level doubles the
 # grasps and IK tries per circle and the goal yaws, grows the IK restarts, and adds
 # intermediate spots on the table; the last level has no grasp cap at all.
 WIDEN_LEVELS = 3  # levels 0 .. WIDEN_LEVELS - 1
@@ -235,7 +235,7 @@ UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches
 # whose many candidates all fail (a lying pin's 8 yaws x bases) leaves the wider levels
 # time; the last level runs to the time limit.
 WIDEN_LEVEL_SHARE = (1 / 3, 1 / 2)  # per level but the last
-# --- grasp depth along the pads (graspdb/grasps.py, issue 21 item 3)
+# --- grasp depth along the pads (graspdb/offers/grasps.py, issue 21 item 3)
 # Depths at which a grasp's contacts sit on the pads: GRASP_DEPTH_LEVELS evenly spaced
 # offsets of the contact midpoint from the pads' centres (0) towards the fingertips, the
 # last PAD_EDGE_MARGIN inside the pads' ends. 3 levels on the Franka Hand's 18.5 mm pads
@@ -247,7 +247,7 @@ PAD_EDGE_MARGIN = 0.0005
 # a grasp at the fingertip end keeps (1 - this) of its quality (less pad on the part, so
 # less torque resisted): where both are feasible, the deeper grasp is tried first
 GRASP_DEPTH_WEIGHT = 0.5
-# --- CAD contact (issue 21, item 2: graspdb/exact_contact.py, assembly, gravity, task)
+# --- CAD contact (issue 21, item 2: graspdb/geometry/exact_contact.py, assembly, gravity, task)
 # [m] the fidelity bound: overlaps and gaps up to this between two parts, or between a
 # part and the table, at an assembled pose or a task pose on the table, are contact (CAD
 # data places mating faces to about a hundredth of a millimetre). The checker allows 1 mm.
@@ -255,7 +255,7 @@ CAD_CONTACT_TOL = 1e-4
 CAD_CONTACT_RESOLUTION = 1e-5  # [m] an exact mesh depth is measured to within this
 CAD_CONTACT_BUDGET = 400_000  # signed-distance evaluations of one exact depth at most
 CAD_CONTACT_REFUSE_BUDGET = 20_000  # ... and once a point is deeper than the bound
-# --- parts already in place (planner/in_place.py): a part that lies where its final pose
+# --- parts already in place (planner/assembly/in_place.py): a part that lies where its final pose
 # would be stays there. Half the checker's pose tolerances (1 mm, 0.01 rad), so that its
 # final (= its initial) and the parts placed against it are still within them.
 IN_PLACE_POS_TOL = 5e-4  # [m] base origin from assembly.at (xy) and from its placement (z)
@@ -331,7 +331,7 @@ SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
 # a pad next to a seam is never pushed out sideways through it
 SIM_SEAM_OVERLAP = 0.002
 SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
-# --- exact sweeps on the meshes (issue 21 item 2: graspdb/exact_sweep.py), for parts whose
+# --- exact sweeps on the meshes (issue 21 item 2: graspdb/geometry/exact_sweep.py), for parts whose
 # convex pieces stick out of their meshes by more than CAD_CONTACT_TOL (coacd's)
 # [m] a certified radius below this along a line is no progress: that direction counts
 # as blocked (uncertified), never as free (a contact at the tolerance while sliding)
@@ -341,15 +341,15 @@ EXACT_SWEEP_PROBE = 512  # vertices of each part tried first for a real overlap 
 EXACT_SWEEP_BUDGET = 40_000  # signed distances of one exact depth along a sweep at most
 EXACT_SWEEP_MAX_DEPTHS = 16  # exact depths (touching poses) along one direction at most
 
-# ---- local parallel builds (graspdb/localpool.py, issue 21 item 6) ----
+# ---- local parallel builds (graspdb/build/localpool.py, issue 21 item 6) ----
 LOCAL_POOL_REAP_TIMEOUT = 5.0  # [s] to wait for a terminated build worker to exit
-# --- screw joints (issue 26: graspdb/screw.py, screw_sweep.py, planner/screw_moves.py)
+# --- screw joints (issue 26: graspdb/parts/screw.py, screw_sweep.py, planner/world/screw_moves.py)
 SCREW_DEPTH = 2e-3  # [m] a `screw` key's default depth (the format's)
 SCREW_AXIS_MIN_NORM = 1e-9  # a `screw` axis shorter than this is zero (check-plan's)
 SCREW_POS_TOL = 1e-3  # [m] on the helix: check-plan's pose tolerance
 SCREW_ANG_TOL = 0.01  # [rad] on the helix: check-plan's angle tolerance
 # [m] the helix sweep's samples: no point of the turning part moves farther between two
-# (graspdb/screw_sweep.py: every pose between them overlaps at most half of it deeper)
+# (graspdb/geometry/screw_sweep.py: every pose between them overlaps at most half of it deeper)
 SCREW_SWEEP_STEP = 5e-4
 # a grasp that turns a threaded part: its approach axis within this of the screw axis
 # [rad], its pads' centre within this of the axis [m] (the wrist turns it about the axis)

@@ -162,7 +162,7 @@ class DaskProcesses:
             "scheduler",
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
             # as docs/cluster-builds.md starts it: it unpickles our tasks, so it imports the builder
-            + ["--preload", "graspdb.fanout"]
+            + ["--preload", "graspdb.build.fanout"]
             # Its HTTP server (health, metrics) runs even without the dashboard: loopback too.
             + ["--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(self.file)],
             dict(self.env, **(scheduler_env or {})),
@@ -191,7 +191,15 @@ class DaskProcesses:
             name = f"w{len(self.workers)}"
             cmd = [str(DASK), "worker", self.address, "--nthreads", "1", "--no-dashboard"]
             cmd += ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]
-            cmd += ["--name", name, "--memory-limit", "0", "--preload", "graspdb.fanout", *args]
+            cmd += [
+                "--name",
+                name,
+                "--memory-limit",
+                "0",
+                "--preload",
+                "graspdb.build.fanout",
+                *args,
+            ]
             self.workers[name] = self._spawn(name, cmd, self.worker_env)
         self.wait_for_workers(len(self.workers))
 

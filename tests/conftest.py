@@ -59,7 +59,7 @@ def assembly_db_path(tmp_path_factory):
     """A copy of the committed test database with the bundled multi-part assemblies
     built (their parts and disassembly graphs), once per test session; copy it before
     writing to it (``assembly_db``)."""
-    from graspdb.build import build_task
+    from graspdb.build.builder import build_task
     from graspdb.store import Database
 
     path = tmp_path_factory.mktemp("assemblies") / "assemblies.sqlite"

@@ -4,7 +4,7 @@
 import os
 import signal
 
-import graspdb.fanout as fanout
+import graspdb.build.fanout as fanout
 
 # Dask may load a preload twice (it reloads the module): wrap the original only once.
 _part_task = getattr(fanout, "_unpoisoned_part_task", fanout.part_task)

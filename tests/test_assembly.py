@@ -18,20 +18,20 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from graspdb import tolerances as tol
-from graspdb.assembly import assembly_rows
 from graspdb.errors import BuildError, PoseError
-from graspdb.grasps import plan_grasps
-from graspdb.gripper import panda_hand
-from graspdb.hand import open_finger
-from graspdb.pairparams import AssemblyParams, assembly_key
-from graspdb.parts import convex_pieces, load_part
-from graspdb.placements import grasps_clearing_table, stable_placements
-from graspdb.sweep import (
+from graspdb.geometry.sweep import (
     check_relative,
     insertion_directions,
     penetration_depth,
     sphere_directions,
 )
+from graspdb.grippers.gripper import panda_hand
+from graspdb.grippers.hand import open_finger
+from graspdb.offers.grasps import plan_grasps
+from graspdb.offers.placements import grasps_clearing_table, stable_placements
+from graspdb.pairs.assembly import assembly_rows
+from graspdb.pairs.pairparams import AssemblyParams, assembly_key
+from graspdb.parts.part import convex_pieces, load_part
 from graspdb.transforms import inverse
 
 PARTS = Path(__file__).resolve().parents[1] / "assets" / "parts"

@@ -9,9 +9,9 @@ import subprocess
 import sys
 import threading
 
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from tests.buildkit import box_catalogue, check_consistent
 from tests.conftest import ROOT, TASKS, TEST_DB
 from tests.test_service import Server, request_for

@@ -14,11 +14,11 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from graspdb.build import Status, build
-from graspdb.catalogue import load_catalogue
+from graspdb.build.builder import Status, build
+from graspdb.build.catalogue import load_catalogue
+from graspdb.build.fanout import DaskExecutor
+from graspdb.build.partrows import BuildParams
 from graspdb.errors import BuildFailed
-from graspdb.fanout import DaskExecutor
-from graspdb.partrows import BuildParams
 from graspdb.store import Database
 from tests.buildkit import (
     DaskProcesses,
@@ -218,7 +218,7 @@ def test_a_local_cluster_starts_in_the_background_and_its_errors_surface_at_firs
         assert ex._starting is not None  # begun by __enter__, not waited for
         ex._start()
         assert ex._starting is None and ex.client is not None
-        loaded = ex.client.run(lambda: "graspdb.partrows" in sys.modules)
+        loaded = ex.client.run(lambda: "graspdb.build.partrows" in sys.modules)
         assert list(loaded.values()) == [True]
     assert ex.client is None and ex.cluster is None
 
@@ -242,7 +242,7 @@ def test_hand_started_workers_with_the_readmes_environment_keep_adaptive_malloc(
 
     from distributed import Client
 
-    from graspdb.fanout import worker_environ
+    from graspdb.build.fanout import worker_environ
     from tests.buildkit import readme_worker_environ
 
     assert ast.literal_eval(readme_worker_environ()) == worker_environ()

@@ -10,15 +10,16 @@ import pytest
 import trimesh
 
 from bench.dbcontent import contents
-from graspdb.assembly import assembly_rows
-from graspdb.build import Status, build, build_pair, build_parts
-from graspdb.buildplan import PairRequest, plan_build
+from graspdb.build.builder import Status, build, build_pair, build_parts
+from graspdb.build.buildplan import PairRequest, plan_build
+from graspdb.build.fanout import SerialExecutor, transport_part
+from graspdb.build.pairside import pair_rows, side_from_rows, side_from_store
+from graspdb.build.partrows import BuildParams, part_rows
 from graspdb.errors import BuildError, BuildFailed, NotFoundError, PoseError
-from graspdb.fanout import SerialExecutor, transport_part
-from graspdb.gripper import panda_hand
-from graspdb.pairside import pair_rows, side_from_rows, side_from_store
-from graspdb.partrows import BuildParams, part_rows
-from graspdb.parts import load_part
+from graspdb.grippers.gripper import panda_hand
+from graspdb.pairs.assembly import assembly_rows
+from graspdb.parts.part import load_part
+from graspdb.parts.task import load_task
 from graspdb.store import (
     Database,
     get_part,
@@ -27,7 +28,6 @@ from graspdb.store import (
     read_placements,
     write_part,
 )
-from graspdb.task import load_task
 from tests.buildkit import array_equal, check_consistent
 from tests.conftest import PARTS, TASKS
 
@@ -270,7 +270,7 @@ def test_grippers_share_a_part_and_a_whole_rebuild_carries_every_grippers_pairs(
     """A second gripper's build adds its grasps on the stored pieces and placements (the
     first gripper's rows untouched); a whole rebuild (new seed) rebuilds both grippers'
     grasps and carries both pairs, each with its own gripper's grasps."""
-    from graspdb.gripper import load_gripper
+    from graspdb.grippers.gripper import load_gripper
     from graspdb.store import list_assemblies
 
     db = _paper_db(tmp_path)

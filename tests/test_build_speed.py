@@ -17,9 +17,9 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from graspdb import sweep
-from graspdb.gravity import drop_distances
-from graspdb.surface_distance import Surface, all_within
+from graspdb.geometry import sweep
+from graspdb.geometry.surface_distance import Surface, all_within
+from graspdb.offers.gravity import drop_distances
 from graspdb.transforms import inverse, transform_points
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def test_deduplicated_planes_give_the_same_polytope(seed):
     for shift in (-1e-4, 0.0, 5e-3):
         old = sweep._ray_intervals(eq[:, :3], -eq[:, 3] + shift, D)
         new = sweep._ray_intervals(p.normals, p.offsets + shift, D)
-        # the planes come from the Gauss maps (graspdb.minkowski), not Qhull: the same
+        # the planes come from the Gauss maps (graspdb.geometry.minkowski), not Qhull: the same
         # polytope up to rounding
         assert np.allclose(old[0], new[0], rtol=0, atol=1e-9)
         assert np.allclose(old[1], new[1], rtol=0, atol=1e-9)
@@ -124,7 +124,7 @@ def test_deduplicated_planes_give_the_same_polytope(seed):
 def _old_near_convex(piece: trimesh.Trimesh) -> bool:
     """decompose._near_convex before the fast path: exact distances of all hull samples."""
     from graspdb import tolerances as tol
-    from graspdb.decompose import _hull_samples
+    from graspdb.geometry.decompose import _hull_samples
 
     hull = piece.convex_hull
     if hull.volume - abs(piece.volume) <= 1e-15:
@@ -138,7 +138,7 @@ def _old_near_convex(piece: trimesh.Trimesh) -> bool:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_near_convex_matches_the_exact_distances(seed):
-    from graspdb.decompose import _near_convex
+    from graspdb.geometry.decompose import _near_convex
 
     rng = np.random.default_rng(seed)
     answers = set()
@@ -160,7 +160,7 @@ def test_gravity_answers_are_remembered_by_their_inputs():
     differs in any input a different answer (a block on a plate stays, lifted it falls)."""
     from types import SimpleNamespace
 
-    from graspdb import assembly
+    from graspdb.pairs import assembly
 
     def part(name, extents):
         m = trimesh.creation.box(extents=extents)

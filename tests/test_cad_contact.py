@@ -14,14 +14,14 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import _box, _mesh
 from cli.main import cli
-from graspdb.assembly import check_supported
-from graspdb.build import build_task
+from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
-from graspdb.parts import decomposition, load_part
-from graspdb.placements import stable_placements
+from graspdb.offers.placements import stable_placements
+from graspdb.pairs.assembly import check_supported
+from graspdb.parts.part import decomposition, load_part
+from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part
-from graspdb.task import load_task
-from planner.search import plan_task
+from planner.assembly.search import plan_task
 from tests.conftest import db_content, run_check_plan
 from tests.test_exact_contact import pin, socket
 
@@ -119,7 +119,7 @@ def test_a_pin_03_mm_below_the_table_is_refused_with_exit_2(tmp_path):
 
 def test_the_text_output_names_the_contact():
     from cli.build import summary
-    from graspdb.buildreport import PairReport, Status
+    from graspdb.build.buildreport import PairReport, Status
 
     note = "pin: 0.05 mm below the table taken as contact (with socket as the base; planned..."
     rep = PairReport("socket", "pin", Status.BUILT, 2, 6, 1.5, gripper="g", contacts=(note,))

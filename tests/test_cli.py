@@ -348,9 +348,9 @@ def test_build_gripper_options_bad_input(tmp_path):
 
 
 def test_build_task_without_a_gripper_is_the_pandas_only(tmp_path):
-    """graspdb.build.build_task knows grippers, not robots: without one it builds a task
+    """graspdb.build.builder.build_task knows grippers, not robots: without one it builds a task
     of the default robot (the Panda) for the Franka Hand, and refuses another robot's."""
-    from graspdb.build import build_task
+    from graspdb.build.builder import build_task
     from graspdb.errors import BuildError
     from tests.conftest import TASKS
 

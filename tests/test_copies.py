@@ -17,14 +17,14 @@ import sqlite3
 import numpy as np
 import pytest
 
-from graspdb.build import Status, build, build_tasks
-from graspdb.catalogue import load_catalogue
-from graspdb.partrows import BuildParams
+from graspdb.build.builder import Status, build, build_tasks
+from graspdb.build.catalogue import load_catalogue
+from graspdb.build.partrows import BuildParams
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.context import Options
-from planner.search import plan_task
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.search import plan_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.query.context import Options
 from tests import copykit as kit
 from tests.buildkit import check_consistent, same_rows
 from tests.buildkit import cli as run
@@ -287,10 +287,10 @@ def test_what_is_still_wrong_is_refused_one_line_exit_2_unchanged(built, tmp_pat
 def test_copies_are_two_bodies_in_the_planners_world(built):
     """Both copies resolve to the one stored part (its arrays shared, read-only), yet
     each is its own body: the held copy collides with the other one."""
-    from planner.ik import IK
-    from planner.problem import load_problem
-    from planner.robot import Robot
-    from planner.world import World
+    from planner.query.problem import load_problem
+    from planner.robot.arm import Robot
+    from planner.world.collision import World
+    from planner.world.ik import IK
 
     tasks, path, _ = built
     task = load_task(tasks["two_l_pair"])

@@ -1,4 +1,4 @@
-"""graspdb.decompose: exact convex pieces, their measured error, the coacd fallback."""
+"""graspdb.geometry.decompose: exact convex pieces, their measured error, the coacd fallback."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import trimesh
 
 from assets.parts.make_parts import bore_block, make_parts
 from graspdb import tolerances as tol
-from graspdb.decompose import decompose, exact_pieces, piece_error, reflex_edges
+from graspdb.geometry.decompose import decompose, exact_pieces, piece_error, reflex_edges
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +115,7 @@ def test_curved_cad_parts_get_exact_pieces_within_the_target(which):
 def test_piece_excess_agrees_with_trimesh_signed_distance(parts):
     """The excess measure (exact distances, sign from the closest face or the winding
     number) equals trimesh's signed distance on the same points."""
-    from graspdb.piece_error import _largest_outside
+    from graspdb.geometry.piece_error import _largest_outside
 
     mesh = parts["socket"]
     rng = np.random.default_rng(3)

@@ -1,4 +1,5 @@
-"""graspdb.disassembly, graspdb.removal and graspdb.standing on the bundled assemblies:
+"""graspdb.sequences.disassembly, graspdb.sequences.removal and graspdb.sequences.standing on the
+bundled assemblies:
 stances, removals and their reasons, gravity, the search and its budget, canonical order."""
 
 from __future__ import annotations
@@ -12,13 +13,14 @@ import numpy as np
 import pytest
 
 from graspdb import tolerances as tol
-from graspdb.assembled import check_assembly
-from graspdb.disassembly import DisassemblyParams, disassembly_rows
 from graspdb.errors import NotFoundError, TaskError
-from graspdb.gripper import panda_hand
-from graspdb.hand import coal_convex
-from graspdb.removal import SeqPart
-from graspdb.standing import fill, members
+from graspdb.grippers.gripper import panda_hand
+from graspdb.grippers.hand import coal_convex
+from graspdb.parts.task import load_task
+from graspdb.sequences.assembled import check_assembly
+from graspdb.sequences.disassembly import DisassemblyParams, disassembly_rows
+from graspdb.sequences.removal import SeqPart
+from graspdb.sequences.standing import fill, members
 from graspdb.store import (
     CandidateStatus,
     get_part,
@@ -26,7 +28,6 @@ from graspdb.store import (
     read_pieces,
     read_placements,
 )
-from graspdb.task import load_task
 from graspdb.transforms import translation
 from tests.conftest import TASKS
 
@@ -35,7 +36,7 @@ OK = CandidateStatus.OK
 
 def seq_parts(db, task):
     """The task's parts as the builder sees them (stored), and their assembled poses."""
-    from graspdb.sequence_build import stored_parts
+    from graspdb.build.sequence_build import stored_parts
 
     return stored_parts(db, task)
 
@@ -44,7 +45,7 @@ def seq_parts(db, task):
 def graphs(assembly_db_path):
     """The bundled assemblies' rows, computed again from the stored parts, with the
     task's names, the parts and their poses, all in canonical order."""
-    from graspdb.assembled import canonical_order
+    from graspdb.sequences.assembled import canonical_order
     from graspdb.store import Database
 
     out = {}
@@ -220,7 +221,7 @@ def test_exact_removal_agrees_with_a_sampled_sweep(graphs):
     """Removing a peg from the plate with its neighbours: the exact verdict per direction
     against coal along the path at SWEEP_STEP (pieces placed, penetration over contact)."""
     rows, names, parts, poses = graphs["plate"]
-    from graspdb.disassembly import Disassembler
+    from graspdb.sequences.disassembly import Disassembler
 
     dis = Disassembler(parts, poses, panda_hand())
     p = names.index("peg2")
@@ -264,7 +265,7 @@ def test_bad_assembled_poses_are_one_line_task_errors(graphs):
 def test_standing_counts_only_what_is_under_a_part(graphs):
     """The drop test: a point on a support's underside is not held by it (the box upside
     down: its floor above the block; see the box test's stances), a point above it is."""
-    from graspdb.standing import drop_distances, rest, surface_points
+    from graspdb.sequences.standing import drop_distances, rest, surface_points
 
     slab = np.array([[0, 0, 1, -0.5], [0, 0, -1, 0.4], [1, 0, 0, -1], [-1, 0, 0, -1],
                      [0, 1, 0, -1], [0, -1, 0, -1]], dtype=float)  # fmt: skip
@@ -283,7 +284,7 @@ def test_locked_rings_have_no_sequence(tmp_path):
     """Two square rings hung in each other like chain links: no part can be removed in
     any stance; every removal says what blocks which direction."""
     from assets.parts.make_parts import square_ring
-    from graspdb.build import build_parts, load_parts
+    from graspdb.build.builder import build_parts, load_parts
     from graspdb.store import Database
 
     ring = square_ring()
@@ -324,11 +325,11 @@ def test_graphs_are_per_gripper_and_go_with_the_grasps_they_use(assembly_db):
     """A graph uses one gripper's grasps (by index in its set): rebuilding a part's grasps
     for that gripper removes the graphs built on them (the other gripper's pair stays);
     the task's next build makes the graph again, under the key the planner looks up."""
-    from graspdb.build import build_parts, build_task, stored_parts
-    from graspdb.partrows import BuildParams
+    from graspdb.build.builder import build_parts, build_task, stored_parts
+    from graspdb.build.partrows import BuildParams
+    from graspdb.parts.task import load_task
     from graspdb.store import list_assemblies, list_disassemblies
-    from graspdb.task import load_task
-    from planner.sequence_problem import load_sequence_problem
+    from planner.query.sequence_problem import load_sequence_problem
 
     task = load_task(TASKS / "stack.toml")
     db = assembly_db

@@ -1,4 +1,4 @@
-"""Exact mesh contact (graspdb/exact_contact.py) and the CAD contact tolerance of the
+"""Exact mesh contact (graspdb/geometry/exact_contact.py) and the CAD contact tolerance of the
 relative-pose check (issue 21, item 2), on generated CAD-like curved parts: 128-sided
 pins in round bores with 0.05 mm radial clearance."""
 
@@ -12,8 +12,8 @@ import trimesh
 from assets.parts.make_parts import _box, _mesh
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
-from graspdb.exact_contact import ExactMesh, mesh_contact
-from graspdb.sweep import check_relative, penetration_depth
+from graspdb.geometry.exact_contact import ExactMesh, mesh_contact
+from graspdb.geometry.sweep import check_relative, penetration_depth
 
 SEGMENTS = 128  # as finely tessellated as CAD exports
 R = 0.004  # [m] pin radius
@@ -131,8 +131,8 @@ def test_format_2_assembled_poses_are_measured_on_the_meshes(through):
     """graspdb-task/2: check_assembly with the meshes takes the pin in the bore as
     contact though the socket's hull (its only piece) fills the bore; 0.3 mm off the axis
     is refused with the measured depth."""
-    from graspdb.assembled import check_assembly
     from graspdb.errors import TaskError
+    from graspdb.sequences.assembled import check_assembly
 
     s, p, _, _ = through
     pieces = [

@@ -1,4 +1,4 @@
-"""Exact sweeps on the meshes (graspdb/exact_sweep.py, issue 21 item 2): a part whose
+"""Exact sweeps on the meshes (graspdb/geometry/exact_sweep.py, issue 21 item 2): a part whose
 convex pieces bulge past CAD_CONTACT_TOL (coacd's) is swept against its mate on the
 meshes, certified along the whole line. A 128-sided pin in a bore with 0.05 mm
 clearance, the socket forced onto the coacd path (2.4 mm excess), is inserted; the same
@@ -17,19 +17,19 @@ import pytest
 
 from assets.parts.make_parts import _mesh
 from graspdb import tolerances as tol
-from graspdb.assembly import assembly_rows
-from graspdb.decompose import decompose
-from graspdb.disassembly import DisassemblyParams
 from graspdb.errors import BuildError
-from graspdb.exact_contact import cached_contact
-from graspdb.exact_sweep import line_sweep, needs_exact, pair_directions
-from graspdb.grasps import plan_grasps
-from graspdb.gripper import load_gripper
-from graspdb.pairparams import AssemblyParams
-from graspdb.placements import grasps_clearing_table, stable_placements
-from graspdb.removal import Removals
+from graspdb.geometry.decompose import decompose
+from graspdb.geometry.exact_contact import cached_contact
+from graspdb.geometry.exact_sweep import line_sweep, needs_exact, pair_directions
+from graspdb.geometry.sweep import check_relative, evaluate_directions
+from graspdb.grippers.gripper import load_gripper
+from graspdb.offers.grasps import plan_grasps
+from graspdb.offers.placements import grasps_clearing_table, stable_placements
+from graspdb.pairs.assembly import assembly_rows
+from graspdb.pairs.pairparams import AssemblyParams
+from graspdb.sequences.disassembly import DisassemblyParams
+from graspdb.sequences.removal import Removals
 from graspdb.store.records import CandidateStatus
-from graspdb.sweep import check_relative, evaluate_directions
 from tests.test_exact_contact import _T, CLEAR, SEGMENTS, R, cylinder, pin, socket
 
 UP, DOWN = np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]])
@@ -38,7 +38,7 @@ FOOT = -5e-5  # the pin's foot 0.05 mm below the socket's bottom: both on the ta
 
 @dataclass
 class _Part:
-    """A PartLike (graspdb.pairparams) with its pieces' measured excess."""
+    """A PartLike (graspdb.pairs.pairparams) with its pieces' measured excess."""
 
     name: str
     vertices: np.ndarray

@@ -11,9 +11,9 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB
 
 

@@ -33,9 +33,9 @@ from assets.families import (
 from assets.family_parts import lying_pinch_radius, upright_hold
 from assets.random_tasks import REACH
 from bench.family_harness import run_tasks
-from graspdb.support import resting_error
-from graspdb.task import parse_pose
-from planner.search import Options
+from graspdb.geometry.support import resting_error
+from graspdb.parts.task import parse_pose
+from planner.assembly.search import Options
 
 INDICES = range(6)  # per family, for the generators' checks (meshes only: fast)
 FITS = ("plug_socket", "pin_lying", "base_in_place")

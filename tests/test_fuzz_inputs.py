@@ -6,7 +6,7 @@ and the promise checked for each is the project's: exit status 2, one line on st
 starting with ``error:``, no traceback, the database byte for byte as it was, and
 bounded memory and time. Memory: the peak of what Python and numpy allocate while
 the command runs (tracemalloc) stays under MEMORY_CAP, which holds because every
-reader checks a size cap before it parses (graspdb.inputs, graspdb.mesh_header: the
+reader checks a size cap before it parses (graspdb.parts.inputs, graspdb.parts.mesh_header: the
 file's size, a mesh's declared triangle count). Time: each command runs under an
 alarm of HANG_S (a hang guard, not a speed assertion), and the task's own
 --time-limit bounds a plan.
@@ -294,9 +294,9 @@ def test_a_task_path_to_a_directory_device_fifo_or_huge_file(name, special_paths
 
 @pytest.fixture(scope="module")
 def found_plan(tmp_path_factory) -> dict:
+    from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from graspdb.task import load_task
-    from planner.search import Options, plan_task
+    from planner.assembly.search import Options, plan_task
 
     tmp = tmp_path_factory.mktemp("fuzz-plan")
     shutil.copy(TEST_DB, tmp / "demo.sqlite")
@@ -518,7 +518,7 @@ def test_a_mesh_over_the_face_cap_is_refused_before_it_is_parsed(tmp_path, monke
     import trimesh
 
     from graspdb.errors import MeshError
-    from graspdb.parts import parse_part
+    from graspdb.parts.part import parse_part
 
     def never(*a, **k):
         raise AssertionError("parsed")

@@ -1,4 +1,4 @@
-"""Grasps at depths along the pads (graspdb.grasps, step 4b): fingertip pinches of parts
+"""Grasps at depths along the pads (graspdb.offers.grasps, step 4b): fingertip pinches of parts
 lying low on the table, for both grippers, inside the pads with a margin, and a plan
 that picks a pin lying on the table, valid by check-plan."""
 
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspdb.decompose import decompose
-from graspdb.grasps import depth_fractions, plan_grasps
-from graspdb.gripper import ParallelGripper, load_gripper
-from graspdb.hand import hand_min_z
-from graspdb.placements import grasps_clearing_table, stable_placements
+from graspdb.geometry.decompose import decompose
+from graspdb.grippers.gripper import ParallelGripper, load_gripper
+from graspdb.grippers.hand import hand_min_z
+from graspdb.offers.grasps import depth_fractions, plan_grasps
+from graspdb.offers.placements import grasps_clearing_table, stable_placements
 from graspdb.tolerances import (
     GRASP_DEPTH_LEVELS,
     GRASP_DEPTH_WEIGHT,
@@ -189,9 +189,9 @@ at = [0.5, 0.0]
 def test_a_pin_lying_on_the_table_is_picked_and_the_plan_is_valid(tmp_db, tmp_path, check_plan):
     """A 6 mm pin lying on the table, put down lying on a block: its only grasps are
     fingertip pinches (the pads' centres put the hand in the table); found, and valid."""
-    from graspdb.build import build_task
-    from graspdb.task import load_task
-    from planner.search import Options, plan_task
+    from graspdb.build.builder import build_task
+    from graspdb.parts.task import load_task
+    from planner.assembly.search import Options, plan_task
 
     trimesh.creation.cylinder(radius=0.003, height=0.04, sections=48).export(tmp_path / "pin.stl")
     trimesh.creation.box((0.06, 0.05, 0.04)).export(tmp_path / "base.stl")

@@ -1,4 +1,4 @@
-"""Grasp sampling and hand collision (graspdb.grasps).
+"""Grasp sampling and hand collision (graspdb.offers.grasps).
 
 The rules mirror the plan checker's grasp_rules (../shared/tools/check_plan.py), and
 hand collisions are cross-checked with python-fcl on geometry rebuilt here from the URDF.
@@ -17,10 +17,10 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from graspdb.grasps import GraspSet, plan_grasps
-from graspdb.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
-from graspdb.hand import HandCollision, hand_min_z, open_finger
-from graspdb.mesh_rays import line_exits
+from graspdb.grippers.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
+from graspdb.grippers.hand import HandCollision, hand_min_z, open_finger
+from graspdb.offers.grasps import GraspSet, plan_grasps
+from graspdb.offers.mesh_rays import line_exits
 from graspdb.tolerances import (
     FRICTION_MU,
     GRASP_CLOSED_EPS,

@@ -1,4 +1,4 @@
-"""graspdb.grasps for the Robotiq 2F-85 (a linkage gripper): every grasp meets the plan
+"""graspdb.offers.grasps for the Robotiq 2F-85 (a linkage gripper): every grasp meets the plan
 checker's grasp rules at its finger value, and its fingers close freely (python-fcl on
 the checker's own kinematics and link hulls)."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspdb.grasps import plan_grasps
-from graspdb.gripper import load_gripper
-from graspdb.placements import grasps_clearing_table, stable_placements
+from graspdb.grippers.gripper import load_gripper
+from graspdb.offers.grasps import plan_grasps
+from graspdb.offers.placements import grasps_clearing_table, stable_placements
 from graspdb.tolerances import GRASP_CLOSED_EPS
 from tests.conftest import PARTS, PIECES
 from tests.test_linkage_sweep import FclHand

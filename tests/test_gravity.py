@@ -1,4 +1,4 @@
-"""graspdb.gravity: support and tipping, on boxes whose answers are known by hand."""
+"""graspdb.offers.gravity: support and tipping, on boxes whose answers are known by hand."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from graspdb import tolerances as tol
-from graspdb.gravity import assembly_tips, rest, surface_points
+from graspdb.offers.gravity import assembly_tips, rest, surface_points
 from graspdb.transforms import translation
 from tests.conftest import box_piece
 

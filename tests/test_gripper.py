@@ -1,4 +1,4 @@
-"""Gripper parsing and geometry (graspdb.gripper)."""
+"""Gripper parsing and geometry (graspdb.grippers.gripper)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from graspdb.errors import BuildError
-from graspdb.gripper import (
+from graspdb.grippers.gripper import (
     LEFT,
     PALM,
     RIGHT,
@@ -121,7 +121,7 @@ def test_bad_records_raise(hand):
 def test_contact_reach_bounds_every_hand_point_from_the_contact_midpoint(name):
     """What the disassembly builder's prefilter relies on: at any opening, no point of
     the hand is farther than contact_reach from the pads' midpoint."""
-    from graspdb.gripper import load_gripper
+    from graspdb.grippers.gripper import load_gripper
 
     g = load_gripper(name)
     for f in np.linspace(g.jaw_min / 2, g.max_finger, 25):

@@ -1,4 +1,5 @@
-"""planner.ik: success rate on reachable targets, accuracy, determinism, collision-aware IK."""
+"""planner.world.ik: success rate on reachable targets, accuracy, determinism, collision-aware
+IK."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ import pytest
 
 from graspdb.errors import PlanningError
 from graspdb.tolerances import IK_POS_TOL, IK_ROT_TOL
-from planner.ik import IK
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.world import World
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.collision import World
+from planner.world.ik import IK
 
 
 @pytest.fixture(scope="module")

@@ -21,18 +21,26 @@ PACKAGES = ("graspdb", "planner", "cli")
 # TYPE_CHECKING. To be removed by #22 mends: delete an entry when its circle is mended
 # (the test fails on an entry whose circle no longer exists, so the list only shrinks).
 KNOWN_CIRCLES = {
-    frozenset({"graspdb.build", "graspdb.sequence_build", "graspdb.taskbuild"}),
-    frozenset({"graspdb.gripper_record", "graspdb.linkage", "graspdb.parallel"}),
-    frozenset({"graspdb.hand", "graspdb.linkage_sweep"}),
-    frozenset({"graspdb.assembled", "graspdb.disassembly", "graspdb.disassembly_search"}),
-    frozenset({"planner.profile", "planner.timing"}),
-    frozenset({"planner.sequence", "planner.sequence_plan"}),
+    frozenset({"graspdb.build.builder", "graspdb.build.sequence_build", "graspdb.build.taskbuild"}),
+    frozenset(
+        {"graspdb.grippers.gripper_record", "graspdb.grippers.linkage", "graspdb.grippers.parallel"}
+    ),
+    frozenset({"graspdb.grippers.hand", "graspdb.grippers.linkage_sweep"}),
+    frozenset(
+        {
+            "graspdb.sequences.assembled",
+            "graspdb.sequences.disassembly",
+            "graspdb.sequences.disassembly_search",
+        }
+    ),
+    frozenset({"planner.timing.profile", "planner.timing.trajectory"}),
+    frozenset({"planner.assembly.sequence", "planner.assembly.sequence_plan"}),
 }
 
 # planner's front ends and side packages: the planning core never imports them.
 FRONT = ("planner.viz", "planner.sim", "planner.service")
 # Upward arrows that exist today. To be removed by #22 mends (the list only shrinks).
-KNOWN_UPWARD = {("planner.export", "planner.viz.planfile")}
+KNOWN_UPWARD = {("planner.plans.export", "planner.viz.planfile")}
 
 
 def _modules() -> dict[str, Path]:

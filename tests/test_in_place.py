@@ -1,4 +1,4 @@
-"""planner.in_place end to end: a base already lying at ``assembly.at`` in a stable
+"""planner.assembly.in_place end to end: a base already lying at ``assembly.at`` in a stable
 placement, at any yaw, is not moved (no grasp of it, its final is its initial pose), in
 format 1 and format 2; parts assembled on it stay too; a base that no grasp can lift still
 gets its plan; a base 5 mm off, or in a placement that is not a goal, is moved as before.
@@ -17,17 +17,17 @@ import pytest
 import trimesh
 
 from graspdb import tolerances as tol
-from graspdb.build import build_task
+from graspdb.build.builder import build_task
+from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import CandidateStatus, Database
-from graspdb.task import load_task, parse_task, pose_spec
 from graspdb.transforms import rot_z, translation
-from planner.context import Options
-from planner.goal_yaws import in_place_yaw
-from planner.in_place import assembled_base, in_place_candidates, poses_close
-from planner.plan import summary
-from planner.problem import load_problem
-from planner.search import plan_task
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.goal_yaws import in_place_yaw
+from planner.assembly.in_place import assembled_base, in_place_candidates, poses_close
+from planner.assembly.search import plan_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.plans.plan import summary
+from planner.query.context import Options
+from planner.query.problem import load_problem
 from tests.conftest import TASKS
 
 AT = (0.5, 0.0)

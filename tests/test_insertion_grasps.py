@@ -5,9 +5,9 @@ from types import SimpleNamespace
 import numpy as np
 import trimesh
 
-from graspdb.gripper import panda_hand
-from graspdb.insertion_grasps import GraspCheck, placed_pieces
-from graspdb.pairparams import AssemblyParams
+from graspdb.grippers.gripper import panda_hand
+from graspdb.pairs.insertion_grasps import GraspCheck, placed_pieces
+from graspdb.pairs.pairparams import AssemblyParams
 from graspdb.transforms import translation
 
 

@@ -1,4 +1,4 @@
-"""planner.kinematics and IK.local_many against pinocchio; the wrist test against is_valid."""
+"""planner.robot.kinematics and IK.local_many against pinocchio; the wrist test against is_valid."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planner.ik import IK
-from planner.kinematics import Chain, jlog3, jlog6, log3, log6
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.world import World
+from planner.robot.arm import Robot
+from planner.robot.kinematics import Chain, jlog3, jlog6, log3, log6
+from planner.robot.robots import robot_spec
+from planner.world.collision import World
+from planner.world.ik import IK
 
 
 @pytest.fixture(scope="module")

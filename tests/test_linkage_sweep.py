@@ -1,4 +1,5 @@
-"""The 2F-85's hand collision (graspdb.linkage_sweep through graspdb.hand.HandCollision),
+"""The 2F-85's hand collision (graspdb.grippers.linkage_sweep through
+graspdb.grippers.hand.HandCollision),
 cross-checked with python-fcl on the checker's own kinematics and link hulls."""
 
 from __future__ import annotations
@@ -8,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from graspdb.gripper import load_gripper
-from graspdb.hand import HandCollision, hand_min_z
-from graspdb.linkage_sweep import LinkageCollision
+from graspdb.grippers.gripper import load_gripper
+from graspdb.grippers.hand import HandCollision, hand_min_z
+from graspdb.grippers.linkage_sweep import LinkageCollision
 from graspdb.tolerances import FINGER_SWEEP_TOL
 from tests.conftest import PIECES, box_piece
 from tests.test_robot import _load_check_plan

@@ -1,4 +1,4 @@
-"""Local parallel builds (``graspdb.localpool.ForkExecutor``, ``graspdb build --jobs N``):
+"""Local parallel builds (``graspdb.build.localpool.ForkExecutor``, ``graspdb build --jobs N``):
 the rows, their ids and the order they are written in are a serial build's; an error in
 a worker is the serial error; a worker that dies, or an interrupted build, leaves whole
 parts and pairs only and no process behind."""
@@ -13,14 +13,14 @@ import psutil
 import pytest
 from click.testing import CliRunner
 
-import graspdb.fanout as fanout
-import graspdb.localpool as localpool
+import graspdb.build.fanout as fanout
+import graspdb.build.localpool as localpool
 from cli.main import cli
-from graspdb.build import build
-from graspdb.catalogue import load_catalogue
+from graspdb.build.builder import build
+from graspdb.build.catalogue import load_catalogue
+from graspdb.build.localpool import ForkExecutor
+from graspdb.build.partrows import BuildParams
 from graspdb.errors import BuildError
-from graspdb.localpool import ForkExecutor
-from graspdb.partrows import BuildParams
 from graspdb.store import Database
 from tests.buildkit import box_catalogue, box_stl, check_consistent, json_lines
 from tests.conftest import TASKS

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspdb.mesh_ops import (
+from graspdb.parts.mesh_ops import (
     boundary_loops,
     crossing_faces,
     edge_counts,

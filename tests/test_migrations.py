@@ -133,8 +133,8 @@ def test_upgrade_keeps_data_and_old_parts_still_plan(tmp_path, monkeypatch):
     that names stored parts: the mesh is exported from the stored geometry."""
     import shutil
 
-    from graspdb.task import parse_task
-    from planner.search import Options, plan_task
+    from graspdb.parts.task import parse_task
+    from planner.assembly.search import Options, plan_task
     from tests.conftest import TEST_DB, run_check_plan
 
     path = tmp_path / "old.sqlite"

@@ -1,4 +1,5 @@
-"""graspdb.minkowski: the Minkowski difference's planes from Gauss maps are Qhull's polytope.
+"""graspdb.geometry.minkowski: the Minkowski difference's planes from Gauss maps are Qhull's
+polytope.
 
 Each case is compared with the straightforward computation it replaces (one Qhull hull of
 all vertex differences), on the shapes CAD pieces have: random convex pieces, boxes
@@ -14,9 +15,9 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from graspdb import sweep
 from graspdb.errors import BuildError
-from graspdb.minkowski import difference, gauss, moved
+from graspdb.geometry import sweep
+from graspdb.geometry.minkowski import difference, gauss, moved
 from graspdb.transforms import transform_points
 
 SHIFTS = (-2e-4, 0.0, 1e-2)  # [m] SWEEP_CONTACT_TOL in, on, PLANNING_MARGIN out

@@ -1,4 +1,5 @@
-"""planner.motion: RRTConnect paths (checked by ../shared/tools/check-plan), straight moves."""
+"""planner.world.motion: RRTConnect paths (checked by ../shared/tools/check-plan), straight
+moves."""
 
 from __future__ import annotations
 
@@ -12,8 +13,11 @@ import pytest
 
 from graspdb.errors import MotionError, PlanningError
 from graspdb.tolerances import CARTESIAN_STEP, MAX_JOINT_JUMP
-from planner.ik import IK
-from planner.motion import (
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.collision import World
+from planner.world.ik import IK
+from planner.world.motion import (
     JointPlanner,
     check_path,
     densify,
@@ -21,9 +25,6 @@ from planner.motion import (
     line_deviation,
     straight,
 )
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.world import World
 
 CHECK_PLAN = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check-plan"
 TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])

@@ -77,7 +77,7 @@ def test_plan_loads_only_what_the_online_path_uses(tmp_path, check_plan):
     assert {"numpy", "pinocchio", "coal", "ompl"} <= installed
     loaded = set(got["modules"])
     assert not [m for m in NEVER if m in loaded]
-    assert {"graspdb.store.reads", "planner.search", "sqlite3"} <= loaded
+    assert {"graspdb.store.reads", "planner.assembly.search", "sqlite3"} <= loaded
 
 
 def test_store_names_resolve_lazily():

@@ -1,4 +1,4 @@
-"""planner.part_motions: the finger-stroke checks on a stub world (the whole holds are
+"""planner.regrasp.part_motions: the finger-stroke checks on a stub world (the whole holds are
 planned end to end in tests/test_planner.py)."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from graspdb import tolerances as tol
-from planner.part_motions import PartMotions
-from planner.regrasp import MotionFailed
+from planner.regrasp.graph import MotionFailed
+from planner.regrasp.part_motions import PartMotions
 
 
 class _World:

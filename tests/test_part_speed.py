@@ -9,10 +9,10 @@ import pytest
 import trimesh
 
 from assets.parts.make_parts import make_parts
-from graspdb import mesh_rays, placements
-from graspdb.hand import _moved_box, box_corners
-from graspdb.piece_error import _below_edge, _largest_outside
-from graspdb.surface_distance import Surface, all_within, inside, medial_samples
+from graspdb.geometry.piece_error import _below_edge, _largest_outside
+from graspdb.geometry.surface_distance import Surface, all_within, inside, medial_samples
+from graspdb.grippers.hand import _moved_box, box_corners
+from graspdb.offers import mesh_rays, placements
 
 
 def _fan(rng, n=120, radius=0.008):
@@ -179,7 +179,7 @@ def test_moved_box_is_the_bounds_of_the_moved_corners(seed):
 
 
 def _scores_by_chunks(a, b, mid, normals, offsets):
-    from graspdb.decompose import _line_scores_exact
+    from graspdb.geometry.decompose import _line_scores_exact
 
     got = [
         _line_scores_exact(a, b, mid, normals[s : s + 512].T, offsets[s : s + 512])
@@ -191,7 +191,7 @@ def _scores_by_chunks(a, b, mid, normals, offsets):
 @pytest.mark.parametrize("seed", range(3))
 def test_line_scores_match_every_product(seed, monkeypatch):
     from bench.cad_pair import socket
-    from graspdb import decompose
+    from graspdb.geometry import decompose
 
     rng = np.random.default_rng(seed)
     mesh = socket(segments=int(rng.integers(60, 120)))
@@ -259,8 +259,8 @@ def _all_box_pairs(hc, poses, finger, use):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_hand_candidates_match_both_box_tests_on_every_pair(seed):
-    from graspdb.gripper import load_gripper
-    from graspdb.hand import HandCollision
+    from graspdb.grippers.gripper import load_gripper
+    from graspdb.grippers.hand import HandCollision
 
     rng = np.random.default_rng(seed)
     obstacles = []
@@ -298,7 +298,7 @@ def _dominated_all_tests(found, pad, q_cand, levels, T, pad_t, q):
 
     from scipy.spatial import cKDTree
 
-    from graspdb import grasps
+    from graspdb.offers import grasps
 
     idx = np.concatenate([f[0] for f in found])
     F = np.concatenate([f[1] for f in found])
@@ -322,7 +322,7 @@ def _dominated_all_tests(found, pad, q_cand, levels, T, pad_t, q):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_dominated_matches_every_test_on_every_pair(seed):
-    from graspdb.grasps import _dominated
+    from graspdb.offers.grasps import _dominated
 
     rng = np.random.default_rng(seed)
     bases = _rotations(rng, 6)
@@ -367,8 +367,8 @@ def _every_pair_collides(hc, poses, finger, use) -> tuple[np.ndarray, int]:
 
 @pytest.mark.parametrize("seed", range(2))
 def test_hand_collision_tries_the_most_hitting_pairs_first_with_the_same_answers(seed):
-    from graspdb.gripper import load_gripper
-    from graspdb.hand import HandCollision
+    from graspdb.grippers.gripper import load_gripper
+    from graspdb.grippers.hand import HandCollision
 
     rng = np.random.default_rng(seed)
     obstacles = []

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from graspdb.errors import MeshError
-from graspdb.parts import convex_pieces, geometry_sha256, load_part, pieces_excess
+from graspdb.parts.part import convex_pieces, geometry_sha256, load_part, pieces_excess
 from tests.conftest import PARTS
 
 

@@ -1,4 +1,4 @@
-"""Stable placements and grasps usable on the table (graspdb.placements).
+"""Stable placements and grasps usable on the table (graspdb.offers.placements).
 
 The resting rule mirrors the plan checker's ``resting`` (../shared/tools/check_plan.py):
 lowest vertex on the table, centre of mass inside the support polygon of the vertices
@@ -15,9 +15,9 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from graspdb.grasps import GraspSet, plan_grasps
-from graspdb.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
-from graspdb.placements import PlacementSet, grasps_clearing_table, stable_placements
+from graspdb.grippers.gripper import Gripper, panda_hand, robot_share_dir, rpy_matrix
+from graspdb.offers.grasps import GraspSet, plan_grasps
+from graspdb.offers.placements import PlacementSet, grasps_clearing_table, stable_placements
 from graspdb.tolerances import PLACEMENT_MIN_MARGIN, TABLE_CLEARANCE
 from tests.conftest import PIECES
 from tests.conftest import box_piece as _box
@@ -123,7 +123,7 @@ def test_tilted_mesh_rests_exactly(meshes):
 @pytest.fixture(scope="module")
 def hand_vertices():
     """Hand geometry vertices rebuilt from the URDF (hand.stl + both fingers' boxes),
-    independently of graspdb.gripper: a function finger -> (k, 3) in the hand frame."""
+    independently of graspdb.grippers.gripper: a function finger -> (k, 3) in the hand frame."""
     share = robot_share_dir()
     root = ET.parse(share / PANDA / "urdf" / "panda.urdf").getroot()
     V = [np.asarray(trimesh.load(share / PANDA / "meshes" / "collision" / "hand.stl").vertices)]

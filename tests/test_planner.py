@@ -12,11 +12,11 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import NotFoundError
+from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import Database, get_part, read_placements
-from graspdb.task import load_task, parse_task, pose_spec
 from graspdb.transforms import rot_z as Rz
 from graspdb.transforms import translation as Txyz
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
 
@@ -127,11 +127,11 @@ def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):
 def test_moves_along_waypoints_do_not_stop_at_each(plans):
     """Straight moves (IK waypoints) and RRT paths are passed through, not stopped at:
     much faster than stopping at every waypoint, and close to the time-optimal bound."""
-    from planner.profile import lower_bound
-    from planner.robot import Robot
-    from planner.robots import robot_spec
-    from planner.timeplan import robot_limits
-    from planner.timing import time_path
+    from planner.robot.arm import Robot
+    from planner.robot.robots import robot_spec
+    from planner.timing.profile import lower_bound
+    from planner.timing.timeplan import robot_limits
+    from planner.timing.trajectory import time_path
 
     lim = robot_limits(Robot(robot_spec("panda")))
     plan = plans["paper"]
@@ -299,9 +299,9 @@ def test_infeasible_plan_exit_status_and_summary(tmp_path):
 def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     """A long-running process keeps what it read; a rebuild with other parameters must
     be seen by the next query (new build keys), not served from the cache."""
-    from graspdb.build import build_task
-    from graspdb.gripper import panda_hand
-    from graspdb.partrows import BuildParams
+    from graspdb.build.builder import build_task
+    from graspdb.build.partrows import BuildParams
+    from graspdb.grippers.gripper import panda_hand
 
     db_path = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, db_path)
@@ -369,8 +369,8 @@ def test_the_online_path_imports_no_mesh_or_scipy_stack(tmp_path):
     code = (
         "import sys\n"
         "from graspdb.store import Database\n"
-        "from graspdb.task import load_task\n"
-        "from planner.search import Options, plan_task\n"
+        "from graspdb.parts.task import load_task\n"
+        "from planner.assembly.search import Options, plan_task\n"
         f"with Database({str(db)!r}) as d:\n"
         f"    plan = plan_task(d, load_task({str(TASKS / 'paper.toml')!r}), Options(seed=0))\n"
         "bad = [m for m in ('trimesh', 'scipy', 'coacd', 'manifold3d') if m in sys.modules]\n"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from planner.profile import Profile, Spline, rate_along, reach, speed_change
+from planner.timing.profile import Profile, Spline, rate_along, reach, speed_change
 
 
 @pytest.mark.parametrize("v0,v1", [(0.0, 0.0), (0.3, 0.0), (0.0, 0.5), (0.4, 0.4)])

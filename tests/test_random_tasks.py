@@ -10,10 +10,10 @@ import shutil
 import pytest
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
-from graspdb.build import build_task
+from graspdb.build.builder import build_task
+from graspdb.parts.task import parse_task, resting_error
 from graspdb.store import Database
-from graspdb.task import parse_task, resting_error
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from tests.conftest import TEST_DB, run_check_plan
 
 
@@ -34,7 +34,7 @@ def test_random_tasks_are_deterministic_and_rest_on_the_table(db):
     for data in a:
         task = parse_task(data, base_dir=TASKS)
         for tp in task.parts:
-            from graspdb.parts import load_part
+            from graspdb.parts.part import load_part
 
             part = load_part(tp.mesh)
             assert resting_error(part.vertices, part.com, tp.initial, task.table) is None

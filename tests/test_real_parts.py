@@ -13,11 +13,11 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import bore_block, make_parts, round_peg
 from cli.main import cli
-from graspdb.build import build_task
+from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
+from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part, read_grasps
-from graspdb.task import load_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB, db_content, run_check_plan
 
 BUNDLED = ("cup", "wall", "slider")  # regrasp and paper are in the committed database

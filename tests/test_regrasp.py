@@ -1,4 +1,4 @@
-"""planner.regrasp on small hand-made graphs: costs, lazy evaluation, pruning, deferral."""
+"""planner.regrasp.graph on small hand-made graphs: costs, lazy evaluation, pruning, deferral."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from graspdb.errors import PlanningError
 from graspdb.tolerances import QUALITY_COST, REGRASP_COST, TRANSFER_COST
-from planner.regrasp import (
+from planner.regrasp.graph import (
     Circle,
     Layer,
     RegraspGraph,

@@ -1,4 +1,4 @@
-"""Mesh repair (graspdb/repair.py): each defect kind, the report's numbers, the bound."""
+"""Mesh repair (graspdb/parts/repair.py): each defect kind, the report's numbers, the bound."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import MeshError
-from graspdb.parts import geometry_sha256, load_part
-from graspdb.repair import RepairReport, repair_mesh
+from graspdb.parts.part import geometry_sha256, load_part
+from graspdb.parts.repair import RepairReport, repair_mesh
 from tests.conftest import ASSETS
 
 THIRD = ASSETS / "thirdparty" / "robosuite"
@@ -310,10 +310,10 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
     loaded) stands on the floor of our holder's pocket; built, planned, and checked."""
     import subprocess
 
+    from graspdb.parts.task import load_task
     from graspdb.store import Database, get_part
-    from graspdb.task import load_task
-    from planner.build import build_for_task
-    from planner.search import Options, plan_task
+    from planner.assembly.search import Options, plan_task
+    from planner.robot.build import build_for_task
     from tests.conftest import CHECK_PLAN, TASKS
 
     with Database(tmp_path / "c.sqlite", create=True) as db:
@@ -358,7 +358,7 @@ def _folded_tube(depth: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_a_folded_shell_is_repaired_by_meshfix_and_measured():
-    from graspdb.mesh_ops import crossing_faces, is_closed, remove_crossings
+    from graspdb.parts.mesh_ops import crossing_faces, is_closed, remove_crossings
 
     v, f = _folded_tube(1.5e-3)
     assert len(crossing_faces(v, f)) > 0

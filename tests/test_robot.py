@@ -1,4 +1,4 @@
-"""planner.robot: the Panda spec, FK against the independent checker's URDF kinematics."""
+"""planner.robot.arm: the Panda spec, FK against the independent checker's URDF kinematics."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
-from planner.robot import Robot
-from planner.robots import robot_spec
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
 
 CHECK_PLAN_PY = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_plan.py"
 

@@ -1,4 +1,4 @@
-"""Screw joints (graspdb/screw.py): the helix, and the `screw` key of a task as the format
+"""Screw joints (graspdb/parts/screw.py): the helix, and the `screw` key of a task as the format
 says (one-line errors, exit status 2, database unchanged)."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import TaskError
-from graspdb.screw import Hand, Screw, parse_screw
-from graspdb.task import load_task, parse_task
+from graspdb.parts.screw import Hand, Screw, parse_screw
+from graspdb.parts.task import load_task, parse_task
 from tests.conftest import PARTS, TASKS, TEST_DB, db_content
 
 STACK = (TASKS / "stack.toml").read_text().replace('"../parts/', f'"{PARTS}/')

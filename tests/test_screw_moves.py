@@ -1,4 +1,4 @@
-"""planner/screw_moves.py: the arm turns a threaded part in along its helix, as far as
+"""planner/world/screw_moves.py: the arm turns a threaded part in along its helix, as far as
 its joints allow per grasp, regrasping between turns; every waypoint, and every point
 of the joint-space segments between them, holds the part on its helix (check-plan's
 1 mm / 0.01 rad)."""
@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspdb.gripper import panda_hand
-from graspdb.screw import Hand, Screw
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.screw_moves import screw_in
+from graspdb.grippers.gripper import panda_hand
+from graspdb.parts.screw import Hand, Screw
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.screw_moves import screw_in
 
 HEAD_Z = 0.022  # [m] the grasp's contact midpoint above the part frame's origin
 

@@ -1,4 +1,4 @@
-"""graspdb.screw_removal in the disassembly graph: a threaded part comes off only by
+"""graspdb.sequences.screw_removal in the disassembly graph: a threaded part comes off only by
 unscrewing (its edge has kind 'screw', its removals start at the thread's start), with
 the grasps that can turn it; a depth below the thread's overlap is refused, naming the
 thread; the screws enter the keys and the stored params. (The wrong hand, refused by
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from assets.threads import Thread, bolt, bolt_pieces, bore_block, bore_block_pieces
-from graspdb.assembled import check_assembly, content_key
-from graspdb.disassembly import disassembly_rows
 from graspdb.errors import TaskError
-from graspdb.gripper import panda_hand
-from graspdb.removal import SeqPart
-from graspdb.screw import Hand, Screw
+from graspdb.grippers.gripper import panda_hand
+from graspdb.parts.screw import Hand, Screw
+from graspdb.sequences.assembled import check_assembly, content_key
+from graspdb.sequences.disassembly import disassembly_rows
+from graspdb.sequences.removal import SeqPart
 from graspdb.store.records import CandidateStatus
 
 TH = Thread()

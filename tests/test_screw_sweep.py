@@ -1,4 +1,4 @@
-"""The helix sweep (graspdb/screw_sweep.py) on generated threads: a bolt turned into its
+"""The helix sweep (graspdb/geometry/screw_sweep.py) on generated threads: a bolt turned into its
 nut along the helix clears it; pushed straight, turned the other way or into a bore
 deeper than its screw depth allows, it does not, and the reason names the thread."""
 
@@ -19,10 +19,10 @@ from assets.threads import (
     nut_pieces,
     stud_plate_pieces,
 )
-from graspdb.exact_contact import cached_contact
-from graspdb.screw import Hand, Screw
-from graspdb.screw_sweep import Mate, helix_radius, helix_samples, helix_sweep, start_pose
-from graspdb.sweep import penetration_depth
+from graspdb.geometry.exact_contact import cached_contact
+from graspdb.geometry.screw_sweep import Mate, helix_radius, helix_samples, helix_sweep, start_pose
+from graspdb.geometry.sweep import penetration_depth
+from graspdb.parts.screw import Hand, Screw
 from graspdb.tolerances import SCREW_SWEEP_STEP, SWEEP_CONTACT_TOL
 
 GAP = 5e-4  # [m] the bolt's head above the nut when seated

@@ -1,4 +1,4 @@
-"""planner.search and planner.part_planner on hand-made problems: backtracking over
+"""planner.assembly.search and planner.regrasp.part_planner on hand-made problems: backtracking over
 candidates and yaws, pruning and re-search, deferral of timed-out motions, causes."""
 
 from __future__ import annotations
@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.context import Clock, Options
-from planner.outcome import Attempt, Stage, cause_counts
-from planner.part_circles import Failed
-from planner.part_planner import Cause, PartFailure, PartPlanner
-from planner.problem import load_problem
-from planner.regrasp import Circle, Layer, MotionFailed
-from planner.search import candidate_loop, setup, ungraspable_parts
+from planner.assembly.outcome import Attempt, Stage, cause_counts
+from planner.assembly.search import candidate_loop, setup, ungraspable_parts
+from planner.query.context import Clock, Options
+from planner.query.problem import load_problem
+from planner.regrasp.graph import Circle, Layer, MotionFailed
+from planner.regrasp.part_circles import Failed
+from planner.regrasp.part_planner import Cause, PartFailure, PartPlanner
 from tests.conftest import TASKS, TEST_DB
 
 
@@ -133,7 +133,7 @@ class FakePart(PartPlanner):
 
 
 def _holds(path):
-    from planner.regrasp import path_holds
+    from planner.regrasp.graph import path_holds
 
     return path_holds(path)
 
@@ -245,11 +245,11 @@ def test_cause_counts_put_what_the_build_rejected_after_what_the_search_found():
 
 
 def test_the_infeasible_summary_lists_causes_then_online_candidates_first():
-    """Both plan formats' summaries of an infeasible plan (planner.plan.summary and
-    planner.sequence_plan.summary) say the causes with counts, then the candidates that
+    """Both plan formats' summaries of an infeasible plan (planner.plans.plan.summary and
+    planner.assembly.sequence_plan.summary) say the causes with counts, then the candidates that
     reached the online search before those rejected offline, and how many are left out."""
-    from planner.plan import summary
-    from planner.sequence_plan import summary as sequence_summary
+    from planner.assembly.sequence_plan import summary as sequence_summary
+    from planner.plans.plan import summary
 
     cands = [dict(label=f"offline {i}", outcome="rejected", stage="offline") for i in range(3)]
     cands += [dict(label=f"online {i}", outcome="no path", stage="motion") for i in range(11)]

@@ -1,4 +1,4 @@
-"""planner.sequence end to end: the bundled assemblies of more than two parts are
+"""planner.assembly.sequence end to end: the bundled assemblies of more than two parts are
 planned, every plan passes check-plan (found, timed; its ``support`` rule after every
 release and pick), the order of the task's parts changes nothing, and an assembly that
 cannot be built is reported with its reasons."""
@@ -15,10 +15,10 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import NotFoundError
+from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from graspdb.task import load_task, parse_task
-from planner.context import Options
-from planner.sequence_plan import plan_sequence_task
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.query.context import Options
 from tests.conftest import ASSEMBLY_TASKS, PARTS, TASKS, run_check_plan
 
 

@@ -8,8 +8,8 @@ import shutil
 import pytest
 
 from graspdb.errors import SchemaError
-from graspdb.report import parts_summary
 from graspdb.store import Database
+from graspdb.store.report import parts_summary
 from planner.service.database import LiveDatabase
 from tests.conftest import TEST_DB
 

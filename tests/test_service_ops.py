@@ -361,8 +361,8 @@ def test_workers_killed_mid_plan_and_idle_are_replaced(ops, tokens, check_plan):
 def test_the_database_replaced_while_serving_is_seen(ops, ops_db, tokens, check_plan, tmp_path):
     """A rebuild (another seed: other grasps) written to a new file and moved over the
     served one: the next listing and the next plan come from the new file."""
-    from graspdb.report import parts_summary
     from graspdb.store import Database
+    from graspdb.store.report import parts_summary
 
     with client(ops, tokens["alice"]) as c:
         old = c.post("/v1/plans", json=PAPER, params={"seed": 0})

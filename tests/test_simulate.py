@@ -17,11 +17,11 @@ import sys
 import pytest
 
 from assets.random_tasks import random_tasks
+from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from graspdb.task import load_task, parse_task
-from planner.build import build_for_task
-from planner.robots import robot_spec
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
+from planner.robot.build import build_for_task
+from planner.robot.robots import robot_spec
 from planner.sim.replay import SimulationError, simulate_plan
 from planner.sim.report import Failure, Thresholds
 from planner.sim.robot_model import servo_gains

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from graspdb.errors import PoseError, TaskError
-from graspdb.task import load_task, parse_pose, rpy_matrix
+from graspdb.parts.task import load_task, parse_pose, rpy_matrix
 from tests.conftest import PARTS, TASKS, TEST_DB, db_content
 
 PAPER = (TASKS / "paper.toml").read_text()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from assets.threads import Thread, bolt, bore_block, bundled, nut, stud_plate
-from graspdb.task import load_task
+from graspdb.parts.task import load_task
 from tests.conftest import PARTS, TASKS
 
 

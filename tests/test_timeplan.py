@@ -1,4 +1,4 @@
-"""planner/timeplan.py: a plan's moves timed in their world; what leaves the path is
+"""planner/timing/timeplan.py: a plan's moves timed in their world; what leaves the path is
 collision-free there; the robot's limits come from its data."""
 
 from __future__ import annotations
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
-from planner.motion import JointPlanner, densify
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.timeplan import robot_limits, time_steps
-from planner.timing import limit_violation
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.timing.timeplan import robot_limits, time_steps
+from planner.timing.trajectory import limit_violation
+from planner.world.motion import JointPlanner, densify
 from tests.test_motion import _T, TABLE, WALL, ends, robot, wall_world  # noqa: F401
 
 

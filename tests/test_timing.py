@@ -1,4 +1,4 @@
-"""planner/timing.py: limits hold on the samples' finite differences, rest to rest, ends
+"""planner/timing/trajectory.py: limits hold on the samples' finite differences, rest to rest, ends
 exact, no stops where the limits allow none, and collisions make blends smaller / stop."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from graspdb.errors import PlanningError
-from planner.profile import lower_bound
-from planner.timing import Limits, limit_violation, time_path
+from planner.timing.profile import lower_bound
+from planner.timing.trajectory import Limits, limit_violation, time_path
 
 # Panda: URDF velocities, Franka's acceleration and jerk limits (../shared/formats)
 LIM = Limits(
@@ -158,10 +158,10 @@ def test_same_input_same_trajectory():
 
 
 def test_clamped_spline_is_scipys():
-    """planner.timing fits its splines without scipy (import time): same coefficients."""
+    """planner.timing.trajectory fits its splines without scipy (import time): same coefficients."""
     from scipy.interpolate import CubicSpline
 
-    from planner.profile import clamped_spline
+    from planner.timing.profile import clamped_spline
 
     rng = np.random.default_rng(4)
     for n in (2, 3, 4, 9, 40):

@@ -10,12 +10,12 @@ import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
-from graspdb.task import load_task, parse_task
-from planner.part_planner import Cause
-from planner.plan import summary
-from planner.search import Options, plan_task
+from graspdb.parts.task import load_task, parse_task
+from planner.assembly.search import Options, plan_task
+from planner.assembly.verify import Verdict
+from planner.plans.plan import summary
+from planner.regrasp.part_planner import Cause
 from planner.sim.verify import simulation_verifier
-from planner.verify import Verdict
 from tests.conftest import TASKS, TEST_DB
 
 

@@ -43,10 +43,10 @@ def run(*args, code=0):
 @pytest.fixture(scope="module")
 def plans(tmp_path_factory):
     """{'db', 'found', 'infeasible', 'found_gen3'}: paths of a database and three plans."""
+    from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from graspdb.task import load_task
-    from planner.build import build_for_task
-    from planner.search import Options, plan_task
+    from planner.assembly.search import Options, plan_task
+    from planner.robot.build import build_for_task
 
     d = tmp_path_factory.mktemp("view")
     db_path = d / "v.sqlite"

@@ -11,9 +11,9 @@ import socket
 import numpy as np
 import pytest
 
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.search import Options, plan_task
+from planner.assembly.search import Options, plan_task
 from planner.sim.replay import simulate_plan
 from planner.viz.planfile import PlanFileError
 from planner.viz.render import render_frame, render_keyframes

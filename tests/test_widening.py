@@ -1,4 +1,4 @@
-"""Answers that are complete, or say they are not (planner.widening, issue 21 item 5):
+"""Answers that are complete, or say they are not (planner.assembly.widening, issue 21 item 5):
 a plan the widened search finds, "no plan" shown (search.complete true, exit 1), "not
 found within the limits" (complete false, exit 3, the causes naming the limit), and a
 grasp's IK failure kept as final only when it is proven."""
@@ -16,16 +16,16 @@ from click.testing import CliRunner
 from assets.parts.make_parts import carton_sleeve, milk_carton
 from cli.main import cli
 from graspdb import tolerances as tol
+from graspdb.parts.task import load_task
 from graspdb.store import Database
-from graspdb.task import load_task
-from planner.context import Clock, Options
-from planner.outcome import Attempt, Proof, SearchResult, Stage
-from planner.part_circles import Failed
-from planner.part_planner import Cause, Goal, PartPlanner
-from planner.problem import load_problem
-from planner.regrasp import RegraspGraph
-from planner.search import setup
-from planner.widening import level_options, note_tried, untried_first, widened
+from planner.assembly.outcome import Attempt, Proof, SearchResult, Stage
+from planner.assembly.search import setup
+from planner.assembly.widening import level_options, note_tried, untried_first, widened
+from planner.query.context import Clock, Options
+from planner.query.problem import load_problem
+from planner.regrasp.graph import RegraspGraph
+from planner.regrasp.part_circles import Failed
+from planner.regrasp.part_planner import Cause, Goal, PartPlanner
 from tests.buildkit import box_stl
 from tests.conftest import TASKS, TEST_DB
 
@@ -104,7 +104,7 @@ def test_a_search_cut_by_its_time_limit_is_not_found_within_the_limits(tmp_path)
 def test_unreachable_is_shown_over_the_last_levels_yaw_grid(demo_db):
     """Beyond the arm's reach at every goal yaw of every level: complete, after the
     widening ran to its last level (the yaw grid of the model)."""
-    from planner.search import plan_task
+    from planner.assembly.search import plan_task
 
     plan = plan_task(demo_db, load_task(TASKS / "unreachable.toml"), Options(seed=0))
     s = plan["search"]
@@ -262,7 +262,7 @@ def test_a_disassembly_graph_cut_by_its_build_budget_is_named():
     at its budget, cannot back a complete answer: ``graph_cut`` names it (and the
     offline attempts then carry an attempt without a proof)."""
     from graspdb.store import CandidateStatus
-    from planner.sequence import graph_cut
+    from planner.assembly.sequence import graph_cut
 
     def problem(stances, per_stance):
         rows = SimpleNamespace(stances=stances, stats=dict(stances=per_stance))

@@ -1,4 +1,5 @@
-"""planner.world: coal verdicts vs the independent python-fcl checker, pair rules, parts."""
+"""planner.world.collision: coal verdicts vs the independent python-fcl checker, pair rules,
+parts."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ import pytest
 
 from graspdb.errors import PlanningError
 from graspdb.tolerances import CONTACT_TOL
-from planner.robot import Robot
-from planner.robots import robot_spec
-from planner.world import World
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.collision import World
 
 CHECK_PLAN_PY = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_plan.py"
 TABLE = dict(height=0.0, center=np.array([0.5, 0.0]), size=np.array([1.0, 1.2]))
@@ -193,7 +194,7 @@ def world():
 
 
 def _down_q(w: World, xyz):
-    from planner.ik import IK
+    from planner.world.ik import IK
 
     T = _T(xyz, (np.pi, 0.0, 0.0))
     q = IK(w.robot).solve(T)

@@ -1,4 +1,4 @@
-"""The store's API for disassemblies (graspdb.disassembly): write one assembly's rows in
+"""The store's API for disassemblies (graspdb.sequences.disassembly): write one assembly's rows in
 a transaction, find it by key, read its graph back as records.
 
 Bulk rows go through Core ``insert`` with executemany (stack.md); arrays are raw

@@ -35,7 +35,7 @@ class Base(DeclarativeBase):
 
 
 class Gripper(Base):
-    """A gripper as data (``graspdb.gripper.Gripper.to_dict`` as JSON)."""
+    """A gripper as data (``graspdb.grippers.gripper.Gripper.to_dict`` as JSON)."""
 
     __tablename__ = "grippers"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -69,10 +69,10 @@ class Part(Base):
     params_json: Mapped[str] = mapped_column(Text)  # build parameters (mu, seed, ...)
     build_key: Mapped[str] = mapped_column(String(64))  # sha256(geometry, part params, code)
     repaired: Mapped[str] = mapped_column(Text, default="")  # what the loader repaired, if anything
-    # graspdb.repair.RepairReport as JSON (NULL for parts stored before migration 0004).
+    # graspdb.parts.repair.RepairReport as JSON (NULL for parts stored before migration 0004).
     repair_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     # How the convex pieces were made and how far they depart from the mesh [m], both
-    # ways (graspdb.decompose; NULL for parts stored before migration 0005).
+    # ways (graspdb.geometry.decompose; NULL for parts stored before migration 0005).
     pieces_method: Mapped[str | None] = mapped_column(String(32), nullable=True)
     pieces_excess: Mapped[float | None] = mapped_column(Float, nullable=True)
     pieces_deficit: Mapped[float | None] = mapped_column(Float, nullable=True)
@@ -216,7 +216,7 @@ class AssemblyCandidate(Base):
 
 class Disassembly(Base):
     """An assembly of two or more stored parts at their assembled poses, with its stances
-    and disassembly graph (graspdb.disassembly), keyed by content."""
+    and disassembly graph (graspdb.sequences.disassembly), keyed by content."""
 
     __tablename__ = "disassemblies"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)

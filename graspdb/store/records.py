@@ -87,8 +87,8 @@ class PartRows:
     build_seconds: float = 0.0
     timings: dict = field(default_factory=dict)
     source_bytes: bytes = b""  # the mesh file as given
-    repair_json: str | None = None  # graspdb.repair.RepairReport.to_json()
-    pieces_method: str | None = None  # graspdb.decompose.Decomposition.method
+    repair_json: str | None = None  # graspdb.parts.repair.RepairReport.to_json()
+    pieces_method: str | None = None  # graspdb.geometry.decompose.Decomposition.method
     pieces_excess: float | None = None  # [m] pieces outside the mesh, at most
     pieces_deficit: float | None = None  # [m] mesh outside the pieces, at most
 
@@ -224,7 +224,7 @@ class CandidateRow:
     retracted_pose: np.ndarray  # (4, 4) the other part, retracted
     other_grasps: np.ndarray  # (m,) int64
     base_grasps: np.ndarray  # (n,) int64
-    score: float = 0.0  # ordering heuristic (higher first), see graspdb/assembly.py
+    score: float = 0.0  # ordering heuristic (higher first), see graspdb/pairs/assembly.py
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,7 +292,7 @@ class EdgeRow:
 
     status OK: ``removals`` are its directions, best first (kind 'screw': a threaded part
     unscrewed along its helix, its directions from the thread's start,
-    :mod:`graspdb.screw_removal`). REJECTED: ``reason`` (a
+    :mod:`graspdb.sequences.screw_removal`). REJECTED: ``reason`` (a
     template in which ``{i}`` names part i) says why and ``kind`` what failed first:
     'blocked' (no free direction), 'falls' (what stays would not stand) or 'grasps'.
     """

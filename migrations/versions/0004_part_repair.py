@@ -1,6 +1,6 @@
 """Store what the mesh repair did to each part (parts.repair_json).
 
-A JSON object (``graspdb.repair.RepairReport.to_json``): the operations, the
+A JSON object (``graspdb.parts.repair.RepairReport.to_json``): the operations, the
 open and non-manifold edges of the input, the Hausdorff distance between the
 input and the repaired surface (both directions, with the sampling step) and
 the volumes before and after. Parts stored before this revision keep NULL

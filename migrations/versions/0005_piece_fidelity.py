@@ -3,10 +3,10 @@ each grasp's pre-grasp clearance (grasps.clearance).
 
 pieces_method: how the convex pieces were made ('hull', 'exact', 'coacd t=...');
 pieces_excess / pieces_deficit [m]: the largest distance of the pieces outside the
-mesh and of the mesh outside the pieces (graspdb.decompose.piece_error). Parts stored
+mesh and of the mesh outside the pieces (graspdb.geometry.decompose.piece_error). Parts stored
 before this revision keep NULL: rebuild them (graspdb build --force) to measure.
 grasps.clearance [m] per side: the hand opens to width / 2 + clearance before it
-closes (graspdb.grasps); grasps stored before keep NULL, read as the old constant
+closes (graspdb.offers.grasps); grasps stored before keep NULL, read as the old constant
 JAW_CLEARANCE (10 mm).
 
 Revision ID: 0005_piece_fidelity

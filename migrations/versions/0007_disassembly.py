@@ -1,5 +1,5 @@
 """Disassemblies: assemblies of two or more parts (graspdb-task/2), their stances and
-disassembly graphs (graspdb.disassembly): sub-assemblies as nodes, removals tried as
+disassembly graphs (graspdb.sequences.disassembly): sub-assemblies as nodes, removals tried as
 edges (the rejected ones with their reasons), each accepted removal's directions with
 the grasps valid at both ends.
 

@@ -1,7 +1,7 @@
 """The HTTP layer: FastAPI routes over the worker pool and the database.
 
 Requests are validated here, in the server process, before they take a queue slot:
-the body's size, its JSON, the task (``graspdb.task.parse_task``) and that its parts
+the body's size, its JSON, the task (``graspdb.parts.task.parse_task``) and that its parts
 are stored. Only a valid task reaches a worker. Part listings are read here too
 (cheap SQL in a thread), so they answer while every worker is busy.
 
@@ -32,8 +32,8 @@ from fastapi.responses import (
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from graspdb.errors import GraspdbError
-from graspdb.report import part_detail, parts_summary
-from graspdb.task import parse_task
+from graspdb.parts.task import parse_task
+from graspdb.store.report import part_detail, parts_summary
 from graspdb.tolerances import TRAJECTORY_DT
 from graspdb.tolerances import TRAJECTORY_MAX_DT as MAX_DT
 from graspdb.tolerances import TRAJECTORY_MIN_DT as MIN_DT

@@ -8,8 +8,8 @@ import json
 
 from fastapi import Request
 
+from graspdb.parts.task import Task
 from graspdb.store import get_part
-from graspdb.task import Task
 from planner.service.database import LiveDatabase
 from planner.service.errors import ServiceError, one_line
 

@@ -1,6 +1,6 @@
 """OpenAPI documentation of the request and response bodies.
 
-The task body is validated by ``graspdb.task.parse_task`` (so its one-line messages
+The task body is validated by ``graspdb.parts.task.parse_task`` (so its one-line messages
 are the service's), not by pydantic: the JSON schema below only documents it.
 """
 
@@ -158,7 +158,7 @@ class TimeLimitBody(ErrorBody):
 
 
 class GripperGrasps(BaseModel):
-    name: str = Field(description="The gripper (graspdb/gripper_data/NAME.toml).")
+    name: str = Field(description="The gripper (graspdb/grippers/gripper_data/NAME.toml).")
     grasps: int = Field(description="The part's grasps for it.")
     build_seconds: float
 

@@ -37,7 +37,7 @@ class _State:
     def __init__(self, db_url: str):
         import numpy as np
 
-        from planner.robots import robot_for, robot_names, robot_spec
+        from planner.robot.robots import robot_for, robot_names, robot_spec
         from planner.service.database import LiveDatabase
 
         self.db = LiveDatabase(db_url)
@@ -94,9 +94,9 @@ def run_job(state: _State, job: tuple) -> tuple:
 def _plan(
     state: _State, data: dict, seed: int, time_limit: float, dt: float, simulate: bool = False
 ) -> tuple:
-    from graspdb.task import parse_task
-    from planner.problem import load_problem
-    from planner.search import Options, plan_problem
+    from graspdb.parts.task import parse_task
+    from planner.assembly.search import Options, plan_problem
+    from planner.query.problem import load_problem
 
     t0 = time.perf_counter()
     task = parse_task(data, source=REQUEST_SOURCE)
@@ -108,8 +108,8 @@ def _plan(
 
             options = dataclasses.replace(options, verify=simulation_verifier(db, seed=seed))
         if task.multi:  # graspdb-task/2: the sequence planner
-            from planner.sequence_plan import plan_sequence_problem
-            from planner.sequence_problem import load_sequence_problem
+            from planner.assembly.sequence_plan import plan_sequence_problem
+            from planner.query.sequence_problem import load_sequence_problem
 
             problem = load_sequence_problem(db, task)
             t1 = time.perf_counter()

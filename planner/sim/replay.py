@@ -28,9 +28,9 @@ import mujoco
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.gripper import load_gripper
+from graspdb.grippers.gripper import load_gripper
 from graspdb.store import Database
-from planner.robots import robot_spec
+from planner.robot.robots import robot_spec
 from planner.sim.measure import body_pose, deviation, finger_forces
 from planner.sim.plansteps import SimulationError, trajectories
 from planner.sim.report import (

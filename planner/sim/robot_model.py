@@ -8,10 +8,10 @@ arm links collide with their ``.dae`` meshes) are converted to STL in memory by 
 On top of the import (``RobotSim``):
 - every arm joint gets a position servo, torque = kp (q_ref - q) + kv (qd_ref - qd) clipped
   to the URDF's effort limit, and its armature; kp, kv and the armature are the robot data
-  file's ``[sim]`` table (``planner/robot_data/NAME.toml``), whose comment gives their
+  file's ``[sim]`` table (``planner/robot/robot_data/NAME.toml``), whose comment gives their
   source. The links' weight is compensated (``gravcomp``), as the arm's controller does.
 - the gripper's driving joint gets a servo whose force is clipped to the gripper's grip
-  force (``graspdb/gripper_data/NAME.toml`` ``[sim]``): it squeezes with that force.
+  force (``graspdb/grippers/gripper_data/NAME.toml`` ``[sim]``): it squeezes with that force.
 - the robot's geoms collide with the world's (parts, table, obstacles), not each other.
 No mocap body moves anything: the hand holds a part by friction only.
 """
@@ -29,8 +29,8 @@ import mujoco
 import numpy as np
 
 from graspdb.errors import TaskError
-from graspdb.gripper import GRIPPER_DATA
-from planner.robots import ROBOT_DATA, robot_spec
+from graspdb.grippers.gripper import GRIPPER_DATA
+from planner.robot.robots import ROBOT_DATA, robot_spec
 
 ROBOT_PREFIX = ""  # the robot's MuJoCo names are its URDF's
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0  # collides with the world (bit 1), never itself

@@ -25,8 +25,8 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, TaskError
+from graspdb.parts.task import parse_pose
 from graspdb.store import Database, part_by_file, part_by_geometry, read_pieces
-from graspdb.task import parse_pose
 from planner.sim.robot_model import RobotSim, _quat, robot_world
 from planner.sim.seams import grown_pieces
 from planner.viz.planfile import pose

@@ -1,13 +1,13 @@
 """The physics replay as the planner's verifier (``graspdb plan --simulate``): each found
 plan is replayed (``simulate_plan``) before it is answered; one that fails is rejected
-with its first failure, and the search goes on (planner.verify)."""
+with its first failure, and the search goes on (planner.assembly.verify)."""
 
 from __future__ import annotations
 
 from graspdb.store import Database
+from planner.assembly.verify import Verdict, Verifier
 from planner.sim.replay import simulate_plan
 from planner.sim.report import Thresholds
-from planner.verify import Verdict, Verifier
 
 
 def simulation_verifier(

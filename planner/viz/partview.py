@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.gripper import Gripper
+from graspdb.grippers.gripper import Gripper
 from graspdb.store import (
     Database,
     get_grasp_set,

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PlanningError
-from graspdb.inputs import read_capped
+from graspdb.parts.inputs import read_capped
 from graspdb.tolerances import PLAN_MAX_BYTES
 
 PLAN_FORMAT = "graspdb-plan/1"

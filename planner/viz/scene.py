@@ -7,7 +7,7 @@ Robot geometry comes from the URDF's ``<visual>`` elements (for the Panda: the
 ``.dae`` meshes of example-robot-data, read by trimesh through pycollada, with
 their material colours). A visual mesh that cannot be read falls back to the
 link's collision mesh in grey (``RobotVisual.source`` says which was used).
-Link poses come from pinocchio's full model (arm + fingers) of ``planner.robot``.
+Link poses come from pinocchio's full model (arm + fingers) of ``planner.robot.arm``.
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ import pinocchio as pin
 import trimesh
 
 from graspdb.errors import GraspdbError
-from graspdb.task import parse_pose
+from graspdb.parts.task import parse_pose
 from graspdb.transforms import rpy_matrix
-from planner.robot import Robot
-from planner.robots import robot_spec
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
 from planner.viz.planfile import POSE_TOL, PlanFileError, StepInfo, describe_steps, pose
 
 MAX_JOINT_STEP = 0.03  # [rad] largest joint change between two animation frames

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.inputs import read_capped
+from graspdb.parts.inputs import read_capped
 from graspdb.tolerances import PLAN_MAX_BYTES
 from planner.viz.planfile import PlanFileError
 from planner.viz.scene import PlanScene

@@ -1,0 +1,198 @@
+"""Hand collision for a linkage gripper (:class:`graspdb.grippers.linkage.LinkageGripper`).
+
+``graspdb.grippers.hand.HandCollision`` hands a linkage gripper to :class:`LinkageCollision`
+(same interface): the palm and each finger link against convex obstacles (coal), at one
+opening (each link exactly where the joint puts it) or over a whole stroke.
+
+The stroke. A finger link swings along an arc as the joint turns, so its swept volume
+is no translated hull. It is the convex hull of the link at enough openings along the
+arc (``LinkageGripper.swept_hull``), grown (coal's security margin) by how far a
+vertex's path can stray from the chords between them. The stroke's ends are rounded
+outwards to a grid of joint values FINGER_SWEEP_TOL / point_speed apart, so that grasps
+share their swept hulls (kept with the gripper, built once per process): the closed end
+then lies at most FINGER_SWEEP_TOL past the grasp's own, the chords stray at most as
+much, and the pads, stopped GRASP_CLOSED_EPS short of the contacts, stay clear.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import coal
+import numpy as np
+
+from graspdb.grippers.linkage import LinkageGripper
+from graspdb.tolerances import FINGER_SWEEP_TOL
+from graspdb.transforms import Piece
+
+_BLOCK = 4096  # poses per vectorised block
+
+
+class _Swept:
+    """The swept hulls of every finger link over one stroke of the grid."""
+
+    def __init__(self, g: LinkageGripper, q_lo: float, q_hi: float):
+        from graspdb.grippers.hand import coal_convex
+
+        self.geoms, lo, hi, grow = [], [], [], []
+        for k in range(len(g.links)):
+            pts, gr = g.swept_hull(k, q_lo, q_hi, FINGER_SWEEP_TOL)
+            self.geoms.append(coal_convex(pts))
+            lo.append(pts.min(axis=0))
+            hi.append(pts.max(axis=0))
+            grow.append(gr)
+        self.lo, self.hi, self.grow = np.array(lo), np.array(hi), np.array(grow)
+
+
+class LinkageCollision:
+    """Hand-vs-obstacles checks of a linkage gripper (see the module docstring).
+
+    gripper : the hand;  obstacles : convex pieces ``[(V (k, 3), F (l, 3))]`` in one frame W
+    margin : [m] closer than this counts as colliding
+    sweep : [m] >= 0: each finger link is tested over the whole stroke from ``finger`` to
+        ``finger + sweep`` (finger values, capped at the open jaw); 0: at ``finger``.
+    """
+
+    def __init__(
+        self,
+        gripper: LinkageGripper,
+        obstacles: Sequence[Piece],
+        *,
+        margin: float = 0.0,
+        sweep: float = 0.0,
+    ):
+        from graspdb.grippers.hand import box_corners, coal_convex, obstacle_geoms
+
+        self._obs_geoms, lo, hi = obstacle_geoms(obstacles, sweep)
+        self.gripper, self.margin, self.sweep = gripper, float(margin), float(sweep)
+        self._obs_corners = box_corners(lo, hi).reshape(-1, 3)  # (8 o, 3) in W
+        self._n_obs = len(lo)
+        local = list(gripper.palm) + [k.vertices for k in gripper.links]
+        self._n_palm = len(gripper.palm)
+        self._geoms = [coal_convex(v) for v in local]  # the functors keep raw pointers
+        self._piece_corners = box_corners(
+            np.array([v.min(axis=0) for v in local]), np.array([v.max(axis=0) for v in local])
+        )  # (p, 8, 3) in each piece's own frame
+        self._fns = [[coal.ComputeCollision(h, o) for o in self._obs_geoms] for h in self._geoms]
+        self._req = coal.CollisionRequest()
+        self._req.enable_contact = True  # coal 3.0.3 misses overlaps without (hand.py)
+        self._req.num_max_contacts = 1
+        self._res = coal.CollisionResult()
+        self._eye = coal.Transform3s()
+        self._step = FINGER_SWEEP_TOL / gripper.point_speed  # [rad] the strokes' grid
+        self.gjk_calls = 0
+
+    def collides(
+        self,
+        hand_poses: np.ndarray,
+        finger: float | np.ndarray,
+        *,
+        palm: bool = True,
+        fingers: bool = True,
+    ) -> np.ndarray:
+        """(n,) bool: which hand frames ``(n, 4, 4)`` (in W) collide, the pads at ``finger``
+        (scalar or (n,); with a sweep the stroke's closed end). palm, fingers: which
+        pieces to test."""
+        poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
+        n = len(poses)
+        f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
+        out = np.zeros(n, dtype=bool)
+        if n == 0 or not self._n_obs or not (palm or fingers):
+            return out
+        for s in range(0, n, _BLOCK):
+            blk = slice(s, min(s + _BLOCK, n))
+            out[blk] = self._block(poses[blk], f[blk], palm, fingers)
+        return out
+
+    # ------------------------------------------------------------------ internals
+
+    def _block(self, poses: np.ndarray, f: np.ndarray, palm: bool, fingers: bool) -> np.ndarray:
+        n, g = len(poses), self.gripper
+        R, t = poses[:, :3, :3], poses[:, :3, 3]
+        ov = ((self._obs_corners[None] - t[:, None, :]) @ R).reshape(n, self._n_obs, 8, 3)
+        olo, ohi = ov.min(axis=2), ov.max(axis=2)  # (n, o, 3) obstacle boxes in hand frames
+        # candidates: (pose, piece, obstacle, swept geometry or None, piece pose or None, grow)
+        cand = []
+        if palm:
+            for i in range(self._n_palm):
+                lo, hi = self._box(i, None)
+                cand += [(k, i, j, None, None, 0.0) for k, j in self._near(lo, hi, 0.0, olo, ohi)]
+        if fingers and self.sweep == 0.0:
+            q = np.atleast_1d(g.joint_value(f))
+            for i, link in enumerate(g.links):
+                T = link.poses(q)
+                lo, hi = self._box(self._n_palm + i, T)
+                cand += [
+                    (k, self._n_palm + i, j, None, T[k], 0.0)
+                    for k, j in self._near(lo, hi, 0.0, olo, ohi)
+                ]
+        elif fingers:
+            for key, idx in self._strokes(f):
+                sw = self._swept_hulls(key)
+                for i in range(len(g.links)):
+                    near = self._near(sw.lo[i], sw.hi[i], sw.grow[i], olo[idx], ohi[idx])
+                    cand += [
+                        (int(idx[k]), self._n_palm + i, j, sw.geoms[i], None, sw.grow[i])
+                        for k, j in near
+                    ]
+        cand.sort(key=lambda c: c[:3])
+        hit = np.zeros(n, dtype=bool)
+        req, res = self._req, self._res
+        tf_obs, last = None, -1
+        for k, piece, j, geom, T, grow in cand:
+            if hit[k]:
+                continue
+            if k != last:
+                Rt = R[k].T
+                tf_obs, last = coal.Transform3s(Rt, -Rt @ t[k]), k
+            tf = self._eye if T is None else coal.Transform3s(T[:3, :3].copy(), T[:3, 3].copy())
+            req.security_margin = self.margin + grow
+            res.clear()
+            self.gjk_calls += 1
+            if geom is None:
+                hit[k] = self._fns[piece][j](tf, tf_obs, req, res)
+            else:
+                hit[k] = coal.collide(geom, tf, self._obs_geoms[j], tf_obs, req, res)
+        return hit
+
+    def _box(self, piece: int, T: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The piece's box in the hand frame: (3,) each, or (n, 3) for poses T (n, 4, 4)."""
+        c = self._piece_corners[piece]
+        if T is None:
+            return c.min(axis=0), c.max(axis=0)
+        w = c[None] @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]
+        return w.min(axis=1), w.max(axis=1)
+
+    def _near(self, lo, hi, grow: float, olo, ohi) -> list[tuple[int, int]]:
+        """(row, obstacle) pairs whose boxes meet: a piece box [lo, hi] ((3,) or (n, 3)),
+        grown, against the obstacle boxes olo, ohi (n, o, 3) of each row."""
+        g = self.margin + grow + 1e-9
+        lo = np.broadcast_to(lo, (len(olo), 3))[:, None, :]
+        hi = np.broadcast_to(hi, (len(olo), 3))[:, None, :]
+        meet = np.all((lo <= ohi + g) & (olo <= hi + g), axis=2)  # (n, o)
+        return list(zip(*(a.tolist() for a in np.nonzero(meet)), strict=True))
+
+    def _strokes(self, f: np.ndarray):
+        """[(grid key (i_lo, i_hi), pose indices)]: each pose's stroke from ``f`` to
+        ``f + sweep``, its ends rounded outwards to the grid."""
+        g = self.gripper
+        q_c = np.atleast_1d(g.joint_value(f))
+        q_o = np.atleast_1d(g.joint_value(np.minimum(f + self.sweep, g.max_finger)))
+        lo, hi = np.minimum(q_c, q_o), np.maximum(q_c, q_o)
+        i_lo = np.floor((lo - g.lower) / self._step + 1e-9).astype(np.int64)
+        i_hi = np.ceil((hi - g.lower) / self._step - 1e-9).astype(np.int64)
+        keys = np.stack([i_lo, i_hi], axis=1)
+        uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+        return [
+            ((int(a), int(b)), np.flatnonzero(inv.reshape(-1) == u))
+            for u, (a, b) in enumerate(uniq)
+        ]
+
+    def _swept_hulls(self, key: tuple[int, int]) -> _Swept:
+        g = self.gripper
+        cache = g._cache.setdefault("swept", {})
+        if key not in cache:
+            q_lo = max(g.lower, g.lower + key[0] * self._step)
+            q_hi = min(g.upper, g.lower + key[1] * self._step)
+            cache[key] = _Swept(g, q_lo, q_hi)
+        return cache[key]

@@ -1,0 +1,217 @@
+"""The motions along one part's regrasp-graph path, hold by hold, and the finger checks.
+
+``PartMotions`` is the half of ``PartPlanner`` (``planner.regrasp.part_planner``) that turns a
+fully evaluated path into steps: for every hold, transit, approach, grasp, lift,
+transfer, lower or insert, release and retreat, with the fingers' strokes checked
+continuously. It uses the planner's ``ctx``, ``part``, ``goal``, ``graph`` and the grasp
+arrays ``hand_in_part``, ``finger`` (closed on the part) and ``f_pre`` (pre-grasp).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graspdb import tolerances as tol
+from planner.plans.plan import StepRecorder
+from planner.regrasp.graph import Circle, Layer, MotionFailed, path_holds
+from planner.world.motion import cartesian, densify, straight
+
+
+class PartMotions:
+    """Motions along a path and finger-stroke checks (mixed into ``PartPlanner``)."""
+
+    def _grasp_q(self, c: Circle, g: int, pose: np.ndarray) -> np.ndarray:
+        """The node's configuration, refined to the part's actual pose."""
+        q0 = c.valid[g]
+        q, ok = self.ctx.ik.local(pose @ self.hand_in_part[g], q0)
+        return q if ok else q0
+
+    def _stroke_collision(self, q: np.ndarray, f_from: float, f_to: float) -> float | None:
+        """The first finger value at which the fingers collide while moving from f_from
+        to f_to at q (f_from excluded, f_to included), or None if they move freely.
+
+        Continuous, as the builder's swept check: the stroke (in joint values) is cut
+        into pieces in which no finger point moves more than 2 FINGER_SWEEP_MARGIN
+        (``gripper.point_speed``: 1 m/m for sliding fingers, the 2F-85's links swing
+        faster than its pads close); a piece whose middle is clear of everything by
+        FINGER_SWEEP_MARGIN is free all along; a piece that is not is checked in steps
+        of FINGER_CHECK_STEP of point motion (the checker's resolution) with no margin.
+        """
+        w, m = self.ctx.world, tol.FINGER_SWEEP_MARGIN
+        speed = self.ctx.gripper.point_speed
+        a0, b0 = float(f_from), float(f_to)  # joint values
+        n = max(1, math.ceil(speed * abs(b0 - a0) / (2 * m) - 1e-9))
+        for k in range(n):
+            a, b = a0 + (b0 - a0) * k / n, a0 + (b0 - a0) * (k + 1) / n
+            if w.is_valid(q, (a + b) / 2, m):
+                continue
+            steps = max(1, math.ceil(speed * abs(b - a) / tol.FINGER_CHECK_STEP - 1e-9))
+            for s in range(1, steps + 1):
+                f = a + (b - a) * s / steps
+                if not w.is_valid(q, f, 0.0):
+                    return f
+        return None
+
+    def _near_contact(self, f_grasp: float) -> float:
+        """The finger value GRASP_CLOSED_EPS short of the contacts (towards open)."""
+        g = self.ctx.gripper
+        return float(g.joint_value(g.finger_of(f_grasp) + tol.GRASP_CLOSED_EPS))
+
+    def _closing_free(self, q: np.ndarray, f_from: float, f_grasp: float) -> bool:
+        """The fingers can close from f_from to just short of the part at q (part in place)."""
+        return self._stroke_collision(q, f_from, self._near_contact(f_grasp)) is None
+
+    def _fingers_free(self, q, f_from, f_to, node, what) -> None:
+        f = self._stroke_collision(q, f_from, f_to)
+        if f is not None:
+            raise MotionFailed(f"{what}: fingers collide at finger {f:.4f}", node)
+
+    def execute(self, rec: StepRecorder, path: list[tuple[str, int]]) -> StepRecorder:
+        """Plan the motions along a graph path; the world ends in the new state.
+
+        On failure the world is restored and MotionFailed names the node to take out.
+        """
+        part, w = self.part, self.ctx.world
+        r = rec.copy()
+        self._first_hold_steps = len(r.steps)
+        pose0 = w.part_pose(part.name)
+        try:
+            for g, kf, kt in path_holds(path):
+                self._hold(r, g, self.graph.circles[kf], self.graph.circles[kt])
+        except BaseException:
+            if w.held == part.name:
+                w.detach(part.name)
+            w.set_part_pose(part.name, pose0)
+            raise
+        return r
+
+    def _approach_opening(self, r: StepRecorder, g: int, q_g: np.ndarray, node) -> float:
+        """The finger value the hand approaches grasp ``g`` with (a move's finger changes
+        only at grasps and releases). The hand wants the grasp's own pre-grasp opening: the
+        first move may start with it; else the last release opens that far if it can (its
+        fingers and its retreat still free). When the hand stays narrower or wider than
+        that, the grasp is checked again at the opening it has."""
+        gr, w = self.ctx.gripper, self.ctx.world
+        want, cur = float(self.f_pre[g]), float(r.finger)
+        if not r.steps:
+            r.finger = want
+            if not w.is_valid(r.q, want, 0.0):
+                raise MotionFailed(f"start: the hand at opening {want:.4f} collides", node)
+            return want
+        blocked = None  # the opening at which the last release's fingers hit something
+        if gr.finger_of(want) > gr.finger_of(cur) + 1e-12:
+            q_rel = self._last_release_q(r)
+            blocked = None if q_rel is None else self._stroke_collision(q_rel, cur, want)
+            if q_rel is not None and blocked is None:
+                trial = r.copy()
+                since = trial.widen_release(want)
+                if all(w.is_valid(q, want, 0.0) for q in densify(since)):
+                    r.steps, r.finger = trial.steps, trial.finger
+                    return want
+        f = float(r.finger)
+        if abs(f - want) > 1e-12:  # evaluated at its own opening: check at this one
+            hit = self._stroke_collision(q_g, f, self._near_contact(float(self.finger[g])))
+            if not w.is_valid(q_g, f, 0.0) or hit is not None:
+                also = self._cannot_open_for(r, node, f, blocked)
+                self.narrow = f  # the hand the last release left is too narrow here
+                raise MotionFailed(
+                    f"grasp {g}: the hand opened to {f:.4f} collides", node, also=also
+                )
+        return f
+
+    def _cannot_open_for(
+        self, r: StepRecorder, node, f: float, blocked: float | None
+    ) -> tuple[tuple[str, int], ...]:
+        """The other grasps of ``node``'s circle that fail for the same reason, when this is
+        the part's first hold (the steps before it are the same on every path): the last
+        release cannot open as far as they want (the stroke that hit at ``blocked`` would
+        pass through it, and the hand widens only at a release), and the hand, left at
+        ``f``, is narrower than the part where they hold it: its fingers would be in the
+        part. Both are sure, so they need no motion of their own."""
+        if blocked is None or len(r.steps) != self._first_hold_steps:
+            return ()
+        o = self.ctx.gripper.finger_of
+        key, g0 = node
+        c = self.graph.circles[key]
+        o_block, o_f = o(blocked), o(f)
+        return tuple(
+            (key, g)
+            for g in c.valid
+            if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f < o(float(self.finger[g]))
+        )
+
+    @staticmethod
+    def _last_release_q(r: StepRecorder) -> np.ndarray | None:
+        """The arm's configuration at the recorder's last release (None if it has none)."""
+        steps = r.steps
+        last = max((k for k, s in enumerate(steps) if s["type"] == "release"), default=None)
+        if last is None:
+            return None
+        moves = [s for s in steps[last + 1 :] if s["type"] == "move"]
+        return np.asarray(moves[0]["path"][0]) if moves else r.q.copy()
+
+    def _hold(self, r: StepRecorder, g: int, cf: Circle, ct: Circle) -> None:
+        """One hold: transit, approach, grasp, lift, transfer, lower or insert, release,
+        retreat. The straight moves (cheap, and where most holds fail) are planned
+        first; the two RRTConnect motions only once everything else has worked. (One
+        function: the hold's steps share the world's state changes in this order.)"""
+        ctx, part, w = self.ctx, self.part, self.ctx.world
+        fg, f_rel = float(self.finger[g]), float(self.f_pre[g])
+        E = self.hand_in_part[g]
+        nf, nt = (cf.key, g), (ct.key, g)
+        here = w.part_pose(part.name)
+        q_g = self._grasp_q(cf, g, here)
+        fo = self._approach_opening(r, g, q_g, nf)
+        z = (here @ E)[:3, 2]  # the hand's approach axis in the world
+        # Empty hand, the part where it is.
+        what = f"approach {part.name} at {cf.key} grasp {g}"
+        back = ctx.line(straight, q_g, fo, -z * tol.APPROACH_DISTANCE, what=what, node=nf)
+        approach = back[::-1]
+        self._fingers_free(q_g, fo, self._near_contact(fg), nf, f"grasp {part.name}")
+        # Holding it.
+        w.attach(part.name, E)
+        up = np.array([0, 0, tol.LIFT_DISTANCE])
+        lift = ctx.line(straight, q_g, fg, up, what=f"lift {part.name} from {cf.key}", node=nf)
+        if ct.layer is Layer.GOAL and self.goal.insert_to is not None:
+            what = f"insert {part.name} with grasp {g}"
+            arrive = ctx.line(
+                cartesian, ct.valid[g], fg, self.goal.insert_to @ E, what=what, node=nt
+            )
+            label, to = "insert", f"{cf.key} -> retracted"
+        else:
+            q_dst = self._grasp_q(ct, g, ct.pose)
+            what = f"lower {part.name} to {ct.key}"
+            arrive = ctx.line(straight, q_dst, fg, up, what=what, node=nt)[::-1]
+            label, to = "lower", f"{cf.key} -> {ct.key}"
+        # Released at its destination, the hand opened as far as the grasp was built with.
+        q_end = arrive[-1]
+        w.detach(part.name, q_end)
+        self._fingers_free(q_end, self._near_contact(fg), f_rel, nt, f"release {part.name}")
+        if not w.is_valid(q_end, f_rel, 0.0):
+            raise MotionFailed(
+                f"release {part.name} at {ct.key}: open hand collides "
+                f"({w.collisions(q_end, f_rel, 0.0)})",
+                nt,
+            )
+        z_end = w.robot.fk(q_end)[:3, 2]
+        what = f"retreat from {part.name} at {ct.key}"
+        back = -z_end * tol.APPROACH_DISTANCE
+        retreat = ctx.line(straight, q_end, f_rel, back, what=what, node=nt)
+        released = w.part_pose(part.name)
+        # Now the sampled motions: to the part (empty hand), then carrying it.
+        w.set_part_pose(part.name, here)
+        transit = ctx.rrt(r.q, approach[0], fo, f"transit to {part.name} at {cf.key}", nf)
+        w.attach(part.name, E)
+        transfer = ctx.rrt(lift[-1], arrive[0], fg, f"transfer {part.name} {to}", nt)
+        w.detach(part.name, q_end)
+        w.set_part_pose(part.name, released)
+        r.move("transit", transit)
+        r.move("approach", approach)
+        r.grasp(part.name, fg, E, [part.grasps.p0[g], part.grasps.p1[g]])
+        r.move("lift", lift)
+        r.move("transfer", transfer)
+        r.move(label, arrive)
+        r.release(part.name, f_rel)
+        r.move("retreat", retreat)
