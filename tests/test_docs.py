@@ -35,3 +35,22 @@ def test_every_relative_link_in_the_readme_and_docs_resolves():
 def test_every_doc_is_linked_from_the_readme():
     linked = set(LINK.findall(README.read_text()))
     assert {f"docs/{p.name}" for p in DOCS} <= linked
+
+
+def test_the_internals_table_names_every_module_in_its_package_row():
+    """docs/internals.md's "who owns what" matches the tree: each package of graspdb/ and
+    planner/ has a row naming exactly its modules (issue 22, item 1)."""
+    text = (ROOT / "docs" / "internals.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        m = re.match(r"^\| [^|]+ \| `((?:graspdb|planner)/[a-z_]*/?)` \(([^)]*)\)", line)
+        if m:
+            rows[m.group(1)] = set(re.findall(r"`([a-z_0-9]+\.py)`", m.group(2)))
+    for top in ("graspdb", "planner"):
+        for pkg in sorted(p for p in (ROOT / top).iterdir() if (p / "__init__.py").exists()):
+            key = f"{top}/{pkg.name}/"
+            mods = {f.name for f in pkg.glob("*.py") if f.name != "__init__.py"}
+            assert rows.get(key) == mods, (key, mods ^ rows.get(key, set()))
+        top_mods = {f.name for f in (ROOT / top).glob("*.py") if f.name != "__init__.py"}
+        if top_mods:
+            assert rows.get(f"{top}/") == top_mods, top
