@@ -16,7 +16,8 @@ Families (``FAMILIES``):
 - ``plug_socket``: a plug in a socket, round (64-128 segments) or square, a blind hole
   (the plug stands on its floor) or a through hole (the plug stands on the table),
   0.05-0.5 mm clearance (exact on the meshes: the polygons' flats are that far apart),
-  one socket in three thinner than 10 mm; some with two faces missing (open edges) or a
+  one socket in three thinner than 10 mm (``thin_heights``: at least 7.6 mm for the
+  2F-85 where the socket must be moved); some with two faces missing (open edges) or a
   tab overlapping the socket's wall without a boolean (crossing faces), some with the
   plug 0.05 mm below the table when assembled (a CAD file's contact).
 - ``pin_lying``: a round pin lying on the table, to be picked and put in a socket: 5-8 mm
@@ -90,6 +91,11 @@ PIN_RADIUS = (0.0025, 0.004)  # [m] a lying pin's radius, where the gripper pinc
 # polygon's facets and for contacts a few degrees off the horizontal diameter: a 3.75
 # degree roll lowers the 2F-85's fingertip 0.7 mm), over the same span
 PINCH_MARGIN = 0.001
+# [m] a thin socket's height (issue 21: sockets thinner than 10 mm); one that must be
+# moved is at least its gripper's lying pinch radius plus PINCH_MARGIN tall: lying flat,
+# it is held by its side walls, below whose top the contacts must be (the 2F-85's
+# fingertips reach 4.5 mm below its contacts: 7.6 mm at least)
+THIN_HEIGHT = (0.006, 0.0095)
 PROTRUSION = (0.02, 0.035)  # [m] a plug sticks out of its socket by this (held above it)
 CAD_DROP = 0.05e-3  # [m] a CAD file's plug below the table when assembled (issue 21, item 2)
 # round sections' tessellations, CAD-like; the test suite draws coarser ones (check-plan's
@@ -174,6 +180,13 @@ def pin_radii(robot: str) -> tuple[float, float]:
     return (lo, hi) if r <= lo else (r + PINCH_MARGIN, r + PINCH_MARGIN + hi - lo)
 
 
+def thin_heights(robot: str, moved: bool) -> tuple[float, float]:
+    """[m] the heights a thin socket is drawn from for ``robot`` (THIN_HEIGHT), raised to
+    what its gripper can pinch by the side walls when the socket must be moved."""
+    lo, hi = THIN_HEIGHT
+    return (max(lo, lying_pinch_radius(robot) + PINCH_MARGIN), hi) if moved else (lo, hi)
+
+
 def _loguniform(rng, lo: float, hi: float) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
@@ -240,7 +253,8 @@ def _plug_socket(
     c = _loguniform(rng, *CLEARANCE)
     wide = in_place and index % 2 == 1
     thin = index % 3 == 0 and not pin
-    height = rng.uniform(0.006, 0.0095) if thin or wide else rng.uniform(0.012, 0.03)
+    low = thin_heights(robot, moved=not in_place)
+    height = rng.uniform(*low) if thin or wide else rng.uniform(0.012, 0.03)
     plug = rng.uniform(*pin_radii(robot)) if pin else rng.uniform(0.003, 0.006 if wide else 0.01)
     outer = 0.045 if wide else min(0.034, plug + c + rng.uniform(0.005, 0.015))
     outer_shape = "round" if wide else str(rng.choice(["round", "square"]))

@@ -24,17 +24,25 @@ from assets.families import (
     PIN_RADIUS,
     PINCH_MARGIN,
     ROBOTS,
+    THIN_HEIGHT,
     generate,
     min_plug_length,
     pin_radii,
     pinchable_lying,
     sample,
+    thin_heights,
 )
 from assets.family_parts import lying_pinch_radius, upright_hold
 from assets.random_tasks import REACH
 from bench.family_harness import run_tasks
+from graspdb.geometry.decompose import decompose
 from graspdb.geometry.support import resting_error
+from graspdb.grippers.gripper import load_gripper
+from graspdb.grippers.hand import hand_min_z
+from graspdb.offers.grasps import plan_grasps
+from graspdb.offers.placements import stable_placements
 from graspdb.parts.task import parse_pose
+from graspdb.tolerances import TABLE_CLEARANCE
 from planner.assembly.search import Options
 
 INDICES = range(6)  # per family, for the generators' checks (meshes only: fast)
@@ -153,6 +161,26 @@ def test_lying_pins_are_drawn_as_thin_as_the_tasks_gripper_can_pinch():
     r = lying_pinch_radius("gen3_robotiq_2f85")
     assert r > PIN_RADIUS[1]  # no 5-8 mm pin lying down is pinched clear of the table
     assert pin_radii("gen3_robotiq_2f85") == pytest.approx((r + PINCH_MARGIN, r + 0.0025))
+
+
+@pytest.mark.parametrize("height", [0.0063, "least"])
+def test_thin_sockets_to_be_moved_are_tall_enough_for_the_tasks_gripper(height):
+    """A thin socket lying flat is held by its side walls. The 2F-85 (fingertips 4.5 mm
+    below its contacts) holds none of a 6.3 mm plate clear of the table (a seed-4 task
+    called feasible was shown infeasible), but holds the least height drawn for it."""
+    lo = thin_heights("gen3_robotiq_2f85", moved=True)[0]
+    assert lo > THIN_HEIGHT[0] and thin_heights("panda", moved=True) == THIN_HEIGHT
+    assert thin_heights("gen3_robotiq_2f85", moved=False) == THIN_HEIGHT  # stays put
+    h = lo if height == "least" else height
+    g = load_gripper("robotiq_2f85")
+    m = trimesh.creation.box((0.033, 0.033, h))
+    m.apply_translation([0.0, 0.0, h / 2])  # the part frame is the table's
+    gs = plan_grasps(m, m.center_mass, decompose(m).pieces, g,
+                     placements=stable_placements(m, m.center_mass).part_in_table)  # fmt: skip
+    H = gs.hand_in_part
+    z = np.minimum(hand_min_z(g, H, gs.open_finger(g)), hand_min_z(g, H, gs.width / 2))
+    clear = int((z >= TABLE_CLEARANCE).sum())
+    assert (clear >= 10) if height == "least" else (clear == 0), (h, clear)
 
 
 def test_initial_poses_rest_stably_on_the_table(generated):
