@@ -13,12 +13,15 @@ import subprocess
 import sys
 import termios
 
+import pytest
 from click.testing import CliRunner
 
 from bench.dbcontent import contents
 from cli.main import cli
 from tests.buildkit import check_consistent, json_lines
 from tests.conftest import PARTS, ROOT, TASKS
+
+pytestmark = pytest.mark.slow  # real builds through the CLI
 
 PAPER_PAIR = "relative = { xyz = [0.008, 0.0, 0.0205], rpy = [0.0, 0.0, 0.0] }"
 

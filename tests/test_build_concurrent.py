@@ -9,12 +9,16 @@ import subprocess
 import sys
 import threading
 
+import pytest
+
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
 from tests.buildkit import box_catalogue, check_consistent
 from tests.conftest import ROOT, TASKS, TEST_DB
 from tests.test_service import Server, request_for
+
+pytestmark = pytest.mark.slow  # a running server while a build writes
 
 N_BOXES, N_PAIRS = 16, 8  # a build that lasts while the queries run
 

@@ -31,6 +31,8 @@ from tests.buildkit import (
 from tests.buildkit import cli as run_cli
 from tests.conftest import ROOT
 
+pytestmark = pytest.mark.slow  # Dask clusters
+
 pytest.importorskip("distributed")
 
 SAMPLES = "600"

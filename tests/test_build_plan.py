@@ -31,6 +31,8 @@ from graspdb.store import (
 from tests.buildkit import array_equal, check_consistent
 from tests.conftest import PARTS, TASKS
 
+pytestmark = pytest.mark.slow  # real builds
+
 FAST = BuildParams(n_samples=300)  # small builds: these tests are about orchestration
 PAPER = load_task(TASKS / "paper.toml").relative
 

@@ -25,6 +25,8 @@ from planner.assembly.search import plan_task
 from tests.conftest import db_content, run_check_plan
 from tests.test_exact_contact import pin, socket
 
+pytestmark = pytest.mark.slow  # CAD-like builds and plans
+
 TASK = """format = "graspdb-task/1"
 [robot]
 model = "panda"

@@ -17,6 +17,8 @@ from cli.main import cli
 from graspdb.store import Database, count_rows
 from tests.conftest import PARTS, ROOT
 
+pytestmark = pytest.mark.slow  # real builds through the CLI
+
 
 def run(*args, ok=True):
     result = CliRunner().invoke(cli, [str(a) for a in args])

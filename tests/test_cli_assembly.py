@@ -12,6 +12,8 @@ from click.testing import CliRunner
 from cli.main import cli
 from tests.conftest import PARTS, TASKS, db_content
 
+pytestmark = pytest.mark.slow  # real N-part builds through the CLI
+
 STACK = (TASKS / "stack.toml").read_text().replace('"../parts/', f'"{PARTS}/')
 
 

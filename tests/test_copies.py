@@ -30,6 +30,8 @@ from tests.buildkit import check_consistent, same_rows
 from tests.buildkit import cli as run
 from tests.conftest import db_content as contents
 
+pytestmark = pytest.mark.slow  # real builds and plans
+
 HOLES = [(-0.025, -0.016), (0.025, -0.016), (-0.025, 0.016), (0.025, 0.016)]  # [m]
 LEGS = [(-0.06, -0.022), (0.06, -0.022), (-0.06, 0.022), (0.06, 0.022)]  # [m]
 SPOTS = [  # reachable initial (xyz, yaw) for four copies, right of the robot

@@ -10,6 +10,8 @@ from assets.parts.make_parts import bore_block, make_parts
 from graspdb import tolerances as tol
 from graspdb.geometry.decompose import decompose, exact_pieces, piece_error, reflex_edges
 
+pytestmark = pytest.mark.slow  # exact convex pieces of fine meshes
+
 
 @pytest.fixture(scope="module")
 def parts():

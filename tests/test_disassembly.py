@@ -31,6 +31,8 @@ from graspdb.store import (
 from graspdb.transforms import translation
 from tests.conftest import TASKS
 
+pytestmark = pytest.mark.slow  # N-part builds
+
 OK = CandidateStatus.OK
 
 

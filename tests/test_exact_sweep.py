@@ -32,6 +32,8 @@ from graspdb.sequences.removal import Removals
 from graspdb.store.records import CandidateStatus
 from tests.test_exact_contact import _T, CLEAR, SEGMENTS, R, cylinder, pin, socket
 
+pytestmark = pytest.mark.slow  # certified sweeps of fine meshes
+
 UP, DOWN = np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]])
 FOOT = -5e-5  # the pin's foot 0.05 mm below the socket's bottom: both on the table
 

@@ -16,6 +16,8 @@ from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB
 
+pytestmark = pytest.mark.slow  # a real plan
+
 
 @pytest.fixture(scope="module")
 def plan_file(tmp_path_factory):

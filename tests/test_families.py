@@ -45,6 +45,8 @@ from graspdb.parts.task import parse_pose
 from graspdb.tolerances import TABLE_CLEARANCE
 from planner.assembly.search import Options
 
+pytestmark = pytest.mark.slow  # generated families built and planned
+
 INDICES = range(6)  # per family, for the generators' checks (meshes only: fast)
 FITS = ("plug_socket", "pin_lying", "base_in_place")
 

@@ -34,6 +34,8 @@ from tests.conftest import TEST_DB
 from tests.fuzzkit import fuzz_settings
 from tests.test_service import Server
 
+pytestmark = pytest.mark.slow  # running servers, fuzzed
+
 # not_a_server_error is replaced by _no_5xx: a plan's 504 (its time limit passed, or the
 # hard deadline after it) is a documented answer, not a server error.
 CHECKS = [

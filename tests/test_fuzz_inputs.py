@@ -38,6 +38,8 @@ from graspdb import tolerances as tol
 from tests.conftest import ASSETS, TASKS, TEST_DB
 from tests.fuzzkit import fuzz_settings
 
+pytestmark = pytest.mark.slow  # every command, fuzzed
+
 MEMORY_CAP = 256 << 20  # [bytes] traced peak of one bad input's command
 HANG_S = 120  # [s] a command still running then has hung
 

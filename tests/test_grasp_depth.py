@@ -23,6 +23,8 @@ from graspdb.tolerances import (
 )
 from graspdb.transforms import rpy_matrix
 
+pytestmark = pytest.mark.slow  # grasp builds of both grippers
+
 GRIPPERS = ("panda_hand", "robotiq_2f85")
 SHAPES = {
     "pin5": lambda: trimesh.creation.cylinder(radius=0.0025, height=0.04, sections=48),

@@ -30,6 +30,8 @@ from planner.query.context import Options
 from planner.query.problem import load_problem
 from tests.conftest import TASKS
 
+pytestmark = pytest.mark.slow  # real builds and plans
+
 AT = (0.5, 0.0)
 OK = CandidateStatus.OK
 

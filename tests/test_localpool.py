@@ -25,6 +25,8 @@ from graspdb.store import Database
 from tests.buildkit import box_catalogue, box_stl, check_consistent, json_lines
 from tests.conftest import TASKS
 
+pytestmark = pytest.mark.slow  # real builds on forked workers
+
 SAMPLES = "300"
 
 

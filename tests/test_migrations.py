@@ -18,6 +18,8 @@ from graspdb.store.db import current_revision, known_revisions, make_engine, mig
 from graspdb.store.models import Base
 from tests.conftest import ASSETS
 
+pytestmark = pytest.mark.slow  # real builds on migrated databases
+
 
 def test_models_match_migrations(tmp_db):
     with tmp_db.engine.connect() as conn:

@@ -14,6 +14,8 @@ from graspdb.geometry.surface_distance import Surface, all_within, inside, media
 from graspdb.grippers.hand import _moved_box, box_corners
 from graspdb.offers import mesh_rays, placements
 
+pytestmark = pytest.mark.slow  # real part builds
+
 
 def _fan(rng, n=120, radius=0.008):
     """A CAD disc: n slivers from one rim vertex to the others (10 mm by 0.2 mm)."""

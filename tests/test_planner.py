@@ -19,6 +19,8 @@ from graspdb.transforms import translation as Txyz
 from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
+pytestmark = pytest.mark.slow  # plans both robots' tasks end to end, each checked by check-plan
+
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory):

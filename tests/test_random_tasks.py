@@ -16,6 +16,8 @@ from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
 from tests.conftest import TEST_DB, run_check_plan
 
+pytestmark = pytest.mark.slow  # plans random tasks, each checked by check-plan
+
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory):

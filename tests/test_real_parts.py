@@ -20,6 +20,8 @@ from graspdb.store import Database, get_part, read_grasps
 from planner.assembly.search import Options, plan_task
 from tests.conftest import TASKS, TEST_DB, db_content, run_check_plan
 
+pytestmark = pytest.mark.slow  # real builds and plans
+
 BUNDLED = ("cup", "wall", "slider")  # regrasp and paper are in the committed database
 
 

@@ -17,6 +17,8 @@ from graspdb.parts.part import geometry_sha256, load_part
 from graspdb.parts.repair import RepairReport, repair_mesh
 from tests.conftest import ASSETS
 
+pytestmark = pytest.mark.slow  # repairs of third-party meshes
+
 THIRD = ASSETS / "thirdparty" / "robosuite"
 BOX = (0.04, 0.03, 0.02)  # [m], centred on the origin
 

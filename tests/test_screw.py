@@ -18,6 +18,8 @@ from graspdb.parts.screw import Hand, Screw, parse_screw
 from graspdb.parts.task import load_task, parse_task
 from tests.conftest import PARTS, TASKS, TEST_DB, db_content
 
+pytestmark = pytest.mark.slow  # threaded builds through the CLI
+
 STACK = (TASKS / "stack.toml").read_text().replace('"../parts/', f'"{PARTS}/')
 PAPER = (TASKS / "paper.toml").read_text().replace('"../parts/', f'"{PARTS}/')
 TOP = "assembled = { xyz = [0.0, 0.0, 0.081], rpy = [0.0, 0.0, 0.0] }"

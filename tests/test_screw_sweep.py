@@ -25,6 +25,8 @@ from graspdb.geometry.sweep import penetration_depth
 from graspdb.parts.screw import Hand, Screw
 from graspdb.tolerances import SCREW_SWEEP_STEP, SWEEP_CONTACT_TOL
 
+pytestmark = pytest.mark.slow  # helix sweeps of threaded meshes
+
 GAP = 5e-4  # [m] the bolt's head above the nut when seated
 
 

@@ -21,6 +21,8 @@ from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
 from tests.conftest import ASSEMBLY_TASKS, PARTS, TASKS, run_check_plan
 
+pytestmark = pytest.mark.slow  # N-part builds and plans
+
 
 def shuffled(name: str, seed: int) -> str:
     """The task file's text with its [parts.NAME] tables in another order."""

@@ -25,6 +25,8 @@ import pytest
 
 from tests.conftest import ROOT, TASKS
 
+pytestmark = pytest.mark.slow  # running servers
+
 httpx = pytest.importorskip("httpx")
 pytest.importorskip("fastapi")
 pytest.importorskip("uvicorn")

@@ -25,6 +25,8 @@ from graspdb.store.check import check_database
 from tests.conftest import TEST_DB
 from tests.test_service import CLIENT_TIMEOUT, Server, request_for
 
+pytestmark = pytest.mark.slow  # running servers, killed
+
 REGRASP = request_for("regrasp.toml")  # seconds of planning: holds a worker
 PAPER = request_for("paper.toml")
 ORPHAN_TIMEOUT = 30.0  # [s] for a killed server's workers to see their pipe close

@@ -32,6 +32,8 @@ from tests.test_service import (
     request_for,
 )
 
+pytestmark = pytest.mark.slow  # running servers
+
 httpx = pytest.importorskip("httpx")
 parser = pytest.importorskip("prometheus_client.parser")
 

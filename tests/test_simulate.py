@@ -28,6 +28,8 @@ from planner.sim.robot_model import servo_gains
 from tests.buildkit import box_stl
 from tests.conftest import ROOT, TASKS, TEST_DB, run_check_plan
 
+pytestmark = pytest.mark.slow  # MuJoCo replays of real plans
+
 
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):

@@ -5,8 +5,12 @@ from __future__ import annotations
 import hashlib
 import sqlite3
 
+import pytest
+
 from assets.make_testdata import make_testdata
 from tests.conftest import TEST_DB
+
+pytestmark = pytest.mark.slow  # rebuilds the committed test database
 
 TIMING = {"build_seconds"}  # wall-clock columns: not part of a row's identity
 

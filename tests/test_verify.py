@@ -10,6 +10,8 @@ import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
+import pytest
+
 from graspdb.parts.task import load_task, parse_task
 from planner.assembly.search import Options, plan_task
 from planner.assembly.verify import Verdict
@@ -17,6 +19,8 @@ from planner.plans.plan import summary
 from planner.regrasp.part_planner import Cause
 from planner.sim.verify import simulation_verifier
 from tests.conftest import TASKS, TEST_DB
+
+pytestmark = pytest.mark.slow  # MuJoCo replays of real plans
 
 
 def _paths(doc: dict) -> list:

@@ -30,6 +30,8 @@ from click.testing import CliRunner
 from cli.main import cli
 from tests.conftest import ROOT, TASKS
 
+pytestmark = pytest.mark.slow  # a browser
+
 SVG = "{http://www.w3.org/2000/svg}"
 BLUE = np.array([0.18, 0.42, 0.85]) * 255  # part A (planner.viz.scene.PART_COLOURS)
 

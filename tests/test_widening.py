@@ -29,6 +29,8 @@ from planner.regrasp.part_planner import Cause, Goal, PartPlanner
 from tests.buildkit import box_stl
 from tests.conftest import TASKS, TEST_DB
 
+pytestmark = pytest.mark.slow  # real plans
+
 
 def _pair_task(folder, a: str, b: str, relative_z: float, model: str = "panda") -> str:
     path = folder / "task.toml"
