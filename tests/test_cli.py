@@ -150,6 +150,21 @@ def test_scale_option_builds_a_mm_mesh(tmp_path):
     assert d["extents"] == pytest.approx([0.04, 0.03, 0.02])
 
 
+def _children(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (Linux /proc)."""
+    with open(f"/proc/{pid}/task/{pid}/children") as f:
+        return [int(c) for c in f.read().split()]
+
+
+def _alive(pid: int) -> bool:
+    """Is ``pid`` a process that has not exited (a zombie has exited)?"""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 def test_killed_build_leaves_consistent_db_and_rerun_completes(tmp_path):
     db = tmp_path / "g.sqlite"
     meshes = [str(PARTS / f"{n}.stl") for n in ("block", "peg", "l_block", "socket")]
@@ -166,8 +181,13 @@ def test_killed_build_leaves_consistent_db_and_rerun_completes(tmp_path):
     first = proc.stdout.readline()
     assert "built" in first, first
     time.sleep(0.2)
+    workers = _children(proc.pid)  # the forked build workers (--jobs default)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    deadline = time.monotonic() + 10.0
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert workers and not any(_alive(w) for w in workers), "build workers outlived the build"
     with Database(db) as d, d.session() as s:
         done = (
             s.connection()

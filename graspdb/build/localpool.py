@@ -22,9 +22,12 @@ computed here, with the per-stage progress of a serial build.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import dataclasses
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
@@ -35,6 +38,33 @@ from graspdb.build.fanout import DaskExecutor, ItemError, Outcome, SerialExecuto
 from graspdb.build.partrows import Progress
 from graspdb.errors import BuildError
 from graspdb.parts.part import Part
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _worker_init(parent: int) -> None:
+    """A forked build worker's initializer.
+
+    - SIGTERM kills it (the default action): the pool terminates the other workers when
+      one dies, and a Python handler inherited from the parent (a test runner's, a
+      server's) would let a worker blocked writing its result retry the write forever,
+      and the pool's join with it. SIGINT is ignored: Ctrl-C interrupts the build
+      process, which terminates its workers.
+    - On Linux the kernel sends it SIGKILL when the build process dies, however it dies
+      (a SIGKILLed build left its workers waiting on their queue forever: they hold each
+      other's ends of the pipes, so none sees EOF). Elsewhere the workers outlive a
+      killed build until their queue's pipe breaks.
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    libc = ctypes.util.find_library("c")
+    if libc and hasattr(os, "getppid"):
+        try:
+            ctypes.CDLL(libc, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+        except (AttributeError, OSError):  # not Linux: no prctl
+            return
+        if os.getppid() != parent:  # it died before the prctl took effect
+            os._exit(1)
 
 
 def available_cpus() -> int:
@@ -87,7 +117,12 @@ class ForkExecutor(SerialExecutor):
         """A pool of ``n`` workers, forked now (the fork start method forks them all at
         the first submit, before the pool's own thread starts)."""
         self._close(kill=False)
-        self._pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"))
+        self._pool = ProcessPoolExecutor(
+            n,
+            mp_context=multiprocessing.get_context("fork"),
+            initializer=_worker_init,
+            initargs=(os.getpid(),),
+        )
         return self._pool
 
     def _close(self, kill: bool) -> None:
