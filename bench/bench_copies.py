@@ -27,12 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import planner
 from graspdb.build.builder import build_tasks
 from graspdb.errors import GraspdbError
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import plan_task
-from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
 from tests import copykit as kit
 from tests.conftest import CHECK_PLAN
@@ -119,7 +118,7 @@ def run_task(db: Database, path: Path) -> dict:
     task = load_task(path)
     t = time.perf_counter()
     try:
-        plan = (plan_sequence_task if task.multi else plan_task)(db, task, Options(seed=0))
+        plan = planner.plan(db, task, Options(seed=0)).document
     except GraspdbError as exc:
         return dict(row, result="error", why=str(exc)[:300])
     row["plan_s"] = round(time.perf_counter() - t, 2)

@@ -27,7 +27,7 @@ from pathlib import Path
 from assets.families import FAMILIES, ROBOTS, sample
 from bench.family_harness import blockers, by_tag, run_tasks, table
 from graspdb import tolerances as tol
-from planner.assembly.search import Options
+from planner import Options
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,9 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import planner
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3")
@@ -41,11 +42,11 @@ def main(argv: list[str] | None = None) -> None:
         )
         for name in TASKS:
             task = load_task(ROOT / "assets" / "tasks" / f"{name}.toml")
-            plan_task(db, task, Options(seed=0))  # warm: robot model, caches
+            planner.plan(db, task, Options(seed=0))  # warm: robot model, caches
             secs, docs = [], []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                docs.append(plan_task(db, task, Options(seed=0)))
+                docs.append(planner.plan(db, task, Options(seed=0)).document)
                 secs.append(time.perf_counter() - t0)
             s = docs[0]["search"]["seconds"]
             cli = []

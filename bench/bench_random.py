@@ -21,11 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import planner
 from assets.random_tasks import PAIRS, TASKS, random_tasks
 from graspdb.build.builder import build_task
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 
 CHECK = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check-plan"
 
@@ -53,13 +54,13 @@ def main(argv: list[str] | None = None) -> int:
         for name in PAIRS:
             build_task(db, TASKS / f"{name}.toml")
         for name in PAIRS:
-            plan_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=args.seed))  # warm
+            planner.plan(db, load_task(TASKS / f"{name}.toml"), Options(seed=args.seed))  # warm
             times, inf_times = [], []
             found = infeasible = invalid = 0
             for i, data in enumerate(random_tasks(db, name, args.per_pair, args.seed)):
                 task = parse_task(data, base_dir=TASKS, source=f"{name}_{i:02d}")
                 t0 = time.perf_counter()
-                plan = plan_task(db, task, Options(seed=args.seed))
+                plan = planner.plan(db, task, Options(seed=args.seed)).document
                 dt = time.perf_counter() - t0
                 times.append(dt)
                 if plan["status"] == "found":

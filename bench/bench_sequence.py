@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+import planner
 from graspdb.build.sequence_build import build_sequence_task, stored_parts
 from graspdb.grippers.gripper import panda_hand
 from graspdb.parts.task import load_task
@@ -37,7 +38,6 @@ from graspdb.sequences.disassembly import Disassembler
 from graspdb.sequences.disassembly_search import search_stance
 from graspdb.sequences.standing import members
 from graspdb.store import CandidateStatus, Database
-from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,12 +167,12 @@ def main(argv: list[str] | None = None) -> None:
             s_rnd = statistics.median(r[1] for r in rnd)
             found = sum(r[2] for r in rnd)
             if not warm:
-                plan_sequence_task(db, task, Options(seed=0))
+                planner.plan(db, task, Options(seed=0))
                 warm = True
             secs, doc = [], None
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                doc = plan_sequence_task(db, task, Options(seed=0))
+                doc = planner.plan(db, task, Options(seed=0)).document
                 secs.append(time.perf_counter() - t0)
             d = rep.disassembly
             print(

@@ -19,11 +19,11 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import planner
 from assets.random_tasks import PAIRS, TASKS, random_tasks
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
-from planner.assembly.sequence_plan import plan_sequence_task
+from planner import Options
 from planner.robot.build import build_for_task
 from planner.sim.replay import simulate_plan
 
@@ -71,9 +71,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for label, task in tasks:
             if task.multi:  # graspdb-task/2: a sequence
-                plan = plan_sequence_task(db, task, Options(seed=args.seed))
+                plan = planner.plan(db, task, Options(seed=args.seed)).document
             else:
-                plan = plan_task(db, task, Options(seed=args.seed))
+                plan = planner.plan(db, task, Options(seed=args.seed)).document
             if plan["status"] != "found":
                 print(f"{label:16s} {'not found':10s}")
                 rows.append((label, None, None, None, None))

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+import planner
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_spec
 from planner.timing.profile import lower_bound
@@ -56,11 +57,11 @@ def main(argv: list[str] | None = None) -> None:
         )
         for name in TASKS:
             task = load_task(ROOT / "assets" / "tasks" / f"{name}.toml")
-            plan_task(db, task, Options(seed=0))  # warm: robot model, caches
+            planner.plan(db, task, Options(seed=0))  # warm: robot model, caches
             plans, secs = [], []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                plans.append(plan_task(db, task, Options(seed=0)))
+                plans.append(planner.plan(db, task, Options(seed=0)).document)
                 secs.append(time.perf_counter() - t0)
             doc = plans[0]
             if doc["status"] != "found":

@@ -2,10 +2,9 @@
 
 Each task is built (its parts, pair or disassembly graph, for its robot's gripper) into
 one database and planned, in this process through the library functions the CLI calls
-(``planner.robot.build.build_for_task``, ``planner.assembly.search.plan_task`` or, for format 2,
-``planner.assembly.sequence_plan.plan_sequence_task``) or, with ``cli=True``, by ``python -m cli
-build --task`` and ``python -m cli plan`` (the exit codes: 0 found, 1 infeasible, 2
-refused, 3 not found within the limits). Every found plan goes through
+(``planner.robot.build.build_for_task``, then ``planner.plan`` for either format) or, with
+``cli=True``, by ``python -m cli build --task`` and ``python -m cli plan`` (the exit codes: 0
+found, 1 infeasible, 2 refused, 3 not found within the limits). Every found plan goes through
 ../shared/tools/check-plan --require-timed --json. The results (``RESULTS``):
 
 - ``found_valid`` / ``found_invalid``: found, and check-plan's verdict (invalid: a defect);
@@ -125,9 +124,8 @@ def _classify_plan(doc: dict, path: Path, out: Outcome, checker) -> None:
 def run_in_process(db, ft: FamilyTask, options, tmp: Path, checker=None) -> Outcome:
     """Build, plan and check one task with the library (``db`` an open Database;
     ``checker`` an executor for check-plan, None: no check; ``Outcome.settle`` waits)."""
+    import planner
     from graspdb.parts.task import load_task
-    from planner.assembly.search import plan_task
-    from planner.assembly.sequence_plan import plan_sequence_task
     from planner.robot.build import build_for_task
 
     out = Outcome(ft, "build_error")
@@ -145,7 +143,7 @@ def run_in_process(db, ft: FamilyTask, options, tmp: Path, checker=None) -> Outc
         out.build_s, out.build_cpu = time.perf_counter() - t0, time.process_time() - c0
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        doc = (plan_sequence_task if task.multi else plan_task)(db, task, options)
+        doc = planner.plan(db, task, options).document
     except GraspdbError as exc:
         out.result, out.detail = "refused_plan", f"{type(exc).__name__}: {exc}"[:600]
         return out

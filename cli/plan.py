@@ -69,8 +69,7 @@ def plan_cmd(
     # Imported here so that other commands do not load pinocchio, coal and OMPL.
     from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from planner.assembly.search import Options, plan_task
-    from planner.plans.plan import summary
+    from planner import Options, plan
 
     task = load_task(task_path)
     opts = Options(seed=seed, time_limit=time_limit, best=best, rotations=rotations, dt=dt)
@@ -84,32 +83,17 @@ def plan_cmd(
             from planner.sim.verify import simulation_verifier
 
             opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
-        if task.multi:  # graspdb-task/2: a sequence, planned by planner.assembly.sequence
-            from planner.assembly.sequence_plan import plan_sequence_task
-            from planner.assembly.sequence_plan import summary as sequence_summary
-
-            doc = plan_sequence_task(database, task, opts)
-            summary = sequence_summary
-        else:
-            doc = plan_task(database, task, opts)
-    text = json.dumps(doc, indent=1)
+        result = plan(database, task, opts)
+    text = json.dumps(result.document, indent=1)
     if out:
         Path(out).write_text(text + "\n")
     if as_json:
         click.echo(text)
     else:
-        click.echo(summary(doc))
+        click.echo(result.summary)
         if out:
             click.echo(f"plan written to {out}")
-    raise SystemExit(exit_status(doc))
-
-
-def exit_status(doc: dict) -> int:
-    """0 found, 1 infeasible and shown (``search.complete``), 3 not found within the
-    limits."""
-    if doc["status"] == "found":
-        return 0
-    return 1 if doc.get("search", {}).get("complete") is True else 3
+    raise SystemExit(int(result.exit))
 
 
 COMMANDS = [plan_cmd]

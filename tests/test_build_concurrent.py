@@ -11,9 +11,10 @@ import threading
 
 import pytest
 
+import planner
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from tests.buildkit import box_catalogue, check_consistent
 from tests.conftest import ROOT, TASKS, TEST_DB
 from tests.test_service import Server, request_for
@@ -60,7 +61,7 @@ def test_serve_and_plan_answer_while_a_build_writes(tmp_path, check_plan):
                 resp = srv.client.post(
                     "/v1/plans", json=request_for("paper.toml"), params={"seed": 0}
                 )
-                plan = plan_task(reader_db, task, Options(seed=0))
+                plan = planner.plan(reader_db, task, Options(seed=0)).document
                 answers.append((resp.status_code, resp.json()["status"], plan["status"]))
                 if len(lines) >= start + 2 or build.poll() is not None:
                     break

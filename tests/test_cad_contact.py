@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import planner
 from assets.parts.make_parts import _box, _mesh
 from cli.main import cli
 from graspdb.build.builder import build_task
@@ -21,7 +22,6 @@ from graspdb.pairs.assembly import check_supported
 from graspdb.parts.part import decomposition, load_part
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part
-from planner.assembly.search import plan_task
 from tests.conftest import db_content, run_check_plan
 from tests.test_exact_contact import pin, socket
 
@@ -95,7 +95,7 @@ def test_a_pin_on_the_floor_of_a_curved_blind_bore_plans_and_passes_the_checker(
         build_task(d, task)
         with d.session() as s:
             rec = get_part(s, "socket")
-        plan = plan_task(d, load_task(task))
+        plan = planner.plan(d, load_task(task)).document
     assert plan["status"] == "found", json.dumps(plan["search"].get("causes"))
     assert plan["parts"]["B"]["final"][2][3] == pytest.approx(0.005, abs=1e-9)
     rep = run_check_plan(plan, tmp_path)

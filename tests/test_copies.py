@@ -17,13 +17,12 @@ import sqlite3
 import numpy as np
 import pytest
 
+import planner
 from graspdb.build.builder import Status, build, build_tasks
 from graspdb.build.catalogue import load_catalogue
 from graspdb.build.partrows import BuildParams
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import plan_task
-from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
 from tests import copykit as kit
 from tests.buildkit import check_consistent, same_rows
@@ -88,8 +87,7 @@ def plans(built):
     with Database(path) as db:
         for name, file in tasks.items():
             task = load_task(file)
-            plan = plan_sequence_task if task.multi else plan_task
-            out[name] = plan(db, task, Options(seed=0))
+            out[name] = planner.plan(db, task, Options(seed=0)).document
     return out
 
 
@@ -162,7 +160,7 @@ def test_copies_in_the_task_file_order_do_not_matter(built, plans, tmp_path):
         .replace("[parts.pegX]", "[parts.peg3]")
     )
     with Database(path) as db:
-        plan = plan_sequence_task(db, load_task(swapped), Options(seed=0))
+        plan = planner.plan(db, load_task(swapped), Options(seed=0)).document
     assert plan["status"] == "found"
     swap = {"peg0": "peg3", "peg3": "peg0"}
     same = plans["pegs"]
@@ -191,7 +189,7 @@ def test_two_files_of_one_shape_are_two_copies(built, tmp_path, check_plan):
         summary = build_tasks(db, [task])
         assert {r.status for r in summary.reports} == {Status.UNCHANGED}
         assert [r.label for r in summary.pairs] == ["ell+ell"]
-        plan = plan_task(db, load_task(task), Options(seed=0))
+        plan = planner.plan(db, load_task(task), Options(seed=0)).document
     assert contents(db_path) == before
     assert plan["status"] == "found" and plan["parts"]["upper"]["mesh"] == str(other)
     rep = check_plan(plan)
@@ -328,6 +326,7 @@ def test_the_service_plans_copies_of_one_stored_part(built, tmp_path, monkeypatc
     from types import SimpleNamespace
 
     from planner.service.database import LiveDatabase
+    from planner.service.intake import plan_request
     from planner.service.worker import run_job
 
     tasks, path, _ = built
@@ -337,7 +336,9 @@ def test_the_service_plans_copies_of_one_stored_part(built, tmp_path, monkeypatc
         spec["part"] = "ell"
         del spec["mesh"]
     state = SimpleNamespace(db=LiveDatabase(f"sqlite:///{path}"), db_url=f"sqlite:///{path}")
-    kind, status, stopped, text = run_job(state, ("plan", data, 0, 60.0, 0.01))[:4]
+    kind, status, stopped, text = run_job(state, ("plan", plan_request(data, 0, 60.0, 60.0, 0.01)))[
+        :4
+    ]
     monkeypatch.undo()  # check-plan keeps its environment and caches under the real cache
     assert (kind, status, stopped) == ("plan", "found", None), text
     plan = json.loads(text)

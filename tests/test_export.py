@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import planner
 from cli.main import cli
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from tests.conftest import TASKS, TEST_DB
 
 pytestmark = pytest.mark.slow  # a real plan
@@ -24,7 +25,7 @@ def plan_file(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("export")
     shutil.copy(TEST_DB, tmp / "demo.sqlite")
     with Database(tmp / "demo.sqlite") as db:
-        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+        doc = planner.plan(db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
     assert doc["status"] == "found"
     path = tmp / "plan.json"
     path.write_text(json.dumps(doc))
@@ -189,7 +190,7 @@ def test_gen3_widths_are_the_2f85_pad_gap(tmp_path):
 
     shutil.copy(TEST_DB, tmp_path / "demo.sqlite")
     with Database(tmp_path / "demo.sqlite") as db:
-        doc = plan_task(db, load_task(TASKS / "paper_gen3.toml"), Options(seed=0))
+        doc = planner.plan(db, load_task(TASKS / "paper_gen3.toml"), Options(seed=0)).document
     assert doc["status"] == "found"
     plan = tmp_path / "gen3.json"
     plan.write_text(json.dumps(doc))

@@ -43,7 +43,7 @@ from graspdb.offers.grasps import plan_grasps
 from graspdb.offers.placements import stable_placements
 from graspdb.parts.task import parse_pose
 from graspdb.tolerances import TABLE_CLEARANCE
-from planner.assembly.search import Options
+from planner import Options
 
 pytestmark = pytest.mark.slow  # generated families built and planned
 

@@ -296,14 +296,15 @@ def test_a_task_path_to_a_directory_device_fifo_or_huge_file(name, special_paths
 
 @pytest.fixture(scope="module")
 def found_plan(tmp_path_factory) -> dict:
+    import planner
     from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from planner.assembly.search import Options, plan_task
+    from planner import Options
 
     tmp = tmp_path_factory.mktemp("fuzz-plan")
     shutil.copy(TEST_DB, tmp / "demo.sqlite")
     with Database(tmp / "demo.sqlite") as db:
-        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+        doc = planner.plan(db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
     assert doc["status"] == "found"
     return doc
 

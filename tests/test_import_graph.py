@@ -34,7 +34,6 @@ KNOWN_CIRCLES = {
         }
     ),
     frozenset({"planner.timing.profile", "planner.timing.trajectory"}),
-    frozenset({"planner.assembly.sequence", "planner.assembly.sequence_plan"}),
 }
 
 # planner's front ends and side packages: the planning core never imports them.

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import trimesh
 
+import planner
 from graspdb import tolerances as tol
 from graspdb.build.builder import build_task
 from graspdb.parts.task import load_task, parse_task, pose_spec
@@ -23,8 +24,6 @@ from graspdb.store import CandidateStatus, Database
 from graspdb.transforms import rot_z, translation
 from planner.assembly.goal_yaws import in_place_yaw
 from planner.assembly.in_place import assembled_base, in_place_candidates, poses_close
-from planner.assembly.search import plan_task
-from planner.assembly.sequence_plan import plan_sequence_task
 from planner.plans.plan import summary
 from planner.query.context import Options
 from planner.query.problem import load_problem
@@ -184,8 +183,8 @@ def test_a_socket_standing_at_the_spot_at_random_yaws_is_not_moved(kit, check_pl
     cand = next(c for c in problem.candidates if c.base == "B" and c.status is OK)
     rng = np.random.default_rng(21)
     for k, yaw in enumerate(rng.uniform(-math.pi, math.pi, 3)):
-        plan = plan_task(db, _task(tasks["socket"], {"B": _at(yaw, cand.base_pose)}, d),
-                         Options(seed=k))  # fmt: skip
+        plan = planner.plan(db, _task(tasks["socket"], {"B": _at(yaw, cand.base_pose)}, d),
+                         Options(seed=k)).document  # fmt: skip
         _valid(plan, check_plan)
         assert plan["base_part"] == "B" and _grasped(plan) == {"A"}
         _stays(plan, "B")
@@ -208,7 +207,7 @@ def test_a_socket_near_the_spot_or_in_another_placement_is_moved(kit, check_plan
         T = _at(0.4, pl[k])
     task = _task(tasks["socket"], {"B": T}, d)
     assert in_place_candidates(load_problem(db, task)) == []
-    plan = plan_task(db, task, Options(seed=0))
+    plan = planner.plan(db, task, Options(seed=0)).document
     _valid(plan, check_plan)
     assert _grasped(plan) == {"A", "B"}
     assert not any("in place" in c["label"] for c in plan["search"]["candidates"])
@@ -222,13 +221,17 @@ def test_a_plate_no_grasp_can_lift_at_the_spot_still_gets_its_plan(kit, check_pl
     # the build rejected the plate's placements as a base for its grasps
     assert not any(c.status is OK for c in problem.candidates if c.base == "A")
     flat = problem.parts["A"].placements.part_in_table[0]
-    plan = plan_task(db, _task(tasks["plate"], {"A": _at(2.2, flat)}, d), Options(seed=0))
+    plan = planner.plan(
+        db, _task(tasks["plate"], {"A": _at(2.2, flat)}, d), Options(seed=0)
+    ).document
     _valid(plan, check_plan)
     assert plan["base_part"] == "A" and _grasped(plan) == {"B"}
     _stays(plan, "A")
     assert "in place, not moved: A" in summary(plan)
     # 5 mm off it must be moved, and cannot be: infeasible, the plate named
-    plan = plan_task(db, _task(tasks["plate"], {"A": _at(2.2, flat, 0.005)}, d), Options(seed=0))
+    plan = planner.plan(
+        db, _task(tasks["plate"], {"A": _at(2.2, flat, 0.005)}, d), Options(seed=0)
+    ).document
     assert plan["status"] == "infeasible"
     assert any(c["part"] == "A" and "initial pose" in c["cause"] for c in plan["search"]["causes"])
 
@@ -239,7 +242,7 @@ def test_a_pair_already_assembled_at_the_spot_moves_nothing(kit, check_plan):
     db, tasks, d = kit
     problem = load_problem(db, _task(tasks["plate"], {}, d))
     T = _at(-1.0, problem.parts["A"].placements.part_in_table[0])
-    plan = plan_task(db, _task(tasks["plate"], {"A": T, "B": T}, d), Options(seed=0))
+    plan = planner.plan(db, _task(tasks["plate"], {"A": T, "B": T}, d), Options(seed=0)).document
     _valid(plan, check_plan)
     assert _grasped(plan) == set()
     assert len(plan["steps"]) == 1 and plan["steps"][0]["path"][0] == plan["steps"][0]["path"][1]
@@ -261,7 +264,7 @@ def test_format_2_parts_assembled_on_a_base_in_place_stay(kit, check_plan, place
         "pin2": translation(0.03, 0, 0),
     }
     task = _task(tasks["pins"], {n: F @ assembled[n] for n in placed}, d)
-    plan = plan_sequence_task(db, task, Options(seed=0))
+    plan = planner.plan(db, task, Options(seed=0)).document
     _valid(plan, check_plan)
     assert plan["base_part"] == "plate"
     for name in placed:

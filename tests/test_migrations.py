@@ -135,8 +135,9 @@ def test_upgrade_keeps_data_and_old_parts_still_plan(tmp_path, monkeypatch):
     that names stored parts: the mesh is exported from the stored geometry."""
     import shutil
 
+    import planner
     from graspdb.parts.task import parse_task
-    from planner.assembly.search import Options, plan_task
+    from planner import Options
     from tests.conftest import TEST_DB, run_check_plan
 
     path = tmp_path / "old.sqlite"
@@ -163,7 +164,7 @@ def test_upgrade_keeps_data_and_old_parts_still_plan(tmp_path, monkeypatch):
         }
     )
     with Database(path) as db:
-        plan = plan_task(db, task, Options(seed=0))
+        plan = planner.plan(db, task, Options(seed=0)).document
     assert plan["status"] == "found"
     assert plan["parts"]["A"]["mesh"].endswith(".stl")
     rep = run_check_plan(plan, tmp_path, require_timed=True)

@@ -10,7 +10,7 @@ import pytest
 
 from graspdb import tolerances as tol
 from planner.regrasp.graph import MotionFailed
-from planner.regrasp.part_motions import PartMotions
+from planner.regrasp.part_motions import Fingers, HandGrasps, PartMotions
 
 
 class _World:
@@ -24,36 +24,42 @@ class _World:
         return f - margin >= self.wall
 
 
-def _motions(wall):
-    gripper = SimpleNamespace(finger_of=lambda f: f, joint_value=lambda x: x, point_speed=1.0)
-    m = PartMotions()
-    m.ctx = SimpleNamespace(world=_World(wall), gripper=gripper)
-    return m
+_GRIPPER = SimpleNamespace(finger_of=lambda f: f, joint_value=lambda x: x, point_speed=1.0)
+
+
+def _fingers(wall):
+    return Fingers(_World(wall), _GRIPPER)
+
+
+def _motions(world, f_pre, finger):
+    ctx = SimpleNamespace(world=world, gripper=_GRIPPER)
+    grasps = HandGrasps(np.ones(len(f_pre)), np.zeros((len(f_pre), 4, 4)), finger, f_pre)
+    return PartMotions(ctx, SimpleNamespace(name="P"), None, grasps, Fingers(world, _GRIPPER))
 
 
 def test_a_free_stroke_is_free_and_certified_by_its_margin():
-    m = _motions(wall=0.0)
-    assert m._stroke_collision(np.zeros(7), 0.04, 0.011) is None
+    f = _fingers(wall=0.0)
+    assert f.stroke_collision(np.zeros(7), 0.04, 0.011) is None
     # certified piece by piece at the sweep margin, not stepped at 1 mm
-    assert all(mg == tol.FINGER_SWEEP_MARGIN for _, mg in m.ctx.world.calls)
+    assert all(mg == tol.FINGER_SWEEP_MARGIN for _, mg in f.world.calls)
 
 
 @pytest.mark.parametrize("wall", [0.0305, 0.02, 0.0117])
 def test_the_first_collision_is_found_to_the_checkers_resolution(wall):
-    m = _motions(wall)
-    f = m._stroke_collision(np.zeros(7), 0.04, 0.011)
+    fingers = _fingers(wall)
+    f = fingers.stroke_collision(np.zeros(7), 0.04, 0.011)
     assert f is not None and f < wall and wall - f <= tol.FINGER_CHECK_STEP + 1e-12
     with pytest.raises(MotionFailed, match="fingers collide"):
-        m._fingers_free(np.zeros(7), 0.04, 0.011, ("c", 0), "grasp")
+        fingers.check_free(np.zeros(7), 0.04, 0.011, ("c", 0), "grasp")
 
 
 def test_closing_stops_short_of_the_contacts():
-    m = _motions(wall=0.01)
+    f = _fingers(wall=0.01)
     # closing on a part whose contacts are at 0.01 collides nowhere: the pads stop
     # GRASP_CLOSED_EPS short of them
-    assert m._near_contact(0.01) == pytest.approx(0.01 + tol.GRASP_CLOSED_EPS)
-    assert m._closing_free(np.zeros(7), 0.04, 0.01)
-    assert not _motions(wall=0.02)._closing_free(np.zeros(7), 0.04, 0.01)
+    assert f.near_contact(0.01) == pytest.approx(0.01 + tol.GRASP_CLOSED_EPS)
+    assert f.closing_free(np.zeros(7), 0.04, 0.01)
+    assert not _fingers(wall=0.02).closing_free(np.zeros(7), 0.04, 0.01)
 
 
 def test_the_last_release_configuration():
@@ -83,11 +89,12 @@ def test_a_release_that_cannot_open_rules_out_the_first_holds_that_need_it():
     """The base was let go with the hand at 8 mm and cannot open past 13.9 mm there: every
     first grasp of the next part that wants it wider and holds it wider than 8 mm fails,
     and is taken out with the one that was tried."""
-    m = _motions(wall=0.0)
-    m.ctx.world = _SlotWorld(slot=0.0139, contact=0.015)
-    m.f_pre = np.array([0.02, 0.02, 0.012, 0.03, 0.02])  # the opening each grasp wants
-    m.finger = np.array([0.015, 0.015, 0.009, 0.015, 0.006])  # closed on the part
-    m.graph = SimpleNamespace(circles={"init": SimpleNamespace(valid=dict.fromkeys(range(5)))})
+    m = _motions(
+        _SlotWorld(slot=0.0139, contact=0.015),
+        f_pre=np.array([0.02, 0.02, 0.012, 0.03, 0.02]),  # the opening each grasp wants
+        finger=np.array([0.015, 0.015, 0.009, 0.015, 0.006]),  # closed on the part
+    )
+    init = SimpleNamespace(key="init", valid=dict.fromkeys(range(5)))
     path = [np.zeros(7).tolist(), np.ones(7).tolist()]
     r = SimpleNamespace(
         steps=[
@@ -98,11 +105,11 @@ def test_a_release_that_cannot_open_rules_out_the_first_holds_that_need_it():
     )
     m._first_hold_steps = len(r.steps)
     with pytest.raises(MotionFailed, match="opened to 0.0080") as exc:
-        m._approach_opening(r, 0, np.ones(7), ("init", 0))
+        m._approach_opening(r, 0, np.ones(7), init)
     # 2 wants less than the wall allows (it might widen); 4 holds narrower than 8 mm
     assert exc.value.node == ("init", 0) and exc.value.also == (("init", 1), ("init", 3))
     # a later hold follows this part's own releases, which differ between paths
     m._first_hold_steps = 0
     with pytest.raises(MotionFailed) as exc:
-        m._approach_opening(r, 0, np.ones(7), ("init", 0))
+        m._approach_opening(r, 0, np.ones(7), init)
     assert exc.value.also == ()

@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import planner
 from cli.main import cli
 from graspdb.errors import NotFoundError
 from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import Database, get_part, read_placements
 from graspdb.transforms import rot_z as Rz
 from graspdb.transforms import translation as Txyz
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
 pytestmark = pytest.mark.slow  # plans both robots' tasks end to end, each checked by check-plan
@@ -36,7 +37,7 @@ def plans(db, tmp_path_factory):
     """The bundled tasks planned once for the module."""
     out = {}
     for name in ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3"):
-        out[name] = plan_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=0))
+        out[name] = planner.plan(db, load_task(TASKS / f"{name}.toml"), Options(seed=0)).document
     return out
 
 
@@ -155,17 +156,17 @@ def test_plan_with_another_dt_is_valid_and_bad_dt_is_refused(db, tmp_path):
     from graspdb.errors import PlanningError
 
     task = load_task(TASKS / "paper.toml")
-    plan = plan_task(db, task, Options(seed=0, dt=0.004))
+    plan = planner.plan(db, task, Options(seed=0, dt=0.004)).document
     assert plan["search"]["execution"]["dt"] == 0.004
     assert all(st["trajectory"]["dt"] == 0.004 for st in plan["steps"] if st["type"] == "move")
     _check(plan, tmp_path)
     for bad in (0.0, -0.01, 0.051, float("nan")):
         with pytest.raises(PlanningError, match="dt must be in"):
-            plan_task(db, task, Options(seed=0, dt=bad))
+            planner.plan(db, task, Options(seed=0, dt=bad))
 
 
 def test_same_task_and_seed_same_plan(db, plans):
-    again = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+    again = planner.plan(db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
     assert again["steps"] == plans["paper"]["steps"]
     assert again["base_part"] == plans["paper"]["base_part"]
 
@@ -199,7 +200,7 @@ def test_random_initial_poses_of_the_paper_task(db, tmp_path):
     for k in range(10):
         data = _random_task(db, rng)
         task = parse_task(data, base_dir=TASKS, source=f"random-{k}")
-        plan = plan_task(db, task, Options(seed=k, time_limit=30))
+        plan = planner.plan(db, task, Options(seed=k, time_limit=30)).document
         if plan["status"] == "found":
             found += 1
             _check(plan, tmp_path)
@@ -216,7 +217,7 @@ def test_random_initial_poses_of_the_gen3_paper_task(db, tmp_path):
     for k in range(6):
         data = _random_task(db, rng, "paper_gen3.toml")
         task = parse_task(data, base_dir=TASKS, source=f"random-gen3-{k}")
-        plan = plan_task(db, task, Options(seed=k, time_limit=60))
+        plan = planner.plan(db, task, Options(seed=k, time_limit=60)).document
         if plan["status"] == "found":
             found += 1
             _check(plan, tmp_path)
@@ -236,7 +237,7 @@ def test_missing_part_names_the_build_command(tmp_path):
     # The library says what is missing and which command builds it; the CLI words it.
     task = load_task(TASKS / "paper.toml")
     with Database(db) as d, pytest.raises(NotFoundError, match="is not in the database") as exc:
-        plan_task(d, task)
+        planner.plan(d, task)
     assert exc.value.command == ["build", "--task", task.source]
 
 
@@ -255,14 +256,17 @@ def test_gen3_task_against_a_panda_only_database_names_the_build(tmp_path):
     assert f"graspdb build --task {gen3} --db {db}" in line
     task = load_task(gen3)
     with Database(db) as d, pytest.raises(NotFoundError) as exc:
-        plan_task(d, task)
+        planner.plan(d, task)
     assert exc.value.command == ["build", "--task", task.source]
     # and that command makes the task plannable, the Panda's grasps kept
     res = CliRunner().invoke(cli, ["build", "--task", str(gen3), "--db", str(db)])
     assert res.exit_code == 0 and "for robotiq_2f85" in res.output, res.output
     with Database(db) as d:
-        assert plan_task(d, task, Options(seed=0))["status"] == "found"
-        assert plan_task(d, load_task(TASKS / "paper.toml"), Options(seed=0))["status"] == "found"
+        assert planner.plan(d, task, Options(seed=0)).document["status"] == "found"
+        assert (
+            planner.plan(d, load_task(TASKS / "paper.toml"), Options(seed=0)).document["status"]
+            == "found"
+        )
 
 
 def test_plan_cli_with_build_writes_a_valid_plan(tmp_path):
@@ -309,9 +313,9 @@ def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     shutil.copy(TEST_DB, db_path)
     task = load_task(TASKS / "paper.toml")
     with Database(db_path) as db:
-        first = plan_task(db, task, Options(seed=0))
+        first = planner.plan(db, task, Options(seed=0)).document
         build_task(db, TASKS / "paper.toml", BuildParams(seed=5), gripper=panda_hand(), force=True)
-        second = plan_task(db, task, Options(seed=0))
+        second = planner.plan(db, task, Options(seed=0)).document
     assert first["status"] == second["status"] == "found"
     g1 = [s["ee_in_part"] for s in first["steps"] if s["type"] == "grasp"]
     g2 = [s["ee_in_part"] for s in second["steps"] if s["type"] == "grasp"]
@@ -372,9 +376,11 @@ def test_the_online_path_imports_no_mesh_or_scipy_stack(tmp_path):
         "import sys\n"
         "from graspdb.store import Database\n"
         "from graspdb.parts.task import load_task\n"
-        "from planner.assembly.search import Options, plan_task\n"
+        "import planner\n"
+        "from planner import Options\n"
         f"with Database({str(db)!r}) as d:\n"
-        f"    plan = plan_task(d, load_task({str(TASKS / 'paper.toml')!r}), Options(seed=0))\n"
+        f"    task = load_task({str(TASKS / 'paper.toml')!r})\n"
+        "    plan = planner.plan(d, task, Options(seed=0)).document\n"
         "bad = [m for m in ('trimesh', 'scipy', 'coacd', 'manifold3d') if m in sys.modules]\n"
         "print(plan['status'], ','.join(bad))\n"
     )

@@ -9,11 +9,12 @@ import shutil
 
 import pytest
 
+import planner
 from assets.random_tasks import PAIRS, TASKS, random_tasks
 from graspdb.build.builder import build_task
 from graspdb.parts.task import parse_task, resting_error
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from tests.conftest import TEST_DB, run_check_plan
 
 pytestmark = pytest.mark.slow  # plans random tasks, each checked by check-plan
@@ -56,7 +57,7 @@ def planned(db):
     for name in PAIRS:
         tasks = enumerate(random_tasks(db, name, 2, 1))
         parsed = [parse_task(d, base_dir=TASKS, source=f"{name}_{i}") for i, d in tasks]
-        out[name] = [plan_task(db, t, Options(seed=1)) for t in parsed]
+        out[name] = [planner.plan(db, t, Options(seed=1)).document for t in parsed]
     return out
 
 

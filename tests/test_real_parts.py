@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import planner
 from assets.parts.make_parts import bore_block, make_parts, round_peg
 from cli.main import cli
 from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part, read_grasps
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from tests.conftest import TASKS, TEST_DB, db_content, run_check_plan
 
 pytestmark = pytest.mark.slow  # real builds and plans
@@ -71,7 +72,7 @@ def test_wide_socket_has_only_wall_grasps_and_is_carried_by_one(db, tmp_path):
     walls = np.isclose(g.width, 0.028, atol=1e-6)
     upright = np.isclose(g.width, 0.05, atol=1e-6)  # bottom to top: not on the table
     assert walls.sum() > 100 and np.all(walls | upright)
-    plan = _found_and_valid(plan_task(db, load_task(TASKS / "wall.toml")), tmp_path)
+    plan = _found_and_valid(planner.plan(db, load_task(TASKS / "wall.toml")).document, tmp_path)
     held = _grasps(plan, "A")
     assert held and all(abs(_width(s) - 0.028) < 1e-4 for s in held)
     # one contact on the hole's wall, the other outside: the finger went into the hole
@@ -108,11 +109,11 @@ def test_a_cup_is_grasped_by_its_rim(tmp_path):
 
 
 def test_round_peg_goes_into_the_round_cup_at_half_a_millimetre(db, tmp_path):
-    _found_and_valid(plan_task(db, load_task(TASKS / "cup.toml")), tmp_path)
+    _found_and_valid(planner.plan(db, load_task(TASKS / "cup.toml")).document, tmp_path)
 
 
 def test_slider_goes_in_sideways_and_rests_on_the_channel_floor(db, tmp_path):
-    plan = _found_and_valid(plan_task(db, load_task(TASKS / "slider.toml")), tmp_path)
+    plan = _found_and_valid(planner.plan(db, load_task(TASKS / "slider.toml")).document, tmp_path)
     d = plan["search"]["chosen"]["direction"]
     assert abs(d[2]) < 1e-6 and abs(d[0]) > 0.99  # along the tunnel, not from above
     inserts = [s for s in plan["steps"] if s["type"] == "move" and s["label"] == "insert"]
@@ -124,7 +125,7 @@ def test_slider_goes_in_sideways_and_rests_on_the_channel_floor(db, tmp_path):
 
 
 def test_regrasp_task_stands_the_peg_on_the_table_inside_the_socket(demo_db, tmp_path):
-    plan = plan_task(demo_db, load_task(TASKS / "regrasp.toml"), Options(seed=0))
+    plan = planner.plan(demo_db, load_task(TASKS / "regrasp.toml"), Options(seed=0)).document
     _found_and_valid(plan, tmp_path)
     foot = np.array(plan["parts"]["B"]["final"])[2, 3]
     assert foot == pytest.approx(0.0, abs=1e-9)  # on the table, inside the through-hole
@@ -156,7 +157,7 @@ def test_round_peg_in_a_48_sided_blind_bore(tmp_path, clearance):
         with d.session() as s:
             rec = get_part(s, "bore")
         assert rec.pieces_method == "exact" and rec.pieces_excess < 1e-5
-        plan = plan_task(d, load_task(task))
+        plan = planner.plan(d, load_task(task)).document
     _found_and_valid(plan, tmp_path)
 
 

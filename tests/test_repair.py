@@ -312,9 +312,10 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
     loaded) stands on the floor of our holder's pocket; built, planned, and checked."""
     import subprocess
 
+    import planner
     from graspdb.parts.task import load_task
     from graspdb.store import Database, get_part
-    from planner.assembly.search import Options, plan_task
+    from planner import Options
     from planner.robot.build import build_for_task
     from tests.conftest import CHECK_PLAN, TASKS
 
@@ -326,7 +327,7 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
         with db.session() as s:
             stored = get_part(s, "cereal")
         assert stored.repair["open_edges"] == 3
-        plan = plan_task(db, load_task(TASKS / "cereal.toml"), Options(seed=0))
+        plan = planner.plan(db, load_task(TASKS / "cereal.toml"), Options(seed=0)).document
     assert plan["status"] == "found", json.dumps(plan.get("search", {}))[:2000]
     assert plan["parts"]["B"]["mesh"].endswith("cereal.stl")  # the file as given
     path = tmp_path / "plan.json"

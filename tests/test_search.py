@@ -13,9 +13,11 @@ from graspdb.errors import PlanningError
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.assembly.outcome import Attempt, Stage, cause_counts
-from planner.assembly.search import candidate_loop, setup, ungraspable_parts
+from planner.assembly.search import candidate_loop
+from planner.assembly.ungraspable import ungraspable_parts
 from planner.query.context import Clock, Options
 from planner.query.problem import load_problem
+from planner.query.setup import setup
 from planner.regrasp.graph import Circle, Layer, MotionFailed
 from planner.regrasp.part_circles import Failed
 from planner.regrasp.part_planner import Cause, PartFailure, PartPlanner
@@ -86,41 +88,47 @@ def test_cause_counts_group_parts_and_causes():
 # ---------------------------------------------------------------- the part level
 
 
-class FakePart(PartPlanner):
-    """A PartPlanner whose circles, evaluation and motions are scripted.
+class FakeCircles:
+    """Scripted circles and evaluation (what ``PartCircles`` offers the planner).
 
     valid : circle key -> the grasps its evaluation finds valid
-    motions : (circle key, grasp) of a hold's destination -> 'ok', 'fail' or 'timeout'
-        ('timeout' succeeds once the RRT budget has been doubled)
     """
 
-    def __init__(self, cands, valid, motions, time_limit=10.0):
-        self.ctx = SimpleNamespace(
-            clock=Clock(time_limit), options=Options(per_circle=48), rrt_budget=1.0
-        )
-        self.part = SimpleNamespace(name="P")
-        self.quality = np.full(10, 0.5)
-        self.graph, self.failures, self.chosen = None, [], None
-        self.free, self.movers = None, []
-        self._cands, self._valid, self._motions = cands, valid, motions
-        self.evaluated, self.executed = [], []
+    def __init__(self, cands, valid):
+        self._cands, self._valid = cands, valid
+        self.free, self.movers, self.shared = None, [], None
+        self.evaluated = []
 
-    def circles(self):
+    def build(self):
         return [
             Circle(k, layer, np.eye(4), np.array(c, dtype=np.int64)) for k, layer, c in self._cands
         ]
 
-    def evaluate(self, c, batch=16):
+    def evaluate(self, graph, c, batch=16):
         if c.evaluated and c.exhausted:
             return False
         self.evaluated.append(c.key)
         c.valid = {g: np.zeros(7) for g in self._valid.get(c.key, [])}
         c.tried, c.exhausted = len(c.candidates), True
         c.reason = "" if c.valid else f"none of {len(c.candidates)} grasps tried"
-        self.graph.set_valid(c)
+        graph.set_valid(c)
         return True
 
-    def execute(self, rec, path):
+    def try_untried(self, graph, path):
+        return False
+
+
+class FakeMotions:
+    """Scripted motions (what ``PartMotions`` offers the planner).
+
+    motions : (circle key, grasp) of a hold's destination -> 'ok', 'fail' or 'timeout'
+        ('timeout' succeeds once the RRT budget has been doubled)
+    """
+
+    def __init__(self, ctx, motions):
+        self.ctx, self._motions, self.executed, self.narrow = ctx, motions, [], None
+
+    def execute(self, rec, path, circles):
         self.executed.append(path)
         for _, _kf, kt in _holds(path):
             g = [g for k, g in path if k == kt][0]
@@ -130,6 +138,30 @@ class FakePart(PartPlanner):
             if what == "timeout" and self.ctx.rrt_budget < 2.0:
                 raise MotionFailed("transfer: no path in 1 s", (kt, g), timed_out=True)
         return rec
+
+
+class FakePart(PartPlanner):
+    """A PartPlanner composed of scripted circles (``FakeCircles``) and motions
+    (``FakeMotions``): the search over its graph is the real one."""
+
+    def __init__(self, cands, valid, motions, time_limit=10.0):
+        self.ctx = SimpleNamespace(
+            clock=Clock(time_limit), options=Options(per_circle=48), rrt_budget=1.0
+        )
+        self.part = SimpleNamespace(name="P")
+        self.quality = np.full(10, 0.5)
+        self.graph, self.failures, self.chosen = None, [], None
+        self.hopeless_proven = False
+        self.circles = FakeCircles(cands, valid)
+        self.motions = FakeMotions(self.ctx, motions)
+
+    @property
+    def evaluated(self):
+        return self.circles.evaluated
+
+    @property
+    def executed(self):
+        return self.motions.executed
 
 
 def _holds(path):
@@ -204,11 +236,12 @@ def test_an_exhausted_graph_names_the_cause(cands, valid, motions, cause):
 
 
 def test_a_bug_in_a_motion_is_raised_not_turned_into_a_reason():
-    class Buggy(FakePart):
-        def execute(self, rec, path):
+    class Buggy(FakeMotions):
+        def execute(self, rec, path, circles):
             raise PlanningError("cannot attach 'P': the hand already holds 'Q'")
 
-    p = Buggy([("init", INIT, [1]), ("goal", GOAL, [1])], {"init": [1], "goal": [1]}, {})
+    p = FakePart([("init", INIT, [1]), ("goal", GOAL, [1])], {"init": [1], "goal": [1]}, {})
+    p.motions = Buggy(p.ctx, {})
     with pytest.raises(PlanningError, match="already holds"):
         p.plan(rec="rec")
 
@@ -226,7 +259,7 @@ def test_a_part_known_to_fail_with_the_others_away_is_hopeless_before_any_search
     assert not pp.hopeless_proven  # what it rests on was not proven
     proven = {"init": {1: Failed(1, True)}, "m0": {2: np.zeros(7), 3: Failed(1, True)}}
     assert pp.hopeless(proven, ["B"]) and pp.hopeless_proven
-    pp.free, pp.movers = free, ["B"]
+    pp.circles.free, pp.circles.movers = free, ["B"]
     with pytest.raises(PartFailure) as exc:
         pp.plan(None)
     assert exc.value.cause is Cause.NO_REGRASP_PATH and "B out of the way" in str(exc.value)

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import planner
 from cli.main import cli
 from graspdb.errors import NotFoundError
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
 from tests.conftest import ASSEMBLY_TASKS, PARTS, TASKS, run_check_plan
 
@@ -50,10 +50,10 @@ def plans(db, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("shuffled")
     out = {}
     for name in ASSEMBLY_TASKS:
-        plan = plan_sequence_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=0))
+        plan = planner.plan(db, load_task(TASKS / f"{name}.toml"), Options(seed=0)).document
         path = tmp / f"{name}.toml"
         path.write_text(shuffled(name, 1))
-        again = plan_sequence_task(db, load_task(path), Options(seed=0))
+        again = planner.plan(db, load_task(path), Options(seed=0)).document
         out[name] = (plan, again)
     return out
 
@@ -109,7 +109,7 @@ def test_the_sequences_respect_the_assemblies(plans):
 
 
 def test_same_task_and_seed_same_plan(db, plans):
-    again = plan_sequence_task(db, load_task(TASKS / "box.toml"), Options(seed=0))
+    again = planner.plan(db, load_task(TASKS / "box.toml"), Options(seed=0)).document
     assert again["steps"] == plans["box"][0]["steps"]
 
 
@@ -120,7 +120,7 @@ def test_an_unreachable_assembly_is_infeasible_with_reasons(db):
     import tomllib
 
     task = parse_task(tomllib.loads(text), base_dir=TASKS, source="far")
-    plan = plan_sequence_task(db, task, Options(seed=0))
+    plan = planner.plan(db, task, Options(seed=0)).document
     assert plan["format"] == "graspdb-plan/2" and plan["status"] == "infeasible"
     assert "steps" not in plan
     assert plan["search"]["complete"] is True  # out of reach at every yaw of the last level
@@ -178,7 +178,7 @@ def test_a_graph_that_is_not_built_names_the_command(tmp_path, db):
     path = tmp_path / "demo.sqlite"
     shutil.copy(TEST_DB, path)  # has block, not the stack's graph
     with Database(path) as demo, pytest.raises(NotFoundError) as err:
-        plan_sequence_task(demo, load_task(TASKS / "stack.toml"), Options(seed=0))
+        planner.plan(demo, load_task(TASKS / "stack.toml"), Options(seed=0))
     assert "disassembly graph of this assembly (block+block+block)" in str(err.value)
     assert err.value.command == ["build", "--task", str(TASKS / "stack.toml")]
 

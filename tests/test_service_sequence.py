@@ -29,12 +29,14 @@ def _state(path):
 
 
 def test_worker_plans_a_format_2_request(assembly_db_path, tmp_path, monkeypatch):
+    from planner.service.intake import plan_request
     from planner.service.worker import run_job
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     stored = {"box.stl": "box", "box_block.stl": "box_block", "lid.stl": "lid"}
     kind, status, stopped, text = run_job(
-        _state(assembly_db_path), ("plan", _request("box", stored), 0, 60.0, 0.01)
+        _state(assembly_db_path),
+        ("plan", plan_request(_request("box", stored), 0, 60.0, 60.0, 0.01)),
     )[:4]
     monkeypatch.undo()  # check-plan keeps its environment and caches under the real cache
     assert (kind, status, stopped) == ("plan", "found", None), text
@@ -51,13 +53,14 @@ def test_worker_plans_a_format_2_request(assembly_db_path, tmp_path, monkeypatch
 def test_worker_says_which_graph_is_missing(tmp_path, monkeypatch):
     import shutil
 
+    from planner.service.intake import plan_request
     from planner.service.worker import run_job
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     shutil.copy(TEST_DB, tmp_path / "demo.sqlite")  # never open the committed file
     answer = run_job(
         _state(tmp_path / "demo.sqlite"),
-        ("plan", _request("stack", {"block.stl": "block"}), 0, 10.0, 0.01),
+        ("plan", plan_request(_request("stack", {"block.stl": "block"}), 0, 10.0, 10.0, 0.01)),
     )
     assert answer[:3] == ("error", 404, "NotFoundError"), answer
     assert "disassembly graph of this assembly (block+block+block)" in answer[3]

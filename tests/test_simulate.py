@@ -16,10 +16,11 @@ import sys
 
 import pytest
 
+import planner
 from assets.random_tasks import random_tasks
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from planner.robot.build import build_for_task
 from planner.robot.robots import robot_spec
 from planner.sim.replay import SimulationError, simulate_plan
@@ -38,7 +39,7 @@ def paper(tmp_path_factory):
     path = tmp / "demo.sqlite"
     shutil.copy(TEST_DB, path)
     with Database(path) as db:
-        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+        doc = planner.plan(db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
     assert doc["status"] == "found"
     rep = run_check_plan(doc, tmp, require_timed=True)
     assert rep["exit"] == 0 and rep["valid"], rep
@@ -147,7 +148,7 @@ def test_a_part_too_heavy_for_the_grip_slips_out(paper):
 
 
 def _plan_checked(db, task, check_plan) -> dict:
-    doc = plan_task(db, task, Options(seed=0))
+    doc = planner.plan(db, task, Options(seed=0)).document
     assert doc["status"] == "found"
     rep = check_plan(doc)
     assert rep["exit"] == 0 and rep["valid"], rep
@@ -298,7 +299,7 @@ def test_an_insertion_at_zero_clearance_jams(paper, tmp_path, check_plan):
     )
     with Database(db_path) as db:
         build_for_task(db, task)
-        doc = plan_task(db, load_task(task), Options(seed=0))
+        doc = planner.plan(db, load_task(task), Options(seed=0)).document
         assert doc["status"] == "found"
         rep = check_plan(doc)
         assert rep["exit"] == 0 and rep["valid"], rep

@@ -12,8 +12,9 @@ from types import SimpleNamespace
 
 import pytest
 
+import planner
 from graspdb.parts.task import load_task, parse_task
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from planner.assembly.verify import Verdict
 from planner.plans.plan import summary
 from planner.regrasp.part_planner import Cause
@@ -31,13 +32,13 @@ def test_plan_simulate_gives_the_same_plan_when_it_works(demo_db, check_plan):
     """The paper plan works in simulation (test_simulate): --simulate answers it as it is,
     with its verdict recorded. (The CLI's flag only sets Options.verify, as the service's
     job does: test_the_service_job_takes_the_simulate_option.)"""
-    plain = plan_task(demo_db, load_task(TASKS / "paper.toml"), Options(seed=0))
+    plain = planner.plan(demo_db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
     assert plain["status"] == "found" and "simulation" not in plain["search"]
-    doc = plan_task(
+    doc = planner.plan(
         demo_db,
         load_task(TASKS / "paper.toml"),
         Options(seed=0, verify=simulation_verifier(demo_db)),
-    )
+    ).document
     assert _paths(doc) == _paths(plain)
     assert doc["search"]["chosen"] == plain["search"]["chosen"]
     sim = doc["search"]["simulation"]
@@ -62,7 +63,7 @@ def test_a_rejected_plan_sends_the_search_to_the_next_candidate(demo_db, check_p
         return Verdict(True)
 
     task = load_task(TASKS / "paper.toml")
-    doc = plan_task(demo_db, task, Options(seed=0, verify=verify))
+    doc = planner.plan(demo_db, task, Options(seed=0, verify=verify)).document
     assert doc["status"] == "found" and len(shown) == 2 and shown[0] != shown[1]
     assert doc["search"]["chosen"]["label"] == shown[1]
     sim = doc["search"]["simulation"]
@@ -87,7 +88,7 @@ def test_heavy_parts_fail_in_simulation_and_the_answer_is_not_found(demo_db):
         p["density"] = 2e5
     task = parse_task(raw, base_dir=TASKS, source="heavy paper")
     opts = Options(seed=0, max_candidates=2, verify=simulation_verifier(demo_db))
-    doc = plan_task(demo_db, task, opts)
+    doc = planner.plan(demo_db, task, opts).document
     assert doc["status"] == "infeasible" and doc["search"]["complete"] is False
     sim = doc["search"]["simulation"]
     assert len(sim) == 2 and all(e["verdict"] == "fails" for e in sim)
@@ -101,6 +102,7 @@ def test_the_service_job_takes_the_simulate_option(tmp_path, monkeypatch):
     """The service's worker job carries ``simulate`` (POST /plan?simulate=true): the
     paper request's plan comes back with its verdict."""
     from planner.service.database import LiveDatabase
+    from planner.service.intake import plan_request
     from planner.service.worker import run_job
 
     path = tmp_path / "demo.sqlite"
@@ -111,7 +113,9 @@ def test_the_service_job_takes_the_simulate_option(tmp_path, monkeypatch):
         spec["part"] = Path(spec.pop("mesh")).stem
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     state = SimpleNamespace(db=LiveDatabase(url), db_url=url)
-    kind, status, _, text = run_job(state, ("plan", data, 0, 60.0, 0.01, True))[:4]
+    kind, status, _, text = run_job(state, ("plan", plan_request(data, 0, 60.0, 60.0, 0.01, True)))[
+        :4
+    ]
     assert (kind, status) == ("plan", "found"), text
     sim = json.loads(text)["search"]["simulation"]
     assert [e["verdict"] for e in sim] == ["works"]

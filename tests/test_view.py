@@ -45,9 +45,10 @@ def run(*args, code=0):
 @pytest.fixture(scope="module")
 def plans(tmp_path_factory):
     """{'db', 'found', 'infeasible', 'found_gen3'}: paths of a database and three plans."""
+    import planner
     from graspdb.parts.task import load_task
     from graspdb.store import Database
-    from planner.assembly.search import Options, plan_task
+    from planner import Options
     from planner.robot.build import build_for_task
 
     d = tmp_path_factory.mktemp("view")
@@ -60,7 +61,7 @@ def plans(tmp_path_factory):
             ("found_gen3", "paper_gen3.toml"),
         ):
             build_for_task(db, TASKS / task)
-            doc = plan_task(db, load_task(TASKS / task), Options(seed=0))
+            doc = planner.plan(db, load_task(TASKS / task), Options(seed=0)).document
             assert doc["status"] == key.split("_")[0], doc["status"]
             out[key] = d / f"{key}.json"
             out[key].write_text(json.dumps(doc))

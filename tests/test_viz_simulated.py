@@ -11,9 +11,10 @@ import socket
 import numpy as np
 import pytest
 
+import planner
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from planner.sim.replay import simulate_plan
 from planner.viz.planfile import PlanFileError
 from planner.viz.render import render_frame, render_keyframes
@@ -28,7 +29,7 @@ def replayed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("viz_simulated")
     shutil.copy(TEST_DB, tmp / "demo.sqlite")
     with Database(tmp / "demo.sqlite") as db:
-        doc = plan_task(db, load_task(TASKS / "paper.toml"), Options(seed=0))
+        doc = planner.plan(db, load_task(TASKS / "paper.toml"), Options(seed=0)).document
         rep = run_check_plan(doc, tmp, require_timed=True)
         assert rep["exit"] == 0 and rep["valid"], rep
         report = simulate_plan(doc, db).to_dict()

@@ -19,10 +19,10 @@ from graspdb import tolerances as tol
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.assembly.outcome import Attempt, Proof, SearchResult, Stage
-from planner.assembly.search import setup
 from planner.assembly.widening import level_options, note_tried, untried_first, widened
 from planner.query.context import Clock, Options
 from planner.query.problem import load_problem
+from planner.query.setup import setup
 from planner.regrasp.graph import RegraspGraph
 from planner.regrasp.part_circles import Failed
 from planner.regrasp.part_planner import Cause, Goal, PartPlanner
@@ -106,9 +106,9 @@ def test_a_search_cut_by_its_time_limit_is_not_found_within_the_limits(tmp_path)
 def test_unreachable_is_shown_over_the_last_levels_yaw_grid(demo_db):
     """Beyond the arm's reach at every goal yaw of every level: complete, after the
     widening ran to its last level (the yaw grid of the model)."""
-    from planner.assembly.search import plan_task
+    import planner
 
-    plan = plan_task(demo_db, load_task(TASKS / "unreachable.toml"), Options(seed=0))
+    plan = planner.plan(demo_db, load_task(TASKS / "unreachable.toml"), Options(seed=0)).document
     s = plan["search"]
     assert plan["status"] == "infeasible" and s["complete"] is True
     levels = s["widening"]
@@ -216,7 +216,7 @@ def test_an_ik_failure_is_not_final_after_one_try(paper_ctx, monkeypatch):
     pp = PartPlanner(ctx, part, Goal(part.initial, np.zeros(0, np.int64)), [], problem.task.table)
     free: dict = {}
     pp.share_free(free, ["A"])
-    c = pp.circles()[0]
+    c = pp.circles.build()[0]
     pp.graph = RegraspGraph([c], pp.quality, ctx.options.per_circle)
     calls = []
 
@@ -226,16 +226,17 @@ def test_an_ik_failure_is_not_final_after_one_try(paper_ctx, monkeypatch):
 
     monkeypatch.setattr(ctx, "grasp_ik", no_solution)
     g = int(c.candidates[0])
-    assert pp._grasp_solution(c, g, ctx.start) is None
+    solve = pp.circles.grasp_solution
+    assert solve(c, g, ctx.start) is None
     entry = free[c.key][g]
     assert isinstance(entry, Failed) and not entry.proven and entry.restarts == 1
-    assert pp._grasp_solution(c, g, ctx.start) is None and calls == [1]  # same restarts: kept
+    assert solve(c, g, ctx.start) is None and calls == [1]  # same restarts: kept
     ctx.options = level_options(Options(seed=0), 1)
-    assert pp._grasp_solution(c, g, ctx.start) is None and calls == [1, 4]  # solved again
+    assert solve(c, g, ctx.start) is None and calls == [1, 4]  # solved again
     assert c.unproven == 3
     free[c.key][g] = Failed(1, True)  # proven (a bound): final at any level
     ctx.options = level_options(Options(seed=0), 2)
-    assert pp._grasp_solution(c, g, ctx.start) is None and calls == [1, 4]
+    assert solve(c, g, ctx.start) is None and calls == [1, 4]
 
 
 def test_a_hand_that_collides_where_the_grasp_puts_it_is_a_proof(paper_ctx):

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from graspdb import tolerances as tol
+from graspdb.pairs.pairparams import AssemblyParams
 from graspdb.parts.task import resting_error
 from graspdb.store import CandidateRow, CandidateStatus
 from graspdb.transforms import inverse, translation
@@ -77,7 +78,6 @@ def _with_other_grasps(problem: Problem, cand: CandidateRow) -> CandidateRow | N
     None when none is."""
     # heavy (scipy), and needed only here: the online path imports no mesh or scipy stack
     from graspdb.pairs.insertion_grasps import GraspCheck, placed_pieces
-    from graspdb.pairs.pairparams import AssemblyParams
 
     base, other = (problem.parts[n] for n in _roles(problem, cand))
     check = GraspCheck(other.grasps, problem.gripper, AssemblyParams())

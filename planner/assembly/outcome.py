@@ -10,7 +10,9 @@ from enum import StrEnum
 
 import numpy as np
 
-from planner.regrasp.part_planner import Cause
+from planner.plans.plan import StepRecorder
+from planner.regrasp.graph import MotionFailed, path_cost
+from planner.regrasp.part_planner import Cause, PartPlanner
 from planner.timing.timeplan import time_steps
 
 
@@ -180,3 +182,35 @@ def found_account(ctx, parts: dict, best, search_info: dict, parts_out: dict) ->
     search_info["execution"] = time_steps(best.steps, ctx.world, initial, ctx.options.dt)
     for name in parts_out:
         parts_out[name]["final"] = best.finals[name]
+
+
+def stopped(ctx, attempts: list[Attempt]) -> str | None:
+    """Why the search stopped without a plan when the time limit cut it, else None."""
+    if ctx.clock.expired() and not any(a.found for a in attempts):
+        return f"time limit of {ctx.options.time_limit:g} s reached"
+    return None
+
+
+def complete_found(ctx, out: Attempt, rec: StepRecorder, planners: list[PartPlanner]) -> None:
+    """Complete a found attempt, for either format: the way back to the start if it is easy
+    (the format makes it optional), the steps (a plan in which nothing moves gets the
+    format's one step), the regrasps per part and the cost (graph cost, joint-path length
+    [rad]). ``planners``: the parts' planners, in the order they were planned."""
+    try:
+        rec.move("transit", ctx.rrt(rec.q, ctx.start, rec.finger, "return to start", None))
+    except MotionFailed:
+        pass
+    steps = rec.steps or [rec.still()]
+    out.regrasps = {
+        pp.part.name: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == pp.part.name)
+        - 1
+        for pp in planners
+    }
+    length = sum(
+        float(np.abs(np.diff(np.array(s["path"]), axis=0)).sum())
+        for s in steps
+        if s["type"] == "move"
+    )
+    graph_cost = sum(path_cost(pp.chosen, pp.quality) for pp in planners)
+    out.stage, out.outcome, out.steps = Stage.DONE, "found", steps
+    out.cost = (round(graph_cost, 9), length)

@@ -13,22 +13,23 @@ stable placement, any yaw) is tried first and not moved: the candidates of its p
 at the yaw it lies at (``attempt_in_place``), only the other part planned, or nothing if
 that one is assembled on it already. Then the loop above, as if nothing were in place.
 
-``plan_problem`` is three steps: ``setup`` (the robot, the world and the checks of the
-task), ``search`` (the candidate loop, ``candidate_loop``) and ``document`` (the plan).
+A query is three steps (``planner.assembly.entry.plan``): ``planner.query.setup.setup`` (the
+robot, the world and the checks of the task), ``search`` here (the candidate loop,
+``candidate_loop``) and ``document`` (the plan, by ``planner.assembly.document.write_plan``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.errors import PlanningError, SearchFailure, TaskError
-from graspdb.parts.task import Task, resting_error
-from graspdb.store import CandidateRow, CandidateStatus, Database
+from graspdb.errors import SearchFailure
+from graspdb.parts.task import resting_error
+from graspdb.store import CandidateRow, CandidateStatus
+from planner.assembly.document import write_plan
 from planner.assembly.goal_yaws import goal_poses, in_place_goal_poses, yaw_order
 from planner.assembly.in_place import assembled_base, in_place_candidates
 from planner.assembly.outcome import (
@@ -36,83 +37,16 @@ from planner.assembly.outcome import (
     Proof,
     SearchResult,
     Stage,
-    found_account,
-    robot_info,
-    search_account,
+    complete_found,
+    stopped,
 )
-from planner.assembly.verify import record, verified
+from planner.assembly.ungraspable import ungraspable_parts
+from planner.assembly.verify import verified
 from planner.assembly.widening import note_tried, untried_first, widened
-from planner.plans.plan import PlanStatus, StepRecorder, plan_document
-from planner.query.context import Clock, Context, Options
-from planner.query.problem import Problem, load_problem
-from planner.regrasp.graph import MotionFailed, path_cost
-from planner.regrasp.part_circles import FAR
+from planner.plans.plan import PLAN_FORMAT, StepRecorder
+from planner.query.context import Context
+from planner.query.problem import Problem
 from planner.regrasp.part_planner import Cause, Goal, PartFailure, PartPlanner
-from planner.robot.robots import robot_for
-from planner.world.collision import Overlap, World
-from planner.world.ik import IK
-from planner.world.motion import JointPlanner
-
-if TYPE_CHECKING:  # the N-part problem's module imports this one's setup
-    from planner.query.sequence_problem import SequenceProblem
-
-# -------------------------------------------------------------------- set-up
-
-
-def setup(problem: Problem | SequenceProblem, options: Options) -> Context:
-    """The query's robot, world and solvers (for two parts or N); PlanningError when the
-    stored grasps are another gripper's, TaskError for a task that cannot be planned."""
-    gripper = problem.gripper
-    if gripper.name != problem.spec.gripper:
-        raise PlanningError(
-            f"the stored grasps are for gripper {gripper.name!r}, not the "
-            f"{problem.spec.name} robot's {problem.spec.gripper!r}"
-        )
-    clock = Clock(options.time_limit)
-    task = problem.task
-    robot = robot_for(problem.spec, task.robot_base)
-    start = robot.home.copy() if task.robot_start is None else np.asarray(task.robot_start)
-    if not robot.within_limits(start, 1e-9):
-        raise TaskError(
-            f"robot.start {np.round(start, 4).tolist()} is outside the joint limits "
-            f"[{np.round(robot.lower, 3).tolist()}, {np.round(robot.upper, 3).tolist()}]"
-        )
-    world = World(
-        robot,
-        task.table.center,
-        task.table.size,
-        task.table.height,
-        [(o.size, o.pose) for o in task.obstacles],
-    )
-    for name, p in problem.parts.items():
-        world.add_part(name, p.pieces, p.initial, mesh=(p.record.vertices, p.record.faces))
-    overlap = Overlap([(o.size, o.pose) for o in task.obstacles])
-    parts = list(problem.parts.values())
-    for i, part in enumerate(parts):
-        others = [(o.name, o.pieces, o.initial) for o in parts[i + 1 :]]
-        why = overlap.hits(part.pieces, part.initial, others, tol.INITIAL_OVERLAP_MAX)
-        if why:
-            raise TaskError(
-                f"part {part.name}'s initial pose {why} (by more than "
-                f"{tol.INITIAL_OVERLAP_MAX * 1e3:g} mm): the parts cannot be there"
-            )
-    f_open = gripper.open_value
-    if not world.is_valid(start, f_open, 0.0):
-        raise TaskError(f"robot.start is in collision: {world.collisions(start, f_open, 0.0)}")
-    return Context(
-        robot=robot,
-        world=world,
-        ik=IK(robot),
-        joint=JointPlanner(world),
-        clock=clock,
-        options=options,
-        start=start,
-        f_open=f_open,
-        overlap=overlap,
-        gripper=gripper,
-        rng=np.random.default_rng(options.seed),
-    )
-
 
 # -------------------------------------------------------------------- one attempt
 
@@ -197,7 +131,7 @@ def attempt(
         out.graphs = {}
         out.narrower = _wider_base(ctx, planners, out, base_grasps)
         return out
-    _found(ctx, out, rec, planners)
+    complete_found(ctx, out, rec, planners)
     out.finals = {base_name: base_final, other_name: other_final}
     out.seconds = ctx.clock.elapsed() - t0
     return out
@@ -225,29 +159,6 @@ def attempt_widened(ctx: Context, problem: Problem, cand, yaw: float, label: str
     again = attempt(ctx, problem, cand, yaw, label, base_grasps=keep)
     again.seconds += out.seconds
     return again if again.found or again.proof is not None else out
-
-
-def _found(ctx: Context, out: Attempt, rec: StepRecorder, planners: list[PartPlanner]) -> None:
-    """Complete a found attempt: the way back to the start if it is easy (the format
-    makes it optional), the steps, the regrasps per part and the cost."""
-    try:
-        rec.move("transit", ctx.rrt(rec.q, ctx.start, rec.finger, "return to start", None))
-    except MotionFailed:
-        pass
-    steps = rec.steps
-    out.regrasps = {
-        pp.part.name: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == pp.part.name)
-        - 1
-        for pp in planners
-    }
-    length = sum(
-        float(np.abs(np.diff(np.array(s["path"]), axis=0)).sum())
-        for s in steps
-        if s["type"] == "move"
-    )
-    graph_cost = sum(path_cost(pp.chosen, pp.quality) for pp in planners)
-    out.stage, out.outcome, out.steps = Stage.DONE, "found", steps
-    out.cost = (round(graph_cost, 9), length)
 
 
 def attempt_in_place(
@@ -287,7 +198,7 @@ def attempt_in_place(
         out.graphs = {}
         out.seconds = ctx.clock.elapsed() - t0
         return out
-    _found(ctx, out, rec, [pp])
+    complete_found(ctx, out, rec, [pp])
     out.finals = {base_name: base_final, other_name: other_final}
     out.seconds = ctx.clock.elapsed() - t0
     return out
@@ -389,45 +300,6 @@ def candidate_loop(
     return out
 
 
-def ungraspable_parts(ctx: Context, problem: Problem) -> list[Attempt]:
-    """The parts that no grasp can lift where they lie, even with every other part out
-    of the way: every plan needs one, so none exists (a proof, found in a few IK calls
-    when the part is graspable)."""
-    out = []
-    w = ctx.world
-    if w.held is not None:  # a level cut by its time share can stop with a part in hand
-        w.detach(w.held)
-    for part in problem.parts.values():
-        others = [o for o in problem.parts.values() if o is not part]
-        for o in others:
-            w.set_part_pose(o.name, FAR)
-        try:
-            goal = Goal(part.initial, np.zeros(0, np.int64))
-            init = PartPlanner(ctx, part, goal, [], problem.task.table).graspable_where_it_lies()
-        finally:
-            for o in others:
-                w.set_part_pose(o.name, o.initial)
-        if not init.valid and (init.exhausted or not len(init.candidates)):
-            why = init.reason or "no stored grasp clears the table there within reach"
-            text = (
-                f"{part.name}: {Cause.NO_GRASP_INITIAL}, even with the other parts out of "
-                f"the way: {why}"
-            )
-            a = Attempt(f"part {part.name}", Stage.GOAL, text, Cause.NO_GRASP_INITIAL, part.name)
-            a.proof = ungraspable_proof(init)
-            out.append(a)
-    return out
-
-
-def ungraspable_proof(init) -> Proof | None:
-    """A part's initial circle with no valid grasp proves that no plan exists when no
-    cap cut it short and every grasp failed with a proof (a bound: it holds whatever the
-    search's caps, yaws and placements)."""
-    if not len(init.candidates) or (init.exhausted and not init.capped and not init.unproven):
-        return Proof.MODEL
-    return None
-
-
 def search(ctx: Context, problem: Problem) -> SearchResult:
     """``search_level`` at each widening level until a plan is found or "no plan" is
     shown (planner.assembly.widening)."""
@@ -451,7 +323,7 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
     placed, n_placed = in_place_attempts(ctx, problem, stuck)
     attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, _stopped(ctx, attempts) if placed else None, t_setup)
+        return SearchResult(attempts + stuck, stopped(ctx, attempts) if placed else None, t_setup)
     if any(a.found for a in attempts) and not ctx.options.best:
         return SearchResult(attempts, None, t_setup)
 
@@ -495,13 +367,7 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
         max_attempts=None if m is None else max(0, m - n_placed),
         rejected=rejected,
     )
-    return SearchResult(attempts, _stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts))
-
-
-def _stopped(ctx: Context, attempts: list[Attempt]) -> str | None:
-    if ctx.clock.expired() and not any(a.found for a in attempts):
-        return f"time limit of {ctx.options.time_limit:g} s reached"
-    return None
+    return SearchResult(attempts, stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts))
 
 
 def _cut(ctx: Context, attempts: list[Attempt]) -> str | None:
@@ -517,59 +383,21 @@ def _cut(ctx: Context, attempts: list[Attempt]) -> str | None:
 
 
 def document(ctx: Context, problem: Problem, result: SearchResult) -> dict:
-    """The plan (found or infeasible) with the search's account."""
-    task = problem.task
-    search_info = search_account(ctx, result)
-    record(ctx, search_info)
-    best = result.best
-    parts_out = {
-        name: dict(mesh=str(p.mesh_path), sha256=p.file_sha256, initial=p.initial)
-        for name, p in problem.parts.items()
-    }
-    if best is None:
-        if result.stopped:
-            search_info["stopped"] = result.stopped
-        return plan_document(
-            status=PlanStatus.INFEASIBLE,
-            task_raw=task.raw,
-            robot=robot_info(ctx, task),
-            parts=parts_out,
-            start=ctx.start,
-            steps=None,
-            base_part=None,
-            search=search_info,
+    """The ``graspdb-plan/1`` plan (found or infeasible) with the search's account."""
+
+    def chosen(best: Attempt) -> dict:
+        out = dict(
+            label=best.label,
+            placement=best.placement,
+            yaw_deg=round(math.degrees(best.yaw), 1),
+            direction=None if best.direction is None else np.round(best.direction, 3).tolist(),
         )
-    search_info["chosen"] = dict(
-        label=best.label,
-        placement=best.placement,
-        yaw_deg=round(math.degrees(best.yaw), 1),
-        direction=None if best.direction is None else np.round(best.direction, 3).tolist(),
-    )
-    kept = in_place_names(problem, best)
-    if kept:
-        search_info["chosen"]["in_place"] = kept
-    found_account(ctx, problem.parts, best, search_info, parts_out)
-    return plan_document(
-        status=PlanStatus.FOUND,
-        task_raw=task.raw,
-        robot=robot_info(ctx, task),
-        parts=parts_out,
-        start=ctx.start,
-        steps=best.steps,
-        base_part=best.base,
-        search=search_info,
-    )
+        kept = in_place_names(problem, best)
+        if kept:
+            out["in_place"] = kept
+        return dict(chosen=out)
+
+    return write_plan(ctx, problem, result, plan_format=PLAN_FORMAT, chosen=chosen)
 
 
-def plan_problem(problem: Problem, options: Options | None = None) -> dict:
-    """Plan a resolved problem; returns the plan document (found or infeasible)."""
-    ctx = setup(problem, options or Options())
-    return document(ctx, problem, search(ctx, problem))
-
-
-def plan_task(db: Database, task: Task, options: Options | None = None) -> dict:
-    """Resolve ``task`` against the database and plan it; returns the plan document."""
-    return plan_problem(load_problem(db, task), options)
-
-
-__all__ = ["Attempt", "Options", "Stage", "candidate_loop", "plan_problem", "plan_task"]
+__all__ = ["Attempt", "Stage", "candidate_loop", "document", "search"]

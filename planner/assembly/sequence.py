@@ -43,13 +43,22 @@ from graspdb.sequences.standing import members
 from graspdb.store import CandidateStatus
 from graspdb.transforms import rot_z, translation
 from planner.assembly.in_place import Start, in_place_starts
-from planner.assembly.outcome import Attempt, Proof, SearchResult, Stage
+from planner.assembly.outcome import (
+    Attempt,
+    Proof,
+    SearchResult,
+    Stage,
+    complete_found,
+    stopped,
+)
+from planner.assembly.sequence_plan import document
+from planner.assembly.ungraspable import ungraspable_parts
 from planner.assembly.verify import verified
 from planner.assembly.widening import note_tried, untried_first, widened
 from planner.plans.plan import StepRecorder
 from planner.query.context import Context
 from planner.query.sequence_problem import SequenceProblem
-from planner.regrasp.graph import MotionFailed, path_cost, reachable
+from planner.regrasp.graph import reachable
 from planner.regrasp.part_planner import Cause, Goal, PartFailure, PartPlanner
 
 OK = CandidateStatus.OK
@@ -366,8 +375,6 @@ def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
 
 def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
     """Stances x bases x yaws x orders (module doc); the attempts with their reasons."""
-    from planner.assembly.search import ungraspable_parts
-
     t_setup = ctx.clock.elapsed()
     attempts = offline_attempts(problem)
     stuck = ungraspable_parts(ctx, problem)
@@ -376,7 +383,7 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
     placed = _in_place(ctx, problem, stuck, tries)
     attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, _stopped(ctx, attempts) if placed else None, t_setup)
+        return SearchResult(attempts + stuck, stopped(ctx, attempts) if placed else None, t_setup)
     if not best and any(a.found for a in attempts):
         return SearchResult(attempts, None, t_setup)
     for st in problem.graph.rows.stances:
@@ -405,13 +412,7 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
                 if not any(a.found for a in out):
                     note_tried(ctx, ("stance", st.idx, b, k), yaw)
                 attempts.extend(out)
-    return SearchResult(attempts, _stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts, tries))
-
-
-def _stopped(ctx, attempts: list[Attempt]) -> str | None:
-    if ctx.clock.expired() and not any(a.found for a in attempts):
-        return f"time limit of {ctx.options.time_limit:g} s reached"
-    return None
+    return SearchResult(attempts, stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts, tries))
 
 
 def _cut(ctx, attempts: list[Attempt], tries) -> str | None:
@@ -451,10 +452,6 @@ def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[
     out = list(run.attempts)
     if rec is None:
         return out
-    try:  # back to the start configuration if that is easy; the format makes it optional
-        rec.move("transit", ctx.rrt(rec.q, ctx.start, rec.finger, "return to start", None))
-    except MotionFailed:
-        pass
     order = [n for n, _, _ in run.chain]
     a = SequenceAttempt(
         f"{run.head}: {', '.join(order)}",
@@ -466,28 +463,15 @@ def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[
         sequence=order,
         stance=stance.idx,
     )
-    steps = rec.steps or [rec.still()]  # nothing moves: the format's one step
-    a.steps = steps
+    complete_found(ctx, a, rec, [pp for _, pp, _ in run.chain])
     a.in_place = [] if start is None else start.in_place(problem)
-    a.regrasps = {
-        n: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == n) - 1 for n in order
-    }
     a.graphs = {n: pp.graph.describe(pp.chosen) for n, pp, _ in run.chain}
     a.graph_sizes = {n: g["size"] for n, g in a.graphs.items()}
-    length = sum(
-        float(np.abs(np.diff(np.array(s["path"]), axis=0)).sum())
-        for s in steps
-        if s["type"] == "move"
-    )
-    cost = sum(path_cost(pp.chosen, pp.quality) for _, pp, _ in run.chain)
-    a.cost = (round(cost, 9), length)
     a.finals = {n: run.finals[i] for i, n in enumerate(problem.order)}
     a.seconds = ctx.clock.elapsed() - t0
     for n, pp, ins in run.chain:
         if ins is not None:
             d = pp.goal.pose[:3, 3] - ins[:3, 3]
             a.directions[n] = np.round(d / np.linalg.norm(d), 3).tolist()
-    from planner.assembly.sequence_plan import document  # it imports this module
-
     out.append(verified(ctx, a, lambda r: document(ctx, problem, r)))
     return out

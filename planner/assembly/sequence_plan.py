@@ -1,10 +1,10 @@
 """The ``graspdb-plan/2`` plan of a format-2 task, and its summary for people.
 
-``plan_sequence_task`` is the format-2 twin of ``planner.assembly.search.plan_task``: resolve the
-task (``planner.query.sequence_problem.load_sequence_problem``), set up the query (the same
-``search.setup``), search (``planner.assembly.sequence.search``) and write the plan: every part
-with its final pose, ``base_part``, the steps (timed), and in ``search`` the sequence,
-the stance, every attempt with its reason and the distinct causes.
+``document`` writes, through the writer both formats share
+(``planner.assembly.document.write_plan``): every part with its final pose, ``base_part``,
+the steps (timed), and in ``search`` the sequence, the stance, the stored disassembly graph,
+every attempt with its reason and the distinct causes. The query itself (resolve, set up,
+search, write) is ``planner.assembly.entry.plan``.
 """
 
 from __future__ import annotations
@@ -13,14 +13,11 @@ import math
 
 import numpy as np
 
-from graspdb.parts.task import Task
-from graspdb.store import Database
-from planner.assembly.outcome import SearchResult, found_account, robot_info, search_account
-from planner.assembly.sequence import search, stance_label
-from planner.assembly.verify import record
-from planner.plans.plan import PLAN_FORMAT_2, PlanStatus, infeasible_summary, plan_document
-from planner.query.context import Context, Options
-from planner.query.sequence_problem import SequenceProblem, load_sequence_problem
+from planner.assembly.document import write_plan
+from planner.assembly.outcome import Attempt, SearchResult
+from planner.plans.plan import PLAN_FORMAT_2, PlanStatus, infeasible_summary
+from planner.query.context import Context
+from planner.query.sequence_problem import SequenceProblem
 
 
 def _graph_info(problem: SequenceProblem) -> dict:
@@ -47,61 +44,28 @@ def _graph_info(problem: SequenceProblem) -> dict:
 
 
 def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> dict:
-    """The plan (found or infeasible) with the search's account."""
-    task = problem.task
-    search_info = search_account(ctx, result)
-    record(ctx, search_info)
-    search_info["disassembly"] = _graph_info(problem)
-    parts_out = {
-        tp.name: dict(
-            mesh=str(problem.parts[tp.name].mesh_path),
-            sha256=problem.parts[tp.name].file_sha256,
-            initial=problem.parts[tp.name].initial,
+    """The ``graspdb-plan/2`` plan (found or infeasible) with the search's account."""
+
+    def chosen(best: Attempt) -> dict:
+        stance = next(s for s in problem.graph.rows.stances if s.idx == best.stance)
+        out = dict(
+            label=best.label,
+            stance=best.stance,
+            stance_up=np.round(stance.frame[2, :3], 4).tolist(),
+            base=best.base,
+            placement=best.placement,
+            yaw_deg=round(math.degrees(best.yaw), 1),
+            sequence=best.sequence,
+            directions=best.directions,
         )
-        for tp in task.parts
-    }
-    best = result.best
-    common = dict(task_raw=task.raw, robot=robot_info(ctx, task), parts=parts_out,
-                  start=ctx.start, plan_format=PLAN_FORMAT_2)  # fmt: skip
-    if best is None:
-        if result.stopped:
-            search_info["stopped"] = result.stopped
-        return plan_document(
-            status=PlanStatus.INFEASIBLE, steps=None, base_part=None, search=search_info,
-            **common,
-        )  # fmt: skip
-    stance = next(s for s in problem.graph.rows.stances if s.idx == best.stance)
-    search_info["chosen"] = dict(
-        label=best.label,
-        stance=best.stance,
-        stance_up=np.round(stance.frame[2, :3], 4).tolist(),
-        base=best.base,
-        placement=best.placement,
-        yaw_deg=round(math.degrees(best.yaw), 1),
-        sequence=best.sequence,
-        directions=best.directions,
-    )
-    if best.in_place:
-        search_info["chosen"]["in_place"] = best.in_place
-    search_info["sequence"] = best.sequence
-    found_account(ctx, problem.parts, best, search_info, parts_out)
-    return plan_document(
-        status=PlanStatus.FOUND, steps=best.steps, base_part=best.base, search=search_info,
-        **common,
+        if best.in_place:
+            out["in_place"] = best.in_place
+        return dict(chosen=out, sequence=best.sequence)
+
+    return write_plan(
+        ctx, problem, result, plan_format=PLAN_FORMAT_2, chosen=chosen,
+        account=dict(disassembly=_graph_info(problem)),
     )  # fmt: skip
-
-
-def plan_sequence_problem(problem: SequenceProblem, options: Options | None = None) -> dict:
-    """Plan a resolved format-2 problem; returns the plan document (found or infeasible)."""
-    from planner.assembly.search import setup
-
-    ctx = setup(problem, options or Options())
-    return document(ctx, problem, search(ctx, problem))
-
-
-def plan_sequence_task(db: Database, task: Task, options: Options | None = None) -> dict:
-    """Resolve a format-2 task against the database and plan it."""
-    return plan_sequence_problem(load_sequence_problem(db, task), options)
 
 
 def summary(doc: dict) -> str:
@@ -135,4 +99,4 @@ def summary(doc: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["plan_sequence_problem", "plan_sequence_task", "stance_label", "summary"]
+__all__ = ["document", "summary"]

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.errors import PlanningError, choices
+from graspdb.errors import GraspdbError, PlanningError, choices
+from graspdb.grippers.gripper import load_gripper
 from planner.timing.trajectory import check_dt
 from planner.viz.planfile import PlanFileError, load_plan, require_found
 
@@ -35,8 +36,7 @@ from planner.viz.planfile import PlanFileError, load_plan, require_found
 def gripper_width(model, where: str):
     """The jaw gap [m] as a function of the plan's finger value, for a robot model (its
     gripper record's); PlanFileError for a model without one."""
-    from graspdb.errors import GraspdbError
-    from graspdb.grippers.gripper import load_gripper
+    # heavy (pinocchio, with the robot): the export of a plan file needs it only here
     from planner.robot.robots import robot_spec
 
     try:

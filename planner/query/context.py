@@ -16,6 +16,7 @@ from graspdb.errors import MotionError, PlanningError
 from graspdb.grippers.gripper import Gripper
 from planner.regrasp.graph import MotionFailed
 from planner.robot.arm import Robot
+from planner.timing.trajectory import check_dt
 from planner.world.collision import Overlap, World
 from planner.world.ik import IK
 from planner.world.motion import JointPlanner
@@ -45,8 +46,6 @@ class Options:
     level: int = 0  # the widening level these options are
 
     def __post_init__(self) -> None:
-        from planner.timing.trajectory import check_dt
-
         check_dt(self.dt)  # a bad dt is refused before anything is planned
         if self.dt < tol.TRAJECTORY_MIN_DT:  # a plan read may be finer; one made may not
             raise PlanningError(

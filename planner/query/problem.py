@@ -94,7 +94,7 @@ def export_mesh(rec: PartRecord, source: bytes | None = None) -> Path:
     source : the mesh file as given, when stored: written as it is, so the plan
     reports the original sha256; otherwise a binary STL of the stored geometry.
     """
-    import trimesh
+    import trimesh  # heavy (and optional online): only a stored part's mesh written out
 
     suffix = Path(rec.source_name).suffix.lower() if source else ".stl"
     path = mesh_cache_dir() / f"{rec.geometry_sha256}{suffix or '.stl'}"
@@ -123,7 +123,7 @@ def _load_stored(db: Database, task: Task, tp) -> tuple[PartRecord, str | None]:
     with db.read() as c:
         rec = reads.part_by_file(c, file_sha)
     if rec is None:  # the same shape stored from another file or format
-        from graspdb.parts.part import parse_part
+        from graspdb.parts.part import parse_part  # heavy (trimesh): only an unknown file
 
         part = parse_part(data, tp.mesh.name, tp.mesh.stem, max_repair=math.inf)
         with db.read() as c:

@@ -19,7 +19,14 @@ from graspdb.parts.task import Task
 from graspdb.sequences.assembled import canonical_order, check_assembly
 from graspdb.sequences.disassembly import DisassemblyParams, disassembly_key
 from graspdb.sequences.standing import fill
-from graspdb.store import CandidateStatus, Database, DisassemblyRecord, DisassemblyRows
+from graspdb.store import (
+    CandidateStatus,
+    Database,
+    DisassemblyRecord,
+    DisassemblyRows,
+    find_disassembly,
+    read_disassembly,
+)
 from planner.query.problem import PartData, _cached, _freeze, build_command, load_parts
 from planner.robot.arm import RobotSpec
 
@@ -117,8 +124,6 @@ class SequenceProblem:
 def load_sequence_problem(db: Database, task: Task) -> SequenceProblem:
     """Resolve a format-2 task: its parts (initial poses checked), the assembled poses
     (checked as the builder does) and the stored disassembly graph."""
-    from graspdb.store import find_disassembly, read_disassembly
-
     spec, by_task, gripper = load_parts(db, task)
     names = [tp.name for tp in task.parts]
     geometry = [by_task[n].record.geometry_sha256 for n in names]

@@ -1,6 +1,6 @@
 """One part's motion level: the dynamic regrasp graph and its shortest paths (graph), its circles
 built and evaluated lazily (part_circles), the motions along a path (part_motions), put together
-in PartPlanner (part_planner).
+in PartPlanner (part_planner), composed of explicit objects, no mixins.
 
 Modules:
 

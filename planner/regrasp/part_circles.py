@@ -1,12 +1,13 @@
 """Building and evaluating one part's circles: the lazy half of the regrasp graph.
 
-``PartCircles`` is mixed into ``PartPlanner`` (``planner.regrasp.part_planner``). It makes the
-part's circles (the initial pose, every stored placement at each yaw at the part's
-initial xy, the goal) with the grasps each can offer, and evaluates a circle when the
-search reaches it: IK (collision-free, the hand open, the part in place) and the
-fingers closing freely, best grasps first and those that could join other circles
-before them, in batches. It uses the planner's ``ctx``, ``part``, ``goal``, ``others``,
-``table``, ``shared``, ``free``/``movers`` and the grasp arrays.
+``PartCircles`` makes the part's circles (the initial pose, every stored placement at each
+yaw at the part's initial xy, the goal) with the grasps each can offer, and evaluates a
+circle when the search (``planner.regrasp.part_planner``) reaches it: IK (collision-free, the
+hand open, the part in place) and the fingers closing freely, best grasps first and those
+that could join other circles before them, in batches. It is given what it reads (the
+query's context, the part, its goal, the other parts, the table, the part's
+``HandGrasps``, the finger checks, the circles shared between attempts) and the graph it
+evaluates for; it keeps its own state: what ``share_free`` gives it, the last chain costs.
 """
 
 from __future__ import annotations
@@ -19,21 +20,32 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.grippers.hand import hand_min_z, open_finger
-from graspdb.parts.task import resting_error
+from graspdb.parts.task import Table, resting_error
 from graspdb.transforms import rot_z, translation
-from planner.regrasp.graph import Circle, Layer, by_chain, chain_costs, prioritise, reachable
+from planner.query.context import Context
+from planner.query.problem import PartData
+from planner.regrasp.graph import (
+    Circle,
+    Layer,
+    RegraspGraph,
+    by_chain,
+    chain_costs,
+    prioritise,
+    reachable,
+)
+from planner.regrasp.part_motions import Fingers, HandGrasps
 
 FAR = translation(0.0, 0.0, -100.0)  # [m] a pose no robot link reaches: "out of the way"
 
 
 @dataclass(frozen=True)
 class Failed:
-    """A grasp with no configuration at a circle (an entry of ``PartPlanner.free``).
+    """A grasp with no configuration at a circle (an entry of ``PartCircles.free``).
 
     restarts : the IK restarts it failed after;  proven : it fails for every arm
     configuration (a bound: the wrist in the table, the hand itself collides), or after
     IK_RESTARTS_MAX restarts. Only a proven failure is final: one found with fewer
-    restarts than a later query asks for is solved again (``_grasp_solution``)."""
+    restarts than a later query asks for is solved again (``grasp_solution``)."""
 
     restarts: float
     proven: bool
@@ -65,8 +77,45 @@ def spot_grid(table, shoulder: np.ndarray, reach: float, near: np.ndarray) -> np
 
 
 class PartCircles:
-    """The circles of one part's regrasp graph and their evaluation (mixed into
-    ``PartPlanner``)."""
+    """The circles of one part's regrasp graph and their evaluation.
+
+    ctx : the query's context;  part : the part;  goal : its goal
+    (``planner.regrasp.part_planner.Goal``);  others : the other parts (where the world has
+    them);  table : the task's table;  grasps : the part's ``HandGrasps``;  fingers : the
+    finger checks;  shared : circles evaluated by earlier attempts in the same world, by key
+    """
+
+    def __init__(
+        self,
+        ctx: Context,
+        part: PartData,
+        goal,
+        others: list[PartData],
+        table: Table,
+        grasps: HandGrasps,
+        fingers: Fingers,
+        shared: dict[str, Circle] | None = None,
+    ):
+        self.ctx, self.part, self.goal, self.others, self.table = ctx, part, goal, others, table
+        self.quality, self.hand_in_part = grasps.quality, grasps.hand_in_part
+        self.finger, self.f_pre = grasps.finger, grasps.f_pre
+        self.fingers = fingers
+        # Circles evaluated by earlier attempts in the same world (the base part is planned
+        # first, with every part where it lies, in every attempt): its initial pose and
+        # placements are evaluated once per query, not once per candidate and yaw.
+        self.shared = shared
+        # For a part planned after others moved (see grasp_solution): per circle key,
+        # grasp -> its configuration with the parts in ``movers`` out of the way.
+        self.free: dict[str, dict[int, np.ndarray | Failed]] | None = None
+        self.movers: list[str] = []
+        self._mover_poses: dict[str, np.ndarray] = {}
+        self._chain: tuple[np.ndarray, np.ndarray] | None = None  # set by ``build``
+
+    def share_free(self, free: dict, movers: list[str]) -> None:
+        """Share ``free`` (see grasp_solution) for the circles other than the goal, whose
+        world differs only by where the parts in ``movers`` are."""
+        self.free, self.movers = free, list(movers)
+        self._mover_poses = {n: self.ctx.world.part_pose(n) for n in movers}
 
     def _usable(self, pose: np.ndarray, cands: np.ndarray) -> np.ndarray:
         """The grasps at ``pose`` whose open hand clears the table and that are in reach."""
@@ -84,7 +133,7 @@ class PartCircles:
         self.ctx.usable[key] = cands[ok]
         return cands[ok]
 
-    def circles(self) -> list[Circle]:
+    def build(self) -> list[Circle]:
         """The graph's circles. Each offers its grasps best first, but those that could
         join it to the other end come first: the initial pose's that are also goal grasps,
         the goal's that are also initial grasps, a placement's that are either (taking
@@ -152,11 +201,11 @@ class PartCircles:
         cost = np.minimum(from_init + 1 + to_goal[here].min(), from_init[here].min() + 1 + to_goal)
         return by_chain(order, cost)
 
-    def evaluate(self, c: Circle, batch: int = tol.EVAL_BATCH) -> bool:
+    def evaluate(self, graph: RegraspGraph, c: Circle, batch: int = tol.EVAL_BATCH) -> bool:
         """IK (collision-free, hand open, the part in place) and the closing fingers for
-        the circle's next grasps, until ``batch`` more are valid. Returns whether anything
-        was tried."""
-        ctx, part, graph = self.ctx, self.part, self.graph
+        the circle's next grasps, until ``batch`` more are valid (``graph``: the one c is
+        in). Returns whether anything was tried."""
+        ctx, part = self.ctx, self.part
         t = time.perf_counter()
         if c.order is None:
             if c.layer is Layer.MIDDLE and self._unusable(c):
@@ -197,7 +246,7 @@ class PartCircles:
                 if g in c.checked:
                     continue
                 c.tried += 1
-                q = self._grasp_solution(c, g, seed)
+                q = self.grasp_solution(c, g, seed)
                 if q is not None:
                     c.valid[g] = q
                     seed = q
@@ -219,19 +268,19 @@ class PartCircles:
 
     def _no_wrist(self, c: Circle, grasps) -> None:
         """Remember grasps whose wrist would be in the table at circle c: they fail
-        wherever the other parts are (see ``_hopeless``)."""
+        wherever the other parts are (see ``PartPlanner.hopeless``)."""
         if self.free is not None and c.layer is not Layer.GOAL:
             known = self.free.setdefault(c.key, {})
             for g in grasps:
                 known[int(g)] = WRIST
 
-    def _try_untried(self, path: list[tuple[str, int]]) -> bool:
+    def try_untried(self, graph: RegraspGraph, path: list[tuple[str, int]]) -> bool:
         """Try grasps that the evaluated circles on ``path`` (an optimistic one) have not
         tried yet, out of their order: the path's own, then those that could join the
         circle to another (in their order), EVAL_BATCH a circle at most. Grasps whose
         wrist would be in the table count as tried without IK. Returns whether any
         grasp was tried."""
-        ctx, graph, any_tried = self.ctx, self.graph, False
+        ctx, any_tried = self.ctx, False
         for c in dict.fromkeys(graph.circles[k] for k, _ in path):
             if not c.evaluated or not c.untried():
                 continue
@@ -258,7 +307,7 @@ class PartCircles:
                 for g in todo:
                     c.checked.add(g)
                     c.tried += 1
-                    q = self._grasp_solution(c, g, seed)
+                    q = self.grasp_solution(c, g, seed)
                     if q is not None:
                         c.valid[g] = q
             finally:
@@ -270,7 +319,7 @@ class PartCircles:
             graph.set_valid(c)
         return any_tried
 
-    def _grasp_solution(self, c: Circle, g: int, seed: np.ndarray) -> np.ndarray | None:
+    def grasp_solution(self, c: Circle, g: int, seed: np.ndarray) -> np.ndarray | None:
         """A collision-free configuration for grasp ``g`` at circle ``c`` with the fingers
         closing freely, or None (the part is at the circle's pose in the world). A failure
         that is not proven (``Failed``) counts in ``c.unproven``.
@@ -302,7 +351,7 @@ class PartCircles:
         if isinstance(hit, Failed):
             c.unproven += not hit.proven
             return None
-        if ctx.world.is_valid(hit, f_pre, 0.0) and self._closing_free(hit, f_pre, fg):
+        if ctx.world.is_valid(hit, f_pre, 0.0) and self.fingers.closing_free(hit, f_pre, fg):
             return hit
         q, fail = self._solve(T, seed, f_pre, fg)  # the parts that moved are in its way
         c.unproven += fail is not None and not fail.proven
@@ -315,7 +364,7 @@ class PartCircles:
         q, proven = ctx.grasp_ik(T, seed, f_pre)
         if q is None:
             return None, Failed(ctx.options.ik_restarts, proven)
-        hit = self._stroke_collision(q, f_pre, self._near_contact(fg))
+        hit = self.fingers.stroke_collision(q, f_pre, self.fingers.near_contact(fg))
         if hit is None:
             return q, None
         # the fingers hit something: a proof when it is not the arm (the hand pose and

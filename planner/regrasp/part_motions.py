@@ -1,34 +1,63 @@
 """The motions along one part's regrasp-graph path, hold by hold, and the finger checks.
 
-``PartMotions`` is the half of ``PartPlanner`` (``planner.regrasp.part_planner``) that turns a
-fully evaluated path into steps: for every hold, transit, approach, grasp, lift,
+``PartMotions`` turns a fully evaluated path of a part's regrasp graph
+(``planner.regrasp.part_planner``) into steps: for every hold, transit, approach, grasp, lift,
 transfer, lower or insert, release and retreat, with the fingers' strokes checked
-continuously. It uses the planner's ``ctx``, ``part``, ``goal``, ``graph`` and the grasp
-arrays ``hand_in_part``, ``finger`` (closed on the part) and ``f_pre`` (pre-grasp).
+continuously (``Fingers``, which the circles' evaluation shares). Each is given what it
+reads: the query's context, the part, its goal and its grasps as the hand takes them
+(``HandGrasps``); what a ``PartMotions`` keeps is its own (``narrow``: how narrow the last
+release left the hand where a grasp failed).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from graspdb import tolerances as tol
+from graspdb.grippers.gripper import Gripper
+from graspdb.grippers.hand import open_finger
 from planner.plans.plan import StepRecorder
+from planner.query.context import Context
+from planner.query.problem import PartData
 from planner.regrasp.graph import Circle, Layer, MotionFailed, path_holds
+from planner.world.collision import World
 from planner.world.motion import cartesian, densify, straight
 
 
-class PartMotions:
-    """Motions along a path and finger-stroke checks (mixed into ``PartPlanner``)."""
+@dataclass(frozen=True)
+class HandGrasps:
+    """A part's stored grasps as the query's hand takes them, (G,) arrays by grasp index:
+    quality;  hand_in_part (G, 4, 4);  finger : the joint value closed on the part;
+    f_pre : the opening each grasp was built with (the hand approaches and lets go with
+    it)."""
 
-    def _grasp_q(self, c: Circle, g: int, pose: np.ndarray) -> np.ndarray:
-        """The node's configuration, refined to the part's actual pose."""
-        q0 = c.valid[g]
-        q, ok = self.ctx.ik.local(pose @ self.hand_in_part[g], q0)
-        return q if ok else q0
+    quality: np.ndarray
+    hand_in_part: np.ndarray
+    finger: np.ndarray
+    f_pre: np.ndarray
 
-    def _stroke_collision(self, q: np.ndarray, f_from: float, f_to: float) -> float | None:
+    @classmethod
+    def of(cls, part: PartData, gripper: Gripper) -> HandGrasps:
+        g = part.grasps
+        return cls(
+            quality=g.quality,
+            hand_in_part=g.hand_in_part,
+            finger=gripper.joint_value(g.width / 2),
+            f_pre=gripper.joint_value(open_finger(g.width, gripper, g.clearance)),
+        )
+
+
+class Fingers:
+    """The finger-stroke checks at a configuration, in the query's world with its gripper
+    (the part where the world has it)."""
+
+    def __init__(self, world: World, gripper: Gripper):
+        self.world, self.gripper = world, gripper
+
+    def stroke_collision(self, q: np.ndarray, f_from: float, f_to: float) -> float | None:
         """The first finger value at which the fingers collide while moving from f_from
         to f_to at q (f_from excluded, f_to included), or None if they move freely.
 
@@ -39,8 +68,8 @@ class PartMotions:
         FINGER_SWEEP_MARGIN is free all along; a piece that is not is checked in steps
         of FINGER_CHECK_STEP of point motion (the checker's resolution) with no margin.
         """
-        w, m = self.ctx.world, tol.FINGER_SWEEP_MARGIN
-        speed = self.ctx.gripper.point_speed
+        w, m = self.world, tol.FINGER_SWEEP_MARGIN
+        speed = self.gripper.point_speed
         a0, b0 = float(f_from), float(f_to)  # joint values
         n = max(1, math.ceil(speed * abs(b0 - a0) / (2 * m) - 1e-9))
         for k in range(n):
@@ -54,22 +83,51 @@ class PartMotions:
                     return f
         return None
 
-    def _near_contact(self, f_grasp: float) -> float:
+    def near_contact(self, f_grasp: float) -> float:
         """The finger value GRASP_CLOSED_EPS short of the contacts (towards open)."""
-        g = self.ctx.gripper
+        g = self.gripper
         return float(g.joint_value(g.finger_of(f_grasp) + tol.GRASP_CLOSED_EPS))
 
-    def _closing_free(self, q: np.ndarray, f_from: float, f_grasp: float) -> bool:
+    def closing_free(self, q: np.ndarray, f_from: float, f_grasp: float) -> bool:
         """The fingers can close from f_from to just short of the part at q (part in place)."""
-        return self._stroke_collision(q, f_from, self._near_contact(f_grasp)) is None
+        return self.stroke_collision(q, f_from, self.near_contact(f_grasp)) is None
 
-    def _fingers_free(self, q, f_from, f_to, node, what) -> None:
-        f = self._stroke_collision(q, f_from, f_to)
+    def check_free(self, q, f_from, f_to, node, what) -> None:
+        """MotionFailed at ``node`` when the fingers collide moving from f_from to f_to."""
+        f = self.stroke_collision(q, f_from, f_to)
         if f is not None:
             raise MotionFailed(f"{what}: fingers collide at finger {f:.4f}", node)
 
-    def execute(self, rec: StepRecorder, path: list[tuple[str, int]]) -> StepRecorder:
-        """Plan the motions along a graph path; the world ends in the new state.
+
+class PartMotions:
+    """The motions along one part's paths.
+
+    ctx : the query's context;  part : the part;  goal : its goal
+    (``planner.regrasp.part_planner.Goal``);  grasps : its ``HandGrasps``;  fingers : the
+    finger checks
+    """
+
+    def __init__(self, ctx: Context, part: PartData, goal, grasps: HandGrasps, fingers: Fingers):
+        self.ctx, self.part, self.goal, self.fingers = ctx, part, goal, fingers
+        self.hand_in_part, self.finger, self.f_pre = (
+            grasps.hand_in_part,
+            grasps.finger,
+            grasps.f_pre,
+        )
+        self.narrow: float | None = None  # a grasp failed: the hand left this narrow
+        self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
+
+    def _grasp_q(self, c: Circle, g: int, pose: np.ndarray) -> np.ndarray:
+        """The node's configuration, refined to the part's actual pose."""
+        q0 = c.valid[g]
+        q, ok = self.ctx.ik.local(pose @ self.hand_in_part[g], q0)
+        return q if ok else q0
+
+    def execute(
+        self, rec: StepRecorder, path: list[tuple[str, int]], circles: dict[str, Circle]
+    ) -> StepRecorder:
+        """Plan the motions along a graph path (``circles``: the graph's, by key); the world
+        ends in the new state.
 
         On failure the world is restored and MotionFailed names the node to take out.
         """
@@ -79,7 +137,7 @@ class PartMotions:
         pose0 = w.part_pose(part.name)
         try:
             for g, kf, kt in path_holds(path):
-                self._hold(r, g, self.graph.circles[kf], self.graph.circles[kt])
+                self._hold(r, g, circles[kf], circles[kt])
         except BaseException:
             if w.held == part.name:
                 w.detach(part.name)
@@ -87,13 +145,14 @@ class PartMotions:
             raise
         return r
 
-    def _approach_opening(self, r: StepRecorder, g: int, q_g: np.ndarray, node) -> float:
+    def _approach_opening(self, r: StepRecorder, g: int, q_g: np.ndarray, c: Circle) -> float:
         """The finger value the hand approaches grasp ``g`` with (a move's finger changes
         only at grasps and releases). The hand wants the grasp's own pre-grasp opening: the
         first move may start with it; else the last release opens that far if it can (its
         fingers and its retreat still free). When the hand stays narrower or wider than
-        that, the grasp is checked again at the opening it has."""
+        that, the grasp is checked again at the opening it has. ``c``: the grasp's circle."""
         gr, w = self.ctx.gripper, self.ctx.world
+        node = (c.key, g)
         want, cur = float(self.f_pre[g]), float(r.finger)
         if not r.steps:
             r.finger = want
@@ -103,7 +162,7 @@ class PartMotions:
         blocked = None  # the opening at which the last release's fingers hit something
         if gr.finger_of(want) > gr.finger_of(cur) + 1e-12:
             q_rel = self._last_release_q(r)
-            blocked = None if q_rel is None else self._stroke_collision(q_rel, cur, want)
+            blocked = None if q_rel is None else self.fingers.stroke_collision(q_rel, cur, want)
             if q_rel is not None and blocked is None:
                 trial = r.copy()
                 since = trial.widen_release(want)
@@ -112,9 +171,11 @@ class PartMotions:
                     return want
         f = float(r.finger)
         if abs(f - want) > 1e-12:  # evaluated at its own opening: check at this one
-            hit = self._stroke_collision(q_g, f, self._near_contact(float(self.finger[g])))
+            hit = self.fingers.stroke_collision(
+                q_g, f, self.fingers.near_contact(float(self.finger[g]))
+            )
             if not w.is_valid(q_g, f, 0.0) or hit is not None:
-                also = self._cannot_open_for(r, node, f, blocked)
+                also = self._cannot_open_for(r, c, g, f, blocked)
                 self.narrow = f  # the hand the last release left is too narrow here
                 raise MotionFailed(
                     f"grasp {g}: the hand opened to {f:.4f} collides", node, also=also
@@ -122,9 +183,9 @@ class PartMotions:
         return f
 
     def _cannot_open_for(
-        self, r: StepRecorder, node, f: float, blocked: float | None
+        self, r: StepRecorder, c: Circle, g0: int, f: float, blocked: float | None
     ) -> tuple[tuple[str, int], ...]:
-        """The other grasps of ``node``'s circle that fail for the same reason, when this is
+        """The other grasps of circle ``c`` than ``g0`` that fail for the same reason, when this is
         the part's first hold (the steps before it are the same on every path): the last
         release cannot open as far as they want (the stroke that hit at ``blocked`` would
         pass through it, and the hand widens only at a release), and the hand, left at
@@ -133,11 +194,9 @@ class PartMotions:
         if blocked is None or len(r.steps) != self._first_hold_steps:
             return ()
         o = self.ctx.gripper.finger_of
-        key, g0 = node
-        c = self.graph.circles[key]
         o_block, o_f = o(blocked), o(f)
         return tuple(
-            (key, g)
+            (c.key, g)
             for g in c.valid
             if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f < o(float(self.finger[g]))
         )
@@ -163,13 +222,13 @@ class PartMotions:
         nf, nt = (cf.key, g), (ct.key, g)
         here = w.part_pose(part.name)
         q_g = self._grasp_q(cf, g, here)
-        fo = self._approach_opening(r, g, q_g, nf)
+        fo = self._approach_opening(r, g, q_g, cf)
         z = (here @ E)[:3, 2]  # the hand's approach axis in the world
         # Empty hand, the part where it is.
         what = f"approach {part.name} at {cf.key} grasp {g}"
         back = ctx.line(straight, q_g, fo, -z * tol.APPROACH_DISTANCE, what=what, node=nf)
         approach = back[::-1]
-        self._fingers_free(q_g, fo, self._near_contact(fg), nf, f"grasp {part.name}")
+        self.fingers.check_free(q_g, fo, self.fingers.near_contact(fg), nf, f"grasp {part.name}")
         # Holding it.
         w.attach(part.name, E)
         up = np.array([0, 0, tol.LIFT_DISTANCE])
@@ -188,7 +247,8 @@ class PartMotions:
         # Released at its destination, the hand opened as far as the grasp was built with.
         q_end = arrive[-1]
         w.detach(part.name, q_end)
-        self._fingers_free(q_end, self._near_contact(fg), f_rel, nt, f"release {part.name}")
+        fingers = self.fingers
+        fingers.check_free(q_end, fingers.near_contact(fg), f_rel, nt, f"release {part.name}")
         if not w.is_valid(q_end, f_rel, 0.0):
             raise MotionFailed(
                 f"release {part.name} at {ct.key}: open hand collides "

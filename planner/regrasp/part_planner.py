@@ -5,9 +5,11 @@ evaluates them lazily (IK, collisions, the fingers closing) as shortest paths re
 and plans the motions of a fully evaluated path hold by hold. A motion that fails takes
 its node out of the graph (``RegraspGraph.remove``); one that only ran out of time is
 deferred and tried again with a doubled budget once nothing else is left. When the
-graph runs out of paths, ``PartFailure`` says why, with a ``Cause``. The circles and
-their evaluation are ``PartCircles`` (``planner.regrasp.part_circles``), the motions along a
-path ``PartMotions`` (``planner.regrasp.part_motions``).
+graph runs out of paths, ``PartFailure`` says why, with a ``Cause``. It is composed of
+two objects, each given what it reads: the circles and their evaluation, ``PartCircles``
+(``planner.regrasp.part_circles``), and the motions along a path, ``PartMotions``
+(``planner.regrasp.part_motions``), sharing the part's ``HandGrasps`` and the finger checks;
+the graph is the planner's and is handed to them where they need it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ from enum import StrEnum
 import numpy as np
 
 from graspdb.errors import SearchFailure
-from graspdb.grippers.hand import open_finger
 from graspdb.parts.task import Table
 from planner.plans.plan import StepRecorder
 from planner.query.context import Context
@@ -31,7 +32,7 @@ from planner.regrasp.graph import (
     path_holds,
 )
 from planner.regrasp.part_circles import Failed, PartCircles
-from planner.regrasp.part_motions import PartMotions
+from planner.regrasp.part_motions import Fingers, HandGrasps, PartMotions
 
 _EVAL_RANK = {Layer.GOAL: 0, Layer.MIDDLE: 1, Layer.INIT: 2}  # most constrained first
 
@@ -79,12 +80,13 @@ class Goal:
     insert_to: np.ndarray | None = None
 
 
-class PartPlanner(PartCircles, PartMotions):
+class PartPlanner:
     """The regrasp graph of one part and the motions along its paths.
 
     ctx : the query's context;  part : the part;  goal : its goal
     others : the other parts (they stay where they are while this one moves)
-    table : the task's table
+    table : the task's table;  shared : see ``PartCircles``
+    circles : its ``PartCircles``;  motions : its ``PartMotions``
     """
 
     def __init__(
@@ -97,51 +99,42 @@ class PartPlanner(PartCircles, PartMotions):
         shared: dict[str, Circle] | None = None,
     ):
         self.ctx, self.part, self.goal, self.others, self.table = ctx, part, goal, others, table
-        # Circles evaluated by earlier attempts in the same world (the base part is planned
-        # first, with every part where it lies, in every attempt): its initial pose and
-        # placements are evaluated once per query, not once per candidate and yaw.
-        self.shared = shared
-        # For a part planned after others moved (see _grasp_solution): per circle key,
-        # grasp -> its configuration with the parts in ``movers`` out of the way.
-        self.free: dict[str, dict[int, np.ndarray | None]] | None = None
-        self.movers: list[str] = []
-        self._mover_poses: dict[str, np.ndarray] = {}
-        g = part.grasps
-        self.quality = g.quality
-        self.hand_in_part = g.hand_in_part
-        self.finger = ctx.gripper.joint_value(g.width / 2)  # closed on the part
-        # the opening each grasp was built with: the hand approaches and lets go with it
-        self.f_pre = ctx.gripper.joint_value(open_finger(g.width, ctx.gripper, g.clearance))
+        grasps = HandGrasps.of(part, ctx.gripper)
+        fingers = Fingers(ctx.world, ctx.gripper)
+        self.quality, self.f_pre = grasps.quality, grasps.f_pre
+        self.circles = PartCircles(ctx, part, goal, others, table, grasps, fingers, shared)
+        self.motions = PartMotions(ctx, part, goal, grasps, fingers)
         self.graph: RegraspGraph | None = None
         self.failures: list[str] = []
         self.chosen: list[tuple[str, int]] | None = None
-        self._first_hold_steps = -1  # steps recorded before this part's first hold (execute)
         self.hopeless_proven = False  # what the last ``hopeless`` that held rested on
-        self.narrow: float | None = None  # a grasp failed: the hand left this narrow
-        self._chain: tuple[np.ndarray, np.ndarray] | None = None  # set by ``circles``
+
+    @property
+    def narrow(self) -> float | None:
+        """How narrow the hand was left where a grasp failed (``PartMotions.narrow``)."""
+        return self.motions.narrow
 
     def share_free(self, free: dict, movers: list[str]) -> None:
-        """Share ``free`` (see _grasp_solution) for the circles other than the goal, whose
-        world differs only by where the parts in ``movers`` are."""
-        self.free, self.movers = free, list(movers)
-        self._mover_poses = {n: self.ctx.world.part_pose(n) for n in movers}
+        """Share ``free`` (``PartCircles.share_free``) with the other attempts."""
+        self.circles.share_free(free, movers)
 
     def graspable_where_it_lies(self) -> Circle:
         """The part's initial circle evaluated until one grasp is valid or none is left
         (in the world as it is: the caller moves the other parts away to ask whether the
         part can be grasped at all where it lies)."""
-        init = self.circles()[0]
+        init = self.circles.build()[0]
         self.graph = RegraspGraph([init], self.quality, self.ctx.options.per_circle)
-        while not init.valid and self.evaluate(init, batch=1) and not init.exhausted:
+        while not init.valid and self.circles.evaluate(self.graph, init, 1) and not init.exhausted:
             pass
         return init
 
     def keep_evaluated(self) -> None:
         """Hand the evaluated initial and placement circles to later attempts."""
-        if self.shared is not None and self.graph is not None:
+        shared = self.circles.shared
+        if shared is not None and self.graph is not None:
             for c in self.graph.circles.values():
                 if c.evaluated and c.layer is not Layer.GOAL:
-                    self.shared[c.key] = c
+                    shared[c.key] = c
 
     def hopeless(self, free: dict | None, movers: list[str]) -> bool:
         """Whether earlier attempts already proved that this part has no path, wherever
@@ -156,7 +149,7 @@ class PartPlanner(PartCircles, PartMotions):
         out = []
         o = self.ctx.options
         failures = []
-        for c in self.circles():
+        for c in self.circles.build():
             known = free.get(c.key, {}) if c.layer is not Layer.GOAL else {}
             failed = {g: f for g, f in known.items() if isinstance(f, Failed)}
             failures += failed.values()
@@ -193,7 +186,7 @@ class PartPlanner(PartCircles, PartMotions):
         """Of this part's ``grasps`` (for its last hold), those whose release leaves the
         hand open at least as wide as one of the grasps ``then`` (the part planned next)
         found valid where it lies wants, when ``then`` failed because the hand was too
-        narrow (``PartMotions.narrow``); None when that is not why, or nothing changes."""
+        narrow (``narrow``); None when that is not why, or nothing changes."""
         init = then.graph.circles.get("init") if then.graph is not None else None
         if then.narrow is None or init is None or not init.valid:
             return None
@@ -219,10 +212,10 @@ class PartPlanner(PartCircles, PartMotions):
 
         Raises PartFailure (with its cause) when the graph runs out of paths.
         """
-        ctx = self.ctx
-        if self.hopeless(self.free, self.movers):
-            raise self.hopeless_failure(self.movers)
-        self.graph = RegraspGraph(self.circles(), self.quality, ctx.options.per_circle)
+        ctx, circles = self.ctx, self.circles
+        if self.hopeless(circles.free, circles.movers):
+            raise self.hopeless_failure(circles.movers)
+        self.graph = RegraspGraph(circles.build(), self.quality, ctx.options.per_circle)
         turn = [0, 0]  # evaluations of more end grasps, of new placements (taking turns)
         while True:
             if ctx.clock.expired():
@@ -232,7 +225,7 @@ class PartPlanner(PartCircles, PartMotions):
                 # Lazy to the end, and only where it can matter: the cheapest path through
                 # grasps not tried yet says which to try; none proves there is no path.
                 hope = self.graph.shortest(optimistic=True)
-                if hope is not None and self._try_untried(hope):
+                if hope is not None and circles.try_untried(self.graph, hope):
                     continue
                 # Motions that only timed out get another chance with twice the time.
                 if self.graph.deferred and ctx.clock.remaining() > 0:
@@ -247,13 +240,13 @@ class PartPlanner(PartCircles, PartMotions):
                 # goal offering more grasps, as a direct path would need no placement.
                 cs = self.graph.circles
                 ends = [c for c in (cs["goal"], cs["init"]) if c.evaluated and not c.exhausted]
-                if ends and turn[0] <= turn[1] and self.evaluate(ends[0]):
+                if ends and turn[0] <= turn[1] and circles.evaluate(self.graph, ends[0]):
                     turn[0] += 1
                     continue
                 turn[1] += 1
             pending = [c for c in on_path if not c.evaluated]
             if pending:
-                self.evaluate(min(pending, key=lambda c: _EVAL_RANK[c.layer]))
+                circles.evaluate(self.graph, min(pending, key=lambda c: _EVAL_RANK[c.layer]))
                 continue
             if len(path_holds(path)) > 1:
                 # A path with regrasps: before paying for its motions, let the circles
@@ -261,10 +254,10 @@ class PartPlanner(PartCircles, PartMotions):
                 # pose's and the goal's) offer all their grasps, then search again.
                 cs = self.graph.circles
                 wider = dict.fromkeys([cs["init"], cs["goal"]] + [cs[k] for k, _ in path])
-                if any([self.evaluate(c) for c in wider if not c.exhausted]):
+                if any([circles.evaluate(self.graph, c) for c in wider if not c.exhausted]):
                     continue
             try:
-                out = self.execute(rec, path)
+                out = self.motions.execute(rec, path, self.graph.circles)
             except MotionFailed as exc:
                 self.failures.append(str(exc))
                 if exc.timed_out:

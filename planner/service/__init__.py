@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import copy
 
-from planner.service.config import ServiceConfig
+from planner.service.config import ServiceConfig, check_bind
 
 __all__ = ["ServiceConfig", "create_app", "serve"]
 
 
 def create_app(config: ServiceConfig):
     """The FastAPI app for ``config`` (imported lazily: workers never need FastAPI)."""
-    from planner.service.app import create_app as _create
+    from planner.service.app import create_app as _create  # heavy: FastAPI (not in workers)
 
     return _create(config)
 
@@ -33,10 +33,8 @@ def serve(config: ServiceConfig, host: str = "127.0.0.1", port: int = 8000) -> N
     tokens, or a missing, malformed or unsafe token file. The access log (one JSON object
     a line) goes to stdout, everything else to stderr.
     """
-    import uvicorn
+    import uvicorn  # heavy: the HTTP server, only when serving
     from uvicorn.config import LOGGING_CONFIG
-
-    from planner.service.config import check_bind
 
     check_bind(host, config.tokens)
     app = create_app(config)  # reads the token file

@@ -1,8 +1,9 @@
 """The HTTP layer: FastAPI routes over the worker pool and the database.
 
-Requests are validated here, in the server process, before they take a queue slot:
-the body's size, its JSON, the task (``graspdb.parts.task.parse_task``) and that its parts
-are stored. Only a valid task reaches a worker. Part listings are read here too
+Requests are read here, once, in the server process, before they take a queue slot:
+the body's size, its JSON and the task (``planner.service.intake.plan_request``). Only a
+parsed task reaches a worker, as a typed ``PlanRequest``; the worker looks its parts up
+(once: an unknown part is a 404 from there). Part listings are read here too
 (cheap SQL in a thread), so they answer while every worker is busy.
 
 Tokens, the access log and request metrics are planner.service.access's middleware;
@@ -20,7 +21,6 @@ from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import FastAPI, Query, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import (
     HTMLResponse,
@@ -32,7 +32,6 @@ from fastapi.responses import (
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from graspdb.errors import GraspdbError
-from graspdb.parts.task import parse_task
 from graspdb.store.report import part_detail, parts_summary
 from graspdb.tolerances import TRAJECTORY_DT
 from graspdb.tolerances import TRAJECTORY_MAX_DT as MAX_DT
@@ -49,7 +48,7 @@ from planner.service.errors import (
     one_line,
     status_for,
 )
-from planner.service.intake import check_parts, checked_time_limit, read_body, task_json
+from planner.service.intake import plan_request, read_body, task_json
 from planner.service.metrics import CONTENT_TYPE, Metrics
 from planner.service.pool import ANONYMOUS, WorkerPool
 from planner.service.schemas import (
@@ -61,7 +60,7 @@ from planner.service.schemas import (
     PartSummary,
     TimeLimitBody,
 )
-from planner.service.worker import REQUEST_SOURCE
+from planner.service.tokens import Authenticator
 
 log = logging.getLogger("graspdb.service")
 
@@ -110,8 +109,6 @@ def _version() -> str:
 def create_app(config: ServiceConfig) -> FastAPI:
     """The ASGI app. The worker pool starts (and is warm) before the first request.
     A bad token file raises ServiceConfigError here, before anything starts."""
-    from planner.service.tokens import Authenticator
-
     auth = Authenticator(config.tokens) if config.tokens is not None else None
 
     @asynccontextmanager
@@ -235,19 +232,16 @@ def _add_routes(app: FastAPI, config: ServiceConfig) -> None:
     ) -> Response:
         t0 = time.perf_counter()
         body = await read_body(request, config.max_body)
-        data = task_json(body)
-        task = parse_task(data, source=REQUEST_SOURCE)
-        limit = checked_time_limit(time_limit, config.time_limit)
-        await run_in_threadpool(check_parts, request.app.state.db, task)
+        job = plan_request(task_json(body), seed, time_limit, config.time_limit, dt, simulate)
         client = getattr(request.state, "client", ANONYMOUS)
         pool: WorkerPool = request.app.state.pool
         answer = await unless_client_leaves(
-            request, pool.run(("plan", data, seed, limit, dt, simulate), limit, client)
+            request, pool.run(("plan", job), job.time_limit, client)
         )
         if answer is None:  # nobody is listening; the access log and metrics say 499
             return Response(status_code=CLIENT_GONE)
         count_plan(request, answer, client, time.perf_counter() - t0)
-        return plan_response(answer, limit, config, request.state.request_id)
+        return plan_response(answer, job.time_limit, config, request.state.request_id)
 
     @app.get("/v1/parts", summary="List the stored parts", tags=["parts"])
     def list_stored_parts(request: Request) -> list[PartSummary]:

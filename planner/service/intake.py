@@ -1,17 +1,39 @@
-"""Reading a plan request before it takes a queue slot: the body within its size limit,
-strict JSON (a key given twice is refused, not overwritten), no file paths, the
-requested time limit within the server's, and the named parts stored."""
+"""Reading a plan request before it takes a queue slot, once: the body within its size
+limit, strict JSON (a key given twice is refused, not overwritten), no file paths, the task
+parsed (``graspdb.parts.task.parse_task``) and the requested time limit within the
+server's. The result is a typed ``PlanRequest``, what a worker plans; the named parts are
+looked up there, once, by the planner (``planner.query.problem.load_parts``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from fastapi import Request
-
-from graspdb.parts.task import Task
-from graspdb.store import get_part
-from planner.service.database import LiveDatabase
+from graspdb.parts.task import Task, parse_task
 from planner.service.errors import ServiceError, one_line
+
+if TYPE_CHECKING:  # an annotation only: the worker imports PlanRequest without FastAPI
+    from fastapi import Request
+
+# parse_task names the request in its messages; the build hint names the client's task
+# file, since the server cannot know it (the client has the TOML with its mesh paths).
+REQUEST_SOURCE = "request"
+BUILD_HINT_SOURCE = "TASK.toml"
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """A plan request as read by the HTTP layer: the parsed task (its source the build
+    hint's), the seed, the time limit [s] (within the server's), the moves' sampling
+    period dt [s], and whether found plans are replayed in MuJoCo first."""
+
+    task: Task
+    seed: int
+    time_limit: float
+    dt: float
+    simulate: bool = False
 
 
 async def read_body(request: Request, limit: int) -> bytes:
@@ -93,8 +115,16 @@ def checked_time_limit(requested: float | None, maximum: float) -> float:
     return requested
 
 
-def check_parts(live: LiveDatabase, task: Task) -> None:
-    """NotFoundError (404) for an unknown part, before the request takes a queue slot."""
-    with live.use() as db, db.session() as s:
-        for tp in task.parts:
-            get_part(s, tp.stored)
+def plan_request(
+    data: dict,
+    seed: int,
+    time_limit: float | None,
+    maximum: float,
+    dt: float,
+    simulate: bool = False,
+) -> PlanRequest:
+    """The task object of a request (``task_json``) parsed, with its query's values: the
+    time limit asked for (None: the server's ``maximum``, 422 above it)."""
+    task = parse_task(data, source=REQUEST_SOURCE)
+    task = dataclasses.replace(task, source=BUILD_HINT_SOURCE)
+    return PlanRequest(task, seed, checked_time_limit(time_limit, maximum), dt, simulate)

@@ -37,7 +37,7 @@ def grown_pieces(
 
 
 def _signed(mesh, points: np.ndarray) -> np.ndarray:
-    import trimesh
+    import trimesh  # heavy: only when a scene is built (see _grown_pieces)
 
     return trimesh.proximity.signed_distance(mesh, points)
 
