@@ -8,15 +8,16 @@ import pytest
 import planner
 from graspdb.parts.task import load_task
 from planner.assembly import entry
-from planner.assembly.entry import PAIR, SEQUENCE, PlanExit, PlanResult, exit_for, stack_for
+from planner.assembly.entry import PAIR, PlanExit, PlanResult, exit_for, sequence_stack, stack_for
 from planner.plans.plan import PlanStatus
 from tests.conftest import TASKS
 
 
 def test_the_format_is_chosen_once_from_the_task():
     assert stack_for(load_task(TASKS / "paper.toml")) is PAIR
-    assert stack_for(load_task(TASKS / "stack.toml")) is SEQUENCE
-    assert PAIR.search is not SEQUENCE.search and PAIR.document is not SEQUENCE.document
+    assert stack_for(load_task(TASKS / "stack.toml")) is sequence_stack()
+    assert PAIR.search is not sequence_stack().search
+    assert PAIR.document is not sequence_stack().document
 
 
 @pytest.mark.parametrize(

@@ -9,22 +9,25 @@ and both call it."""
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 from graspdb.parts.task import Task
 from graspdb.store import Database
 from planner.assembly import search as pair_search
-from planner.assembly import sequence, sequence_plan
 from planner.assembly.outcome import SearchResult
 from planner.plans import plan as plan_writer
 from planner.plans.plan import PlanStatus
 from planner.query.context import Context, Options
 from planner.query.problem import Problem, load_problem
-from planner.query.sequence_problem import SequenceProblem, load_sequence_problem
 from planner.query.setup import setup
+
+if TYPE_CHECKING:
+    from planner.query.sequence_problem import SequenceProblem
 
 
 class PlanExit(IntEnum):
@@ -46,14 +49,23 @@ class Stack:
 
 
 PAIR = Stack(load_problem, pair_search.search, pair_search.document, plan_writer.summary)
-SEQUENCE = Stack(
-    load_sequence_problem, sequence.search, sequence_plan.document, sequence_plan.summary
-)
+
+
+@functools.cache
+def sequence_stack() -> Stack:
+    """The format-2 steps, imported on first use: the disassembly graph's code loads scipy
+    and the ORM, which a two-part query never needs (tests/test_online_imports.py)."""
+    from planner.assembly import sequence, sequence_plan  # heavy: see above
+    from planner.query.sequence_problem import load_sequence_problem
+
+    return Stack(
+        load_sequence_problem, sequence.search, sequence_plan.document, sequence_plan.summary
+    )
 
 
 def stack_for(task: Task) -> Stack:
     """The format's steps: ``graspdb-task/2`` (``task.multi``) the sequence planner's."""
-    return SEQUENCE if task.multi else PAIR
+    return sequence_stack() if task.multi else PAIR
 
 
 @dataclass(frozen=True)
