@@ -99,20 +99,15 @@ def exit_for(doc: dict) -> PlanExit:
     return PlanExit.NO_PLAN if doc.get("search", {}).get("complete") is True else PlanExit.NOT_FOUND
 
 
-def plan_problem(problem: Problem | SequenceProblem, options: Options | None = None) -> dict:
-    """Plan a resolved problem (either format): set up, search, write; the plan document."""
-    stack = stack_for(problem.task)
-    ctx = setup(problem, options or Options())
-    return stack.document(ctx, problem, stack.search(ctx, problem))
-
-
 def plan(db: Database, task: Task, options: Options | None = None) -> PlanResult:
-    """Resolve a parsed task (format 1 or 2) against ``db`` and plan it."""
+    """Resolve a parsed task (format 1 or 2) against ``db``, set the query up, search and
+    write the plan; the format's steps chosen once (``stack_for``)."""
     stack = stack_for(task)
     t0 = time.perf_counter()
     problem = stack.load(db, task)
     t1 = time.perf_counter()
-    doc = plan_problem(problem, options)
+    ctx = setup(problem, options or Options())
+    doc = stack.document(ctx, problem, stack.search(ctx, problem))
     t2 = time.perf_counter()
     status = PlanStatus(doc["status"])
     search_info = doc["search"]
@@ -128,4 +123,4 @@ def plan(db: Database, task: Task, options: Options | None = None) -> PlanResult
     )
 
 
-__all__ = ["Options", "PlanExit", "PlanResult", "exit_for", "plan", "plan_problem", "stack_for"]
+__all__ = ["Options", "PlanExit", "PlanResult", "exit_for", "plan", "stack_for"]
