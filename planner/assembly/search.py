@@ -46,17 +46,10 @@ from planner.assembly.widening import note_tried, untried_first, widened
 from planner.plans.plan import PLAN_FORMAT, StepRecorder
 from planner.query.context import Context
 from planner.query.problem import Problem
+from planner.query.setup import reset
 from planner.regrasp.part_planner import Cause, Goal, PartFailure, PartPlanner
 
 # -------------------------------------------------------------------- one attempt
-
-
-def _reset(ctx: Context, problem: Problem) -> None:
-    w = ctx.world
-    if w.held is not None:
-        w.detach(w.held)
-    for name, p in problem.parts.items():
-        w.set_part_pose(name, p.initial)
 
 
 def attempt(
@@ -73,7 +66,7 @@ def attempt(
     task = problem.task
     base_name, other_name = _roles(problem, cand)
     base, other = problem.parts[base_name], problem.parts[other_name]
-    _reset(ctx, problem)
+    reset(ctx, problem)
     t0 = ctx.clock.elapsed()
     out = Attempt(
         label,
@@ -170,7 +163,7 @@ def attempt_in_place(
     task = problem.task
     base_name, other_name = _roles(problem, cand)
     base, other = problem.parts[base_name], problem.parts[other_name]
-    _reset(ctx, problem)
+    reset(ctx, problem)
     t0 = ctx.clock.elapsed()
     out = Attempt(
         label, Stage.GOAL, "", base=base_name, placement=cand.placement_idx, yaw=yaw,

@@ -58,6 +58,7 @@ from planner.assembly.widening import note_tried, untried_first, widened
 from planner.plans.plan import StepRecorder
 from planner.query.context import Context
 from planner.query.sequence_problem import SequenceProblem
+from planner.query.setup import reset
 from planner.regrasp.graph import reachable
 from planner.regrasp.part_planner import Cause, Goal, PartFailure, PartPlanner
 
@@ -172,13 +173,6 @@ class Build:
         self.attempts.append(a)
         return a
 
-    def _reset(self) -> None:
-        w = self.ctx.world
-        if w.held is not None:
-            w.detach(w.held)
-        for name, p in self.problem.parts.items():
-            w.set_part_pose(name, p.initial)
-
     def _plan(self, i: int, goal: Goal, placed: int, rec: StepRecorder, shared=None):
         """Plan part i to its goal from the world as it is; the extended recorder, or None
         (the failure recorded)."""
@@ -207,7 +201,7 @@ class Build:
     def run(self) -> StepRecorder | None:
         """The plan's steps for this stance, base and yaw, or None."""
         ctx, problem = self.ctx, self.problem
-        self._reset()
+        reset(self.ctx, self.problem)
         b = self.base
         name = problem.order[b]
         part = problem.parts[name]
@@ -237,7 +231,7 @@ class Build:
             for i, (n, T) in enumerate(zip(self.problem.order, self.problem.poses, strict=True))
         ]
         self.head += f" (in place: {', '.join(start.in_place(self.problem))})"
-        self._reset()
+        reset(self.ctx, self.problem)
         return self._next(start.placed, StepRecorder(self.ctx.start.copy(), self.ctx.f_open))
 
     def _expired(self) -> bool:

@@ -1,6 +1,7 @@
 """Setting up one planning query, for either task format: the gripper check, the robot at
 its base and start, the world with the task's table, boxes and parts, the checks of the
-initial state, and the query's ``Context`` (solvers, clock, seeded rng)."""
+initial state, and the query's ``Context`` (solvers, clock, seeded rng); and the world reset
+to the task's initial state before each attempt (``reset``)."""
 
 from __future__ import annotations
 
@@ -76,4 +77,14 @@ def setup(problem: Problem | SequenceProblem, options: Options) -> Context:
     )
 
 
-__all__ = ["setup"]
+def reset(ctx: Context, problem: Problem | SequenceProblem) -> None:
+    """The world as the task starts it, before each attempt: nothing in the hand, every
+    part at its initial pose."""
+    w = ctx.world
+    if w.held is not None:
+        w.detach(w.held)
+    for name, p in problem.parts.items():
+        w.set_part_pose(name, p.initial)
+
+
+__all__ = ["reset", "setup"]
