@@ -33,7 +33,6 @@ KNOWN_CIRCLES = {
             "graspdb.sequences.disassembly_search",
         }
     ),
-    frozenset({"planner.timing.profile", "planner.timing.trajectory"}),
     frozenset({"planner.assembly.sequence", "planner.assembly.sequence_plan"}),
 }
 

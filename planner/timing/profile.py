@@ -1,12 +1,13 @@
 """Building blocks of the timing (``planner.timing.trajectory``): 1-DoF jerk-limited ruckig
 profiles evaluated in numpy, the speeds they reach, the C2 cubic spline through a
 chain of waypoints (chord-length parameter), and the time-optimal lower bound along a
-polyline that the bench compares trajectories with. Units: rad, s."""
+polyline that the bench compares trajectories with; the per-joint `Limits` they all
+take. Units: rad, s."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig
@@ -14,11 +15,35 @@ from ruckig import Trajectory as RuckigTrajectory
 
 from graspdb.errors import PlanningError
 
-if TYPE_CHECKING:  # timing imports this module
-    from planner.timing.trajectory import Limits
-
 _OTG = Ruckig(1)  # offline 1-DoF calculator: no intermediate waypoints, nothing leaves here
 _EPS = 1e-12
+
+
+# ------------------------------------------------------------------ limits
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-joint limits, each (d,): velocity [rad/s], acceleration [rad/s^2], jerk
+    [rad/s^3], position lower / upper [rad]."""
+
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self) -> None:
+        for k in ("velocity", "acceleration", "jerk"):
+            v = np.asarray(getattr(self, k), dtype=np.float64)
+            if v.ndim != 1 or not np.isfinite(v).all() or (v <= 0).any():
+                raise PlanningError(f"{k} limits must be finite and positive, got {v.tolist()}")
+
+    def fraction(self, f: float) -> Limits:
+        """The same limits with velocity, acceleration and jerk times f."""
+        return Limits(
+            self.velocity * f, self.acceleration * f, self.jerk * f, self.lower, self.upper
+        )
 
 
 # ------------------------------------------------------------------ 1-DoF profiles

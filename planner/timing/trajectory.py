@@ -37,35 +37,11 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import PlanningError
-from planner.timing.profile import Profile, Spline, rate_along, reach
+from planner.timing.profile import Limits, Profile, Spline, rate_along, reach
 
 _EPS = 1e-12
 GRID_STEP = 2e-3  # [s] where a spline run's joint rates are evaluated
 GRID_MARGIN = 0.01  # extra time stretch beyond what the grid shows (rates between points)
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Per-joint limits, each (d,): velocity [rad/s], acceleration [rad/s^2], jerk
-    [rad/s^3], position lower / upper [rad]."""
-
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    jerk: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-
-    def __post_init__(self) -> None:
-        for k in ("velocity", "acceleration", "jerk"):
-            v = np.asarray(getattr(self, k), dtype=np.float64)
-            if v.ndim != 1 or not np.isfinite(v).all() or (v <= 0).any():
-                raise PlanningError(f"{k} limits must be finite and positive, got {v.tolist()}")
-
-    def fraction(self, f: float) -> Limits:
-        """The same limits with velocity, acceleration and jerk times f."""
-        return Limits(
-            self.velocity * f, self.acceleration * f, self.jerk * f, self.lower, self.upper
-        )
 
 
 @dataclass
