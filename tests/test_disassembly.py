@@ -14,8 +14,8 @@ import pytest
 
 from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, TaskError
+from graspdb.geometry.convex import coal_convex
 from graspdb.grippers.gripper import panda_hand
-from graspdb.grippers.hand import coal_convex
 from graspdb.parts.task import load_task
 from graspdb.sequences.assembled import check_assembly
 from graspdb.sequences.disassembly import DisassemblyParams, disassembly_rows

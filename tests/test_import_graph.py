@@ -25,7 +25,6 @@ KNOWN_CIRCLES = {
     frozenset(
         {"graspdb.grippers.gripper_record", "graspdb.grippers.linkage", "graspdb.grippers.parallel"}
     ),
-    frozenset({"graspdb.grippers.hand", "graspdb.grippers.linkage_sweep"}),
     frozenset(
         {
             "graspdb.sequences.assembled",

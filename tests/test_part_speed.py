@@ -9,9 +9,10 @@ import pytest
 import trimesh
 
 from assets.parts.make_parts import make_parts
+from graspdb.geometry.convex import box_corners
 from graspdb.geometry.piece_error import _below_edge, _largest_outside
 from graspdb.geometry.surface_distance import Surface, all_within, inside, medial_samples
-from graspdb.grippers.hand import _moved_box, box_corners
+from graspdb.grippers.hand import _moved_box
 from graspdb.offers import mesh_rays, placements
 
 pytestmark = pytest.mark.slow  # real part builds

@@ -1,10 +1,11 @@
-"""Shapes and contacts, below every stage: distances between surfaces, a part's convex pieces and
-their error (piece_error: the fidelity measure), exact mesh contact (signed distance, proven
-overlap depth) where pieces overlap, the exact insertion sweep and its Minkowski differences
-from the pieces' Gauss maps, support polygons on the table.
+"""Shapes and contacts, below every stage: coal convex shapes and their boxes, distances between
+surfaces, a part's convex pieces and their error (piece_error: the fidelity measure), exact mesh
+contact (signed distance, proven overlap depth) where pieces overlap, the exact insertion sweep
+and its Minkowski differences from the pieces' Gauss maps, support polygons on the table.
 
 Modules:
 
+- ``convex``: Coal convex shapes of convex pieces, and the axis-aligned boxes around them.
 - ``decompose``: A part's collision geometry: convex pieces, and how far they depart from the
   mesh.
 - ``exact_contact``: Exact contact of two triangle meshes: how deep one part goes into the

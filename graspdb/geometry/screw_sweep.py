@@ -29,8 +29,8 @@ import coal
 import numpy as np
 
 from graspdb import tolerances as tol
+from graspdb.geometry.convex import coal_convex
 from graspdb.geometry.exact_contact import cached_contact
-from graspdb.grippers.hand import coal_convex
 from graspdb.parts.screw import Screw
 from graspdb.transforms import Piece, inverse, transform_points
 

@@ -47,10 +47,10 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
+from graspdb.geometry.convex import coal_convex
 from graspdb.geometry.exact_contact import cached_contact
 from graspdb.geometry.exact_sweep import pair_directions
 from graspdb.geometry.minkowski import Gauss, difference, gauss, moved
-from graspdb.grippers.hand import coal_convex
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 _PAR_EPS = 1e-12  # |n . d| below this: the ray runs parallel to a half-space's plane

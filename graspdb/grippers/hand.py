@@ -15,32 +15,13 @@ from collections.abc import Sequence
 import coal
 import numpy as np
 
-from graspdb.errors import BuildError
+from graspdb.geometry.convex import box_corners, coal_convex, obstacle_geoms
 from graspdb.grippers.gripper import PALM, Gripper
+from graspdb.grippers.linkage_sweep import LinkageCollision
 from graspdb.tolerances import JAW_CLEARANCE
 from graspdb.transforms import Piece
 
 _CHECK_BLOCK = 4096  # poses per vectorised collision prefilter block
-
-
-def coal_convex(vertices: np.ndarray, faces: np.ndarray | None = None) -> coal.ConvexBase:
-    """coal convex shape of ``vertices (k, 3)`` [m].
-
-    faces : (l, 3) int triangles of the hull, when known (a stored convex piece); None:
-    coal computes the hull itself (qhull inside coal: no scipy on the online path).
-    A degenerate (flat) point set with faces given keeps those faces.
-    """
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    pts = coal.StdVec_Vec3s()
-    pts.extend(list(v))
-    if faces is None:
-        try:
-            return coal.Convex.convexHull(pts, False, None)
-        except Exception as e:  # qhull raises on degenerate input
-            raise BuildError(f"cannot build a convex hull of {len(v)} points: {e}") from e
-    tris = coal.StdVec_Triangle()
-    tris.extend([coal.Triangle(int(a), int(b), int(c)) for a, b, c in np.asarray(faces)])
-    return coal.Convex(pts, tris)
 
 
 class HandCollision:
@@ -64,8 +45,6 @@ class HandCollision:
         # One constructor for every kind: a linkage gripper's fingers do not translate,
         # its checker (same interface) sweeps them along their arcs.
         if gripper.kind == "linkage":
-            from graspdb.grippers.linkage_sweep import LinkageCollision
-
             return LinkageCollision(gripper, *args, **kwargs)
         return super().__new__(cls)
 
@@ -237,29 +216,9 @@ def _moved_box(lo: np.ndarray, hi: np.ndarray, R: np.ndarray):
     )
 
 
-def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The 8 corners of each box [lo, hi] (b, 3) -> (b, 8, 3)."""
-    bits = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    return lo[:, None, :] + bits[None] * (hi - lo)[:, None, :]
-
-
 def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The 8 corners of each box, box by box: (8 b, 3)."""
     return box_corners(lo, hi).reshape(-1, 3)
-
-
-def obstacle_geoms(obstacles: Sequence[Piece], sweep: float):
-    """What every hand checker needs of its obstacles: (coal convex geometries, lo (o, 3),
-    hi (o, 3)) of the pieces' axis-aligned boxes. BuildError for a negative ``sweep``
-    [m] or a piece with fewer than 4 vertices."""
-    if not sweep >= 0.0:
-        raise BuildError(f"the finger sweep must be >= 0 (got {sweep})")
-    obs = [(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)) for v, f in obstacles]
-    if any(len(v) < 4 for v, _ in obs):
-        raise BuildError("an obstacle convex piece has fewer than 4 vertices")
-    lo = np.array([v.min(axis=0) for v, _ in obs]).reshape(-1, 3)
-    hi = np.array([v.max(axis=0) for v, _ in obs]).reshape(-1, 3)
-    return [coal_convex(v, f) for v, f in obs], lo, hi
 
 
 def hand_min_z(gripper: Gripper, hand_poses: np.ndarray, finger: float | np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import coal
 import numpy as np
 
+from graspdb.geometry.convex import box_corners, coal_convex, obstacle_geoms
 from graspdb.grippers.linkage import LinkageGripper
 from graspdb.tolerances import FINGER_SWEEP_TOL
 from graspdb.transforms import Piece
@@ -32,8 +33,6 @@ class _Swept:
     """The swept hulls of every finger link over one stroke of the grid."""
 
     def __init__(self, g: LinkageGripper, q_lo: float, q_hi: float):
-        from graspdb.grippers.hand import coal_convex
-
         self.geoms, lo, hi, grow = [], [], [], []
         for k in range(len(g.links)):
             pts, gr = g.swept_hull(k, q_lo, q_hi, FINGER_SWEEP_TOL)
@@ -61,8 +60,6 @@ class LinkageCollision:
         margin: float = 0.0,
         sweep: float = 0.0,
     ):
-        from graspdb.grippers.hand import box_corners, coal_convex, obstacle_geoms
-
         self._obs_geoms, lo, hi = obstacle_geoms(obstacles, sweep)
         self.gripper, self.margin, self.sweep = gripper, float(margin), float(sweep)
         self._obs_corners = box_corners(lo, hi).reshape(-1, 3)  # (8 o, 3) in W

@@ -19,9 +19,9 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import TaskError
+from graspdb.geometry.convex import coal_convex
 from graspdb.geometry.exact_contact import cached_contact
 from graspdb.geometry.sweep import penetration_depth
-from graspdb.grippers.hand import coal_convex
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from graspdb.errors import BuildError, PlanningError
-from graspdb.grippers.hand import coal_convex
+from graspdb.geometry.convex import coal_convex
 from graspdb.transforms import Piece
 
 
