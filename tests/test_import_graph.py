@@ -23,9 +23,6 @@ PACKAGES = ("graspdb", "planner", "cli")
 KNOWN_CIRCLES = {
     frozenset({"graspdb.build.builder", "graspdb.build.sequence_build", "graspdb.build.taskbuild"}),
     frozenset(
-        {"graspdb.grippers.gripper_record", "graspdb.grippers.linkage", "graspdb.grippers.parallel"}
-    ),
-    frozenset(
         {
             "graspdb.sequences.assembled",
             "graspdb.sequences.disassembly",

@@ -28,10 +28,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from graspdb.errors import BuildError
+from graspdb.errors import BuildError, choices
 
 # Piece kinds of ParallelGripper.piece_sides(): the palm does not move with the jaw.
 PALM, LEFT, RIGHT = 0, 1, -1
+_KINDS: dict[str, type[Gripper]] = {}  # kind -> its record class, in definition order
 
 
 def box_corners(size) -> np.ndarray:
@@ -66,22 +67,26 @@ class Gripper(ABC):
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict; :meth:`from_dict` rebuilds the same gripper from it."""
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        # Each kind registers itself by its ``kind``: the record's dispatch needs no
+        # import of the kinds' modules (they import this one).
+        super().__init_subclass__(**kwargs)
+        if "kind" in cls.__dict__:
+            _KINDS[cls.kind] = cls
+
     @staticmethod
     def from_dict(d: dict[str, Any]) -> Gripper:
         """The gripper of a :meth:`to_dict` record (its ``kind``; none: "parallel", as
-        records stored before there were two kinds). BuildError on a bad record."""
+        records stored before there were two kinds). BuildError on a bad record or an
+        unknown kind (the kinds are those of :mod:`graspdb.grippers.gripper`)."""
         if not isinstance(d, dict):
             raise BuildError("a gripper record must be a JSON object")
         kind = d.get("kind", "parallel")
-        if kind == "parallel":
-            from graspdb.grippers.parallel import ParallelGripper
-
-            return ParallelGripper.from_dict(d)
-        if kind == "linkage":
-            from graspdb.grippers.linkage import LinkageGripper
-
-            return LinkageGripper.from_dict(d)
-        raise BuildError(f"unknown gripper kind {kind!r}; known kinds: 'parallel' or 'linkage'")
+        if kind not in _KINDS:
+            raise BuildError(
+                f"unknown gripper kind {kind!r}; known kinds: {choices(sorted(_KINDS))}"
+            )
+        return _KINDS[kind].from_dict(d)
 
     def digest(self) -> str:
         """sha256 hex digest of the canonical (sorted-key, compact) JSON of :meth:`to_dict`."""
