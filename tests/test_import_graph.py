@@ -22,13 +22,6 @@ PACKAGES = ("graspdb", "planner", "cli")
 # (the test fails on an entry whose circle no longer exists, so the list only shrinks).
 KNOWN_CIRCLES = {
     frozenset({"graspdb.build.builder", "graspdb.build.sequence_build", "graspdb.build.taskbuild"}),
-    frozenset(
-        {
-            "graspdb.sequences.assembled",
-            "graspdb.sequences.disassembly",
-            "graspdb.sequences.disassembly_search",
-        }
-    ),
     frozenset({"planner.assembly.sequence", "planner.assembly.sequence_plan"}),
 }
 

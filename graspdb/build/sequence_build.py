@@ -28,8 +28,8 @@ from graspdb.geometry.decompose import Decomposition
 from graspdb.grippers.gripper import DEFAULT_GRIPPER, Gripper
 from graspdb.parts.part import Part, decomposition, load_part
 from graspdb.parts.task import Task, load_task
-from graspdb.sequences.assembled import check_assembly, content_key
-from graspdb.sequences.disassembly import DisassemblyParams, disassembly_key, disassembly_rows
+from graspdb.sequences.assembled import DisassemblyParams, check_assembly, content_key
+from graspdb.sequences.disassembly import disassembly_key, disassembly_rows
 from graspdb.sequences.removal import SeqPart
 from graspdb.sequences.standing import fill
 from graspdb.store import Database

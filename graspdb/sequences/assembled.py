@@ -1,6 +1,7 @@
 """The assembled poses of a graspdb-task/2 assembly: the canonical order of its parts,
 its content keys, and the checks of bad input (interpenetrating parts, a part that
-touches nothing), shared by the builder and the planner.
+touches nothing), shared by the builder and the planner; the parameters of an assembly's
+build (``DisassemblyParams``), which enter its key and the checks.
 
 Canonical order: by geometry sha256, then by assembled pose rounded to 1e-9, so the
 order and the names of a task's parts change nothing.
@@ -12,17 +13,46 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import coal
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.errors import TaskError
+from graspdb.errors import BuildError, TaskError
 from graspdb.geometry.convex import coal_convex
 from graspdb.geometry.exact_contact import cached_contact
 from graspdb.geometry.sweep import penetration_depth
 from graspdb.transforms import Piece, check_rigid, inverse, transform_points
+
+
+@dataclass(frozen=True)
+class DisassemblyParams:
+    """Parameters of an assembly's build (all of them enter the key)."""
+
+    n_directions: int = tol.INSERTION_DIRECTIONS  # Fibonacci sphere points (plus 6 axes)
+    max_directions: int = tol.ASSEMBLY_MAX_DIRECTIONS  # kept per removal
+    direction_dedup: float = tol.ASSEMBLY_DIRECTION_DEDUP  # [rad]
+    contact_tol: float = tol.SWEEP_CONTACT_TOL  # [m] sweep penetration that is contact
+    clear_gap: float = tol.PLANNING_MARGIN  # [m] the retracted part is this far from all
+    retract_extra: float = tol.RETRACT_MIN_CLEAR  # [m]
+    retract_min: float = tol.RETRACT_DISTANCE  # [m]
+    max_penetration: float = tol.INTERPENETRATION_MAX  # [m] assembled overlap refused beyond
+    touch_gap: float = tol.ASSEMBLY_TOUCH_GAP  # [m] farther from every part: touches none
+    table_tol: float = tol.ASSEMBLY_TABLE_TOL  # [m]
+    table_clearance: float = tol.TABLE_CLEARANCE  # [m] the hand stays this far above the table
+    nodes_per_part: int = tol.DISASSEMBLY_NODES_PER_PART  # budget (disassembly_search)
+    max_stances: int = tol.DISASSEMBLY_MAX_STANCES
+    max_checks: int = tol.DISASSEMBLY_MAX_CHECKS
+
+    def __post_init__(self) -> None:
+        for name in ("max_directions", "nodes_per_part", "max_stances", "max_checks"):
+            if getattr(self, name) < 1:
+                raise BuildError(f"disassembly parameter {name} must be >= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 class KeyParams(Protocol):
@@ -144,8 +174,6 @@ def check_assembly(
     helix (s = 0), a threaded part may overlap the others by its ``depth`` (the format's
     rule; measured on the meshes), deeper is refused naming the thread."""
     if params is None:
-        from graspdb.sequences.disassembly import DisassemblyParams
-
         params = DisassemblyParams()
     poses = [check_rigid(T, f"parts.{n}.assembled") for n, T in zip(names, poses, strict=True)]
     lo, hi = _boxes(pieces, poses)

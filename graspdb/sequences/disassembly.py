@@ -40,15 +40,19 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.errors import BuildError
 from graspdb.geometry.sweep import candidate_directions
 from graspdb.grippers.gripper import Gripper
-from graspdb.sequences.assembled import assembly_key, canonical_order, check_assembly, content_key
+from graspdb.sequences.assembled import (
+    DisassemblyParams,
+    assembly_key,
+    canonical_order,
+    check_assembly,
+    content_key,
+)
 from graspdb.sequences.disassembly_search import search_stance
 from graspdb.sequences.removal import Removals, SeqPart
 from graspdb.sequences.screw_removal import ScrewRemovals
@@ -66,34 +70,6 @@ from graspdb.transforms import inverse, transform_points
 # Bump when the algorithm changes what it stores: every assembly's key changes.
 DISASSEMBLY_VERSION = "2"  # 2: removals on the meshes where the pieces bulge (exact_sweep)
 OK, REJECTED = CandidateStatus.OK, CandidateStatus.REJECTED
-
-
-@dataclass(frozen=True)
-class DisassemblyParams:
-    """Parameters of an assembly's build (all of them enter the key)."""
-
-    n_directions: int = tol.INSERTION_DIRECTIONS  # Fibonacci sphere points (plus 6 axes)
-    max_directions: int = tol.ASSEMBLY_MAX_DIRECTIONS  # kept per removal
-    direction_dedup: float = tol.ASSEMBLY_DIRECTION_DEDUP  # [rad]
-    contact_tol: float = tol.SWEEP_CONTACT_TOL  # [m] sweep penetration that is contact
-    clear_gap: float = tol.PLANNING_MARGIN  # [m] the retracted part is this far from all
-    retract_extra: float = tol.RETRACT_MIN_CLEAR  # [m]
-    retract_min: float = tol.RETRACT_DISTANCE  # [m]
-    max_penetration: float = tol.INTERPENETRATION_MAX  # [m] assembled overlap refused beyond
-    touch_gap: float = tol.ASSEMBLY_TOUCH_GAP  # [m] farther from every part: touches none
-    table_tol: float = tol.ASSEMBLY_TABLE_TOL  # [m]
-    table_clearance: float = tol.TABLE_CLEARANCE  # [m] the hand stays this far above the table
-    nodes_per_part: int = tol.DISASSEMBLY_NODES_PER_PART  # budget (disassembly_search)
-    max_stances: int = tol.DISASSEMBLY_MAX_STANCES
-    max_checks: int = tol.DISASSEMBLY_MAX_CHECKS
-
-    def __post_init__(self) -> None:
-        for name in ("max_directions", "nodes_per_part", "max_stances", "max_checks"):
-            if getattr(self, name) < 1:
-                raise BuildError(f"disassembly parameter {name} must be >= 1")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def disassembly_key(

@@ -26,21 +26,38 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
-from graspdb.sequences.standing import members
+from graspdb.sequences.assembled import DisassemblyParams
+from graspdb.sequences.removal import SeqPart
+from graspdb.sequences.standing import Standing, members
 from graspdb.store.records import CandidateStatus, EdgeRow, NodeRow, StanceRow
-
-if TYPE_CHECKING:
-    from graspdb.sequences.disassembly import Disassembler
 
 OK = CandidateStatus.OK
 
 
+class StanceGraph(Protocol):
+    """What the search uses of :class:`graspdb.sequences.disassembly.Disassembler` (which
+    calls it): the parts in canonical order, their poses, the stances' candidate frames,
+    the standing checks, the removal check of an edge and its count."""
+
+    params: DisassemblyParams
+    parts: list[SeqPart]
+    poses: list[np.ndarray]
+    n: int
+    full: int
+    standing: Standing
+    candidates: Sequence[tuple[np.ndarray, int, int]]
+    checks: int
+
+    def edge(self, sidx: int, mask: int, p: int) -> EdgeRow: ...
+
+
 def search_stance(
-    dis: Disassembler, stance: StanceRow, stats: dict
+    dis: StanceGraph, stance: StanceRow, stats: dict
 ) -> tuple[list[NodeRow], list[EdgeRow]]:
     """The disassembly graph of one stance (module doc); ``stats`` gets its counts.
 
@@ -124,14 +141,14 @@ def search_stance(
     return ordered, out
 
 
-def _node(dis: Disassembler, sidx: int, mask: int, bases: set[int]) -> NodeRow:
+def _node(dis: StanceGraph, sidx: int, mask: int, bases: set[int]) -> NodeRow:
     why = dis.standing.stands(sidx, dis.candidates[sidx][0], mask)
     single = mask & (mask - 1) == 0
     base = single and why is None and mask.bit_length() - 1 in bases
     return NodeRow(sidx, mask, why is None, why or "", False, base, base)
 
 
-def _heights(dis: Disassembler, A: np.ndarray) -> np.ndarray:
+def _heights(dis: StanceGraph, A: np.ndarray) -> np.ndarray:
     """(n,) each part's centre of mass height in the stance [m]."""
     return np.array(
         [
