@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.build.sequence_build import build_sequence_task, stored_parts
+from graspdb.build.builder import build_sequence_task
+from graspdb.build.sequence_build import stored_parts
 from graspdb.grippers.gripper import panda_hand
 from graspdb.parts.task import load_task
 from graspdb.sequences.assembled import canonical_order

@@ -318,10 +318,11 @@ def build_cmd(
     database, the same rows in every case.
     """
     # Imported here: the builder's dependencies (coacd, scipy, coal) load only when used.
-    from graspdb.build.builder import build, load_parts, stored_parts
+    from graspdb.build.builder import build
     from graspdb.build.catalogue import load_catalogue
     from graspdb.build.localpool import open_executor
     from graspdb.build.partrows import BuildParams
+    from graspdb.build.partsource import load_parts, stored_parts
     from graspdb.grippers.gripper import DEFAULT_GRIPPER, load_gripper
     from graspdb.store import Database
     from planner.robot.build import build_for_tasks

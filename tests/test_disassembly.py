@@ -286,7 +286,8 @@ def test_locked_rings_have_no_sequence(tmp_path):
     """Two square rings hung in each other like chain links: no part can be removed in
     any stance; every removal says what blocks which direction."""
     from assets.parts.make_parts import square_ring
-    from graspdb.build.builder import build_parts, load_parts
+    from graspdb.build.builder import build_parts
+    from graspdb.build.partsource import load_parts
     from graspdb.store import Database
 
     ring = square_ring()
@@ -327,8 +328,9 @@ def test_graphs_are_per_gripper_and_go_with_the_grasps_they_use(assembly_db):
     """A graph uses one gripper's grasps (by index in its set): rebuilding a part's grasps
     for that gripper removes the graphs built on them (the other gripper's pair stays);
     the task's next build makes the graph again, under the key the planner looks up."""
-    from graspdb.build.builder import build_parts, build_task, stored_parts
+    from graspdb.build.builder import build_parts, build_task
     from graspdb.build.partrows import BuildParams
+    from graspdb.build.partsource import stored_parts
     from graspdb.parts.task import load_task
     from graspdb.store import list_assemblies, list_disassemblies
     from planner.query.sequence_problem import load_sequence_problem

@@ -1,7 +1,7 @@
 """The offline builder: what to build and skip (buildplan), one part's rows and keys (partrows), a
-pair's inputs (pairside), what tasks and pairs files ask for (taskbuild, sequence_build,
-catalogue), where items are computed (fanout: serial or Dask), writing them as they arrive
-(buildrun), the report (buildreport) and the entry points (builder).
+pair's inputs (pairside), where its parts come from (partsource), what tasks and pairs files ask
+for (taskbuild, sequence_build, catalogue), where items are computed (fanout: serial or Dask),
+writing them as they arrive (buildrun), the report (buildreport) and the entry points (builder).
 
 Modules:
 
@@ -20,6 +20,8 @@ Modules:
   executor.
 - ``pairside``: What a pair's build needs of each of its parts, from fresh rows or from the
   store.
+- ``partsource``: Where a build's parts come from: mesh files or the store, and the one check
+  that two different meshes are never stored as one part.
 - ``partrows``: One part's rows: what ``graspdb build`` stores for a part, and the keys it is
   known by.
 - ``sequence_build``: What a ``graspdb-task/2`` task needs: its parts and its disassembly graph.

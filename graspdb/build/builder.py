@@ -14,14 +14,12 @@ rerun completes it. What tasks need, and the checks of their poses, are in
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from graspdb.build.buildplan import PairRequest, plan_build
 from graspdb.build.buildreport import (  # noqa: F401 (the reports are part of this module's API)
     BuildReport,
     BuildSummary,
@@ -30,70 +28,18 @@ from graspdb.build.buildreport import (  # noqa: F401 (the reports are part of t
     Status,
     raise_failed,
 )
+from graspdb.build.buildrun import run_plan
+from graspdb.build.fanout import SerialExecutor
 from graspdb.build.partrows import BuildParams, Progress
+from graspdb.build.sequence_build import SequenceBuildReport, build_disassemblies, sequence_request
+from graspdb.build.taskbuild import task_request
 from graspdb.errors import BuildError
 from graspdb.geometry.decompose import Decomposition
 from graspdb.grippers.gripper import Gripper, panda_hand
 from graspdb.pairs.pairparams import AssemblyParams
-from graspdb.parts.part import Part, load_part
-from graspdb.parts.repair import RepairReport
-from graspdb.store import Database
-
-if TYPE_CHECKING:
-    from graspdb.build.sequence_build import SequenceBuildReport
-
-
-def stored_parts(db: Database, names: Sequence[str]) -> list[Part]:
-    """Stored parts as :class:`Part` (their stored mesh, already repaired), to build them
-    for another gripper without their files. NotFoundError names the stored parts."""
-    from graspdb.store import get_part
-
-    with db.session() as s:
-        return [stored_part(s, get_part(s, name)) for name in names]
-
-
-def stored_part(session, rec) -> Part:
-    """A stored part (its ``PartRecord``) as :class:`Part`: its stored mesh and bytes."""
-    from graspdb.store import read_source
-
-    rep = RepairReport.from_json(json.dumps(rec.repair)) if rec.repair else RepairReport()
-    return Part(
-        name=rec.name,
-        vertices=rec.vertices,
-        faces=rec.faces,
-        file_sha256=rec.file_sha256,
-        source_name=rec.source_name,
-        scale=rec.scale,
-        repaired=tuple(rep.operations),
-        repair=rep,
-        source_bytes=read_source(session, rec.id) or b"",
-    )
-
-
-def load_parts(
-    meshes: Sequence[str | Path],
-    names: Sequence[str] | None = None,
-    scale: float = 1.0,
-    max_repair: float | None = None,
-) -> list[Part]:
-    """Load, validate and repair every mesh before anything is written (MeshError on the
-    first bad one). max_repair : [m] accepted repair distance (see ``parts.load_part``)."""
-    if names is not None and len(names) != len(meshes):
-        raise BuildError(f"got {len(names)} --name values for {len(meshes)} meshes")
-    parts = [
-        load_part(p, name=None if names is None else names[i], scale=scale, max_repair=max_repair)
-        for i, p in enumerate(meshes)
-    ]
-    seen: dict[str, str] = {}
-    for p in parts:
-        if p.name in seen:
-            raise BuildError(
-                f"two meshes would both be stored as part {p.name!r} "
-                f"({seen[p.name]} and {p.source_name}): give them names with --name"
-            )
-        seen[p.name] = p.source_name
-    return parts
-
+from graspdb.parts.part import Part
+from graspdb.parts.task import DEFAULT_ROBOT, Task, load_task
+from graspdb.store import Database, get_part
 
 # ------------------------------------------------------------------ entry points
 
@@ -121,10 +67,6 @@ def build(
     on_report(report) once per item as it finishes.
     Raises BuildFailed (after every other item is written) when some items failed.
     """
-    from graspdb.build.buildplan import plan_build
-    from graspdb.build.buildrun import run_plan
-    from graspdb.build.fanout import SerialExecutor
-
     plan = plan_build(
         db,
         parts,
@@ -194,9 +136,6 @@ def build_pair(
     """Build and store the assembly candidates of two stored parts for a gripper (default:
     the Franka Hand) whose grasps both have (one transaction). A pair holds candidates for
     each gripper; rebuilding them for one leaves the others'."""
-    from graspdb.build.buildplan import PairRequest
-    from graspdb.store import get_part
-
     with db.session() as s:  # a name or a sha256 prefix
         a, b = get_part(s, part_a).name, get_part(s, part_b).name
     summary = build(
@@ -215,8 +154,6 @@ def task_gripper_default(tasks: Sequence) -> Gripper:
     """The gripper for tasks built without one: the Franka Hand, for tasks of the default
     robot (the Panda) only; BuildError for another robot's task (this module does not know
     robots: ``planner.robot.build.build_for_task`` finds a task's robot's gripper)."""
-    from graspdb.parts.task import DEFAULT_ROBOT
-
     for task in tasks:
         if task.robot_model != DEFAULT_ROBOT:
             raise BuildError(
@@ -251,10 +188,6 @@ def build_tasks(
     Every relative pose is checked before anything is written
     (``graspdb.build.taskbuild.task_request``).
     """
-    from graspdb.build.sequence_build import build_disassemblies, sequence_request
-    from graspdb.build.taskbuild import task_request
-    from graspdb.parts.task import Task, load_task
-
     read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
     if gripper is None:
         gripper = task_gripper_default(read)
@@ -325,7 +258,21 @@ def build_task(
         max_repair=max_repair,
     )
     if summary.disassemblies:  # a graspdb-task/2 task
-        from graspdb.build.sequence_build import SequenceBuildReport
-
         return SequenceBuildReport(summary.parts, summary.disassemblies[0])
     return TaskBuildReport(summary.parts, summary.pairs[0])
+
+
+def build_sequence_task(
+    db: Database,
+    task,
+    params: BuildParams | None = None,
+    *,
+    gripper: Gripper | None = None,
+    **kwargs,
+) -> SequenceBuildReport:
+    """Build the parts of a format-2 task and its disassembly graph for ``gripper``
+    (:func:`build_task`: None, the Franka Hand for the Panda's tasks)."""
+    task = task if isinstance(task, Task) else load_task(task)
+    if not task.multi:
+        raise BuildError(f"{task.source}: not a graspdb-task/2 task")
+    return build_task(db, task, params, gripper=gripper, **kwargs)

@@ -35,7 +35,8 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.build.pairside import PairSide, side_from_record, side_from_store
-from graspdb.build.partrows import BuildParams, build_key, part_key
+from graspdb.build.partrows import BuildParams, build_key, pieces_current
+from graspdb.build.partsource import check_one_mesh_per_name
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.geometry.decompose import Decomposition
 from graspdb.grippers.gripper import Gripper, panda_hand
@@ -169,14 +170,9 @@ def stored_params(params: dict) -> AssemblyParams:
 
 
 def _check_parts(parts: Sequence[Part]) -> None:
-    names: dict[str, Part] = {}
+    check_one_mesh_per_name(parts, "give them other names")
     geoms: dict[str, Part] = {}
     for p in parts:
-        if p.name in names and names[p.name].geometry_sha256 != p.geometry_sha256:
-            raise BuildError(
-                f"two meshes would both be stored as part {p.name!r} "
-                f"({names[p.name].source_name} and {p.source_name}): give them other names"
-            )
         q = geoms.get(p.geometry_sha256)
         if q is not None and q.name != p.name:
             raise BuildError(
@@ -184,7 +180,7 @@ def _check_parts(parts: Sequence[Part]) -> None:
                 f"({q.name!r} and {p.name!r}): a shape is stored once; keep one name (two "
                 f"copies of it are a pair of the part with itself, a = b = {q.name!r})"
             )
-        names[p.name], geoms[p.geometry_sha256] = p, p
+        geoms[p.geometry_sha256] = p
 
 
 def plan_build(
@@ -310,7 +306,7 @@ def _part_item(s, p: Part, gripper: Gripper, params: BuildParams, force: bool, p
     """A part's item: unchanged, this gripper's grasps on the stored part, or whole."""
     old = find_part(s, name=p.name)
     key = build_key(p, gripper, params)
-    same = old is not None and old.build_key == part_key(p, params) and not force
+    same = pieces_current(old, p, params, force)
     old_set = old.grasp_set(gripper.name) if old is not None else None
     if same:  # (--force rebuilds the part whole)
         todo = old_set is None or old_set.build_key != key

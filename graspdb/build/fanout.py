@@ -249,6 +249,7 @@ def worker_environ() -> dict:
     into its defaults, so leaving the key out would keep Dask's value. ``dask worker``
     processes started by hand take this through
     ``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON`` (docs/cluster-builds.md; tested)."""
+    # Dask: loaded only by a cluster build (its import costs seconds)
     import dask
     import distributed  # noqa: F401 (loads Dask's defaults for the nanny)
 
@@ -279,6 +280,7 @@ class DaskExecutor:
             self._connect(scheduler)
 
     def _connect(self, scheduler: str) -> None:
+        # Dask: loaded only by a cluster build (its import costs seconds)
         from distributed import Client
 
         kw: dict = {}
@@ -310,6 +312,7 @@ class DaskExecutor:
             self._launch()
 
     def _launch(self) -> None:
+        # Dask: loaded only by a cluster build (its import costs seconds)
         import dask
         from distributed import Client, LocalCluster
 
@@ -397,6 +400,7 @@ class DaskExecutor:
     eager_parts = False  # rows are computed on the cluster, as submitted
 
     def as_completed(self) -> Iterator[tuple[object, object, BaseException | None]]:
+        # Dask: loaded only by a cluster build (its import costs seconds)
         from distributed import as_completed
 
         if not self.futures:
@@ -421,6 +425,7 @@ class DaskExecutor:
 def _is_convex(part: Part) -> bool:
     """Whether the part is convex, without caching a mesh in the part (which would then
     travel with its task)."""
+    # trimesh-heavy: a worker imports it only when a part is checked here
     import trimesh
 
     return bool(trimesh.Trimesh(part.vertices, part.faces, process=False).is_convex)

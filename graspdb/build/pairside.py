@@ -162,6 +162,20 @@ def side_from_store(session: Session, name: str, gripper: Gripper | str | None =
     return side_from_record(session, get_part(session, name), gripper)
 
 
+def grasp_set_for(rec: PartRecord, gripper: Gripper | str):
+    """A stored part's grasp set for ``gripper`` (a name, or a Gripper whose digest its
+    grasps must have been built for). NotFoundError when it has none for that name;
+    BuildError when they were built for another version of the gripper."""
+    name = gripper.name if isinstance(gripper, Gripper) else gripper
+    gs = get_grasp_set(rec, name)
+    if isinstance(gripper, Gripper) and gs.gripper_digest != gripper.digest():
+        raise BuildError(
+            f"the grasps of {rec.name} for {name!r} were built for another version of it: "
+            f"rebuild the part (graspdb build --gripper {name} --part {rec.name})"
+        )
+    return gs
+
+
 def side_from_record(
     session: Session, rec: PartRecord, gripper: Gripper | str | None = None
 ) -> PairSide:
@@ -176,15 +190,7 @@ def side_from_record(
         )  # fmt: skip
         pl = read_placements(session, rec.id)
     else:
-        name = gripper.name if isinstance(gripper, Gripper) else gripper
-        gs = get_grasp_set(rec, name)
-        if isinstance(gripper, Gripper) and gs.gripper_digest != gripper.digest():
-            raise BuildError(
-                f"the grasps of {rec.name} for {gripper.name!r} were built for another "
-                f"version of it: rebuild the part (graspdb build --gripper {gripper.name} "
-                f"--part {rec.name})"
-            )
-        g = read_grasps(session, gs.id)
+        g = read_grasps(session, grasp_set_for(rec, gripper).id)
         pl = read_placements(session, rec.id, g)
     return _side(
         rec.name, rec.geometry_sha256, rec.vertices, rec.faces, rec.com, rec.inertia,

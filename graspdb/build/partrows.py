@@ -101,6 +101,13 @@ def part_key(part: Part, params: BuildParams) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def pieces_current(stored, part: Part, params: BuildParams, force: bool = False) -> bool:
+    """Whether a stored part (its ``PartRecord``, or None) holds what a build of ``part``
+    with ``params`` would compute whatever the gripper (its pieces, placements): the same
+    part key, and no ``force``. The one place a build decides to keep them."""
+    return stored is not None and not force and stored.build_key == part_key(part, params)
+
+
 def grasp_set_rows(
     part: Part,
     pieces: list,

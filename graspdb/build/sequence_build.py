@@ -21,9 +21,10 @@ import numpy as np
 from sqlalchemy import select
 
 from graspdb import tolerances as tol
-from graspdb.build.builder import stored_part
-from graspdb.build.partrows import BuildParams, part_key
-from graspdb.errors import BuildError, NotFoundError
+from graspdb.build.pairside import grasp_set_for
+from graspdb.build.partrows import BuildParams, pieces_current
+from graspdb.build.partsource import check_one_mesh_per_name, stored_part
+from graspdb.errors import NotFoundError
 from graspdb.geometry.decompose import Decomposition
 from graspdb.grippers.gripper import DEFAULT_GRIPPER, Gripper
 from graspdb.parts.part import Part, decomposition, load_part
@@ -32,7 +33,18 @@ from graspdb.sequences.assembled import DisassemblyParams, check_assembly, conte
 from graspdb.sequences.disassembly import disassembly_key, disassembly_rows
 from graspdb.sequences.removal import SeqPart
 from graspdb.sequences.standing import fill
-from graspdb.store import Database
+from graspdb.store import (
+    Database,
+    find_disassembly,
+    get_part,
+    part_by_geometry,
+    read_disassembly,
+    read_grasps,
+    read_pieces,
+    read_placements,
+    write_disassembly,
+)
+from graspdb.store import models as m
 from graspdb.store.records import CandidateStatus, DisassemblyRows
 
 
@@ -154,8 +166,6 @@ def sequence_request(
     a stored part with the same geometry (built as stored, for this build's gripper).
     Raises TaskError, MeshError, PoseError and BuildError (two meshes under one name,
     interpenetrating or floating parts), all before anything is written."""
-    from graspdb.store import part_by_geometry, read_pieces
-
     params = params or BuildParams()
     dis_params = dis_params or DisassemblyParams()
     loaded: dict[Path, Part] = {}
@@ -175,22 +185,13 @@ def sequence_request(
             with db.session() as s:
                 stored = part_by_geometry(s, sha)
                 other = stored is not None and stored.name != part.name
-                kept = stored is not None and (
-                    other or (stored.build_key == part_key(part, params) and not force)
-                )
+                kept = other or pieces_current(stored, part, params, force)
                 if kept:
                     pieces[sha] = read_pieces(s, stored.id)
                     excess[sha] = stored.pieces_excess or 0.0
                 if other:  # the same shape under another name: reuse it, as stored
                     part = stored_part(s, stored)
-            if part.name in req.names.values():
-                first = next(
-                    p for p in loaded.values() if req.names.get(p.geometry_sha256) == part.name
-                )
-                raise BuildError(
-                    f"two different meshes would both be stored as part {part.name!r} "
-                    f"({first.source_name} and {tp.mesh.name}): rename one of the files"
-                )
+            check_one_mesh_per_name([*parts, part], "rename one of the files")
             req.names[sha] = part.name
             parts.append(part)
             if not kept:
@@ -221,15 +222,7 @@ def sequence_request(
 
 def _seq_part(s, rec, gripper: Gripper | str) -> SeqPart:
     """A stored part with its grasps for ``gripper`` (a Gripper: its digest must match)."""
-    from graspdb.store import get_grasp_set, read_grasps, read_pieces, read_placements
-
-    name = gripper.name if isinstance(gripper, Gripper) else gripper
-    gs = get_grasp_set(rec, name)
-    if isinstance(gripper, Gripper) and gs.gripper_digest != gripper.digest():
-        raise BuildError(
-            f"the grasps of {rec.name} for {name!r} were built for another version of it: "
-            f"rebuild the part (graspdb build --gripper {name} --part {rec.name})"
-        )
+    gs = grasp_set_for(rec, gripper)
     g = read_grasps(s, gs.id)
     return SeqPart(rec, g, read_placements(s, rec.id, g), read_pieces(s, rec.id), gs.build_key)
 
@@ -246,9 +239,6 @@ def build_disassemblies(
     """Build and store each requested assembly's stances and disassembly graph for
     ``gripper`` (one transaction each), from its parts' stored rows; an assembly whose
     key is stored is 'unchanged' unless ``force``. on_report(report) once per assembly."""
-    from graspdb.store import find_disassembly, get_part, read_disassembly, write_disassembly
-    from graspdb.store import models as m
-
     dis_params = dis_params or DisassemblyParams()
     out = []
     notes = req.contacts or [[] for _ in req.geometry]
@@ -301,32 +291,12 @@ def _contacts(rows: DisassemblyRows, seq: Sequence[SeqPart], pair_notes) -> list
     return [*pair_notes, *table_contacts(rows, [by_name[n] for n in rows.part_names])]
 
 
-def build_sequence_task(
-    db: Database,
-    task,
-    params: BuildParams | None = None,
-    *,
-    gripper: Gripper | None = None,
-    **kwargs,
-) -> SequenceBuildReport:
-    """Build the parts of a format-2 task and its disassembly graph for ``gripper``
-    (``graspdb.build.builder.build_task``: None, the Franka Hand for the Panda's tasks)."""
-    from graspdb.build.builder import build_task
-
-    task = task if isinstance(task, Task) else load_task(task)
-    if not task.multi:
-        raise BuildError(f"{task.source}: not a graspdb-task/2 task")
-    return build_task(db, task, params, gripper=gripper, **kwargs)
-
-
 def stored_parts(
     db: Database, task, gripper: Gripper | str = DEFAULT_GRIPPER
 ) -> tuple[list[SeqPart], list]:
     """The stored parts of a format-2 task as the builder sees them (found by the
     geometry of their meshes), with their grasps for ``gripper``, in the task's order,
     with their assembled poses."""
-    from graspdb.store import part_by_geometry
-
     task = task if isinstance(task, Task) else load_task(task)
     out, cache = [], {}
     with db.session() as s:
@@ -348,7 +318,6 @@ __all__ = [
     "SequenceBuildReport",
     "SequenceRequest",
     "build_disassemblies",
-    "build_sequence_task",
     "sequence_request",
     "stored_parts",
 ]

@@ -19,10 +19,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from graspdb import tolerances as tol
-from graspdb.build.builder import stored_part
 from graspdb.build.buildplan import PairRequest
 from graspdb.build.fanout import SerialExecutor, part_task, transport_part
-from graspdb.build.partrows import BuildParams, part_key
+from graspdb.build.partrows import BuildParams, pieces_current
+from graspdb.build.partsource import check_one_mesh_per_name, stored_part
 from graspdb.errors import BuildError, GraspdbError
 from graspdb.geometry.decompose import Decomposition
 from graspdb.geometry.sweep import check_relative
@@ -172,15 +172,10 @@ def _shape(s, part: Part, parts: list[Part], params: BuildParams, force: bool) -
         if all(p.name != stored.name for p in parts):
             parts.append(stored_part(s, stored))
         return _Shape(dataclasses.replace(part, name=stored.name), stored.name, pieces, excess)
-    clash = next((p for p in parts if p.name == part.name), None)
-    if clash is not None:
-        raise BuildError(
-            f"two meshes would both be stored as part {part.name!r} "
-            f"({clash.source_name} and {part.source_name}): rename one file"
-        )
+    check_one_mesh_per_name([*parts, part], "rename one file")
     parts.append(part)
-    kept = stored is not None and stored.build_key == part_key(part, params) and not force
-    if kept:  # same part key: its stored pieces are the ones a build would compute
+    # same part key: its stored pieces are the ones a build would compute
+    if pieces_current(stored, part, params, force):
         return _Shape(part, part.name, read_pieces(s, stored.id), stored.pieces_excess or 0.0)
     return _Shape(part, part.name, None, 0.0, new=stored is None)
 
