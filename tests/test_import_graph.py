@@ -10,6 +10,7 @@ imported one (``from pkg import name`` to ``pkg.name`` when that is a module, el
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import networkx as nx
@@ -21,7 +22,6 @@ PACKAGES = ("graspdb", "planner", "cli")
 # TYPE_CHECKING. To be removed by #22 mends: delete an entry when its circle is mended
 # (the test fails on an entry whose circle no longer exists, so the list only shrinks).
 KNOWN_CIRCLES = {
-    frozenset({"graspdb.build.builder", "graspdb.build.sequence_build", "graspdb.build.taskbuild"}),
     frozenset({"planner.assembly.sequence", "planner.assembly.sequence_plan"}),
 }
 
@@ -29,6 +29,17 @@ KNOWN_CIRCLES = {
 FRONT = ("planner.viz", "planner.sim", "planner.service")
 # Upward arrows that exist today. To be removed by #22 mends (the list only shrinks).
 KNOWN_UPWARD = {("planner.plans.export", "planner.viz.planfile")}
+
+
+# Files whose in-function imports house-b (#22: planning entry, service, regrasp) hoists
+# or explains on its branch. HOUSE_B_HOISTS: delete this set (and its use below) after merging.
+HOUSE_B_HOISTS = {
+    "planner/assembly/",
+    "planner/plans/",
+    "planner/query/",
+    "planner/regrasp/",
+    "planner/service/",
+}
 
 
 def _modules() -> dict[str, Path]:
@@ -109,3 +120,59 @@ def test_planning_core_does_not_import_front_ends():
     }
     assert upward <= KNOWN_UPWARD, f"new upward import(s): {sorted(upward - KNOWN_UPWARD)}"
     assert KNOWN_UPWARD <= upward, f"mended, shrink KNOWN_UPWARD: {sorted(KNOWN_UPWARD - upward)}"
+
+
+def _imports_in_functions(source: str, name: str = "<source>"):
+    """(line, top-level module; "." for a relative one) of each import inside a function."""
+    tree = ast.parse(source, name)
+    for fn in ast.walk(tree):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Import):
+                    yield node.lineno, node.names[0].name.split(".")[0]
+                elif isinstance(node, ast.ImportFrom):
+                    yield node.lineno, "." if node.level else (node.module or "").split(".")[0]
+
+
+def _has_reason(lines: list[str], lineno: int) -> bool:
+    """A comment on the import's line, or on the line above the block of imports it
+    stands in (so one comment may explain a few imports of one library)."""
+    i = lineno - 1
+    if "#" in lines[i]:
+        return True
+    while i > 0 and lines[i - 1].strip().startswith(("import ", "from ")):
+        i -= 1
+        if "#" in lines[i]:
+            return True
+    return i > 0 and "#" in lines[i - 1]
+
+
+def test_every_import_inside_a_function_says_why():
+    """graspdb/ and planner/: a function-level import of a project or third-party module
+    (standard library ones are free) is kept only for an optional or heavy dependency,
+    with the reason in a comment; any other belongs at the top of its module (#22)."""
+    bare = []
+    for pkg in ("graspdb", "planner"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if any(rel.startswith(d) for d in HOUSE_B_HOISTS):
+                continue
+            source = path.read_text()
+            lines = source.splitlines()
+            for lineno, top in _imports_in_functions(source, rel):
+                if top in sys.stdlib_module_names or top == "__future__":
+                    continue
+                if not _has_reason(lines, lineno):
+                    bare.append(f"{rel}:{lineno}: {lines[lineno - 1].strip()}")
+    assert not bare, (
+        "imports inside functions without a comment saying why (hoist them to the module's "
+        "top, or say which optional/heavy dependency they defer):\n  " + "\n  ".join(bare)
+    )
+
+
+def test_the_reason_check_reads_imports():
+    """The check above sees a bare import inside a function, and its comment."""
+    src = "def f():\n    import numpy\n\n\ndef g():\n    # heavy\n    import scipy\n"
+    lines = src.splitlines()
+    assert list(_imports_in_functions(src)) == [(2, "numpy"), (7, "scipy")]
+    assert not _has_reason(lines, 2) and _has_reason(lines, 7)

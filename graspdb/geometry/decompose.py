@@ -68,6 +68,7 @@ class Decomposition:
 
 
 def _manifold(mesh: trimesh.Trimesh):
+    # optional-heavy: manifold3d only for the exact pieces of a polyhedral part
     import manifold3d as m3d
 
     return m3d.Manifold(
@@ -426,6 +427,7 @@ def decompose(
 
 
 def _coacd(mesh: trimesh.Trimesh, seed: int, threshold: float) -> Decomposition:
+    # heavy: coacd (its native library) only when a part needs an approximate split
     import coacd
 
     coacd.set_log_level("error")

@@ -171,6 +171,7 @@ def _pad(links, k: int, other: int, closing: np.ndarray, q_mid: float) -> tuple[
 
 def _check_with_pinocchio(g: LinkageGripper, urdf_path: Path, hand_link: str) -> None:
     """The record's chains against pinocchio (mimic joints on) at a few joint values."""
+    # heavy: pinocchio only for the one cross-check when a linkage gripper is read
     import pinocchio as pin
 
     model = pin.buildModelFromUrdf(str(urdf_path), mimic=True)

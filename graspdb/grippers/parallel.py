@@ -246,6 +246,7 @@ def parallel_from_urdf(
         finger geometry and the box with the highest z is the pad.
     The jaw range is twice the finger joint limits. Raises BuildError on anything else.
     """
+    # trimesh-heavy: only when a gripper is read from its URDF, never on the online path
     import trimesh
 
     urdf_path = Path(urdf_path)

@@ -101,6 +101,7 @@ def origin_matrix(el) -> np.ndarray:
 def collision_meshes(link: ET.Element, share: Path, urdf_dir: Path) -> list[np.ndarray]:
     """Vertices (k, 3) [m] of each collision mesh of a link, in the link frame (scale and
     origin applied). Empty meshes are skipped; a collision that is not a mesh raises."""
+    # trimesh-heavy: only when a gripper is read from its URDF, never on the online path
     import trimesh
 
     out = []
@@ -120,6 +121,7 @@ def collision_meshes(link: ET.Element, share: Path, urdf_dir: Path) -> list[np.n
 
 def hull_vertices(points: np.ndarray) -> np.ndarray:
     """Vertices (k, 3) of the convex hull of ``points (n, 3)``, in qhull's order."""
+    # trimesh-heavy: only when a gripper is read from its URDF, never on the online path
     import trimesh
 
     return np.asarray(trimesh.convex.convex_hull(points).vertices, dtype=np.float64)

@@ -345,6 +345,7 @@ def combine_shells(shells: list[tuple[np.ndarray, np.ndarray]], where: str):
         return solids[0][0], solids[0][1], ops
     if not solids:
         raise MeshError(f"{where}: the mesh is degenerate (only cavities, no solid)")
+    # optional-heavy: manifold3d only when a mesh's solids must be merged
     import manifold3d as m3
 
     def manifold(sv, sf):

@@ -18,6 +18,8 @@ import trimesh
 
 from graspdb import tolerances as tol
 from graspdb.errors import MeshError
+from graspdb.geometry.decompose import decompose
+from graspdb.geometry.piece_error import piece_error
 from graspdb.parts.inputs import read_capped
 from graspdb.parts.mesh_header import check_declared_size
 from graspdb.parts.repair import RepairReport, repair_mesh
@@ -213,8 +215,6 @@ def decomposition(part: Part, seed: int = 0, threshold: float = tol.COACD_THRESH
     """The part's convex pieces and how far they depart from its mesh
     (:class:`graspdb.geometry.decompose.Decomposition`: exact pieces for a polyhedral part, coacd
     with a measured threshold otherwise)."""
-    from graspdb.geometry.decompose import decompose
-
     return decompose(part.mesh, seed=seed, threshold=threshold)
 
 
@@ -228,6 +228,4 @@ def convex_pieces(
 
 def pieces_excess(part: Part, pieces: list[tuple[np.ndarray, np.ndarray]]) -> float:
     """Largest distance [m] by which the convex pieces stick out of the part's mesh."""
-    from graspdb.geometry.decompose import piece_error
-
     return piece_error(part.mesh, pieces)[0]

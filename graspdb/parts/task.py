@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import PoseError, TaskError
+from graspdb.geometry.support import resting_error as _resting
 from graspdb.parts.inputs import read_capped
 from graspdb.parts.screw import Screw, parse_screw
 from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_BYTES, TASK_MAX_PARTS
@@ -81,6 +82,7 @@ def parse_pose(spec, where: str) -> np.ndarray:
 
 def pose_spec(T: np.ndarray) -> dict:
     """A (4, 4) pose as the task format's ``{xyz, quat}``."""
+    # scipy-heavy: only when a pose is written out; the planner's online path loads no scipy
     from scipy.spatial.transform import Rotation
 
     x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
@@ -360,6 +362,4 @@ def resting_error(
     vertices : (n, 3) part frame;  com : (3,) part frame;  pose : (4, 4) world.
     The rule is the plan checker's (see :func:`graspdb.geometry.support.resting_error`).
     """
-    from graspdb.geometry.support import resting_error as _resting
-
     return _resting(vertices, com, pose, table.height, table.lo, table.hi)

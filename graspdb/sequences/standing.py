@@ -37,6 +37,7 @@ from graspdb.transforms import Piece, transform_points
 
 def _equations(pieces: Sequence[Piece], pose: np.ndarray, lo, hi) -> list[np.ndarray]:
     """Hull equations of the pieces at ``pose`` whose xy box meets [lo, hi]."""
+    # scipy-heavy: only for the build's standing checks; the online path loads no scipy
     from scipy.spatial import ConvexHull, QhullError
 
     out = []

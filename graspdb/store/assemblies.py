@@ -10,6 +10,7 @@ import numpy as np
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
+from graspdb.errors import BuildError
 from graspdb.store import models as m
 from graspdb.store import reads
 from graspdb.store.arrays import pack, pack_positions
@@ -83,8 +84,6 @@ def write_assembly(session: Session, rows: AssemblyRows) -> int:
 
     The candidates' grasp positions index the grasps of ``rows.gripper_digest``'s sets.
     """
-    from graspdb.errors import BuildError
-
     old = session.scalar(select(m.Assembly.id).where(m.Assembly.key == rows.key))
     if old is not None:
         session.execute(delete(m.Assembly).where(m.Assembly.id == old))

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from graspdb.errors import SchemaError
+from graspdb.store.db import known_revisions
 
 MAX_LISTED = 20  # problems listed per check (the count is always exact)
 
@@ -89,8 +90,6 @@ def _sqlite_checks(con: sqlite3.Connection, report: CheckReport) -> None:
 
 
 def _revision(con: sqlite3.Connection, report: CheckReport) -> None:
-    from graspdb.store.db import known_revisions
-
     known, head = known_revisions()
     report.head = head
     tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}

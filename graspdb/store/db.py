@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote
 
+import migrations  # the Alembic scripts' folder (an empty package: no Alembic loaded)
 from graspdb import tolerances as tol
 from graspdb.errors import DatabaseLockedError, SchemaError
 
@@ -122,9 +123,8 @@ def _first_line(exc: Exception) -> str:
 
 
 def _alembic_config(engine: Engine):
+    # Alembic is heavy (0.15-0.4 s): imported only to migrate (migrations imports it)
     from alembic.config import Config
-
-    import migrations
 
     cfg = Config()
     options = {
@@ -148,8 +148,6 @@ def _revisions() -> tuple[tuple[str, ...], str]:
     Read as text (not through Alembic, whose import costs a planning query 0.15-0.4 s);
     ``tests/test_migrations.py`` checks that this agrees with Alembic.
     """
-    import migrations
-
     parent: dict[str, str | None] = {}
     for path in sorted((Path(migrations.__file__).parent / "versions").glob("*.py")):
         found = {m[0]: (m[1] or m[2] or None) for m in _REVISION.findall(path.read_text())}
@@ -207,6 +205,7 @@ def revision_of(conn, name) -> str | None:
 
 def upgrade(engine: Engine) -> tuple[str | None, str]:
     """Migrate the database to the head revision. Returns (from revision, to revision)."""
+    # Alembic is heavy (0.15-0.4 s): imported only to migrate
     from alembic import command
 
     before = current_revision(engine)

@@ -18,6 +18,7 @@ import numpy as np
 from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
+from graspdb.errors import BuildError
 from graspdb.store import models as m
 from graspdb.store import reads
 from graspdb.store.arrays import pack
@@ -59,8 +60,6 @@ def write_part(session: Session, rows: PartRows) -> int:
         )
     )
     if other is not None:
-        from graspdb.errors import BuildError
-
         raise BuildError(
             f"{rows.source_name}: the same geometry is already stored as part {other!r}; "
             f"use that name or remove it first"

@@ -2,13 +2,27 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from graspdb.errors import NotFoundError, choices
+from graspdb.parts.task import load_task
+from graspdb.sequences.assembled import canonical_order, content_key
+from graspdb.sequences.standing import fill, members
 from graspdb.store import (
     Database,
+    disassemblies_by_content,
+    get_assembly,
     get_grasp_set,
     get_part,
+    list_assemblies,
+    list_disassemblies,
     list_parts,
+    part_by_file,
+    part_by_geometry,
+    read_candidates,
+    read_disassembly,
     read_grasps,
     read_pieces,
     read_placements,
@@ -108,9 +122,6 @@ def _placement(placements, grasps, k: int) -> dict:
 def pair_detail(db: Database, key: str, gripper: str | None = None) -> dict:
     """A stored pair ``'A+B'``: its candidates (accepted and rejected, with reasons) for
     ``gripper`` (a name; None: the first stored)."""
-    from graspdb.errors import NotFoundError
-    from graspdb.store import get_assembly, read_candidates
-
     a, sep, b = key.partition("+")
     if not sep or not a or not b:
         raise NotFoundError(f"a pair is named 'PART_A+PART_B', got {key!r}")
@@ -151,8 +162,6 @@ def pair_detail(db: Database, key: str, gripper: str | None = None) -> dict:
 
 
 def pairs_summary(db: Database) -> list[dict]:
-    from graspdb.store import list_assemblies
-
     with db.session() as s:
         return [
             dict(
@@ -171,8 +180,6 @@ def pairs_summary(db: Database) -> list[dict]:
 
 def disassemblies_summary(db: Database) -> list[dict]:
     """One dict per stored disassembly: its parts, counts, whether a sequence exists."""
-    from graspdb.store import list_disassemblies
-
     with db.session() as s:
         recs = list_disassemblies(s)
     return [
@@ -191,11 +198,8 @@ def disassemblies_summary(db: Database) -> list[dict]:
 
 def _task_labels(db: Database, path: str):
     """(content key, labels by canonical index) of a task file's assembly."""
-    from graspdb.errors import NotFoundError
+    # trimesh-heavy (the mesh reader): only to find a task file's parts by their meshes
     from graspdb.parts.part import file_sha256, load_part
-    from graspdb.parts.task import load_task
-    from graspdb.sequences.assembled import canonical_order, content_key
-    from graspdb.store import part_by_file, part_by_geometry
 
     task = load_task(path)
     shas = []
@@ -226,12 +230,6 @@ def disassembly_detail(db: Database, key: str, gripper: str | None = None) -> di
 
     Long on purpose: one document, its sections built in the order they are shown;
     the rows of each come from the store's records as they are."""
-    from pathlib import Path
-
-    from graspdb.errors import NotFoundError, choices
-    from graspdb.sequences.standing import fill, members
-    from graspdb.store import disassemblies_by_content, list_disassemblies, read_disassembly
-
     labels = None
     with db.session() as s:
         if key.endswith(".toml") and Path(key).is_file():

@@ -37,7 +37,7 @@ def grown_pieces(
 
 
 def _signed(mesh, points: np.ndarray) -> np.ndarray:
-    import trimesh
+    import trimesh  # as above: scene build only
 
     return trimesh.proximity.signed_distance(mesh, points)
 

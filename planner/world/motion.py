@@ -20,6 +20,7 @@ import math
 import time
 
 import numpy as np
+import pinocchio as pin
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
@@ -298,8 +299,6 @@ def plan_joint_path(
 
 
 def _slerp(R0: np.ndarray, R1: np.ndarray, s: float) -> np.ndarray:
-    import pinocchio as pin
-
     return R0 @ pin.exp3(s * pin.log3(R0.T @ R1))
 
 
@@ -400,8 +399,6 @@ def straight(
 
 
 def _rot_log(R: np.ndarray) -> np.ndarray:
-    import pinocchio as pin
-
     return pin.log3(R)
 
 
