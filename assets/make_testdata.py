@@ -14,6 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.robot.build import build_for_task
 
@@ -29,7 +30,7 @@ def make_testdata(out: str | Path) -> Path:
         Path(f"{out}{suffix}").unlink(missing_ok=True)
     with Database(out, create=True) as db:
         for name in TASK_FILES:
-            build_for_task(db, TASKS / name)
+            build_for_task(db, load_task(TASKS / name))
         # Fold the WAL into the file so the committed database is one self-contained file.
         with db.engine.connect() as conn:
             conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")

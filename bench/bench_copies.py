@@ -29,6 +29,7 @@ from pathlib import Path
 
 from graspdb.build.builder import build_tasks
 from graspdb.errors import GraspdbError
+from graspdb.grippers.gripper import panda_hand
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.assembly.search import plan_task
@@ -112,7 +113,7 @@ def run_task(db: Database, path: Path) -> dict:
     row: dict = dict(task=path.stem)
     t = time.perf_counter()
     try:
-        build_tasks(db, [path])
+        build_tasks(db, [load_task(path)], gripper=panda_hand())
     except GraspdbError as exc:
         return dict(row, result="refused", why=str(exc)[:300])
     row["build_s"] = round(time.perf_counter() - t, 2)

@@ -22,10 +22,10 @@ import time
 from pathlib import Path
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
-from graspdb.build.builder import build_task
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
+from planner.robot.build import build_for_task
 
 CHECK = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check-plan"
 
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, all_times, causes = [], [], {}
     with Database(tmp / "db.sqlite", create=True) as db:
         for name in PAIRS:
-            build_task(db, TASKS / f"{name}.toml")
+            build_for_task(db, load_task(TASKS / f"{name}.toml"))
         for name in PAIRS:
             plan_task(db, load_task(TASKS / f"{name}.toml"), Options(seed=args.seed))  # warm
             times, inf_times = [], []

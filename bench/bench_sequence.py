@@ -40,6 +40,7 @@ from graspdb.sequences.standing import members
 from graspdb.store import CandidateStatus, Database
 from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
+from planner.robot.build import task_gripper
 
 ROOT = Path(__file__).resolve().parents[1]
 RANDOM_CAP = 20000  # removal checks at most per random run
@@ -157,8 +158,9 @@ def main(argv: list[str] | None = None) -> None:
         warm = False
         for label, path in cases:
             task = load_task(path)
-            rep = build_sequence_task(db, task)  # parts first; then time the graph alone
-            rep = build_sequence_task(db, task, force=True)
+            hand = task_gripper(task)  # the task's robot's gripper (its data names it)
+            rep = build_sequence_task(db, task, gripper=hand)  # parts first; then the graph alone
+            rep = build_sequence_task(db, task, gripper=hand, force=True)
             parts, poses = stored_parts(db, task)
             order = canonical_order([p.record.geometry_sha256 for p in parts], poses)
             parts, poses = [parts[i] for i in order], [poses[i] for i in order]

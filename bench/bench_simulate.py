@@ -54,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         tasks = []
         for name in (*(() if args.skip_nparts else NPARTS), *PAIRS, *GEN3):
             task_path = TASKS / f"{name}.toml"
-            build_for_task(db, task_path)
             tasks.append((name, load_task(task_path)))
+            build_for_task(db, tasks[-1][1])
         per = max(1, -(-args.random // len(PAIRS))) if args.random else 0
         n_random = 0
         for name in PAIRS:

@@ -324,6 +324,7 @@ def build_cmd(
     from graspdb.build.partrows import BuildParams
     from graspdb.build.partsource import load_parts, stored_parts
     from graspdb.grippers.gripper import DEFAULT_GRIPPER, load_gripper
+    from graspdb.parts.task import load_task
     from graspdb.store import Database
     from planner.robot.build import build_for_tasks
 
@@ -352,6 +353,7 @@ def build_cmd(
     out = _Output(as_json)
     # Inputs are read and validated first, then the cluster is reached: a bad input or an
     # unreachable scheduler leaves the database as it was.
+    read = [load_task(t) for t in tasks]
     hand = None if tasks else load_gripper(gripper or DEFAULT_GRIPPER)
     if meshes:
         names_ = list(names) if names else None
@@ -368,7 +370,7 @@ def build_cmd(
                 if tasks:
                     build_for_tasks(
                         database,
-                        list(tasks),
+                        read,
                         params,
                         gripper=gripper,
                         force=force,

@@ -117,16 +117,16 @@ def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
     from graspdb.store import Database
     from graspdb.store.report import pair_detail, part_detail
 
-    if _is_assembly(key):
+    task = _assembly_task(key)
+    if task is not None or key.count("+") >= 2:  # a disassembly graph is asked for
         from graspdb.store.report import disassembly_detail
 
-        if gripper is None and key.endswith(".toml"):
-            from graspdb.parts.task import load_task
+        if gripper is None and task is not None:
             from planner.robot.build import task_gripper
 
-            gripper = task_gripper(load_task(key)).name
+            gripper = task_gripper(task).name
         with Database(db) as database:
-            d = disassembly_detail(database, key, gripper)
+            d = disassembly_detail(database, task or key, gripper)
         echo_json(d) if as_json else click.echo(disassembly_text(d))
         return
     if "+" in key:
@@ -222,20 +222,22 @@ def show_cmd(key, db, as_json, include_all, render_path, gripper) -> None:
         )
 
 
-def _is_assembly(key: str) -> bool:
-    """A disassembly graph is asked for: a graspdb-task/2 file, or three or more parts."""
+def _assembly_task(key: str):
+    """The graspdb-task/2 task ``key`` names (read once, here), or None for a key that is
+    no task file; a graspdb-task/1 file is a usage error."""
     from pathlib import Path
 
-    if key.endswith(".toml") and Path(key).is_file():
-        from graspdb.parts.task import load_task
+    if not (key.endswith(".toml") and Path(key).is_file()):
+        return None
+    from graspdb.parts.task import load_task
 
-        if load_task(key).multi:
-            return True
+    task = load_task(key)
+    if not task.multi:
         raise click.UsageError(
             f"{key} is a graspdb-task/1 task: show its pair as PART_A+PART_B (graspdb parts "
             "lists them)"
         )
-    return key.count("+") >= 2
+    return task
 
 
 def disassembly_text(d: dict) -> str:

@@ -59,14 +59,15 @@ def assembly_db_path(tmp_path_factory):
     """A copy of the committed test database with the bundled multi-part assemblies
     built (their parts and disassembly graphs), once per test session; copy it before
     writing to it (``assembly_db``)."""
-    from graspdb.build.builder import build_task
+    from graspdb.parts.task import load_task
     from graspdb.store import Database
+    from planner.robot.build import build_for_task
 
     path = tmp_path_factory.mktemp("assemblies") / "assemblies.sqlite"
     shutil.copy(TEST_DB, path)
     with Database(path) as db:
         for name in ASSEMBLY_TASKS:
-            build_task(db, TASKS / f"{name}.toml")
+            build_for_task(db, load_task(TASKS / f"{name}.toml"))
         with db.engine.connect() as conn:
             conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
     return path

@@ -14,7 +14,6 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import _box, _mesh
 from cli.main import cli
-from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
 from graspdb.offers.placements import stable_placements
 from graspdb.pairs.assembly import check_supported
@@ -22,6 +21,7 @@ from graspdb.parts.part import decomposition, load_part
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part
 from planner.assembly.search import plan_task
+from planner.robot.build import build_for_task
 from tests.conftest import db_content, run_check_plan
 from tests.test_exact_contact import pin, socket
 
@@ -92,7 +92,7 @@ def test_a_pin_on_the_floor_of_a_curved_blind_bore_plans_and_passes_the_checker(
     task = tmp_path / "blind.toml"
     task.write_text(TASK.format(a="socket.stl", b="pin.stl", z=0.005))  # on the bore's floor
     with Database(tmp_path / "blind.sqlite", create=True) as d:
-        build_task(d, task)
+        build_for_task(d, load_task(task))
         with d.session() as s:
             rec = get_part(s, "socket")
         plan = plan_task(d, load_task(task))

@@ -369,15 +369,20 @@ def test_build_gripper_options_bad_input(tmp_path):
     assert "'gen3_robotiq_2f85'" in res.output and "'panda'" in res.output
 
 
-def test_build_task_without_a_gripper_is_the_pandas_only(tmp_path):
-    """graspdb.build.builder.build_task knows grippers, not robots: without one it builds a task
-    of the default robot (the Panda) for the Franka Hand, and refuses another robot's."""
+def test_the_builder_takes_its_gripper_from_the_robots_data(tmp_path):
+    """graspdb.build.builder.build_task knows grippers, not robots: it takes the gripper it
+    builds for (and a task already read); the robot's data file names a task's gripper
+    (planner.robot.build.task_gripper), and build_for_task builds for that one."""
     from graspdb.build.builder import build_task
-    from graspdb.errors import BuildError
+    from graspdb.parts.task import load_task
+    from planner.robot.build import build_for_task, task_gripper
     from tests.conftest import TASKS
 
+    paper, gen3 = load_task(TASKS / "paper.toml"), load_task(TASKS / "paper_gen3.toml")
+    assert task_gripper(paper).name == "panda_hand"
+    assert task_gripper(gen3).name == "robotiq_2f85"
     with Database(tmp_path / "t.sqlite", create=True) as db:
-        rep = build_task(db, TASKS / "paper.toml")
+        with pytest.raises(TypeError, match="gripper"):
+            build_task(db, paper)  # no default robot -> gripper pairing in graspdb
+        rep = build_for_task(db, paper)
         assert {r.gripper for r in rep.parts} == {"panda_hand"}
-        with pytest.raises(BuildError, match="'gen3_robotiq_2f85'.*build_for_task"):
-            build_task(db, TASKS / "paper_gen3.toml")

@@ -20,6 +20,7 @@ import pytest
 from graspdb.build.builder import Status, build, build_tasks
 from graspdb.build.catalogue import load_catalogue
 from graspdb.build.partrows import BuildParams
+from graspdb.grippers.gripper import panda_hand
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner.assembly.search import plan_task
@@ -77,7 +78,7 @@ def built(tmp_path_factory):
     tasks = _tasks(tmp)
     path = tmp / "copies.sqlite"
     with Database(path, create=True) as db:
-        summary = build_tasks(db, list(tasks.values()))
+        summary = build_tasks(db, [load_task(t) for t in tasks.values()], gripper=panda_hand())
     return tasks, path, summary
 
 
@@ -119,7 +120,7 @@ def test_each_shape_and_its_grasps_are_stored_once(built):
     ]
     # a second build computes nothing
     with Database(path) as db:
-        again = build_tasks(db, list(tasks.values()))
+        again = build_tasks(db, [load_task(t) for t in tasks.values()], gripper=panda_hand())
     assert {r.status for r in again.reports} == {Status.UNCHANGED}
     assert {d.status for d in again.disassemblies} == {"unchanged"}
 
@@ -188,7 +189,7 @@ def test_two_files_of_one_shape_are_two_copies(built, tmp_path, check_plan):
     task.write_text(head + "[parts.upper]" + tail.replace(str(ell), str(other), 1))
     before = contents(db_path)
     with Database(db_path) as db:
-        summary = build_tasks(db, [task])
+        summary = build_tasks(db, [load_task(task)], gripper=panda_hand())
         assert {r.status for r in summary.reports} == {Status.UNCHANGED}
         assert [r.label for r in summary.pairs] == ["ell+ell"]
         plan = plan_task(db, load_task(task), Options(seed=0))

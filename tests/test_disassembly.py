@@ -328,12 +328,13 @@ def test_graphs_are_per_gripper_and_go_with_the_grasps_they_use(assembly_db):
     """A graph uses one gripper's grasps (by index in its set): rebuilding a part's grasps
     for that gripper removes the graphs built on them (the other gripper's pair stays);
     the task's next build makes the graph again, under the key the planner looks up."""
-    from graspdb.build.builder import build_parts, build_task
+    from graspdb.build.builder import build_parts
     from graspdb.build.partrows import BuildParams
     from graspdb.build.partsource import stored_parts
     from graspdb.parts.task import load_task
     from graspdb.store import list_assemblies, list_disassemblies
     from planner.query.sequence_problem import load_sequence_problem
+    from planner.robot.build import build_for_task
 
     task = load_task(TASKS / "stack.toml")
     db = assembly_db
@@ -352,6 +353,6 @@ def test_graphs_are_per_gripper_and_go_with_the_grasps_they_use(assembly_db):
     assert set(before) - after == {k for k in before if "block" in k}
     with pytest.raises(NotFoundError, match="disassembly graph"):
         load_sequence_problem(db, task)
-    rep = build_task(db, task, BuildParams(n_samples=300))
+    rep = build_for_task(db, task, BuildParams(n_samples=300))
     assert rep.disassembly.status == "built" and rep.disassembly.gripper == "panda_hand"
     assert load_sequence_problem(db, task).record.key != before[("block", "block", "block")]

@@ -191,14 +191,14 @@ at = [0.5, 0.0]
 def test_a_pin_lying_on_the_table_is_picked_and_the_plan_is_valid(tmp_db, tmp_path, check_plan):
     """A 6 mm pin lying on the table, put down lying on a block: its only grasps are
     fingertip pinches (the pads' centres put the hand in the table); found, and valid."""
-    from graspdb.build.builder import build_task
     from graspdb.parts.task import load_task
     from planner.assembly.search import Options, plan_task
+    from planner.robot.build import build_for_task
 
     trimesh.creation.cylinder(radius=0.003, height=0.04, sections=48).export(tmp_path / "pin.stl")
     trimesh.creation.box((0.06, 0.05, 0.04)).export(tmp_path / "base.stl")
     (tmp_path / "pin.toml").write_text(PIN_TASK)
-    build_task(tmp_db, tmp_path / "pin.toml")
+    build_for_task(tmp_db, load_task(tmp_path / "pin.toml"))
     plan = plan_task(tmp_db, load_task(tmp_path / "pin.toml"), Options(seed=1))
     assert plan["status"] == "found", plan["search"]
     rep = check_plan(plan)

@@ -17,7 +17,6 @@ import pytest
 import trimesh
 
 from graspdb import tolerances as tol
-from graspdb.build.builder import build_task
 from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import CandidateStatus, Database
 from graspdb.transforms import rot_z, translation
@@ -28,6 +27,7 @@ from planner.assembly.sequence_plan import plan_sequence_task
 from planner.plans.plan import summary
 from planner.query.context import Options
 from planner.query.problem import load_problem
+from planner.robot.build import build_for_task
 from tests.conftest import TASKS
 
 pytestmark = pytest.mark.slow  # real builds and plans
@@ -110,7 +110,7 @@ def kit(tmp_path_factory):
     tasks["pins"] = load_task(d / "pins.toml").raw
     db = Database(d / "db.sqlite", create=True)
     for name in ("socket", "plate", "pins"):
-        build_task(db, d / f"{name}.toml")
+        build_for_task(db, load_task(d / f"{name}.toml"))
     yield db, tasks, d
     db.close()
 

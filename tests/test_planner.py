@@ -310,7 +310,7 @@ def test_rebuilt_parts_are_not_served_from_a_stale_cache(tmp_path):
     task = load_task(TASKS / "paper.toml")
     with Database(db_path) as db:
         first = plan_task(db, task, Options(seed=0))
-        build_task(db, TASKS / "paper.toml", BuildParams(seed=5), gripper=panda_hand(), force=True)
+        build_task(db, task, BuildParams(seed=5), gripper=panda_hand(), force=True)
         second = plan_task(db, task, Options(seed=0))
     assert first["status"] == second["status"] == "found"
     g1 = [s["ee_in_part"] for s in first["steps"] if s["type"] == "grasp"]

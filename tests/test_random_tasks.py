@@ -10,10 +10,10 @@ import shutil
 import pytest
 
 from assets.random_tasks import PAIRS, TASKS, random_tasks
-from graspdb.build.builder import build_task
-from graspdb.parts.task import parse_task, resting_error
+from graspdb.parts.task import load_task, parse_task, resting_error
 from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
+from planner.robot.build import build_for_task
 from tests.conftest import TEST_DB, run_check_plan
 
 pytestmark = pytest.mark.slow  # plans random tasks, each checked by check-plan
@@ -25,7 +25,7 @@ def db(tmp_path_factory):
     shutil.copy(TEST_DB, path)
     database = Database(path)
     for name in PAIRS:
-        build_task(database, TASKS / f"{name}.toml")  # the committed ones: unchanged
+        build_for_task(database, load_task(TASKS / f"{name}.toml"))  # the committed ones: unchanged
     yield database
     database.close()
 

@@ -13,11 +13,11 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import bore_block, make_parts, round_peg
 from cli.main import cli
-from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part, read_grasps
 from planner.assembly.search import Options, plan_task
+from planner.robot.build import build_for_task
 from tests.conftest import TASKS, TEST_DB, db_content, run_check_plan
 
 pytestmark = pytest.mark.slow  # real builds and plans
@@ -32,7 +32,7 @@ def db(tmp_path_factory):
     shutil.copy(TEST_DB, path)
     database = Database(path)
     for name in BUNDLED:
-        build_task(database, TASKS / f"{name}.toml")
+        build_for_task(database, load_task(TASKS / f"{name}.toml"))
     yield database
     database.close()
 
@@ -152,7 +152,7 @@ def test_round_peg_in_a_48_sided_blind_bore(tmp_path, clearance):
     pieces (no error) let the peg slide in."""
     task = _bore_task(tmp_path, clearance)
     with Database(tmp_path / "fit.sqlite", create=True) as d:
-        build_task(d, task)
+        build_for_task(d, load_task(task))
         with d.session() as s:
             rec = get_part(s, "bore")
         assert rec.pieces_method == "exact" and rec.pieces_excess < 1e-5
@@ -170,7 +170,7 @@ def test_a_peg_larger_than_its_bore_is_refused_with_the_depth(tmp_path):
     assert res.output.count("\n") == 1 and "interpenetrate by 0.20 mm" in res.output
     assert db_content(path) == before
     with Database(path) as d, pytest.raises(BuildError, match=r"0\.20 mm"):
-        build_task(d, task)
+        build_for_task(d, load_task(task))
 
 
 def test_a_relative_pose_gravity_cannot_hold_is_refused(tmp_path):

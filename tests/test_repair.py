@@ -319,7 +319,7 @@ def test_cereal_task_repaired_box_into_our_holder(tmp_path):
     from tests.conftest import CHECK_PLAN, TASKS
 
     with Database(tmp_path / "c.sqlite", create=True) as db:
-        rep = build_for_task(db, TASKS / "cereal.toml")
+        rep = build_for_task(db, load_task(TASKS / "cereal.toml"))
         assert rep.pair.accepted >= 1
         cereal = next(r for r in rep.parts if r.name == "cereal")
         assert cereal.repair.open_edges == 3 and cereal.repair.hausdorff < 1e-6

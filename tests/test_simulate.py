@@ -168,8 +168,8 @@ def test_bundled_and_random_tasks_work_in_simulation(paper, tmp_path, check_plan
             data = random_tasks(db, "paper", 1, 0)[0]
             task = parse_task(data, TASKS, "paper_random")
         else:
-            build_for_task(db, TASKS / f"{name}.toml")
             task = load_task(TASKS / f"{name}.toml")
+            build_for_task(db, task)
         doc = _plan_checked(db, task, check_plan)
         r = simulate_plan(doc, db, where=name)
     assert r.failure is None, r.failure.text(r.steps)
@@ -297,7 +297,7 @@ def test_an_insertion_at_zero_clearance_jams(paper, tmp_path, check_plan):
         "[assembly]\nrelative = { xyz = [0, 0, 0], rpy = [0, 0, 0] }\nat = [0.5, 0.0]\n"
     )
     with Database(db_path) as db:
-        build_for_task(db, task)
+        build_for_task(db, load_task(task))
         doc = plan_task(db, load_task(task), Options(seed=0))
         assert doc["status"] == "found"
         rep = check_plan(doc)

@@ -59,7 +59,7 @@ def plans(tmp_path_factory):
             ("infeasible", "unreachable.toml"),
             ("found_gen3", "paper_gen3.toml"),
         ):
-            build_for_task(db, TASKS / task)
+            build_for_task(db, load_task(TASKS / task))
             doc = plan_task(db, load_task(TASKS / task), Options(seed=0))
             assert doc["status"] == key.split("_")[0], doc["status"]
             out[key] = d / f"{key}.json"

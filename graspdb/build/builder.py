@@ -35,10 +35,10 @@ from graspdb.build.sequence_build import SequenceBuildReport, build_disassemblie
 from graspdb.build.taskbuild import task_request
 from graspdb.errors import BuildError
 from graspdb.geometry.decompose import Decomposition
-from graspdb.grippers.gripper import Gripper, panda_hand
+from graspdb.grippers.gripper import Gripper
 from graspdb.pairs.pairparams import AssemblyParams
 from graspdb.parts.part import Part
-from graspdb.parts.task import DEFAULT_ROBOT, Task, load_task
+from graspdb.parts.task import Task
 from graspdb.store import Database, get_part
 
 # ------------------------------------------------------------------ entry points
@@ -150,26 +150,12 @@ class TaskBuildReport:
     pair: PairReport
 
 
-def task_gripper_default(tasks: Sequence) -> Gripper:
-    """The gripper for tasks built without one: the Franka Hand, for tasks of the default
-    robot (the Panda) only; BuildError for another robot's task (this module does not know
-    robots: ``planner.robot.build.build_for_task`` finds a task's robot's gripper)."""
-    for task in tasks:
-        if task.robot_model != DEFAULT_ROBOT:
-            raise BuildError(
-                f"{task.source}: which gripper to build for? the task's robot is "
-                f"{task.robot_model!r} (graspdb build --task, planner.robot.build.build_for_task, "
-                "finds its gripper)"
-            )
-    return panda_hand()
-
-
 def build_tasks(
     db: Database,
-    tasks: Sequence,
+    tasks: Sequence[Task],
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
+    gripper: Gripper,
     force: bool = False,
     executor=None,
     progress: Progress | None = None,
@@ -181,16 +167,14 @@ def build_tasks(
     task's pair, or for a ``graspdb-task/2`` task its disassembly graph (built after the
     parts, ``summary.disassemblies``; on_report gets their DisassemblyReports too).
 
-    tasks : task files, or ``graspdb.parts.task.Task`` objects already read.
-    gripper : None: the Franka Hand, for tasks of the default robot (the Panda) only;
-        BuildError for another robot's task (``task_gripper_default``).
+    tasks : the tasks, read (``graspdb.parts.task.load_task``: the caller reads the files).
+    gripper : the gripper to build for (this module knows grippers, not robots: the robot's
+        data names its gripper, ``planner.robot.build.build_for_task``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
     Every relative pose is checked before anything is written
     (``graspdb.build.taskbuild.task_request``).
     """
-    read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
-    if gripper is None:
-        gripper = task_gripper_default(read)
+    read = list(tasks)
     pair_tasks = [t for t in read if not t.multi]
     parts, requests, pieces = task_request(
         db, pair_tasks, params, force=force, max_repair=max_repair, executor=executor,
@@ -224,10 +208,10 @@ def build_tasks(
 
 def build_task(
     db: Database,
-    task_path,
+    task: Task,
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
+    gripper: Gripper,
     force: bool = False,
     progress: Progress | None = None,
     on_report: Callable[[Report], None] | None = None,
@@ -241,14 +225,13 @@ def build_task(
     ``graspdb-task/2`` task its parts and its disassembly graph (a SequenceBuildReport,
     ``graspdb.build.sequence_build``).
 
-    gripper : None: the Franka Hand, for a task of the default robot (the Panda) only;
-        BuildError for another robot's task (this module does not know robots).
-    task_path : the task file, or a ``graspdb.parts.task.Task`` already read.
+    task : the task, read (``graspdb.parts.task.load_task``).
+    gripper : the gripper to build for (this module does not know robots).
     max_repair : [m] accepted repair distance for the task's meshes (``parts.load_part``).
     """
     summary = build_tasks(
         db,
-        [task_path],
+        [task],
         params,
         gripper=gripper,
         force=force,
@@ -264,15 +247,14 @@ def build_task(
 
 def build_sequence_task(
     db: Database,
-    task,
+    task: Task,
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
+    gripper: Gripper,
     **kwargs,
 ) -> SequenceBuildReport:
-    """Build the parts of a format-2 task and its disassembly graph for ``gripper``
-    (:func:`build_task`: None, the Franka Hand for the Panda's tasks)."""
-    task = task if isinstance(task, Task) else load_task(task)
+    """Build the parts of a format-2 task (read) and its disassembly graph for ``gripper``
+    (:func:`build_task`)."""
     if not task.multi:
         raise BuildError(f"{task.source}: not a graspdb-task/2 task")
     return build_task(db, task, params, gripper=gripper, **kwargs)

@@ -28,7 +28,7 @@ from graspdb.errors import NotFoundError
 from graspdb.geometry.decompose import Decomposition
 from graspdb.grippers.gripper import DEFAULT_GRIPPER, Gripper
 from graspdb.parts.part import Part, decomposition, load_part
-from graspdb.parts.task import Task, load_task
+from graspdb.parts.task import Task
 from graspdb.sequences.assembled import DisassemblyParams, check_assembly, content_key
 from graspdb.sequences.disassembly import disassembly_key, disassembly_rows
 from graspdb.sequences.removal import SeqPart
@@ -292,12 +292,11 @@ def _contacts(rows: DisassemblyRows, seq: Sequence[SeqPart], pair_notes) -> list
 
 
 def stored_parts(
-    db: Database, task, gripper: Gripper | str = DEFAULT_GRIPPER
+    db: Database, task: Task, gripper: Gripper | str = DEFAULT_GRIPPER
 ) -> tuple[list[SeqPart], list]:
     """The stored parts of a format-2 task as the builder sees them (found by the
     geometry of their meshes), with their grasps for ``gripper``, in the task's order,
     with their assembled poses."""
-    task = task if isinstance(task, Task) else load_task(task)
     out, cache = [], {}
     with db.session() as s:
         for tp in task.parts:

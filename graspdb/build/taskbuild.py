@@ -31,7 +31,7 @@ from graspdb.offers.placements import stable_placements
 from graspdb.pairs.assembly import check_supported
 from graspdb.pairs.pairparams import AssemblyParams
 from graspdb.parts.part import Part, decomposition, load_part
-from graspdb.parts.task import Task, load_task
+from graspdb.parts.task import Task
 from graspdb.store import Database, PartRows, part_by_geometry, read_pieces
 from graspdb.transforms import Piece, check_rigid
 
@@ -55,7 +55,7 @@ class _Shape:
 
 def task_request(
     db: Database,
-    tasks: Sequence[str | Path | Task],
+    tasks: Sequence[Task],
     params: BuildParams | None = None,
     *,
     force: bool = False,
@@ -65,7 +65,7 @@ def task_request(
 ) -> tuple[list[Part], list[PairRequest], dict[str, Decomposition]]:
     """What tasks need: (parts to build, pair requests, decompositions computed here).
 
-    tasks : task files or ``graspdb.parts.task.Task`` objects already read.
+    tasks : the tasks, read (``graspdb.parts.task.load_task``).
     The pieces depend on the part's parameters only (``partrows.part_key``), not on the
     gripper: stored ones are reused whatever gripper is built (unless ``force``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
@@ -79,7 +79,7 @@ def task_request(
     """
     params = params or BuildParams()
     executor = executor or SerialExecutor()
-    read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
+    read = list(tasks)
     meshes = list(dict.fromkeys(tp.mesh for task in read for tp in task.parts))
     # Loaded (and below, decomposed) at once on a pool; any error is raised by get(),
     # in the order a serial build meets it.

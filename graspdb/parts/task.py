@@ -30,7 +30,7 @@ from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_BYTES, TASK_MAX_PARTS
 from graspdb.transforms import quat_matrix, rpy_matrix
 
 TASK_FORMAT = "graspdb-task/1"
-DEFAULT_ROBOT = "panda"  # robot.model when a task does not say (its gripper: panda_hand)
+DEFAULT_ROBOT = "panda"  # robot.model when a task does not say (its data names its gripper)
 TASK_FORMAT_2 = "graspdb-task/2"
 TASK_FORMATS = (TASK_FORMAT, TASK_FORMAT_2)
 

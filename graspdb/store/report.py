@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from graspdb.errors import NotFoundError, choices
-from graspdb.parts.task import load_task
+from graspdb.parts.task import Task
 from graspdb.sequences.assembled import canonical_order, content_key
 from graspdb.sequences.standing import fill, members
 from graspdb.store import (
@@ -196,12 +194,11 @@ def disassemblies_summary(db: Database) -> list[dict]:
     ]
 
 
-def _task_labels(db: Database, path: str):
-    """(content key, labels by canonical index) of a task file's assembly."""
+def _task_labels(db: Database, task: Task):
+    """(content key, labels by canonical index) of a task's assembly."""
     # trimesh-heavy (the mesh reader): only to find a task file's parts by their meshes
     from graspdb.parts.part import file_sha256, load_part
 
-    task = load_task(path)
     shas = []
     with db.session() as s:
         for tp in task.parts:
@@ -213,7 +210,7 @@ def _task_labels(db: Database, path: str):
             if rec is None:
                 raise NotFoundError(
                     f"part {tp.name} ({tp.mesh.name}) is not in the database",
-                    command=["build", "--task", str(path)],
+                    command=["build", "--task", task.source],
                 )
             shas.append(rec.geometry_sha256)
     poses = [task.assembled[tp.name] for tp in task.parts]
@@ -222,9 +219,9 @@ def _task_labels(db: Database, path: str):
     return content_key(shas, poses, screws), [task.parts[i].name for i in order]
 
 
-def disassembly_detail(db: Database, key: str, gripper: str | None = None) -> dict:
-    """A stored disassembly graph, named by a task file (TASK.toml: its parts are named as
-    in the task) or by its parts' stored names joined by '+' in any order (then part i of
+def disassembly_detail(db: Database, key: str | Task, gripper: str | None = None) -> dict:
+    """A stored disassembly graph, named by its graspdb-task/2 task (read by the caller: its
+    parts are named as in the task) or by its parts' stored names joined by '+' in any order (then part i of
     the canonical order is 'name#i'), for ``gripper`` (a name or digest; None: the one
     built last): every stance, sub-assembly and removal, with the reasons.
 
@@ -232,10 +229,11 @@ def disassembly_detail(db: Database, key: str, gripper: str | None = None) -> di
     the rows of each come from the store's records as they are."""
     labels = None
     with db.session() as s:
-        if key.endswith(".toml") and Path(key).is_file():
+        if isinstance(key, Task):
             content, labels = _task_labels(db, key)
             recs = disassemblies_by_content(s, content)
-            what = f"the assembly of {key}"
+            what = f"the assembly of {key.source}"
+            key = key.source
         else:
             names = sorted(key.split("+"))
             recs = [

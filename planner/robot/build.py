@@ -7,11 +7,13 @@ task's parts, their grasps for the gripper of the task's robot, and their pair.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from graspdb.build.builder import BuildParams, TaskBuildReport, build_task, build_tasks
 from graspdb.build.buildreport import BuildSummary, raise_failed
 from graspdb.errors import BuildError, BuildFailed
 from graspdb.grippers.gripper import Gripper, load_gripper
-from graspdb.parts.task import Task, load_task
+from graspdb.parts.task import Task
 from graspdb.store import Database
 from planner.robot.robots import robot_spec
 
@@ -22,20 +24,20 @@ def task_gripper(task: Task) -> Gripper:
 
 
 def build_for_task(
-    db: Database, task_path, params: BuildParams | None = None, **kwargs
+    db: Database, task: Task, params: BuildParams | None = None, **kwargs
 ) -> TaskBuildReport:
     """``graspdb.build.builder.build_task`` for the gripper of the task's robot.
 
-    task_path : the task file or a Task; kwargs : those of build_task (force, progress,
-    on_report, max_repair). TaskError for an unknown robot model (with the known ones).
+    task : the task, read (``graspdb.parts.task.load_task``); kwargs : those of build_task
+    (force, progress, on_report, max_repair). TaskError for an unknown robot model (with
+    the known ones).
     """
-    task = task_path if isinstance(task_path, Task) else load_task(task_path)
     return build_task(db, task, params, gripper=task_gripper(task), **kwargs)
 
 
 def build_for_tasks(
     db: Database,
-    tasks,
+    tasks: Sequence[Task],
     params: BuildParams | None = None,
     *,
     gripper: str | None = None,
@@ -44,13 +46,13 @@ def build_for_tasks(
     """``graspdb.build.builder.build_tasks`` for each task's robot's gripper: one build per
     gripper, in the order the tasks first name it; the reports of all of them.
 
-    tasks : task files or Tasks; gripper : a gripper name every task's robot must use
+    tasks : the tasks, read; gripper : a gripper name every task's robot must use
     (BuildError naming the one it uses otherwise); kwargs : those of build_tasks (force,
-    executor, progress, on_plan, on_report, max_repair). Every task is read and its robot
-    checked before anything is built. Raises BuildFailed, after every build has run,
+    executor, progress, on_plan, on_report, max_repair). Every task's robot is checked
+    before anything is built. Raises BuildFailed, after every build has run,
     when some items failed (its summary holds every build's reports).
     """
-    read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
+    read = list(tasks)
     groups: dict[str, tuple[Gripper, list[Task]]] = {}
     for task in read:
         g = task_gripper(task)
