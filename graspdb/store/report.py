@@ -221,9 +221,10 @@ def _task_labels(db: Database, task: Task):
 
 def disassembly_detail(db: Database, key: str | Task, gripper: str | None = None) -> dict:
     """A stored disassembly graph, named by its graspdb-task/2 task (read by the caller: its
-    parts are named as in the task) or by its parts' stored names joined by '+' in any order (then part i of
-    the canonical order is 'name#i'), for ``gripper`` (a name or digest; None: the one
-    built last): every stance, sub-assembly and removal, with the reasons.
+    parts are named as in the task) or by its parts' stored names joined by '+' in any
+    order (then part i of the canonical order is 'name#i'), for ``gripper`` (a name or
+    digest; None: the one built last): every stance, sub-assembly and removal, with the
+    reasons.
 
     Long on purpose: one document, its sections built in the order they are shown;
     the rows of each come from the store's records as they are."""
