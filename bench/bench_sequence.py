@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from graspdb.build.sequence_build import build_sequence_task, stored_parts
+from graspdb.build.builder import build_sequence_task
+from graspdb.build.sequence_build import stored_parts
 from graspdb.grippers.gripper import panda_hand
 from graspdb.parts.task import load_task
 from graspdb.sequences.assembled import canonical_order
@@ -39,6 +40,7 @@ from graspdb.sequences.disassembly_search import search_stance
 from graspdb.sequences.standing import members
 from graspdb.store import CandidateStatus, Database
 from planner.query.context import Options
+from planner.robot.build import task_gripper
 
 ROOT = Path(__file__).resolve().parents[1]
 RANDOM_CAP = 20000  # removal checks at most per random run
@@ -156,8 +158,9 @@ def main(argv: list[str] | None = None) -> None:
         warm = False
         for label, path in cases:
             task = load_task(path)
-            rep = build_sequence_task(db, task)  # parts first; then time the graph alone
-            rep = build_sequence_task(db, task, force=True)
+            hand = task_gripper(task)  # the task's robot's gripper (its data names it)
+            rep = build_sequence_task(db, task, gripper=hand)  # parts first; then the graph alone
+            rep = build_sequence_task(db, task, gripper=hand, force=True)
             parts, poses = stored_parts(db, task)
             order = canonical_order([p.record.geometry_sha256 for p in parts], poses)
             parts, poses = [parts[i] for i in order], [poses[i] for i in order]

@@ -15,13 +15,13 @@ from click.testing import CliRunner
 import planner
 from assets.parts.make_parts import _box, _mesh
 from cli.main import cli
-from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
 from graspdb.offers.placements import stable_placements
 from graspdb.pairs.assembly import check_supported
 from graspdb.parts.part import decomposition, load_part
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part
+from planner.robot.build import build_for_task
 from tests.conftest import db_content, run_check_plan
 from tests.test_exact_contact import pin, socket
 
@@ -92,7 +92,7 @@ def test_a_pin_on_the_floor_of_a_curved_blind_bore_plans_and_passes_the_checker(
     task = tmp_path / "blind.toml"
     task.write_text(TASK.format(a="socket.stl", b="pin.stl", z=0.005))  # on the bore's floor
     with Database(tmp_path / "blind.sqlite", create=True) as d:
-        build_task(d, task)
+        build_for_task(d, load_task(task))
         with d.session() as s:
             rec = get_part(s, "socket")
         plan = planner.plan(d, load_task(task)).document

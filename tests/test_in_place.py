@@ -18,7 +18,6 @@ import trimesh
 
 import planner
 from graspdb import tolerances as tol
-from graspdb.build.builder import build_task
 from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import CandidateStatus, Database
 from graspdb.transforms import rot_z, translation
@@ -27,6 +26,7 @@ from planner.assembly.in_place import assembled_base, in_place_candidates, poses
 from planner.plans.plan import summary
 from planner.query.context import Options
 from planner.query.problem import load_problem
+from planner.robot.build import build_for_task
 from tests.conftest import TASKS
 
 pytestmark = pytest.mark.slow  # real builds and plans
@@ -109,7 +109,7 @@ def kit(tmp_path_factory):
     tasks["pins"] = load_task(d / "pins.toml").raw
     db = Database(d / "db.sqlite", create=True)
     for name in ("socket", "plate", "pins"):
-        build_task(db, d / f"{name}.toml")
+        build_for_task(db, load_task(d / f"{name}.toml"))
     yield db, tasks, d
     db.close()
 

@@ -14,14 +14,12 @@ rerun completes it. What tasks need, and the checks of their poses, are in
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from graspdb.build.buildplan import PairRequest, plan_build
 from graspdb.build.buildreport import (  # noqa: F401 (the reports are part of this module's API)
     BuildReport,
     BuildSummary,
@@ -30,70 +28,18 @@ from graspdb.build.buildreport import (  # noqa: F401 (the reports are part of t
     Status,
     raise_failed,
 )
+from graspdb.build.buildrun import run_plan
+from graspdb.build.fanout import SerialExecutor
 from graspdb.build.partrows import BuildParams, Progress
+from graspdb.build.sequence_build import SequenceBuildReport, build_disassemblies, sequence_request
+from graspdb.build.taskbuild import task_request
 from graspdb.errors import BuildError
 from graspdb.geometry.decompose import Decomposition
-from graspdb.grippers.gripper import Gripper, panda_hand
+from graspdb.grippers.gripper import Gripper
 from graspdb.pairs.pairparams import AssemblyParams
-from graspdb.parts.part import Part, load_part
-from graspdb.parts.repair import RepairReport
-from graspdb.store import Database
-
-if TYPE_CHECKING:
-    from graspdb.build.sequence_build import SequenceBuildReport
-
-
-def stored_parts(db: Database, names: Sequence[str]) -> list[Part]:
-    """Stored parts as :class:`Part` (their stored mesh, already repaired), to build them
-    for another gripper without their files. NotFoundError names the stored parts."""
-    from graspdb.store import get_part
-
-    with db.session() as s:
-        return [stored_part(s, get_part(s, name)) for name in names]
-
-
-def stored_part(session, rec) -> Part:
-    """A stored part (its ``PartRecord``) as :class:`Part`: its stored mesh and bytes."""
-    from graspdb.store import read_source
-
-    rep = RepairReport.from_json(json.dumps(rec.repair)) if rec.repair else RepairReport()
-    return Part(
-        name=rec.name,
-        vertices=rec.vertices,
-        faces=rec.faces,
-        file_sha256=rec.file_sha256,
-        source_name=rec.source_name,
-        scale=rec.scale,
-        repaired=tuple(rep.operations),
-        repair=rep,
-        source_bytes=read_source(session, rec.id) or b"",
-    )
-
-
-def load_parts(
-    meshes: Sequence[str | Path],
-    names: Sequence[str] | None = None,
-    scale: float = 1.0,
-    max_repair: float | None = None,
-) -> list[Part]:
-    """Load, validate and repair every mesh before anything is written (MeshError on the
-    first bad one). max_repair : [m] accepted repair distance (see ``parts.load_part``)."""
-    if names is not None and len(names) != len(meshes):
-        raise BuildError(f"got {len(names)} --name values for {len(meshes)} meshes")
-    parts = [
-        load_part(p, name=None if names is None else names[i], scale=scale, max_repair=max_repair)
-        for i, p in enumerate(meshes)
-    ]
-    seen: dict[str, str] = {}
-    for p in parts:
-        if p.name in seen:
-            raise BuildError(
-                f"two meshes would both be stored as part {p.name!r} "
-                f"({seen[p.name]} and {p.source_name}): give them names with --name"
-            )
-        seen[p.name] = p.source_name
-    return parts
-
+from graspdb.parts.part import Part
+from graspdb.parts.task import Task
+from graspdb.store import Database, get_part
 
 # ------------------------------------------------------------------ entry points
 
@@ -121,10 +67,6 @@ def build(
     on_report(report) once per item as it finishes.
     Raises BuildFailed (after every other item is written) when some items failed.
     """
-    from graspdb.build.buildplan import plan_build
-    from graspdb.build.buildrun import run_plan
-    from graspdb.build.fanout import SerialExecutor
-
     plan = plan_build(
         db,
         parts,
@@ -194,9 +136,6 @@ def build_pair(
     """Build and store the assembly candidates of two stored parts for a gripper (default:
     the Franka Hand) whose grasps both have (one transaction). A pair holds candidates for
     each gripper; rebuilding them for one leaves the others'."""
-    from graspdb.build.buildplan import PairRequest
-    from graspdb.store import get_part
-
     with db.session() as s:  # a name or a sha256 prefix
         a, b = get_part(s, part_a).name, get_part(s, part_b).name
     summary = build(
@@ -211,28 +150,12 @@ class TaskBuildReport:
     pair: PairReport
 
 
-def task_gripper_default(tasks: Sequence) -> Gripper:
-    """The gripper for tasks built without one: the Franka Hand, for tasks of the default
-    robot (the Panda) only; BuildError for another robot's task (this module does not know
-    robots: ``planner.robot.build.build_for_task`` finds a task's robot's gripper)."""
-    from graspdb.parts.task import DEFAULT_ROBOT
-
-    for task in tasks:
-        if task.robot_model != DEFAULT_ROBOT:
-            raise BuildError(
-                f"{task.source}: which gripper to build for? the task's robot is "
-                f"{task.robot_model!r} (graspdb build --task, planner.robot.build.build_for_task, "
-                "finds its gripper)"
-            )
-    return panda_hand()
-
-
 def build_tasks(
     db: Database,
-    tasks: Sequence,
+    tasks: Sequence[Task],
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
+    gripper: Gripper,
     force: bool = False,
     executor=None,
     progress: Progress | None = None,
@@ -244,20 +167,14 @@ def build_tasks(
     task's pair, or for a ``graspdb-task/2`` task its disassembly graph (built after the
     parts, ``summary.disassemblies``; on_report gets their DisassemblyReports too).
 
-    tasks : task files, or ``graspdb.parts.task.Task`` objects already read.
-    gripper : None: the Franka Hand, for tasks of the default robot (the Panda) only;
-        BuildError for another robot's task (``task_gripper_default``).
+    tasks : the tasks, read (``graspdb.parts.task.load_task``: the caller reads the files).
+    gripper : the gripper to build for (this module knows grippers, not robots: the robot's
+        data names its gripper, ``planner.robot.build.build_for_task``).
     max_repair : [m] accepted repair distance for the tasks' meshes (``parts.load_part``).
     Every relative pose is checked before anything is written
     (``graspdb.build.taskbuild.task_request``).
     """
-    from graspdb.build.sequence_build import build_disassemblies, sequence_request
-    from graspdb.build.taskbuild import task_request
-    from graspdb.parts.task import Task, load_task
-
-    read = [t if isinstance(t, Task) else load_task(t) for t in tasks]
-    if gripper is None:
-        gripper = task_gripper_default(read)
+    read = list(tasks)
     pair_tasks = [t for t in read if not t.multi]
     parts, requests, pieces = task_request(
         db, pair_tasks, params, force=force, max_repair=max_repair, executor=executor,
@@ -291,10 +208,10 @@ def build_tasks(
 
 def build_task(
     db: Database,
-    task_path,
+    task: Task,
     params: BuildParams | None = None,
     *,
-    gripper: Gripper | None = None,
+    gripper: Gripper,
     force: bool = False,
     progress: Progress | None = None,
     on_report: Callable[[Report], None] | None = None,
@@ -308,14 +225,13 @@ def build_task(
     ``graspdb-task/2`` task its parts and its disassembly graph (a SequenceBuildReport,
     ``graspdb.build.sequence_build``).
 
-    gripper : None: the Franka Hand, for a task of the default robot (the Panda) only;
-        BuildError for another robot's task (this module does not know robots).
-    task_path : the task file, or a ``graspdb.parts.task.Task`` already read.
+    task : the task, read (``graspdb.parts.task.load_task``).
+    gripper : the gripper to build for (this module does not know robots).
     max_repair : [m] accepted repair distance for the task's meshes (``parts.load_part``).
     """
     summary = build_tasks(
         db,
-        [task_path],
+        [task],
         params,
         gripper=gripper,
         force=force,
@@ -325,7 +241,20 @@ def build_task(
         max_repair=max_repair,
     )
     if summary.disassemblies:  # a graspdb-task/2 task
-        from graspdb.build.sequence_build import SequenceBuildReport
-
         return SequenceBuildReport(summary.parts, summary.disassemblies[0])
     return TaskBuildReport(summary.parts, summary.pairs[0])
+
+
+def build_sequence_task(
+    db: Database,
+    task: Task,
+    params: BuildParams | None = None,
+    *,
+    gripper: Gripper,
+    **kwargs,
+) -> SequenceBuildReport:
+    """Build the parts of a format-2 task (read) and its disassembly graph for ``gripper``
+    (:func:`build_task`)."""
+    if not task.multi:
+        raise BuildError(f"{task.source}: not a graspdb-task/2 task")
+    return build_task(db, task, params, gripper=gripper, **kwargs)
