@@ -62,7 +62,7 @@ def reading_plan(plan_path: str):
     circle, a trajectory's positions) are read where they are drawn or exported, so a
     hand-edited or truncated plan can fail there with a KeyError or a TypeError. The
     document is data from a file: such an error names the file and what was wrong."""
-    from planner.viz.planfile import PlanFileError
+    from planner.plans.planfile import PlanFileError
 
     try:
         yield

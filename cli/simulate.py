@@ -43,9 +43,9 @@ def simulate_cmd(plan_path, db, out, as_json, target_rtf, seed, max_mm, max_deg)
     """Replay PLAN.json in MuJoCo (contact, friction, gravity). Exit 0 when it works,
     1 when it does not (naming the first step and part), 2 for bad input."""
     from graspdb.store import Database
+    from planner.plans.planfile import load_plan
     from planner.sim.replay import simulate_plan
     from planner.sim.report import Thresholds
-    from planner.viz.planfile import load_plan
 
     doc = load_plan(plan_path)
     th = Thresholds(max_mm * 1e-3, math.radians(max_deg))

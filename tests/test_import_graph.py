@@ -24,8 +24,8 @@ KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 # planner's front ends and side packages: the planning core never imports them.
 FRONT = ("planner.viz", "planner.sim", "planner.service")
-# Upward arrows that exist today. To be removed by #22 mends (the list only shrinks).
-KNOWN_UPWARD = {("planner.plans.export", "planner.viz.planfile")}
+# Upward arrows that exist today: none since #22 (the list only shrinks).
+KNOWN_UPWARD: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:

@@ -218,7 +218,7 @@ def test_rasteriser_keeps_the_nearer_triangle_whatever_the_order():
 
 
 def test_held_part_moves_with_the_hand_and_rests_at_its_final_pose(plans):
-    from planner.viz.planfile import load_plan
+    from planner.plans.planfile import load_plan
     from planner.viz.scene import PlanScene
 
     doc = load_plan(plans["found"])
@@ -244,7 +244,7 @@ def test_held_part_moves_with_the_hand_and_rests_at_its_final_pose(plans):
 def test_playback_follows_the_trajectory_timing(plans):
     """Frames are the trajectories' samples at their times; the playback clock maps to
     the frame whose time it is, grasps and releases pause the clock, the text shows it."""
-    from planner.viz.planfile import load_plan
+    from planner.plans.planfile import load_plan
     from planner.viz.scene import FINGER_SECONDS, PlanScene
 
     doc = load_plan(plans["found"])

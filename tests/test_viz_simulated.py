@@ -15,8 +15,8 @@ import planner
 from graspdb.parts.task import load_task
 from graspdb.store import Database
 from planner import Options
+from planner.plans.planfile import PlanFileError
 from planner.sim.replay import simulate_plan
-from planner.viz.planfile import PlanFileError
 from planner.viz.render import render_frame, render_keyframes
 from planner.viz.scene import PlanScene
 from planner.viz.simulated import load_report

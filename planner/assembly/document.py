@@ -48,8 +48,8 @@ def write_plan(
         )
         for tp in task.parts
     }
-    common = dict(task_raw=task.raw, robot=robot_info(ctx, task), parts=parts_out,
-                  start=ctx.start, plan_format=plan_format)  # fmt: skip
+    common = dict(task_raw=_task_section(task, parts_out), robot=robot_info(ctx, task),
+                  parts=parts_out, start=ctx.start, plan_format=plan_format)  # fmt: skip
     best = result.best
     if best is None:
         if result.stopped:
@@ -64,6 +64,19 @@ def write_plan(
         status=PlanStatus.FOUND, steps=best.steps, base_part=best.base, search=search_info,
         **common,
     )  # fmt: skip
+
+
+def _task_section(task, parts_out: dict) -> dict:
+    """The task as given, with each stored part (named by a service request, no mesh) given
+    the mesh file it was exported to, so that the plan checks on its own. The task's own
+    ``raw`` stays as it was read."""
+    stored = [tp.name for tp in task.parts if tp.mesh is None]
+    if not stored:
+        return task.raw
+    raw = dict(task.raw, parts={k: dict(v) for k, v in task.raw["parts"].items()})
+    for name in stored:
+        raw["parts"][name]["mesh"] = parts_out[name]["mesh"]
+    return raw
 
 
 __all__ = ["write_plan"]

@@ -29,8 +29,8 @@ import numpy as np
 
 from graspdb.errors import GraspdbError, PlanningError, choices
 from graspdb.grippers.gripper import load_gripper
+from planner.plans.planfile import PlanFileError, load_plan, require_found
 from planner.timing.trajectory import check_dt
-from planner.viz.planfile import PlanFileError, load_plan, require_found
 
 
 def gripper_width(model, where: str):

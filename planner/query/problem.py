@@ -221,7 +221,6 @@ def load_parts(db: Database, task: Task) -> tuple[RobotSpec, dict[str, PartData]
             mesh_path, file_sha = _cached(
                 ("mesh", db.url, rec.id, rec.build_key), lambda rec=rec: _export(db, rec)
             )
-            task.raw["parts"][tp.name]["mesh"] = str(mesh_path)
         why = resting_error(rec.vertices, rec.com, tp.initial, task.table)
         if why:
             raise TaskError(f"part {tp.name}'s initial pose does not rest on the table: {why}")

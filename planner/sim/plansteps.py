@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from graspdb.errors import PlanningError
-from planner.viz.planfile import require_found
+from planner.plans.planfile import require_found
 
 
 class SimulationError(PlanningError):

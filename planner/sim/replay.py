@@ -30,6 +30,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.grippers.gripper import load_gripper
 from graspdb.store import Database
+from planner.plans.planfile import PlanFileError, pose
 from planner.robot.robots import robot_spec
 from planner.sim.measure import body_pose, deviation, finger_forces
 from planner.sim.plansteps import SimulationError, trajectories
@@ -44,7 +45,6 @@ from planner.sim.report import (
     Thresholds,
 )
 from planner.sim.scene import Scene, build_scene
-from planner.viz.planfile import PlanFileError, pose
 
 _BAD = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS)
 

@@ -27,9 +27,9 @@ from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError, TaskError
 from graspdb.parts.task import parse_pose
 from graspdb.store import Database, part_by_file, part_by_geometry, read_pieces
+from planner.plans.planfile import pose
 from planner.sim.robot_model import RobotSim, _quat, robot_world
 from planner.sim.seams import grown_pieces
-from planner.viz.planfile import pose
 
 WORLD_CONTYPE, WORLD_CONAFFINITY = 2, 3  # parts, table, obstacles: touch each other and the robot
 
@@ -88,7 +88,7 @@ def _stored_part(db: Database, name: str, sha: str):
 
 
 def build_scene(doc: dict, db: Database) -> Scene:
-    """The model of plan ``doc`` (a found plan, see planner.viz.planfile.load_plan), its
+    """The model of plan ``doc`` (a found plan, see planner.plans.planfile.load_plan), its
     parts' pieces read from ``db``. TaskError for an unknown robot or a bad part key."""
     world, robot = robot_world(doc["robot"]["model"], pose(doc["robot"]["base"], "robot.base"))
     opt = world.option

@@ -26,7 +26,7 @@ import math
 from pathlib import Path
 from xml.sax.saxutils import escape
 
-from planner.viz.planfile import PlanFileError, load_plan, require_found
+from planner.plans.planfile import PlanFileError, load_plan, require_found
 
 MIN_W = 900  # [px] narrowest figure (it widens to fit the placement groups)
 GROUP_GAP = 10.0  # [px] between placement groups

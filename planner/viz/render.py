@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.viz.planfile import PlanFileError, load_plan, require_found
+from planner.plans.planfile import PlanFileError, load_plan, require_found
 from planner.viz.raster import fit_camera, render, write_png
 from planner.viz.scene import Mesh, PlanScene, scene_bounds
 from planner.viz.simulated import load_report

@@ -25,9 +25,9 @@ import trimesh
 from graspdb.errors import GraspdbError
 from graspdb.parts.task import parse_pose
 from graspdb.transforms import rpy_matrix
+from planner.plans.planfile import POSE_TOL, PlanFileError, StepInfo, describe_steps, pose
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_spec
-from planner.viz.planfile import POSE_TOL, PlanFileError, StepInfo, describe_steps, pose
 
 MAX_JOINT_STEP = 0.03  # [rad] largest joint change between two animation frames
 FINGER_FRAMES = 6  # frames to close or open the hand

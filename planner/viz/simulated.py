@@ -17,7 +17,7 @@ import numpy as np
 
 from graspdb.parts.inputs import read_capped
 from graspdb.tolerances import PLAN_MAX_BYTES
-from planner.viz.planfile import PlanFileError
+from planner.plans.planfile import PlanFileError
 from planner.viz.scene import PlanScene
 
 SIM_FORMAT = "graspdb-sim/1"  # planner.sim.report's; not imported (viz does not load MuJoCo)

@@ -30,7 +30,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from planner.viz.planfile import load_plan, require_found
+from planner.plans.planfile import load_plan, require_found
 from planner.viz.scene import PlanScene
 from planner.viz.simulated import load_report
 

@@ -1,5 +1,5 @@
 """Reading a ``graspdb-plan/1`` or ``graspdb-plan/2`` document
-(../shared/formats/README.md) for display.
+(../shared/formats/README.md) for display, export and replay.
 
 Only what the pictures need is checked here: the format key, the status, and the
 keys each drawing reads (any number of parts). A plan of another format is refused with
