@@ -3,6 +3,7 @@ set-up commands, and links that resolve."""
 
 from __future__ import annotations
 
+import ast
 import re
 from pathlib import Path
 
@@ -54,3 +55,16 @@ def test_the_internals_table_names_every_module_in_its_package_row():
         top_mods = {f.name for f in (ROOT / top).glob("*.py") if f.name != "__init__.py"}
         if top_mods:
             assert rows.get(f"{top}/") == top_mods, top
+
+
+def test_each_subpackage_init_names_what_it_offers():
+    """Each subpackage of graspdb/ and planner/ says in its ``__init__`` docstring what it
+    holds, naming every one of its modules (issue 22, item 1)."""
+    unnamed = []
+    for top in ("graspdb", "planner"):
+        for pkg in sorted(p for p in (ROOT / top).iterdir() if (p / "__init__.py").exists()):
+            doc = ast.get_docstring(ast.parse((pkg / "__init__.py").read_text())) or ""
+            for f in sorted(pkg.glob("*.py")):
+                if f.name != "__init__.py" and not re.search(rf"\b{f.stem}\b", doc):
+                    unnamed.append(f"{top}/{pkg.name}: {f.stem}")
+    assert not unnamed, f"modules their package's __init__ docstring does not name: {unnamed}"

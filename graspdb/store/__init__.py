@@ -3,6 +3,12 @@
 Names are imported from their modules when first used (PEP 562): ``from graspdb.store
 import Database`` does not load SQLAlchemy, which the session API's modules import and
 the online path does not need (it reads through ``graspdb.store.reads``).
+
+Modules: ``models`` (the SQLAlchemy tables), ``db`` (the handle, migrations, locking),
+``arrays`` (arrays as bytes with dtype and shape), ``records`` (the plain records read
+back), ``parts``, ``grasp_sets``, ``assemblies`` and ``disassembly`` (each table's
+typed read/write API), ``reads`` (the online path's sqlite3 reads), ``report``
+(summaries of what is stored) and ``check`` (``graspdb db check``).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 ``create_app(config)`` is the ASGI app (planner.service.app); ``serve`` runs it with
 uvicorn. The pieces: ``pool`` (warm worker processes, hard deadline) and ``fair``
-(bounded queue, per-client limits, fair order), ``worker`` (what runs in each process),
+(bounded queue, per-client limits, fair order), ``intake`` (a request read and parsed
+once, before it takes a queue slot), ``worker`` (what runs in each process),
 ``database`` (the served file, reopened when replaced), ``tokens`` (bearer tokens),
 ``access`` (the token check, access log and request metrics), ``answers`` (a plan
 request from the queue to its response), ``metrics`` (Prometheus),
