@@ -87,6 +87,10 @@ INTERPENETRATION_MAX = 5e-5
 INITIAL_OVERLAP_MAX = 1e-3  # [m] parts that overlap more where the task says they lie: refused
 RETRACT_DISTANCE = 0.05  # [m] retracted pose = assembled pose + k * direction
 RETRACT_MIN_CLEAR = 0.015  # [m] beyond contact-free: > PLANNING_MARGIN so RRT goals are valid
+# --- insertion gap (issue 23: a slider inserted flush along its channel's floor caught its
+# edge in simulation and dragged the channel): planner/regrasp/part_motions.py
+INSERT_GAP = 0.001  # [m] a sideways insertion runs this far above its support, then lowers
+INSERT_GAP_MAX_SLOPE = 0.7854  # [rad] insertions within this of the horizontal get the gap
 SWEEP_STEP = 0.001  # [m] step of the insertion sweep check
 INSERTION_DIRECTIONS = 64  # candidate directions sampled on the sphere (plus the 6 axes)
 # [m] along the insertion sweep, a penetration up to max(this, the assembled-pose depth)

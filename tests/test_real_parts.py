@@ -13,11 +13,13 @@ from click.testing import CliRunner
 
 from assets.parts.make_parts import bore_block, make_parts, round_peg
 from cli.main import cli
+from graspdb import tolerances as tol
 from graspdb.build.builder import build_task
 from graspdb.errors import BuildError
 from graspdb.parts.task import load_task
 from graspdb.store import Database, get_part, read_grasps
 from planner.assembly.search import Options, plan_task
+from planner.robot.robots import robot_for, robot_spec
 from tests.conftest import TASKS, TEST_DB, db_content, run_check_plan
 
 pytestmark = pytest.mark.slow  # real builds and plans
@@ -117,6 +119,18 @@ def test_slider_goes_in_sideways_and_rests_on_the_channel_floor(db, tmp_path):
     assert abs(d[2]) < 1e-6 and abs(d[0]) > 0.99  # along the tunnel, not from above
     inserts = [s for s in plan["steps"] if s["type"] == "move" and s["label"] == "insert"]
     assert inserts
+    # slid in INSERT_GAP above the floor (flush, the least sag catches the floor's edge
+    # and drags the channel: planner/regrasp/part_motions.py), then lowered onto it
+    i = plan["steps"].index(inserts[-1])
+    lower, release = plan["steps"][i + 1 : i + 3]
+    assert lower["label"] == "lower" and lower["holding"] == "B" and release["type"] == "release"
+    robot = robot_for(robot_spec("panda"), np.asarray(plan["robot"]["base"]))
+    ret, top, end = (
+        robot.fk(np.asarray(q))[2, 3]
+        for q in (inserts[-1]["path"][0], lower["path"][0], lower["path"][-1])
+    )
+    assert ret - end == pytest.approx(0.0, abs=1e-4)  # retracted at the assembled height
+    assert top - end == pytest.approx(tol.INSERT_GAP, abs=1e-4)
     # every placement that would leave it hanging was refused when the pair was built
     res = CliRunner().invoke(cli, ["show", "channel+slider", "--db", db.url, "--json"])
     cands = json.loads(res.output)["candidates"]

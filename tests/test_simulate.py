@@ -306,3 +306,45 @@ def test_an_insertion_at_zero_clearance_jams(paper, tmp_path, check_plan):
     assert r.failure is not None and r.failure.part == "B"
     assert doc["steps"][r.failure.step].get("label") == "insert"
     assert r.failure.deviation.pos > 0.005
+
+
+def _fingers_left_at_contact(doc: dict) -> tuple[dict, int]:
+    """The plan with its last release opening the fingers only to the grasp's value (the
+    pads still touching the part) and every step after it keeping them there; and the
+    index of the retreat after that release."""
+    out = copy.deepcopy(doc)
+    steps = out["steps"]
+    rel = max(i for i, s in enumerate(steps) if s["type"] == "release")
+    grasp = max(i for i, s in enumerate(steps[:rel]) if s["type"] == "grasp")
+    for st in steps[rel:]:
+        st["finger"] = steps[grasp]["finger"]
+    retreat = next(i for i, s in enumerate(steps) if i > rel and s.get("label") == "retreat")
+    return out, retreat
+
+
+def test_a_light_part_dragged_by_the_retreat_is_caught(paper, check_plan):
+    """The paper plan edited so that the last release leaves the pads touching the part
+    (a release may leave the fingers where they are, and touching is not penetrating:
+    check-plan accepts the plan) and the retreat slides them up its sides. With the part
+    made light (100 kg/m^3) the pads' friction lifts it off its support during the
+    retreat; the unedited plan, whose fingers open before the retreat, leaves the same
+    light part where it was released."""
+    path, doc = paper
+    part = doc["steps"][max(i for i, s in enumerate(doc["steps"]) if s["type"] == "release")]
+    part = part["part"]
+    edited, retreat = _fingers_left_at_contact(doc)
+    rep = check_plan(edited)
+    assert rep["exit"] == 0 and rep["valid"], rep
+    light, dragged = copy.deepcopy(doc), copy.deepcopy(edited)
+    for d in (light, dragged):
+        d["task"]["parts"][part]["density"] = 100.0
+    with Database(path) as db:
+        opened = simulate_plan(light, db, where="light")
+        r = simulate_plan(dragged, db, where="dragged")
+    assert opened.failure is None, opened.failure.text(opened.steps)
+    assert r.failure is not None and r.failure.kind == Failure.MOVED
+    assert r.failure.part == part and r.failure.step == retreat
+    assert r.failure.deviation.pos > 0.01
+    assert f"step {retreat}" in r.failure.text(r.steps) and f"part {part}" in r.failure.text(
+        r.steps
+    )

@@ -142,6 +142,34 @@ class PartMotions:
             if g != g0 and o(float(self.f_pre[g])) >= o_block and o_f < o(float(self.finger[g]))
         )
 
+    def _insertion(self, q_ret, fg, retracted, E, what, node):
+        """The insertion from configuration ``q_ret`` (the part at its ``retracted`` pose
+        (4, 4), held with hand-in-part ``E``) to the assembled pose: (insert path, the
+        lower path after it or None).
+
+        An insertion that is not downward (its direction within INSERT_GAP_MAX_SLOPE of
+        the horizontal) slides the part along a face that will support it: done flush,
+        the part's least sag in the hand catches that face's edge and drags the unheld
+        base. So the part is raised INSERT_GAP at the retracted pose, inserted with that
+        gap above its support, then lowered onto it; where that collides (a hole too
+        tight for the gap), the flush insertion."""
+        ctx, to = self.ctx, self.goal.insert_to
+        out = retracted[:3, 3] - to[:3, 3]  # the insertion's direction, reversed
+        out = out / max(float(np.linalg.norm(out)), 1e-12)
+        if out[2] < math.sin(tol.INSERT_GAP_MAX_SLOPE):
+            up = np.array([0.0, 0.0, tol.INSERT_GAP])
+            raised = to.copy()
+            raised[:3, 3] += up
+            try:
+                rise = ctx.line(straight, q_ret, fg, up, what=what, node=node)
+                slide = ctx.line(cartesian, rise[-1], fg, raised @ E, what=what, node=node)
+                down = ctx.line(straight, slide[-1], fg, -up, what=what, node=node)
+            except MotionFailed:
+                pass
+            else:
+                return np.vstack([rise, slide[1:]]), down
+        return ctx.line(cartesian, q_ret, fg, to @ E, what=what, node=node), None
+
     @staticmethod
     def _last_release_q(r: StepRecorder) -> np.ndarray | None:
         """The arm's configuration at the recorder's last release (None if it has none)."""
@@ -174,11 +202,10 @@ class PartMotions:
         w.attach(part.name, E)
         up = np.array([0, 0, tol.LIFT_DISTANCE])
         lift = ctx.line(straight, q_g, fg, up, what=f"lift {part.name} from {cf.key}", node=nf)
+        settle = None  # the insertion's last move down onto its support, if any
         if ct.layer is Layer.GOAL and self.goal.insert_to is not None:
             what = f"insert {part.name} with grasp {g}"
-            arrive = ctx.line(
-                cartesian, ct.valid[g], fg, self.goal.insert_to @ E, what=what, node=nt
-            )
+            arrive, settle = self._insertion(ct.valid[g], fg, ct.pose, E, what, nt)
             label, to = "insert", f"{cf.key} -> retracted"
         else:
             q_dst = self._grasp_q(ct, g, ct.pose)
@@ -186,7 +213,7 @@ class PartMotions:
             arrive = ctx.line(straight, q_dst, fg, up, what=what, node=nt)[::-1]
             label, to = "lower", f"{cf.key} -> {ct.key}"
         # Released at its destination, the hand opened as far as the grasp was built with.
-        q_end = arrive[-1]
+        q_end = (arrive if settle is None else settle)[-1]
         w.detach(part.name, q_end)
         self._fingers_free(q_end, self._near_contact(fg), f_rel, nt, f"release {part.name}")
         if not w.is_valid(q_end, f_rel, 0.0):
@@ -213,5 +240,7 @@ class PartMotions:
         r.move("lift", lift)
         r.move("transfer", transfer)
         r.move(label, arrive)
+        if settle is not None:
+            r.move("lower", settle)
         r.release(part.name, f_rel)
         r.move("retreat", retreat)
