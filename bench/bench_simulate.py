@@ -7,13 +7,15 @@ bundled N-part tasks (built first) and ``--random`` random stable-pose variants 
 two-part tasks (``assets/random_tasks.py``), checks every found plan with
 ../shared/tools/check-plan --require-timed, and simulates it (``graspdb simulate``'s
 library call). Prints one row per plan: check-plan's verdict, the simulation's verdict,
-its first failure, simulated and wall seconds and the real-time factor; then the rates.
+its first failure, simulated and wall seconds and the real-time factor (on the wall clock
+and per CPU second); then the rates and the machine's load.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -30,6 +32,7 @@ from planner.sim.replay import simulate_plan
 ROOT = Path(__file__).resolve().parents[1]
 CHECK_PLAN = ROOT.parent / "shared" / "tools" / "check-plan"
 GEN3 = ("paper_gen3", "regrasp_gen3")
+OTHER = ("carton",)  # bundled two-part tasks with no random variants (bolt: threads, not simulated)
 NPARTS = ("stack", "plate", "box", "frame")
 
 
@@ -52,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         shutil.copy(ROOT / "tests" / "data" / "demo.sqlite", path)
         db = Database(path)
         tasks = []
-        for name in (*(() if args.skip_nparts else NPARTS), *PAIRS, *GEN3):
+        for name in (*(() if args.skip_nparts else NPARTS), *PAIRS, *OTHER, *GEN3):
             task_path = TASKS / f"{name}.toml"
             build_for_task(db, task_path)
             tasks.append((name, load_task(task_path)))
@@ -97,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             f"\n{len(found)} of {len(rows)} tasks planned; {len(works)} of {len(found)} found "
             f"plans work in simulation; {len(accepted_fail)} accepted by check-plan fail in it"
         )
+        # the wall-clock factor depends on what else runs: the 5x target is for the 2-core
+        # machine, so the load it ran under is printed with it
+        print(f"load average (1 min) at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         if found:
             rtf, cpu = sorted(r[3] for r in found), sorted(r[4] for r in found)
             print(

@@ -288,17 +288,26 @@ MESH_MAX_FACES = 2_000_000
 # it gives up with one line naming the lock
 SQLITE_BUSY_TIMEOUT = 30.0
 # --- physics replay (issue 23: planner/sim/, graspdb simulate)
-# [s] MuJoCo's timestep. A part near another moves at most ~0.1 m/s (approach, insert,
-# lower and retreat are slow straight moves): 0.05 mm a step, a quarter of the smallest
-# clearance we build for (0.2 mm). Contacts are as stiff as the step allows (time constant
-# two steps, MuJoCo's stability limit). What sets the step is grip creep: MuJoCo's soft
-# contacts let a held part creep along the pads by about 1.6 mm over the paper task's
-# 1.3 s transfer at 1 ms (0.55 mm at 0.5 ms; insensitive to impratio, the no-slip
-# solver, solimp, condim and the integrator), which failed five of the six bundled Panda
-# pairs at 1 ms. It goes with the hand's turning rate times its speed (a transfer played
-# twice as slowly creeps half as far): friction is a velocity constraint with no anchor,
-# held back only by its damping (the time constant).
-SIM_TIMESTEP = 0.0005
+# [s] MuJoCo's timestep while a part is carried. A part near another moves at most
+# ~0.1 m/s (approach, insert, lower and retreat are slow straight moves): 0.025 mm a
+# step, an eighth of the smallest clearance we build for (0.2 mm). What sets
+# it is grip creep, a discretisation error: each step MuJoCo zeroes the relative
+# velocity at a contact with the Jacobian of the step's start, so a hand that turns
+# (angular rate w) leaves the part a tangential velocity of about w^2 r h at the pads the
+# next step, removed again over the friction's time constant; the part drifts along the
+# pads at about that rate (measured on the paper task: 0.74 mm/s relative velocity at the
+# pads at 0.5 ms, the friction rows' forces a twentieth of their cone). Friction has no
+# position term, so nothing brings it back: it goes with the step and the time constant
+# (held at two steps), not with impratio, the no-slip solver, solimp or condim. At 0.5 ms
+# the paper task's L block crept 0.62 mm, a random regrasp task's peg 2.25 mm, the frame's
+# crossbar 0.9 mm (past its pins' 0.5 mm clearance); at 0.25 ms under 0.3, 1.1 and 0.4 mm.
+# (Only the turning moves need it, but a step that changes during a hold changes the
+# contacts' stiffness: the squeezed pads' penetration changes and jolts the part.)
+SIM_TIMESTEP = 0.00025
+# [s] the step while the fingers close (and settle) or open: at SIM_TIMESTEP the stiffer
+# contacts made the pads' arrival bounce the bundled cup, pinched by its wall, 2.2 mm
+# off the table for a moment (it settled 0.25 mm from where it was); at 0.5 ms it stays
+SIM_TIMESTEP_GRIP = 0.0005
 # [s] the step while no part is held and the fingers are still (transit, approach,
 # retreat, the end's settling). What needs the fine step is a held part: its creep grows
 # with the contacts' time constant (two steps; at 0.5 ms with a 2 ms time constant the
@@ -311,10 +320,11 @@ SIM_TIMESTEP = 0.0005
 # flush along the channel's floor) seat, their base having come to rest about 0.04 mm
 # (and 0.05 degrees) elsewhere; at 2 ms the bundled cup plan went the other way.
 SIM_TIMESTEP_FREE = 0.001
-# [s] contact and equality stiffness: the time constant of their soft constraint, two
-# timesteps (MuJoCo's default 0.02 s lets a 140 N squeeze stretch the Panda's finger
-# coupling by centimetres), with impedance SIM_SOLIMP (MuJoCo's default 0.9 0.95 0.001).
-SIM_SOLREF_TIMECONST = 0.001
+# contact and equality stiffness: the time constant of their soft constraint in steps of
+# the current timestep, two (MuJoCo's stability limit; its default 0.02 s lets a 140 N
+# squeeze stretch the Panda's finger coupling by centimetres), with impedance SIM_SOLIMP
+# (MuJoCo's default 0.9 0.95 0.001)
+SIM_SOLREF_STEPS = 2.0
 SIM_SOLIMP = (0.99, 0.999, 0.0001)
 SIM_MIMIC_ARMATURE = 0.001  # [kg m^2 or kg] on each mimic joint: stiffens its equality
 SIM_IMPRATIO = 10.0  # friction-to-normal impedance ratio: MuJoCo Menagerie's 2F-85 no-slip value

@@ -17,6 +17,7 @@ import sys
 import pytest
 
 from assets.random_tasks import random_tasks
+from graspdb import tolerances as tol
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
 from planner.assembly.search import Options, plan_task
@@ -90,7 +91,9 @@ def test_the_paper_plan_works_in_simulation(paper_report):
     assert r.failure is None, r.failure.text(r.steps)
     for name, dev in r.final.items():
         assert dev.pos < 0.002 and dev.ang < math.radians(2), name
-    assert all(s.slip.pos < 0.002 for s in r.steps if s.held)
+    # grip creep (MuJoCo's velocity-level friction on a turning hand, graspdb/tolerances.py
+    # SIM_TIMESTEP) kept small: 0.62 mm in the L block's transfer when it took 0.5 ms steps
+    assert all(s.slip.pos < 0.0004 for s in r.steps if s.held), [s.slip for s in r.steps]
 
 
 def test_parts_left_alone_stay_put(paper_report):
@@ -118,7 +121,9 @@ def test_report_json_names_its_verdict_and_first_failure(paper_report):
     assert set(d["final"]) == {"A", "B"} and d["sim_seconds"] > 0 and d["realtime_factor"] > 0
     assert d["cpu_realtime_factor"] > 0 and d["cpu_seconds"] > 0
     # the fine step while holding, the coarser one while nothing is held (tolerances.py)
-    assert d["timestep_s"] == pytest.approx(5e-4) and d["timestep_free_s"] == pytest.approx(1e-3)
+    assert d["timestep_s"] == pytest.approx(tol.SIM_TIMESTEP)
+    assert d["timestep_free_s"] == pytest.approx(tol.SIM_TIMESTEP_FREE)
+    assert d["timestep_grip_s"] == pytest.approx(tol.SIM_TIMESTEP_GRIP)
     transfers = [s for s in d["steps"] if s.get("label") == "transfer"]
     assert transfers and all("finger_forces" in s for s in transfers)
     if d["failure"]:

@@ -1,8 +1,9 @@
 """Replaying a found, timed plan in MuJoCo (``simulate_plan``): the arm servoed to the
 plan's trajectory samples, the fingers closing with the gripper's force, the parts free.
 
-Steps: SIM_TIMESTEP while a part is held or the fingers move, SIM_TIMESTEP_FREE
-otherwise (graspdb/tolerances.py says why), a whole number of them per plan sample.
+Steps: SIM_TIMESTEP while a part is carried, SIM_TIMESTEP_GRIP while the fingers close
+or open, SIM_TIMESTEP_FREE otherwise (graspdb/tolerances.py says why), a whole number of
+them per plan sample; the contacts' time constant follows the step (SIM_SOLREF_STEPS).
 Time: each move lasts as its trajectory does; between two samples (``dt`` apart) the
 servo's reference runs linearly from one to the next, with their finite-difference
 velocity as its velocity reference. A grasp, which takes no time in the format, closes
@@ -62,7 +63,7 @@ class _Replay:
         self.d = mujoco.MjData(self.m)
         self.kin = mujoco.MjData(self.m)  # the plan's kinematics (never stepped)
         self.dt = dt
-        self.n_sub = self._timestep(fine=True)
+        self.n_sub = self._timestep(tol.SIM_TIMESTEP)
         spec = robot_spec(doc["robot"]["model"])
         self.gripper = load_gripper(spec.gripper)
         self.closing = self.gripper.hand_axes[:, 1]
@@ -91,13 +92,19 @@ class _Replay:
         self.track = PoseTrack(tol.SIM_POSE_PERIOD)
         self._sample()
 
-    def _timestep(self, fine: bool) -> int:
-        """Set the step for what comes (SIM_TIMESTEP while a part is held or the fingers
-        move, SIM_TIMESTEP_FREE otherwise; graspdb/tolerances.py says why), a whole
-        number ``n_sub`` of them in a plan sample interval ``dt``; returns n_sub."""
-        h = tol.SIM_TIMESTEP if fine else tol.SIM_TIMESTEP_FREE
+    def _timestep(self, h: float) -> int:
+        """Set the step for what comes to at most ``h`` [s] (SIM_TIMESTEP while a part is
+        carried, SIM_TIMESTEP_GRIP while the fingers move, SIM_TIMESTEP_FREE otherwise),
+        a whole number ``n_sub`` of them in a plan sample interval ``dt``; returns n_sub.
+        (One step for all the moves of a hold: a change of step changes the contacts'
+        stiffness, and the squeezed pads' changing penetration jolted a held part by 2 mm
+        and 4 degrees when a lower took a coarser step than its transfer.)"""
         n = max(1, int(np.ceil(self.dt / h - 1e-9)))
-        self.m.opt.timestep = self.dt / n
+        m = self.m
+        m.opt.timestep = self.dt / n
+        # the contacts and equalities as stiff as the step allows (SIM_SOLREF_STEPS): a
+        # held part's creep goes with this time constant (graspdb/tolerances.py)
+        m.geom_solref[:, 0] = m.eq_solref[:, 0] = tol.SIM_SOLREF_STEPS * m.opt.timestep
         self.n_sub = n
         return n
 
@@ -222,7 +229,7 @@ class _Replay:
 
     def move(self, P: np.ndarray, dt: float, rec: StepResult) -> None:
         self.dt = dt
-        n = self._timestep(fine=self.held is not None)
+        n = self._timestep(tol.SIM_TIMESTEP_FREE if self.held is None else tol.SIM_TIMESTEP)
         dq = np.diff(P, axis=0)  # (m - 1, 7)
         V = dq / dt  # (m - 1, 7) each interval's reference velocity
         f = float(self.d.act[self.sc.finger_ref])
@@ -247,7 +254,7 @@ class _Replay:
 
     def grasp(self, part: str, finger: float, ee_in_part: np.ndarray, rec: StepResult) -> None:
         g = self.gripper
-        self._timestep(fine=True)
+        self._timestep(tol.SIM_TIMESTEP_GRIP)
         f_contact = float(g.finger_of(finger))
         tau = self._limit_finger(f_contact)
         kp = self.m.actuator_gainprm[self.sc.finger_act, 0]
@@ -265,7 +272,7 @@ class _Replay:
         g = self.gripper
         self.held = None
         self.asleep.clear()
-        self._timestep(fine=True)
+        self._timestep(tol.SIM_TIMESTEP_GRIP)
         self._fingers(
             float(g.finger_of(self.finger)),
             float(g.finger_of(finger)),
@@ -276,7 +283,7 @@ class _Replay:
         self.finger = float(finger)
 
     def settle(self, seconds: float, rec: StepResult) -> None:
-        self._timestep(fine=False)
+        self._timestep(tol.SIM_TIMESTEP_FREE)
         self._hold(seconds, rec)
 
 
@@ -356,6 +363,7 @@ def simulate_plan(
         thresholds=th,
         timestep=fine_step,
         timestep_free=rp.dt / max(1, int(np.ceil(rp.dt / tol.SIM_TIMESTEP_FREE - 1e-9))),
+        timestep_grip=rp.dt / max(1, int(np.ceil(rp.dt / tol.SIM_TIMESTEP_GRIP - 1e-9))),
         seed=seed,
         steps=steps,
         final=final,

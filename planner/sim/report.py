@@ -176,6 +176,7 @@ class SimReport:
     target_realtime_factor: float | None = None
     cpu_seconds: float | None = None  # the process's CPU time while stepping
     timestep_free: float | None = None  # [s] the step while nothing is held (``timestep``: held)
+    timestep_grip: float | None = None  # [s] the step while the fingers close or open
     # the parts' simulated poses over time (``PoseTrack``), for graspdb view and render
     poses: PoseTrack | None = None
 
@@ -230,6 +231,7 @@ class SimReport:
             },
             "timestep_s": self.timestep,
             "timestep_free_s": self.timestep_free,
+            "timestep_grip_s": self.timestep_grip,
             "seed": self.seed,
             "sim_seconds": _r(self.sim_seconds),
             "wall_seconds": _r(self.wall_seconds),

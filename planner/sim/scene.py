@@ -12,8 +12,8 @@
   value), the implicit-in-velocity integrator (stiff servos), ``multiccd`` (on in MuJoCo
   4) so that flat faces touch at several points (a pad resists torque), island sleeping
   (a part at rest costs nothing until something touches it), timestep SIM_TIMESTEP
-  (the replay takes SIM_TIMESTEP_FREE while nothing is held) and contacts as stiff as
-  the step allows (graspdb/tolerances.py says why).
+  (the replay changes it: SIM_TIMESTEP_GRIP, SIM_TIMESTEP_FREE) and contacts
+  as stiff as the step allows (graspdb/tolerances.py says why).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def build_scene(doc: dict, db: Database) -> Scene:
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP  # resting parts cost nothing
     world.compiler.autolimits = True
-    solref = [tol.SIM_SOLREF_TIMECONST, 1.0]
+    solref = [tol.SIM_SOLREF_STEPS * tol.SIM_TIMESTEP, 1.0]  # the replay sets it per step
 
     task = doc["task"]
     table = task.get("table", {})
