@@ -17,6 +17,7 @@ from graspdb.store import Database, get_part, read_placements
 from graspdb.transforms import rot_z as Rz
 from graspdb.transforms import translation as Txyz
 from planner.assembly.search import Options, plan_task
+from planner.sim.replay import simulate_plan
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
 pytestmark = pytest.mark.slow  # plans both robots' tasks end to end, each checked by check-plan
@@ -112,6 +113,22 @@ def test_gen3_tasks_found_and_valid(plans, tmp_path, name):
 def test_gen3_regrasp_task_puts_a_part_down(plans):
     regrasps = plans["regrasp_gen3"]["search"]["regrasps"]
     assert regrasps["B"] >= 1  # the block lying on its side is grasped again
+
+
+@pytest.mark.parametrize("name", ["paper_gen3"])
+def test_gen3_plans_work_in_simulation(db, plans, name):
+    """The Gen3 plans (checked by check-plan in test_gen3_tasks_found_and_valid) replayed
+    in MuJoCo (planner/sim/): the 2F-85 squeezing with its 235 N through its linkage's
+    joint equalities holds each part through its transfers, and every part ends within
+    2 mm and 2 degrees of its final pose. Here, not in tests/test_simulate.py, to reuse
+    this module's plans: a Gen3 plan and its check cost more than a test may."""
+    plan = plans[name]
+    assert plan["status"] == "found", plan["search"]["candidates"]
+    r = simulate_plan(plan, db, where=name)
+    assert r.failure is None, r.failure.text(r.steps)
+    assert r.robot == "gen3_robotiq_2f85" and all(s.forces.samples for s in r.steps if s.held)
+    for part, dev in r.final.items():
+        assert not dev.beyond(r.thresholds), part
 
 
 def test_unreachable_task_is_infeasible_with_reasons(plans, tmp_path):

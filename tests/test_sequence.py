@@ -19,6 +19,7 @@ from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
 from planner.assembly.sequence_plan import plan_sequence_task
 from planner.query.context import Options
+from planner.sim.replay import simulate_plan
 from tests.conftest import ASSEMBLY_TASKS, PARTS, TASKS, run_check_plan
 
 pytestmark = pytest.mark.slow  # N-part builds and plans
@@ -106,6 +107,35 @@ def test_the_sequences_respect_the_assemblies(plans):
     assert _sequence(frame)[-1] == "crossbar"  # after both posts
     for plan in (stack, plate, box, frame):
         assert plan["search"]["chosen"]["stance_up"] == up
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        *(n for n in ASSEMBLY_TASKS if n != "frame"),
+        pytest.param(
+            "frame",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="the crossbar's chamfer-less holes go over the pins at 0.5 mm clearance: "
+                "its creep in the grip (~0.5 mm, planner/sim) and the posts' placement errors "
+                "(~0.2 mm, 0.3 degrees) stack up past it, and it jams",
+            ),
+        ),
+    ],
+)
+def test_bundled_assemblies_work_in_simulation(db, plans, name):
+    """Each bundled N-part plan (format 2, checked by check-plan in
+    test_bundled_assembly_is_planned_and_valid) replayed in MuJoCo (planner/sim/): no
+    part slips in the hand or moves while unheld beyond 2 mm / 2 degrees, and every part
+    ends within them of its final pose. Here, not in tests/test_simulate.py, to reuse
+    this module's plans."""
+    plan = plans[name][0]
+    r = simulate_plan(plan, db, where=name)
+    assert r.failure is None, r.failure.text(r.steps)
+    assert set(r.final) == set(plan["parts"])
+    for part, dev in r.final.items():
+        assert not dev.beyond(r.thresholds), part
 
 
 def test_same_task_and_seed_same_plan(db, plans):
