@@ -331,7 +331,7 @@ def test_a_light_part_dragged_by_the_retreat_is_caught(paper, check_plan):
     """The paper plan edited so that the last release leaves the pads touching the part
     (a release may leave the fingers where they are, and touching is not penetrating:
     check-plan accepts the plan) and the retreat slides them up its sides. With the part
-    made light (100 kg/m^3) the pads' friction lifts it off its support during the
+    made light (100 kg/m^3) the pads' friction drags it from where it was released in the
     retreat; the unedited plan, whose fingers open before the retreat, leaves the same
     light part where it was released."""
     path, doc = paper
