@@ -364,3 +364,22 @@ SCREW_IK_ANGLE = 0.005
 SCREW_IK_POS_TOL = 1e-6  # [m]
 SCREW_IK_ROT_TOL = 1e-4  # [rad]
 SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each ~0.005 rad)
+
+# --- batched collision checking (planner/world/spheres.py, planner/world/batch_check.py)
+# The robot's sphere model: grid spacing [m] sampling each link's hull (the spheres grow by
+# its half-diagonal, the proof's slack), how far [m] past the hull's facet planes a sphere
+# may reach before the greedy cover adds one, and the most spheres per collision object.
+SPHERE_GRID = 0.003
+SPHERE_BULGE = 0.012
+SPHERE_MAX = 8
+# [m] a sphere must clear what it is checked against by this much more than the pair's
+# threshold before the first pass calls the pair free (coal's distance accuracy)
+BATCH_EPS = 1e-5
+# configurations checked one at a time (coal) below this batch size: numpy's per-call
+# overhead makes smaller batches slower than the exact check alone
+BATCH_MIN = 6
+# OMPL's motion checks (planner/world/motion.py _BatchMotion): a motion of at least this
+# many states that passes its first MOTION_PROBES states of OMPL's order (one at a time:
+# most motions an RRT tries collide, and that order finds it in a few) is checked as a batch
+MOTION_BATCH_MIN = 24
+MOTION_PROBES = 3

@@ -48,6 +48,7 @@ from graspdb.errors import PlanningError, choices
 from graspdb.tolerances import CONTACT_TOL, TABLE_THICKNESS
 from graspdb.transforms import Piece
 from planner.robot.arm import Robot
+from planner.world.batch_check import BatchChecker
 from planner.world.geometry import (
     Checker,
     Obj,
@@ -112,6 +113,9 @@ class World:
         # fast path: arm joints first, then fingers that all take the finger value itself
         self._static_pairs: list[list[tuple[int, str]]] | None = None  # see _rebuild
         self._states: dict[tuple, tuple] = {}  # see _rebuild
+        self._version = 0  # bumped whenever objects, pairs or placements change
+        self._batch: BatchChecker | None = None  # the batched check, made when first asked
+        self.batched = True  # False: every check one at a time (the bench's "before")
         self._contiguous = bool(
             (robot.arm_idx_q == np.arange(n)).all()
             and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
@@ -168,6 +172,7 @@ class World:
 
     def _part_objects(self) -> list[Obj]:
         out = []
+        self._version += 1
         binv = self.robot.base_inv
         for name, p in self._parts.items():
             if name == self._held:
@@ -219,6 +224,7 @@ class World:
         A search attaches and detaches the same parts over and over: the models (and their
         checkers) of the last few states (parts, held part) are kept, and one returned to
         gets only its parts' placements set again, to what a new model would have."""
+        self._version += 1
         key = (self._held, tuple((n, id(p)) for n, p in self._parts.items()))
         kept = self._states.get(key)
         if kept is not None:
@@ -273,6 +279,7 @@ class World:
     def _place_parts(self) -> None:
         """Every part's geometry placements from its pose (held: from its grasp), as
         ``_part_objects`` makes them."""
+        self._version += 1
         binv = self.robot.base_inv
         for name, p in self._parts.items():
             if name == self._held:
@@ -359,6 +366,7 @@ class World:
         if name == self._held:
             raise PlanningError(f"part {name!r} is held: detach it before moving it")
         p.pose = np.asarray(pose, dtype=np.float64).copy()
+        self._version += 1
         place = se3(self.robot.base_inv @ p.pose)
         for k in self._part_geom_ids[name]:
             self._gmodel.geometryObjects[k].placement = place
@@ -433,6 +441,26 @@ class World:
             return True
         # a Python bool: OMPL's nanobind callback refuses numpy's (std::bad_cast)
         return bool(self._mesh_pair.any()) and self._mesh_ok(c, x, m)
+
+    def first_invalid(
+        self, Q: np.ndarray, finger: float, margin: float | np.ndarray | None = None
+    ) -> int | None:
+        """Index of the first configuration of Q (B, 7) [rad] that `is_valid` refuses at
+        `margin` [m] (scalar or (B,); None: the world's), or None: the same answer as
+        checking them in order, from a vectorised sphere pass and coal for the rest
+        (planner/world/batch_check.py)."""
+        if not self.batched:
+            Q = np.asarray(Q, dtype=np.float64)
+            m = np.broadcast_to(np.asarray(self.margin if margin is None else margin), len(Q))
+            return next((b for b, q in enumerate(Q) if not self.is_valid(q, finger, m[b])), None)
+        if self._batch is None:
+            self._batch = BatchChecker(self)
+        return self._batch.first_invalid(Q, finger, margin)
+
+    @property
+    def version(self) -> int:
+        """Changes whenever the objects, the checked pairs or a placement change."""
+        return self._version
 
     def _mesh_ok(self, c: Checker, x: np.ndarray, margin: float) -> bool:
         """After a collision was found: True if every colliding pair is the held part

@@ -16,6 +16,8 @@ max-norm); the rest of the path keeps the margin.
 
 from __future__ import annotations
 
+import collections
+import functools
 import math
 import time
 
@@ -32,6 +34,8 @@ from graspdb.tolerances import (
     END_MARGIN_RADIUS,
     LINE_TOL,
     MAX_JOINT_JUMP,
+    MOTION_BATCH_MIN,
+    MOTION_PROBES,
     OMPL_RESOLUTION,
     PLANNING_MARGIN,
     REPLANS,
@@ -68,20 +72,27 @@ def first_invalid_segment(
     world: World, path: np.ndarray, finger: float, step: float = CHECK_STEP, margin: float = 0.0
 ) -> int | None:
     """Index i of the first segment path[i] -> path[i+1] with a colliding or out-of-limit
-    configuration (checked at `step` [rad]), 0 for a bad first waypoint, None if all good."""
+    configuration (checked at `step` [rad]), 0 for a bad first waypoint, None if all good.
+
+    The configurations are those of `densify`, checked as one batch (`World.first_invalid`:
+    the same answer as one at a time)."""
     P = np.asarray(path, dtype=np.float64)
     r = world.robot
-    if not world.is_valid(P[0], finger, margin) or not r.within_limits(P[0], 1e-9):
+    if not r.within_limits(P[0], 1e-9):
         return 0
-    for i, (a, b) in enumerate(zip(P[:-1], P[1:], strict=True)):
-        if not r.within_limits(b, 1e-9):
-            return i
-        d = b - a
-        n = max(1, math.ceil(float(np.abs(d).max()) / step - 1e-9))
-        for s in range(1, n + 1):
-            if not world.is_valid(a + d * (s / n), finger, margin):
-                return i
-    return None
+    inside = (P[1:] >= r.lower - 1e-9).all(axis=1) & (P[1:] <= r.upper + 1e-9).all(axis=1)
+    out = np.flatnonzero(~inside)
+    last = int(out[0]) if len(out) else len(P) - 1  # segments before this one to check
+    counts = [
+        max(1, math.ceil(float(np.abs(b - a).max()) / step - 1e-9))
+        for a, b in zip(P[: last + 1][:-1], P[1 : last + 1], strict=True)
+    ]
+    Q = densify(P[: last + 1], step)
+    bad = world.first_invalid(Q, finger, margin)
+    if bad is None:
+        return None if not len(out) else last
+    # configuration k > 0 lies on the segment whose cumulative count first reaches k
+    return 0 if bad == 0 else int(np.searchsorted(np.cumsum(counts), bad))
 
 
 def check_path(
@@ -151,6 +162,9 @@ class JointPlanner:
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(self.resolution / space.getMaximumExtent())
+        if world.batched:
+            self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter)
+            si.setMotionValidator(self._motion)
         ss.setPlanner(og.RRTConnect(si))
         self._counter = counter
         return ss, space
@@ -198,9 +212,8 @@ class JointPlanner:
         # the straight segment first: free, and RRTConnect would return it anyway
         direct = np.stack([qs, qg])
         coarse = densify(direct, OMPL_RESOLUTION)
-        if all(w.is_valid(q, finger, _margin_at(q, margin, tight)) for q in coarse) and check_path(
-            w, direct, finger
-        ):
+        free = w.first_invalid(coarse, finger, _margins_at(coarse, margin, tight)) is None
+        if free and check_path(w, direct, finger):
             return direct
         for attempt in range(REPLANS + 1):
             remaining = t_end - time.perf_counter()
@@ -275,6 +288,92 @@ def _margin_at(q: np.ndarray, margin: float, tight: list[np.ndarray]) -> float:
         if float(np.abs(q - e).max()) < END_MARGIN_RADIUS:
             return 0.0
     return margin
+
+
+def _margins_at(Q: np.ndarray, margin: float, tight: list[np.ndarray]) -> np.ndarray:
+    """(B,) `_margin_at` of each row of Q (B, 7) [rad]."""
+    m = np.full(len(Q), margin)
+    for e in tight:
+        m[np.abs(Q - e).max(axis=1) < END_MARGIN_RADIUS] = 0.0
+    return m
+
+
+@functools.cache
+def _bisection(nd: int) -> tuple[int, ...]:
+    """The order OMPL's DiscreteMotionValidator checks states 1 .. nd-1 of a motion in
+    (the middle first, then the middles of the halves, breadth first)."""
+    out, queue = [], collections.deque([(1, nd - 1)] if nd > 1 else [])
+    while queue:
+        a, b = queue.popleft()
+        mid = (a + b) // 2
+        out.append(mid)
+        if a < mid:
+            queue.append((a, mid - 1))
+        if b > mid:
+            queue.append((mid + 1, b))
+    return tuple(out)
+
+
+class _BatchMotion(ob.MotionValidator):
+    """OMPL's discrete motion check, a long motion's states checked as one batch.
+
+    The same states and answer as OMPL's DiscreteMotionValidator: the motion s1 -> s2 is
+    cut into ``space.validSegmentCount(s1, s2)`` segments, its states interpolated as
+    RealVectorStateSpace does (a + (b - a) t), s2 itself checked (s1 is valid by OMPL's
+    contract); each state at the planner's margin (`_margin_at`). Most motions an RRT
+    tries collide, and OMPL's order (s2, then bisection) finds that in a few checks: s2
+    and the first MOTION_PROBES states of that order are checked one at a time, and only
+    a motion of at least MOTION_BATCH_MIN states that passes them is checked as a batch
+    (`World.first_invalid`); a shorter one goes on in OMPL's order."""
+
+    def __init__(self, si, space, world, finger, margin, tight, counter) -> None:
+        super().__init__(si)
+        self.space, self.world, self.finger = space, world, finger
+        self.margin, self.tight, self.counter = margin, tight, counter
+        self.n = world.robot.n
+
+    def _states(self, s1, s2) -> np.ndarray:
+        n = self.n
+        a = np.array([s1[i] for i in range(n)])
+        b = np.array([s2[i] for i in range(n)])
+        nd = int(self.space.validSegmentCount(s1, s2))
+        Q = np.empty((nd, n))
+        Q[:-1] = a + (b - a) * (np.arange(1, nd)[:, None] / nd)
+        Q[-1] = b
+        return Q
+
+    def _valid(self, q: np.ndarray) -> bool:
+        self.counter[0] += 1
+        return self.world.is_valid(q, self.finger, _margin_at(q, self.margin, self.tight))
+
+    def checkMotion(self, s1, s2, *last) -> bool:  # noqa: N802 (OMPL's name)
+        if last:  # the overload reporting the last valid state: states in order
+            return self._check_last(s1, s2, last[0])
+        Q = self._states(s1, s2)
+        nd = len(Q)
+        if not self._valid(Q[-1]):
+            return False
+        order = _bisection(nd)
+        probes = order if nd < MOTION_BATCH_MIN else order[:MOTION_PROBES]
+        for k in probes:
+            if not self._valid(Q[k - 1]):
+                return False
+        if nd < MOTION_BATCH_MIN:
+            return True
+        self.counter[0] += nd
+        m = _margins_at(Q, self.margin, self.tight)
+        return self.world.first_invalid(Q, self.finger, m) is None
+
+    def _check_last(self, s1, s2, lv) -> bool:
+        Q = self._states(s1, s2)
+        self.counter[0] += len(Q)
+        bad = self.world.first_invalid(Q, self.finger, _margins_at(Q, self.margin, self.tight))
+        if bad is None:
+            return True
+        lv.second = bad / len(Q)
+        if lv.first is not None:
+            self.space.interpolate(s1, s2, lv.second, lv.first)
+        return False
 
 
 def _path_array(path: og.PathGeometric, n: int) -> np.ndarray:

@@ -1,0 +1,277 @@
+"""Batched collision checks: a vectorised sphere first pass, then coal for the rest.
+
+`BatchChecker(world).first_invalid(Q, finger, margin)` answers for a batch of arm
+configurations Q (B, 7) what checking them one at a time with `World.is_valid` would,
+in order: the index of the first colliding one, or None. It is exact: a configuration
+is called free without coal only when every checked pair of the world is clear in a
+conservative model of it by more than the pair's coal threshold, and every other
+configuration goes to `World.is_valid`.
+
+The conservative model, per world object:
+
+- robot links and the gripper: their spheres (planner/world/spheres.py), which contain
+  the convex hulls coal checks; moved by the batched FK of the full model
+  (planner/world/batch_fk.py);
+- parts (held or not) and their meshes: each convex piece (or mesh) by the bounding
+  sphere of its box (coal's ``aabb_center``, ``aabb_radius``);
+- the table and the obstacles: their boxes, exactly (point-box distance);
+- the table plane (the held part's): its half-space, exactly.
+
+A pair collides in coal when its signed distance is below its threshold,
+``margin - contact_tol`` ("env" pairs) or ``-contact_tol`` (collision.py's module doc);
+BVH mesh pairs use ``max(margin - contact_tol, 0)``. The first pass calls a pair clear
+when the spheres' gap exceeds ``max(threshold, 0) + BATCH_EPS``: the geometry lies inside
+the spheres, so its distance is at least the gap. Two levels: each object's bounding
+sphere first, then its spheres for the pairs the first level did not clear. A pair
+whose two objects move together (the held part and the hand, the base link and a part
+on the table) has one distance whatever the arm does: coal measures it once per world
+state.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import coal
+import numpy as np
+
+from graspdb.tolerances import BATCH_EPS, BATCH_MIN
+from planner.world.batch_fk import TreeFK
+from planner.world.spheres import robot_spheres
+
+if TYPE_CHECKING:  # collision.py builds its checker from this module
+    from planner.world.collision import World
+
+_SPH, _BOX, _PLANE = 0, 1, 2
+
+
+class _State:
+    """The first pass's arrays for one world state (its objects, pairs and placements)."""
+
+    def __init__(self, world: World) -> None:
+        spheres = robot_spheres(world.robot)
+        sj, sc, sr = [], [], []  # every sphere: joint, centre in the joint frame, radius
+        shape = []  # per object: (kind, ...)
+        oj, oc, orad, first = [], [], [], []  # sphere objects' bounding spheres
+        boxes, planes = [], []
+        for o in world._objs:
+            P = o.placement
+            Rp, tp = np.asarray(P.rotation), np.asarray(P.translation)
+            g = o.geometry
+            if o.kind in ("table", "obstacle") and o.joint == 0 and isinstance(g, coal.Box):
+                boxes.append((Rp, tp, np.asarray(g.halfSide, dtype=np.float64)))
+                shape.append((_BOX, len(boxes) - 1))
+                continue
+            if o.kind == "plane" and isinstance(g, coal.Halfspace):
+                n = Rp @ np.asarray(g.n, dtype=np.float64)
+                planes.append((n, float(g.d) + float(n @ tp)))
+                shape.append((_PLANE, len(planes) - 1))
+                continue
+            if o.kind == "robot":
+                c, r = spheres[o.name]
+            else:  # a part's piece or mesh: the sphere around its box
+                g.computeLocalAABB()
+                c = np.asarray(g.aabb_center, dtype=np.float64).reshape(1, 3)
+                r = np.array([float(g.aabb_radius)])
+            c = c @ Rp.T + tp
+            mid = (c.min(axis=0) + c.max(axis=0)) / 2.0
+            shape.append((_SPH, len(oj)))
+            first.append(len(sr))
+            oj.append(o.joint)
+            oc.append(mid)
+            orad.append(float((np.linalg.norm(c - mid, axis=1) + r).max()))
+            sj += [o.joint] * len(r)
+            sc += list(c)
+            sr += list(r)
+        first.append(len(sr))
+        self.s_joint, self.s_c, self.s_r = np.array(sj, int), np.array(sc), np.array(sr)
+        self.o_joint, self.o_c, self.o_r = np.array(oj, int), np.array(oc), np.array(orad)
+        self.o_at, self.s_at = _at(self.o_joint, self.o_c), _at(self.s_joint, self.s_c)
+        self.box_R = np.array([b[0] for b in boxes]).reshape(-1, 3, 3)
+        self.box_t = np.array([b[1] for b in boxes]).reshape(-1, 3)
+        self.box_h = np.array([b[2] for b in boxes]).reshape(-1, 3)
+        self.pl_n = np.array([p[0] for p in planes]).reshape(-1, 3)
+        self.pl_d = np.array([p[1] for p in planes]).reshape(-1)
+        self.supported = True
+        # entries: level 1 (object a, other b, env flag), level 2 (sphere a, other b, level-1 id)
+        fam = {k: ([], []) for k in (_SPH, _BOX, _PLANE)}
+        const = []  # (distance, env flag) of pairs that do not move relative to each other
+        env_pair = world._env_pair
+        for k, cp in enumerate(world._gmodel.collisionPairs):
+            i, j = int(cp.first), int(cp.second)
+            (ki, ai), (kj, aj) = shape[i], shape[j]
+            if ki != _SPH:
+                (ki, ai, i), (kj, aj, j) = (kj, aj, j), (ki, ai, i)
+            if ki != _SPH:
+                self.supported = False  # no sphere side: no first pass for this world
+                continue
+            oi, oj_ = world._objs[i], world._objs[j]
+            if oi.joint == oj_.joint:  # boxes and planes are on joint 0 (fixed)
+                const.append((_distance(oi, oj_), bool(env_pair[k])))
+                continue
+            lvl1, lvl2 = fam[kj]
+            e1 = len(lvl1)
+            lvl1.append((ai, aj, bool(env_pair[k])))
+            for s in range(first[ai], first[ai + 1]):
+                if kj == _SPH:
+                    lvl2 += [(s, t, e1) for t in range(first[aj], first[aj + 1])]
+                else:
+                    lvl2.append((s, aj, e1))
+        self.fam = {
+            k: (np.array(v1, dtype=int).reshape(-1, 3), np.array(v2, dtype=int).reshape(-1, 3))
+            for k, (v1, v2) in fam.items()
+        }
+        # level-2 entries of each level-1 entry: l2[start[e1] : start[e1] + count[e1]]
+        self.span = {}
+        for k, (l1, l2) in self.fam.items():
+            count = np.bincount(l2[:, 2], minlength=len(l1)) if len(l2) else np.zeros(len(l1), int)
+            self.span[k] = (np.cumsum(count) - count, count)
+        self.const = np.array(const, dtype=np.float64).reshape(-1, 2)
+        self._limits: dict[float, dict] = {}
+
+    def limits(self, margin: float, tol: float) -> dict:
+        """Per family: the level-1 and level-2 clearance limits [m] at this margin."""
+        lim = self._limits.get(margin)
+        if lim is None:
+            lim = {}
+            for k, (l1, l2) in self.fam.items():
+                thr1 = BATCH_EPS + np.maximum(margin * l1[:, 2] - tol, 0.0)
+                r1 = self.o_r[l1[:, 0]] + (self.o_r[l1[:, 1]] if k == _SPH else 0.0)
+                r2 = self.s_r[l2[:, 0]] + (self.s_r[l2[:, 1]] if k == _SPH else 0.0)
+                lim[k] = (r1 + thr1, r2 + thr1[l2[:, 2]] if len(l2) else np.zeros(0))
+            c = self.const
+            lim["const"] = bool(
+                (c[:, 0] > BATCH_EPS + np.maximum(margin * c[:, 1] - tol, 0.0)).all()
+            )
+            self._limits[margin] = lim
+        return lim
+
+
+def _centres(H: np.ndarray, runs: list, c1: np.ndarray) -> tuple[np.ndarray, ...]:
+    """x, y, z (B, n) each: base-frame centres [m] of n points, from the joint frames H
+    (B, J, 3, 4); c1 (4, n) the points in their joints' frames (homogeneous), runs
+    [(start, end, joint)] the consecutive points on one joint: a product per run."""
+    B = len(H)
+    out = np.empty((3, B, c1.shape[1]))
+    for a, b, j in runs:
+        out[:, :, a:b] = (H[:, j].reshape(-1, 4) @ c1[:, a:b]).reshape(B, 3, b - a).swapaxes(0, 1)
+    return out[0], out[1], out[2]
+
+
+def _ok(kind: int, st: _State, Pa: tuple, Pb: tuple | None, b: np.ndarray, lim: np.ndarray):
+    """(...,) bool: spheres at Pa = (x, y, z) (...,) [m] clear of their other side by more
+    than lim (...,) [m]: spheres at Pb (x, y, z), or box / plane b (...,)."""
+    x, y, z = Pa
+    if kind == _SPH:
+        dx, dy, dz = x - Pb[0], y - Pb[1], z - Pb[2]
+        return dx * dx + dy * dy + dz * dz > lim * lim
+    if kind == _BOX:  # the centre in the box frame, its distance outside the box
+        t, R, h = st.box_t[b], st.box_R[b], st.box_h[b]
+        x, y, z = x - t[..., 0], y - t[..., 1], z - t[..., 2]
+        out = 0.0
+        for k in range(3):
+            u = np.abs(x * R[..., 0, k] + y * R[..., 1, k] + z * R[..., 2, k]) - h[..., k]
+            u = np.maximum(u, 0.0)
+            out = out + u * u
+        return out > lim * lim
+    n = st.pl_n[b]
+    return x * n[..., 0] + y * n[..., 1] + z * n[..., 2] - st.pl_d[b] > lim
+
+
+def _at(joint: np.ndarray, c: np.ndarray) -> tuple[list, np.ndarray]:
+    """`_centres`'s (runs, c1 (4, n)) of points c (n, 3) in the frames of `joint` (n,)."""
+    cut = [0, *(np.flatnonzero(np.diff(joint)) + 1).tolist(), len(joint)]
+    runs = [(a, b, int(joint[a])) for a, b in zip(cut[:-1], cut[1:], strict=True) if b > a]
+    return runs, np.vstack([c.reshape(-1, 3).T, np.ones(len(c))])
+
+
+def _distance(a, b) -> float:
+    """coal's distance [m] between two world objects at their placements (same frame)."""
+    ta = coal.Transform3s(np.asarray(a.placement.rotation), np.asarray(a.placement.translation))
+    tb = coal.Transform3s(np.asarray(b.placement.rotation), np.asarray(b.placement.translation))
+    res = coal.DistanceResult()
+    return float(coal.distance(a.geometry, ta, b.geometry, tb, coal.DistanceRequest(), res))
+
+
+class BatchChecker:
+    """Batched, exact `World.is_valid` over many configurations of one world."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.fk = TreeFK(world.model)
+        self._state: _State | None = None
+        self._version = -1
+        self.stats = dict(configs=0, cleared=0, exact=0)
+
+    def _current(self) -> _State:
+        w = self.world
+        if self._state is None or self._version != w.version:
+            self._state = _State(w)
+            self._version = w.version
+        return self._state
+
+    def clear(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
+        """(B,) bool: configurations Q (B, 7) [rad] the sphere pass proves free at `margin`
+        [m] (False: not proven, coal decides)."""
+        st = self._current()
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, self.world.robot.n)
+        B = len(Q)
+        lim = st.limits(float(margin), self.world.contact_tol)
+        if not st.supported or not lim["const"]:
+            return np.zeros(B, dtype=bool)
+        r = self.world.robot
+        X = np.empty((B, self.world.model.nq))
+        X[:, r.arm_idx_q] = Q
+        X[:, r.finger_idx_q] = r.finger_mult * finger + r.finger_offset
+        H = self.fk(X)
+        OC = _centres(H, *st.o_at)
+        ok = np.ones(B, dtype=bool)
+        SC = None
+        S = len(st.s_r)
+        for k, (l1, l2) in st.fam.items():
+            if not len(l1):
+                continue
+            lim1, lim2 = lim[k]
+            a, b = l1[:, 0], l1[:, 1]
+            Pa = tuple(c[:, a] for c in OC)
+            Pb = tuple(c[:, b] for c in OC) if k == _SPH else None
+            rows, e1 = np.nonzero(~_ok(k, st, Pa, Pb, b, lim1))  # level 1 fails (B, E1)
+            if not len(rows):
+                continue
+            if SC is None:
+                SC = tuple(c.ravel() for c in _centres(H, *st.s_at))
+            # level 2, only where level 1 failed: every sphere entry of each (row, e1)
+            start, count = st.span[k]
+            cnt = count[e1]
+            rb = np.repeat(rows, cnt)
+            e2 = np.arange(len(rb)) + np.repeat(start[e1] - (np.cumsum(cnt) - cnt), cnt)
+            ia, b2 = rb * S + l2[e2, 0], l2[e2, 1]
+            Pa = tuple(c[ia] for c in SC)
+            Pb = tuple(c[rb * S + b2] for c in SC) if k == _SPH else None
+            ok[rb[~_ok(k, st, Pa, Pb, b2, lim2[e2])]] = False
+        return ok
+
+    def first_invalid(
+        self, Q: np.ndarray, finger: float, margin: float | np.ndarray | None = None
+    ) -> int | None:
+        """Index of the first configuration of Q (B, 7) [rad] that `World.is_valid` would
+        refuse at `margin` [m] (a scalar, or (B,) one per configuration; None: the
+        world's), or None if all are free. Leaves ``world.last_q`` as checking them in
+        order would."""
+        w = self.world
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
+        B = len(Q)
+        m = np.broadcast_to(np.asarray(w.margin if margin is None else margin, float), (B,))
+        self.stats["configs"] += B
+        free = np.zeros(B, dtype=bool)
+        if B >= BATCH_MIN:
+            for mv in np.unique(m):
+                rows = m == mv
+                free[rows] = self.clear(Q[rows], finger, float(mv))
+        self.stats["cleared"] += int(free.sum())
+        for b in np.flatnonzero(~free):
+            self.stats["exact"] += 1
+            if not w.is_valid(Q[b], finger, float(m[b])):
+                return int(b)
+        w._last_q = Q[-1].copy()
+        return None

@@ -1,0 +1,129 @@
+"""planner.world.batch_check and batch_fk: the batched check says what coal says, one
+configuration at a time; plans with it are the same plans and pass check-plan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import trimesh
+
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_names, robot_spec
+from planner.world.batch_fk import TreeFK
+from planner.world.collision import World
+from planner.world.ik import IK
+from planner.world.motion import JointPlanner, check_path
+from tests.test_motion import _plan_document
+
+TABLE = dict(height=0.0, center=[0.5, 0.0], size=[1.0, 1.2])
+
+
+def _T(xyz, yaw=0.0, R=None):
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    if R is not None:
+        T[:3, :3] = T[:3, :3] @ R
+    T[:3, 3] = xyz
+    return T
+
+
+def _box_piece(size):
+    m = trimesh.creation.box(size)
+    m.apply_translation([0, 0, size[2] / 2])  # resting on z = 0 in the part frame
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+@pytest.fixture(scope="module", params=robot_names())
+def robot(request):
+    return Robot(robot_spec(request.param), _T([0.03, -0.02, 0.01], 0.2))
+
+
+def _world(robot: Robot, held: bool) -> World:
+    """Table, two boxes (one turned), part A (held or on the table) and part B with its
+    mesh on the table: every kind of pair the world checks."""
+    obstacles = [
+        (np.array([0.1, 0.1, 0.4]), _T([0.45, 0.25, 0.2])),
+        (np.array([0.3, 0.05, 0.3]), _T([0.3, -0.35, 0.3], 0.5)),
+    ]
+    w = World(robot, TABLE["center"], TABLE["size"], TABLE["height"], obstacles)
+    a, b = _box_piece([0.04, 0.06, 0.05]), _box_piece([0.05, 0.05, 0.08])
+    w.add_part("A", [a], _T([0.5, -0.05, 0.0], 0.4))
+    w.add_part("B", [b], _T([0.35, 0.1, 0.0]), mesh=b)
+    if held:  # from above, the part's top 5 mm past the palm (the links rigid with the hand)
+        depth = 0.05 + w._wrist[:, 2].max() + 0.005
+        w.attach("A", _T([0.0, 0.0, depth], R=np.diag([1.0, -1.0, -1.0])))
+    return w
+
+
+def _near_boundary(w: World, rng, n: int, finger: float, margin: float) -> np.ndarray:
+    """(2 n, 7) configurations straddling a collision boundary, 1e-3 rad apart."""
+    r, out = w.robot, []
+    while len(out) < 2 * n:
+        a, b = r.random_q(rng), r.random_q(rng)
+        va = w.is_valid(a, finger, margin)
+        if va == w.is_valid(b, finger, margin):
+            continue
+        while np.abs(b - a).max() > 1e-3:
+            m = (a + b) / 2
+            a, b = (m, b) if w.is_valid(m, finger, margin) == va else (a, m)
+        out += [a, b]
+    return np.array(out)
+
+
+def test_tree_fk_matches_pinocchio(robot):
+    m = robot.full_model
+    d = m.createData()
+    X = np.array([pin.randomConfiguration(m) for _ in range(20)])
+    H = TreeFK(m)(X)
+    for b, x in enumerate(X):
+        pin.forwardKinematics(m, d, x)
+        for j in range(m.njoints):
+            assert np.allclose(H[b, j, :, :3], d.oMi[j].rotation, atol=1e-12)
+            assert np.allclose(H[b, j, :, 3], d.oMi[j].translation, atol=1e-12)
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_batch_never_frees_what_coal_refuses(robot, held):
+    """A few thousand configurations near collision boundaries and at random, both
+    margins: a configuration the sphere pass clears is one coal calls free, and the
+    batch's first invalid index is the one-at-a-time answer."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(5 if held else 6)
+    finger = robot.finger_open
+    for margin in (0.0, 0.01):
+        Q = np.vstack([_near_boundary(w, rng, 400, finger, margin), robot.random_q(rng, 700)])
+        ref = np.array([w.is_valid(q, finger, margin) for q in Q])
+        w.first_invalid(Q[:10], finger, margin)  # makes the checker
+        clear = w._batch.clear(Q, finger, margin)
+        assert not (clear & ~ref).any(), np.flatnonzero(clear & ~ref)
+        assert ref.sum() > 300 and (~ref).sum() > 300  # both sides are tested
+        assert clear.sum() > 0.3 * ref.sum()  # and the first pass does clear configurations
+        for k in range(0, len(Q), 50):
+            seq = next((i for i, v in enumerate(ref[k : k + 50]) if not v), None)
+            assert w.first_invalid(Q[k : k + 50], finger, margin) == seq
+
+
+def test_batched_plans_are_the_same_plans_and_pass_check_plan(tmp_path, check_plan):
+    """RRTConnect with the batched motion checks returns the path it returns with OMPL's
+    one-at-a-time checks (the checks are exact, the search the same), and check-plan
+    accepts it."""
+    robot = Robot(robot_spec("panda"))
+    wall = (np.array([0.3, 0.04, 0.5]), _T([0.5, 0.0, 0.25]))
+    worlds = []
+    for batched in (True, False):
+        w = World(robot, TABLE["center"], TABLE["size"], TABLE["height"], [wall])
+        w.batched = batched
+        worlds.append(w)
+    down = np.diag([1.0, -1.0, -1.0])
+    ik = IK(robot)
+    qa = ik.solve(_T([0.5, -0.25, 0.15], R=down), world=worlds[0], finger=0.04, margin=0.01)
+    qb = ik.solve(_T([0.5, 0.25, 0.15], R=down), world=worlds[0], finger=0.04, margin=0.01)
+    paths = [[JointPlanner(w).plan(qa, qb, 0.04, seed=s) for s in range(3)] for w in worlds]
+    for p, q in zip(*paths, strict=True):
+        assert np.array_equal(p, q)
+        assert check_path(worlds[1], p, 0.04)
+    assert worlds[0]._batch is not None and worlds[0]._batch.stats["cleared"] > 0
+    path = np.vstack([paths[0][0], paths[0][1][::-1][1:]])
+    rep = check_plan(_plan_document(tmp_path, robot, path), require_timed=False)
+    assert rep["exit"] == 0, rep
