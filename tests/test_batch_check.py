@@ -71,11 +71,19 @@ def _near_boundary(w: World, rng, n: int, finger: float, margin: float) -> np.nd
     return np.array(out)
 
 
-def test_tree_fk_matches_pinocchio(robot):
+@pytest.mark.parametrize("shared", [False, True])
+def test_tree_fk_matches_pinocchio(robot, shared):
+    """Every joint frame of the full model, also with the finger columns shared (one
+    finger value for the batch, its joints placed from the hand)."""
     m = robot.full_model
     d = m.createData()
     X = np.array([pin.randomConfiguration(m) for _ in range(20)])
-    H = TreeFK(m)(X)
+    fk = TreeFK(m)
+    if shared:
+        X[:, robot.finger_idx_q] = X[0, robot.finger_idx_q]
+        fk.shared(robot.finger_idx_q)
+        assert fk._fixed  # the shortcut is taken
+    H = fk(X)
     for b, x in enumerate(X):
         pin.forwardKinematics(m, d, x)
         for j in range(m.njoints):

@@ -199,6 +199,7 @@ class BatchChecker:
     def __init__(self, world: World) -> None:
         self.world = world
         self.fk = TreeFK(world.model)
+        self.fk.shared(world.robot.finger_idx_q)  # one finger value a batch
         self._state: _State | None = None
         self._version = -1
         self.stats = dict(configs=0, cleared=0, exact=0)

@@ -54,17 +54,55 @@ class TreeFK:
         K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
         K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
         self.K, self.K2 = K, K @ K
+        self._fixed: list[int] = []  # see `shared`
+
+    def shared(self, cols: np.ndarray) -> None:
+        """Declare the q columns `cols` equal in every row of a batch (the finger joints:
+        one finger value a batch): the joints they move are then placed relative to their
+        nearest ancestor moved by another column, once per value (`__call__`)."""
+        cols = set(int(c) for c in cols)
+        fixed = [j for j in range(1, self.J) if self.iq[j] in cols]
+        anchor = {}
+        for j in fixed:
+            a = self.parent[j]
+            while a in anchor or (a > 0 and self.iq[a] in cols):
+                a = anchor.get(a, self.parent[a])
+            anchor[j] = a
+        below = {j for j in range(1, self.J) if self.parent[j] in fixed or j in fixed}
+        if any(j not in fixed for j in below):
+            fixed = []  # a joint of its own below a shared one: no shortcut
+        self._fixed = fixed
+        self._anchor = np.array([anchor[j] for j in fixed], dtype=int)
+        self._cols = np.array(sorted(cols), dtype=int)
+        self._rel: dict[bytes, np.ndarray] = {}
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         """Joint frames at configurations X (B, nq) [rad | m]: H (B, J, 3, 4), each the
         rotation (columns 0-2) and origin [m] (column 3) in the base frame (joint 0: the
         identity)."""
         X = np.asarray(X, dtype=np.float64)
+        fixed = self._fixed
+        if not fixed or len(X) < 2:
+            return self._frames(X, range(1, self.J))
+        key = X[0, self._cols].tobytes()
+        rel = self._rel.get(key)
+        if rel is None:  # (k, 4, 4) each shared joint's frame in its anchor's
+            H1 = self._frames(X[:1], range(1, self.J))[0]
+            H4 = np.zeros((self.J, 4, 4))
+            H4[:, :3], H4[:, 3, 3] = H1, 1.0
+            rel = np.linalg.inv(H4[self._anchor]) @ H4[fixed]
+            self._rel = {key: rel}  # the last finger value only: a query uses one or two
+        moving = [j for j in range(1, self.J) if j not in set(fixed)]
+        H = self._frames(X, moving)
+        H[:, fixed] = H[:, self._anchor] @ rel
+        return H
+
+    def _frames(self, X: np.ndarray, joints) -> np.ndarray:
         B = len(X)
         H = np.empty((B, self.J, 3, 4))
         H[:, 0] = np.eye(3, 4)
         S, C = np.sin(X), np.cos(X)
-        for j in range(1, self.J):
+        for j in joints:
             # the joint frame at q = 0: one (3 B, 4) x (4, 4) product for the batch
             A = (H[:, self.parent[j]].reshape(-1, 4) @ self.M0[j]).reshape(B, 3, 4)
             i = self.iq[j]

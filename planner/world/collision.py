@@ -68,6 +68,9 @@ _MESH_CONTACTS = 4096  # contacts (triangles) kept of a held part touching a par
 class World:
     """Robot + table + boxes + parts, checked with coal.
 
+    batched : class default True; False checks every configuration one at a time
+        (OMPL's own motion checks: bench/bench_batch.py's "before")
+
     robot : Robot (its base pose places the robot in the world)
     table_center : (2,) world xy of the table top's centre [m]
     table_size : (2,) x, y extent of the table top [m]
@@ -76,6 +79,8 @@ class World:
     margin : default safety distance [m] of `is_valid` when called without one
     contact_tol : penetration depth [m] tolerated at margin 0 (see the module doc)
     """
+
+    batched: bool = True
 
     def __init__(
         self,
@@ -115,7 +120,6 @@ class World:
         self._states: dict[tuple, tuple] = {}  # see _rebuild
         self._version = 0  # bumped whenever objects, pairs or placements change
         self._batch: BatchChecker | None = None  # the batched check, made when first asked
-        self.batched = True  # False: every check one at a time (the bench's "before")
         self._contiguous = bool(
             (robot.arm_idx_q == np.arange(n)).all()
             and (robot.finger_idx_q == np.arange(n, self.model.nq)).all()
