@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("paper", "regrasp", "paper_gen3", "regrasp_gen3")
 
 
-def _timed(fn):
+def _timed(fn, *args):
     w, c = time.perf_counter(), time.process_time()
-    out = fn()
+    out = fn(*args)
     return out, (time.perf_counter() - w) * 1e3, (time.process_time() - c) * 1e3
 
 
@@ -63,7 +63,7 @@ def bench_queries(robot: Robot, queries: list[dict], repeats: int, rrt_range=Non
                     if rrt_range is None
                     else br.FixedRangePlanner(world, rrt_range)
                 )
-                P, wall, cpu = _timed(lambda jp=jp: jp.plan(qd["start"], qd["goal"], 0.04, seed))
+                P, wall, cpu = _timed(jp.plan, qd["start"], qd["goal"], 0.04, seed)
                 paths[batched] = P
                 t[batched][0].append(wall)
                 t[batched][1].append(cpu)
@@ -102,7 +102,7 @@ def bench_tasks(plans: int) -> dict:
             for _ in range(plans):
                 for batched in (False, True):
                     World.batched = batched
-                    doc, wall, _ = _timed(lambda: plan_task(db, task, Options(seed=0)))
+                    doc, wall, _ = _timed(plan_task, db, task, Options(seed=0))
                     t[batched].append(wall / 1e3)
                     keys[batched].add(_plan_key(doc))
                     status = doc["status"]
