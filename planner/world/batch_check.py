@@ -202,7 +202,7 @@ class BatchChecker:
         self.fk.shared(world.robot.finger_idx_q)  # one finger value a batch
         self._state: _State | None = None
         self._version = -1
-        self.stats = dict(configs=0, cleared=0, exact=0)
+        self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
 
     def _current(self) -> _State:
         w = self.world
@@ -219,6 +219,7 @@ class BatchChecker:
         B = len(Q)
         lim = st.limits(float(margin), self.world.contact_tol)
         if not st.supported or not lim["const"]:
+            self.stats["declined"] += B  # a pair the spheres cannot clear at any q
             return np.zeros(B, dtype=bool)
         r = self.world.robot
         X = np.empty((B, self.world.model.nq))
