@@ -46,26 +46,39 @@ _SPH, _BOX, _PLANE = 0, 1, 2
 
 
 class _State:
-    """The first pass's arrays for one world state (its objects, pairs and placements)."""
+    """The first pass's arrays for one world state (its objects, pairs and placements).
 
-    def __init__(self, world: World) -> None:
-        spheres = robot_spheres(world.robot)
-        sj, sc, sr = [], [], []  # every sphere: joint, centre in the joint frame, radius
-        shape = []  # per object: (kind, ...)
-        oj, oc, orad, first = [], [], [], []  # sphere objects' bounding spheres
-        boxes, planes = [], []
-        for o in world._objs:
+    prefix None: the robot, table, plane and obstacles only (the world's first objects,
+    which never change) and the pairs among them; else that prefix's state extended by
+    the parts and their pairs (`BatchChecker` keeps the prefix: a search attaches,
+    detaches and moves parts all the time)."""
+
+    def __init__(self, world: World, prefix: _State | None = None) -> None:
+        objs = world._objs
+        n_static = len(world._static)
+        if prefix is None:
+            spheres = robot_spheres(world.robot)
+            lists = dict(sj=[], sc=[], sr=[], shape=[], oj=[], oc=[], orad=[], first=[])
+            lists.update(boxes=[], planes=[], const=[])
+            span, arrays, supported = range(n_static), None, True
+        else:
+            spheres = {}
+            lists = {k: list(v) for k, v in prefix._lists.items()}
+            span, arrays, supported = range(n_static, len(objs)), prefix.fam, prefix.supported
+        L = lists
+        for oi in span:
+            o = objs[oi]
             P = o.placement
             Rp, tp = np.asarray(P.rotation), np.asarray(P.translation)
             g = o.geometry
             if o.kind in ("table", "obstacle") and o.joint == 0 and isinstance(g, coal.Box):
-                boxes.append((Rp, tp, np.asarray(g.halfSide, dtype=np.float64)))
-                shape.append((_BOX, len(boxes) - 1))
+                L["boxes"].append((Rp, tp, np.asarray(g.halfSide, dtype=np.float64)))
+                L["shape"].append((_BOX, len(L["boxes"]) - 1))
                 continue
             if o.kind == "plane" and isinstance(g, coal.Halfspace):
                 n = Rp @ np.asarray(g.n, dtype=np.float64)
-                planes.append((n, float(g.d) + float(n @ tp)))
-                shape.append((_PLANE, len(planes) - 1))
+                L["planes"].append((n, float(g.d) + float(n @ tp)))
+                L["shape"].append((_PLANE, len(L["planes"]) - 1))
                 continue
             if o.kind == "robot":
                 c, r = spheres[o.name]
@@ -75,58 +88,71 @@ class _State:
                 r = np.array([float(g.aabb_radius)])
             c = c @ Rp.T + tp
             mid = (c.min(axis=0) + c.max(axis=0)) / 2.0
-            shape.append((_SPH, len(oj)))
-            first.append(len(sr))
-            oj.append(o.joint)
-            oc.append(mid)
-            orad.append(float((np.linalg.norm(c - mid, axis=1) + r).max()))
-            sj += [o.joint] * len(r)
-            sc += list(c)
-            sr += list(r)
-        first.append(len(sr))
-        self.s_joint, self.s_c, self.s_r = np.array(sj, int), np.array(sc), np.array(sr)
-        self.o_joint, self.o_c, self.o_r = np.array(oj, int), np.array(oc), np.array(orad)
-        self.o_at, self.s_at = _at(self.o_joint, self.o_c), _at(self.s_joint, self.s_c)
-        self.box_R = np.array([b[0] for b in boxes]).reshape(-1, 3, 3)
-        self.box_t = np.array([b[1] for b in boxes]).reshape(-1, 3)
-        self.box_h = np.array([b[2] for b in boxes]).reshape(-1, 3)
-        self.pl_n = np.array([p[0] for p in planes]).reshape(-1, 3)
-        self.pl_d = np.array([p[1] for p in planes]).reshape(-1)
-        self.supported = True
+            L["shape"].append((_SPH, len(L["oj"])))
+            L["first"].append(len(L["sr"]))
+            L["oj"].append(o.joint)
+            L["oc"].append(mid)
+            L["orad"].append(float((np.linalg.norm(c - mid, axis=1) + r).max()))
+            L["sj"] += [o.joint] * len(r)
+            L["sc"] += list(c)
+            L["sr"] += list(r)
+        self._lists = lists
+        first = [*L["first"], len(L["sr"])]
+        shape = L["shape"]
         # entries: level 1 (object a, other b, env flag), level 2 (sphere a, other b, level-1 id)
         fam = {k: ([], []) for k in (_SPH, _BOX, _PLANE)}
-        const = []  # (distance, env flag) of pairs that do not move relative to each other
+        base1 = {k: 0 if arrays is None else len(arrays[k][0]) for k in fam}
         env_pair = world._env_pair
         for k, cp in enumerate(world._gmodel.collisionPairs):
             i, j = int(cp.first), int(cp.second)
+            if (max(i, j) >= n_static) == (prefix is None):
+                continue  # the prefix's pairs, or the parts'
             (ki, ai), (kj, aj) = shape[i], shape[j]
             if ki != _SPH:
                 (ki, ai, i), (kj, aj, j) = (kj, aj, j), (ki, ai, i)
             if ki != _SPH:
-                self.supported = False  # no sphere side: no first pass for this world
+                supported = False  # no sphere side: no first pass for this world
                 continue
-            oi, oj_ = world._objs[i], world._objs[j]
+            oi, oj_ = objs[i], objs[j]
             if oi.joint == oj_.joint:  # boxes and planes are on joint 0 (fixed)
-                const.append((_distance(oi, oj_), bool(env_pair[k])))
+                L["const"].append((_distance(oi, oj_), bool(env_pair[k])))
                 continue
             lvl1, lvl2 = fam[kj]
-            e1 = len(lvl1)
+            e1 = base1[kj] + len(lvl1)
             lvl1.append((ai, aj, bool(env_pair[k])))
             for s in range(first[ai], first[ai + 1]):
                 if kj == _SPH:
                     lvl2 += [(s, t, e1) for t in range(first[aj], first[aj + 1])]
                 else:
                     lvl2.append((s, aj, e1))
+        self.supported = supported
         self.fam = {
             k: (np.array(v1, dtype=int).reshape(-1, 3), np.array(v2, dtype=int).reshape(-1, 3))
             for k, (v1, v2) in fam.items()
         }
+        if arrays is not None:
+            self.fam = {
+                k: tuple(np.concatenate([a, b]) for a, b in zip(arrays[k], v, strict=True))
+                for k, v in self.fam.items()
+            }
+        sj, sc, sr = L["sj"], L["sc"], L["sr"]
+        self.s_joint, self.s_c, self.s_r = np.array(sj, int), np.array(sc), np.array(sr)
+        self.s_c = self.s_c.reshape(-1, 3)
+        self.o_joint, self.o_c = np.array(L["oj"], int), np.array(L["oc"]).reshape(-1, 3)
+        self.o_r = np.array(L["orad"])
+        self.o_at, self.s_at = _at(self.o_joint, self.o_c), _at(self.s_joint, self.s_c)
+        boxes, planes = L["boxes"], L["planes"]
+        self.box_R = np.array([b[0] for b in boxes]).reshape(-1, 3, 3)
+        self.box_t = np.array([b[1] for b in boxes]).reshape(-1, 3)
+        self.box_h = np.array([b[2] for b in boxes]).reshape(-1, 3)
+        self.pl_n = np.array([p[0] for p in planes]).reshape(-1, 3)
+        self.pl_d = np.array([p[1] for p in planes]).reshape(-1)
         # level-2 entries of each level-1 entry: l2[start[e1] : start[e1] + count[e1]]
         self.span = {}
         for k, (l1, l2) in self.fam.items():
             count = np.bincount(l2[:, 2], minlength=len(l1)) if len(l2) else np.zeros(len(l1), int)
             self.span[k] = (np.cumsum(count) - count, count)
-        self.const = np.array(const, dtype=np.float64).reshape(-1, 2)
+        self.const = np.array(L["const"], dtype=np.float64).reshape(-1, 2)
         self._limits: dict[float, dict] = {}
 
     def limits(self, margin: float, tol: float) -> dict:
@@ -201,13 +227,16 @@ class BatchChecker:
         self.fk = TreeFK(world.model)
         self.fk.shared(world.robot.finger_idx_q)  # one finger value a batch
         self._state: _State | None = None
+        self._prefix: _State | None = None  # robot, table, obstacles: built once
         self._version = -1
         self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
 
     def _current(self) -> _State:
         w = self.world
         if self._state is None or self._version != w.version:
-            self._state = _State(w)
+            if self._prefix is None:
+                self._prefix = _State(w)
+            self._state = _State(w, self._prefix)
             self._version = w.version
         return self._state
 
