@@ -18,6 +18,7 @@ SUITES = (
     "bench.bench_families",
     "bench.bench_timing",
     "bench.bench_robot",
+    "bench.bench_batch",  # issue 25: batched collision checks, before / after in one run
     "bench.bench_service",
     "bench.bench_soak",  # issue 24: 10 min of serve, a build halfway, RSS per worker
     "bench.bench_faults",  # issue 24: builds, serve workers and the server SIGKILLed
