@@ -376,8 +376,9 @@ SPHERE_MAX = 8
 # threshold before the first pass calls the pair free (coal's distance accuracy)
 BATCH_EPS = 1e-5
 # configurations checked one at a time (coal) below this batch size: numpy's per-call
-# overhead makes smaller batches slower than the exact check alone
-BATCH_MIN = 6
+# overhead makes smaller batches slower than the exact check alone (bench/bench_batch.py:
+# the sphere pass costs about what coal does per configuration at 30-50 a batch)
+BATCH_MIN = 32
 # OMPL's motion checks (planner/world/motion.py _BatchMotion): a motion of at least this
 # many states that passes its first MOTION_PROBES states of OMPL's order (one at a time:
 # most motions an RRT tries collide, and that order finds it in a few) is checked as a batch

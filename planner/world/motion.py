@@ -162,9 +162,7 @@ class JointPlanner:
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(self.resolution / space.getMaximumExtent())
-        if world.batched:
-            self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter)
-            si.setMotionValidator(self._motion)
+        self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter)
         ss.setPlanner(og.RRTConnect(si))
         self._counter = counter
         return ss, space
@@ -248,6 +246,8 @@ class JointPlanner:
         ou.RNG.setSeed(int(seed) + 1)  # OMPL treats seed 0 as "pick one"
         ou.setLogLevel(level)
         ss, space = self._setup(finger, margin, tight)
+        if self.world.batched and _motion_states(ss, space, self.resolution) >= MOTION_BATCH_MIN:
+            ss.getSpaceInformation().setMotionValidator(self._motion)
         ss.setStartAndGoalStates(self._state(space, qs), self._state(space, qg))
         self.stats["attempts"] += 1
         t0 = time.perf_counter()
@@ -290,6 +290,17 @@ def _margin_at(q: np.ndarray, margin: float, tight: list[np.ndarray]) -> float:
     return margin
 
 
+def _motion_states(ss: og.SimpleSetup, space: ob.StateSpace, resolution: float) -> float:
+    """How many states the planner's longest extension is checked at: its range (OMPL's
+    automatic one, 0.2 x the space's extent, when unset) over the check resolution. The
+    batched motion check pays only when motions are long (`_BatchMotion`)."""
+    p = ss.getPlanner()
+    r = float(p.getRange()) if hasattr(p, "getRange") else 0.0
+    if r <= 0.0:
+        r = 0.2 * float(space.getMaximumExtent())
+    return r / resolution
+
+
 def _margins_at(Q: np.ndarray, margin: float, tight: list[np.ndarray]) -> np.ndarray:
     """(B,) `_margin_at` of each row of Q (B, 7) [rad]."""
     m = np.full(len(Q), margin)
@@ -320,7 +331,8 @@ class _BatchMotion(ob.MotionValidator):
     The same states and answer as OMPL's DiscreteMotionValidator: the motion s1 -> s2 is
     cut into ``space.validSegmentCount(s1, s2)`` segments, its states interpolated as
     RealVectorStateSpace does (a + (b - a) t), s2 itself checked (s1 is valid by OMPL's
-    contract); each state at the planner's margin (`_margin_at`). Most motions an RRT
+    contract); each state at the planner's margin (`_margin_at`). Installed only when the
+    planner's extensions are long enough to batch (`_motion_states`). Most motions an RRT
     tries collide, and OMPL's order (s2, then bisection) finds that in a few checks: s2
     and the first MOTION_PROBES states of that order are checked one at a time, and only
     a motion of at least MOTION_BATCH_MIN states that passes them is checked as a batch
