@@ -11,7 +11,14 @@ import pytest
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_names, robot_spec
 from planner.world.geometry import link_convex
-from planner.world.spheres import cover, digest, hull_points, robot_spheres, sphere_path
+from planner.world.spheres import (
+    cover,
+    digest,
+    hull_points,
+    object_spheres,
+    robot_spheres,
+    sphere_path,
+)
 
 
 @pytest.fixture(scope="module", params=robot_names())
@@ -92,3 +99,14 @@ def test_cover_contains_random_polytopes():
         assert np.array_equal(c, c2) and np.array_equal(r, r2)
         assert _inside(V, c, r).all()
         assert _inside(_solid_samples(V, rng, 3000), c, r).all()
+
+
+def test_a_shape_without_a_hull_gets_its_bounding_sphere():
+    """A URDF primitive the cover does not take (a cylinder): coal's bounding sphere,
+    which contains it."""
+    cyl = coal.Cylinder(0.03, 0.2)
+    c, r = object_spheres(cyl)
+    rng = np.random.default_rng(2)
+    a = rng.uniform(0, 2 * np.pi, 500)
+    P = np.stack([0.03 * np.cos(a), 0.03 * np.sin(a), rng.uniform(-0.1, 0.1, 500)], axis=1)
+    assert len(r) == 1 and _inside(P, c, r).all()

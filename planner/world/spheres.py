@@ -62,6 +62,25 @@ def hull_points(geom: coal.CollisionGeometry) -> np.ndarray:
     raise PlanningError(f"sphere model: no cover for a {type(geom).__name__} geometry")
 
 
+def object_spheres(geom: coal.CollisionGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The cover of one robot geometry (centres (k, 3), radii (k,) [m], its frame): its
+    hull's (`cover`), or for a shape without one (a URDF cylinder, sphere) the sphere
+    coal puts around its bounding box."""
+    try:
+        return cover(hull_points(geom))
+    except PlanningError:
+        geom.computeLocalAABB()
+        c = np.asarray(geom.aabb_center, dtype=np.float64).reshape(1, 3)
+        return c, np.array([float(geom.aabb_radius)])
+
+
+def _digest_of(geom: coal.CollisionGeometry) -> str:
+    try:
+        return digest(hull_points(geom))
+    except PlanningError:
+        return type(geom).__name__  # a bounding sphere: recomputed each load (cheap)
+
+
 def digest(points: np.ndarray) -> str:
     """Short digest of the hull vertices a cover was made for."""
     return hashlib.sha256(np.ascontiguousarray(points, dtype=np.float64).tobytes()).hexdigest()[:16]
@@ -128,9 +147,8 @@ def build_spheres(robot: Robot) -> dict[str, dict]:
     """Collision object name -> {digest, centres, radii} for every robot geometry."""
     out = {}
     for g in robot.full_collision_model.geometryObjects:
-        V = hull_points(g.geometry)
-        c, r = cover(V)
-        out[g.name] = dict(digest=digest(V), centres=c.tolist(), radii=r.tolist())
+        c, r = object_spheres(g.geometry)
+        out[g.name] = dict(digest=_digest_of(g.geometry), centres=c.tolist(), radii=r.tolist())
     return out
 
 
@@ -160,12 +178,11 @@ def robot_spheres(robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             stored = doc.get("objects", {})
     out = {}
     for g in robot.full_collision_model.geometryObjects:
-        V = hull_points(g.geometry)
         s = stored.get(g.name)
-        if s is not None and s.get("digest") == digest(V):
+        if s is not None and s.get("digest") == _digest_of(g.geometry):
             c, r = np.array(s["centres"], dtype=np.float64), np.array(s["radii"], np.float64)
         else:
-            c, r = cover(V)
+            c, r = object_spheres(g.geometry)
         out[g.name] = (c.reshape(-1, 3), r.reshape(-1))
     robot._spheres = out  # the robot model lives for the process (robots.robot_for)
     return out
