@@ -30,17 +30,12 @@ state.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import coal
 import numpy as np
 
 from graspdb.tolerances import BATCH_EPS, BATCH_MIN
 from planner.world.batch_fk import TreeFK
 from planner.world.spheres import robot_spheres
-
-if TYPE_CHECKING:  # collision.py builds its checker from this module
-    from planner.world.collision import World
 
 _SPH, _BOX, _PLANE = 0, 1, 2
 
@@ -53,7 +48,7 @@ class _State:
     the parts and their pairs (`BatchChecker` keeps the prefix: a search attaches,
     detaches and moves parts all the time)."""
 
-    def __init__(self, world: World, prefix: _State | None = None) -> None:
+    def __init__(self, world, prefix: _State | None = None) -> None:
         objs = world._objs
         n_static = len(world._static)
         if prefix is None:
@@ -220,9 +215,13 @@ def _distance(a, b) -> float:
 
 
 class BatchChecker:
-    """Batched, exact `World.is_valid` over many configurations of one world."""
+    """Batched, exact `World.is_valid` over many configurations of one world.
 
-    def __init__(self, world: World) -> None:
+    world : planner.world.collision.World (not imported here: the World makes its
+        checker from this module)
+    """
+
+    def __init__(self, world) -> None:
         self.world = world
         self.fk = TreeFK(world.model)
         self.fk.shared(world.robot.finger_idx_q)  # one finger value a batch
