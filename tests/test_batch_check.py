@@ -135,3 +135,30 @@ def test_batched_plans_are_the_same_plans_and_pass_check_plan(tmp_path, check_pl
     path = np.vstack([paths[0][0], paths[0][1][::-1][1:]])
     rep = check_plan(_plan_document(tmp_path, robot, path), require_timed=False)
     assert rep["exit"] == 0, rep
+
+
+def test_moved_and_reattached_parts_are_checked_where_they_are(robot):
+    """The first pass follows the world: a part moved, attached, detached and moved back
+    (states rebuilt, then taken from the checker's cache) is checked where it is now."""
+    w = _world(robot, False)
+    rng = np.random.default_rng(9)
+    finger = robot.finger_open
+    Q = np.vstack([_near_boundary(w, rng, 100, finger, 0.0), robot.random_q(rng, 300)])
+    grasp = _T([0.0, 0.0, 0.05 + w._wrist[:, 2].max() + 0.005], R=np.diag([1.0, -1.0, -1.0]))
+    poses = [_T([0.35, 0.1, 0.0]), _T([0.45, -0.2, 0.0], 0.7), _T([0.35, 0.1, 0.0])]
+    seen = 0
+    for pose in poses:
+        w.set_part_pose("B", pose)
+        for held in (False, True, False):
+            if held:
+                w.attach("A", grasp)
+            elif w.held:
+                w.detach("A", robot.home)
+                w.set_part_pose("A", _T([0.5, -0.05, 0.0], 0.4))
+            ref = np.array([w.is_valid(q, finger, 0.0) for q in Q])
+            bad = w.first_invalid(Q, finger, 0.0)
+            assert bad == next((i for i, v in enumerate(ref) if not v), None)
+            clear = w._batch.clear(Q, finger, 0.0)
+            assert not (clear & ~ref).any()
+            seen += int(clear.sum())
+    assert seen > 0 and len(w._batch._states) >= 2  # cleared some; states were cached

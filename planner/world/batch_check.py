@@ -38,6 +38,7 @@ from planner.world.batch_fk import TreeFK
 from planner.world.spheres import robot_spheres
 
 _SPH, _BOX, _PLANE = 0, 1, 2
+_STATES_KEPT = 8  # first-pass states kept per world, by its parts and their placements
 
 
 class _State:
@@ -227,6 +228,7 @@ class BatchChecker:
         self.fk.shared(world.robot.finger_idx_q)  # one finger value a batch
         self._state: _State | None = None
         self._prefix: _State | None = None  # robot, table, obstacles: built once
+        self._states: dict[tuple, tuple] = {}  # the last few part states (see _current)
         self._version = -1
         self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
 
@@ -235,7 +237,23 @@ class BatchChecker:
         if self._state is None or self._version != w.version:
             if self._prefix is None:
                 self._prefix = _State(w)
-            self._state = _State(w, self._prefix)
+            # a search returns to the same parts at the same placements again and again
+            parts = w._objs[len(w._static) :]
+            key = (
+                w.held,
+                tuple(
+                    (o.name, o.kind, o.joint, id(o.geometry), o.placement.homogeneous.tobytes())
+                    for o in parts
+                ),
+            )
+            kept = self._states.get(key)
+            if kept is None:
+                if len(self._states) >= _STATES_KEPT:
+                    self._states.pop(next(iter(self._states)))
+                # the geometries are kept with it: their ids in the key cannot be reused
+                kept = (_State(w, self._prefix), [o.geometry for o in parts])
+                self._states[key] = kept
+            self._state = kept[0]
             self._version = w.version
         return self._state
 
