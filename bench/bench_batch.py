@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+import planner
 from bench import bench_robot as br
 from graspdb.parts.task import load_task
 from graspdb.store import Database
-from planner.assembly.search import Options, plan_task
+from planner import Options
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_spec
 from planner.world.collision import World
@@ -95,14 +96,15 @@ def bench_tasks(plans: int) -> dict:
             task = load_task(ROOT / "assets" / "tasks" / f"{name}.toml")
             for batched in (False, True):  # warm-up of each: robot model, caches
                 World.batched = batched
-                plan_task(db, task, Options(seed=0))
+                planner.plan(db, task, Options(seed=0))
             t = {False: [], True: []}
             keys = {False: set(), True: set()}
             status = None
             for _ in range(plans):
                 for batched in (False, True):
                     World.batched = batched
-                    doc, wall, _ = _timed(plan_task, db, task, Options(seed=0))
+                    res, wall, _ = _timed(planner.plan, db, task, Options(seed=0))
+                    doc = res.document
                     t[batched].append(wall / 1e3)
                     keys[batched].add(_plan_key(doc))
                     status = doc["status"]

@@ -14,7 +14,7 @@ of blind holes (N = 3 to 9 parts) and stacks of 3 to 6 blocks. For each assembly
   is free), until accepted removals join the whole assembly to a base; the same removal
   check as ours (exact sweep, gravity, grasps), the same stance, fresh caches, median
   over ``--seeds`` seeds (capped at 20,000 checks);
-- online: ``plan_sequence_task`` in process, warm (database open, robot loaded, one
+- online: ``planner.plan`` in process, warm (database open, robot loaded, one
   warm-up query), median over ``--repeat`` queries.
 """
 
