@@ -364,3 +364,12 @@ SCREW_IK_ANGLE = 0.005
 SCREW_IK_POS_TOL = 1e-6  # [m]
 SCREW_IK_ROT_TOL = 1e-4  # [rad]
 SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each ~0.005 rad)
+# --- screw steps in plans (issue 26: planner/assembly/screw_steps.py)
+# [m], [rad] on its helix this closely, a held threaded part may overlap the parts its
+# helix was certified against offline (by at most its depth): far inside check-plan's test
+SCREW_TRUST_POS = 5e-5
+SCREW_TRUST_ANG = 5e-4
+SCREW_ROOM_PROBE = 0.01  # [turns] the helix step whose IK tells which way the wrist turns
+SCREW_SEED_MARGIN = 0.05  # [rad] a regrasp's IK seed: the last joint this far inside a limit
+SCREW_REGRASP_TRIES = 8  # turning grasps tried (most room first) at each regrasp
+SCREW_MIN_TURN = 0.05  # [turns] a regrasp that leaves the wrist less room is not taken

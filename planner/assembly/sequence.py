@@ -44,6 +44,7 @@ from graspdb.store import CandidateStatus
 from graspdb.transforms import rot_z, translation
 from planner.assembly.in_place import Start, in_place_starts
 from planner.assembly.outcome import Attempt, Proof, SearchResult, Stage
+from planner.assembly.screw_steps import ScrewReport, screw_part
 from planner.assembly.verify import verified
 from planner.assembly.widening import note_tried, untried_first, widened
 from planner.plans.plan import StepRecorder
@@ -62,7 +63,7 @@ class SequenceCause(StrEnum):
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
     GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"
-    SCREW = "a threaded part: its screw moves along the helix are not planned yet"
+    SCREW = "a threaded part could not be turned in along its helix"
 
 
 @dataclass
@@ -74,6 +75,7 @@ class SequenceAttempt(Attempt):
     stance: int | None = None
     directions: dict = field(default_factory=dict)
     in_place: list[str] = field(default_factory=list)  # parts that never move
+    screws: dict = field(default_factory=dict)  # threaded part -> its ScrewReport's dict
 
 
 # -------------------------------------------------------------------- the search
@@ -147,6 +149,7 @@ class Build:
         self.failed: set[tuple[int, int]] = set()
         self.dead: set[int] = set()
         self.chain: list[tuple[str, PartPlanner, np.ndarray | None]] = []
+        self.screwed: dict[str, ScrewReport] = {}  # threaded parts turned in (issue 26)
 
     def _attempt(self, name: str, placed: int, outcome: str, cause, stage=Stage.MOTION):
         after = ", ".join(self.problem.order[i] for i in members(placed)) or "nothing"
@@ -247,10 +250,6 @@ class Build:
             if self._expired():
                 return None
             name = problem.order[i]
-            if e.kind == "screw":  # issue 26: turning it in along its thread (not a proof)
-                self.failed.add((placed, i))
-                self._attempt(name, placed, _screw_outcome(name), SequenceCause.SCREW, Stage.GOAL)
-                continue
             hit = self._in_the_way(i, placed)
             if hit:
                 self.failed.add((placed, i))
@@ -259,7 +258,13 @@ class Build:
                 a.proof = Proof.LEVEL  # a part that lies where it must go, at this yaw
                 continue
             out = None
-            for r in e.removals:
+            if e.kind == "screw":  # issue 26: to its thread's start, then turned in
+                out, report = screw_part(self, i, e, placed, rec)
+                if out is None:
+                    self._attempt(name, placed, report, SequenceCause.SCREW)
+                else:
+                    self.screwed[name] = report
+            for r in e.removals if e.kind != "screw" else ():
                 final = self.finals[i]
                 d = self.F[:3, :3] @ r.direction
                 retracted = final.copy()
@@ -274,6 +279,7 @@ class Build:
             if done is not None:
                 return done
             self.chain.pop()
+            self.screwed.pop(name, None)
             self.ctx.world.set_part_pose(name, problem.parts[name].initial)
         self.dead.add(placed)
         return None
@@ -292,13 +298,6 @@ class Build:
                                      tol.CONTACT_TOL)  # fmt: skip
 
 
-def _screw_outcome(name: str) -> str:
-    return (
-        f"{name} is threaded: it goes in only along its helix (screw moves), which this "
-        "planner does not plan yet"
-    )
-
-
 def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
     """What the build found that no plan can get past: stances in which the assembly
     does not stand, and in the usable ones, when no sequence exists, every removal that
@@ -314,14 +313,7 @@ def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
             continue
         if not st.searched:
             continue
-        if g.usable(st):  # issue 26: a threaded part's edge needs screw moves (not a proof)
-            threaded = sorted(
-                {e.part for e in rows.edges if e.stance == st.idx and e.kind == "screw"}
-            )
-            for i in threaded:
-                name = problem.order[i]
-                out.append(Attempt(f"{label}: {name}", Stage.OFFLINE, _screw_outcome(name),
-                                   SequenceCause.SCREW, part=name))  # fmt: skip
+        if g.usable(st):
             continue
         dead = {
             (n.stance, n.mask)
@@ -469,6 +461,7 @@ def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[
     steps = rec.steps or [rec.still()]  # nothing moves: the format's one step
     a.steps = steps
     a.in_place = [] if start is None else start.in_place(problem)
+    a.screws = {n: rep.as_dict() for n, rep in run.screwed.items()}
     a.regrasps = {
         n: sum(1 for s in steps if s["type"] == "grasp" and s["part"] == n) - 1 for n in order
     }

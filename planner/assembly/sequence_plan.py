@@ -84,6 +84,8 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
     if best.in_place:
         search_info["chosen"]["in_place"] = best.in_place
     search_info["sequence"] = best.sequence
+    if best.screws:  # issue 26: each threaded part's holds, regrasps and turns
+        search_info["screw"] = best.screws
     found_account(ctx, problem.parts, best, search_info, parts_out)
     return plan_document(
         status=PlanStatus.FOUND, steps=best.steps, base_part=best.base, search=search_info,

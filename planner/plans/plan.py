@@ -29,7 +29,7 @@ class PlanStatus(StrEnum):
     INFEASIBLE = "infeasible"  # then ``search`` says why each candidate failed
 
 
-MOVE_LABELS = ("transit", "transfer", "approach", "retreat", "insert", "lift", "lower")
+MOVE_LABELS = ("transit", "transfer", "approach", "retreat", "insert", "lift", "lower", "screw")
 JOINT_TOL = 1e-9  # [rad] path continuity (the checker allows 1e-6)
 
 

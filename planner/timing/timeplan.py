@@ -76,7 +76,14 @@ def time_steps(
     q = None
     for i, st in enumerate(steps):
         kind = st.get("type")
-        if kind == "move":
+        if kind == "move" and st.get("label") == "screw" and "trajectory" in st:
+            # timed where it was planned, with the thread's own collision rule
+            # (planner.assembly.screw_steps): kept as it is
+            tr = st["trajectory"]
+            durations.append(round((len(tr["positions"]) - 1) * tr["dt"], 6))
+            total += durations[-1]
+            q = np.asarray(st["path"][-1], dtype=np.float64)
+        elif kind == "move":
             P = np.asarray(st["path"], dtype=np.float64)
             finger = float(st["finger"])
 

@@ -80,12 +80,13 @@ def s_step(screw: Screw, hand_in_part: np.ndarray) -> float:
 
 def follow(
     robot: Robot, ik: IK, screw: Screw, home: np.ndarray, hand_in_part: np.ndarray,
-    q0: np.ndarray, s0: float, s_end: float = 0.0,
+    q0: np.ndarray, s0: float, s_end: float = 0.0, valid=None,
 ) -> Turn:  # fmt: skip
     """Turn the part from s0 towards s_end with the grasp held, from the arm at q0 (7,)
     (holding it at s0); ``ik`` should converge to SCREW_IK_POS_TOL (module doc). Stops at
-    the first waypoint the arm cannot reach, a joint step over SCREW_MAX_JOINT_STEP, or a
-    segment whose midpoint leaves the helix."""
+    the first waypoint the arm cannot reach, a joint step over SCREW_MAX_JOINT_STEP, a
+    segment whose midpoint leaves the helix, or a waypoint ``valid(q)`` refuses (a
+    collision check; None: not checked)."""
     ds = s_step(screw, hand_in_part)
     n = max(1, math.ceil(abs(s0 - s_end) / ds - 1e-9))
     S = np.linspace(s0, s_end, n + 1)
@@ -102,6 +103,8 @@ def follow(
         # check-plan's tolerances): where the arm nears a limit or a singularity it may not
         G = inv_home @ robot.fk((q + qn) / 2.0) @ grip_inv
         if not screw.on(G, tol.SCREW_POS_TOL / 2.0, tol.SCREW_ANG_TOL / 2.0)[0]:
+            break
+        if valid is not None and not valid(qn):
             break
         path.append(qn)
         done.append(float(S[k]))
