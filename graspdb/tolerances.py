@@ -367,8 +367,10 @@ SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each
 # --- screw steps in plans (issue 26: planner/assembly/screw_steps.py)
 # [m], [rad] on its helix this closely, a held threaded part may overlap the parts its
 # helix was certified against offline (by at most its depth): far inside check-plan's test
+# (2 mrad at a 10 mm thread radius moves a crest 20 um; the certificate's margin is half
+# SCREW_SWEEP_STEP); a timed turn's spline strays ~0.6 mrad where it speeds up
 SCREW_TRUST_POS = 5e-5
-SCREW_TRUST_ANG = 5e-4
+SCREW_TRUST_ANG = 2e-3
 SCREW_ROOM_PROBE = 0.01  # [turns] the helix step whose IK tells which way the wrist turns
 SCREW_SEED_MARGIN = 0.05  # [rad] a regrasp's IK seed: the last joint this far inside a limit
 SCREW_REGRASP_TRIES = 8  # turning grasps tried (most room first) at each regrasp
