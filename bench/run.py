@@ -22,6 +22,7 @@ SUITES = (
     "bench.bench_soak",  # issue 24: 10 min of serve, a build halfway, RSS per worker
     "bench.bench_faults",  # issue 24: builds, serve workers and the server SIGKILLed
     "bench.bench_simulate",
+    "bench.bench_screw",  # issue 26: screw joints, plan time against turns, regrasps
 )
 
 

@@ -11,6 +11,8 @@ Modules:
 - ``in_place``: Parts already in place: which goals the task's initial poses already satisfy.
 - ``outcome``: What the search reports: one ``Attempt`` per (candidate, yaw) tried or candidate
   left out, their ``Stage`` and ``Cause``, and the distinct causes with their counts.
+- ``screw_steps``: A threaded part's steps in an assembly plan (issue 26): carried to its
+  thread's start, then turned in along its helix with as few regrasps as the arm allows.
 - ``search``: The assembly level: base choices x candidates x goal yaws, with backtracking.
 - ``sequence``: The assembly level for assemblies of two or more parts (``graspdb-task/2``).
 - ``sequence_plan``: The ``graspdb-plan/2`` plan of a format-2 task, and its summary for people.

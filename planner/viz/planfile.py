@@ -92,6 +92,8 @@ def describe_steps(doc: dict, release_at_goal: dict[int, bool] | None = None) ->
             part = st.get("holding")
             label = str(st.get("label", "move"))
             text = f"{label} {part}" if part else label
+            if label == "screw":
+                text = f"turn {part} in along its thread"
         elif kind == "grasp":
             part = st["part"]
             label = "regrasp" if part in grasped else "grasp"
@@ -102,6 +104,8 @@ def describe_steps(doc: dict, release_at_goal: dict[int, bool] | None = None) ->
             goal = True if release_at_goal is None else release_at_goal.get(i, True)
             label = "release" if goal else "place"
             text = f"release {part} at its goal" if goal else f"put {part} down on the table"
+            if not goal and i and doc["steps"][i - 1].get("label") == "screw":
+                label, text = "release", f"let go of {part} on its thread (it holds the part)"
         else:
             raise PlanFileError(f"step {i}: unknown step type {kind!r}")
         out.append(StepInfo(i, kind, label, part, text))
