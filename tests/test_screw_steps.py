@@ -1,0 +1,216 @@
+"""planner.assembly.screw_steps end to end: threaded parts with real helical threads
+(assets.threads, generated per test: right- and left-handed, 2 and 3 turns, into a plain
+bore or a threaded nut) are carried to their thread's start and turned in along their
+helix with regrasps between turns; every plan passes check-plan --require-timed, every
+configuration the bolt passes below its thread's start is on its helix, and the regrasps
+are reported. Must fail: a bolt pushed straight in and a plan whose task names the wrong
+hand (check-plan collisions), a wrong hand and a depth below the thread's overlap
+(infeasible, the cause naming the thread)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from assets.screw_tasks import bolt_task
+from graspdb.build.builder import build_task
+from graspdb.errors import TaskError
+from graspdb.parts.task import load_task
+from graspdb.store import Database
+from planner.assembly.sequence_plan import plan_sequence_task
+from planner.query.context import Options
+from planner.robot.arm import Robot
+from planner.robot.robots import robot_spec
+from planner.world.ik import IK
+from tests.conftest import TASKS, TEST_DB, run_check_plan
+
+pytestmark = pytest.mark.slow  # real builds (threaded meshes) and plans
+
+CASES = {  # name -> bolt_task arguments
+    "block_right_2": dict(turns=2.0, hand="right"),
+    "block_left_3": dict(turns=3.0, hand="left"),
+    # the nut's thread clears the bolt's on its helix: a depth of 0.5 mm is enough for
+    # the right hand, not for the left (the crests cross: 0.9 mm on the meshes)
+    "nut_right_2": dict(turns=2.0, hand="right", mate="nut", depth=0.0005),
+    "nut_wrong_hand": dict(turns=2.0, hand="right", mate="nut", task_hand="left", depth=0.0005),
+}
+FOUND = ("bundled", "block_left_3", "nut_right_2")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("screw")
+    path = tmp / "screw.sqlite"
+    shutil.copy(TEST_DB, path)
+    tasks = {n: bolt_task(tmp / "parts", **kw) for n, kw in CASES.items()}
+    tasks["bundled"] = TASKS / "bolt.toml"
+    with Database(path) as db:
+        for t in tasks.values():
+            build_task(db, t)
+    return path, tasks
+
+
+@pytest.fixture(scope="module")
+def plans(built):
+    path, tasks = built
+    with Database(path) as db:
+        return {
+            n: plan_sequence_task(db, load_task(t), Options(seed=0, time_limit=120))
+            for n, t in tasks.items()
+            if n in FOUND or n == "nut_wrong_hand"
+        }
+
+
+def _helix_poses(plan: dict, part: str):
+    """The part's world poses at every configuration check-plan checks of the moves
+    holding it (densified at 0.01 rad), with the move's label: [(label, (n, 4, 4))]."""
+    base = np.asarray(plan["robot"]["base"], dtype=float)
+    robot = Robot(robot_spec(plan["robot"]["model"]), base)
+    out, E = [], None
+    for st in plan["steps"]:
+        if st["type"] == "grasp":
+            E = np.asarray(st["ee_in_part"]) if st["part"] == part else None
+        elif st["type"] == "release":
+            E = None
+        elif st["type"] == "move" and E is not None:
+            P = np.asarray(st["path"])
+            Q = [P[0]]
+            for a, b in zip(P[:-1], P[1:], strict=True):
+                n = max(1, math.ceil(np.abs(b - a).max() / 0.01 - 1e-9))
+                Q += [a + (b - a) * k / n for k in range(1, n + 1)]
+            inv = np.linalg.inv(E)
+            out.append((st["label"], np.stack([robot.fk(q) @ inv for q in Q])))
+    return out
+
+
+def _screw(plan: dict, part: str):
+    from graspdb.parts.screw import parse_screw
+
+    return parse_screw(plan["task"]["parts"][part]["screw"], part)
+
+
+@pytest.mark.parametrize("name", FOUND)
+def test_threaded_bolt_is_turned_in_and_valid(plans, name, tmp_path):
+    plan = plans[name]
+    assert plan["status"] == "found", json.dumps(plan["search"].get("causes"))[:2000]
+    rep = run_check_plan(plan, tmp_path, require_timed=True)
+    assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
+    sc = _screw(plan, "bolt")
+    home = np.asarray(plan["parts"]["bolt"]["final"])
+    inv_home = np.linalg.inv(home)
+    moves = _helix_poses(plan, "bolt")
+    labels = [lab for lab, _ in moves]
+    assert "screw" in labels
+    slack = 1e-3 / sc.pitch
+    for label, P in moves:
+        G = inv_home @ P
+        s = sc.param(G)
+        on = sc.on(G)
+        # below the thread's start the bolt is only ever on its helix, in screw moves
+        inside = (s < sc.turns - slack) & (np.linalg.norm(G[:, :2, 3], axis=1) < 0.01)
+        assert on[inside].all(), label
+        if label == "screw":
+            assert on.all()
+        else:
+            assert not inside.any(), label
+    # the screw moves take it from the thread's start to seated, turning the thread's way
+    screws = [P for lab, P in moves if lab == "screw"]
+    s0 = sc.param(inv_home @ screws[0][0])[0]
+    s1 = sc.param(inv_home @ screws[-1][-1])[0]
+    assert s0 == pytest.approx(sc.turns, abs=slack) and s1 == pytest.approx(0.0, abs=1e-6)
+    for P in screws:
+        G = inv_home @ P
+        yaw = np.unwrap(np.arctan2(G[:, 1, 0], G[:, 0, 0]))
+        assert np.sign(yaw[-1] - yaw[0]) == -sc.hand.sign  # in: s falls, theta = sign 2 pi s
+    # the regrasps reported are the releases between turns
+    info = plan["search"]["screw"]["bolt"]
+    assert info["grasps"] == len(screws) and info["regrasps"] == len(screws) - 1
+    assert info["hand"] == str(sc.hand) and info["turns"] == sc.turns
+    spans = [(h["s_from"], h["s_to"]) for h in info["holds"]]
+    assert spans[0][0] == pytest.approx(sc.turns) and spans[-1][1] == 0.0
+    assert all(a[1] == b[0] for a, b in zip(spans[:-1], spans[1:], strict=True))
+    # the Panda's last joint spans 0.94 of a turn (the others add a little): 2 turns
+    # or more take more than one hold
+    assert info["regrasps"] >= 1
+
+
+def test_three_turns_need_at_least_three_regrasps(plans):
+    info = plans["block_left_3"]["search"]["screw"]["bolt"]
+    assert info["hand"] == "left" and info["turns"] == 3.0
+    assert info["regrasps"] >= 3
+
+
+def _cause_text(plan: dict) -> str:
+    return json.dumps(plan["search"].get("candidates", [])) + json.dumps(
+        plan["search"].get("causes", [])
+    )
+
+
+def test_wrong_hand_is_infeasible_naming_the_thread(plans):
+    """A left-handed key on a right-handed nut's thread: the helix sweep refuses the
+    unscrewing, so no sequence exists; the cause names the bolt's thread."""
+    plan = plans["nut_wrong_hand"]
+    assert plan["status"] == "infeasible"
+    text = _cause_text(plan)
+    assert "thread of bolt" in text and "helix" in text, text[:2000]
+
+
+def test_depth_below_the_overlap_is_refused_naming_the_thread(built, tmp_path):
+    """A depth (0.5 mm) below the crests' overlap with the bore (1 mm): the build refuses
+    the task (bad input), naming the thread; nothing is planned."""
+    path, _ = built
+    task = bolt_task(tmp_path, turns=2.0, hand="right", depth=0.0005)
+    with Database(path) as db, pytest.raises(TaskError, match="thread of bolt overlaps block"):
+        build_task(db, task)
+
+
+def _straight_push(plan: dict) -> dict:
+    """The plan up to the bolt's arrival at its thread's start, then pushed straight down
+    to its final pose (no turn: its crests through the bore), released, done."""
+    out = copy.deepcopy(plan)
+    steps = out["steps"]
+    k = next(i for i, s in enumerate(steps) if s.get("label") == "screw")
+    grasp = next(s for s in reversed(steps[:k]) if s["type"] == "grasp")
+    steps = steps[:k]
+    E = np.asarray(grasp["ee_in_part"])
+    robot = Robot(robot_spec(plan["robot"]["model"]), np.asarray(plan["robot"]["base"]))
+    ik = IK(robot, pos_tol=1e-6, rot_tol=1e-4)
+    q = np.asarray(steps[-1]["path"][-1])
+    start = robot.fk(q) @ np.linalg.inv(E)  # the bolt at its thread's start
+    final = np.asarray(plan["parts"]["bolt"]["final"])
+    path = [q]
+    for t in np.linspace(0.0, 1.0, 161)[1:]:
+        T = start.copy()
+        T[:3, 3] = (1 - t) * start[:3, 3] + t * final[:3, 3]
+        q, ok = ik.local(T @ E, q)
+        assert ok
+        path.append(q)
+    P = np.asarray(path)
+    steps.append(dict(type="move", label="insert", holding="bolt", finger=grasp["finger"],
+                      path=P.tolist(), trajectory=dict(dt=0.05, positions=P.tolist())))  # fmt: skip
+    steps.append(dict(type="release", part="bolt", finger=0.04))
+    out["steps"] = steps
+    return out
+
+
+def test_bolt_pushed_straight_in_collides(plans, tmp_path):
+    rep = run_check_plan(_straight_push(plans["bundled"]), tmp_path, require_timed=False)
+    assert rep["exit"] == 1
+    hits = [v for v in rep["violations"] if v["rule"] == "collision"]
+    assert any({v.get("a"), v.get("b")} == {"part bolt", "part block"} for v in hits), hits[:5]
+
+
+def test_plan_for_the_other_hand_collides(plans, tmp_path):
+    """The same turning steps under a task that says the thread is left-handed: the
+    bolt is off that helix, so its crests' overlap with the bore is a collision."""
+    plan = copy.deepcopy(plans["bundled"])
+    plan["task"]["parts"]["bolt"]["screw"]["hand"] = "left"
+    rep = run_check_plan(plan, tmp_path, require_timed=True)
+    assert rep["exit"] == 1
+    hits = [v for v in rep["violations"] if v["rule"] == "collision"]
+    assert any({v.get("a"), v.get("b")} == {"part bolt", "part block"} for v in hits), hits[:5]
