@@ -114,8 +114,8 @@ def test_threaded_bolt_is_turned_in_and_valid(plans, name, tmp_path):
         # below the thread's start the bolt is only ever on its helix, in screw moves
         inside = (s < sc.turns - slack) & (np.linalg.norm(G[:, :2, 3], axis=1) < 0.01)
         assert on[inside].all(), label
-        if label == "screw":
-            assert on.all()
+        if label == "screw":  # its first: where the insertion left it, at the start
+            assert on[1:].all() and (on[0] or abs(s[0] - sc.turns) <= slack)
         else:
             assert not inside.any(), label
     # the screw moves take it from the thread's start to seated, turning the thread's way
