@@ -51,6 +51,7 @@ from planner.assembly.outcome import (
     complete_found,
     stopped,
 )
+from planner.assembly.screw_steps import ScrewReport, screw_part
 from planner.assembly.sequence_plan import document
 from planner.assembly.ungraspable import ungraspable_parts
 from planner.assembly.verify import verified
@@ -72,7 +73,7 @@ class SequenceCause(StrEnum):
     NO_SEQUENCE = "no disassembly sequence in this stance"
     GOAL_OVERLAP = "its goal overlaps something that is in the way"
     GRAPH_CUT = "the stored disassembly graph was cut short by its build budget"
-    SCREW = "a threaded part: its screw moves along the helix are not planned yet"
+    SCREW = "a threaded part could not be turned in along its helix"
 
 
 @dataclass
@@ -84,6 +85,7 @@ class SequenceAttempt(Attempt):
     stance: int | None = None
     directions: dict = field(default_factory=dict)
     in_place: list[str] = field(default_factory=list)  # parts that never move
+    screws: dict = field(default_factory=dict)  # threaded part -> its ScrewReport's dict
 
 
 # -------------------------------------------------------------------- the search
@@ -157,6 +159,7 @@ class Build:
         self.failed: set[tuple[int, int]] = set()
         self.dead: set[int] = set()
         self.chain: list[tuple[str, PartPlanner, np.ndarray | None]] = []
+        self.screwed: dict[str, ScrewReport] = {}  # threaded parts turned in (issue 26)
 
     def _attempt(self, name: str, placed: int, outcome: str, cause, stage=Stage.MOTION):
         after = ", ".join(self.problem.order[i] for i in members(placed)) or "nothing"
@@ -250,10 +253,6 @@ class Build:
             if self._expired():
                 return None
             name = problem.order[i]
-            if e.kind == "screw":  # issue 26: turning it in along its thread (not a proof)
-                self.failed.add((placed, i))
-                self._attempt(name, placed, _screw_outcome(name), SequenceCause.SCREW, Stage.GOAL)
-                continue
             hit = self._in_the_way(i, placed)
             if hit:
                 self.failed.add((placed, i))
@@ -262,7 +261,13 @@ class Build:
                 a.proof = Proof.LEVEL  # a part that lies where it must go, at this yaw
                 continue
             out = None
-            for r in e.removals:
+            if e.kind == "screw":  # issue 26: to its thread's start, then turned in
+                out, report = screw_part(self, i, e, placed, rec)
+                if out is None:
+                    self._attempt(name, placed, report, SequenceCause.SCREW)
+                else:
+                    self.screwed[name] = report
+            for r in e.removals if e.kind != "screw" else ():
                 final = self.finals[i]
                 d = self.F[:3, :3] @ r.direction
                 retracted = final.copy()
@@ -277,6 +282,7 @@ class Build:
             if done is not None:
                 return done
             self.chain.pop()
+            self.screwed.pop(name, None)
             self.ctx.world.set_part_pose(name, problem.parts[name].initial)
         self.dead.add(placed)
         return None
@@ -295,13 +301,6 @@ class Build:
                                      tol.CONTACT_TOL)  # fmt: skip
 
 
-def _screw_outcome(name: str) -> str:
-    return (
-        f"{name} is threaded: it goes in only along its helix (screw moves), which this "
-        "planner does not plan yet"
-    )
-
-
 def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
     """What the build found that no plan can get past: stances in which the assembly
     does not stand, and in the usable ones, when no sequence exists, every removal that
@@ -317,14 +316,7 @@ def offline_attempts(problem: SequenceProblem) -> list[Attempt]:
             continue
         if not st.searched:
             continue
-        if g.usable(st):  # issue 26: a threaded part's edge needs screw moves (not a proof)
-            threaded = sorted(
-                {e.part for e in rows.edges if e.stance == st.idx and e.kind == "screw"}
-            )
-            for i in threaded:
-                name = problem.order[i]
-                out.append(Attempt(f"{label}: {name}", Stage.OFFLINE, _screw_outcome(name),
-                                   SequenceCause.SCREW, part=name))  # fmt: skip
+        if g.usable(st):
             continue
         dead = {
             (n.stance, n.mask)
@@ -459,6 +451,7 @@ def _one(ctx, problem, stance, base, placement, yaw, tries, start=None) -> list[
     )
     complete_found(ctx, a, rec, [pp for _, pp, _ in run.chain])
     a.in_place = [] if start is None else start.in_place(problem)
+    a.screws = {n: rep.as_dict() for n, rep in run.screwed.items()}
     a.graphs = {n: pp.graph.describe(pp.chosen) for n, pp, _ in run.chain}
     a.graph_sizes = {n: g["size"] for n, g in a.graphs.items()}
     a.finals = {n: run.finals[i] for i, n in enumerate(problem.order)}

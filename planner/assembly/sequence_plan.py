@@ -60,7 +60,10 @@ def document(ctx: Context, problem: SequenceProblem, result: SearchResult) -> di
         )
         if best.in_place:
             out["in_place"] = best.in_place
-        return dict(chosen=out, sequence=best.sequence)
+        extra = dict(chosen=out, sequence=best.sequence)
+        if best.screws:  # issue 26: each threaded part's holds, regrasps and turns
+            extra["screw"] = best.screws
+        return extra
 
     return write_plan(
         ctx, problem, result, plan_format=PLAN_FORMAT_2, chosen=chosen,
