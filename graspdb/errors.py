@@ -97,3 +97,8 @@ class MotionTimeout(MotionError):
 class DatabaseLockedError(SchemaError):
     """A database another process kept locked for longer than
     ``tolerances.SQLITE_BUSY_TIMEOUT`` (the service answers 503, as for an unreadable one)."""
+
+
+class ReadOnlyDatabaseError(SchemaError):
+    """A database a command must write (a build, a migration) that this process may not
+    write: the file, or the directory its journal goes in, is read-only. Reading it works."""

@@ -24,7 +24,7 @@ from graspdb.build.buildplan import BuildPlan, Group, PairItem, PartItem
 from graspdb.build.buildreport import BuildReport, BuildSummary, PairReport, Report, Status
 from graspdb.build.fanout import ItemError, describe, transport_part
 from graspdb.build.pairside import GraspSetBuild
-from graspdb.errors import GraspdbError
+from graspdb.errors import DatabaseLockedError, GraspdbError, ReadOnlyDatabaseError
 from graspdb.store import (
     CandidateStatus,
     Database,
@@ -204,6 +204,8 @@ class _Run:
                         delete_assembly(s, q.old.id)
                 for q in pairs:
                     write_assembly(s, res[id(q)])
+        except (DatabaseLockedError, ReadOnlyDatabaseError):
+            raise  # the file, not this group: no later group could be written either
         except GraspdbError as exc:
             self.fail(g, g.items[0], str(exc))
             return

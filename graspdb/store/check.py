@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.errors import SchemaError
+from graspdb.errors import ReadOnlyDatabaseError, SchemaError
+from graspdb.store.db import read_only_wal
 
 MAX_LISTED = 20  # problems listed per check (the count is always exact)
 
@@ -77,6 +78,8 @@ def _sqlite_checks(con: sqlite3.Connection, report: CheckReport) -> None:
         msg = " ".join(str(exc).split())
         if "not a database" in msg or "file is not" in msg:
             raise SchemaError(f"{report.path} is not a SQLite database ({msg})") from None
+        if "readonly" in msg:  # nothing checked: not a problem of the file's contents
+            raise ReadOnlyDatabaseError(read_only_wal(report.path)) from None
         raise
     report.checked["integrity_check"] = 1
     for (line,) in rows:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote
 
 from graspdb import tolerances as tol
-from graspdb.errors import DatabaseLockedError, SchemaError
+from graspdb.errors import DatabaseLockedError, ReadOnlyDatabaseError, SchemaError
 
 if TYPE_CHECKING:
     from sqlalchemy.engine import Engine
@@ -84,7 +84,30 @@ def _unreadable(exc: Exception, name) -> SchemaError:
             f"{name} stayed locked by another writer for "
             f"{tol.SQLITE_BUSY_TIMEOUT:g} s ({why}): try again when it is done"
         )
+    if "readonly" in why:  # a WAL file without its -shm, where none can be made
+        return ReadOnlyDatabaseError(read_only_wal(name))
     return SchemaError(f"{name} is not a SQLite database ({why})")
+
+
+def _write_refused(why: str, name) -> SchemaError:
+    """The error for a write SQLite refused: the lock another writer held past the
+    busy timeout, or a file that is (or turned) read-only."""
+    if "readonly" in why:
+        return ReadOnlyDatabaseError(f"{name} is read-only ({why}): nothing was written")
+    return DatabaseLockedError(
+        f"{name} stayed locked by another writer for {tol.SQLITE_BUSY_TIMEOUT:g} s ({why}): "
+        "nothing was written; try again when it is done"
+    )
+
+
+def read_only_wal(name) -> str:
+    """Why a read-only WAL-mode file cannot be read: SQLite needs its -shm index
+    beside it, and neither the file nor its directory can be written to make one."""
+    return (
+        f"{name} is a WAL database that cannot be read here: its -shm file is missing and "
+        "the file or its directory is read-only (copy it somewhere writable, or switch "
+        "it to journal_mode=DELETE where it was written)"
+    )
 
 
 def _connect(path: Path) -> sqlite3.Connection:
@@ -102,6 +125,27 @@ def _connect(path: Path) -> sqlite3.Connection:
         conn.close()
         raise _unreadable(exc, path) from None
     return conn
+
+
+def _writable(path: Path) -> bool:
+    """Whether this process may write ``path`` and make its journal (-wal, -shm or
+    -journal) beside it. access(2): the real ids and, for root, its capabilities."""
+    return os.access(path, os.W_OK) and os.access(path.parent, os.W_OK | os.X_OK)
+
+
+def _check_writable(path: Path) -> None:
+    """ReadOnlyDatabaseError, before any work, for a database that must be written but
+    cannot be: SQLite would open it read-only and fail at the first write."""
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ReadOnlyDatabaseError(
+            f"{path} is read-only (no write permission on the file): "
+            "building or migrating writes it; reading it works"
+        )
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        what = "its journal" if path.exists() else "the new file"
+        raise ReadOnlyDatabaseError(
+            f"{path}: its directory {path.parent} is read-only ({what} cannot be made there)"
+        )
 
 
 def _is_file(engine: Engine) -> bool:
@@ -347,6 +391,7 @@ class Database:
             raise SchemaError(f"no database at {path} (build one with 'graspdb build MESH...')")
         if path is not None and create:
             path.parent.mkdir(parents=True, exist_ok=True)
+            _check_writable(path)
         self._path = path
         self._engine: Engine | None = None
         self._sessions = None
@@ -361,7 +406,8 @@ class Database:
         try:
             if check:
                 _check_revision(revision_of(conn, path), path)
-                conn.execute("PRAGMA journal_mode=WAL")
+                if _writable(path):  # a read-only file is read as it is (its journal kept)
+                    conn.execute("PRAGMA journal_mode=WAL")
         finally:
             conn.close()
 
@@ -398,9 +444,19 @@ class Database:
 
     @contextmanager
     def transaction(self) -> Iterator[Session]:
-        """One transaction: committed at the end of the block, rolled back on any error."""
-        with self._sessionmaker()() as s, s.begin():
-            yield s
+        """One transaction: committed at the end of the block, rolled back on any error.
+        A file another writer kept locked past the busy timeout, or one that turned
+        read-only, raises DatabaseLockedError or ReadOnlyDatabaseError (rolled back)."""
+        from sqlalchemy.exc import OperationalError  # loaded already: sessions need it
+
+        try:
+            with self._sessionmaker()() as s, s.begin():
+                yield s
+        except OperationalError as exc:
+            why = _first_line(exc)
+            if "locked" in why or "busy" in why or "readonly" in why:
+                raise _write_refused(why, self._path or self.url) from None
+            raise
 
     def _sessionmaker(self):
         if self._sessions is None:
