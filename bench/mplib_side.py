@@ -51,7 +51,7 @@ def main(path: str) -> int:
         planner.acm.set_entry("panda_link0", "table", True)
         start = np.array(q["start"] + [0.04, 0.04])
         goal = np.array(q["goal"])
-        planner.robot.arm.set_qpos(start, True)
+        planner.robot.set_qpos(start, True)  # MPlib's robot, not our package
         start_collisions = [(c.link_name1, c.link_name2) for c in world.check_collision()]
         times, raw, fails, wps = [], [], 0, []
         for seed in range(job["repeats"]):
