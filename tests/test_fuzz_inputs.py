@@ -4,12 +4,14 @@ export, view, render and graph), meshes and database files.
 Every generated input is bad on purpose (a mutation of a valid one chosen to break it),
 and the promise checked for each is the project's: exit status 2, one line on stderr
 starting with ``error:``, no traceback, the database byte for byte as it was, and
-bounded memory and time. Memory: the peak of what Python and numpy allocate while
-the command runs (tracemalloc) stays under MEMORY_CAP, which holds because every
-reader checks a size cap before it parses (graspdb.parts.inputs, graspdb.parts.mesh_header: the
-file's size, a mesh's declared triangle count). Time: each command runs under an
-alarm of HANG_S (a hang guard, not a speed assertion), and the task's own
---time-limit bounds a plan.
+bounded memory and time. Memory: the peak of what Python and numpy allocate while the
+command runs (tracemalloc) stays under MEMORY_CAP, and the process's peak resident set
+while it runs (Linux's VmHWM, reset before each command; it also counts what native
+code allocates: trimesh's and coacd's C, SQLite) under RSS_CAP. Both hold because every
+reader checks a size cap before it parses (graspdb.parts.inputs,
+graspdb.parts.mesh_header: the file's size, a mesh's declared triangle count). Time:
+each command runs under an alarm of HANG_S (a hang guard, not a speed assertion), and
+the task's own --time-limit bounds a plan.
 
 Findings are kept as ``@example``s of the test that found them.
 """
@@ -20,6 +22,7 @@ import hashlib
 import json
 import math
 import os
+import resource
 import shutil
 import signal
 import struct
@@ -41,6 +44,8 @@ from tests.fuzzkit import fuzz_settings
 pytestmark = pytest.mark.slow  # every command, fuzzed
 
 MEMORY_CAP = 256 << 20  # [bytes] traced peak of one bad input's command
+RSS_CAP = 1 << 30  # [bytes] peak RSS during one command (the process's imports: ~0.35 GiB)
+CLEAR_REFS = Path("/proc/self/clear_refs")  # Linux: writing 5 resets the peak RSS
 HANG_S = 120  # [s] a command still running then has hung
 
 PARTS = ASSETS / "parts"
@@ -63,6 +68,17 @@ def _hang_guard(seconds: int = HANG_S):
         signal.signal(signal.SIGALRM, old)
 
 
+def _peak_rss() -> int:
+    """[bytes] The peak resident set since CLEAR_REFS was written (Linux VmHWM); elsewhere
+    the process's lifetime peak (getrusage: bytes on macOS)."""
+    status = Path("/proc/self/status")
+    if status.exists():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) << 10  # kB
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -70,6 +86,8 @@ def _sha(path: Path) -> str:
 def _invoke_bounded(args: list[str]):
     """Run ``graspdb ARGS`` in process under the hang guard and the memory trace:
     (result, its output, peak traced bytes); asserts no traceback."""
+    if CLEAR_REFS.exists():
+        CLEAR_REFS.write_text("5")
     tracemalloc.start()
     try:
         with _hang_guard():
@@ -79,6 +97,8 @@ def _invoke_bounded(args: list[str]):
         tracemalloc.stop()
     out = res.stderr + res.stdout
     assert "Traceback" not in out, out
+    rss = _peak_rss()
+    assert rss < RSS_CAP, f"peak RSS {rss / 2**20:.0f} MiB running {args}"
     return res, out, peak
 
 
