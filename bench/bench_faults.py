@@ -4,8 +4,11 @@ and a ``graspdb serve`` worker, or the server itself, killed mid-plan.
 Builds: each round builds two parts into one database file (the second round on the file the
 first left), kills the build after a random delay, runs ``graspdb db check`` (integrity,
 foreign keys, our invariants) on what the kill left, reruns the build to completion
-and checks again. Printed: rounds, kills that landed while the build ran, checks
-passed, bytes checked.
+and checks again. Odd rounds aim at a write: after the delay they wait (up to
+``--aim`` s) until the build holds the file's write lock (a probe's ``BEGIN IMMEDIATE``
+finds it locked) and kill it then. Every kill is classed by a probe at the moment it
+is sent: inside a write transaction, or not. Printed: rounds, kills that landed while
+the build ran and inside a write, checks passed, bytes checked.
 
 Service: one server (2 workers, a token) on a database with the paper and regrasp
 pairs. Each of ``--service-rounds`` rounds (alternately a worker and the server) sends
@@ -29,6 +32,7 @@ import argparse
 import os
 import random
 import signal
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -58,12 +62,40 @@ def _cli(*args: str, timeout: float = BUILD_TIMEOUT) -> subprocess.CompletedProc
 
 
 _check = db_check
+PROBE_EVERY = 0.005  # [s] between write-lock probes of an aimed round
+
+
+def _writing(db: Path) -> bool:
+    """Whether another connection holds ``db``'s write lock now (a build inside a write
+    transaction): a ``BEGIN IMMEDIATE`` that cannot wait is refused. If the lock is free
+    the probe takes and drops it at once."""
+    if not db.exists():
+        return False
+    try:
+        con = sqlite3.connect(db, timeout=0, isolation_level=None)
+    except sqlite3.Error:
+        return False
+    try:
+        con.execute("BEGIN IMMEDIATE")
+        con.execute("ROLLBACK")
+        return False
+    except sqlite3.OperationalError as exc:
+        return "locked" in str(exc) or "busy" in str(exc)
+    finally:
+        con.close()
+
+
+def _aim(proc: subprocess.Popen, db: Path, seconds: float) -> None:
+    """Return when the build holds the write lock, has ended, or ``seconds`` passed."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and proc.poll() is None and not _writing(db):
+        time.sleep(PROBE_EVERY)
 
 
 def build_faults(args) -> int:
     """The build rounds; returns the number of failures."""
     rng = random.Random(args.seed)
-    landed = checks = failures = 0
+    landed = in_write = checks = failures = 0
     checked_bytes = 0
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
@@ -73,12 +105,21 @@ def build_faults(args) -> int:
             proc = subprocess.Popen(
                 cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
             )
+            start = time.monotonic()
             delay = rng.uniform(0.5, args.max_delay)
+            aimed = r % 2 == 1
+            if aimed:  # from a random moment in the first half, the next write
+                delay /= 2
             time.sleep(delay)
+            if aimed:
+                _aim(proc, db, args.aim)
+            writing = _writing(db)
             running = proc.poll() is None
+            at = time.monotonic() - start
             if running:
                 os.kill(proc.pid, signal.SIGKILL)
                 landed += 1
+                in_write += writing
             proc.wait()
             results = []
             if db.exists():
@@ -90,14 +131,18 @@ def build_faults(args) -> int:
             checks += len(results)
             bad = [x for x in results if not x.get("ok")]
             failures += len(bad) + (rerun.returncode != 0)
+            when = "after it ended"
+            if running:
+                when = "mid-build, inside a write" if writing else "mid-build"
             print(
-                f"round {r}: kill at {delay:.1f} s ({'mid-build' if running else 'after it ended'})"
+                f"round {r}: kill at {at:.1f} s{' (aimed)' if aimed else ''} ({when})"
                 f", rerun exit {rerun.returncode}, checks {'ok' if not bad else bad}",
                 flush=True,
             )
     print(
-        f"faults: {args.rounds} rounds, {landed} kills mid-build, {checks} db checks, "
-        f"{failures} failures, {checked_bytes / 2**20:.1f} MiB checked"
+        f"faults: {args.rounds} rounds, {landed} kills mid-build ({in_write} inside a write "
+        f"transaction), {checks} db checks, {failures} failures, "
+        f"{checked_bytes / 2**20:.1f} MiB checked"
     )
     return failures
 
@@ -308,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--service-rounds", type=int, default=20, help="worker/server kills")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-delay", type=float, default=20.0, help="[s] latest build kill")
+    ap.add_argument("--aim", type=float, default=30.0, help="[s] an aimed round waits for a write")
     ap.add_argument("--max-plan-delay", type=float, default=0.5, help="[s] latest kill after busy")
     args = ap.parse_args(argv)
     failures = service_faults(args) if args.service_rounds else 0
