@@ -4,7 +4,9 @@ and a ``graspdb serve`` worker, or the server itself, killed mid-plan.
 Builds: each round builds two parts into one database file (the second round on the file the
 first left), kills the build after a random delay, runs ``graspdb db check`` (integrity,
 foreign keys, our invariants) on what the kill left, reruns the build to completion
-and checks again. Odd rounds aim at a write: after the delay they wait (up to
+and checks again. The kill moments are drawn up to ``--max-delay`` s, by default 1.1
+times the build's own time (one whole build timed first), so that most land while it
+runs however loaded the machine is. Odd rounds aim at a write: after the delay they wait (up to
 ``--aim`` s) until the build holds the file's write lock (a probe's ``BEGIN IMMEDIATE``
 finds it locked) and kill it then. Every kill is classed by a probe at the moment it
 is sent: inside a write transaction, or not. Printed: rounds, kills that landed while
@@ -98,6 +100,12 @@ def build_faults(args) -> int:
     landed = in_write = checks = failures = 0
     checked_bytes = 0
     with tempfile.TemporaryDirectory() as tmp:
+        max_delay = args.max_delay
+        if max_delay is None:  # the build's own time, measured on a scratch file
+            t0 = time.monotonic()
+            _cli("build", *map(str, PARTS), "--db", str(Path(tmp) / "timed.sqlite"))
+            max_delay = 1.1 * (time.monotonic() - t0)
+            print(f"a whole build: {max_delay / 1.1:.1f} s; kills up to {max_delay:.1f} s")
         for r in range(args.rounds):
             db = Path(tmp) / f"round{r % 2}.sqlite"  # odd rounds reuse what an even left
             cmd = [sys.executable, "-m", "cli", "build", *map(str, PARTS), "--db", str(db)]
@@ -106,7 +114,7 @@ def build_faults(args) -> int:
                 cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
             )
             start = time.monotonic()
-            delay = rng.uniform(0.5, args.max_delay)
+            delay = rng.uniform(0.5, max(max_delay, 0.6))
             aimed = r % 2 == 1
             if aimed:  # from a random moment in the first half, the next write
                 delay /= 2
@@ -352,7 +360,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=20, help="build kills")
     ap.add_argument("--service-rounds", type=int, default=20, help="worker/server kills")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-delay", type=float, default=20.0, help="[s] latest build kill")
+    ap.add_argument(
+        "--max-delay", type=float, default=None, help="[s] latest build kill (1.1 x a build)"
+    )
     ap.add_argument("--aim", type=float, default=30.0, help="[s] an aimed round waits for a write")
     ap.add_argument("--max-plan-delay", type=float, default=0.5, help="[s] latest kill after busy")
     args = ap.parse_args(argv)

@@ -61,6 +61,8 @@ def check_cmd(db: str | None, as_json: bool) -> None:
         echo_json(dict(asdict(report), ok=report.ok))
     else:
         click.echo(f"{report.path}: schema {report.revision or '?'} (code head {report.head})")
+        if report.empty:
+            click.echo("  empty: no tables (created, never written to); nothing more to check")
         for what, n in report.checked.items():
             click.echo(f"  {what}: {n} checked, {report.counts.get(what, 0)} problems")
         for what, found in report.problems.items():

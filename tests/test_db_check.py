@@ -99,13 +99,36 @@ def test_a_truncated_file_is_found_or_refused_in_one_line(copy):
         assert len(res.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("content", [b"garbage" * 100, b""], ids=["garbage", "empty"])
+@pytest.mark.parametrize("content", [b"garbage" * 100, None], ids=["garbage", "foreign"])
 def test_not_a_graspdb_database_is_one_line_exit_2(tmp_path, content):
     path = tmp_path / "x.sqlite"
-    path.write_bytes(content)
+    if content is None:
+        con = sqlite3.connect(path)
+        con.execute("CREATE TABLE invoices (id INTEGER PRIMARY KEY)")
+        con.close()
+    else:
+        path.write_bytes(content)
     res = _check(path)
     assert res.exit_code == 2, res.output
     assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("error: ")
+    assert "not a" in res.stderr and ("invoices" in res.stderr) == (content is None)
+
+
+@pytest.mark.parametrize("how", ["zero bytes", "schema-less"])
+def test_an_empty_database_is_sound_and_says_so(tmp_path, how):
+    """What a build SIGKILLed inside its first transaction (the migrations) leaves: a
+    SQLite file without tables. Nothing is inconsistent: ok, exit 0, and it says empty."""
+    path = tmp_path / "x.sqlite"
+    path.write_bytes(b"")
+    if how == "schema-less":
+        con = sqlite3.connect(path)
+        con.execute("PRAGMA journal_mode=WAL")  # the first thing a build writes
+        con.close()
+    res = _check(path)
+    assert res.exit_code == 0, res.output
+    assert "empty: no tables" in res.stdout and res.stdout.rstrip().endswith("ok")
+    report = json.loads(_check(path, "--json").stdout)
+    assert report["ok"] and report["empty"] and report["revision"] is None
 
 
 def test_a_database_locked_past_the_timeout_is_one_line(copy, monkeypatch):

@@ -33,6 +33,7 @@ class CheckReport:
     path: str
     revision: str | None = None
     head: str | None = None
+    empty: bool = False  # no tables at all: created, never committed to
     checked: dict[str, int] = field(default_factory=dict)  # what -> rows checked
     problems: dict[str, list[str]] = field(default_factory=dict)  # check -> findings
     counts: dict[str, int] = field(default_factory=dict)  # check -> number of findings
@@ -97,6 +98,9 @@ def _revision(con: sqlite3.Connection, report: CheckReport) -> None:
     known, head = known_revisions()
     report.head = head
     tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not tables:  # sound, as a build SIGKILLed before its first commit leaves it
+        report.empty = True
+        return
     if "alembic_version" not in tables:
         raise SchemaError(
             f"{report.path} is not a graspdb database (no alembic_version table; tables: "
