@@ -107,7 +107,7 @@ def build_faults(args) -> int:
             max_delay = 1.1 * (time.monotonic() - t0)
             print(f"a whole build: {max_delay / 1.1:.1f} s; kills up to {max_delay:.1f} s")
         for r in range(args.rounds):
-            db = Path(tmp) / f"round{r % 2}.sqlite"  # odd rounds reuse what an even left
+            db = Path(tmp) / f"round{r - r % 2}.sqlite"  # a new file; odd: what the even left
             cmd = [sys.executable, "-m", "cli", "build", *map(str, PARTS), "--db", str(db)]
             cmd += ["--force"] if r % 2 else []
             proc = subprocess.Popen(
