@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspdb.errors import SchemaError
-from graspdb.store.db import known_revisions
+from graspdb.errors import ReadOnlyDatabaseError, SchemaError
+from graspdb.store.db import known_revisions, read_only_wal
 
 MAX_LISTED = 20  # problems listed per check (the count is always exact)
 
@@ -33,6 +33,7 @@ class CheckReport:
     path: str
     revision: str | None = None
     head: str | None = None
+    empty: bool = False  # no tables at all: created, never committed to
     checked: dict[str, int] = field(default_factory=dict)  # what -> rows checked
     problems: dict[str, list[str]] = field(default_factory=dict)  # check -> findings
     counts: dict[str, int] = field(default_factory=dict)  # check -> number of findings
@@ -78,6 +79,8 @@ def _sqlite_checks(con: sqlite3.Connection, report: CheckReport) -> None:
         msg = " ".join(str(exc).split())
         if "not a database" in msg or "file is not" in msg:
             raise SchemaError(f"{report.path} is not a SQLite database ({msg})") from None
+        if "readonly" in msg:  # nothing checked: not a problem of the file's contents
+            raise ReadOnlyDatabaseError(read_only_wal(report.path)) from None
         raise
     report.checked["integrity_check"] = 1
     for (line,) in rows:
@@ -93,6 +96,9 @@ def _revision(con: sqlite3.Connection, report: CheckReport) -> None:
     known, head = known_revisions()
     report.head = head
     tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not tables:  # sound, as a build SIGKILLed before its first commit leaves it
+        report.empty = True
+        return
     if "alembic_version" not in tables:
         raise SchemaError(
             f"{report.path} is not a graspdb database (no alembic_version table; tables: "
