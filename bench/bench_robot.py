@@ -260,12 +260,15 @@ def main(argv: list[str] | None = None) -> int:
     queries = query_configs(robot)
     ours = bench_rrt(robot, queries, args.repeats)
     ours01 = bench_rrt(robot, queries, args.repeats, rrt_range=MPLIB_RANGE)
-    theirs = None
+    theirs, failed = None, False
     if not args.no_mplib:
         try:
             theirs = bench_mplib(robot, queries, args.repeats)
-        except (RuntimeError, OSError, subprocess.CalledProcessError) as e:
+        except (OSError, subprocess.CalledProcessError) as e:  # MPlib could not be installed
             print(f"MPlib: not run ({e})")
+        except RuntimeError as e:  # installed, but our side script broke: loud, exit 1
+            print(f"MPlib: FAILED ({e})")
+            failed = True
     print(
         f"{'query':10s} {'ours ms':>8s} {'solve':>7s} {'simpl':>7s} {'check':>7s} {'wps':>4s}"
         f"  {'ours @0.1':>9s}"
@@ -303,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         summary += f"; range {MPLIB_RANGE}: ours {a01:.1f} ms (MPlib not run)"
     print(summary)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -28,6 +28,9 @@ SUITES = (
 
 
 def main() -> int:
+    """Run every bench; a bench that reports a failure (a nonzero return: an invalid plan,
+    a broken comparison) is named at the end and makes the exit status 1."""
+    failed = []
     for name in SUITES:
         try:
             mod = importlib.import_module(name)
@@ -35,8 +38,12 @@ def main() -> int:
             print(f"\n== {name}: not available ({exc})")
             continue
         print(f"\n== {name}", flush=True)
-        mod.main([]) if "argv" in mod.main.__code__.co_varnames else mod.main()
-    return 0
+        rc = mod.main([]) if "argv" in mod.main.__code__.co_varnames else mod.main()
+        if isinstance(rc, int) and not isinstance(rc, bool) and rc != 0:
+            failed.append(name)
+    if failed:
+        print(f"\n== failed: {', '.join(failed)}")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
