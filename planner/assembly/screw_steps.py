@@ -89,6 +89,12 @@ class ThreadCheck:
         self.mates = list(mates)
         self.E = np.asarray(hand_in_part, dtype=np.float64)
 
+    def off_band(self, Q: np.ndarray) -> np.ndarray:
+        """Indices of the configurations Q (n, 7) at which the held part is not on its
+        helix within the trust band."""
+        G = np.stack([self.inv_home @ self.w.held_part_pose(q) for q in Q])
+        return np.flatnonzero(~self.screw.on(G, tol.SCREW_TRUST_POS, tol.SCREW_TRUST_ANG))
+
     def free(self, Q: np.ndarray) -> int:
         """How many of the configurations Q (n, 7) [rad], from the first, pass (n: all).
         Off the helix (within the trust band) the world's own check decides. The world
@@ -287,7 +293,11 @@ class Screwer:
                 if not ok or np.abs(q0 - r.q).max() > tol.SCREW_MAX_JOINT_STEP:
                     q0 = r.q
                 t = follow(ctx.robot, self.ik, sc, self.home, self.E[g], q0, s, 0.0)
-                k = check.free(t.path)  # the turn stops before its first collision
+                # the turn stops before its first collision, and before a segment whose
+                # middle strays out of the trust band (near a joint limit the steps grow)
+                k = check.free(t.path)
+                mid = check.off_band((t.path[1:k] + t.path[: k - 1]) / 2.0) if k > 1 else []
+                k = min(k, int(mid[0]) + 1) if len(mid) else k
                 t = Turn(t.s[:k], t.path[:k], t.hand_in_part)
                 if len(t.s) >= 2:
                     path = t.path if q0 is r.q else np.vstack([r.q[None], t.path])
