@@ -116,6 +116,7 @@ def table_task(folder: Path, turns: float = 2.0, hand: str = "right", robot: str
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     parts = folder if parts is None else Path(parts)
+    parts.mkdir(parents=True, exist_ok=True)
     th = Thread(hand=hand)
     h = th.pitch * turns
     tag = f"{hand}_{turns:g}"

@@ -214,3 +214,34 @@ def test_plan_for_the_other_hand_collides(plans, tmp_path):
     assert rep["exit"] == 1
     hits = [v for v in rep["violations"] if v["rule"] == "collision"]
     assert any({v.get("a"), v.get("b")} == {"part bolt", "part block"} for v in hits), hits[:5]
+
+
+def test_bundled_table_is_what_the_generator_writes(tmp_path):
+    from assets.screw_tasks import table_task
+
+    path = table_task(tmp_path, parts=tmp_path / "parts", name="table.toml")
+    text = path.read_text().replace('"parts/', '"../parts/')
+    assert text == (TASKS / "table.toml").read_text()
+    for mesh in ("leg_right_2.stl", "table_top_right_2.stl"):
+        assert (tmp_path / "parts" / mesh).read_bytes() == (
+            TASKS.parent / "parts" / mesh
+        ).read_bytes()
+
+
+def test_four_legged_table_is_planned_and_valid(tmp_path_factory, tmp_path):
+    """The bundled table: four identical 2-turn legs screwed into a top lying where it is
+    assembled; each leg turned in with its regrasps, the plan check-plan valid."""
+    path = tmp_path_factory.mktemp("table") / "table.sqlite"
+    shutil.copy(TEST_DB, path)
+    with Database(path) as db:
+        build_task(db, TASKS / "table.toml")
+        plan = plan_sequence_task(
+            db, load_task(TASKS / "table.toml"), Options(seed=0, time_limit=600)
+        )
+    assert plan["status"] == "found", json.dumps(plan["search"].get("causes"))[:2000]
+    assert sorted(plan["search"]["screw"]) == ["leg1", "leg2", "leg3", "leg4"]
+    for leg, info in plan["search"]["screw"].items():
+        assert info["holds"][0]["s_from"] == 2.0 and info["holds"][-1]["s_to"] == 0.0, leg
+        assert info["regrasps"] >= 1, leg
+    rep = run_check_plan(plan, tmp_path, require_timed=True)
+    assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
