@@ -1,7 +1,8 @@
 """Randomised tasks (assets/random_tasks.py): each bundled pair in random stable initial
 poses at a random spot, seed 1. Each pair's found count is the measured one (`FOUND`),
 every found plan is valid (check-plan, timed), and every other answer is a complete
-proof naming its cause; the bench (bench/bench_random.py) does 20 a pair."""
+proof naming its cause, and every found plan is replayed in MuJoCo (planner/sim/); the
+bench (bench/bench_random.py) does 20 a pair, bench/bench_simulate.py replays 20."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from graspdb.parts.task import load_task, parse_task, resting_error
 from graspdb.store import Database
 from planner import Options
 from planner.robot.build import build_for_task
+from planner.sim.replay import simulate_plan
 from tests.conftest import TEST_DB, run_check_plan
 
 pytestmark = pytest.mark.slow  # plans random tasks, each checked by check-plan
@@ -81,3 +83,34 @@ def test_random_tasks_found_are_valid(planned, tmp_path, name):
         if plan["status"] == "found":
             rep = run_check_plan(plan, tmp_path)
             assert rep["exit"] == 0 and rep["valid"], (name, i, rep.get("violations"))
+
+
+# The found random plans (seed 1) that check-plan accepts but that fail in the physics
+# replay, each classified (measured 2026-12-22: 9 of 10 work). wall_1: the model limit,
+# MuJoCo's velocity-level friction lets the block creep along the pads while the hand
+# turns (docs/limitations.md), so it meets the hole's chamfer-less rim off centre at
+# 0.5 mm clearance, jams, and the hand pushes on, sliding down it in the insert.
+SIM_FAILS = {("wall", 1): ("B", "insert")}
+
+
+def test_random_tasks_found_work_in_simulation(planned, db):
+    """Every found random plan (each checked by check-plan in
+    test_random_tasks_found_are_valid, not again here: that costs more than the replay)
+    replayed in MuJoCo: each works (every part within 2 mm / 2 deg of its final pose, none slipped
+    in the hand or moved while unheld beyond that) except the classified ones in
+    SIM_FAILS, which must fail as classified (a fix shows up here as a change)."""
+    works, fails = [], {}
+    for name, plans in planned.items():
+        for i, plan in enumerate(plans):
+            if plan["status"] != "found":
+                continue
+            r = simulate_plan(plan, db, where=f"{name}_{i}")
+            if r.failure is None:
+                for part, dev in r.final.items():
+                    assert not dev.beyond(r.thresholds), (name, i, part)
+                works.append((name, i))
+            else:
+                label = plan["steps"][r.failure.step].get("label")
+                fails[(name, i)] = (r.failure.part, label, r.failure.text(r.steps))
+    assert len(works) + len(fails) == sum(FOUND.values())  # every found plan replayed
+    assert {k: v[:2] for k, v in fails.items()} == SIM_FAILS, fails
