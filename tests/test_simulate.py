@@ -14,11 +14,13 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import planner
 from assets.random_tasks import random_tasks
 from graspdb import tolerances as tol
+from graspdb.parts.part import load_part
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
 from planner import Options
@@ -328,23 +330,62 @@ def _fingers_left_at_contact(doc: dict) -> tuple[dict, int]:
     return out, retreat
 
 
-def test_a_light_part_dragged_by_the_retreat_is_caught(paper, check_plan):
-    """The paper plan edited so that the last release leaves the pads touching the part
-    (a release may leave the fingers where they are, and touching is not penetrating:
-    check-plan accepts the plan) and the retreat slides them up its sides. With the part
-    made light (100 kg/m^3) the pads' friction drags it from where it was released in the
-    retreat; the unedited plan, whose fingers open before the retreat, leaves the same
-    light part where it was released."""
-    path, doc = paper
-    part = doc["steps"][max(i for i, s in enumerate(doc["steps"]) if s["type"] == "release")]
-    part = part["part"]
-    edited, retreat = _fingers_left_at_contact(doc)
-    rep = check_plan(edited)
-    assert rep["exit"] == 0 and rep["valid"], rep
-    light, dragged = copy.deepcopy(doc), copy.deepcopy(edited)
-    for d in (light, dragged):
-        d["task"]["parts"][part]["density"] = 100.0
-    with Database(path) as db:
+EDGE_MARGIN = 0.0012  # [m] the released part's centre of mass inside the table's edge
+
+
+def _table_edge_at(doc: dict, part: str, margin: float) -> tuple[dict, float]:
+    """The plan with its table's +x edge moved to ``margin`` beyond ``part``'s centre of
+    mass at its final pose (the table shrunk there, nothing else changed), and that
+    edge's x [m]."""
+    out = copy.deepcopy(doc)
+    final = np.array(doc["parts"][part]["final"])
+    com = final[:3, :3] @ load_part(doc["task"]["parts"][part]["mesh"]).com + final[:3, 3]
+    table = out["task"]["table"]
+    lo, hi = table["center"][0] - table["size"][0] / 2, float(com[0]) + margin
+    table["center"][0], table["size"][0] = (lo + hi) / 2, hi - lo
+    return out, hi
+
+
+def test_a_light_part_dragged_by_the_retreat_is_caught(paper, tmp_path, check_plan):
+    """A placement stable for check-plan with a margin of about 1 mm, which the retreat
+    drags the part off. The paper's block set beside the L's end, its 0.5 mm clearance
+    kept (relative x 38.8 mm, not 8 mm): planned, the block's final pose stands on the
+    table alone; the plan's table is then cut at +x 1.2 mm beyond the block's centre of
+    mass (a margin check-plan's resting rule, >= 1 mm, accepts), the last release edited to leave
+    the pads touching the block (a release may leave the fingers where they are, and
+    touching is not penetrating: check-plan accepts both plans). With the block made
+    light (100 kg/m^3), the retreat's pads drag it over the edge; the plan as planned,
+    whose fingers open before the retreat, leaves it where it was released."""
+    path, _ = paper
+    db_path = tmp_path / "edge.sqlite"
+    shutil.copy(path, db_path)
+    for mesh in ("l_block.stl", "block.stl"):
+        shutil.copy(ROOT / "assets" / "parts" / mesh, tmp_path / mesh)
+    task = tmp_path / "edge.toml"
+    task.write_text(
+        (TASKS / "paper.toml")
+        .read_text()
+        .replace("../parts/", "")
+        .replace("xyz = [0.008, 0.0, 0.0205]", "xyz = [0.0388, 0.0, 0.0205]")
+    )
+    with Database(db_path) as db:
+        build_for_task(db, load_task(task))
+        doc = planner.plan(db, load_task(task), Options(seed=0)).document
+        assert doc["status"] == "found"
+        part = doc["steps"][max(i for i, s in enumerate(doc["steps"]) if s["type"] == "release")]
+        part = part["part"]
+        final = np.array(doc["parts"][part]["final"])
+        v = load_part(doc["task"]["parts"][part]["mesh"]).vertices @ final[:3, :3].T + final[:3, 3]
+        assert abs(v[:, 2].min()) < 1e-6  # it stands on the table, beside the other part
+        edged, edge = _table_edge_at(doc, part, EDGE_MARGIN)
+        assert v[:, 0].max() > edge + 0.02  # over the edge by more than 2 cm
+        edited, retreat = _fingers_left_at_contact(edged)
+        for d in (edged, edited):
+            rep = check_plan(d)
+            assert rep["exit"] == 0 and rep["valid"], rep
+        light, dragged = copy.deepcopy(edged), copy.deepcopy(edited)
+        for d in (light, dragged):
+            d["task"]["parts"][part]["density"] = 100.0
         opened = simulate_plan(light, db, where="light")
         r = simulate_plan(dragged, db, where="dragged")
     assert opened.failure is None, opened.failure.text(opened.steps)
