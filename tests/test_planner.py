@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 import planner
 from cli.main import cli
+from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError
 from graspdb.parts.task import load_task, parse_task, pose_spec
 from graspdb.store import Database, get_part, read_placements
@@ -38,7 +39,10 @@ def plans(db, tmp_path_factory):
     """The bundled tasks planned once for the module."""
     out = {}
     for name in ("paper", "regrasp", "unreachable", "paper_gen3", "regrasp_gen3"):
-        out[name] = planner.plan(db, load_task(TASKS / f"{name}.toml"), Options(seed=0)).document
+        # the Gen3 regrasp takes ~4 s unloaded but once ran out of the default 60 s on a
+        # saturated machine: a longer limit, so the test asks for the plan, not the load
+        opts = Options(seed=0, time_limit=240.0 if name == "regrasp_gen3" else tol.PLAN_TIME_LIMIT)
+        out[name] = planner.plan(db, load_task(TASKS / f"{name}.toml"), opts).document
     return out
 
 
@@ -116,7 +120,7 @@ def test_gen3_regrasp_task_puts_a_part_down(plans):
     assert regrasps["B"] >= 1  # the block lying on its side is grasped again
 
 
-@pytest.mark.parametrize("name", ["paper_gen3"])
+@pytest.mark.parametrize("name", ["paper_gen3", "regrasp_gen3"])
 def test_gen3_plans_work_in_simulation(db, plans, name):
     """The Gen3 plans (checked by check-plan in test_gen3_tasks_found_and_valid) replayed
     in MuJoCo (planner/sim/): the 2F-85 squeezing with its 235 N through its linkage's
