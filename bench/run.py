@@ -14,6 +14,7 @@ SUITES = (
     "bench.bench_floor",  # issue 25: the whole plan process against the floor
     "bench.bench_plan",
     "bench.bench_sequence",
+    "bench.bench_scale",  # issue 25: build and plan time against N parts; service vs clients
     "bench.bench_random",
     "bench.bench_families",
     "bench.bench_timing",

@@ -1,0 +1,244 @@
+"""Cost as the work grows (issue 25, item 5): N parts, and the service against clients.
+
+    python -m bench.bench_scale [--max-n 16] [--quick] [--repeat 2] [--no-service]
+                                [--clients 1,2,4,8] [--requests 24] [--png docs/scale.png]
+
+- N parts: plates with 2..``--max-n`` pegs (N = pegs + 1 parts) and stacks of
+  3..min(12, max-n) blocks (bench/scale_tasks.py), in one fresh database. For each: the
+  offline build (parts, then the disassembly graph: ``graspdb build`` in process, its
+  graph seconds apart), the warm plan (``planner.plan`` with the database open, one
+  warm-up query of that task first, median over ``--repeat``), and whether the plan found
+  passes /work/shared/tools/check-plan --require-timed. Targets: 16 parts planned in
+  at most 10 s warm, the graph built in at most 60 s.
+- Service: ``graspdb serve`` with 2 workers on the paper task (bench/bench_service.py's
+  server and clients), plans per second against 1, 2, 4 and 8 concurrent clients.
+
+Prints the machine's load, the date and the commit, and writes the curves to ``--png``
+(bench/plotkit.py: numpy alone). Nothing is asserted; the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import planner
+from bench import bench_service as svc
+from bench.plotkit import Panel, chart
+from bench.scale_tasks import MAX_BLOCKS, plate_task, stack_task
+from graspdb.build.builder import build_sequence_task
+from graspdb.parts.task import load_task
+from graspdb.store import Database
+from planner.query.context import Options
+from planner.robot.build import task_gripper
+from planner.viz.raster import write_png
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECK_PLAN = Path("/work/shared/tools/check-plan")
+if not CHECK_PLAN.exists():  # the repository's copy when not on the project machine
+    CHECK_PLAN = ROOT.parent / "shared" / "tools" / "check-plan"
+PLAN_TARGET = 10.0  # [s] warm, 16 parts (issue 25)
+GRAPH_TARGET = 60.0  # [s] the disassembly graph's build, 16 parts (issue 25)
+
+
+@dataclass
+class Row:
+    family: str
+    n: int  # parts
+    build_s: float  # parts + graph, this task's call
+    graph_s: float
+    nodes: int
+    edges: int
+    plan_s: float | None  # warm median; None when not found
+    status: str
+    valid: str  # "valid", "INVALID", "-"
+
+
+def machine() -> str:
+    """Date, commit and load, one line."""
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return (
+        f"{now}, commit {commit}{' (dirty)' if dirty else ''}, {os.cpu_count()} CPUs, load {load}"
+    )
+
+
+def check(doc: dict, tmp: Path, name: str) -> str:
+    path = tmp / f"{name}.plan.json"
+    path.write_text(json.dumps(doc))
+    proc = subprocess.run([str(CHECK_PLAN), str(path), "--require-timed"], capture_output=True)
+    return "valid" if proc.returncode == 0 else "INVALID"
+
+
+def one(db: Database, tmp: Path, family: str, path: Path, repeat: int, checked: bool) -> Row:
+    task = load_task(path)
+    t0 = time.perf_counter()
+    rep = build_sequence_task(db, task, gripper=task_gripper(task))
+    build_s = time.perf_counter() - t0
+    d = rep.disassembly
+    planner.plan(db, task, Options(seed=0))  # warm-up: this task's first query
+    secs, doc = [], {}
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        doc = planner.plan(db, task, Options(seed=0)).document
+        secs.append(time.perf_counter() - t0)
+    found = doc.get("status") == "found"
+    valid = check(doc, tmp, path.stem) if found and checked else "-"
+    return Row(
+        family,
+        len(task.parts),
+        build_s,
+        d.seconds,
+        d.nodes,
+        d.edges,
+        statistics.median(secs) if found else None,
+        doc.get("status", "?"),
+        valid,
+    )
+
+
+def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool) -> list[Row]:
+    pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 10, 12, 14, 16) if p <= max_n]
+    top = min(MAX_BLOCKS, max_n)
+    blocks = [3, 4] if quick else [b for b in (3, 4, 6, 8, 10, 12) if b <= top]
+    rows = []
+    print("family   N  build s  graph s  nodes  removals  plan s (warm median)  status  check-plan")
+    with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmpdir:
+        tmp = Path(tmpdir)
+        db = Database(tmp / "scale.sqlite", create=True)
+        try:
+            jobs = [("plate", plate_task(tmp, p)) for p in pegs]
+            jobs += [("stack", stack_task(tmp, b)) for b in blocks]
+            for family, path in jobs:
+                r = one(db, tmp, family, path, repeat, checked)
+                rows.append(r)
+                plan = f"{r.plan_s:8.2f}" if r.plan_s is not None else "       -"
+                print(
+                    f"{r.family:6s} {r.n:3d}  {r.build_s:7.2f}  {r.graph_s:7.2f}  {r.nodes:5d}"
+                    f"  {r.edges:8d}  {plan}              {r.status:7s} {r.valid}",
+                    flush=True,
+                )
+        finally:
+            db.close()
+    big = [r for r in rows if r.n >= 16]
+    for r in big:
+        print(
+            f"{r.family} of {r.n} parts: plan {r.plan_s if r.plan_s is not None else '-'} s "
+            f"(target <= {PLAN_TARGET:g} s warm), graph {r.graph_s:.1f} s "
+            f"(target <= {GRAPH_TARGET:g} s)"
+        )
+    return rows
+
+
+def service_curve(clients: list[int], requests: int, workers: int) -> list[tuple[int, float]]:
+    """Plans per second of the paper task against each client count (one server)."""
+    out = []
+    with tempfile.TemporaryDirectory(prefix="bench-scale-svc-") as tmpdir:
+        tmp = Path(tmpdir)
+        db = tmp / "s.sqlite"
+        subprocess.run(
+            [sys.executable, "-m", "cli", "build", "--task", str(svc.PAPER), "--db", str(db)],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+        )
+        proc, url = svc._start(db, workers, max(clients), tmp / "serve.log", None)
+        try:
+            target = svc.Target("scale", url, [{}])
+            task = svc.paper_request()
+            svc.throughput(target, task, workers, 2 * workers)  # warm both workers
+            for c in clients:
+                rate = svc.throughput(target, task, c, max(requests, 2 * c))
+                out.append((c, rate))
+                print(f"service, {workers} workers, {c} clients: {rate:.2f} plans/s", flush=True)
+        finally:
+            svc._stop(proc)
+    return out
+
+
+def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: str) -> None:
+    fam = {f: [r for r in rows if r.family == f] for f in ("plate", "stack")}
+    panels = [
+        Panel(
+            "DISASSEMBLY GRAPH BUILD",
+            "PARTS N",
+            "S",
+            [(f"{f} graph s", [r.n for r in rs], [r.graph_s for r in rs]) for f, rs in fam.items()],
+            hlines=[("TARGET 60 S", GRAPH_TARGET)],
+        ),
+        Panel(
+            "WARM PLAN",
+            "PARTS N",
+            "S",
+            [(f"{f} plan s", [r.n for r in rs], [r.plan_s for r in rs]) for f, rs in fam.items()],
+            hlines=[("TARGET 10 S", PLAN_TARGET)],
+        ),
+        Panel(
+            "GRAPH SIZE",
+            "PARTS N",
+            "REMOVALS",
+            [(f"{f} removals", [r.n for r in rs], [r.edges for r in rs]) for f, rs in fam.items()],
+        ),
+    ]
+    if service:
+        panels.append(
+            Panel(
+                "SERVICE, 2 WORKERS",
+                "CLIENTS",
+                "PLANS/S",
+                [("paper task plans/s", [c for c, _ in service], [r for _, r in service])],
+                log_y=False,
+            )
+        )
+    img = chart(panels)
+    from bench.plotkit import text
+
+    text(img, 6, img.shape[0] - 10, stamp[:90])
+    png.parent.mkdir(parents=True, exist_ok=True)
+    write_png(png, img)
+    print(f"wrote {png}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-n", type=int, default=16, help="most pegs (and blocks, up to 12)")
+    ap.add_argument("--quick", action="store_true", help="plates of 2, 4 pegs, stacks of 3, 4")
+    ap.add_argument("--repeat", type=int, default=2, help="warm plans per task (median)")
+    ap.add_argument("--no-check", action="store_true", help="skip check-plan on the plans")
+    ap.add_argument("--no-service", action="store_true")
+    ap.add_argument("--clients", default="1,2,4,8")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--requests", type=int, default=24, help="plans per client count")
+    ap.add_argument("--png", type=Path, default=ROOT / "docs" / "scale.png")
+    args = ap.parse_args(argv)
+    stamp = machine()
+    print(stamp)
+    rows = parts_curve(args.max_n, args.repeat, args.quick, not args.no_check)
+    service = []
+    if not args.no_service:
+        clients = [int(c) for c in args.clients.split(",")]
+        service = service_curve([1, 2] if args.quick else clients, args.requests, args.workers)
+    print(f"after: load {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    plot(rows, service, args.png, stamp)
+
+
+if __name__ == "__main__":
+    main()
