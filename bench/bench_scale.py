@@ -61,6 +61,8 @@ class Row:
     plan_s: float | None  # warm median; None when not found
     status: str
     valid: str  # "valid", "INVALID", "-"
+    phases: dict  # the plan's search.seconds: setup, ik, rrt, cartesian, graph, total [s]
+    truncated: bool  # the graph's search stopped at its build budget in some stance
 
 
 def machine() -> str:
@@ -81,14 +83,23 @@ def machine() -> str:
     )
 
 
-def check(doc: dict, tmp: Path, name: str) -> str:
-    path = tmp / f"{name}.plan.json"
+def check(doc: dict, keep: Path, name: str) -> str:
+    """check-plan --require-timed on a found plan; an invalid one is kept in ``keep`` and
+    the checker's first lines are printed."""
+    keep.mkdir(parents=True, exist_ok=True)
+    path = keep / f"{name}.plan.json"
     path.write_text(json.dumps(doc))
-    proc = subprocess.run([str(CHECK_PLAN), str(path), "--require-timed"], capture_output=True)
-    return "valid" if proc.returncode == 0 else "INVALID"
+    proc = subprocess.run(
+        [str(CHECK_PLAN), str(path), "--require-timed"], capture_output=True, text=True
+    )
+    if proc.returncode == 0:
+        path.unlink()
+        return "valid"
+    print(f"  check-plan on {path}:\n    " + "\n    ".join(proc.stdout.splitlines()[:3]))
+    return "INVALID"
 
 
-def one(db: Database, tmp: Path, family: str, path: Path, repeat: int, checked: bool) -> Row:
+def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked: bool) -> Row:
     task = load_task(path)
     t0 = time.perf_counter()
     rep = build_sequence_task(db, task, gripper=task_gripper(task))
@@ -101,7 +112,9 @@ def one(db: Database, tmp: Path, family: str, path: Path, repeat: int, checked: 
         doc = planner.plan(db, task, Options(seed=0)).document
         secs.append(time.perf_counter() - t0)
     found = doc.get("status") == "found"
-    valid = check(doc, tmp, path.stem) if found and checked else "-"
+    valid = check(doc, keep, path.stem) if found and checked else "-"
+    search = doc.get("search", {})
+    cut = search.get("disassembly", {}).get("stats", {}).get("stances", [])
     return Row(
         family,
         len(task.parts),
@@ -112,10 +125,12 @@ def one(db: Database, tmp: Path, family: str, path: Path, repeat: int, checked: 
         statistics.median(secs) if found else None,
         doc.get("status", "?"),
         valid,
+        dict(search.get("seconds", {})),
+        any(st.get("truncated") for st in cut),
     )
 
 
-def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool) -> list[Row]:
+def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path) -> list[Row]:
     pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 10, 12, 14, 16) if p <= max_n]
     top = min(MAX_BLOCKS, max_n)
     blocks = [3, 4] if quick else [b for b in (3, 4, 6, 8, 10, 12) if b <= top]
@@ -128,16 +143,28 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool) -> list[Row
             jobs = [("plate", plate_task(tmp, p)) for p in pegs]
             jobs += [("stack", stack_task(tmp, b)) for b in blocks]
             for family, path in jobs:
-                r = one(db, tmp, family, path, repeat, checked)
+                r = one(db, keep, family, path, repeat, checked)
                 rows.append(r)
                 plan = f"{r.plan_s:8.2f}" if r.plan_s is not None else "       -"
                 print(
                     f"{r.family:6s} {r.n:3d}  {r.build_s:7.2f}  {r.graph_s:7.2f}  {r.nodes:5d}"
-                    f"  {r.edges:8d}  {plan}              {r.status:7s} {r.valid}",
+                    f"  {r.edges:8d}  {plan}              {r.status:7s} {r.valid}"
+                    f"{'  (graph cut at its budget)' if r.truncated else ''}",
                     flush=True,
                 )
         finally:
             db.close()
+    names = ("setup", "ik", "cartesian", "rrt", "graph")
+    print("where a warm plan's time goes (the plan's search.seconds, last run) [s]:")
+    print("family   N  " + "  ".join(f"{k:>9s}" for k in names) + "      rest     total")
+    for r in rows:
+        ph = r.phases
+        rest = ph.get("total", 0.0) - sum(ph.get(k, 0.0) for k in names)
+        print(
+            f"{r.family:6s} {r.n:3d}  "
+            + "  ".join(f"{ph.get(k, 0.0):9.2f}" for k in names)
+            + f"  {rest:8.2f}  {ph.get('total', 0.0):8.2f}"
+        )
     big = [r for r in rows if r.n >= 16]
     for r in big:
         print(
@@ -228,10 +255,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--requests", type=int, default=24, help="plans per client count")
     ap.add_argument("--png", type=Path, default=ROOT / "docs" / "scale.png")
+    keep = Path(tempfile.gettempdir()) / "bench-scale-invalid"
+    ap.add_argument("--keep", type=Path, default=keep, help="where invalid plans are kept")
     args = ap.parse_args(argv)
     stamp = machine()
     print(stamp)
-    rows = parts_curve(args.max_n, args.repeat, args.quick, not args.no_check)
+    rows = parts_curve(args.max_n, args.repeat, args.quick, not args.no_check, args.keep)
     service = []
     if not args.no_service:
         clients = [int(c) for c in args.clients.split(",")]
