@@ -58,7 +58,7 @@ class Row:
     graph_s: float
     nodes: int
     edges: int
-    plan_s: float | None  # warm median; None when not found
+    plan_s: float  # warm median, found or not
     status: str
     valid: str  # "valid", "INVALID", "-"
     phases: dict  # the plan's search.seconds: setup, ik, rrt, cartesian, graph, total [s]
@@ -122,7 +122,7 @@ def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked:
         d.seconds,
         d.nodes,
         d.edges,
-        statistics.median(secs) if found else None,
+        statistics.median(secs),
         doc.get("status", "?"),
         valid,
         dict(search.get("seconds", {})),
@@ -145,7 +145,7 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
             for family, path in jobs:
                 r = one(db, keep, family, path, repeat, checked)
                 rows.append(r)
-                plan = f"{r.plan_s:8.2f}" if r.plan_s is not None else "       -"
+                plan = f"{r.plan_s:8.2f}"
                 print(
                     f"{r.family:6s} {r.n:3d}  {r.build_s:7.2f}  {r.graph_s:7.2f}  {r.nodes:5d}"
                     f"  {r.edges:8d}  {plan}              {r.status:7s} {r.valid}"
@@ -168,7 +168,7 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
     big = [r for r in rows if r.n >= 16]
     for r in big:
         print(
-            f"{r.family} of {r.n} parts: plan {r.plan_s if r.plan_s is not None else '-'} s "
+            f"{r.family} of {r.n} parts: plan {r.plan_s:.2f} s, {r.status} "
             f"(target <= {PLAN_TARGET:g} s warm), graph {r.graph_s:.1f} s "
             f"(target <= {GRAPH_TARGET:g} s)"
         )
@@ -201,6 +201,11 @@ def service_curve(clients: list[int], requests: int, workers: int) -> list[tuple
     return out
 
 
+def found_s(r: Row) -> float | None:
+    """A row's plan time on the chart: a plan not found is a gap, not a point."""
+    return r.plan_s if r.status == "found" else None
+
+
 def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: str) -> None:
     fam = {f: [r for r in rows if r.family == f] for f in ("plate", "stack")}
     panels = [
@@ -215,7 +220,10 @@ def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: st
             "WARM PLAN",
             "PARTS N",
             "S",
-            [(f"{f} plan s", [r.n for r in rs], [r.plan_s for r in rs]) for f, rs in fam.items()],
+            [
+                (f"{f} plan s (found)", [r.n for r in rs], [found_s(r) for r in rs])
+                for f, rs in fam.items()
+            ],
             hlines=[("TARGET 10 S", PLAN_TARGET)],
         ),
         Panel(
