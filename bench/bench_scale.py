@@ -155,15 +155,16 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
         finally:
             db.close()
     names = ("setup", "ik", "cartesian", "rrt", "graph")
-    print("where a warm plan's time goes (the plan's search.seconds, last run) [s]:")
-    print("family   N  " + "  ".join(f"{k:>9s}" for k in names) + "      rest     total")
+    # the planner's timers nest (its IK runs inside the regrasp-graph search), so the
+    # phases do not add up to the total
+    print("where a warm plan's time goes (the plan's search.seconds, last run; nested) [s]:")
+    print("family   N  " + "  ".join(f"{k:>9s}" for k in names) + "     total")
     for r in rows:
         ph = r.phases
-        rest = ph.get("total", 0.0) - sum(ph.get(k, 0.0) for k in names)
         print(
             f"{r.family:6s} {r.n:3d}  "
             + "  ".join(f"{ph.get(k, 0.0):9.2f}" for k in names)
-            + f"  {rest:8.2f}  {ph.get('total', 0.0):8.2f}"
+            + f"  {ph.get('total', 0.0):8.2f}"
         )
     big = [r for r in rows if r.n >= 16]
     for r in big:
@@ -201,9 +202,12 @@ def service_curve(clients: list[int], requests: int, workers: int) -> list[tuple
     return out
 
 
-def found_s(r: Row) -> float | None:
-    """A row's plan time on the chart: a plan not found is a gap, not a point."""
-    return r.plan_s if r.status == "found" else None
+def found_s(r: Row, valid: bool = True) -> float | None:
+    """A row's plan time on the chart: a plan not found is a gap, not a point; a found
+    plan goes on the valid or the check-plan-invalid series."""
+    if r.status != "found":
+        return None
+    return r.plan_s if (r.valid != "INVALID") == valid else None
 
 
 def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: str) -> None:
@@ -221,8 +225,17 @@ def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: st
             "PARTS N",
             "S",
             [
-                (f"{f} plan s (found)", [r.n for r in rs], [found_s(r) for r in rs])
+                (f"{f} plan s (valid)", [r.n for r in rs], [found_s(r) for r in rs])
                 for f, rs in fam.items()
+            ]
+            + [
+                (
+                    f"{f} found, check-plan invalid",
+                    [r.n for r in rs],
+                    [found_s(r, False) for r in rs],
+                )
+                for f, rs in fam.items()
+                if any(found_s(r, False) for r in rs)
             ],
             hlines=[("TARGET 10 S", PLAN_TARGET)],
         ),
