@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench fuzz lint format testdata clean
+.PHONY: demo test test-fast bench fuzz lint format testdata screwdata clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -40,6 +40,11 @@ format: $(STAMP)
 # The small committed test database (tests/test_testdata.py checks this reproduces it).
 testdata: $(STAMP)
 	$(BIN)/python -m assets.make_testdata tests/data/demo.sqlite
+
+# The committed screw-joint test database: the demo one plus the threaded tasks (slow:
+# 10-30 min; tests/test_screw_steps.py starts from it and rebuilds what is not current).
+screwdata: $(STAMP)
+	$(BIN)/python -m assets.make_screwdata tests/data/screw.sqlite
 
 clean:
 	rm -rf $(VENV) .pytest_cache

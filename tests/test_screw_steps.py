@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import planner
+from assets.make_screwdata import screw_tasks
 from assets.screw_tasks import bolt_task
 from graspdb.errors import TaskError
 from graspdb.parts.task import load_task
@@ -29,16 +30,13 @@ from planner.robot.robots import robot_spec
 from planner.world.ik import IK
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
-pytestmark = pytest.mark.slow  # real builds (threaded meshes) and plans
+pytestmark = pytest.mark.slow  # plans of threaded parts (their builds: from SCREW_DB)
 
-CASES = {  # name -> bolt_task arguments
-    "block_right_2": dict(turns=2.0, hand="right"),
-    "block_left_3": dict(turns=3.0, hand="left"),
-    # the nut's thread clears the bolt's on its helix: a depth of 0.5 mm is enough for
-    # the right hand, not for the left (the crests cross: 0.9 mm on the meshes)
-    "nut_right_2": dict(turns=2.0, hand="right", mate="nut", depth=0.0005),
-    "nut_wrong_hand": dict(turns=2.0, hand="right", mate="nut", task_hand="left", depth=0.0005),
-}
+# The threaded parts take 10-30 min to build here: the tests start from the committed
+# database that assets.make_screwdata builds (the demo database plus these tasks), and
+# still call the builder, which rebuilds whatever is not current in it.
+SCREW_DB = TEST_DB.with_name("screw.sqlite")
+
 FOUND = ("bundled", "block_left_3", "nut_right_2")
 
 
@@ -46,12 +44,13 @@ FOUND = ("bundled", "block_left_3", "nut_right_2")
 def built(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("screw")
     path = tmp / "screw.sqlite"
-    shutil.copy(TEST_DB, path)
-    tasks = {n: bolt_task(tmp / "parts", **kw) for n, kw in CASES.items()}
-    tasks["bundled"] = TASKS / "bolt.toml"
+    shutil.copy(SCREW_DB, path)
+    tasks = screw_tasks(tmp / "parts")
+    tasks["bundled"] = tasks.pop("bolt")
     with Database(path) as db:
-        for t in tasks.values():
-            build_for_task(db, load_task(t))
+        for name, t in tasks.items():
+            if name != "table":  # built (and checked current) by its own test
+                build_for_task(db, load_task(t))
     return path, tasks
 
 
@@ -232,12 +231,12 @@ def test_four_legged_table_is_planned_and_valid(tmp_path_factory, tmp_path):
     """The bundled table: four identical 2-turn legs screwed into a top lying where it is
     assembled; each leg turned in with its regrasps, the plan check-plan valid."""
     path = tmp_path_factory.mktemp("table") / "table.sqlite"
-    shutil.copy(TEST_DB, path)
+    shutil.copy(SCREW_DB, path)
     with Database(path) as db:
-        build_task(db, TASKS / "table.toml")
-        plan = plan_sequence_task(
+        build_for_task(db, load_task(TASKS / "table.toml"))
+        plan = planner.plan(
             db, load_task(TASKS / "table.toml"), Options(seed=0, time_limit=600)
-        )
+        ).document
     assert plan["status"] == "found", json.dumps(plan["search"].get("causes"))[:2000]
     assert sorted(plan["search"]["screw"]) == ["leg1", "leg2", "leg3", "leg4"]
     for leg, info in plan["search"]["screw"].items():
