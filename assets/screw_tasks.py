@@ -17,6 +17,20 @@ HEAD = 0.02  # [m] the bolt's head height
 GAP = 5e-4  # [m] the head above its mate when seated
 
 
+def _header(robot: str) -> str:
+    """A task file's format, robot and table (the same for every screw task)."""
+    return f"""format = "graspdb-task/2"
+
+[robot]
+model = "{robot}"
+
+[table]
+height = 0.0
+center = [0.5, 0.0]
+size   = [1.0, 1.2]
+"""
+
+
 def _write(mesh, path: Path) -> str:
     if not path.exists():
         mesh.export(path)
@@ -55,16 +69,8 @@ def bolt_task(
     key = f"{mate}_{tag}_{task_hand or hand}_{depth:g}_{robot}"
     path = folder / f"bolt_{key}.toml"
     path.write_text(
-        f"""format = "graspdb-task/2"
-
-[robot]
-model = "{robot}"
-
-[table]
-height = 0.0
-center = [0.5, 0.0]
-size   = [1.0, 1.2]
-
+        _header(robot)
+        + f"""
 [parts.{mate}]
 mesh      = "{m}"
 initial   = {{ xyz = [0.45, -0.25, 0.0], rpy = [0.0, 0.0, 0.0] }}
@@ -138,16 +144,8 @@ screw     = {_screw(th.pitch, turns, hand, depth)}
 """
     path = folder / (name or f"table_{tag}_{robot}.toml")
     path.write_text(
-        f"""format = "graspdb-task/2"
-
-[robot]
-model = "{robot}"
-
-[table]
-height = 0.0
-center = [0.5, 0.0]
-size   = [1.0, 1.2]
-
+        _header(robot)
+        + f"""
 [parts.top]
 mesh      = "{top}"
 initial   = {{ xyz = [0.5, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
