@@ -48,13 +48,21 @@ def random_tasks(db: Database, name: str, n: int, seed: int) -> list[dict]:
     path = TASKS / f"{name}.toml"
     base = tomllib.loads(path.read_text())
     rng = np.random.default_rng([seed, sum(map(ord, name))])
+    return random_variants(db, base, path.parent, n, rng, name)
+
+
+def random_variants(
+    db: Database, base: dict, folder: Path, n: int, rng: np.random.Generator, name: str = "task"
+) -> list[dict]:
+    """``n`` random variants of the task dict ``base`` (its mesh paths relative to
+    ``folder``; its parts stored in ``db``), drawn from ``rng``; as ``random_tasks``."""
     names = list(base["parts"])
     stored = []
     from graspdb.parts.part import load_part
 
     with db.session() as s:
         for pn in names:
-            mesh = (path.parent / base["parts"][pn]["mesh"]).resolve()
+            mesh = (folder / base["parts"][pn]["mesh"]).resolve()
             rec = part_by_geometry(s, load_part(mesh, max_repair=math.inf).geometry_sha256)
             rec = rec or get_part(s, Path(mesh).stem)
             stored.append((str(mesh), rec, read_placements(s, rec.id)))

@@ -60,9 +60,15 @@ def _write(man: m3d.Manifold, path: Path) -> None:
 
 def make_corpus(folder: Path, seed: int = 0) -> Path:
     """Write 40 meshes and a graspdb-pairs/1 file into ``folder``; returns the file."""
-    rng = np.random.default_rng(seed)
+    parts, pairs = corpus_items(np.random.default_rng(seed))
+    return write_catalogue(folder, parts, pairs)
+
+
+def corpus_items(
+    rng: np.random.Generator, prefix: str = ""
+) -> tuple[dict[str, m3d.Manifold], list[tuple[str, str, list[float]]]]:
+    """40 solids by name (``prefix`` before each) and 20 pairs (a, b, b's offset [m])."""
     u = rng.uniform
-    folder.mkdir(parents=True, exist_ok=True)
     parts: dict[str, m3d.Manifold] = {}
     pairs: list[tuple[str, str, list[float]]] = []
     ls = []
@@ -103,6 +109,15 @@ def make_corpus(folder: Path, seed: int = 0) -> Path:
         pairs.append((f"box{i + 4}", f"cyl{i}", [0.0, 0.0, boxes[i + 4][2] + GAP]))
         L, _, t, _ = ls[i + 4]
         pairs.append((f"ell{i + 4}", f"cyl{i + 4}", [(t + GAP) / 2 + 0.001, 0.0, t + GAP]))
+    named = {prefix + k: v for k, v in parts.items()}
+    return named, [(prefix + a, prefix + b, xyz) for a, b, xyz in pairs]
+
+
+def write_catalogue(
+    folder: Path, parts: dict[str, m3d.Manifold], pairs: list[tuple[str, str, list[float]]]
+) -> Path:
+    """Write the solids as STL and a graspdb-pairs/1 file naming them into ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
     lines = ['format = "graspdb-pairs/1"', "", "[parts]"]
     for name, man in parts.items():
         _write(man, folder / f"{name}.stl")
