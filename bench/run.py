@@ -15,6 +15,7 @@ SUITES = (
     "bench.bench_plan",
     "bench.bench_sequence",
     "bench.bench_scale",  # issue 25: build and plan time against N parts; service vs clients
+    "bench.bench_catalogue",  # issue 25: 1,000 parts and 500 pairs, the paper task in it
     "bench.bench_random",
     "bench.bench_families",
     "bench.bench_timing",
