@@ -101,6 +101,11 @@ ASSEMBLY_DIRECTION_DEDUP = 0.35  # [rad] directions closer than this to a kept o
 # [m] the other part may touch the table: lowest point >= -this (CAD_CONTACT_TOL, below:
 # CAD data puts a pin standing on the table a few hundredths of a millimetre into it)
 ASSEMBLY_TABLE_TOL = 1e-4
+# [m^2] a part just under the table at an assembled pose is meant to stand on it (a CAD
+# error, refused with its depth) when its lowest points (within CAD_CONTACT_TOL) span a
+# foot of at least this area; an edge or a point under it (a cylinder's side on a box
+# lying down) only makes that one stance unusable
+SUNK_FOOT_AREA = 1e-6
 
 # --- assemblies of more than two parts (graspdb/sequences/disassembly.py)
 # [m] a part farther than this from every other part at its assembled pose touches none

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from click.testing import CliRunner
 
 import planner
@@ -186,3 +187,22 @@ def test_a_format_2_build_reports_its_cad_contacts(tmp_path):
     line = next(ln for ln in res.output.splitlines() if "stances usable" in ln)
     assert "unchanged" in line and "plate-block: 0.05 mm overlap taken as contact" in line
     assert "0.05 mm below the table taken as contact" in line
+
+
+@pytest.mark.parametrize("poke", [3e-4, 8e-4])
+def test_a_cylinder_poking_under_the_table_only_with_its_box_on_a_side_is_supported(
+    tmp_path, poke
+):
+    """A cylinder standing on a box's top, wider than the box is deep: with the box lying
+    on that side the cylinder's round side would be ``poke`` under the table (an edge, no
+    foot). That stance is not usable; the upright one holds, so the pair is not refused
+    as a CAD error (the pin standing 0.3 mm into the table, a foot, still is)."""
+    bx, by, bz, r = 0.03, 0.05, 0.03, 0.015 + poke
+    box = _box([-bx / 2, -by / 2, 0.0], [bx / 2, by / 2, bz])
+    cyl = trimesh.creation.cylinder(radius=r, height=0.04, sections=48)
+    cyl.apply_translation([0.0, 0.0, 0.02])
+    a, pa, sa = _part(tmp_path, "box", _mesh(box))
+    b, pb, sb = _part(tmp_path, "cyl", cyl)
+    rel = np.eye(4)
+    rel[2, 3] = bz + 0.0005
+    check_supported(a, b, rel, pa, pb, sa, sb)  # no BuildError

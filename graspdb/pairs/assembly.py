@@ -57,6 +57,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
@@ -311,6 +312,18 @@ def _excess(part: PartLike) -> float:
     return float(getattr(part, "pieces_excess", None) or 0.0)
 
 
+def _foot_area(V: np.ndarray) -> float:
+    """[m^2] the area of the convex hull, seen from above, of the points (n, 3) within
+    CAD_CONTACT_TOL of the lowest (0 for an edge or a point)."""
+    foot = V[V[:, 2] <= V[:, 2].min() + tol.CAD_CONTACT_TOL, :2]
+    if len(foot) < 3:
+        return 0.0
+    try:
+        return float(ConvexHull(foot).volume)  # a 2-D hull's volume is its area
+    except QhullError:  # collinear
+        return 0.0
+
+
 def check_supported(
     part_a: PartLike,
     part_b: PartLike,
@@ -324,8 +337,9 @@ def check_supported(
     part stays where ``relative`` puts it (it does not fall or tip, nor the assembly):
     a task that no base placement can hold is refused before anything is written. Also
     refused: a placement that puts the other part below the table by more than the CAD
-    contact tolerance but within the resting tolerance (REST_TOL: it was meant to stand on
-    the table too), with the depth."""
+    contact tolerance but within the resting tolerance (REST_TOL) on a foot of at least
+    SUNK_FOOT_AREA (it was meant to stand on the table too), with the depth; under it by
+    an edge or a point, that placement is only not usable."""
     sides = (
         (part_a, part_b, relative, pieces_a, placements_a),
         (part_b, part_a, inverse(relative), pieces_b, placements_b),
@@ -337,10 +351,13 @@ def check_supported(
             base_pose = T.copy()
             base_pose[:2, 3] = 0.0
             assembled = base_pose @ other_in_base
-            low = float((np.asarray(other.vertices) @ assembled[2, :3]).min() + assembled[2, 3])
-            if -tol.REST_TOL <= low < -tol.ASSEMBLY_TABLE_TOL:
+            V = np.asarray(other.vertices) @ assembled[:3, :3].T + assembled[:3, 3]
+            low = float(V[:, 2].min())
+            if -tol.REST_TOL <= low < -tol.ASSEMBLY_TABLE_TOL and _foot_area(V) >= (
+                tol.SUNK_FOOT_AREA
+            ):
                 # meant to stand on the table with the base (within the checker's resting
-                # tolerance) but deeper than CAD contact: the relative pose is off
+                # tolerance, on a foot) but deeper than CAD contact: the relative pose is off
                 raise BuildError(
                     f"{other.name} would be {-low * 1e3:.2f} mm below the table with "
                     f"{base.name} standing on it (the table and {other.name}'s lowest point: "
