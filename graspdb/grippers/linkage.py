@@ -34,6 +34,8 @@ _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismat
 _TABLE = 1025  # joint values tabulated to start inverting the gap
 _SPEED_SAMPLES = 201  # joint values at which the finger points' speeds are measured
 _SPEED_SAFETY = 1.05  # the sampled maxima of speed and acceleration, raised by this (smooth in q)
+_MEMO_MAX = 1 << 16  # scalar joint_value / finger_of answers kept per gripper (a planner asks
+# for the same few hundred grasp openings thousands of times a query)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +71,7 @@ class FingerLink:
         ok &= self.mult.shape == (s,) == self.offset.shape and self.vertices.ndim == 2
         if not ok or self.vertices.shape[1:] != (3,) or len(self.vertices) < 4:
             raise BuildError(f"finger link {self.name!r}: inconsistent chain or vertex arrays")
+        object.__setattr__(self, "_fold", self._fold_chain())  # poses() runs it per call
 
     def poses(self, q: np.ndarray) -> np.ndarray:
         """(n, 4, 4) the link frame in the hand frame at driving joint values q (n,)."""
@@ -90,6 +93,9 @@ class FingerLink:
         return T
 
     def _folded(self) -> list[tuple]:
+        return self._fold
+
+    def _fold_chain(self) -> list[tuple]:
         """The chain with runs of fixed joints folded into the next origin: [(origin
         (4, 4), kind, axis, mult, offset)], the last possibly a FIXED remainder."""
         out, A = [], np.eye(4)
@@ -292,6 +298,20 @@ class LinkageGripper(Gripper):
         its range): interpolated in a table of the exact gap, then two Newton steps with
         the table's slope (the table's error is ~1e-8 rad, each step squares it)."""
         f = np.asarray(finger, dtype=np.float64)
+        if f.ndim == 0:  # the same answer as the array path, kept (a pure function of f)
+            return self._memo("joint_value", float(f), self._joint_value)
+        return self._joint_value(f)
+
+    def _memo(self, what: str, x: float, fn) -> float:
+        memo = self._cache.setdefault(what, {})
+        hit = memo.get(x)
+        if hit is None:
+            if len(memo) >= _MEMO_MAX:
+                memo.clear()
+            hit = memo[x] = fn(np.float64(x))
+        return hit
+
+    def _joint_value(self, f: np.ndarray):
         want = 2.0 * f.reshape(-1)
         qt, gt = self._table()
         order = np.argsort(gt)
@@ -305,6 +325,11 @@ class LinkageGripper(Gripper):
 
     def finger_of(self, value):
         v = np.asarray(value, dtype=np.float64)
+        if v.ndim == 0:
+            return self._memo("finger_of", float(v), self._finger_of)
+        return self._finger_of(v)
+
+    def _finger_of(self, v: np.ndarray):
         out = self.gap(v.reshape(-1)) / 2.0
         return float(out[0]) if v.ndim == 0 else out.reshape(v.shape)
 
