@@ -4,6 +4,8 @@ line on stderr and exit status 2."""
 
 from __future__ import annotations
 
+import importlib
+
 import click
 
 from cli.options import error_line
@@ -14,6 +16,15 @@ class GraspdbGroup(click.Group):
     """Turns library errors into a one-line message and the error's exit status, and
     click's own usage errors (a bad option value, a path that is a directory) into one
     line and exit status 2 too, instead of click's four-line usage block."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(self.commands) | set(COMMAND_MODULES))
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in self.commands and name in COMMAND_MODULES:
+            for command in importlib.import_module(COMMAND_MODULES[name]).COMMANDS:
+                self.add_command(command)
+        return self.commands.get(name)
 
     def invoke(self, ctx: click.Context):
         ctx.ensure_object(dict)
@@ -35,17 +46,23 @@ def cli() -> None:
     """graspdb: grasp/placement database and regrasp planner for single-arm assembly."""
 
 
-def _register() -> None:
-    # Each command module imports its heavy libraries inside its commands, so importing
-    # them all here is cheap; a broken module fails loudly instead of vanishing.
-    from cli import build, db, export, plan, serve, show, simulate, token, view
-
-    for mod in (build, db, show, plan, export, view, serve, token, simulate):
-        for command in mod.COMMANDS:
-            cli.add_command(command)
-
-
-_register()
+# Each command's module, imported when the command is asked for (PEP 562-like, click's
+# lazy group): ``graspdb plan`` loads neither the service's nor the viewer's modules.
+# tests/test_online_imports.py checks this table against every module's COMMANDS.
+COMMAND_MODULES = {
+    "build": "cli.build",
+    "db": "cli.db",
+    "parts": "cli.show",
+    "show": "cli.show",
+    "plan": "cli.plan",
+    "export": "cli.export",
+    "view": "cli.view",
+    "render": "cli.view",
+    "graph": "cli.view",
+    "serve": "cli.serve",
+    "token": "cli.token",
+    "simulate": "cli.simulate",
+}
 
 
 def main() -> None:

@@ -23,6 +23,27 @@ def echo_json(data) -> None:
     click.echo(json.dumps(data, indent=1, default=_default))
 
 
+def json_text(data, pad: str = "") -> str:
+    """``data`` (plain JSON types) as indented JSON text, with each list of scalars on one
+    line: the same document as ``json.dumps(data, indent=1)``, but written by json's C
+    encoder (indent alone falls back to its pure-Python one: 35 ms for a plan's 300 kB
+    against 12 ms; a 7-vector on 7 lines is also harder to read)."""
+    inner = pad + " "
+    if isinstance(data, dict) and data:
+        items = (f"{inner}{json.dumps(k)}: {json_text(v, inner)}" for k, v in data.items())
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(data, list) and data and isinstance(data[0], dict | list):
+        if all(type(r) is list and all(type(x) in _NUMBER for x in r) for r in data):
+            # rows of numbers: one C call; "], [" is only ever between two rows
+            body = json.dumps(data)[1:-1].replace("], [", "],\n" + inner + "[")
+            return "[\n" + inner + body + "\n" + pad + "]"
+        return "[\n" + ",\n".join(inner + json_text(v, inner) for v in data) + "\n" + pad + "]"
+    return json.dumps(data)
+
+
+_NUMBER = (int, float)
+
+
 def table(headers: list[str], rows: list[list]) -> str:
     """A left-aligned plain-text table."""
     cells = [[_cell(v) for v in r] for r in rows]

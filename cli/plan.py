@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import click
 
 from cli.options import db_option, seed_option
+from cli.output import json_text
 from graspdb import tolerances as tol
 
 
@@ -84,7 +84,7 @@ def plan_cmd(
 
             opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
         result = plan(database, task, opts)
-    text = json.dumps(result.document, indent=1)
+    text = json_text(result.document)
     if out:
         Path(out).write_text(text + "\n")
     if as_json:

@@ -6,6 +6,7 @@ measures that)."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import shutil
 import subprocess
@@ -49,6 +50,19 @@ NEVER = (
     "httpx",
     "importlib.metadata",
     "graspdb.store.models",  # the ORM's mapped classes
+    # the other commands' modules and what they load (cli.main imports a command's
+    # module only when the command is asked for)
+    "cli.build",
+    "cli.db",
+    "cli.export",
+    "cli.serve",
+    "cli.show",
+    "cli.simulate",
+    "cli.token",
+    "cli.view",
+    "planner.service",
+    "planner.viz",
+    "planner.sim",
 )
 
 
@@ -101,3 +115,42 @@ def test_store_names_resolve_lazily():
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_every_command_is_in_the_lazy_table():
+    """cli.main.COMMAND_MODULES names each command's module: every module's COMMANDS are
+    exactly the names the table gives it, and ``graspdb --help`` lists them all."""
+    from click.testing import CliRunner
+
+    from cli.main import COMMAND_MODULES, cli
+
+    for mod in set(COMMAND_MODULES.values()):
+        names = {c.name for c in importlib.import_module(mod).COMMANDS}
+        assert names == {n for n, m in COMMAND_MODULES.items() if m == mod}, mod
+    out = CliRunner().invoke(cli, ["--help"]).output
+    listed = [ln.split()[0] for ln in out.split("Commands:")[1].splitlines() if ln.strip()]
+    assert listed == sorted(COMMAND_MODULES)
+    assert CliRunner().invoke(cli, ["no-such-command"]).exit_code == 2
+
+
+def test_plan_json_text_is_the_same_document():
+    """The plan's JSON text (rows of numbers on a line, written by json's C encoder)
+    reads back as the very document, for every shape a plan holds."""
+    from cli.output import json_text
+
+    cases = [
+        {},
+        [],
+        [[]],
+        [[], [1, 2.5]],
+        {"a": [], "b": {}, "c": None, "d": True},
+        [{"a": 1}, 2, "x"],
+        [1, {"a": [1, 2]}],
+        [[1, "], ["], [2]],  # a string that looks like a row break: not a row of numbers
+        [[True, 1.0], [False, -0.0]],
+        {"m": [[1e-300, -2.0, 3], [4, 5, 6]], "s": 'q\n"', "t": [[[1, 2]], [[3]]]},
+    ]
+    for doc in cases:
+        assert json.loads(json_text(doc)) == doc, doc
+    text = json_text({"path": [[0.1, 0.2], [0.3, 0.4]]})
+    assert text.splitlines() == ["{", ' "path": [', "  [0.1, 0.2],", "  [0.3, 0.4]", " ]", "}"]
