@@ -34,6 +34,7 @@ _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismat
 _TABLE = 1025  # joint values tabulated to start inverting the gap
 _SPEED_SAMPLES = 201  # joint values at which the finger points' speeds are measured
 _SPEED_SAFETY = 1.05  # the sampled maxima of speed and acceleration, raised by this (smooth in q)
+_LINKS_AT_KEPT = 4  # min_z's link poses kept, by openings (a query asks for one set per part)
 _MEMO_MAX = 1 << 16  # scalar joint_value / finger_of answers kept per gripper (a planner asks
 # for the same few hundred grasp openings thousands of times a query)
 
@@ -435,7 +436,8 @@ class LinkageGripper(Gripper):
         # the links in the hand frame: the same openings are asked for in every placement
         key = ("links at", f.tobytes())
         if key not in self._cache:
-            for old in [k for k in self._cache if k[0] == "links at"]:
+            kept = [k for k in self._cache if k[0] == "links at"]  # oldest first
+            for old in kept[: max(0, len(kept) - _LINKS_AT_KEPT + 1)]:
                 del self._cache[old]
             q = np.atleast_1d(self.joint_value(f))
             self._cache[key] = [k.poses(q) for k in self.links]

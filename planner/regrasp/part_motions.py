@@ -42,12 +42,25 @@ class HandGrasps:
     @classmethod
     def of(cls, part: PartData, gripper: Gripper) -> HandGrasps:
         g = part.grasps
-        return cls(
-            quality=g.quality,
-            hand_in_part=g.hand_in_part,
-            finger=gripper.joint_value(g.width / 2),
-            f_pre=gripper.joint_value(open_finger(g.width, gripper, g.clearance)),
-        )
+        # the joint values are a pure function of the gripper and the widths: kept per
+        # process (a linkage's inversion over a part's thousands of grasps is 10 ms)
+        key = (id(gripper), g.width.tobytes(), np.asarray(g.clearance).tobytes())
+        hit = _JOINT_VALUES.get(key)
+        if hit is None or hit[0] is not gripper:
+            finger = gripper.joint_value(g.width / 2)
+            f_pre = gripper.joint_value(open_finger(g.width, gripper, g.clearance))
+            for a in (finger, f_pre):
+                a.setflags(write=False)
+            if len(_JOINT_VALUES) >= _JOINT_VALUES_KEPT:
+                _JOINT_VALUES.pop(next(iter(_JOINT_VALUES)))
+            hit = _JOINT_VALUES[key] = (gripper, finger, f_pre)
+        return cls(quality=g.quality, hand_in_part=g.hand_in_part, finger=hit[1], f_pre=hit[2])
+
+
+# (gripper id, widths, clearances) -> (the gripper, held so that its id stays its own,
+# finger (G,), f_pre (G,)); the oldest dropped first
+_JOINT_VALUES: dict[tuple, tuple] = {}
+_JOINT_VALUES_KEPT = 64
 
 
 class Fingers:
