@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from graspdb.errors import PlanningError
 
+_REL_KEPT = 8  # finger values whose shared joints' frames are kept (see TreeFK.shared)
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
@@ -91,7 +92,9 @@ class TreeFK:
             H4 = np.zeros((self.J, 4, 4))
             H4[:, :3], H4[:, 3, 3] = H1, 1.0
             rel = np.linalg.inv(H4[self._anchor]) @ H4[fixed]
-            self._rel = {key: rel}  # the last finger value only: a query uses one or two
+            if len(self._rel) >= _REL_KEPT:  # a query alternates between a few openings
+                self._rel.pop(next(iter(self._rel)))
+            self._rel[key] = rel
         moving = [j for j in range(1, self.J) if j not in set(fixed)]
         H = self._frames(X, moving)
         H[:, fixed] = H[:, self._anchor] @ rel
