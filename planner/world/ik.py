@@ -165,7 +165,8 @@ class IK:
             iMd = M.actInv(Tt)
             e = pin.log6(iMd).vector
             t = iMd.translation
-            dp, dr = math.sqrt(t @ t), math.sqrt(e[3:] @ e[3:])
+            w = e[3:]
+            dp, dr = math.sqrt(t.dot(t)), math.sqrt(w.dot(w))  # .dot: @'s ddot, half its call
             if dp <= self.pos_tol and dr <= self.rot_tol:
                 return q, True
             n = dp + 0.1 * dr
@@ -184,7 +185,9 @@ class IK:
             m = max(map(abs, dq.tolist()))  # = max(dq.max(), -dq.min()), exactly
             if m > IK_STEP_CAP:
                 dq *= IK_STEP_CAP / m
-            q = np.minimum(np.maximum(q + dq, lo), hi)
+            q = q + dq
+            np.maximum(q, lo, out=q)
+            np.minimum(q, hi, out=q)
         return q, False
 
     def solve(
