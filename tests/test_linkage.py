@@ -195,3 +195,22 @@ def test_pieces_and_min_z(g):
     poses[:, :3, 3] = rng.uniform(-0.1, 0.1, (20, 3))
     want = [min(float((P[:3, :3] @ v.T)[2].min() + P[2, 3]) for v in pcs) for P in poses]
     np.testing.assert_allclose(g.min_z(poses, f), want, atol=1e-12)
+
+
+def test_kept_scalar_answers_are_the_computed_ones(g):
+    """joint_value and finger_of of one value, kept per gripper, are bit for bit what a
+    fresh record computes for it, the first time and every time after (and the array
+    path's within 1e-12); the link poses from the chain folded once are the same at
+    every call and in a fresh record (pinocchio checks them above)."""
+    fs = np.linspace(0.0005, g.max_finger, 37)
+    fresh = LinkageGripper.from_dict(g.to_dict())  # nothing kept yet
+    qs = [fresh.joint_value(float(f)) for f in fs]
+    back = [fresh.finger_of(q) for q in qs]
+    for _ in range(2):
+        assert [g.joint_value(float(f)) for f in fs] == qs
+        assert [g.finger_of(q) for q in qs] == back
+    assert isinstance(g.joint_value(np.float64(fs[3])), float)
+    np.testing.assert_allclose(g.joint_value(fs), qs, rtol=0, atol=1e-12)
+    k = g.links[0]
+    assert np.array_equal(k.poses(QS), k.poses(QS))
+    assert np.array_equal(k.poses(QS), fresh.links[0].poses(QS))

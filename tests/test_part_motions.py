@@ -113,3 +113,25 @@ def test_a_release_that_cannot_open_rules_out_the_first_holds_that_need_it():
     with pytest.raises(MotionFailed) as exc:
         m._approach_opening(r, 0, np.ones(7), init)
     assert exc.value.also == ()
+
+
+def test_hand_grasps_joint_values_are_kept_per_gripper_and_widths():
+    """HandGrasps.of computes a part's joint values once per gripper and widths: the same
+    read-only arrays for the same part, fresh ones for another gripper or other widths."""
+    from graspdb.grippers.gripper import LinkageGripper, load_gripper
+
+    g = load_gripper("robotiq_2f85")
+    w = np.linspace(0.004, 0.06, 9)
+    part = SimpleNamespace(
+        grasps=SimpleNamespace(
+            quality=np.ones(9), hand_in_part=np.zeros((9, 4, 4)), width=w, clearance=0.004
+        )
+    )
+    a, b = HandGrasps.of(part, g), HandGrasps.of(part, g)
+    assert a.finger is b.finger and a.f_pre is b.f_pre and not a.finger.flags.writeable
+    assert a.finger.tolist() == g.joint_value(w / 2).tolist()
+    other = LinkageGripper.from_dict(g.to_dict())  # an equal record, another object
+    c = HandGrasps.of(part, other)
+    assert c.finger is not a.finger and c.finger.tolist() == a.finger.tolist()
+    part.grasps.width = w[::-1].copy()
+    assert HandGrasps.of(part, g).finger.tolist() == g.joint_value(w[::-1] / 2).tolist()
