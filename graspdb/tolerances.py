@@ -91,6 +91,13 @@ RETRACT_MIN_CLEAR = 0.015  # [m] beyond contact-free: > PLANNING_MARGIN so RRT g
 # edge in simulation and dragged the channel): planner/regrasp/part_motions.py
 INSERT_GAP = 0.001  # [m] a sideways insertion runs this far above its support, then lowers
 INSERT_GAP_MAX_SLOPE = 0.7854  # [rad] insertions within this of the horizontal get the gap
+# [m] the hand holding a part where it is assembled clears the other parts by this (issue
+# 23: a random paper task's grasp had the fingers 0.03 mm from the L's leg, flush, as the
+# block went down 0.5 mm from it; in the replay the block's 0.3 mm creep in the hand and
+# the L's 0.2 mm settling made the fingers push the L 0.4 mm and the block 3.4 mm up the
+# pads). More than what a part sits off in the hand or where it was put, there and on a
+# real arm (the Panda's repeatability is 0.1 mm), and than CONTACT_TOL.
+INSERT_HAND_CLEARANCE = 0.001
 SWEEP_STEP = 0.001  # [m] step of the insertion sweep check
 INSERTION_DIRECTIONS = 64  # candidate directions sampled on the sphere (plus the 6 axes)
 # [m] along the insertion sweep, a penetration up to max(this, the assembled-pose depth)
@@ -345,6 +352,10 @@ SIM_ANG_TOL = 0.0349  # [rad] (2 degrees) default, the same for rotations
 # a pad next to a seam is never pushed out sideways through it
 SIM_SEAM_OVERLAP = 0.002
 SIM_SEAM_SURFACE_TOL = 1e-5  # [m] a piece's facet farther than this from the mesh is a seam
+# [m] spacing of the points on a grown piece's hull that must all be inside the part: a
+# seam face along a bar, grown into its neighbour, has its corners in the solid and its
+# middle in the holes beside it (the frame's crossbar: 2 mm into its 15 mm square holes)
+SIM_SEAM_SPACING = 0.001
 # --- exact sweeps on the meshes (issue 21 item 2: graspdb/geometry/exact_sweep.py), for parts whose
 # convex pieces stick out of their meshes by more than CAD_CONTACT_TOL (coacd's)
 # [m] a certified radius below this along a line is no progress: that direction counts
