@@ -86,11 +86,11 @@ def test_random_tasks_found_are_valid(planned, tmp_path, name):
 
 
 # The found random plans (seed 1) that check-plan accepts but that fail in the physics
-# replay, each classified (measured 2026-12-22: 9 of 10 work). wall_1: the model limit,
-# MuJoCo's velocity-level friction lets the block creep along the pads while the hand
-# turns (docs/limitations.md), so it meets the hole's chamfer-less rim off centre at
-# 0.5 mm clearance, jams, and the hand pushes on, sliding down it in the insert.
-SIM_FAILS = {("wall", 1): ("B", "insert")}
+# replay, each classified (measured 2026-12-22: 10 of 10 work, none). wall_1 failed
+# until the planner required the hand to clear the other parts by 1 mm where a part is
+# assembled (INSERT_HAND_CLEARANCE): its grasp had the fingers 0.47 mm above the socket,
+# and the block crept 1.1 mm in the hand (with the grasp now chosen: 0.17 mm).
+SIM_FAILS: dict[tuple[str, int], tuple[str, str]] = {}
 
 
 def test_random_tasks_found_work_in_simulation(planned, db):

@@ -109,21 +109,7 @@ def test_the_sequences_respect_the_assemblies(plans):
         assert plan["search"]["chosen"]["stance_up"] == up
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        *(n for n in ASSEMBLY_TASKS if n != "frame"),
-        pytest.param(
-            "frame",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the crossbar's chamfer-less holes go over the pins at 0.5 mm clearance: "
-                "its creep in the grip (~0.5 mm, planner/sim) and the posts' placement errors "
-                "(~0.2 mm, 0.3 degrees) stack up past it, and it jams",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("name", ASSEMBLY_TASKS)
 def test_bundled_assemblies_work_in_simulation(db, plans, name):
     """Each bundled N-part plan (format 2, checked by check-plan in
     test_bundled_assembly_is_planned_and_valid) replayed in MuJoCo (planner/sim/): no

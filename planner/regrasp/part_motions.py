@@ -229,6 +229,27 @@ class PartMotions:
                 return np.vstack([rise, slide[1:]]), down
         return ctx.line(cartesian, q_ret, fg, to @ E, what=what, node=node), None
 
+    def _hand_clear(self, q: np.ndarray, finger: float, what: str, node) -> None:
+        """MotionFailed unless the hand, holding the part at its assembled configuration
+        ``q`` [rad] with the fingers at ``finger`` [m], clears every other part by
+        INSERT_HAND_CLEARANCE. Closer, a finger slides along the mated part as the held
+        part goes in, and the least error of the part in the hand or of the mate where
+        it was put drags the mate (graspdb/tolerances.py)."""
+        w = self.ctx.world
+        parts = set(w.parts)
+        margin = tol.INSERT_HAND_CLEARANCE + w.contact_tol  # the pairs' margin less it
+        near = [
+            p
+            for p in w.collisions(q, finger, margin)
+            if len(parts.intersection(p)) == 1 and w.held not in p
+        ]
+        if near:
+            raise MotionFailed(
+                f"{what}: the hand ends within {tol.INSERT_HAND_CLEARANCE * 1e3:g} mm of "
+                f"part {parts.intersection(near[0]).pop()} ({near[0][0]} - {near[0][1]})",
+                node,
+            )
+
     @staticmethod
     def _last_release_q(r: StepRecorder) -> np.ndarray | None:
         """The arm's configuration at the recorder's last release (None if it has none)."""
@@ -265,6 +286,7 @@ class PartMotions:
         if ct.layer is Layer.GOAL and self.goal.insert_to is not None:
             what = f"insert {part.name} with grasp {g}"
             arrive, settle = self._insertion(ct.valid[g], fg, ct.pose, E, what, nt)
+            self._hand_clear((arrive if settle is None else settle)[-1], fg, what, nt)
             label, to = "insert", f"{cf.key} -> retracted"
         else:
             q_dst = self._grasp_q(ct, g, ct.pose)
