@@ -113,3 +113,40 @@ def test_a_release_that_cannot_open_rules_out_the_first_holds_that_need_it():
     with pytest.raises(MotionFailed) as exc:
         m._approach_opening(r, 0, np.ones(7), init)
     assert exc.value.also == ()
+
+
+class _NearWorld:
+    """Holding P: the pairs in collision at a margin are those whose clearance [m],
+    given per owner pair, is below it."""
+
+    parts, held, contact_tol = ("P", "A", "C"), "P", 2e-4
+
+    def __init__(self, clearances: dict[tuple[str, str], float]):
+        self.clearances, self.margins = clearances, []
+
+    def collisions(self, q, f, margin):
+        self.margins.append(margin)
+        return [p for p, c in self.clearances.items() if c < margin - self.contact_tol]
+
+
+@pytest.mark.parametrize(
+    ("clearances", "fails"),
+    [
+        ({("panda_leftfinger", "A"): 0.0003}, "A"),  # a finger flush with the mate
+        ({("panda_hand", "C"): 0.0009, ("panda_leftfinger", "A"): 0.004}, "C"),
+        ({("P", "A"): 0.0003, ("panda_leftfinger", "table"): 0.0}, None),  # the part's own fit
+        ({("panda_rightfinger", "A"): 0.0011}, None),
+    ],
+)
+def test_the_hand_must_clear_the_other_parts_where_a_part_is_assembled(clearances, fails):
+    """The held part's clearance to its mate and the hand's to the table are other rules';
+    a hand (any of its links) within INSERT_HAND_CLEARANCE of another part is refused,
+    naming that part, so the search takes the next grasp."""
+    w = _NearWorld(clearances)
+    m = _motions(w, np.array([0.04]), np.array([0.02]))
+    if fails is None:
+        m._hand_clear(np.zeros(7), 0.02, "insert P", ("g", 0))
+    else:
+        with pytest.raises(MotionFailed, match=f"within 1 mm of part {fails}"):
+            m._hand_clear(np.zeros(7), 0.02, "insert P", ("g", 0))
+    assert w.margins == [pytest.approx(tol.INSERT_HAND_CLEARANCE + w.contact_tol)]
