@@ -409,3 +409,13 @@ SCREW_ROOM_PROBE = 0.01  # [turns] the helix step whose IK tells which way the w
 SCREW_SEED_MARGIN = 0.05  # [rad] a regrasp's IK seed: the last joint this far inside a limit
 SCREW_REGRASP_TRIES = 8  # turning grasps tried (most room first) at each regrasp
 SCREW_MIN_TURN = 0.05  # [turns] a regrasp that leaves the wrist less room is not taken
+# --- timing dense chains (issue 26 item 4: screw moves, planner/timing/dense.py)
+# velocity-limit fractions a smooth piece of a dense chain is tried at, fastest first
+# (its samples' chords must stay in the caller's band: the sagitta falls as speed^2)
+DENSE_SPEED_FRACTIONS = (1.0, 0.9, 0.8, 0.7, 0.55, 0.4)
+DENSE_MIN_CHAIN = 8  # [waypoints] a shorter piece stops at every waypoint
+DENSE_MAX_SPLITS = 12  # extra stops one move may get where no fraction holds
+# of the acceleration and jerk limits a dense piece's spline is timed with: chord-centring
+# its samples (planner/timing/dense.py) raises their finite differences where the
+# profile's jerk switches (~3% of the acceleration seen on a Panda wrist turn)
+DENSE_CENTRING_MARGIN = 0.85

@@ -16,9 +16,10 @@ part's plan reverses that:
   (:func:`next_grasps`), approached along its axis; and on until s = 0, where the hand
   lets go and retreats.
 
-Every screw move is timed here (``planner.timing.trajectory.time_path``) with the same
-collision rule, since the plan's other moves are timed with the ordinary one
-(``planner.timing.timeplan`` keeps these trajectories).
+Every screw move is timed here (``planner.timing.dense.time_dense``: along all its IK
+waypoints at once, each configuration check-plan checks on the trajectory passing
+:class:`ThreadCheck`), since the plan's other moves are timed with the ordinary collision
+rule (``planner.timing.timeplan`` keeps these trajectories).
 """
 
 from __future__ import annotations
@@ -29,15 +30,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from graspdb import tolerances as tol
+from graspdb.errors import PlanningError
 from graspdb.grippers.hand import open_finger
 from graspdb.parts.screw import Screw
 from planner.plans.plan import StepRecorder
 from planner.regrasp.graph import MotionFailed
 from planner.regrasp.part_planner import Goal
+from planner.timing.dense import time_dense
 from planner.timing.timeplan import robot_limits
-from planner.timing.trajectory import time_path
 from planner.world.ik import IK
-from planner.world.motion import densify, straight
+from planner.world.motion import straight
 from planner.world.screw_moves import Turn, follow
 
 
@@ -163,17 +165,16 @@ class Screwer:
     # ---------------------------------------------------------------- moves
 
     def _screw_move(self, r: StepRecorder, path: np.ndarray, check: ThreadCheck) -> None:
-        """Record the turn and its timed trajectory; the trajectory's samples and the
-        segments between them (densified as check-plan does) pass ``check``, else it
-        stops at every waypoint (its samples on the path), else ScrewFailed."""
+        """Record the turn and its timed trajectory: planner.timing.dense (one spline run
+        along all the IK waypoints of each smooth stretch, stops only at sharp corners and
+        where no speed keeps it in the band), every configuration check-plan checks along
+        it (the samples and the chords between them) passing ``check``; else ScrewFailed."""
         r.move("screw", path)
-        for stop_all in (False, True):
-            tr = time_path(path, self.limits, self.ctx.options.dt, None, stop_all=stop_all)
-            X = densify(tr.positions)
-            if check.free(X) == len(X):
-                r.steps[-1]["trajectory"] = dict(dt=tr.dt, positions=tr.positions.tolist())
-                return
-        raise ScrewFailed("its timed turn leaves the helix or collides")
+        try:
+            tr = time_dense(path, self.limits, self.ctx.options.dt, check.free)
+        except PlanningError as exc:
+            raise ScrewFailed(f"its timed turn leaves the helix or collides: {exc}") from None
+        r.steps[-1]["trajectory"] = dict(dt=tr.dt, positions=tr.positions.tolist())
 
     def _stroke_free(self, q: np.ndarray, f0: float, f1: float) -> bool:
         """The fingers move from f0 to f1 at q without hitting anything (hand empty)."""

@@ -136,20 +136,36 @@ def clamped_spline(x: np.ndarray, P: np.ndarray) -> np.ndarray:
     m = np.empty_like(P)  # slopes at the knots
     m[0], m[-1] = delta[0], delta[-1]
     if n > 2:  # C2 at the interior knots: a tridiagonal system in their slopes
-        A = np.zeros((n - 2, n - 2))
-        i = np.arange(n - 2)
-        A[i, i] = 2.0 * (h[:-1] + h[1:])
-        A[i[1:], i[:-1]] = h[2:]
-        A[i[:-1], i[1:]] = h[:-2]
+        diag = 2.0 * (h[:-1] + h[1:])  # (n-2,)
+        lower, upper = h[2:], h[:-2]  # (n-3,) below and above the diagonal
         b = 3.0 * (h[1:, None] * delta[:-1] + h[:-1, None] * delta[1:])
         b[0] -= h[1] * m[0]
         b[-1] -= h[-2] * m[-1]
-        m[1:-1] = np.linalg.solve(A, b)
+        m[1:-1] = _tridiagonal(lower, diag, upper, b)
     c = np.empty((4, n - 1, P.shape[1]))
     c[3], c[2] = P[:-1], m[:-1]
     c[1] = (3.0 * delta - 2.0 * m[:-1] - m[1:]) / h[:, None]
     c[0] = (m[:-1] + m[1:] - 2.0 * delta) / (h**2)[:, None]
     return c
+
+
+def _tridiagonal(lower: np.ndarray, diag: np.ndarray, upper: np.ndarray, b: np.ndarray):
+    """x (k, d) solving the tridiagonal system (diag (k,), lower / upper (k-1,) the
+    sub- and super-diagonal) x = b (k, d): the Thomas algorithm, O(k) where a dense solve
+    is O(k^3) (a screw move's spline has ~1300 knots). The spline's system is strictly
+    diagonally dominant (2 (h_i + h_i+1) against h_i+1 + h_i-1), so no pivoting."""
+    k = len(diag)
+    c = np.empty(max(k - 1, 0))
+    y = np.empty_like(b)
+    w = diag[0]
+    y[0] = b[0] / w
+    for i in range(1, k):
+        c[i - 1] = upper[i - 1] / w
+        w = diag[i] - lower[i - 1] * c[i - 1]
+        y[i] = (b[i] - lower[i - 1] * y[i - 1]) / w
+    for i in range(k - 2, -1, -1):
+        y[i] -= c[i] * y[i + 1]
+    return y
 
 
 class Spline:

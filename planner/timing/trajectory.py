@@ -89,10 +89,11 @@ def _straight(a: np.ndarray, b: np.ndarray, seg: int, lim: Limits) -> _Run:
     return _Run(pr.duration, at, "straight")
 
 
-def _smooth(P: np.ndarray, lim: Limits) -> _Run:
+def _smooth(P: np.ndarray, lim: Limits, sp: Spline | None = None) -> _Run:
     """One ruckig profile along a C2 spline through P (n, d), stretched in time until the
-    joint rates it makes (curvature terms included, on a GRID_STEP grid) are within lim."""
-    sp = Spline(P)
+    joint rates it makes (curvature terms included, on a GRID_STEP grid) are within lim.
+    sp : that spline, if the caller has it already (planner.timing.dense tries several lim)."""
+    sp = Spline(P) if sp is None else sp
     c1max = sp.max_slope()
     m = c1max > _EPS
     vtop = float(np.min(lim.velocity[m] / c1max[m]))
