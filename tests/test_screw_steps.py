@@ -27,6 +27,8 @@ from planner import Options
 from planner.robot.arm import Robot
 from planner.robot.build import build_for_task
 from planner.robot.robots import robot_spec
+from planner.timing.dense import stop_bound
+from planner.timing.timeplan import robot_limits
 from planner.world.ik import IK
 from tests.conftest import TASKS, TEST_DB, run_check_plan
 
@@ -38,6 +40,9 @@ pytestmark = pytest.mark.slow  # plans of threaded parts (their builds: from SCR
 SCREW_DB = TEST_DB.with_name("screw.sqlite")
 
 FOUND = ("bundled", "block_left_3", "nut_right_2")
+# a screw move's timed duration against its bound (tests/test_screw_timing.py: 1.04-1.14
+# measured on the bolts and the table)
+SCREW_TIME_RATIO = 1.2
 
 
 @pytest.fixture(scope="module")
@@ -65,9 +70,10 @@ def plans(built):
         }
 
 
-def _helix_poses(plan: dict, part: str):
+def _helix_poses(plan: dict, part: str, of: str = "path"):
     """The part's world poses at every configuration check-plan checks of the moves
-    holding it (densified at 0.01 rad), with the move's label: [(label, (n, 4, 4))]."""
+    holding it (densified at 0.01 rad), with the move's label: [(label, (n, 4, 4))].
+    of : "path" (the waypoints) or "trajectory" (the timed samples)."""
     base = np.asarray(plan["robot"]["base"], dtype=float)
     robot = Robot(robot_spec(plan["robot"]["model"]), base)
     out, E = [], None
@@ -77,7 +83,7 @@ def _helix_poses(plan: dict, part: str):
         elif st["type"] == "release":
             E = None
         elif st["type"] == "move" and E is not None:
-            P = np.asarray(st["path"])
+            P = np.asarray(st["path"] if of == "path" else st["trajectory"]["positions"])
             Q = [P[0]]
             for a, b in zip(P[:-1], P[1:], strict=True):
                 n = max(1, math.ceil(np.abs(b - a).max() / 0.01 - 1e-9))
@@ -126,6 +132,17 @@ def test_threaded_bolt_is_turned_in_and_valid(plans, name, tmp_path):
         G = inv_home @ P
         yaw = np.unwrap(np.arctan2(G[:, 1, 0], G[:, 0, 0]))
         assert np.sign(yaw[-1] - yaw[0]) == -sc.hand.sign  # in: s falls, theta = sign 2 pi s
+    # their timed trajectories too, at every sample and between samples (as check-plan
+    # checks them), and each within SCREW_TIME_RATIO of its time-optimal bound resting at
+    # the path's sharp corners (planner.timing.dense)
+    timed = [P for lab, P in _helix_poses(plan, "bolt", "trajectory") if lab == "screw"]
+    assert len(timed) == len(screws)
+    for P in timed:
+        assert sc.on(inv_home @ P[1:]).all()
+    lim = robot_limits(Robot(robot_spec(plan["robot"]["model"])))
+    for st in (st for st in plan["steps"] if st.get("label") == "screw"):
+        duration = (len(st["trajectory"]["positions"]) - 1) * st["trajectory"]["dt"]
+        assert duration <= SCREW_TIME_RATIO * stop_bound(np.asarray(st["path"]), lim)
     # the regrasps reported are the releases between turns
     info = plan["search"]["screw"]["bolt"]
     assert info["grasps"] == len(screws) and info["regrasps"] == len(screws) - 1
@@ -242,5 +259,9 @@ def test_four_legged_table_is_planned_and_valid(tmp_path_factory, tmp_path):
     for leg, info in plan["search"]["screw"].items():
         assert info["holds"][0]["s_from"] == 2.0 and info["holds"][-1]["s_to"] == 0.0, leg
         assert info["regrasps"] >= 1, leg
+    lim = robot_limits(Robot(robot_spec(plan["robot"]["model"])))
+    for st in (st for st in plan["steps"] if st.get("label") == "screw"):
+        duration = (len(st["trajectory"]["positions"]) - 1) * st["trajectory"]["dt"]
+        assert duration <= SCREW_TIME_RATIO * stop_bound(np.asarray(st["path"]), lim)
     rep = run_check_plan(plan, tmp_path, require_timed=True)
     assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]

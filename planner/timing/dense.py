@@ -37,7 +37,7 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import PlanningError
-from planner.timing.profile import Limits, Spline
+from planner.timing.profile import Limits, Spline, lower_bound
 from planner.timing.trajectory import (
     Timed,
     _sample,
@@ -180,3 +180,16 @@ def time_dense(
     if why is not None:  # each block is within them and joins at rest: a bug
         raise PlanningError(f"dense timing: the trajectory breaks a limit: {why}")
     return Timed(X, dt, acc.stops, acc.methods, acc.checked)
+
+
+def stop_bound(path: np.ndarray, limits: Limits) -> float:
+    """The time-optimal bound [s] along the path (n, d) (profile.lower_bound) resting at
+    its sharp corners (turn > SMOOTH_MAX_TURN), where ``time_dense`` stops and any
+    trajectory that follows the path must (lower_bound passes them at speed)."""
+    P = np.asarray(path, dtype=np.float64)
+    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
+    P = P[keep]
+    if len(P) < 3:
+        return lower_bound(P, limits)
+    cut = [0, *(np.flatnonzero(_turns(P) > tol.SMOOTH_MAX_TURN) + 1).tolist(), len(P) - 1]
+    return sum(lower_bound(P[a : b + 1], limits) for a, b in zip(cut[:-1], cut[1:], strict=True))
