@@ -3,6 +3,9 @@ splines of profile) and timing a found plan's moves (timeplan).
 
 Modules:
 
+- ``dense``: Timing a dense chain of waypoints that must stay in a narrow band (a screw move's
+  IK waypoints along its helix): one spline run per smooth stretch, chord-centred samples
+  checked by the caller, stops only at sharp corners and locally where no speed holds.
 - ``profile``: Building blocks of the timing (``planner.timing.trajectory``): 1-DoF jerk-limited
   ruckig profiles evaluated in numpy, the speeds they reach, the C2 cubic spline through a chain
   of waypoints (chord-length parameter), and the time-optimal lower bound along a polyline that
