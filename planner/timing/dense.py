@@ -1,10 +1,12 @@
 """Timing a dense chain of waypoints that must stay in a narrow band: a screw move's IK
 waypoints along its helix (planner.assembly.screw_steps), ~0.005 rad apart.
 
-``time_path`` times such a chain as one spline run where every waypoint turns little,
-else as blends; it cannot tell whether the trajectory stays in the band, and the caller's
-only fallback was a stop at every waypoint (a turn of the Panda's wrist then took 7x its
-time-optimal bound). Here:
+``time_path`` splines such a chain only where no waypoint turns sharply (else it blends
+every corner), and cannot know the band: a fast spline's chords between samples cut
+inside the curved path by micrometres, which on a 4 mm pitch read as milliradians of turn
+(the format infers s from the axial offset), and its caller's only fallback was a stop at
+every waypoint (the four-legged table's screw moves took 6.8x their time-optimal bound,
+one turn 23x). Here:
 
 - the chain is cut only at its sharp corners (a turn > SMOOTH_MAX_TURN between two
   segments: the exact IK step onto the helix at a turn's start, the last steps before a
