@@ -1,6 +1,7 @@
 """Generated screw-joint tasks (issue 26): a bolt into a block or a nut, any hand and
-number of turns, and a four-legged table, written as ``graspdb-task/2`` files with their
-meshes (assets.threads). Pure functions of their arguments: the same bytes every run.
+number of turns, a four-legged table and a plate with 2-4 threaded studs, written as
+``graspdb-task/2`` files with their meshes (assets.threads). Pure functions of their
+arguments: the same bytes every run.
 
 Used by the tests (tests/test_screw_steps.py) and the bench (bench/bench_screw.py); the
 bundled ``assets/tasks/bolt.toml`` and ``table.toml`` are two of them.
@@ -11,7 +12,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from assets.threads import Thread, bolt, bore_block, nut
+import manifold3d as m3d
+
+from assets.threads import SEGMENTS_PER_TURN, Thread, _mesh, bolt, bore_block, nut
 
 HEAD = 0.02  # [m] the bolt's head height
 GAP = 5e-4  # [m] the head above its mate when seated
@@ -97,10 +100,6 @@ def table_top(th: Thread, height: float, size: float = 0.14, overlap: float = 1e
     """A square top ``size`` wide and ``height`` thick with four plain bores (their
     crests' overlap ``overlap``) at (+-LEG_SPOT, +-LEG_SPOT), upside down: the legs
     go in from above and the table is turned over when done."""
-    import manifold3d as m3d
-
-    from assets.threads import SEGMENTS_PER_TURN, _mesh
-
     body = m3d.Manifold.cube((size, size, height)).translate((-size / 2, -size / 2, 0.0))
     r = th.major - overlap
     sides = SEGMENTS_PER_TURN // 2  # four bores of 32 sides split into more exact pieces
@@ -151,6 +150,72 @@ mesh      = "{top}"
 initial   = {{ xyz = [0.5, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
 assembled = {{ xyz = [0.0, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
 {legs}
+[assembly]
+at = [0.5, 0.0]
+"""
+    )
+    return path
+
+
+STUD_SPACING = 0.07  # [m] between a plate's bores: a turning hand clears the next stud
+STUD_BODY = (0.012, 0.03)  # [m] a stud's round grip collar: radius and height above its thread
+STUD_SPOTS = ((0.38, 0.25), (0.62, 0.25), (0.38, -0.25), (0.62, -0.25))  # [m] studs' starts
+
+
+def stud_plate(th: Thread, studs: int, height: float, overlap: float = 1e-3):
+    """A plate ``height`` thick with ``studs`` plain bores (their crests' overlap
+    ``overlap``) in a row along x, STUD_SPACING apart about its centre, STUD_SPACING
+    wide around them."""
+    xs = _stud_xs(studs)
+    lo = (xs[0] - STUD_SPACING / 2, -STUD_SPACING / 2, 0.0)
+    body = m3d.Manifold.cube((xs[-1] - xs[0] + STUD_SPACING, STUD_SPACING, height))
+    body = body.translate(lo)
+    r = th.major - overlap
+    for x in xs:
+        c = m3d.Manifold.cylinder(height + 0.02, r, r, SEGMENTS_PER_TURN)
+        # its edges between the planes of the thread's profiles (as table_top's)
+        c = c.rotate((0.0, 0.0, 180.0 / SEGMENTS_PER_TURN)).translate((x, 0.0, -0.01))
+        body = body - c
+    return _mesh(body)
+
+
+def _stud_xs(studs: int) -> list[float]:
+    return [(k - (studs - 1) / 2) * STUD_SPACING for k in range(studs)]
+
+
+def stud_plate_task(folder: Path, studs: int = 2, turns: float = 1.5, hand: str = "right",
+                    robot: str = "panda", depth: float = 0.0015) -> Path:  # fmt: skip
+    """``studs`` (2-4) identical threaded studs (a thread of ``turns`` turns under a round
+    grip collar) screwed into the plain bores of a plate lying where it is assembled; the
+    studs stand on their threads beside it. Returns the task file."""
+    if not 2 <= studs <= len(STUD_SPOTS):
+        raise ValueError(f"studs must be 2-{len(STUD_SPOTS)}, not {studs}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    th = Thread(hand=hand)
+    h = th.pitch * turns
+    tag = f"{hand}_{turns:g}"
+    stud = _write(bolt(th, shank=h, head_radius=STUD_BODY[0], head_height=STUD_BODY[1]),
+                  folder / f"stud_{tag}.stl")  # fmt: skip
+    plate = _write(stud_plate(th, studs, h), folder / f"stud_plate_{studs}_{tag}.stl")
+    parts = ""
+    for k, ((x, y), ax) in enumerate(zip(STUD_SPOTS, _stud_xs(studs), strict=False)):
+        parts += f"""
+[parts.stud{k + 1}]
+mesh      = "{stud}"
+initial   = {{ xyz = [{x}, {y}, 0.0], rpy = [0.0, 0.0, 0.0] }}
+assembled = {{ xyz = [{ax:g}, 0.0, {GAP}], rpy = [0.0, 0.0, 0.0] }}
+screw     = {_screw(th.pitch, turns, hand, depth)}
+"""
+    path = folder / f"stud_plate_{studs}_{tag}_{robot}.toml"
+    path.write_text(
+        _header(robot)
+        + f"""
+[parts.plate]
+mesh      = "{plate}"
+initial   = {{ xyz = [0.5, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
+assembled = {{ xyz = [0.0, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
+{parts}
 [assembly]
 at = [0.5, 0.0]
 """
