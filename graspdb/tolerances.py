@@ -409,3 +409,9 @@ SCREW_ROOM_PROBE = 0.01  # [turns] the helix step whose IK tells which way the w
 SCREW_SEED_MARGIN = 0.05  # [rad] a regrasp's IK seed: the last joint this far inside a limit
 SCREW_REGRASP_TRIES = 8  # turning grasps tried (most room first) at each regrasp
 SCREW_MIN_TURN = 0.05  # [turns] a regrasp that leaves the wrist less room is not taken
+# --- screw insertion on a continuous wrist (the Gen3's; planner/assembly/screw_steps.py
+# Screwer._wind): other arm postures at the retracted pose, the last joint seeded near the
+# end of its range the turn starts from
+SCREW_WIND_SEEDS = 48  # IK seeds tried (random about the insertion's posture)
+SCREW_WIND_SPREAD = 0.8  # [rad] the seeds' spread about it (the last joint: uniform)
+SCREW_WIND_TRIES = 3  # solutions (nearest that end first) whose insertion is planned

@@ -37,7 +37,7 @@ from planner.regrasp.part_planner import Goal
 from planner.timing.timeplan import robot_limits
 from planner.timing.trajectory import time_path
 from planner.world.ik import IK
-from planner.world.motion import densify, straight
+from planner.world.motion import cartesian, densify, straight
 from planner.world.screw_moves import Turn, follow
 
 
@@ -201,6 +201,96 @@ class Screwer:
 
     # ---------------------------------------------------------------- grasps
 
+    def _room(self, q0: np.ndarray, g: int, s: float) -> tuple[float, float]:
+        """(rate [rad / turn], room [turns]) of the last joint holding grasp g at s from
+        q0 (7,): the rate read from a step of the helix by IK (0: the arm cannot take it),
+        the room how far the joint can go on that way before its limit."""
+        robot = self.ctx.robot
+        ds = min(tol.SCREW_ROOM_PROBE, s)
+        T2 = self.home @ self.screw.at(s - ds)[0] @ self.E[g]
+        q1, ok = self.ik.local(T2, q0)
+        rate = (q1[-1] - q0[-1]) / ds if ok and ds > 0 else 0.0
+        if abs(rate) < 1e-6:
+            return 0.0, 0.0
+        lo, hi = robot.lower[-1], robot.upper[-1]
+        return rate, float(((hi - q0[-1]) if rate > 0 else (q0[-1] - lo)) / abs(rate))
+
+    def _wind(self, r: StepRecorder, g: int, s: float) -> None:
+        """Where the last joint is continuous (the Gen3's) and the insertion left it too
+        little room for the thread: the same hand poses with the wrist wound towards the
+        end of its range the turn starts from, the transfer re-planned (RRTConnect,
+        holding the part) to meet them. Two ways: the moves after the transfer shifted by
+        a whole turn on that joint (the same poses, the same checks), or the insertion
+        planned again (a straight line, as the part planner's) from another arm posture at
+        the retracted pose (:meth:`_wound_insertions`). Left as it is where neither
+        gives more room (SCREW_MIN_TURN) or the new transfer fails."""
+        ctx, robot, steps = self.ctx, self.ctx.robot, r.steps
+        if not robot.continuous[-1]:
+            return
+        k = max((i for i, st in enumerate(steps) if st["type"] == "grasp"), default=-1)
+        moves = [i for i in range(k + 1, len(steps)) if steps[i].get("label") == "transfer"]
+        if not moves:
+            return
+        t = moves[-1]
+        rate, room = self._room(r.q, g, s)
+        if rate == 0.0 or room >= s:
+            return
+        lo, hi = robot.lower[-1] + tol.SCREW_SEED_MARGIN, robot.upper[-1] - tol.SCREW_SEED_MARGIN
+        finger, name = float(steps[t]["finger"]), self.part.name
+        tails = []  # the moves after the transfer, each (n, 7)
+        for turn in (-2.0 * math.pi, 2.0 * math.pi):
+            tail = [np.asarray(st["path"], dtype=np.float64) for st in steps[t + 1 :]]
+            for P in tail:
+                P[:, -1] += turn
+            if all(lo <= P[:, -1].min() and P[:, -1].max() <= hi for P in tail):
+                tails.append(tail)
+        if [st.get("label") for st in steps[t + 1 :]] == ["insert"]:
+            tails += self._wound_insertions(np.asarray(steps[t]["path"][-1]), r.q, rate, finger)
+        best, room_best = None, room + tol.SCREW_MIN_TURN
+        for tail in tails:
+            more = self._room(tail[-1][-1], g, s)[1]
+            if more > room_best:
+                best, room_best = tail, more
+        if best is None:
+            return
+        P = np.asarray(steps[t]["path"], dtype=np.float64)
+        try:
+            what = f"transfer {name}, its wrist wound"
+            transfer = ctx.rrt(P[0], best[0][0], finger, what, None)
+        except MotionFailed:
+            return
+        steps[t]["path"] = transfer.tolist()
+        for st, Q in zip(steps[t + 1 :], best, strict=True):
+            st["path"] = Q.tolist()
+        r.q = best[-1][-1].copy()
+
+    def _wound_insertions(self, q_ret, q_in, rate: float, finger: float) -> list[list]:
+        """Insertions ([path (n, 7)] each) to the hand pose at q_in (7,) from other arm
+        postures at the hand pose of q_ret (7,), the retracted one: IK from
+        SCREW_WIND_SEEDS random seeds about q_ret with the last joint near the end of its
+        range the turn (``rate`` [rad / turn]) starts from, the SCREW_WIND_TRIES
+        solutions nearest that end whose straight insertion is free."""
+        ctx, robot, w = self.ctx, self.ctx.robot, self.ctx.world
+        lo, hi = robot.lower[-1], robot.upper[-1]
+        rng = np.random.default_rng(ctx.next_seed())
+        T = robot.fk(q_ret)
+        sols = []
+        for _ in range(tol.SCREW_WIND_SEEDS):
+            seed = q_ret + rng.normal(0.0, tol.SCREW_WIND_SPREAD, robot.n)
+            seed[-1] = rng.uniform(lo, lo + math.pi) if rate > 0 else rng.uniform(hi - math.pi, hi)
+            q, ok = self.ik.local(T, np.clip(seed, robot.lower, robot.upper))
+            if ok and w.is_valid(q, finger, 0.0):
+                sols.append(q)
+        sols.sort(key=lambda q: q[-1] if rate > 0 else -q[-1])
+        out = []
+        for q in sols[: tol.SCREW_WIND_TRIES]:
+            try:
+                what = f"insert {self.part.name} with its wrist wound"
+                out.append([ctx.line(cartesian, q, finger, robot.fk(q_in), what=what, node=None)])
+            except MotionFailed:
+                continue
+        return out
+
     def next_grasps(self, pose: np.ndarray, q: np.ndarray) -> list[tuple[float, int, np.ndarray]]:
         """(room [turns], grasp, configuration) of the turning grasps the arm reaches at
         the part's ``pose`` with the hand open and free, most room for the next turn
@@ -208,12 +298,10 @@ class Screwer:
         (read from a step of the helix by IK), seeded at either end of its range."""
         robot, w = self.ctx.robot, self.ctx.world
         s = self.s_of(pose)
-        ds = min(tol.SCREW_ROOM_PROBE, s)
         lo, hi = robot.lower[-1], robot.upper[-1]
         out = []
         for g in self.grasps:
             T = pose @ self.E[g]
-            T2 = self.home @ self.screw.at(s - ds)[0] @ self.E[g]
             best = None
             for end in (lo + tol.SCREW_SEED_MARGIN, hi - tol.SCREW_SEED_MARGIN, None):
                 seed = np.asarray(q, dtype=np.float64).copy()
@@ -222,11 +310,9 @@ class Screwer:
                 q0, ok = self.ik.local(T, seed)
                 if not ok or not w.is_valid(q0, float(self.f_pre[g]), 0.0):
                     continue
-                q1, ok = self.ik.local(T2, q0)
-                rate = (q1[-1] - q0[-1]) / ds if ok else 0.0  # [rad / turn]
-                if not ok or abs(rate) < 1e-6:
+                rate, room = self._room(q0, int(g), s)
+                if rate == 0.0:
                     continue
-                room = ((hi - q0[-1]) if rate > 0 else (q0[-1] - lo)) / abs(rate)
                 if best is None or room > best[0]:
                     best = (min(room, s), int(g), q0)
             if best is not None:
@@ -277,6 +363,7 @@ class Screwer:
         E0 = np.asarray(grasp["ee_in_part"], dtype=np.float64)
         g = int(np.argmin(np.abs(self.E - E0).reshape(len(self.E), -1).sum(axis=1)))
         w.attach(name, self.E[g])
+        self._wind(r, g, float(sc.turns))
         thread = f"{name}'s thread ({sc.hand}-handed, {sc.turns:g} turns of {sc.pitch * 1e3:g} mm)"
         s = sc.turns
         cap = math.ceil(sc.turns / tol.SCREW_MIN_TURN) + 2
