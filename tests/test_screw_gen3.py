@@ -88,8 +88,9 @@ def test_gen3_bolt_is_turned_in_and_valid(plans, check_plan):
 
 
 def test_gen3_needs_fewer_regrasps_than_the_panda(plans, check_plan):
-    """The same thread (turns, hand, block): the Panda's wrist turns at most 0.92 of a
-    turn a grasp, the Gen3's continuous one up to two turns (its planning range)."""
+    """The same thread (2 turns, hand, block): the Panda's wrist turns at most 0.92 of a
+    turn a grasp, the Gen3's continuous one up to two turns (its planning range,
+    +-CONTINUOUS_JOINT_RANGE), wound to the end it starts from before the turn."""
     gen3, panda = plans["gen3"], plans["panda"]
     assert panda["status"] == "found", json.dumps(panda["search"].get("causes"))[:2000]
     rep = check_plan(panda, require_timed=True)
@@ -97,3 +98,5 @@ def test_gen3_needs_fewer_regrasps_than_the_panda(plans, check_plan):
     g, p = gen3["search"]["screw"]["bolt"], panda["search"]["screw"]["bolt"]
     assert g["turns"] == p["turns"] and g["hand"] == p["hand"]
     assert g["regrasps"] < p["regrasps"], (g, p)
+    # its other joints allow it here: the whole thread in one grasp (seeds 0-5 all do)
+    assert g["regrasps"] == 0 and g["holds"][0]["s_from"] - g["holds"][0]["s_to"] == 2.0, g
