@@ -11,9 +11,11 @@ import shutil
 
 import numpy as np
 import pytest
+import trimesh
 
 import planner
 from assets.make_screwdata import MORE_CASES, more_tasks
+from assets.screw_tasks import stud_plate_task
 from graspdb import tolerances as tol
 from graspdb.parts.task import load_task
 from graspdb.store import Database
@@ -83,3 +85,21 @@ def _last_pose(plan: dict, part: str) -> np.ndarray:
             pose, E = robot.fk(q) @ np.linalg.inv(E), None
     assert pose is not None, part
     return pose
+
+
+@pytest.mark.parametrize("studs", [2, 4])
+def test_stud_plate_task_is_a_threaded_task(tmp_path, studs):
+    """The generator's task: a plate and ``studs`` identical studs, each with its screw
+    key, at distinct bores of the plate; watertight meshes; other counts refused."""
+    task = load_task(stud_plate_task(tmp_path, studs=studs, turns=1.5))
+    names = [f"stud{k + 1}" for k in range(studs)]
+    assert sorted(task.screws) == names
+    assert len({task.part(n).mesh for n in names}) == 1  # identical studs
+    xs = {round(float(task.assembled[n][0, 3]), 6) for n in names}
+    assert len(xs) == studs
+    for p in {task.part(n).mesh for n in [*names, "plate"]}:
+        mesh = trimesh.load(p)
+        assert mesh.is_watertight and mesh.volume > 0
+    for bad in (1, 5):
+        with pytest.raises(ValueError, match="studs must be 2-4"):
+            stud_plate_task(tmp_path, studs=bad)
