@@ -435,3 +435,9 @@ DENSE_MAX_SPLITS = 12  # extra stops one move may get where no fraction holds
 # its samples (planner/timing/dense.py) raises their finite differences where the
 # profile's jerk switches (~3% of the acceleration seen on a Panda wrist turn)
 DENSE_CENTRING_MARGIN = 0.85
+# --- screw insertion on a continuous wrist (the Gen3's; planner/assembly/screw_steps.py
+# Screwer._wind): other arm postures at the retracted pose, the last joint seeded near the
+# end of its range the turn starts from
+SCREW_WIND_SEEDS = 48  # IK seeds tried (random about the insertion's posture)
+SCREW_WIND_SPREAD = 0.8  # [rad] the seeds' spread about it (the last joint: uniform)
+SCREW_WIND_TRIES = 3  # solutions (nearest that end first) whose insertion is planned
