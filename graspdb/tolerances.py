@@ -148,8 +148,8 @@ SUBDIVIDE = 8  # a straight-move step may be halved down to 1/8 of CARTESIAN_STE
 # margin. Shrinking the margin near the ends only keeps the rest of the path clear.
 END_MARGIN_RADIUS = 0.15
 
-# [rad] a continuous joint (the Gen3's 1, 3, 5, 7) is planned within +-this: two turns
-# each way, room to reach any angle from anywhere without crossing a bound
+# [rad] a continuous joint (the Gen3's 1, 3, 5, 7) is planned within +-this: one turn
+# each way (two in all), room to reach any angle from anywhere without crossing a bound
 CONTINUOUS_JOINT_RANGE = 6.283185307179586
 
 # --- IK (damped least squares, planner/world/ik.py)

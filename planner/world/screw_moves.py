@@ -14,7 +14,7 @@ go on (a joint limit: the IK does not converge or a joint would jump). Then the 
 lets go (the thread holds the part), turns back and grasps again (:func:`regrasp_grasp`:
 the stored grasp around the axis that gives the wrist the most room back), and goes on
 until s = 0 (:func:`screw_in`). The Panda's last joint spans 0.92 of a turn; the
-Gen3's is continuous (two turns either way here), so it may need no regrasp.
+Gen3's is continuous (one turn either way here, two in all), so it may need no regrasp.
 
 What this module does not do (yet): collision checks of the turning arm (the planner's
 World must allow the thread's overlap on the helix, the format's rule), the approach,
