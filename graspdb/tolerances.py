@@ -409,3 +409,7 @@ SCREW_ROOM_PROBE = 0.01  # [turns] the helix step whose IK tells which way the w
 SCREW_SEED_MARGIN = 0.05  # [rad] a regrasp's IK seed: the last joint this far inside a limit
 SCREW_REGRASP_TRIES = 8  # turning grasps tried (most room first) at each regrasp
 SCREW_MIN_TURN = 0.05  # [turns] a regrasp that leaves the wrist less room is not taken
+# --- build speed of threaded parts (issue 26, graspdb/sequences/screw_removal.py)
+# a turning grasp's hand is tried at every SCREW_COARSE_STRIDE-th helix sample first, then
+# at the others (only the grasps still clear): the order, not the answer
+SCREW_COARSE_STRIDE = 16

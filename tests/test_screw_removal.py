@@ -11,14 +11,19 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import trimesh
 
 from assets.threads import Thread, bolt, bolt_pieces, bore_block, bore_block_pieces
+from graspdb import tolerances as tol
 from graspdb.errors import TaskError
+from graspdb.geometry.screw_sweep import helix_radius, helix_samples
 from graspdb.grippers.gripper import panda_hand
+from graspdb.grippers.hand import HandCollision
 from graspdb.parts.screw import Hand, Screw
 from graspdb.sequences.assembled import check_assembly, content_key
 from graspdb.sequences.disassembly import disassembly_rows
 from graspdb.sequences.removal import SeqPart
+from graspdb.sequences.screw_removal import ScrewRemovals
 from graspdb.store.records import CandidateStatus
 
 TH = Thread()
@@ -130,3 +135,40 @@ def test_screws_enter_the_content_key():
     A[2, 3] = GAP
     notes = check_assembly(names, pieces, [np.eye(4), A], [0.0, 0.0], screws=[None, _screw()])
     assert any("overlap allowed on the helix of bolt (screw depth 1.50 mm)" in n for n in notes)
+
+
+@pytest.mark.parametrize("stride", [16, 200])
+def test_turning_grasps_tried_coarse_first_as_at_every_sample(joint, monkeypatch, stride):
+    """The turning grasps' hands are tried at every stride-th helix sample first: the
+    grasps found hitting a post beside the bolt are those that hit it at some sample, one
+    by one, whatever the stride (200: most are only met between the coarse samples)."""
+    g, parts, poses = joint
+    monkeypatch.setattr(tol, "SCREW_COARSE_STRIDE", stride)
+    post = trimesh.creation.box((0.004, 0.004, 0.06))
+    post.apply_translation([0.075, 0.0, 0.03 + H])
+    pp = _part("post", post, [(np.asarray(post.vertices), np.asarray(post.faces))], [np.eye(4)],
+               (np.eye(4)[None], np.array([0.04])))  # fmt: skip
+    sc = Screw(np.array([0.0, 0.0, 1.0]), np.zeros(3), TH.pitch, 0.5, Hand("right"), 1.5e-3)
+    R = ScrewRemovals([pp, parts[1]], [np.eye(4), poses[1]], g, None, np.zeros((1, 3)),
+                      [None, sc])  # fmt: skip
+    rng = np.random.default_rng(0)
+    hands_in_part = []
+    for _ in range(40):  # from above, yawed at random, at random heights over the head
+        c, s = np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)
+        T = np.eye(4)
+        T[:3, :3] = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]]
+        T[:3, 3] = [0.0, 0.0, H + HEAD[1] - 0.006 + rng.uniform(0, 0.03)]
+        T[:3, 3] -= T[:3, :3] @ g.pad_center(0.0125)
+        hands_in_part.append(T)
+    Hg, held = np.stack(hands_in_part), np.full(40, 0.0125)
+    hands = [np.vstack(g.pieces(f)) @ T[:3, :3].T + T[:3, 3] for T, f in zip(Hg, held, strict=True)]
+    S = helix_samples(sc, max(helix_radius(W, sc) for W in hands))
+    Hs = poses[1] @ sc.at(S)
+    got = R._hand_hits((0,), Hs, Hg, held, hands)
+    hc = HandCollision(g, pp.pieces, margin=tol.SCREW_SWEEP_STEP)
+    # (grasps, samples): each grasp at every sample
+    every = np.array([hc.collides(Hs @ T, f) for T, f in zip(Hg, held, strict=True)])
+    assert np.array_equal(got, every.any(axis=1))
+    assert got.any() and not got.all()
+    if stride == 200:
+        assert (got & ~every[:, ::stride].any(axis=1)).any()

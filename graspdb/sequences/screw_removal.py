@@ -137,23 +137,7 @@ class ScrewRemovals:
             ]  # (v, 3) each, part frame
             S = helix_samples(sc, max(helix_radius(W, sc) for W in hands))
             Hs = self.poses[p] @ sc.at(S)  # (k, 4, 4) the part along the helix
-            # each hand's box along the helix (k, g, 3), assembly frame
-            W = [np.einsum("kij,vj->kvi", Hs[:, :3, :3], w) + Hs[:, None, :3, 3] for w in hands]
-            lo = np.stack([w.min(axis=1) for w in W], axis=1)
-            hi = np.stack([w.max(axis=1) for w in W], axis=1)
-            hit = np.zeros(len(idx), dtype=bool)
-            grow = 2.0 * tol.SCREW_SWEEP_STEP  # the margin, and the motion between samples
-            for q in near:
-                placed = _placed(self.parts[q].pieces, self.poses[q])
-                V = np.vstack([v for v, _ in placed])
-                qlo, qhi = V.min(axis=0) - grow, V.max(axis=0) + grow
-                kg = np.argwhere(((lo <= qhi) & (hi >= qlo)).all(axis=2) & ~hit[None])
-                if not len(kg):
-                    continue
-                hc = HandCollision(self.gripper, placed, margin=tol.SCREW_SWEEP_STEP)
-                poses = Hs[kg[:, 0]] @ H[idx[kg[:, 1]]]
-                bad = hc.collides(poses, held[kg[:, 1]])
-                hit[np.unique(kg[bad, 1])] = True
+            hit = self._hand_hits(near, Hs, H[idx], held, hands)
             idx, held = idx[~hit], held[~hit]
             if len(idx):
                 poses = np.einsum("ij,kjl,glm->kgim", frame, Hs, H[idx]).reshape(-1, 4, 4)
@@ -161,6 +145,40 @@ class ScrewRemovals:
                 idx = idx[low.reshape(len(S), -1).min(axis=0) >= self.params.table_clearance]
         self._turning[key] = idx.astype(np.int64)
         return self._turning[key]
+
+    def _hand_hits(self, near, Hs, H, held, hands) -> np.ndarray:
+        """(g,) True for the grasps H (g, 4, 4) (fingers at ``held`` (g,), hand points
+        ``hands`` [(v, 3)] in the part frame) whose hand meets a part of ``near`` at some
+        pose Hs (k, 4, 4) of the helix, with the margin SCREW_SWEEP_STEP.
+
+        The answer is whether any sample collides, so the samples are tried coarse ones
+        first (every SCREW_COARSE_STRIDE-th, then the others): a grasp that hits in the
+        first pass is not tried at the rest. Same answer as trying all, in any order."""
+        hit = np.zeros(len(H), dtype=bool)
+        grow = 2.0 * tol.SCREW_SWEEP_STEP  # the margin, and the motion between samples
+        mates = []
+        for q in near:
+            placed = _placed(self.parts[q].pieces, self.poses[q])
+            V = np.vstack([v for v, _ in placed])
+            hc = HandCollision(self.gripper, placed, margin=tol.SCREW_SWEEP_STEP)
+            mates.append((V.min(axis=0) - grow, V.max(axis=0) + grow, hc))
+        if not mates:
+            return hit
+        k = np.arange(len(Hs))
+        stride = tol.SCREW_COARSE_STRIDE
+        for ks in (k[::stride], k[k % stride != 0]):
+            alive = np.flatnonzero(~hit)
+            if not len(alive) or not len(ks):
+                continue
+            lo, hi = _boxes_along(Hs[ks], [hands[i] for i in alive])  # (k, g, 3) each
+            for qlo, qhi, hc in mates:
+                kg = np.argwhere(((lo <= qhi) & (hi >= qlo)).all(axis=2) & ~hit[alive][None])
+                if not len(kg):
+                    continue
+                g = alive[kg[:, 1]]
+                bad = hc.collides(Hs[ks[kg[:, 0]]] @ H[g], held[g])
+                hit[np.unique(g[bad])] = True
+        return hit
 
     def edge(self, dis, sidx: int, mask: int, p: int) -> EdgeRow:
         """Take the threaded part p out of ``mask`` in stance ``sidx`` (module doc);
@@ -216,3 +234,16 @@ def _midpoints(H: np.ndarray, width: np.ndarray, gripper: Gripper) -> np.ndarray
     the contact midpoint (a fingertip grasp's is deeper along it; docs/internals.md)."""
     c = np.asarray(gripper.pad_center(width / 2.0), dtype=np.float64).reshape(-1, 3)
     return np.einsum("gij,gj->gi", H[:, :3, :3], c) + H[:, :3, 3]
+
+
+def _boxes_along(P: np.ndarray, hands) -> tuple[np.ndarray, np.ndarray]:
+    """Each hand's axis-aligned box at each pose: hands [(v, 3)] (part frame) moved by P
+    (k, 4, 4); (lo, hi) (k, g, 3). One matrix product a hand (the rotations stacked)."""
+    R = P[:, :3, :3].reshape(-1, 3)  # (3 k, 3)
+    lo = np.empty((len(P), len(hands), 3))
+    hi = np.empty_like(lo)
+    for j, w in enumerate(hands):
+        X = (R @ np.asarray(w, dtype=np.float64).T).reshape(len(P), 3, -1)  # (k, 3, v)
+        lo[:, j], hi[:, j] = X.min(axis=2), X.max(axis=2)
+    t = P[:, None, :3, 3]
+    return lo + t, hi + t
