@@ -8,7 +8,16 @@ import trimesh
 
 from assets.parts.make_parts import bore_block, make_parts
 from graspdb import tolerances as tol
-from graspdb.geometry.decompose import decompose, exact_pieces, piece_error, reflex_edges
+from graspdb.geometry.decompose import (
+    _hull_samples,
+    _near_convex,
+    _own_faces,
+    decompose,
+    exact_pieces,
+    piece_error,
+    reflex_edges,
+)
+from graspdb.geometry.surface_distance import all_within
 
 pytestmark = pytest.mark.slow  # exact convex pieces of fine meshes
 
@@ -126,3 +135,54 @@ def test_piece_excess_agrees_with_trimesh_signed_distance(parts):
     sd = trimesh.proximity.signed_distance(mesh, pts)
     want = max(0.0, float(-sd.min()))
     assert _largest_outside(mesh, pts) == pytest.approx(want, abs=1e-9)
+
+
+def _plate(size, thick, bores, sides):
+    """A square plate (size x size x thick [m], centred) with through-bores (x, y, r) of
+    ``sides`` facets, exact (manifold3d, float64)."""
+    m3d = pytest.importorskip("manifold3d")
+    solid = m3d.Manifold.cube((size, size, thick), center=True)
+    for x, y, r in bores:
+        solid = solid - m3d.Manifold.cylinder(2 * thick, r, r, sides, center=True).translate(
+            (x, y, 0.0)
+        )
+    out = solid.to_mesh64()
+    return trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+
+
+def test_plates_with_small_bores_are_not_their_hulls():
+    """Large plates with 2-4 small bores (the issue's 200 mm plate with four 7 mm bores,
+    and random ones): the hull's grid samples miss most bores, the bores' loops do not."""
+    missed = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        n = 4 if seed == 0 else int(rng.integers(2, 5))
+        size, r = (0.2, np.full(n, 0.0035)) if seed == 0 else (
+            rng.uniform(0.2, 0.3), rng.uniform(0.002, 0.004, n)
+        )  # fmt: skip
+        xy = np.array([[-0.07, -0.07], [0.07, -0.07], [-0.07, 0.07], [0.07, 0.07]])
+        if seed:
+            xy = rng.uniform(-0.35, 0.35, (n, 2)) * size
+        mesh = _plate(size, float(rng.uniform(0.005, 0.015)), np.c_[xy[:n], r], 48)
+        assert mesh.is_watertight
+        hull = mesh.convex_hull
+        grid = _hull_samples(hull, ~_own_faces(hull, mesh))
+        missed += all_within(mesh.triangles, grid, tol.DECOMPOSE_NEAR_CONVEX)
+        assert not _near_convex(mesh), seed
+    assert missed >= 4  # the grid alone would have taken most of them as their hulls
+
+
+def test_the_pieces_of_a_plate_leave_its_bores_open():
+    bores = [(x, y, 0.0035) for x in (-0.02, 0.02) for y in (-0.02, 0.02)]
+    mesh = _plate(0.06, 0.008, bores, 12)
+    d = decompose(mesh)
+    assert d.method == "exact" and d.excess <= 1e-6 and d.deficit < 1e-9
+    vol = sum(trimesh.Trimesh(v, f).volume for v, f in d.pieces)
+    assert vol == pytest.approx(mesh.volume, rel=1e-6)  # the hull is 4 % more
+    axis = np.array([[x, y, z] for x, y, _ in bores for z in (-0.003, 0.0, 0.003)])
+    for v, f in d.pieces:  # no piece holds a point of a bore's axis
+        h = trimesh.Trimesh(v, f)
+        inside = (
+            axis @ h.face_normals.T - np.einsum("ij,ij->i", h.face_normals, h.triangles[:, 0]) < 0
+        ).all(axis=1)
+        assert not inside.any()

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from graspdb import tolerances as tol
@@ -273,15 +275,21 @@ def _first_valid(mesh, e, line, lines, cands) -> tuple[np.ndarray, float] | None
 def _near_convex(piece: trimesh.Trimesh) -> bool:
     """True when the piece's hull departs from it by no more than DECOMPOSE_NEAR_CONVEX: no
     vertex of the piece lies deeper inside the hull, and no sample of the hull's faces
-    (``_hull_samples``) lies farther from the piece (a slab across a hole has shallow
-    vertices but a hull that covers the hole). A finely tessellated curve has reflex
-    edges whose hull departs from it by micrometres: it is taken as its hull. This
-    decides the split only; the pieces' error is measured afterwards (``piece_error``)
-    and stored."""
+    (``_hull_samples``), nor the centroid of a hole in one of its flat faces lying on
+    the hull (``_hole_witnesses``: a bore far smaller than the samples' grid), lies
+    farther from the piece (a slab across a hole has shallow vertices but a hull that
+    covers the hole), and the hull is no more than its area times that larger. A
+    finely tessellated curve has reflex edges whose hull departs from it by
+    micrometres: it is taken as its hull. This decides the split only; the pieces'
+    error is measured afterwards (``piece_error``) and stored."""
     hull = piece.convex_hull
     if hull.volume - abs(piece.volume) <= 1e-15:  # convex (to rounding)
         return True
     near = tol.DECOMPOSE_NEAR_CONVEX
+    # Within ``near`` of its hull, the piece leaves out of it at most the hull's band that
+    # deep, whose volume is at most the hull's area times ``near``.
+    if hull.volume - abs(piece.volume) > hull.area * near:
+        return False
     n_, d_ = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
     deep = _maybe_deep(piece, hull, n_, d_, near)
     for s in range(0, len(deep), 4096):
@@ -291,7 +299,37 @@ def _near_convex(piece: trimesh.Trimesh) -> bool:
     # a hull face that is one of the piece's own faces is at distance 0 from it: only the
     # others' samples are measured (the same answer, without the queries)
     own = _own_faces(hull, piece)
-    return all_within(piece.triangles, _hull_samples(hull, ~own), near)
+    samples = np.vstack([_hull_samples(hull, ~own), _hole_witnesses(piece, n_, d_)])
+    return all_within(piece.triangles, samples, near)
+
+
+def _hole_witnesses(piece: trimesh.Trimesh, n_: np.ndarray, d_: np.ndarray) -> np.ndarray:
+    """Points (w, 3) on the hull (faces' unit normals n_ (h, 3), offsets d_ (h,)) over the
+    holes of the piece's flat faces: the centroid of each boundary loop of each facet (a
+    set of coplanar adjacent faces) that lies on a hull plane. A bore through a plate's
+    face leaves a loop whose centroid is its axis, as far from the piece as its radius,
+    however small the bore is next to the hull samples' grid. (Each is measured like a
+    sample: a loop whose centroid is on the piece costs nothing.)"""
+    if not len(piece.facets):
+        return np.zeros((0, 3))
+    V = np.asarray(piece.vertices, dtype=np.float64)
+    out = []
+    for edges in piece.facets_boundary:
+        if len(edges) < 6:  # a facet with a hole has two loops of three edges at least
+            continue
+        ids, inv = np.unique(edges, return_inverse=True)
+        inv = inv.reshape(-1, 2)
+        g = coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(ids),) * 2)
+        k, label = connected_components(g, directed=False)
+        if k < 2:
+            continue
+        count = np.bincount(label, minlength=k)[:, None]
+        out.append(np.stack([np.bincount(label, V[ids, j], k) for j in range(3)], 1) / count)
+    if not out:
+        return np.zeros((0, 3))
+    w = np.vstack(out)
+    on = (d_[None, :] - w @ n_.T).min(axis=1) <= tol.DECOMPOSE_PLANE_TOL  # on the hull
+    return w[on]
 
 
 def _maybe_deep(piece, hull, n_, d_, near: float) -> np.ndarray:
