@@ -101,35 +101,66 @@ def helix_sweep(
 ) -> HelixSweep:
     """Sweep the part (``pieces`` in its frame, at ``assembled`` (4, 4) in the assembly
     frame when seated) along its helix against ``mates`` (module doc)."""
-    A = np.asarray(assembled, dtype=np.float64)
-    geo = [coal_convex(v, f) for v, f in pieces]
-    # each piece sampled for its own radius: the thread's pieces need fewer than the head's
-    plan = []
-    for v, _ in pieces:
-        S = helix_samples(screw, helix_radius(v, screw), step)
-        speed = math.hypot(screw.pitch, 2.0 * math.pi * helix_radius(v, screw))
-        plan.append((S, screw.turns / (len(S) - 1) * speed, A @ screw.at(S)))
-    req, res = coal.DistanceRequest(), coal.DistanceResult()
-    eye = coal.Transform3s()
-    # (bound - allowed, bound, sampled depth, s, mate, relative pose, allowed), worst first
-    worst = None
-    samples, real_step = max(len(S) for S, _, _ in plan), max(st for _, st, _ in plan)
-    # the whole part's box along the helix (assembly frame): mates outside it are not met
-    sw = [np.einsum("kij,vj->kvi", P[:, :3, :3], np.asarray(v)) + P[:, None, :3, 3]
-          for (v, _), (_, _, P) in zip(pieces, plan, strict=True)]  # fmt: skip
-    grow = max(st for _, st, _ in plan)
-    plo = np.min([w.min(axis=(0, 1)) for w in sw], axis=0) - grow
-    phi = np.max([w.max(axis=(0, 1)) for w in sw], axis=0) + grow
-    for mate in mates:
-        allowed = max(tol.SWEEP_CONTACT_TOL, screw.depth + excess + mate.excess)
+    sweeper = HelixSweeper(screw, pieces, assembled, excess=excess, mesh=mesh, step=step,
+                           name=name)  # fmt: skip
+    return sweeper.result([sweeper.against(m) for m in mates])
+
+
+class HelixSweeper:
+    """One threaded part's helix, prepared once (its pieces' shapes and samples) and swept
+    against one mate at a time (:meth:`against`: what the mates of several sub-assemblies
+    share), the worst of several mates then told by :meth:`result`: the same answer as
+    ``helix_sweep`` over those mates. Arguments: ``helix_sweep``'s."""
+
+    def __init__(
+        self,
+        screw: Screw,
+        pieces: Sequence[Piece],
+        assembled: np.ndarray,
+        *,
+        excess: float = 0.0,
+        mesh: tuple[np.ndarray, np.ndarray] | None = None,
+        step: float = tol.SCREW_SWEEP_STEP,
+        name: str = "the threaded part",
+    ):
+        self.screw, self.pieces, self.excess, self.mesh, self.name = (
+            screw, list(pieces), excess, mesh, name,
+        )  # fmt: skip
+        A = np.asarray(assembled, dtype=np.float64)
+        self.geo = [coal_convex(v, f) for v, f in pieces]
+        # each piece sampled for its own radius: the thread's pieces need fewer than the head's
+        plan = []
+        for v, _ in pieces:
+            S = helix_samples(screw, helix_radius(v, screw), step)
+            speed = math.hypot(screw.pitch, 2.0 * math.pi * helix_radius(v, screw))
+            plan.append((S, screw.turns / (len(S) - 1) * speed, A @ screw.at(S)))
+        self.plan = plan
+        self.samples = max(len(S) for S, _, _ in plan)
+        self.real_step = max(st for _, st, _ in plan)
+        # the whole part's box along the helix (assembly frame): mates outside it are not met
+        sw = [np.einsum("kij,vj->kvi", P[:, :3, :3], np.asarray(v)) + P[:, None, :3, 3]
+              for (v, _), (_, _, P) in zip(pieces, plan, strict=True)]  # fmt: skip
+        self.grow = grow = self.real_step
+        self.plo = np.min([w.min(axis=(0, 1)) for w in sw], axis=0) - grow
+        self.phi = np.max([w.max(axis=(0, 1)) for w in sw], axis=0) + grow
+
+    def against(self, mate: Mate) -> tuple | None:
+        """The deepest sampled overlap with ``mate`` over the helix, as (bound - allowed,
+        bound, sampled depth, s, mate, relative pose, allowed), or None when the mate is
+        not near the helix."""
+        screw = self.screw
+        allowed = max(tol.SWEEP_CONTACT_TOL, screw.depth + self.excess + mate.excess)
         MV = transform_points(np.vstack([np.asarray(v) for v, _ in mate.pieces]), mate.pose)
-        if (MV.min(axis=0) > phi).any() or (MV.max(axis=0) < plo).any():
-            continue
+        if (MV.min(axis=0) > self.phi).any() or (MV.max(axis=0) < self.plo).any():
+            return None
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        eye = coal.Transform3s()
         inv_m = inverse(np.asarray(mate.pose, dtype=np.float64))
         mg = [coal_convex(v, f) for v, f in mate.pieces]
         mlo = np.array([np.min(v, axis=0) for v, _ in mate.pieces])
         mhi = np.array([np.max(v, axis=0) for v, _ in mate.pieces])
-        for a, (v, _), (S, st, poses) in zip(geo, pieces, plan, strict=True):
+        worst = None
+        for a, (v, _), (S, st, poses) in zip(self.geo, self.pieces, self.plan, strict=True):
             rel = inv_m @ poses  # (k, 4, 4): the piece's part in the mate's frame
             # the piece's box at every sample, grown by its step: pruned only where no pose
             # between samples can reach the mate's piece either (farther than the step
@@ -148,28 +179,37 @@ def helix_sweep(
                     mate, rel[k], allowed)  # fmt: skip
             if worst is None or cand[0] > worst[0]:
                 worst = cand
-    if worst is None:  # no mate comes near the helix
-        return HelixSweep(True, -grow, 0.0, "", -grow / 2.0, 0.0, samples, real_step)
-    _, bound, deepest, at, worst_mate, worst_rel, allowed_at = worst
-    who = worst_mate.name
-    if bound <= allowed_at:
-        return HelixSweep(True, deepest, at, who, bound, allowed_at, samples, real_step)
-    mesh_depth = None
-    if mesh is not None and worst_mate.mesh is not None:
-        c = cached_contact(*worst_mate.mesh, *mesh, worst_rel)
-        mesh_depth = c.depth
-    measured = (
-        f"; measured on the meshes {mesh_depth * 1e3:.2f} mm" if mesh_depth is not None else ""
-    )
-    reason = (
-        f"the thread of {name} overlaps {who} by up to {bound * 1e3:.2f} mm on its helix "
-        f"(at s = {at:.3f} turns{measured}), deeper than its screw depth "
-        f"{screw.depth * 1e3:.2f} mm (plus {(allowed_at - screw.depth) * 1e3:.2f} mm of the "
-        "pieces' excess)"
-    )
-    return HelixSweep(
-        False, deepest, at, who, bound, allowed_at, samples, real_step, mesh_depth, reason
-    )
+        return worst
+
+    def result(self, worsts: Sequence[tuple | None]) -> HelixSweep:
+        """The helix against the mates whose :meth:`against` are ``worsts`` (in order)."""
+        worst = None
+        for cand in worsts:
+            if cand is not None and (worst is None or cand[0] > worst[0]):
+                worst = cand
+        samples, real_step, screw = self.samples, self.real_step, self.screw
+        if worst is None:  # no mate comes near the helix
+            return HelixSweep(True, -self.grow, 0.0, "", -self.grow / 2.0, 0.0, samples, real_step)
+        _, bound, deepest, at, worst_mate, worst_rel, allowed_at = worst
+        who = worst_mate.name
+        if bound <= allowed_at:
+            return HelixSweep(True, deepest, at, who, bound, allowed_at, samples, real_step)
+        mesh_depth = None
+        if self.mesh is not None and worst_mate.mesh is not None:
+            c = cached_contact(*worst_mate.mesh, *self.mesh, worst_rel)
+            mesh_depth = c.depth
+        measured = (
+            f"; measured on the meshes {mesh_depth * 1e3:.2f} mm" if mesh_depth is not None else ""
+        )
+        reason = (
+            f"the thread of {self.name} overlaps {who} by up to {bound * 1e3:.2f} mm on its "
+            f"helix (at s = {at:.3f} turns{measured}), deeper than its screw depth "
+            f"{screw.depth * 1e3:.2f} mm (plus {(allowed_at - screw.depth) * 1e3:.2f} mm of the "
+            "pieces' excess)"
+        )
+        return HelixSweep(
+            False, deepest, at, who, bound, allowed_at, samples, real_step, mesh_depth, reason
+        )
 
 
 def start_pose(screw: Screw, assembled: np.ndarray) -> np.ndarray:

@@ -27,7 +27,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.geometry.screw_sweep import HelixSweep, Mate, helix_radius, helix_samples, helix_sweep
+from graspdb.geometry.screw_sweep import (
+    HelixSweep,
+    HelixSweeper,
+    Mate,
+    helix_radius,
+    helix_samples,
+)
 from graspdb.grippers.gripper import Gripper
 from graspdb.grippers.hand import HandCollision, hand_min_z
 from graspdb.parts.screw import Screw
@@ -60,6 +66,10 @@ class ScrewRemovals:
         self._start: dict[int, Removals] = {}
         self._helix: dict[tuple[int, tuple[int, ...]], HelixSweep] = {}
         self._turning: dict[tuple, np.ndarray] = {}
+        self._sweeper: dict[int, HelixSweeper] = {}
+        self._against: dict[tuple[int, int], tuple | None] = {}  # (p, q): p's helix vs q
+        self._turners: dict[int, tuple] = {}  # p: its grasps around the axis, along the helix
+        self._hand_hit: dict[tuple[int, int], np.ndarray] = {}  # (p, q): those meeting q
         self.helix_sweeps = 0  # statistics
 
     def threaded(self, p: int) -> bool:
@@ -84,20 +94,26 @@ class ScrewRemovals:
         return tuple(q for q in others if R.box_gap(p, q) <= reach)
 
     def helix(self, p: int, others: Sequence[int]) -> HelixSweep:
+        """p's helix against the parts that stay near it: swept against each once, for
+        every sub-assembly (``HelixSweeper``: the same answer as all of them at once)."""
         near = self._near(p, others)
         key = (p, near)
         if key not in self._helix:
             part = self.parts[p]
-            mates = [
-                Mate(self.parts[q].pieces, self.poses[q], _excess(self.parts[q]),
-                     (self.parts[q].record.vertices, self.parts[q].record.faces), f"{{{q}}}")
-                for q in near
-            ]  # fmt: skip
+            if p not in self._sweeper:
+                self._sweeper[p] = HelixSweeper(
+                    self.screws[p], part.pieces, self.poses[p], excess=_excess(part),
+                    mesh=(part.record.vertices, part.record.faces), name=f"{{{p}}}",
+                )  # fmt: skip
+            sweeper = self._sweeper[p]
+            for q in near:
+                if (p, q) not in self._against:
+                    mate = Mate(self.parts[q].pieces, self.poses[q], _excess(self.parts[q]),
+                                (self.parts[q].record.vertices, self.parts[q].record.faces),
+                                f"{{{q}}}")  # fmt: skip
+                    self._against[(p, q)] = sweeper.against(mate)
             self.helix_sweeps += 1
-            self._helix[key] = helix_sweep(
-                self.screws[p], part.pieces, self.poses[p], mates, excess=_excess(part),
-                mesh=(part.record.vertices, part.record.faces), name=f"{{{p}}}",
-            )  # fmt: skip
+            self._helix[key] = sweeper.result([self._against[(p, q)] for q in near])
         return self._helix[key]
 
     def helix_low(self, p: int, frame: np.ndarray) -> float:
@@ -112,11 +128,33 @@ class ScrewRemovals:
         )
 
     def turning(self, p: int, others: Sequence[int], frame: np.ndarray) -> np.ndarray:
-        """Indices (m,) of p's grasps that can turn it along its whole helix (module doc)."""
+        """Indices (m,) of p's grasps that can turn it along its whole helix (module doc).
+        Each part that stays is checked against once, for every sub-assembly."""
         near = self._near(p, others)
         key = (p, near, tuple(np.round(frame[2], 9).tolist()))
         if key in self._turning:
             return self._turning[key]
+        idx, held, hands, S, Hs = self._turners_of(p)
+        H = np.asarray(self.parts[p].grasps.hand_in_part, np.float64).reshape(-1, 4, 4)
+        if len(idx):
+            hit = np.zeros(len(idx), dtype=bool)
+            for q in near:
+                if (p, q) not in self._hand_hit:
+                    self._hand_hit[(p, q)] = self._hand_hits((q,), Hs, H[idx], held, hands)
+                hit |= self._hand_hit[(p, q)]
+            idx, held = idx[~hit], held[~hit]
+            if len(idx):
+                poses = np.einsum("ij,kjl,glm->kgim", frame, Hs, H[idx]).reshape(-1, 4, 4)
+                low = hand_min_z(self.gripper, poses, np.tile(held, len(S)))
+                idx = idx[low.reshape(len(S), -1).min(axis=0) >= self.params.table_clearance]
+        self._turning[key] = idx.astype(np.int64)
+        return self._turning[key]
+
+    def _turners_of(self, p: int) -> tuple:
+        """p's grasps around its axis (module doc): (indices (g,), finger values (g,), hand
+        points [(v, 3)] part frame, helix samples s (k,), the part along them (k, 4, 4))."""
+        if p in self._turners:
+            return self._turners[p]
         sc, part = self.screws[p], self.parts[p]
         H = np.asarray(part.grasps.hand_in_part, dtype=np.float64).reshape(-1, 4, 4)
         width = np.asarray(part.grasps.width, dtype=np.float64)
@@ -128,23 +166,16 @@ class ScrewRemovals:
             off <= tol.SCREW_GRASP_OFFSET
         )
         idx = np.flatnonzero(ok)
-        if len(idx):
-            held = width[idx] / 2.0
-            # the hand's own farthest point from the axis sets how finely it is sampled
-            hands = [
-                np.vstack(self.gripper.pieces(f)) @ T[:3, :3].T + T[:3, 3]
-                for T, f in zip(H[idx], held, strict=True)
-            ]  # (v, 3) each, part frame
-            S = helix_samples(sc, max(helix_radius(W, sc) for W in hands))
-            Hs = self.poses[p] @ sc.at(S)  # (k, 4, 4) the part along the helix
-            hit = self._hand_hits(near, Hs, H[idx], held, hands)
-            idx, held = idx[~hit], held[~hit]
-            if len(idx):
-                poses = np.einsum("ij,kjl,glm->kgim", frame, Hs, H[idx]).reshape(-1, 4, 4)
-                low = hand_min_z(self.gripper, poses, np.tile(held, len(S)))
-                idx = idx[low.reshape(len(S), -1).min(axis=0) >= self.params.table_clearance]
-        self._turning[key] = idx.astype(np.int64)
-        return self._turning[key]
+        held = width[idx] / 2.0
+        # the hand's own farthest point from the axis sets how finely it is sampled
+        hands = [
+            np.vstack(self.gripper.pieces(f)) @ T[:3, :3].T + T[:3, 3]
+            for T, f in zip(H[idx], held, strict=True)
+        ]  # (v, 3) each, part frame
+        S = helix_samples(sc, max((helix_radius(W, sc) for W in hands), default=0.0))
+        Hs = self.poses[p] @ sc.at(S)  # (k, 4, 4) the part along the helix
+        self._turners[p] = (idx, held, hands, S, Hs)
+        return self._turners[p]
 
     def _hand_hits(self, near, Hs, H, held, hands) -> np.ndarray:
         """(g,) True for the grasps H (g, 4, 4) (fingers at ``held`` (g,), hand points
