@@ -1,13 +1,16 @@
-"""The bundled demo (``make demo``): build the database, plan the paper task, check it.
+"""The bundled demo (``make demo``): build the database, plan the bundled tasks, check them.
 
     python -m assets.demo [--db graspdb.sqlite] [--out out]
 
 1. ``graspdb db upgrade`` (creates the database, or migrates an older one), then
    ``graspdb build --task`` for each bundled task (parts and pairs, for the task's
    robot's gripper; a no-op when the database already has them);
-2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``, and the same task for
-   the Kinova Gen3 (``paper_gen3.toml``, ``out/paper_gen3.json``);
-3. the independent checker ../shared/tools/check-plan on the plans, when present.
+2. ``graspdb plan assets/tasks/paper.toml --out out/paper.json``, the same task for
+   the Kinova Gen3 (``paper_gen3.toml``, ``out/paper_gen3.json``), and the two threaded
+   tasks for the Panda: a bolt screwed into a block (``bolt.toml``) and a four-legged
+   table (``table.toml``), turned in along their helices with regrasps;
+3. the independent checker ../shared/tools/check-plan on the plans (each must be timed),
+   when present.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ROOT / "assets" / "tasks"
 CHECKER = ROOT.parent / "shared" / "tools" / "check-plan"
+BUILT = ("paper", "regrasp", "paper_gen3", "bolt", "table")  # assets/tasks/<name>.toml
+PLANNED = ("paper", "paper_gen3", "bolt", "table")  # each plan checked
 
 
 def graspdb(*args: str) -> int:
@@ -40,11 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     # A demo database left by an older checkout is migrated, not refused.
     if graspdb("db", "upgrade", "--db", args.db):
         return 1
-    for task in ("paper", "regrasp", "paper_gen3"):
+    for task in BUILT:
         if graspdb("build", "--task", str(TASKS / f"{task}.toml"), "--db", args.db):
             return 1
     plans = []
-    for task in ("paper", "paper_gen3"):
+    for task in PLANNED:
         plan = out / f"{task}.json"
         rc = graspdb("plan", str(TASKS / f"{task}.toml"), "--db", args.db, "--out", str(plan))
         if rc != 0:
@@ -53,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         plans.append(plan)
     if CHECKER.exists():
         for plan in plans:
-            print(f"$ {CHECKER.relative_to(ROOT.parent)} {plan}", flush=True)
-            if subprocess.run([str(CHECKER), str(plan)]).returncode != 0:
+            print(f"$ {CHECKER.relative_to(ROOT.parent)} {plan} --require-timed", flush=True)
+            if subprocess.run([str(CHECKER), str(plan), "--require-timed"]).returncode != 0:
                 print("demo: the checker rejected the plan", file=sys.stderr)
                 return 1
     else:
