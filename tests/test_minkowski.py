@@ -17,7 +17,7 @@ from scipy.spatial import ConvexHull
 
 from graspdb.errors import BuildError
 from graspdb.geometry import sweep
-from graspdb.geometry.minkowski import difference, gauss, moved
+from graspdb.geometry.minkowski import _cross, difference, gauss, moved
 from graspdb.transforms import transform_points
 
 SHIFTS = (-2e-4, 0.0, 1e-2)  # [m] SWEEP_CONTACT_TOL in, on, PLANNING_MARGIN out
@@ -118,3 +118,14 @@ def test_a_flat_piece_is_refused():
     flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=np.float64) * 0.01
     with pytest.raises(BuildError, match="degenerate convex piece"):
         gauss(flat)
+
+
+def test_cross_and_arcs_are_numpys_bit_for_bit():
+    """edge_planes' own cross product and a map's cached arc normals: np.cross's bits."""
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(500, 3)), rng.normal(size=(500, 3)) * 1e-3
+    assert np.array_equal(_cross(a, b), np.cross(a, b))
+    g = gauss(rng.normal(size=(40, 3)))
+    ref = np.cross(-g.b, -g.a)  # as edge_planes took the other piece's: d x c
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    assert len(g.arcs) and np.array_equal(g.arcs, ref) and g.arcs is g.arcs

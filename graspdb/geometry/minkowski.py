@@ -28,6 +28,7 @@ longer retract); Qhull's merged facets differ from M's by as much.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -51,6 +52,22 @@ class Gauss:
     p: np.ndarray
     u: np.ndarray
     vertices: np.ndarray
+
+    @cached_property
+    def arcs(self) -> np.ndarray:
+        """(e, 3) the unit normals of the arcs' great circles, b x a normalised: computed
+        once a map, however many pairs it enters (``edge_planes``)."""
+        n = _cross(self.b, self.a)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return n
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of rows (n, 3), bit for bit (the same products and differences, in
+    its order), without its axis handling: most of its cost on a piece's few arcs."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
 
 def gauss(v: np.ndarray) -> Gauss:
@@ -113,9 +130,8 @@ def face_planes(k: Gauss, o: Gauss) -> tuple[np.ndarray, np.ndarray]:
 def edge_planes(k: Gauss, o: Gauss) -> tuple[np.ndarray, np.ndarray]:
     """M = K - O's facets of crossing edge pairs (module doc): normals (c, 3), offsets (c,)."""
     a, b, c, d = k.a, k.b, -o.a, -o.b
-    ba, dc = np.cross(b, a), np.cross(d, c)
-    ba /= np.linalg.norm(ba, axis=1, keepdims=True)
-    dc /= np.linalg.norm(dc, axis=1, keepdims=True)
+    # d x c = (-o.b) x (-o.a) = o.b x o.a, bit for bit (negation is exact)
+    ba, dc = k.arcs, o.arcs
     # (e_K, e_O): sides of K's arc ends from -O's circle. A CAD piece's arcs are short,
     # so few pairs pass this test; the other two are made for those pairs only.
     adc, bdc = a @ dc.T, b @ dc.T
@@ -125,7 +141,7 @@ def edge_planes(k: Gauss, o: Gauss) -> tuple[np.ndarray, np.ndarray]:
     dba = np.einsum("ij,ij->i", ba[ik], d[jo])
     keep = (cba * dba < -_CROSS_EPS) & (cba * bdc > _CROSS_EPS)
     ik, jo = ik[keep], jo[keep]
-    n = np.cross(k.u[ik], o.u[jo])
+    n = _cross(k.u[ik], o.u[jo])
     nn = np.linalg.norm(n, axis=1)
     ok = nn > _PARALLEL
     ik, jo, n = ik[ok], jo[ok], n[ok] / nn[ok, None]
