@@ -26,6 +26,9 @@ TASKS = ROOT / "assets" / "tasks"
 CHECKER = ROOT.parent / "shared" / "tools" / "check-plan"
 BUILT = ("paper", "regrasp", "paper_gen3", "bolt", "table")  # assets/tasks/<name>.toml
 PLANNED = ("paper", "paper_gen3", "bolt", "table")  # each plan checked
+# The table's four legs, each turned in with regrasps, need more than the default 60 s
+# search (measured: found in 225 s at load 7 on 2 cores, infeasible at 60 s).
+TIME_LIMIT = {"table": 600.0}  # [s] graspdb plan --time-limit, by task
 
 
 def graspdb(*args: str) -> int:
@@ -51,7 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     plans = []
     for task in PLANNED:
         plan = out / f"{task}.json"
-        rc = graspdb("plan", str(TASKS / f"{task}.toml"), "--db", args.db, "--out", str(plan))
+        limit = ("--time-limit", str(TIME_LIMIT[task])) if task in TIME_LIMIT else ()
+        rc = graspdb(
+            "plan", str(TASKS / f"{task}.toml"), "--db", args.db, "--out", str(plan), *limit
+        )
         if rc != 0:
             print(f"demo: the {task} task was not planned", file=sys.stderr)
             return 1
