@@ -441,3 +441,7 @@ DENSE_CENTRING_MARGIN = 0.85
 SCREW_WIND_SEEDS = 48  # IK seeds tried (random about the insertion's posture)
 SCREW_WIND_SPREAD = 0.8  # [rad] the seeds' spread about it (the last joint: uniform)
 SCREW_WIND_TRIES = 3  # solutions (nearest that end first) whose insertion is planned
+# --- build speed of threaded parts (issue 26, graspdb/sequences/screw_removal.py)
+# a turning grasp's hand is tried at every SCREW_COARSE_STRIDE-th helix sample first, then
+# at the others (only the grasps still clear): the order, not the answer
+SCREW_COARSE_STRIDE = 16

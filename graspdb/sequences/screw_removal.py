@@ -27,7 +27,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.geometry.screw_sweep import HelixSweep, Mate, helix_radius, helix_samples, helix_sweep
+from graspdb.geometry.screw_sweep import (
+    HelixSweep,
+    HelixSweeper,
+    Mate,
+    helix_radius,
+    helix_samples,
+)
 from graspdb.grippers.gripper import Gripper
 from graspdb.grippers.hand import HandCollision, hand_min_z
 from graspdb.parts.screw import Screw
@@ -60,6 +66,10 @@ class ScrewRemovals:
         self._start: dict[int, Removals] = {}
         self._helix: dict[tuple[int, tuple[int, ...]], HelixSweep] = {}
         self._turning: dict[tuple, np.ndarray] = {}
+        self._sweeper: dict[int, HelixSweeper] = {}
+        self._against: dict[tuple[int, int], tuple | None] = {}  # (p, q): p's helix vs q
+        self._turners: dict[int, tuple] = {}  # p: its grasps around the axis, along the helix
+        self._hand_hit: dict[tuple[int, int], np.ndarray] = {}  # (p, q): those meeting q
         self.helix_sweeps = 0  # statistics
 
     def threaded(self, p: int) -> bool:
@@ -84,20 +94,26 @@ class ScrewRemovals:
         return tuple(q for q in others if R.box_gap(p, q) <= reach)
 
     def helix(self, p: int, others: Sequence[int]) -> HelixSweep:
+        """p's helix against the parts that stay near it: swept against each once, for
+        every sub-assembly (``HelixSweeper``: the same answer as all of them at once)."""
         near = self._near(p, others)
         key = (p, near)
         if key not in self._helix:
             part = self.parts[p]
-            mates = [
-                Mate(self.parts[q].pieces, self.poses[q], _excess(self.parts[q]),
-                     (self.parts[q].record.vertices, self.parts[q].record.faces), f"{{{q}}}")
-                for q in near
-            ]  # fmt: skip
+            if p not in self._sweeper:
+                self._sweeper[p] = HelixSweeper(
+                    self.screws[p], part.pieces, self.poses[p], excess=_excess(part),
+                    mesh=(part.record.vertices, part.record.faces), name=f"{{{p}}}",
+                )  # fmt: skip
+            sweeper = self._sweeper[p]
+            for q in near:
+                if (p, q) not in self._against:
+                    mate = Mate(self.parts[q].pieces, self.poses[q], _excess(self.parts[q]),
+                                (self.parts[q].record.vertices, self.parts[q].record.faces),
+                                f"{{{q}}}")  # fmt: skip
+                    self._against[(p, q)] = sweeper.against(mate)
             self.helix_sweeps += 1
-            self._helix[key] = helix_sweep(
-                self.screws[p], part.pieces, self.poses[p], mates, excess=_excess(part),
-                mesh=(part.record.vertices, part.record.faces), name=f"{{{p}}}",
-            )  # fmt: skip
+            self._helix[key] = sweeper.result([self._against[(p, q)] for q in near])
         return self._helix[key]
 
     def helix_low(self, p: int, frame: np.ndarray) -> float:
@@ -112,11 +128,33 @@ class ScrewRemovals:
         )
 
     def turning(self, p: int, others: Sequence[int], frame: np.ndarray) -> np.ndarray:
-        """Indices (m,) of p's grasps that can turn it along its whole helix (module doc)."""
+        """Indices (m,) of p's grasps that can turn it along its whole helix (module doc).
+        Each part that stays is checked against once, for every sub-assembly."""
         near = self._near(p, others)
         key = (p, near, tuple(np.round(frame[2], 9).tolist()))
         if key in self._turning:
             return self._turning[key]
+        idx, held, hands, S, Hs = self._turners_of(p)
+        H = np.asarray(self.parts[p].grasps.hand_in_part, np.float64).reshape(-1, 4, 4)
+        if len(idx):
+            hit = np.zeros(len(idx), dtype=bool)
+            for q in near:
+                if (p, q) not in self._hand_hit:
+                    self._hand_hit[(p, q)] = self._hand_hits((q,), Hs, H[idx], held, hands)
+                hit |= self._hand_hit[(p, q)]
+            idx, held = idx[~hit], held[~hit]
+            if len(idx):
+                poses = np.einsum("ij,kjl,glm->kgim", frame, Hs, H[idx]).reshape(-1, 4, 4)
+                low = hand_min_z(self.gripper, poses, np.tile(held, len(S)))
+                idx = idx[low.reshape(len(S), -1).min(axis=0) >= self.params.table_clearance]
+        self._turning[key] = idx.astype(np.int64)
+        return self._turning[key]
+
+    def _turners_of(self, p: int) -> tuple:
+        """p's grasps around its axis (module doc): (indices (g,), finger values (g,), hand
+        points [(v, 3)] part frame, helix samples s (k,), the part along them (k, 4, 4))."""
+        if p in self._turners:
+            return self._turners[p]
         sc, part = self.screws[p], self.parts[p]
         H = np.asarray(part.grasps.hand_in_part, dtype=np.float64).reshape(-1, 4, 4)
         width = np.asarray(part.grasps.width, dtype=np.float64)
@@ -128,39 +166,50 @@ class ScrewRemovals:
             off <= tol.SCREW_GRASP_OFFSET
         )
         idx = np.flatnonzero(ok)
-        if len(idx):
-            held = width[idx] / 2.0
-            # the hand's own farthest point from the axis sets how finely it is sampled
-            hands = [
-                np.vstack(self.gripper.pieces(f)) @ T[:3, :3].T + T[:3, 3]
-                for T, f in zip(H[idx], held, strict=True)
-            ]  # (v, 3) each, part frame
-            S = helix_samples(sc, max(helix_radius(W, sc) for W in hands))
-            Hs = self.poses[p] @ sc.at(S)  # (k, 4, 4) the part along the helix
-            # each hand's box along the helix (k, g, 3), assembly frame
-            W = [np.einsum("kij,vj->kvi", Hs[:, :3, :3], w) + Hs[:, None, :3, 3] for w in hands]
-            lo = np.stack([w.min(axis=1) for w in W], axis=1)
-            hi = np.stack([w.max(axis=1) for w in W], axis=1)
-            hit = np.zeros(len(idx), dtype=bool)
-            grow = 2.0 * tol.SCREW_SWEEP_STEP  # the margin, and the motion between samples
-            for q in near:
-                placed = _placed(self.parts[q].pieces, self.poses[q])
-                V = np.vstack([v for v, _ in placed])
-                qlo, qhi = V.min(axis=0) - grow, V.max(axis=0) + grow
-                kg = np.argwhere(((lo <= qhi) & (hi >= qlo)).all(axis=2) & ~hit[None])
+        held = width[idx] / 2.0
+        # the hand's own farthest point from the axis sets how finely it is sampled
+        hands = [
+            np.vstack(self.gripper.pieces(f)) @ T[:3, :3].T + T[:3, 3]
+            for T, f in zip(H[idx], held, strict=True)
+        ]  # (v, 3) each, part frame
+        S = helix_samples(sc, max((helix_radius(W, sc) for W in hands), default=0.0))
+        Hs = self.poses[p] @ sc.at(S)  # (k, 4, 4) the part along the helix
+        self._turners[p] = (idx, held, hands, S, Hs)
+        return self._turners[p]
+
+    def _hand_hits(self, near, Hs, H, held, hands) -> np.ndarray:
+        """(g,) True for the grasps H (g, 4, 4) (fingers at ``held`` (g,), hand points
+        ``hands`` [(v, 3)] in the part frame) whose hand meets a part of ``near`` at some
+        pose Hs (k, 4, 4) of the helix, with the margin SCREW_SWEEP_STEP.
+
+        The answer is whether any sample collides, so the samples are tried coarse ones
+        first (every SCREW_COARSE_STRIDE-th, then the others): a grasp that hits in the
+        first pass is not tried at the rest. Same answer as trying all, in any order."""
+        hit = np.zeros(len(H), dtype=bool)
+        grow = 2.0 * tol.SCREW_SWEEP_STEP  # the margin, and the motion between samples
+        mates = []
+        for q in near:
+            placed = _placed(self.parts[q].pieces, self.poses[q])
+            V = np.vstack([v for v, _ in placed])
+            hc = HandCollision(self.gripper, placed, margin=tol.SCREW_SWEEP_STEP)
+            mates.append((V.min(axis=0) - grow, V.max(axis=0) + grow, hc))
+        if not mates:
+            return hit
+        k = np.arange(len(Hs))
+        stride = tol.SCREW_COARSE_STRIDE
+        for ks in (k[::stride], k[k % stride != 0]):
+            alive = np.flatnonzero(~hit)
+            if not len(alive) or not len(ks):
+                continue
+            lo, hi = _boxes_along(Hs[ks], [hands[i] for i in alive])  # (k, g, 3) each
+            for qlo, qhi, hc in mates:
+                kg = np.argwhere(((lo <= qhi) & (hi >= qlo)).all(axis=2) & ~hit[alive][None])
                 if not len(kg):
                     continue
-                hc = HandCollision(self.gripper, placed, margin=tol.SCREW_SWEEP_STEP)
-                poses = Hs[kg[:, 0]] @ H[idx[kg[:, 1]]]
-                bad = hc.collides(poses, held[kg[:, 1]])
-                hit[np.unique(kg[bad, 1])] = True
-            idx, held = idx[~hit], held[~hit]
-            if len(idx):
-                poses = np.einsum("ij,kjl,glm->kgim", frame, Hs, H[idx]).reshape(-1, 4, 4)
-                low = hand_min_z(self.gripper, poses, np.tile(held, len(S)))
-                idx = idx[low.reshape(len(S), -1).min(axis=0) >= self.params.table_clearance]
-        self._turning[key] = idx.astype(np.int64)
-        return self._turning[key]
+                g = alive[kg[:, 1]]
+                bad = hc.collides(Hs[ks[kg[:, 0]]] @ H[g], held[g])
+                hit[np.unique(g[bad])] = True
+        return hit
 
     def edge(self, dis, sidx: int, mask: int, p: int) -> EdgeRow:
         """Take the threaded part p out of ``mask`` in stance ``sidx`` (module doc);
@@ -216,3 +265,16 @@ def _midpoints(H: np.ndarray, width: np.ndarray, gripper: Gripper) -> np.ndarray
     the contact midpoint (a fingertip grasp's is deeper along it; docs/internals.md)."""
     c = np.asarray(gripper.pad_center(width / 2.0), dtype=np.float64).reshape(-1, 3)
     return np.einsum("gij,gj->gi", H[:, :3, :3], c) + H[:, :3, 3]
+
+
+def _boxes_along(P: np.ndarray, hands) -> tuple[np.ndarray, np.ndarray]:
+    """Each hand's axis-aligned box at each pose: hands [(v, 3)] (part frame) moved by P
+    (k, 4, 4); (lo, hi) (k, g, 3). One matrix product a hand (the rotations stacked)."""
+    R = P[:, :3, :3].reshape(-1, 3)  # (3 k, 3)
+    lo = np.empty((len(P), len(hands), 3))
+    hi = np.empty_like(lo)
+    for j, w in enumerate(hands):
+        X = (R @ np.asarray(w, dtype=np.float64).T).reshape(len(P), 3, -1)  # (k, 3, v)
+        lo[:, j], hi[:, j] = X.min(axis=2), X.max(axis=2)
+    t = P[:, None, :3, 3]
+    return lo + t, hi + t
