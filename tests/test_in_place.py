@@ -107,8 +107,14 @@ def kit(tmp_path_factory):
         + f"[assembly]\nat = [{AT[0]}, {AT[1]}]\n"
     )  # fmt: skip
     tasks["pins"] = load_task(d / "pins.toml").raw
+    # the plate no grasp lifts with its peg, in format 2
+    (d / "plate2.toml").write_text(
+        'format = "graspdb-task/2"\n' + HEAD + _part("plate", plate, AT, 0.0)
+        + _part("peg", peg, (0.45, 0.3), 0.0) + f"[assembly]\nat = [{AT[0]}, {AT[1]}]\n"
+    )  # fmt: skip
+    tasks["plate2"] = load_task(d / "plate2.toml").raw
     db = Database(d / "db.sqlite", create=True)
-    for name in ("socket", "plate", "pins"):
+    for name in ("socket", "plate", "pins", "plate2"):
         build_for_task(db, load_task(d / f"{name}.toml"))
     yield db, tasks, d
     db.close()
@@ -272,3 +278,42 @@ def test_format_2_parts_assembled_on_a_base_in_place_stay(kit, check_plan, place
     moved = {"plate", "pin1", "pin2"} - set(placed)
     assert _grasped(plan) == moved
     assert set(plan["search"]["sequence"]) == moved
+
+
+def _expire_first(monkeypatch, module, name):
+    """Replace ``module.name`` (the in-place starts) by one that finds the query's time
+    already spent, as on a loaded machine at the widest level: nothing is tried."""
+    real = getattr(module, name)
+
+    def expired(ctx, *args):
+        ctx.clock.limit = 0.0  # the level's or, at the last level, the query's clock
+        return real(ctx, *args)
+
+    monkeypatch.setattr(module, name, expired)
+
+
+@pytest.mark.parametrize("fmt", [1, 2])
+def test_a_stuck_base_whose_in_place_start_the_clock_cut_is_not_shown_infeasible(
+    kit, monkeypatch, fmt
+):
+    """A plate no grasp lifts lies at the spot: only the start that leaves it in place can
+    plan. When the time runs out before that start is tried, the answer is a time-out,
+    never "no plan is shown" (search.complete false, search.stopped says why)."""
+    import planner.assembly.search as pair_search
+    import planner.assembly.sequence as seq_search
+
+    db, tasks, d = kit
+    if fmt == 1:
+        problem = load_problem(db, _task(tasks["plate"], {}, d))
+        flat = problem.parts["A"].placements.part_in_table[0]
+        task = _task(tasks["plate"], {"A": _at(2.2, flat)}, d)
+        _expire_first(monkeypatch, pair_search, "in_place_attempts")
+    else:
+        task = _task(tasks["plate2"], {}, d)
+        _expire_first(monkeypatch, seq_search, "_in_place")
+    res = planner.plan(db, task, Options(seed=0))
+    causes = res.document["search"]["causes"]
+    assert any("initial pose" in c["cause"] for c in causes), causes  # the plate is stuck
+    assert res.status == "infeasible"
+    assert res.complete is False and res.document["search"]["complete"] is False
+    assert "time limit" in res.document["search"]["stopped"]

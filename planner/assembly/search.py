@@ -316,7 +316,9 @@ def search_level(ctx: Context, problem: Problem) -> SearchResult:
     placed, n_placed = in_place_attempts(ctx, problem, stuck)
     attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, stopped(ctx, attempts) if placed else None, t_setup)
+        # stuck parts are a proof only if the starts that leave them in place all ran:
+        # the clock can run out before the first one is tried (then nothing is shown)
+        return SearchResult(attempts + stuck, stopped(ctx, attempts), t_setup)
     if any(a.found for a in attempts) and not ctx.options.best:
         return SearchResult(attempts, None, t_setup)
 

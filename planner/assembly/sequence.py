@@ -369,7 +369,9 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
     placed = _in_place(ctx, problem, stuck, tries)
     attempts += placed
     if stuck:
-        return SearchResult(attempts + stuck, stopped(ctx, attempts) if placed else None, t_setup)
+        # stuck parts are a proof only if the starts that leave them in place all ran:
+        # the clock can run out before the first one is tried (then nothing is shown)
+        return SearchResult(attempts + stuck, stopped(ctx, attempts), t_setup)
     if not best and any(a.found for a in attempts):
         return SearchResult(attempts, None, t_setup)
     for st in problem.graph.rows.stances:
