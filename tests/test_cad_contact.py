@@ -190,9 +190,7 @@ def test_a_format_2_build_reports_its_cad_contacts(tmp_path):
 
 
 @pytest.mark.parametrize("poke", [3e-4, 8e-4])
-def test_a_cylinder_poking_under_the_table_only_with_its_box_on_a_side_is_supported(
-    tmp_path, poke
-):
+def test_a_cylinder_poking_under_the_table_only_with_its_box_on_a_side_is_supported(tmp_path, poke):
     """A cylinder standing on a box's top, wider than the box is deep: with the box lying
     on that side the cylinder's round side would be ``poke`` under the table (an edge, no
     foot). That stance is not usable; the upright one holds, so the pair is not refused
