@@ -7,7 +7,8 @@ of each (``assets/random_tasks.py``), plans each warm in this process (one untim
 of the pair first, so the stored parts and the robot are loaded), and checks every
 found plan with ../shared/tools/check-plan --require-timed. Prints a table per pair:
 found / infeasible / invalid, the median and p95 planning time, the slowest infeasible
-answer, and the distinct causes of the infeasible ones. Nothing is asserted.
+answer; the median and p95 of the found plans alone; and the distinct causes of the
+infeasible ones. Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-check", action="store_true", help="skip check-plan")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="graspdb-random-"))
-    rows, all_times, causes = [], [], {}
+    rows, all_times, found_times, causes = [], [], [], {}
     with Database(tmp / "db.sqlite", create=True) as db:
         for name in PAIRS:
             build_for_task(db, load_task(TASKS / f"{name}.toml"))
@@ -65,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                 times.append(dt)
                 if plan["status"] == "found":
                     found += 1
+                    found_times.append(dt)
                     if not args.no_check and not _check(plan, tmp):
                         invalid += 1
                 else:
@@ -89,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(r[3] for r in rows):7d} {statistics.median(all_times):8.2f} "
         f"{_p95(all_times):6.2f}   ({n} tasks, seed {args.seed}, warm, in-process)"
     )
+    if found_times:  # issue 25's target (p95 <= 1.0 s warm) is over the found plans
+        print(
+            f"  found plans: median {statistics.median(found_times):.2f} s, p95 "
+            f"{_p95(found_times):.2f} s (target <= 1.0 s)"
+        )
     for k, v in sorted(causes.items(), key=lambda kv: -kv[1]):
         print(f"  infeasible: {v} x {k}")
     return 0
