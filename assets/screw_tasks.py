@@ -94,6 +94,7 @@ at = [0.5, 0.0]
 
 LEG_SPOT = 0.05  # [m] the legs' axes from the top's centre, along x and y
 LEG_BODY = (0.013, 0.06)  # [m] a leg's round body: radius and height above its stud
+LEG_CORNERS = ((-1, -1), (1, -1), (1, 1), (-1, 1))  # the legs' corners, in LEG_SPOT
 
 
 def table_top(th: Thread, height: float, size: float = 0.14, overlap: float = 1e-3):
@@ -129,32 +130,41 @@ def table_task(folder: Path, turns: float = 2.0, hand: str = "right", robot: str
                  parts / f"leg_{tag}.stl")  # fmt: skip
     top = _write(table_top(th, h), parts / f"table_top_{tag}.stl")
     leg, top = (os.path.relpath(p, folder) for p in (leg, top))
-    spots = [(0.36, 0.25), (0.5, 0.28), (0.64, 0.25), (0.36, -0.25)]
-    legs = ""
-    for k, ((x, y), (ax, ay)) in enumerate(
-        zip(spots, [(-1, -1), (1, -1), (1, 1), (-1, 1)], strict=True)
-    ):
-        legs += f"""
-[parts.leg{k + 1}]
-mesh      = "{leg}"
-initial   = {{ xyz = [{x}, {y}, 0.0], rpy = [0.0, 0.0, 0.0] }}
-assembled = {{ xyz = [{ax * LEG_SPOT}, {ay * LEG_SPOT}, {GAP}], rpy = [0.0, 0.0, 0.0] }}
-screw     = {_screw(th.pitch, turns, hand, depth)}
-"""
+    spots = [(0.36, 0.25), (0.5, 0.28), (0.64, 0.25), (0.36, -0.25)]  # the legs' starts
+    assembled = [(f"{ax * LEG_SPOT}", f"{ay * LEG_SPOT}") for ax, ay in LEG_CORNERS]
     path = folder / (name or f"table_{tag}_{robot}.toml")
-    path.write_text(
+    screw = _screw(th.pitch, turns, hand, depth)
+    path.write_text(_threaded_into(robot, ("top", top), ("leg", leg), spots, assembled, screw))
+    return path
+
+
+def _threaded_into(robot: str, base: tuple[str, str], copy: tuple[str, str], starts,
+                   assembled, screw: str) -> str:  # fmt: skip
+    """A task's text: ``base`` (name, mesh) lying where it is assembled and identical
+    threaded copies (name prefix, mesh), numbered from 1, starting at ``starts`` [(x, y)]
+    and screwed in at ``assembled`` [(x, y) as text] (GAP above the base) with the key
+    ``screw``."""
+    copies = ""
+    for k, ((x, y), (ax, ay)) in enumerate(zip(starts, assembled, strict=False)):
+        copies += f"""
+[parts.{copy[0]}{k + 1}]
+mesh      = "{copy[1]}"
+initial   = {{ xyz = [{x}, {y}, 0.0], rpy = [0.0, 0.0, 0.0] }}
+assembled = {{ xyz = [{ax}, {ay}, {GAP}], rpy = [0.0, 0.0, 0.0] }}
+screw     = {screw}
+"""
+    return (
         _header(robot)
         + f"""
-[parts.top]
-mesh      = "{top}"
+[parts.{base[0]}]
+mesh      = "{base[1]}"
 initial   = {{ xyz = [0.5, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
 assembled = {{ xyz = [0.0, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
-{legs}
+{copies}
 [assembly]
 at = [0.5, 0.0]
 """
     )
-    return path
 
 
 STUD_SPACING = 0.07  # [m] between a plate's bores: a turning hand clears the next stud
@@ -198,27 +208,11 @@ def stud_plate_task(folder: Path, studs: int = 2, turns: float = 1.5, hand: str 
     stud = _write(bolt(th, shank=h, head_radius=STUD_BODY[0], head_height=STUD_BODY[1]),
                   folder / f"stud_{tag}.stl")  # fmt: skip
     plate = _write(stud_plate(th, studs, h), folder / f"stud_plate_{studs}_{tag}.stl")
-    parts = ""
-    for k, ((x, y), ax) in enumerate(zip(STUD_SPOTS, _stud_xs(studs), strict=False)):
-        parts += f"""
-[parts.stud{k + 1}]
-mesh      = "{stud}"
-initial   = {{ xyz = [{x}, {y}, 0.0], rpy = [0.0, 0.0, 0.0] }}
-assembled = {{ xyz = [{ax:g}, 0.0, {GAP}], rpy = [0.0, 0.0, 0.0] }}
-screw     = {_screw(th.pitch, turns, hand, depth)}
-"""
+    assembled = [(f"{ax:g}", "0.0") for ax in _stud_xs(studs)]
     path = folder / f"stud_plate_{studs}_{tag}_{robot}.toml"
+    screw = _screw(th.pitch, turns, hand, depth)
     path.write_text(
-        _header(robot)
-        + f"""
-[parts.plate]
-mesh      = "{plate}"
-initial   = {{ xyz = [0.5, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
-assembled = {{ xyz = [0.0, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }}
-{parts}
-[assembly]
-at = [0.5, 0.0]
-"""
+        _threaded_into(robot, ("plate", plate), ("stud", stud), STUD_SPOTS, assembled, screw)
     )
     return path
 
