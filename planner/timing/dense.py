@@ -39,7 +39,7 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import PlanningError
-from planner.timing.profile import Limits, Spline, lower_bound
+from planner.timing.profile import Limits, Spline, lower_bound, moving_waypoints
 from planner.timing.trajectory import (
     Timed,
     _sample,
@@ -47,10 +47,9 @@ from planner.timing.trajectory import (
     _straight,
     _turns,
     check_dt,
+    finite_path,
     limit_violation,
 )
-
-_EPS = 1e-12
 
 
 def chords(X: np.ndarray, step: float = tol.CHECK_STEP) -> tuple[np.ndarray, np.ndarray]:
@@ -163,11 +162,7 @@ def time_dense(
     Raises PlanningError for a bad dt or path, or where even a stop at every waypoint of
     some piece is not accepted (the path itself is not)."""
     check_dt(dt)
-    P = np.asarray(path, dtype=np.float64)
-    if P.ndim != 2 or len(P) < 1 or not np.isfinite(P).all():
-        raise PlanningError(f"a path must be a finite (n, d) array, got shape {P.shape}")
-    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
-    P = P[keep]
+    P = moving_waypoints(finite_path(path))
     acc = _Acc([])
     if len(P) == 1:
         return Timed(np.stack([P[0], P[0]]), dt, 0, (), 0)
@@ -188,9 +183,7 @@ def stop_bound(path: np.ndarray, limits: Limits) -> float:
     """The time-optimal bound [s] along the path (n, d) (profile.lower_bound) resting at
     its sharp corners (turn > SMOOTH_MAX_TURN), where ``time_dense`` stops and any
     trajectory that follows the path must (lower_bound passes them at speed)."""
-    P = np.asarray(path, dtype=np.float64)
-    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
-    P = P[keep]
+    P = moving_waypoints(path)
     if len(P) < 3:
         return lower_bound(P, limits)
     cut = [0, *(np.flatnonzero(_turns(P) > tol.SMOOTH_MAX_TURN) + 1).tolist(), len(P) - 1]

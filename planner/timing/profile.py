@@ -203,13 +203,18 @@ class Spline:
         return np.maximum(np.abs(np.vstack([c2, inner, end])).max(axis=0), 0.0)
 
 
+def moving_waypoints(path: np.ndarray) -> np.ndarray:
+    """The path (n, d) [rad] as float64 without the waypoints that do not move from the
+    one before (by more than _EPS in any joint): (m, d), m >= 1 for n >= 1."""
+    P = np.asarray(path, dtype=np.float64)
+    return P[np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])]
+
+
 def lower_bound(path: np.ndarray, limits: Limits) -> float:
     """Time-optimal duration [s] along the polyline (n, d) with velocity and acceleration
     limits only (no jerk limit) and each corner passed at whatever speed the two
     segments allow: a lower bound for any rest-to-rest trajectory that follows it."""
-    P = np.asarray(path, dtype=np.float64)
-    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
-    P = P[keep]
+    P = moving_waypoints(path)
     if len(P) < 2:
         return 0.0
     D = np.diff(P, axis=0)

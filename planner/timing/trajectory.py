@@ -37,7 +37,7 @@ import numpy as np
 
 from graspdb import tolerances as tol
 from graspdb.errors import PlanningError
-from planner.timing.profile import Limits, Profile, Spline, rate_along, reach
+from planner.timing.profile import Limits, Profile, Spline, moving_waypoints, rate_along, reach
 
 _EPS = 1e-12
 GRID_STEP = 2e-3  # [s] where a spline run's joint rates are evaluated
@@ -354,6 +354,15 @@ def _time_run(P, lim, dt, valid, stop_all, radius, out: _Out) -> None:
         _time_run(P[a : b + 1], lim, dt, valid, False, sub, out)
 
 
+def finite_path(path: np.ndarray) -> np.ndarray:
+    """The path as a float64 (n, d) array [rad]; PlanningError unless it is one, finite,
+    with at least one waypoint."""
+    P = np.asarray(path, dtype=np.float64)
+    if P.ndim != 2 or len(P) < 1 or not np.isfinite(P).all():
+        raise PlanningError(f"a path must be a finite (n, d) array, got shape {P.shape}")
+    return P
+
+
 def time_path(
     path: np.ndarray,
     limits: Limits,
@@ -369,11 +378,8 @@ def time_path(
     Raises PlanningError for a dt outside (0, TRAJECTORY_MAX_DT] or a bad path.
     """
     check_dt(dt)
-    P = np.asarray(path, dtype=np.float64)
-    if P.ndim != 2 or len(P) < 1 or not np.isfinite(P).all():
-        raise PlanningError(f"a path must be a finite (n, d) array, got shape {P.shape}")
-    keep = np.concatenate([[True], np.abs(np.diff(P, axis=0)).max(axis=1) > _EPS])
-    Q = P[keep]
+    P = finite_path(path)
+    Q = moving_waypoints(P)
     if len(Q) == 1:  # nothing moves: two samples at the start
         return Timed(np.stack([P[0], P[-1]]), dt, 0, (), 0)
     lim = limits.fraction(tol.TIMING_LIMIT_FRACTION)
