@@ -49,6 +49,7 @@ NEVER = (
     "matplotlib",
     "httpx",
     "importlib.metadata",
+    "numpy.ma",  # np.unique loads it; the online path's uniques are sort-based
     "graspdb.store.models",  # the ORM's mapped classes
     # the other commands' modules and what they load (cli.main imports a command's
     # module only when the command is asked for)

@@ -21,7 +21,7 @@ def hull2d(pts: np.ndarray) -> np.ndarray:
 
     Deterministic (points sorted by x then y); collinear points are dropped.
     """
-    p = np.unique(np.asarray(pts, dtype=np.float64).reshape(-1, 2), axis=0)
+    p = _unique_rows(np.asarray(pts, dtype=np.float64).reshape(-1, 2))
     if len(p) < 3:
         return p
 
@@ -37,6 +37,15 @@ def hull2d(pts: np.ndarray) -> np.ndarray:
         return h[:-1]
 
     return np.array(half(p) + half(p[::-1]))
+
+
+def _unique_rows(p: np.ndarray) -> np.ndarray:
+    """The distinct rows of ``p (n, 2)``, sorted by x then y: ``np.unique(p, axis=0)``
+    by a lexsort (np.unique loads numpy.ma, 10 ms of a ``graspdb plan`` process)."""
+    s = p[np.lexsort((p[:, 1], p[:, 0]))]
+    keep = np.ones(len(s), dtype=bool)
+    keep[1:] = (s[1:] != s[:-1]).any(axis=1)
+    return s[keep]
 
 
 def clip_polygon(poly: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -180,7 +180,7 @@ def _blend(P: np.ndarray, lim: Limits, radius: np.ndarray) -> _Run:
         X = np.empty((len(t), P.shape[1]))
         where = np.full(len(t), -1)
         k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(pieces) - 1)
-        for pi in np.unique(k):
+        for pi in sorted(set(k.tolist())):  # not np.unique: it loads numpy.ma
             sel = k == pi
             t_start, tau, kind, data = pieces[pi]
             h = np.clip(t[sel] - t_start, 0.0, tau)

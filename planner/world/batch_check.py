@@ -313,7 +313,7 @@ class BatchChecker:
         self.stats["configs"] += B
         free = np.zeros(B, dtype=bool)
         if B >= BATCH_MIN:
-            for mv in np.unique(m):
+            for mv in sorted(set(m.tolist())):  # not np.unique: it loads numpy.ma
                 rows = m == mv
                 free[rows] = self.clear(Q[rows], finger, float(mv))
         self.stats["cleared"] += int(free.sum())
