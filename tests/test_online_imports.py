@@ -51,6 +51,7 @@ NEVER = (
     "importlib.metadata",
     "numpy.ma",  # np.unique loads it; the online path's uniques are sort-based
     "graspdb.store.models",  # the ORM's mapped classes
+    "graspdb.store.rows",  # what the builder writes
     # the other commands' modules and what they load (cli.main imports a command's
     # module only when the command is asked for)
     "cli.build",
@@ -104,8 +105,12 @@ def test_store_names_resolve_lazily():
         "import graspdb.store.db as d, graspdb.store.records as r\n"
         "assert Database is d.Database and CandidateRow is r.CandidateRow\n"
         "assert 'sqlalchemy' not in sys.modules, 'sqlalchemy'\n"
+        "assert 'graspdb.store.rows' not in sys.modules, 'rows'\n"
         "from graspdb.store import write_part, __all__\n"
         "assert 'sqlalchemy' in sys.modules and 'write_part' in __all__\n"
+        "from graspdb.store import PartRows\n"
+        "import graspdb.store.rows as w\n"
+        "assert PartRows is w.PartRows\n"
         "import graspdb.store as s\n"
         "try:\n"
         "    s.no_such_name\n"

@@ -45,7 +45,8 @@ from graspdb.store import (
     write_disassembly,
 )
 from graspdb.store import models as m
-from graspdb.store.records import CandidateStatus, DisassemblyRows
+from graspdb.store.records import CandidateStatus
+from graspdb.store.rows import DisassemblyRows
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,8 @@ from graspdb.pairs.pairparams import (
     PlacementsLike,
     assembly_key,
 )
-from graspdb.store.records import AssemblyRows, CandidateRow, CandidateStatus
+from graspdb.store.records import CandidateRow, CandidateStatus
+from graspdb.store.rows import AssemblyRows
 from graspdb.transforms import Piece, check_rigid, inverse
 
 GRAVITY_PREFIX = "gravity: "  # rejections for a part that would not stay where assembled

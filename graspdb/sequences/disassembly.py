@@ -57,14 +57,8 @@ from graspdb.sequences.disassembly_search import search_stance
 from graspdb.sequences.removal import Removals, SeqPart
 from graspdb.sequences.screw_removal import ScrewRemovals
 from graspdb.sequences.standing import Standing, listing, members
-from graspdb.store.records import (
-    CandidateStatus,
-    DisassemblyRows,
-    EdgeRow,
-    NodeRow,
-    RemovalRow,
-    StanceRow,
-)
+from graspdb.store.records import CandidateStatus
+from graspdb.store.rows import DisassemblyRows, EdgeRow, NodeRow, RemovalRow, StanceRow
 from graspdb.transforms import inverse, transform_points
 
 # Bump when the algorithm changes what it stores: every assembly's key changes.

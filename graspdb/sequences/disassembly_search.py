@@ -34,7 +34,8 @@ import numpy as np
 from graspdb.sequences.assembled import DisassemblyParams
 from graspdb.sequences.removal import SeqPart
 from graspdb.sequences.standing import Standing, members
-from graspdb.store.records import CandidateStatus, EdgeRow, NodeRow, StanceRow
+from graspdb.store.records import CandidateStatus
+from graspdb.store.rows import EdgeRow, NodeRow, StanceRow
 
 OK = CandidateStatus.OK
 

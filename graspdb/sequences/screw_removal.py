@@ -39,7 +39,8 @@ from graspdb.grippers.hand import HandCollision, hand_min_z
 from graspdb.parts.screw import Screw
 from graspdb.sequences.removal import Removals, SeqPart
 from graspdb.sequences.standing import listing, members
-from graspdb.store.records import CandidateStatus, EdgeRow, RemovalRow
+from graspdb.store.records import CandidateStatus
+from graspdb.store.rows import EdgeRow, RemovalRow
 
 OK, REJECTED = CandidateStatus.OK, CandidateStatus.REJECTED
 

@@ -6,9 +6,10 @@ the online path does not need (it reads through ``graspdb.store.reads``).
 
 Modules: ``models`` (the SQLAlchemy tables), ``db`` (the handle, migrations, locking),
 ``arrays`` (arrays as bytes with dtype and shape), ``records`` (the plain records read
-back), ``parts``, ``grasp_sets``, ``assemblies`` and ``disassembly`` (each table's
-typed read/write API), ``reads`` (the online path's sqlite3 reads), ``report``
-(summaries of what is stored) and ``check`` (``graspdb db check``).
+back), ``rows`` (the plain records the builder writes), ``parts``, ``grasp_sets``,
+``assemblies`` and ``disassembly`` (each table's typed read/write API), ``reads`` (the
+online path's sqlite3 reads), ``report`` (summaries of what is stored) and ``check``
+(``graspdb db check``).
 """
 
 from __future__ import annotations
@@ -49,21 +50,21 @@ _WHERE = {
     "read_placements": "parts",
     "read_source": "parts",
     "write_part": "parts",
-    "AssemblyRows": "records",
+    "AssemblyRows": "rows",
     "CandidateRow": "records",
     "CandidateStatus": "records",
-    "DisassemblyRows": "records",
-    "EdgeRow": "records",
+    "DisassemblyRows": "rows",
+    "EdgeRow": "rows",
     "GraspArrays": "records",
     "GraspSetRecord": "records",
-    "GraspSetRows": "records",
-    "GripperRow": "records",
-    "NodeRow": "records",
+    "GraspSetRows": "rows",
+    "GripperRow": "rows",
+    "NodeRow": "rows",
     "PartRecord": "records",
-    "PartRows": "records",
+    "PartRows": "rows",
     "PlacementArrays": "records",
-    "RemovalRow": "records",
-    "StanceRow": "records",
+    "RemovalRow": "rows",
+    "StanceRow": "rows",
 }
 
 __all__ = sorted(_WHERE)

@@ -16,12 +16,8 @@ from graspdb.store import reads
 from graspdb.store.arrays import pack, pack_positions
 from graspdb.store.db import driver, insert_rows
 from graspdb.store.parts import get_part
-from graspdb.store.records import (
-    AssemblyRecord,
-    AssemblyRows,
-    CandidateRow,
-    CandidateStatus,
-)
+from graspdb.store.records import AssemblyRecord, CandidateRow, CandidateStatus
+from graspdb.store.rows import AssemblyRows
 
 F8, I4 = "<f8", "<i4"
 

@@ -19,14 +19,8 @@ from sqlalchemy.orm import Session
 from graspdb.errors import NotFoundError
 from graspdb.store import models as m
 from graspdb.store.arrays import pack, unpack
-from graspdb.store.records import (
-    CandidateStatus,
-    DisassemblyRows,
-    EdgeRow,
-    NodeRow,
-    RemovalRow,
-    StanceRow,
-)
+from graspdb.store.records import CandidateStatus
+from graspdb.store.rows import DisassemblyRows, EdgeRow, NodeRow, RemovalRow, StanceRow
 
 F8, I4 = "<f8", "<i4"
 

@@ -19,7 +19,8 @@ from graspdb.store import models as m
 from graspdb.store import reads
 from graspdb.store.arrays import pack_each, pack_positions
 from graspdb.store.db import driver, insert_rows
-from graspdb.store.records import GraspArrays, GraspSetRecord, GraspSetRows, GripperRow, PartRecord
+from graspdb.store.records import GraspArrays, GraspSetRecord, PartRecord
+from graspdb.store.rows import GraspSetRows, GripperRow
 
 F8 = "<f8"
 

@@ -246,7 +246,7 @@ class DisassemblyPart(Base):
 
 
 class DisassemblyStance(Base):
-    """How the whole assembly stands on the table (records.StanceRow)."""
+    """How the whole assembly stands on the table (rows.StanceRow)."""
 
     __tablename__ = "disassembly_stances"
     __table_args__ = (UniqueConstraint("disassembly_id", "idx"),)
@@ -266,7 +266,7 @@ class DisassemblyStance(Base):
 
 
 class DisassemblyNode(Base):
-    """A sub-assembly reached in a stance (records.NodeRow); mask: hex bit mask."""
+    """A sub-assembly reached in a stance (rows.NodeRow); mask: hex bit mask."""
 
     __tablename__ = "disassembly_nodes"
     __table_args__ = (UniqueConstraint("stance_id", "mask"),)
@@ -282,7 +282,7 @@ class DisassemblyNode(Base):
 
 
 class DisassemblyEdge(Base):
-    """A removal tried (records.EdgeRow): part ``part_idx`` out of the node, to ``child``."""
+    """A removal tried (rows.EdgeRow): part ``part_idx`` out of the node, to ``child``."""
 
     __tablename__ = "disassembly_edges"
     __table_args__ = (UniqueConstraint("node_id", "part_idx"),)
@@ -297,7 +297,7 @@ class DisassemblyEdge(Base):
 
 
 class DisassemblyRemoval(Base):
-    """One direction of an accepted removal (records.RemovalRow), best first."""
+    """One direction of an accepted removal (rows.RemovalRow), best first."""
 
     __tablename__ = "disassembly_removals"
     edge_id: Mapped[int] = mapped_column(

@@ -24,12 +24,8 @@ from graspdb.store import reads
 from graspdb.store.arrays import pack
 from graspdb.store.db import driver
 from graspdb.store.grasp_sets import write_grasp_set
-from graspdb.store.records import (
-    GraspArrays,
-    PartRecord,
-    PartRows,
-    PlacementArrays,
-)
+from graspdb.store.records import GraspArrays, PartRecord, PlacementArrays
+from graspdb.store.rows import PartRows
 
 F8, I4 = "<f8", "<i4"
 
