@@ -33,15 +33,17 @@ def json_text(data, pad: str = "") -> str:
         items = (f"{inner}{json.dumps(k)}: {json_text(v, inner)}" for k, v in data.items())
         return "{\n" + ",\n".join(items) + "\n" + pad + "}"
     if isinstance(data, list) and data and isinstance(data[0], dict | list):
-        if all(type(r) is list and all(type(x) in _NUMBER for x in r) for r in data):
-            # rows of numbers: one C call; "], [" is only ever between two rows
-            body = json.dumps(data)[1:-1].replace("], [", "],\n" + inner + "[")
-            return "[\n" + inner + body + "\n" + pad + "]"
+        if all(type(r) is list for r in data):
+            # rows of scalars: one C call. Written as one line per row only if the rows
+            # hold no lists (one "[" a row), no dicts and no strings: then "], [" is only
+            # ever between two rows (checked on the text: a scan of its items in Python
+            # cost as much as writing it)
+            text = json.dumps(data)
+            if text.count("[") == len(data) + 1 and '"' not in text and "{" not in text:
+                body = text[1:-1].replace("], [", "],\n" + inner + "[")
+                return "[\n" + inner + body + "\n" + pad + "]"
         return "[\n" + ",\n".join(inner + json_text(v, inner) for v in data) + "\n" + pad + "]"
     return json.dumps(data)
-
-
-_NUMBER = (int, float)
 
 
 def table(headers: list[str], rows: list[list]) -> str:

@@ -154,6 +154,11 @@ def test_plan_json_text_is_the_same_document():
         [1, {"a": [1, 2]}],
         [[1, "], ["], [2]],  # a string that looks like a row break: not a row of numbers
         [[True, 1.0], [False, -0.0]],
+        [[None, 1], [], [2.5]],
+        [[[1]], 2],  # a row of a list and a scalar: one "[" a row on average, not rows
+        [[1, 2], [[3]]],
+        [[1, {"a": 1}], [2]],
+        [[1, "a"], [2]],
         {"m": [[1e-300, -2.0, 3], [4, 5, 6]], "s": 'q\n"', "t": [[[1, 2]], [[3]]]},
     ]
     for doc in cases:
