@@ -52,6 +52,10 @@ NEVER = (
     "numpy.ma",  # np.unique loads it; the online path's uniques are sort-based
     "graspdb.store.models",  # the ORM's mapped classes
     "graspdb.store.rows",  # what the builder writes
+    # the linkage kind of gripper (the Gen3's 2F-85): not for the Panda's Franka Hand
+    "graspdb.grippers.linkage",
+    "graspdb.grippers.linkage_sweep",
+    "graspdb.grippers.linkage_urdf",
     # the other commands' modules and what they load (cli.main imports a command's
     # module only when the command is asked for)
     "cli.build",
@@ -165,3 +169,29 @@ def test_plan_json_text_is_the_same_document():
         assert json.loads(json_text(doc)) == doc, doc
     text = json_text({"path": [[0.1, 0.2], [0.3, 0.4]]})
     assert text.splitlines() == ["{", ' "path": [', "  [0.1, 0.2],", "  [0.3, 0.4]", " ]", "}"]
+
+
+def test_a_gripper_kind_is_imported_when_a_record_of_it_is_read():
+    """The linkage kind's modules are not imported until a linkage record is read; then
+    ``Gripper.from_dict`` imports them and gives the same gripper."""
+    from graspdb.grippers.gripper import load_gripper
+
+    record = load_gripper("robotiq_2f85").to_dict()
+    code = (
+        "import json, sys\n"
+        "from graspdb.grippers.gripper_record import Gripper\n"
+        "from planner.query import problem\n"  # the online path's modules
+        "assert 'graspdb.grippers.linkage' not in sys.modules\n"
+        "g = Gripper.from_dict(json.load(sys.stdin))\n"
+        "assert 'graspdb.grippers.linkage' in sys.modules\n"
+        "print(type(g).__name__, g.digest())\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        input=json.dumps(record),
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["LinkageGripper", load_gripper("robotiq_2f85").digest()]

@@ -13,14 +13,16 @@ from __future__ import annotations
 import functools
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from graspdb.errors import BuildError, NotFoundError, choices
 from graspdb.grippers.gripper_record import LEFT, PALM, RIGHT, Gripper, box_corners
-from graspdb.grippers.linkage import LinkageGripper
-from graspdb.grippers.linkage_urdf import linkage_from_urdf
 from graspdb.grippers.parallel import ParallelGripper, parallel_from_urdf
 from graspdb.grippers.urdf import package_share, robot_share_dir
 from graspdb.transforms import rpy_matrix
+
+if TYPE_CHECKING:  # imported on first use (__getattr__ below)
+    from graspdb.grippers.linkage import LinkageGripper
 
 __all__ = [
     "LEFT",
@@ -78,6 +80,9 @@ def load_gripper(name: str) -> Gripper:
     common = dict(name=spec["name"], hand_link=spec["hand_link"], share_dir=share)
     if kind == "parallel":
         return parallel_from_urdf(share / spec["urdf"], finger_joint=spec["finger_joint"], **common)
+    # the linkage kind's modules (the 2F-85): not loaded where only the Franka Hand is used
+    from graspdb.grippers.linkage_urdf import linkage_from_urdf
+
     return linkage_from_urdf(
         share / spec["urdf"],
         finger_joint=spec["finger_joint"],
@@ -85,6 +90,14 @@ def load_gripper(name: str) -> Gripper:
         pads=spec["pads"],
         **common,
     )
+
+
+def __getattr__(name: str):
+    if name == "LinkageGripper":  # the linkage kind, imported on first use (see load_gripper)
+        from graspdb.grippers.linkage import LinkageGripper
+
+        return LinkageGripper
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def panda_hand(urdf_path: str | os.PathLike | None = None) -> ParallelGripper:

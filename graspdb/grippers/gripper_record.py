@@ -22,6 +22,7 @@ plan's ``finger`` says, ``finger_of`` back.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
@@ -33,6 +34,9 @@ from graspdb.errors import BuildError, choices
 # Piece kinds of ParallelGripper.piece_sides(): the palm does not move with the jaw.
 PALM, LEFT, RIGHT = 0, 1, -1
 _KINDS: dict[str, type[Gripper]] = {}  # kind -> its record class, in definition order
+# kind -> the module that defines it, imported when a record of that kind is first read:
+# a query with the Franka Hand does not load the linkage kind's modules (issue 25)
+_KIND_MODULES = {"parallel": "graspdb.grippers.parallel", "linkage": "graspdb.grippers.linkage"}
 
 
 def box_corners(size) -> np.ndarray:
@@ -82,10 +86,11 @@ class Gripper(ABC):
         if not isinstance(d, dict):
             raise BuildError("a gripper record must be a JSON object")
         kind = d.get("kind", "parallel")
+        if kind not in _KINDS and kind in _KIND_MODULES:
+            importlib.import_module(_KIND_MODULES[kind])  # registers it (__init_subclass__)
         if kind not in _KINDS:
-            raise BuildError(
-                f"unknown gripper kind {kind!r}; known kinds: {choices(sorted(_KINDS))}"
-            )
+            known = sorted(set(_KINDS) | set(_KIND_MODULES))
+            raise BuildError(f"unknown gripper kind {kind!r}; known kinds: {choices(known)}")
         return _KINDS[kind].from_dict(d)
 
     def digest(self) -> str:

@@ -17,7 +17,6 @@ import numpy as np
 
 from graspdb.geometry.convex import box_corners, coal_convex, obstacle_geoms
 from graspdb.grippers.gripper import PALM, Gripper
-from graspdb.grippers.linkage_sweep import LinkageCollision
 from graspdb.tolerances import JAW_CLEARANCE
 from graspdb.transforms import Piece
 
@@ -45,6 +44,9 @@ class HandCollision:
         # One constructor for every kind: a linkage gripper's fingers do not translate,
         # its checker (same interface) sweeps them along their arcs.
         if gripper.kind == "linkage":
+            # the linkage kind's checker: not loaded where only the Franka Hand is used
+            from graspdb.grippers.linkage_sweep import LinkageCollision
+
             return LinkageCollision(gripper, *args, **kwargs)
         return super().__new__(cls)
 
