@@ -157,3 +157,38 @@ def test_a_read_block_sees_one_snapshot(demo_db):
         assert c.execute("SELECT count(*) FROM grippers").fetchone()[0] == before
     with demo_db.read() as c:
         assert c.execute("SELECT count(*) FROM grippers").fetchone()[0] == before + 1
+
+
+def test_a_read_inside_a_read_is_the_outer_one(demo_db):
+    """A nested Database.read (same thread) is the outer block's connection and snapshot;
+    another thread's read is its own; after the outer block the next read is a new
+    connection that sees what was committed meanwhile."""
+    import sqlite3
+    import threading
+
+    path = demo_db.url.removeprefix("sqlite:///")
+    with demo_db.read() as outer:
+        before = outer.execute("SELECT count(*) FROM grippers").fetchone()[0]
+        other = sqlite3.connect(path)
+        other.execute("INSERT INTO grippers (name, digest, spec_json) VALUES ('x', 'y', '{}')")
+        other.commit()
+        other.close()
+        with demo_db.read() as inner:
+            assert inner is outer
+            assert inner.execute("SELECT count(*) FROM grippers").fetchone()[0] == before
+        seen = []
+
+        def elsewhere():
+            with demo_db.read() as c:
+                seen.append((c is outer, c.execute("SELECT count(*) FROM grippers").fetchone()[0]))
+
+        t = threading.Thread(target=elsewhere)
+        t.start()
+        t.join()
+        assert seen == [(False, before + 1)]
+        assert outer.execute("SELECT count(*) FROM grippers").fetchone()[0] == before
+    with demo_db.read() as again:
+        assert again is not outer
+        assert again.execute("SELECT count(*) FROM grippers").fetchone()[0] == before + 1
+    with pytest.raises(sqlite3.ProgrammingError):  # the outer block closed its connection
+        outer.execute("SELECT 1")

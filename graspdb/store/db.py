@@ -16,6 +16,7 @@ import functools
 import os
 import re
 import sqlite3
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -394,6 +395,7 @@ class Database:
         self._path = path
         self._engine: Engine | None = None
         self._sessions = None
+        self._reading = threading.local()  # this thread's open read() connection, if any
         if path is None or create:  # in memory, another URL, or one that may be created
             if check:
                 check_schema(self.engine, create=create)
@@ -420,19 +422,32 @@ class Database:
     @contextmanager
     def read(self) -> Iterator[sqlite3.Connection]:
         """A DB-API (sqlite3) connection for ``graspdb.store.reads``, in one read
-        transaction (one snapshot of the database for the block)."""
+        transaction (one snapshot of the database for the block).
+
+        A ``read`` inside another one (same thread) is the outer one's connection and
+        snapshot: a query's reads in one outer block open one connection, not one each
+        (0.6 ms a connection: pragmas, the schema parsed, a cold page cache). Nothing
+        stays open after the outermost block."""
+        outer = getattr(self._reading, "conn", None)
+        if outer is not None:
+            yield outer
+            return
         if self._path is None:  # in memory or another URL: the engine's own connection
             raw = self.engine.raw_connection()
             try:
+                self._reading.conn = raw.driver_connection
                 yield raw.driver_connection
             finally:
+                self._reading.conn = None
                 raw.close()
             return
         conn = _connect(self._path)
         try:
             conn.execute("BEGIN")
+            self._reading.conn = conn
             yield conn
         finally:
+            self._reading.conn = None
             conn.close()  # ends the read transaction
 
     @contextmanager

@@ -258,7 +258,13 @@ def load_parts(db: Database, task: Task) -> tuple[RobotSpec, dict[str, PartData]
 
 
 def load_problem(db: Database, task: Task) -> Problem:
-    """Resolve a task: robot, stored parts (initial poses checked) and candidates."""
+    """Resolve a task: robot, stored parts (initial poses checked) and candidates, all
+    read in one read transaction (one connection, one snapshot: ``Database.read``)."""
+    with db.read():
+        return _load_problem(db, task)
+
+
+def _load_problem(db: Database, task: Task) -> Problem:
     spec, parts, gripper = load_parts(db, task)
     digest = next(iter(parts.values())).grasp_set.gripper_digest  # one for all (load_parts)
     a, b = (parts[tp.name].record.name for tp in task.parts)
