@@ -12,7 +12,11 @@ machine inflates less); the target is at most 2x the floor.
 Bytecode: with PYTHONDONTWRITEBYTECODE set (as in this project's sessions), every run
 would compile the project's sources again, which an installed graspdb never does; the
 runs here write bytecode into a temporary PYTHONPYCACHEPREFIX instead, warmed once.
-Then ``-X importtime`` of one run: the imports beyond the floor's, by cumulative time.
+Then where our time goes, beyond the floor: ``-X importtime`` of one run (the imports
+beyond the floor's, own time by package), and one run of the same steps as
+``graspdb plan`` with each step's CPU time (median of 3 runs, each a new process): the
+imports, reading the task and the database, setting up the robot and world, the search,
+the plan document (timing the trajectories) and its JSON.
 """
 
 from __future__ import annotations
@@ -42,6 +46,56 @@ def _run(cmd: list[str], env: dict) -> tuple[float, float]:
     if done.returncode != 0:
         raise SystemExit(f"bench_floor: {' '.join(cmd[1:4])} failed: {done.stderr.strip()}")
     return secs, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+# The steps of ``graspdb plan`` (cli/plan.py, planner.assembly.entry.plan), one CPU
+# time each: what a ``graspdb plan`` process spends beyond the floor's imports.
+STEPS = """
+import sys, time
+T = [time.process_time()]
+import numpy, sqlite3, pinocchio, coal
+T.append(time.process_time())
+from cli.main import cli
+from cli.output import json_text
+from graspdb.parts.task import load_task
+from graspdb.store import Database
+from planner import Options
+from planner.assembly.entry import stack_for
+from planner.query.setup import setup
+T.append(time.process_time())
+task = load_task(sys.argv[1])
+with Database(sys.argv[2]) as db:
+    stack = stack_for(task)
+    problem = stack.load(db, task)
+    T.append(time.process_time())
+    ctx = setup(problem, Options())
+    T.append(time.process_time())
+    found = stack.search(ctx, problem)
+    T.append(time.process_time())
+    doc = stack.document(ctx, problem, found)
+    T.append(time.process_time())
+json_text(doc)
+T.append(time.process_time())
+print(" ".join(f"{b - a:.6f}" for a, b in zip(T, T[1:])))
+"""
+STEP_NAMES = ("floor's imports", "our imports", "reads", "setup", "search", "document", "JSON")
+
+
+def _steps(task: Path, db: Path, env: dict, runs: int = 3) -> list[float]:
+    """Median CPU seconds of each of STEP_NAMES over ``runs`` new processes."""
+    rows = []
+    for _ in range(runs):
+        done = subprocess.run(
+            [sys.executable, "-c", STEPS, str(task), str(db)],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        if done.returncode != 0:
+            raise SystemExit(f"bench_floor: the steps failed: {done.stderr.strip()[-300:]}")
+        rows.append([float(x) for x in done.stdout.split()])
+    return [statistics.median(col) for col in zip(*rows, strict=True)]
 
 
 def _imports(cmd: list[str], env: dict) -> dict[str, int]:
@@ -93,6 +147,11 @@ def main(argv: list[str] | None = None) -> None:
             "(-X importtime, own time by package: "
             + ", ".join(f"{k} {v / 1000:.0f}" for k, v in top)
             + ")"
+        )
+        steps = _steps(ROOT / "assets" / "tasks" / "paper.toml", db, env)
+        print(
+            "our CPU by step (ms, median of 3 processes): "
+            + ", ".join(f"{n} {1e3 * v:.0f}" for n, v in zip(STEP_NAMES, steps, strict=True))
         )
 
 
