@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -10,6 +12,25 @@ import click
 from cli.options import db_option, seed_option
 from cli.output import json_text
 from graspdb import tolerances as tol
+
+
+@contextmanager
+def _collector_spared():
+    """The planner's imports make tens of thousands of objects that live as long as the
+    process (modules, classes, functions); the cyclic collector would scan them again at
+    each of its full passes while the query runs (about 15 ms of a 0.5 s process). So it
+    is off while they are made, and they are then left out of its passes (``gc.freeze``)
+    until the command ends (``gc.unfreeze``: a caller that goes on, a test's CliRunner,
+    gets them back under collection). Results do not depend on it: nothing here has a
+    finaliser that the planner relies on."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
 
 
 @click.command("plan")
@@ -66,34 +87,37 @@ def plan_cmd(
 
     A graspdb-task/1 task (two parts) gives a graspdb-plan/1 plan; a graspdb-task/2
     task (two or more) a graspdb-plan/2 plan with its assembly sequence."""
-    # Imported here so that other commands do not load pinocchio, coal and OMPL.
-    from graspdb.parts.task import load_task
-    from graspdb.store import Database
-    from planner import Options, plan
+    with _collector_spared():
+        # Imported here so that other commands do not load pinocchio, coal and OMPL.
+        from graspdb.parts.task import load_task
+        from graspdb.store import Database
+        from planner import Options, plan
+    try:
+        task = load_task(task_path)
+        opts = Options(seed=seed, time_limit=time_limit, best=best, rotations=rotations, dt=dt)
+        if build_first:
+            from planner.robot.build import build_for_task
 
-    task = load_task(task_path)
-    opts = Options(seed=seed, time_limit=time_limit, best=best, rotations=rotations, dt=dt)
-    if build_first:
-        from planner.robot.build import build_for_task
+            with Database(db, create=True) as database:
+                build_for_task(database, task)
+        with Database(db) as database:
+            if simulate:  # MuJoCo is loaded only when asked for
+                from planner.sim.verify import simulation_verifier
 
-        with Database(db, create=True) as database:
-            build_for_task(database, task)
-    with Database(db) as database:
-        if simulate:  # MuJoCo is loaded only when asked for
-            from planner.sim.verify import simulation_verifier
-
-            opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
-        result = plan(database, task, opts)
-    text = json_text(result.document)
-    if out:
-        Path(out).write_text(text + "\n")
-    if as_json:
-        click.echo(text)
-    else:
-        click.echo(result.summary)
+                opts = dataclasses.replace(opts, verify=simulation_verifier(database, seed=seed))
+            result = plan(database, task, opts)
+        text = json_text(result.document)
         if out:
-            click.echo(f"plan written to {out}")
-    raise SystemExit(int(result.exit))
+            Path(out).write_text(text + "\n")
+        if as_json:
+            click.echo(text)
+        else:
+            click.echo(result.summary)
+            if out:
+                click.echo(f"plan written to {out}")
+        raise SystemExit(int(result.exit))
+    finally:
+        gc.unfreeze()  # the imports' objects under collection again
 
 
 COMMANDS = [plan_cmd]
