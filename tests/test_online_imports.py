@@ -1,8 +1,9 @@
 """``graspdb plan`` as a process loads only what the online path uses (issue 25): its
 installed packages are the floor's (numpy, pinocchio, coal), OMPL, ruckig and click;
 no SQLAlchemy (the store's reads go through sqlite3), FastAPI, Dask, trimesh or
-importlib.metadata. The import set is asserted, not the time (bench/bench_floor.py
-measures that)."""
+importlib.metadata; nor numpy.ma (np.unique loads it), the store's write-side records
+(graspdb.store.rows) or the linkage kind of gripper (the Panda's hand is the parallel
+kind). The import set is asserted, not the time (bench/bench_floor.py measures that)."""
 
 from __future__ import annotations
 
