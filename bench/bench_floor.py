@@ -57,11 +57,13 @@ import numpy, sqlite3, pinocchio, coal
 T.append(time.process_time())
 from cli.main import cli
 from cli.output import json_text
-from graspdb.parts.task import load_task
-from graspdb.store import Database
-from planner import Options
-from planner.assembly.entry import stack_for
-from planner.query.setup import setup
+from cli.plan import _collector_spared  # as the command imports the planner
+with _collector_spared():
+    from graspdb.parts.task import load_task
+    from graspdb.store import Database
+    from planner import Options
+    from planner.assembly.entry import stack_for
+    from planner.query.setup import setup
 T.append(time.process_time())
 task = load_task(sys.argv[1])
 with Database(sys.argv[2]) as db:
