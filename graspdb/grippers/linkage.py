@@ -28,6 +28,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.grippers.gripper_record import Gripper, read_only
+from graspdb.grippers.lowest import Lowest
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
@@ -441,14 +442,16 @@ class LinkageGripper(Gripper):
                 del self._cache[old]
             q = np.atleast_1d(self.joint_value(f))
             self._cache[key] = [k.poses(q) for k in self.links]
-        P = np.vstack(self.palm)
-        z = _lowest(poses[:, 2, :], P)
-        for k, T in zip(self.links, self._cache[key], strict=True):
+        low = self._lowest()
+        z = low[0](poses[:, 2, :])
+        for lw, T in zip(low[1:], self._cache[key], strict=True):
             row = np.einsum("ni,nij->nj", poses[:, 2, :], T)  # the link's z row
-            z = np.minimum(z, _lowest(row, k.vertices))
+            z = np.minimum(z, lw(row))
         return z
 
-
-def _lowest(rows: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """(n,) min over the vertices V (k, 3) of ``rows[:, :3] . v + rows[:, 3]`` (rows (n, 4))."""
-    return (V @ rows[:, :3].T).min(axis=0) + rows[:, 3]
+    def _lowest(self) -> list[Lowest]:
+        """The palm's vertices (all its pieces) and each link's, each as a :class:`Lowest`."""
+        if "lowest" not in self._cache:
+            sets = [np.vstack(self.palm)] + [k.vertices for k in self.links]
+            self._cache["lowest"] = [Lowest(v) for v in sets]
+        return self._cache["lowest"]

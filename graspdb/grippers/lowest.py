@@ -1,0 +1,130 @@
+"""The lowest of a point set along many directions, exactly, from a cube map of candidates.
+
+A hand's lowest point above a plane is the minimum of ``d . v + t`` over its pieces'
+vertices v, for one direction d (the plane's normal in the piece's frame) per pose:
+the 2F-85's nine pieces have about 1,300 vertices, evaluated for every grasp candidate
+under every placement. :class:`Lowest` evaluates only the vertices that can be the
+minimum for d: the directions are binned on a cube map (``6 * CELLS**2`` cells), and a
+cell lists each vertex v that is the lowest for some direction in the cell, by a bound.
+
+The bound. Let c be a cell's centre direction (unit), delta the largest chord from c to
+the cell's corners (the cell, a convex spherical quadrilateral, is within delta of c)
+and v* the lowest vertex along c. For a unit direction u in the cell,
+``u . (v - v*) >= c . (v - v*) - delta |v - v*|``, so v is lower than v* along u only if
+``c . (v - v*) <= delta |v - v*|``: those vertices (and v* itself) are the cell's
+candidates. The minimum over them is the minimum over all, to the last bit: the values
+are the same products and sums (``_values``), and the bound is widened by ``_SLACK`` [m]
+(far above their rounding) and delta by a relative ``_WIDEN`` (a direction rounded into a
+neighbouring cell). Nothing about the set's shape is assumed: any (k, 3) points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CELLS = 16  # cube-map cells per face edge: 6 * 16**2 cells, 2-4 candidates each on average
+_SLACK = 1e-12  # [m] added to the bound (the values' rounding is ~1e-17 m)
+_WIDEN = 1e-9  # relative widening of each cell's chord bound
+_BRUTE = 64  # below this many directions, every vertex is evaluated (no table built)
+
+
+class Lowest:
+    """``min over v in V of rows[:, :3] . v + rows[:, 3]`` for many rows, exactly.
+
+    vertices : (k, 3) float64 points [m] (a convex piece's vertices, or several pieces').
+    The table (a CSR list of candidate vertex indices per cell) is built on the first
+    call with at least _BRUTE rows; fewer rows evaluate every vertex, the same values.
+    """
+
+    def __init__(self, vertices: np.ndarray):
+        self.V = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
+        self._xyz = [np.ascontiguousarray(self.V[:, i]) for i in range(3)]  # 1-d takes
+        self._start: np.ndarray | None = None  # (cells + 1,) CSR offsets into _cand
+        self._cand: np.ndarray | None = None  # candidate vertex indices, cell by cell
+
+    def __call__(self, rows: np.ndarray) -> np.ndarray:
+        """(n,) the minimum of ``rows[:, :3] . v + rows[:, 3]`` over the vertices, for
+        rows (n, 4) float64 (a direction, not necessarily unit, and an offset [m])."""
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+        n = len(rows)
+        if n < _BRUTE:
+            vals = _values(self.V[:, None, :], rows[None, :, :3])  # (k, n)
+            return vals.min(axis=0) + rows[:, 3]
+        if self._start is None:
+            self._start, self._cand = _table(self.V, CELLS)
+            self._count = np.diff(self._start)
+        d = [np.ascontiguousarray(rows[:, i]) for i in range(3)]
+        cell = _cells(*d, CELLS)
+        lo, count = self._start[cell], self._count[cell]  # (n,) each, count >= 1
+        first = np.cumsum(count) - count  # each row's first slot in the flat lists
+        vid = self._cand[np.arange(int(count.sum())) - np.repeat(first - lo, count)]
+        row = np.repeat(np.arange(n), count)
+        # the same products and sums as _values, on 1-d gathers (fancy 2-d rows are slow)
+        x, y, z = (c[vid] for c in self._xyz)
+        vals = x * d[0][row] + y * d[1][row] + z * d[2][row]
+        return np.minimum.reduceat(vals, first) + rows[:, 3]
+
+
+def _values(V: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``d . v`` as the same three products and two sums whatever the shapes (V (..., 3),
+    d (..., 3), broadcast): both paths of :class:`Lowest` give the same bits."""
+    return V[..., 0] * d[..., 0] + V[..., 1] * d[..., 1] + V[..., 2] * d[..., 2]
+
+
+def _cells(dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, G: int) -> np.ndarray:
+    """(n,) the cube-map cell of each direction (dx, dy, dz) (n,) each: the face of its
+    largest coordinate (ties: the lowest axis) and sign, then the other two coordinates
+    (the next axes, cyclically) over it binned into G x G."""
+    ax, ay, az = np.abs(dx), np.abs(dy), np.abs(dz)
+    is_x = (ax >= ay) & (ax >= az)
+    is_y = ~is_x & (ay >= az)
+    f = np.where(is_x, 0, np.where(is_y, 1, 2))
+    top = np.where(is_x, dx, np.where(is_y, dy, dz))
+    u = np.where(is_x, dy, np.where(is_y, dz, dx))
+    v = np.where(is_x, dz, np.where(is_y, dx, dy))
+    out = (2 * f + (top >= 0.0)) * G
+    scale = np.abs(top)
+    scale[~(scale > 0.0)] = 1.0  # a zero or nan direction: any cell (values 0 or nan)
+    for i, x in enumerate((u, v)):
+        b = np.floor((x / scale + 1.0) * (G / 2.0))  # x / scale in [-1, 1]
+        b = np.clip(np.nan_to_num(b, nan=0.0), 0, G - 1).astype(np.int64)
+        out = out + b if i == 0 else out * G + b
+    return out
+
+
+def _cube_points(f: int, sign: float, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(..., 3) unit directions of the cube-face points (coordinate f = sign, the next two
+    axes (f + 1, f + 2) % 3 = u, v), the layout :func:`_cells` bins by."""
+    p = np.zeros((*np.shape(u), 3))
+    p[..., f] = sign
+    p[..., (f + 1) % 3] = u
+    p[..., (f + 2) % 3] = v
+    return p / np.linalg.norm(p, axis=-1, keepdims=True)
+
+
+def _table(V: np.ndarray, G: int) -> tuple[np.ndarray, np.ndarray]:
+    """The candidates of every cell (see the module docstring): (start (6 G^2 + 1,),
+    flat vertex indices), cells in :func:`_cells`'s order."""
+    edge = np.linspace(-1.0, 1.0, G + 1)
+    mid = (edge[:-1] + edge[1:]) / 2.0
+    lists = []
+    for f in range(3):
+        for sign in (-1.0, 1.0):
+            c = _cube_points(f, sign, *np.meshgrid(mid, mid, indexing="ij"))  # (G, G, 3)
+            corners = [
+                _cube_points(f, sign, *np.meshgrid(edge[a:], edge[b:], indexing="ij"))[:G, :G]
+                for a in (0, 1)
+                for b in (0, 1)
+            ]
+            delta = np.max([np.linalg.norm(c - k, axis=-1) for k in corners], axis=0)
+            delta = delta * (1.0 + _WIDEN)  # (G, G)
+            c, delta = c.reshape(-1, 3), delta.reshape(-1)
+            proj = c @ V.T  # (G^2, k)
+            best = V[np.argmin(proj, axis=1)]  # (G^2, 3) v* per cell
+            diff = V[None, :, :] - best[:, None, :]  # (G^2, k, 3)
+            gain = proj - np.sum(c * best, axis=1)[:, None]  # c . (v - v*) >= 0 (rounded)
+            keep = gain <= delta[:, None] * np.linalg.norm(diff, axis=2) + _SLACK
+            lists += [np.flatnonzero(k) for k in keep]
+    start = np.zeros(len(lists) + 1, dtype=np.int64)
+    start[1:] = np.cumsum([len(k) for k in lists])
+    return start, np.concatenate(lists).astype(np.int64)

@@ -1,0 +1,94 @@
+"""graspdb.grippers.lowest: the cube map's candidates give every vertex's minimum, to the bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull
+
+from graspdb.grippers.gripper import load_gripper
+from graspdb.grippers.lowest import _BRUTE, CELLS, Lowest, _cells, _values
+
+
+def _brute(V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Every vertex evaluated: the reference."""
+    return _values(V[:, None, :], rows[None, :, :3]).min(axis=0) + rows[:, 3]
+
+
+def _directions(rng, n: int) -> np.ndarray:
+    """Random unit directions, then the hard ones: the axes, the cube's edges and
+    corners, the cells' boundaries (exact bin edges), and non-unit lengths."""
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    edge = np.linspace(-1.0, 1.0, CELLS + 1)
+    hard = [np.eye(3), -np.eye(3), [[1, 1, 0], [1, -1, 1], [0, 1, -1], [-1, -1, -1]]]
+    hard.append(np.c_[np.ones(CELLS + 1), edge, edge[::-1]])  # on bin edges of face +x
+    hard.append(np.c_[edge, -np.ones(CELLS + 1), edge])
+    hard.append(np.c_[edge * 1e-12, edge, np.full(CELLS + 1, -1.0)])
+    h = np.vstack(hard).astype(float)
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    h = np.vstack([h, h * 3.7, h * 1e-3])  # lengths other than 1: the same argmin
+    # nearly a bin edge: a direction rounded into the neighbouring cell
+    near = h[: len(h) // 3] + rng.normal(scale=1e-15, size=(len(h) // 3, 3))
+    return np.vstack([d, h, near])
+
+
+def _point_sets(rng):
+    g = load_gripper("robotiq_2f85")
+    yield np.vstack(g.palm)
+    for k in g.links:
+        yield k.vertices
+    # a fine sphere (many near-ties), a box (flat faces on the cube map's axes),
+    # random clouds (not convex: the minimum over the points, whatever their shape)
+    yield np.asarray(trimesh.creation.icosphere(subdivisions=3, radius=0.03).vertices)
+    yield np.asarray(trimesh.creation.box(extents=[0.02, 0.05, 0.01]).vertices) + [0.01, 0, 0]
+    c = rng.normal(size=(300, 3)) * [0.01, 0.04, 0.02]
+    yield c
+    yield c[ConvexHull(c).vertices]
+    # a flat disc of many coplanar points normal to a cube-map axis, and a tilted one
+    a = np.linspace(0, 2 * np.pi, 120, endpoint=False)
+    disc = np.c_[0.02 * np.cos(a), 0.02 * np.sin(a), np.zeros_like(a)]
+    yield np.vstack([disc, [[0, 0, 0.01]]])
+    yield (
+        np.vstack([disc, [[0, 0, 0.01]]])
+        @ trimesh.transformations.random_rotation_matrix(rand=rng.random(3))[:3, :3].T
+    )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_table_gives_every_vertexs_minimum_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    for V in _point_sets(rng):
+        d = _directions(rng, 3000)
+        rows = np.c_[d, rng.normal(scale=0.1, size=len(d))]
+        low = Lowest(V)
+        got = low(rows)
+        assert low._start is not None  # the table path was taken
+        np.testing.assert_array_equal(got, _brute(V, rows))
+        # the few-rows path (no table) gives the same bits
+        np.testing.assert_array_equal(Lowest(V)(rows[: _BRUTE - 1]), got[: _BRUTE - 1])
+
+
+def test_the_candidates_are_few_and_the_cells_cover_the_sphere():
+    g = load_gripper("robotiq_2f85")
+    low = Lowest(g.links[4].vertices)
+    low(np.c_[np.eye(3).repeat(_BRUTE, axis=0), np.zeros(3 * _BRUTE)])
+    counts = np.diff(low._start)
+    assert len(counts) == 6 * CELLS**2 and counts.min() >= 1
+    assert counts.mean() < len(g.links[4].vertices) / 10  # what makes it fast
+    rng = np.random.default_rng(0)
+    cells = _cells(*rng.normal(size=(3, 100_000)), CELLS)
+    assert np.array_equal(np.unique(cells), np.arange(6 * CELLS**2))
+
+
+def test_degenerate_rows():
+    V = np.random.default_rng(1).normal(size=(50, 3))
+    rows = np.zeros((_BRUTE, 4))
+    rows[:, 3] = 0.25
+    rows[1, :3] = np.nan  # a nan direction: nan, as every vertex gives
+    rows[2, :3] = [np.inf, 0.0, 0.0]
+    with np.errstate(invalid="ignore"):
+        got, want = Lowest(V)(rows), _brute(V, rows)
+    np.testing.assert_array_equal(got, want)
+    assert got[0] == 0.25 and np.isnan(got[1])
