@@ -249,6 +249,13 @@ class LinkageGripper(Gripper):
         """(n, L, 4, 4) every finger link's frame in the hand frame at joint values q (n,)."""
         return np.stack([k.poses(q) for k in self.links], axis=1)
 
+    def link_poses_each(self, q: np.ndarray) -> list[np.ndarray]:
+        """[(n, 4, 4)] each finger link's frame in the hand frame at joint values q (n,),
+        computed once per distinct value (grasps share their openings)."""
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        u, inv = _unique(q)
+        return [k.poses(u)[inv] for k in self.links]
+
     def pad_faces(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(centres (n, 2, 3), inward unit normals (n, 2, 3)) of the two pads' contact
         faces in the hand frame at joint values q (n,)."""
@@ -314,7 +321,12 @@ class LinkageGripper(Gripper):
         return hit
 
     def _joint_value(self, f: np.ndarray):
-        want = 2.0 * f.reshape(-1)
+        q = by_unique(f.reshape(-1), self._solve_joint)
+        return float(q[0]) if f.ndim == 0 else q.reshape(f.shape)
+
+    def _solve_joint(self, f: np.ndarray) -> np.ndarray:
+        """(n,) joint values for finger values f (n,) (see :meth:`joint_value`)."""
+        want = 2.0 * f
         qt, gt = self._table()
         order = np.argsort(gt)
         gs, qs = gt[order], qt[order]
@@ -323,7 +335,7 @@ class LinkageGripper(Gripper):
         slope = (gs[k] - gs[k - 1]) / (qs[k] - qs[k - 1])  # d gap / dq
         for _ in range(2):
             q = np.clip(q - (self.gap(q) - want) / slope, self.lower, self.upper)
-        return float(q[0]) if f.ndim == 0 else q.reshape(f.shape)
+        return q
 
     def finger_of(self, value):
         v = np.asarray(value, dtype=np.float64)
@@ -332,7 +344,7 @@ class LinkageGripper(Gripper):
         return self._finger_of(v)
 
     def _finger_of(self, v: np.ndarray):
-        out = self.gap(v.reshape(-1)) / 2.0
+        out = by_unique(v.reshape(-1), self.gap) / 2.0
         return float(out[0]) if v.ndim == 0 else out.reshape(v.shape)
 
     def _motion_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -440,8 +452,7 @@ class LinkageGripper(Gripper):
             kept = [k for k in self._cache if k[0] == "links at"]  # oldest first
             for old in kept[: max(0, len(kept) - _LINKS_AT_KEPT + 1)]:
                 del self._cache[old]
-            q = np.atleast_1d(self.joint_value(f))
-            self._cache[key] = [k.poses(q) for k in self.links]
+            self._cache[key] = self.link_poses_each(np.atleast_1d(self.joint_value(f)))
         low = self._lowest()
         z = low[0](poses[:, 2, :])
         for lw, T in zip(low[1:], self._cache[key], strict=True):
@@ -455,3 +466,23 @@ class LinkageGripper(Gripper):
             sets = [np.vstack(self.palm)] + [k.vertices for k in self.links]
             self._cache["lowest"] = [Lowest(v) for v in sets]
         return self._cache["lowest"]
+
+
+_UNIQUE_MIN = 16  # below this many values, computed as they are (np.unique costs more)
+
+
+def _unique(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | slice]:
+    """(the distinct values of x (n,), indices that give x back from them); x itself
+    and a full slice when short. Elementwise functions of them give x's results bit for
+    bit (every computation of a joint value is elementwise)."""
+    if len(x) < _UNIQUE_MIN:
+        return x, slice(None)
+    u, inv = np.unique(x, return_inverse=True)
+    return u, inv.reshape(-1)
+
+
+def by_unique(x: np.ndarray, fn):
+    """``fn(x)`` for an elementwise fn of x (n,) -> (n, ...), computed once per distinct
+    value of x."""
+    u, inv = _unique(x)
+    return fn(u)[inv]

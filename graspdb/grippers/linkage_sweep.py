@@ -78,6 +78,8 @@ class LinkageCollision:
         self._eye = coal.Transform3s()
         self._step = FINGER_SWEEP_TOL / gripper.point_speed  # [rad] the strokes' grid
         self.gjk_calls = 0
+        # collisions found per (hand piece, obstacle): the order a pose's pairs are tried in
+        self._hits = [0] * (len(local) * self._n_obs)
 
     def collides(
         self,
@@ -108,49 +110,76 @@ class LinkageCollision:
         R, t = poses[:, :3, :3], poses[:, :3, 3]
         ov = ((self._obs_corners[None] - t[:, None, :]) @ R).reshape(n, self._n_obs, 8, 3)
         olo, ohi = ov.min(axis=2), ov.max(axis=2)  # (n, o, 3) obstacle boxes in hand frames
-        # candidates: (pose, piece, obstacle, swept geometry or None, piece pose or None, grow)
-        cand = []
+        # The checks: (hand piece, coal geometry or None for the piece's own functors, the
+        # piece's poses in the hand frame (n, 4, 4) or None for the identity, grow [m]),
+        # and the candidates found for each: (pose, check, obstacle) rows.
+        checks, rows = [], []
+
+        def add(piece, geom, T, grow, lo, hi, idx=None):
+            sub = (olo, ohi) if idx is None else (olo[idx], ohi[idx])
+            k, j = self._near(lo, hi, grow, *sub)
+            if len(k):
+                k = k if idx is None else idx[k]
+                rows.append(np.stack([k, np.full(len(k), len(checks)), j], axis=1))
+            checks.append((piece, geom, T, grow))
+
         if palm:
             for i in range(self._n_palm):
-                lo, hi = self._box(i, None)
-                cand += [(k, i, j, None, None, 0.0) for k, j in self._near(lo, hi, 0.0, olo, ohi)]
+                add(i, None, None, 0.0, *self._box(i, None))
         if fingers and self.sweep == 0.0:
             q = np.atleast_1d(g.joint_value(f))
-            for i, link in enumerate(g.links):
-                T = link.poses(q)
-                lo, hi = self._box(self._n_palm + i, T)
-                cand += [
-                    (k, self._n_palm + i, j, None, T[k], 0.0)
-                    for k, j in self._near(lo, hi, 0.0, olo, ohi)
-                ]
+            for i, T in enumerate(g.link_poses_each(q)):
+                add(self._n_palm + i, None, T, 0.0, *self._box(self._n_palm + i, T))
         elif fingers:
             for key, idx in self._strokes(f):
                 sw = self._swept_hulls(key)
                 for i in range(len(g.links)):
-                    near = self._near(sw.lo[i], sw.hi[i], sw.grow[i], olo[idx], ohi[idx])
-                    cand += [
-                        (int(idx[k]), self._n_palm + i, j, sw.geoms[i], None, sw.grow[i])
-                        for k, j in near
-                    ]
-        cand.sort(key=lambda c: c[:3])
+                    add(self._n_palm + i, sw.geoms[i], None, sw.grow[i], sw.lo[i], sw.hi[i], idx)
         hit = np.zeros(n, dtype=bool)
-        req, res = self._req, self._res
-        tf_obs, last = None, -1
-        for k, piece, j, geom, T, grow in cand:
-            if hit[k]:
-                continue
-            if k != last:
-                Rt = R[k].T
-                tf_obs, last = coal.Transform3s(Rt, -Rt @ t[k]), k
-            tf = self._eye if T is None else coal.Transform3s(T[:3, :3].copy(), T[:3, 3].copy())
-            req.security_margin = self.margin + grow
-            res.clear()
-            self.gjk_calls += 1
-            if geom is None:
-                hit[k] = self._fns[piece][j](tf, tf_obs, req, res)
-            else:
-                hit[k] = coal.collide(geom, tf, self._obs_geoms[j], tf_obs, req, res)
+        if not rows:
+            return hit
+        cand = np.concatenate(rows)
+        cand = cand[np.lexsort((cand[:, 2], cand[:, 1], cand[:, 0]))]
+        self._run(cand, checks, R, t, hit)
         return hit
+
+    def _run(self, cand: np.ndarray, checks: list, R, t, hit: np.ndarray) -> None:
+        """coal on the candidates (c, 3) (pose, check, obstacle), sorted by pose: hit[k]
+        set for each pose k one of whose pairs collides. A pose's pairs are tried most
+        often colliding first (the hits so far): the order decides how soon a collision
+        is known, not the answer."""
+        req, res, eye, fns, hits = self._req, self._res, self._eye, self._fns, self._hits
+        Rt = np.ascontiguousarray(R.transpose(0, 2, 1))
+        pt = -np.einsum("nij,nj->ni", Rt, t)  # the obstacles' frame in each hand frame
+        tf_obs, tf_link = coal.Transform3s(), coal.Transform3s()
+        n_obs = self._n_obs
+        pose = cand[:, 0]
+        starts = np.flatnonzero(np.r_[True, pose[1:] != pose[:-1]]).tolist()
+        ends = starts[1:] + [len(cand)]
+        pairs_all = cand[:, 1:].tolist()
+        for a, b, k in zip(starts, ends, pose[starts].tolist(), strict=True):
+            tf_obs.setTransform(Rt[k], pt[k])
+            pairs = pairs_all[a:b]
+            if len(pairs) > 1:
+                pairs.sort(key=lambda cj: -hits[checks[cj[0]][0] * n_obs + cj[1]])
+            for c, j in pairs:
+                piece, geom, T, grow = checks[c]
+                if T is None:
+                    tf = eye
+                else:
+                    tf = tf_link
+                    tf.setTransform(T[k, :3, :3], T[k, :3, 3])
+                req.security_margin = self.margin + grow
+                res.clear()
+                self.gjk_calls += 1
+                if geom is None:
+                    found = fns[piece][j](tf, tf_obs, req, res)
+                else:
+                    found = coal.collide(geom, tf, self._obs_geoms[j], tf_obs, req, res)
+                if found:
+                    hit[k] = True
+                    hits[piece * n_obs + j] += 1
+                    break
 
     def _box(self, piece: int, T: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """The piece's box in the hand frame: (3,) each, or (n, 3) for poses T (n, 4, 4)."""
@@ -160,14 +189,14 @@ class LinkageCollision:
         w = c[None] @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]
         return w.min(axis=1), w.max(axis=1)
 
-    def _near(self, lo, hi, grow: float, olo, ohi) -> list[tuple[int, int]]:
-        """(row, obstacle) pairs whose boxes meet: a piece box [lo, hi] ((3,) or (n, 3)),
-        grown, against the obstacle boxes olo, ohi (n, o, 3) of each row."""
+    def _near(self, lo, hi, grow: float, olo, ohi) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, obstacles) (c,) each of the pairs whose boxes meet: a piece box [lo, hi]
+        ((3,) or (n, 3)), grown, against the obstacle boxes olo, ohi (n, o, 3) of each row."""
         g = self.margin + grow + 1e-9
         lo = np.broadcast_to(lo, (len(olo), 3))[:, None, :]
         hi = np.broadcast_to(hi, (len(olo), 3))[:, None, :]
         meet = np.all((lo <= ohi + g) & (olo <= hi + g), axis=2)  # (n, o)
-        return list(zip(*(a.tolist() for a in np.nonzero(meet)), strict=True))
+        return np.nonzero(meet)
 
     def _strokes(self, f: np.ndarray):
         """[(grid key (i_lo, i_hi), pose indices)]: each pose's stroke from ``f`` to
