@@ -21,6 +21,7 @@ plan's ``finger`` says, ``finger_of`` back.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 from abc import ABC, abstractmethod
@@ -33,6 +34,13 @@ from graspdb.errors import BuildError, choices
 # Piece kinds of ParallelGripper.piece_sides(): the palm does not move with the jaw.
 PALM, LEFT, RIGHT = 0, 1, -1
 _KINDS: dict[str, type[Gripper]] = {}  # kind -> its record class, in definition order
+# The grippers of the records last read, by kind and name: (a copy of the record, the
+# gripper). Every build task and query reads its gripper from a record (Dask, the
+# database); an equal record gets the same gripper, so its caches (a linkage's swept
+# hulls and motion bounds, its lowest-point tables: pure functions of the record) are
+# filled once per process, not per task.
+_RECORDS: dict[tuple[str, str], tuple[dict, Gripper]] = {}
+_RECORDS_MAX = 8
 
 
 def box_corners(size) -> np.ndarray:
@@ -86,7 +94,18 @@ class Gripper(ABC):
             raise BuildError(
                 f"unknown gripper kind {kind!r}; known kinds: {choices(sorted(_KINDS))}"
             )
-        return _KINDS[kind].from_dict(d)
+        key = (kind, repr(d.get("name")))
+        kept = _RECORDS.get(key)
+        try:
+            if kept is not None and kept[0] == d:
+                return kept[1]
+        except (TypeError, ValueError):  # arrays in the record: compared as a new one
+            pass
+        g = _KINDS[kind].from_dict(d)
+        if len(_RECORDS) >= _RECORDS_MAX:
+            _RECORDS.pop(next(iter(_RECORDS)))
+        _RECORDS[key] = (copy.deepcopy(d), g)
+        return g
 
     def digest(self) -> str:
         """sha256 hex digest of the canonical (sorted-key, compact) JSON of :meth:`to_dict`."""

@@ -66,7 +66,10 @@ class LinkageCollision:
         self._n_obs = len(lo)
         local = list(gripper.palm) + [k.vertices for k in gripper.links]
         self._n_palm = len(gripper.palm)
-        self._geoms = [coal_convex(v) for v in local]  # the functors keep raw pointers
+        # the functors keep raw pointers: the geometries live with the gripper, built once
+        self._geoms = gripper._cache.get("coal pieces")
+        if self._geoms is None:
+            self._geoms = gripper._cache["coal pieces"] = [coal_convex(v) for v in local]
         self._piece_corners = box_corners(
             np.array([v.min(axis=0) for v in local]), np.array([v.max(axis=0) for v in local])
         )  # (p, 8, 3) in each piece's own frame

@@ -107,7 +107,7 @@ def _table(V: np.ndarray, G: int) -> tuple[np.ndarray, np.ndarray]:
     flat vertex indices), cells in :func:`_cells`'s order."""
     edge = np.linspace(-1.0, 1.0, G + 1)
     mid = (edge[:-1] + edge[1:]) / 2.0
-    lists = []
+    cs, deltas = [], []
     for f in range(3):
         for sign in (-1.0, 1.0):
             c = _cube_points(f, sign, *np.meshgrid(mid, mid, indexing="ij"))  # (G, G, 3)
@@ -116,15 +116,15 @@ def _table(V: np.ndarray, G: int) -> tuple[np.ndarray, np.ndarray]:
                 for a in (0, 1)
                 for b in (0, 1)
             ]
-            delta = np.max([np.linalg.norm(c - k, axis=-1) for k in corners], axis=0)
-            delta = delta * (1.0 + _WIDEN)  # (G, G)
-            c, delta = c.reshape(-1, 3), delta.reshape(-1)
-            proj = c @ V.T  # (G^2, k)
-            best = V[np.argmin(proj, axis=1)]  # (G^2, 3) v* per cell
-            diff = V[None, :, :] - best[:, None, :]  # (G^2, k, 3)
-            gain = proj - np.sum(c * best, axis=1)[:, None]  # c . (v - v*) >= 0 (rounded)
-            keep = gain <= delta[:, None] * np.linalg.norm(diff, axis=2) + _SLACK
-            lists += [np.flatnonzero(k) for k in keep]
-    start = np.zeros(len(lists) + 1, dtype=np.int64)
-    start[1:] = np.cumsum([len(k) for k in lists])
-    return start, np.concatenate(lists).astype(np.int64)
+            deltas.append(np.max([np.linalg.norm(c - k, axis=-1) for k in corners], axis=0))
+            cs.append(c)
+    c = np.concatenate(cs).reshape(-1, 3)  # (6 G^2, 3) in _cells's order
+    delta = np.concatenate(deltas).reshape(-1) * (1.0 + _WIDEN)
+    proj = c @ V.T  # (cells, k)
+    best = V[np.argmin(proj, axis=1)]  # (cells, 3) v* per cell
+    gain = proj - np.sum(c * best, axis=1)[:, None]  # c . (v - v*) >= 0 (to rounding)
+    dist = np.linalg.norm(V[None, :, :] - best[:, None, :], axis=2)  # (cells, k)
+    cell, vid = np.nonzero(gain <= delta[:, None] * dist + _SLACK)  # by cell, then vertex
+    start = np.zeros(len(c) + 1, dtype=np.int64)
+    start[1:] = np.cumsum(np.bincount(cell, minlength=len(c)))
+    return start, vid.astype(np.int64)
