@@ -15,6 +15,7 @@ from graspdb.grippers.gripper import (
     RIGHT,
     Gripper,
     box_corners,
+    load_gripper,
     panda_hand,
     robot_share_dir,
     rpy_matrix,
@@ -106,6 +107,23 @@ def test_dict_roundtrip_and_digest(hand):
         hand.palm_vertices[0, 0] = 1.0
 
 
+@pytest.mark.parametrize("name", ["panda_hand", "robotiq_2f85"])
+def test_an_equal_record_gives_the_same_gripper(name):
+    """Build tasks and queries read their gripper from a record: an equal record (a
+    copy, as Dask or the database hands it over) gets the gripper already built, with
+    its caches; a changed record, even the same dict object changed, a new one."""
+    d = json.loads(json.dumps(load_gripper(name).to_dict()))
+    g1 = Gripper.from_dict(d)
+    g2 = Gripper.from_dict(json.loads(json.dumps(d)))
+    assert g2 is g1
+    g1.min_z(np.tile(np.eye(4), (80, 1, 1)), g1.max_finger / 2)  # fills a cache
+    assert g2._cache is g1._cache
+    d["jaw_max" if name == "panda_hand" else "upper"] = 0.7  # the same dict, changed
+    g3 = Gripper.from_dict(d)
+    assert g3 is not g1 and g3.digest() != g1.digest()
+    assert Gripper.from_dict(json.loads(json.dumps(g1.to_dict()))).digest() == g1.digest()
+
+
 def test_bad_records_raise(hand):
     d = hand.to_dict()
     del d["box_sizes"]
@@ -121,8 +139,6 @@ def test_bad_records_raise(hand):
 def test_contact_reach_bounds_every_hand_point_from_the_contact_midpoint(name):
     """What the disassembly builder's prefilter relies on: at any opening, no point of
     the hand is farther than contact_reach from the pads' midpoint."""
-    from graspdb.grippers.gripper import load_gripper
-
     g = load_gripper(name)
     for f in np.linspace(g.jaw_min / 2, g.max_finger, 25):
         c = g.pad_center(f)

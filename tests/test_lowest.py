@@ -8,7 +8,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from graspdb.grippers.gripper import load_gripper
-from graspdb.grippers.lowest import _BRUTE, CELLS, Lowest, _cells, _values
+from graspdb.grippers.lowest import _BRUTE, CELLS, Lowest, _cells, _values, lowest_of_all
 
 
 def _brute(V: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -92,3 +92,31 @@ def test_degenerate_rows():
         got, want = Lowest(V)(rows), _brute(V, rows)
     np.testing.assert_array_equal(got, want)
     assert got[0] == 0.25 and np.isnan(got[1])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_lowest_of_several_sets_is_the_minimum_of_their_minima(seed):
+    """lowest_of_all skips a set where its box is above what a pose has: the same bits
+    as every set evaluated, for a hand's pieces each with its own rows."""
+    rng = np.random.default_rng(seed)
+    g = load_gripper("robotiq_2f85")
+    sets = [np.vstack(g.palm)] + [k.vertices for k in g.links]
+    lows = [Lowest(v) for v in sets]
+    n = 2000
+    rows = []
+    for _ in sets:  # rotations' z rows and offsets: some sets often lowest, some never
+        d = _directions(rng, n)[:n]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        rows.append(np.c_[d, rng.normal(scale=0.02, size=n)])
+    rows[3][:, 3] -= 0.05  # one set lowest for most poses
+    got = lowest_of_all(lows, rows)
+    want = np.minimum.reduce([_brute(v, r) for v, r in zip(sets, rows, strict=True)])
+    np.testing.assert_array_equal(got, want)
+    # ties between sets (the same points twice) and a pose whose row is nan
+    rows[1] = rows[0].copy()
+    lows[1] = Lowest(sets[0])
+    rows[2][5, :3] = np.nan
+    got = lowest_of_all(lows, rows)
+    want = np.minimum.reduce([_brute(lw.V, r) for lw, r in zip(lows, rows, strict=True)])
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(got[5])

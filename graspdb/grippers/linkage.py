@@ -28,7 +28,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.grippers.gripper_record import Gripper, read_only
-from graspdb.grippers.lowest import Lowest
+from graspdb.grippers.lowest import Lowest, lowest_of_all
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
@@ -453,12 +453,9 @@ class LinkageGripper(Gripper):
             for old in kept[: max(0, len(kept) - _LINKS_AT_KEPT + 1)]:
                 del self._cache[old]
             self._cache[key] = self.link_poses_each(np.atleast_1d(self.joint_value(f)))
-        low = self._lowest()
-        z = low[0](poses[:, 2, :])
-        for lw, T in zip(low[1:], self._cache[key], strict=True):
-            row = np.einsum("ni,nij->nj", poses[:, 2, :], T)  # the link's z row
-            z = np.minimum(z, lw(row))
-        return z
+        z_row = poses[:, 2, :]
+        rows = [z_row] + [np.einsum("ni,nij->nj", z_row, T) for T in self._cache[key]]
+        return lowest_of_all(self._lowest(), rows)  # each link's z row in its own frame
 
     def _lowest(self) -> list[Lowest]:
         """The palm's vertices (all its pieces) and each link's, each as a :class:`Lowest`."""

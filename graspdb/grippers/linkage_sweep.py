@@ -63,6 +63,7 @@ class LinkageCollision:
         self._obs_geoms, lo, hi = obstacle_geoms(obstacles, sweep)
         self.gripper, self.margin, self.sweep = gripper, float(margin), float(sweep)
         self._obs_corners = box_corners(lo, hi).reshape(-1, 3)  # (8 o, 3) in W
+        self._obs_lo, self._obs_hi = lo, hi  # (o, 3) in W
         self._n_obs = len(lo)
         local = list(gripper.palm) + [k.vertices for k in gripper.links]
         self._n_palm = len(gripper.palm)
@@ -122,7 +123,11 @@ class LinkageCollision:
             sub = (olo, ohi) if idx is None else (olo[idx], ohi[idx])
             k, j = self._near(lo, hi, grow, *sub)
             if len(k):
+                if np.ndim(lo) == 2:
+                    lo, hi = lo[k], hi[k]
                 k = k if idx is None else idx[k]
+                far = self._apart_in_w(lo, hi, grow, R[k], t[k], j)
+                k, j = k[~far], j[~far]
                 rows.append(np.stack([k, np.full(len(k), len(checks)), j], axis=1))
             checks.append((piece, geom, T, grow))
 
@@ -142,47 +147,58 @@ class LinkageCollision:
         if not rows:
             return hit
         cand = np.concatenate(rows)
-        cand = cand[np.lexsort((cand[:, 2], cand[:, 1], cand[:, 0]))]
+        # by pose; a pose's pairs most often colliding so far first (the order decides how
+        # soon a collision is known, not the answer), then by piece and obstacle
+        piece = np.array([c[0] for c in checks], dtype=np.int64)[cand[:, 1]]
+        seen = np.asarray(self._hits)[piece * self._n_obs + cand[:, 2]]
+        cand = cand[np.lexsort((cand[:, 2], piece, -seen, cand[:, 0]))]
         self._run(cand, checks, R, t, hit)
         return hit
 
     def _run(self, cand: np.ndarray, checks: list, R, t, hit: np.ndarray) -> None:
-        """coal on the candidates (c, 3) (pose, check, obstacle), sorted by pose: hit[k]
-        set for each pose k one of whose pairs collides. A pose's pairs are tried most
-        often colliding first (the hits so far): the order decides how soon a collision
-        is known, not the answer."""
+        """coal on the candidates (c, 3) (pose, check, obstacle), in order, grouped by
+        pose: hit[k] set for each pose k one of whose pairs collides (its later pairs are
+        not tried)."""
         req, res, eye, fns, hits = self._req, self._res, self._eye, self._fns, self._hits
         Rt = np.ascontiguousarray(R.transpose(0, 2, 1))
         pt = -np.einsum("nij,nj->ni", Rt, t)  # the obstacles' frame in each hand frame
         tf_obs, tf_link = coal.Transform3s(), coal.Transform3s()
-        n_obs = self._n_obs
-        pose = cand[:, 0]
-        starts = np.flatnonzero(np.r_[True, pose[1:] != pose[:-1]]).tolist()
-        ends = starts[1:] + [len(cand)]
-        pairs_all = cand[:, 1:].tolist()
-        for a, b, k in zip(starts, ends, pose[starts].tolist(), strict=True):
-            tf_obs.setTransform(Rt[k], pt[k])
-            pairs = pairs_all[a:b]
-            if len(pairs) > 1:
-                pairs.sort(key=lambda cj: -hits[checks[cj[0]][0] * n_obs + cj[1]])
-            for c, j in pairs:
-                piece, geom, T, grow = checks[c]
-                if T is None:
-                    tf = eye
-                else:
-                    tf = tf_link
-                    tf.setTransform(T[k, :3, :3], T[k, :3, 3])
-                req.security_margin = self.margin + grow
-                res.clear()
-                self.gjk_calls += 1
-                if geom is None:
-                    found = fns[piece][j](tf, tf_obs, req, res)
-                else:
-                    found = coal.collide(geom, tf, self._obs_geoms[j], tf_obs, req, res)
-                if found:
-                    hit[k] = True
-                    hits[piece * n_obs + j] += 1
-                    break
+        n_obs, margin, obs = self._n_obs, self.margin, self._obs_geoms
+        done = cur = -1
+        for k, c, j in cand.tolist():
+            if k == done:
+                continue
+            if k != cur:
+                tf_obs.setTransform(Rt[k], pt[k])
+                cur = k
+            piece, geom, T, grow = checks[c]
+            if T is None:
+                tf = eye
+            else:
+                tf = tf_link
+                tf.setTransform(T[k, :3, :3], T[k, :3, 3])
+            req.security_margin = margin + grow
+            res.clear()
+            self.gjk_calls += 1
+            if geom is None:
+                found = fns[piece][j](tf, tf_obs, req, res)
+            else:
+                found = coal.collide(geom, tf, obs[j], tf_obs, req, res)
+            if found:
+                hit[k] = True
+                hits[piece * n_obs + j] += 1
+                done = k
+
+    def _apart_in_w(self, lo, hi, grow: float, R, t, j) -> np.ndarray:
+        """(c,) bool: the piece boxes [lo, hi] ((3,) or (c, 3), hand frame), grown, moved
+        by the poses (R (c, 3, 3), t (c, 3)) into W, miss the obstacle boxes j (c,) there:
+        the other half of the boxes' test (each box's own axes)."""
+        g = self.margin + grow + 1e-9
+        c, h = (lo + hi) / 2.0, (hi - lo) / 2.0 + g
+        cw = np.einsum("nij,nj->ni", R, np.broadcast_to(c, (len(R), 3))) + t
+        hw = np.einsum("nij,nj->ni", np.abs(R), np.broadcast_to(h, (len(R), 3)))
+        hw = hw * (1.0 + 1e-12) + 1e-12  # the products' rounding, outwards
+        return np.any((cw - hw > self._obs_hi[j] + g) | (self._obs_lo[j] - g > cw + hw), axis=1)
 
     def _box(self, piece: int, T: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """The piece's box in the hand frame: (3,) each, or (n, 3) for poses T (n, 4, 4)."""

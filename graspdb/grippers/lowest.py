@@ -39,6 +39,8 @@ class Lowest:
     def __init__(self, vertices: np.ndarray):
         self.V = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
         self._xyz = [np.ascontiguousarray(self.V[:, i]) for i in range(3)]  # 1-d takes
+        lo, hi = self.V.min(axis=0), self.V.max(axis=0)
+        self._mid, self._half = (lo + hi) / 2.0, (hi - lo) / 2.0  # the points' box
         self._start: np.ndarray | None = None  # (cells + 1,) CSR offsets into _cand
         self._cand: np.ndarray | None = None  # candidate vertex indices, cell by cell
 
@@ -63,6 +65,33 @@ class Lowest:
         x, y, z = (c[vid] for c in self._xyz)
         vals = x * d[0][row] + y * d[1][row] + z * d[2][row]
         return np.minimum.reduceat(vals, first) + rows[:, 3]
+
+    def bound(self, rows: np.ndarray) -> np.ndarray:
+        """(n,) a lower bound of :meth:`__call__` (the points' box's lowest corner), less
+        _SLACK: below the minimum whatever the rounding."""
+        d = rows[:, :3]
+        return d @ self._mid - np.abs(d) @ self._half + rows[:, 3] - _SLACK
+
+
+def lowest_of_all(sets: list[Lowest], rows: list[np.ndarray]) -> np.ndarray:
+    """(n,) the minimum over every point set of ``sets`` of :class:`Lowest`, each with its
+    own rows (n, 4) (a hand's pieces, each in its own frame): the same bits as the
+    minimum of every set's minimum. Each pose evaluates first the set whose box is
+    lowest, then only the sets whose box's lowest corner is below what it has so far."""
+    rows = [np.asarray(r, dtype=np.float64).reshape(-1, 4) for r in rows]
+    lb = np.stack([s.bound(r) for s, r in zip(sets, rows, strict=True)])  # (sets, n)
+    if not np.isfinite(lb).all():  # nan or inf rows: every set, nan as every point gives
+        return np.minimum.reduce([s(r) for s, r in zip(sets, rows, strict=True)])
+    first = np.argmin(lb, axis=0)
+    z = np.empty(lb.shape[1])
+    for i, (s, r) in enumerate(zip(sets, rows, strict=True)):
+        sel = np.flatnonzero(first == i)
+        z[sel] = s(r[sel])
+    for i, (s, r) in enumerate(zip(sets, rows, strict=True)):
+        sel = np.flatnonzero((first != i) & (lb[i] < z))
+        if len(sel):
+            z[sel] = np.minimum(z[sel], s(r[sel]))
+    return z
 
 
 def _values(V: np.ndarray, d: np.ndarray) -> np.ndarray:
