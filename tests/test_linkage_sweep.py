@@ -164,3 +164,30 @@ def test_hand_min_z_goes_through_the_record(g):
     for k in range(len(T)):
         V = np.vstack(g.pieces(f[k]))
         assert z[k] == pytest.approx((V @ T[k, :3, :3].T + T[k, :3, 3])[:, 2].min(), abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["robotiq_2f85", "panda_hand"])
+@pytest.mark.parametrize("sweep", [0.0, 0.003, 0.0095])
+def test_hints_change_the_order_not_the_answer_and_witnesses_collide(name, sweep):
+    """``first`` only reorders a pose's pairs: the answers are those without it, whatever
+    the hint (the witnesses of another stroke, random pairs); each ``witness`` is a pair
+    that collides (its obstacle alone, its palm or finger part alone, hits the hand)."""
+    g = load_gripper(name)
+    pieces = PIECES["l_block"]
+    T, f = _poses(g, 300, seed=7, spread=0.06)
+    plain = HandCollision(g, pieces, sweep=sweep).collides(T, f)
+    assert 0.1 * len(T) < plain.sum() < 0.9 * len(T)
+    longer = HandCollision(g, pieces, sweep=sweep + 0.005)
+    longer.collides(T, f)
+    n_pairs = (len(g.pieces(0.02))) * len(pieces)
+    rng = np.random.default_rng(0)
+    for hint in (longer.witness, rng.integers(-1, n_pairs, len(T))):
+        hc = HandCollision(g, pieces, sweep=sweep)
+        np.testing.assert_array_equal(hc.collides(T, f, first=hint), plain)
+        w = hc.witness
+        assert np.array_equal(w >= 0, plain) and w.max() < n_pairs
+    for k in np.flatnonzero(plain)[:40]:
+        piece, j = divmod(int(w[k]), len(pieces))
+        palm = piece < g.palm_count()
+        alone = HandCollision(g, [pieces[j]], sweep=sweep)
+        assert alone.collides(T[k][None], f[k], palm=palm, fingers=not palm)[0]

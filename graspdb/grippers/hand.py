@@ -146,6 +146,7 @@ class HandCollision:
         *,
         palm: bool = True,
         fingers: bool = True,
+        first: np.ndarray | None = None,
     ) -> np.ndarray:
         """Which hand poses collide with the obstacles.
 
@@ -154,14 +155,20 @@ class HandCollision:
             closed end, the fingers being tested from finger to finger + sweep).
         palm, fingers : which hand pieces to test (e.g. fingers only for a closed check
             whose palm was already tested open).
-        Returns (n,) bool.
+        first : (n,) int, each pose's pair (hand piece * obstacles + obstacle) to try
+            first (a checker's ``witness`` for the same poses and obstacles), or -1.
+        Returns (n,) bool; ``witness`` (n,) int64 is then each pose's colliding pair, -1
+        where it is free.
         """
         poses = np.asarray(hand_poses, dtype=np.float64).reshape(-1, 4, 4)
         n = len(poses)
         f = np.broadcast_to(np.asarray(finger, dtype=np.float64), (n,))
         out = np.zeros(n, dtype=bool)
+        self.witness = witness = np.full(n, -1, dtype=np.int64)
         if n == 0 or not self._obs_geoms:
             return out
+        hint = [-1] * n if first is None else np.asarray(first, dtype=np.int64).tolist()
+        n_obs = len(self._obs_geoms)
         use = np.where(self._sides == PALM, palm, fingers)
         if not use.any():
             return out
@@ -190,15 +197,18 @@ class HandCollision:
                 tf_neg.setTranslation(shift)
                 pairs = cand[a:b, 1:].tolist()
                 if len(pairs) > 1:
-                    # The pairs that hit most often first: a pose collides if any pair
-                    # does, so the order changes how soon that is known, not the answer.
-                    pairs.sort(key=lambda ij: -hits[ij[0]][ij[1]])
+                    # The hinted pair, then those that hit most often first: a pose
+                    # collides if any pair does, so the order changes how soon that is
+                    # known, not the answer.
+                    h = hint[k]
+                    pairs.sort(key=lambda ij: (ij[0] * n_obs + ij[1] != h, -hits[ij[0]][ij[1]]))
                 for i, j in pairs:
                     res.clear()
                     self.gjk_calls += 1
                     if fns[i][j](tf_side[self._sides[i]], tf_obs, req, res):
                         out[k] = True
                         hits[i][j] += 1
+                        witness[k] = i * n_obs + j
                         break
         return out
 

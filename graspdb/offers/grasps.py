@@ -539,12 +539,17 @@ def _collision_free(
     closed = w / 2.0 + GRASP_CLOSED_EPS
     ok = np.flatnonzero(~checks.palm().collides(T, closed, fingers=False))
     clearance = np.zeros(len(T))
+    # what collided over the longer stroke is tried first over the shorter (the checkers'
+    # witnesses: the same hand and pieces)
+    witness = np.full(len(T), -1, dtype=np.int64)
     for cl in (JAW_CLEARANCE, JAW_CLEARANCE_MIN):
         todo = ok[(clearance[ok] == 0.0) & (w[ok] + 2.0 * cl <= gripper.jaw_max + 1e-12)]
         if not len(todo):
             continue
-        free = todo[~checks.sweep(cl).collides(T[todo], closed[todo], palm=False)]
-        clearance[free] = cl
+        sweep = checks.sweep(cl)
+        hit = sweep.collides(T[todo], closed[todo], palm=False, first=witness[todo])
+        witness[todo] = sweep.witness
+        clearance[todo[~hit]] = cl
     keep = np.flatnonzero(clearance > 0.0)
     return keep, clearance[keep]
 
