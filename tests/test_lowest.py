@@ -7,8 +7,18 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
+from graspdb.grippers import lowest as lowest_mod
 from graspdb.grippers.gripper import load_gripper
-from graspdb.grippers.lowest import _BRUTE, CELLS, Lowest, _cells, _values, lowest_of_all
+from graspdb.grippers.lowest import (
+    _BRUTE,
+    CELLS,
+    Lowest,
+    LowestOfAll,
+    _cells,
+    _values,
+    lowest_of_all,
+    rows_in_frames,
+)
 
 
 def _brute(V: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -120,3 +130,47 @@ def test_the_lowest_of_several_sets_is_the_minimum_of_their_minima(seed):
     want = np.minimum.reduce([_brute(lw.V, r) for lw, r in zip(lows, rows, strict=True)])
     np.testing.assert_array_equal(got, want)
     assert np.isnan(got[5])
+
+
+def _frames(rng, n: int, S: int) -> np.ndarray:
+    """(n, S, 4, 4) random rigid frames (a hand's links in its frame, say)."""
+    F = np.tile(np.eye(4), (n, S, 1, 1))
+    q = rng.normal(size=(n, S, 4))
+    q /= np.linalg.norm(q, axis=2, keepdims=True)
+    w, x, y, z = np.moveaxis(q, 2, 0)
+    F[..., 0, :3] = np.stack(
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1
+    )
+    F[..., 1, :3] = np.stack(
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1
+    )
+    F[..., 2, :3] = np.stack(
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1
+    )
+    F[..., :3, 3] = rng.normal(scale=0.03, size=(n, S, 3))
+    return F
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_kernel_gives_the_numpy_passes_bits(seed):
+    """LowestOfAll through _lowest.c against lowest_of_all (numpy) and every vertex
+    (the reference here), on random rows and frames: the same bits."""
+    # setup.py builds it at install; a source tree without it runs numpy's passes
+    assert lowest_mod._lowest is not None, "build it: python setup.py build_ext --inplace"
+    rng = np.random.default_rng(seed)
+    g = load_gripper("robotiq_2f85")
+    sets = [np.vstack(g.palm)] + [k.vertices for k in g.links]
+    both = LowestOfAll(sets)
+    n = 3000
+    z = np.c_[_directions(rng, n)[:n], rng.normal(scale=0.05, size=n)]
+    F = _frames(rng, n, len(sets) - 1)
+    got = both(z, F)
+    rows = rows_in_frames(z, F)
+    want = np.minimum.reduce([_brute(v, r) for v, r in zip(sets, rows, strict=True)])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, lowest_of_all(both.lows, rows))
+    # a non-finite pose goes to numpy's passes (nan where every vertex gives nan)
+    z[7, 0] = np.nan
+    with np.errstate(invalid="ignore"):
+        got = both(z, F)
+    assert np.isnan(got[7]) and np.array_equal(np.delete(got, 7), np.delete(want, 7))

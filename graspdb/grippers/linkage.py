@@ -28,7 +28,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.grippers.gripper_record import Gripper, read_only
-from graspdb.grippers.lowest import Lowest, lowest_of_all
+from graspdb.grippers.lowest import LowestOfAll
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
@@ -452,16 +452,17 @@ class LinkageGripper(Gripper):
             kept = [k for k in self._cache if k[0] == "links at"]  # oldest first
             for old in kept[: max(0, len(kept) - _LINKS_AT_KEPT + 1)]:
                 del self._cache[old]
-            self._cache[key] = self.link_poses_each(np.atleast_1d(self.joint_value(f)))
-        z_row = poses[:, 2, :]
-        rows = [z_row] + [np.einsum("ni,nij->nj", z_row, T) for T in self._cache[key]]
-        return lowest_of_all(self._lowest(), rows)  # each link's z row in its own frame
+            self._cache[key] = np.stack(
+                self.link_poses_each(np.atleast_1d(self.joint_value(f))), axis=1
+            )  # (n, L, 4, 4)
+        # each link's z row is z @ T (T its frame in the hand frame): the palm's first
+        return self._lowest()(poses[:, 2, :], self._cache[key])
 
-    def _lowest(self) -> list[Lowest]:
-        """The palm's vertices (all its pieces) and each link's, each as a :class:`Lowest`."""
+    def _lowest(self) -> LowestOfAll:
+        """The palm's vertices (all its pieces) and each link's, one point set each."""
         if "lowest" not in self._cache:
             sets = [np.vstack(self.palm)] + [k.vertices for k in self.links]
-            self._cache["lowest"] = [Lowest(v) for v in sets]
+            self._cache["lowest"] = LowestOfAll(sets)
         return self._cache["lowest"]
 
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import coal
 import numpy as np
 
-from graspdb.geometry.convex import box_corners, coal_convex, obstacle_geoms
+from graspdb.geometry.convex import coal_convex, obstacle_geoms
 from graspdb.grippers.linkage import LinkageGripper
 from graspdb.tolerances import FINGER_SWEEP_TOL
 from graspdb.transforms import Piece
@@ -71,9 +71,8 @@ class LinkageCollision:
         self._geoms = gripper._cache.get("coal pieces")
         if self._geoms is None:
             self._geoms = gripper._cache["coal pieces"] = [coal_convex(v) for v in local]
-        self._piece_corners = box_corners(
-            np.array([v.min(axis=0) for v in local]), np.array([v.max(axis=0) for v in local])
-        )  # (p, 8, 3) in each piece's own frame
+        self._piece_lo = np.array([v.min(axis=0) for v in local])  # (p, 3) each piece's
+        self._piece_hi = np.array([v.max(axis=0) for v in local])  # box in its own frame
         self._fns = [[coal.ComputeCollision(h, o) for o in self._obs_geoms] for h in self._geoms]
         self._req = coal.CollisionRequest()
         self._req.enable_contact = True  # coal 3.0.3 misses overlaps without (hand.py)
@@ -225,12 +224,18 @@ class LinkageCollision:
         return np.any((cw - hw > self._obs_hi[j] + g) | (self._obs_lo[j] - g > cw + hw), axis=1)
 
     def _box(self, piece: int, T: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """The piece's box in the hand frame: (3,) each, or (n, 3) for poses T (n, 4, 4)."""
-        c = self._piece_corners[piece]
+        """The piece's box in the hand frame: (3,) each, or (n, 3) for poses T (n, 4, 4)
+        (its box's rotated box, R c + t -+ |R| h: the corners' bounds to rounding, which
+        _near's 1e-9 covers)."""
+        lo, hi = self._piece_lo[piece], self._piece_hi[piece]
         if T is None:
-            return c.min(axis=0), c.max(axis=0)
-        w = c[None] @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]
-        return w.min(axis=1), w.max(axis=1)
+            return lo, hi
+        c, h = (lo + hi) / 2.0, (hi - lo) / 2.0
+        R = T[:, :3, :3]
+        mid = R[:, :, 0] * c[0] + R[:, :, 1] * c[1] + R[:, :, 2] * c[2] + T[:, :3, 3]
+        A = np.abs(R)
+        half = A[:, :, 0] * h[0] + A[:, :, 1] * h[1] + A[:, :, 2] * h[2]
+        return mid - half, mid + half
 
     def _near(self, lo, hi, grow, olo, ohi) -> tuple[np.ndarray, np.ndarray]:
         """(rows, obstacles) (c,) each of the pairs whose boxes meet: a piece box [lo, hi]

@@ -20,7 +20,14 @@ neighbouring cell). Nothing about the set's shape is assumed: any (k, 3) points.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+try:  # the compiled kernel (setup.py builds it); without it, the numpy passes below
+    from graspdb.grippers import _lowest
+except ImportError:  # a source tree without build_ext
+    _lowest = None
 
 CELLS = 16  # cube-map cells per face edge: 6 * 16**2 cells, 2-4 candidates each on average
 _SLACK = 1e-12  # [m] added to the bound (the values' rounding is ~1e-17 m)
@@ -52,9 +59,7 @@ class Lowest:
         if n < _BRUTE:
             vals = _values(self.V[:, None, :], rows[None, :, :3])  # (k, n)
             return vals.min(axis=0) + rows[:, 3]
-        if self._start is None:
-            self._start, self._cand = _table(self.V, CELLS)
-            self._count = np.diff(self._start)
+        self.table()
         d = [np.ascontiguousarray(rows[:, i]) for i in range(3)]
         cell = _cells(*d, CELLS)
         lo, count = self._start[cell], self._count[cell]  # (n,) each, count >= 1
@@ -65,6 +70,13 @@ class Lowest:
         x, y, z = (c[vid] for c in self._xyz)
         vals = x * d[0][row] + y * d[1][row] + z * d[2][row]
         return np.minimum.reduceat(vals, first) + rows[:, 3]
+
+    def table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(start (cells + 1,), candidates): the CSR table, built when first asked for."""
+        if self._start is None:
+            self._start, self._cand = _table(self.V, CELLS)
+            self._count = np.diff(self._start)
+        return self._start, self._cand
 
     def bound(self, rows: np.ndarray) -> np.ndarray:
         """(n,) a lower bound of :meth:`__call__` (the points' box's lowest corner), less
@@ -92,6 +104,68 @@ def lowest_of_all(sets: list[Lowest], rows: list[np.ndarray]) -> np.ndarray:
         if len(sel):
             z[sel] = np.minimum(z[sel], s(r[sel]))
     return z
+
+
+class LowestOfAll:
+    """:func:`lowest_of_all` over fixed point sets (a hand's pieces) given set 0's rows and
+    the other sets' frames in set 0's frame, through the compiled kernel (``_lowest.c``:
+    the same passes per pose, the same bits) where it is built and the inputs are finite;
+    ``compiled`` False: numpy's passes.
+
+    sets : S point sets (k_s, 3) float64 [m]."""
+
+    def __init__(self, sets: Sequence[np.ndarray]):
+        self.lows = [Lowest(v) for v in sets]
+        self.compiled = _lowest is not None
+        self._packed: tuple | None = None
+
+    def __call__(self, z: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(n,) the lowest value over the sets for rows z (n, 4) of set 0 (a direction and
+        an offset [m]) and the frames (n, S - 1, 4, 4) of the sets 1.. in set 0's frame:
+        set s's row is ``z @ frames[:, s - 1]``."""
+        z = np.ascontiguousarray(z, dtype=np.float64).reshape(-1, 4)
+        F = np.ascontiguousarray(frames, dtype=np.float64).reshape(len(z), len(self.lows) - 1, 4, 4)
+        if (
+            not self.compiled
+            or len(z) < _BRUTE
+            or not (np.isfinite(z).all() and np.isfinite(F).all())
+        ):
+            return lowest_of_all(self.lows, rows_in_frames(z, F))
+        if self._packed is None:
+            self._packed = self._pack()
+        out = np.empty(len(z))
+        _lowest.lowest(z, F, *self._packed, CELLS, _SLACK, out)
+        return out
+
+    def _pack(self) -> tuple:
+        """(points (K, 3), boxes (S, 6), start, candidates) as the kernel reads them."""
+        xyz = np.vstack([lw.V for lw in self.lows])
+        box = np.array([np.r_[lw._mid, lw._half] for lw in self.lows])
+        first = np.cumsum([0] + [len(lw.V) for lw in self.lows])
+        starts, cands, at = [np.zeros(1, dtype=np.int64)], [], 0
+        for lw, f0 in zip(self.lows, first[:-1], strict=False):
+            start, cand = lw.table()
+            starts.append(start[1:] + at)
+            cands.append(cand + f0)
+            at += len(cand)
+        arrays = (xyz, box, np.concatenate(starts), np.concatenate(cands))
+        return tuple(np.ascontiguousarray(a) for a in arrays)
+
+
+def rows_in_frames(z: np.ndarray, frames: np.ndarray) -> list[np.ndarray]:
+    """[z (n, 4)] and, for each frame (n, S - 1, 4, 4), ``z @ T`` (n, 4): four broadcast
+    products and sums in order (einsum is several times slower, and the kernel computes
+    the same sums in the same order)."""
+    out = [z]
+    for s in range(frames.shape[1]):
+        T = frames[:, s]
+        out.append(
+            z[:, 0, None] * T[:, 0]
+            + z[:, 1, None] * T[:, 1]
+            + z[:, 2, None] * T[:, 2]
+            + z[:, 3, None] * T[:, 3]
+        )
+    return out
 
 
 def _values(V: np.ndarray, d: np.ndarray) -> np.ndarray:
