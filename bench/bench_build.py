@@ -24,6 +24,7 @@ from pathlib import Path
 
 from graspdb.build.builder import build_pair, build_parts
 from graspdb.build.partrows import BuildParams, part_rows
+from graspdb.grippers import lowest
 from graspdb.grippers.gripper import load_gripper
 from graspdb.parts.part import load_part
 from graspdb.parts.task import load_task
@@ -63,6 +64,8 @@ def main(argv: list[str] | None = None) -> None:
     for robot, name in GRIPPERS:
         grippers[robot], cpu, _ = _timed(load_gripper, name)
         print(f"{robot}: gripper {name} (record from its URDF in {cpu:.2f} s CPU)")
+    kernel = "compiled" if lowest._lowest is not None else "numpy (not built: setup.py)"
+    print(f"the linkage's lowest-point kernel: {kernel}")
     # part builds: cold (the first in this process), then --repeat rounds, alternating
     cold = {
         (r, p): _timed(part_rows, parts[p], grippers[r], params)[1:]
@@ -75,21 +78,17 @@ def main(argv: list[str] | None = None) -> None:
             for r, g in grippers.items():
                 runs[r, p].append(_timed(part_rows, parts[p], g, params))
     print("\npart builds, CPU s (wall s): pieces + placements + grasps + grasps on the table")
-    print(
-        f"{'part':9s}  {'panda':>13s}  {'gen3':>13s}  gen3/panda  grasps panda/gen3  "
-        f"gen3: grasps  on table  cold"
-    )
+    print(f"{'part':9s}  {'panda':>13s}  {'gen3':>13s}  gen3/panda  grasps panda/gen3  cold gen3")
     cpu_ratio = []
     for p in PARTS:
         P, G = runs["panda", p], runs["gen3", p]
         cp, cg = _med([x[1] for x in P]), _med([x[1] for x in G])
         wp, wg = _med([x[2] for x in P]), _med([x[2] for x in G])
-        t = {k: _med([x[0].timings[k] for x in G]) for k in G[0][0].timings}
         cpu_ratio.append(cg / cp)
         print(
             f"{p:9s}  {cp:5.2f} ({wp:5.2f})  {cg:5.2f} ({wg:5.2f})  {cg / cp:10.2f}  "
-            f"{len(P[0][0].grasp_sets[0]):6d} / {len(G[0][0].grasp_sets[0]):6d}    "
-            f"{t['grasps']:5.2f}  {t['grasps_on_table']:8.2f}  {cold['gen3', p][0]:4.2f}"
+            f"{len(P[0][0].grasp_sets[0]):6d} / {len(G[0][0].grasp_sets[0]):6d}  "
+            f"{cold['gen3', p][0]:9.2f}"
         )
     # pair builds: each gripper's parts in its own database, then alternating rounds
     print("\npair builds (build_pair, force), CPU s (wall s)")
