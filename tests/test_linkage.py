@@ -96,6 +96,18 @@ def test_joint_value_inverts_the_gap(g):
     assert g.joint_value(1.0) == g.lower and g.joint_value(0.0) == g.upper  # clipped
 
 
+def test_values_computed_once_per_distinct_opening_are_the_elementwise_ones(g):
+    """joint_value, finger_of and the links' poses compute each distinct opening once
+    (grasps share theirs): the same bits as computing every element."""
+    rng = np.random.default_rng(3)
+    f = np.repeat(rng.uniform(0.001, 0.042, 40), 8)[rng.permutation(320)]
+    q = g.joint_value(f)
+    assert np.array_equal(q, np.concatenate([g._solve_joint(f[k : k + 1]) for k in range(320)]))
+    assert np.array_equal(g.finger_of(q), g.gap(q) / 2.0)
+    for T, link in zip(g.link_poses_each(q), g.links, strict=True):
+        assert np.array_equal(T, link.poses(q))
+
+
 def test_pads_rise_along_the_approach_as_they_close(g):
     pc = g.pad_center(g.finger_of(QS))
     assert np.abs(pc[:, 0]).max() < 1e-9 and np.abs(pc[:, 1]).max() < 1e-3
