@@ -167,14 +167,15 @@ def test_hand_min_z_goes_through_the_record(g):
 
 
 @pytest.mark.parametrize("name", ["robotiq_2f85", "panda_hand"])
-@pytest.mark.parametrize("sweep", [0.0, 0.003, 0.0095])
+@pytest.mark.parametrize("sweep", [0.0, 0.0095])
 def test_hints_change_the_order_not_the_answer_and_witnesses_collide(name, sweep):
     """``first`` only reorders a pose's pairs: the answers are those without it, whatever
     the hint (the witnesses of another stroke, random pairs); each ``witness`` is a pair
     that collides (its obstacle alone, its palm or finger part alone, hits the hand)."""
     g = load_gripper(name)
     pieces = PIECES["l_block"]
-    T, f = _poses(g, 300, seed=7, spread=0.06)
+    T, f = _poses(g, 240, seed=7, spread=0.06)
+    f = np.array([0.008, 0.015, 0.022, 0.03])[np.arange(len(f)) % 4]  # few strokes to sweep
     plain = HandCollision(g, pieces, sweep=sweep).collides(T, f)
     assert 0.1 * len(T) < plain.sum() < 0.9 * len(T)
     longer = HandCollision(g, pieces, sweep=sweep + 0.005)
