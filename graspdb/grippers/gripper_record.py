@@ -21,6 +21,7 @@ plan's ``finger`` says, ``finger_of`` back.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import importlib
 import json
@@ -37,6 +38,13 @@ _KINDS: dict[str, type[Gripper]] = {}  # kind -> its record class, in definition
 # kind -> the module that defines it, imported when a record of that kind is first read:
 # a query with the Franka Hand does not load the linkage kind's modules (issue 25)
 _KIND_MODULES = {"parallel": "graspdb.grippers.parallel", "linkage": "graspdb.grippers.linkage"}
+# The grippers of the records last read, by kind and name: (a copy of the record, the
+# gripper). Every build task and query reads its gripper from a record (Dask, the
+# database); an equal record gets the same gripper, so its caches (a linkage's swept
+# hulls and motion bounds, its lowest-point tables: pure functions of the record) are
+# filled once per process, not per task.
+_RECORDS: dict[tuple[str, str], tuple[dict, Gripper]] = {}
+_RECORDS_MAX = 8
 
 
 def box_corners(size) -> np.ndarray:
@@ -91,7 +99,18 @@ class Gripper(ABC):
         if kind not in _KINDS:
             known = sorted(set(_KINDS) | set(_KIND_MODULES))
             raise BuildError(f"unknown gripper kind {kind!r}; known kinds: {choices(known)}")
-        return _KINDS[kind].from_dict(d)
+        key = (kind, repr(d.get("name")))
+        kept = _RECORDS.get(key)
+        try:
+            if kept is not None and kept[0] == d:
+                return kept[1]
+        except (TypeError, ValueError):  # arrays in the record: compared as a new one
+            pass
+        g = _KINDS[kind].from_dict(d)
+        if len(_RECORDS) >= _RECORDS_MAX:
+            _RECORDS.pop(next(iter(_RECORDS)))
+        _RECORDS[key] = (copy.deepcopy(d), g)
+        return g
 
     def digest(self) -> str:
         """sha256 hex digest of the canonical (sorted-key, compact) JSON of :meth:`to_dict`."""

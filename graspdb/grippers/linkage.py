@@ -28,6 +28,7 @@ import numpy as np
 from graspdb import tolerances as tol
 from graspdb.errors import BuildError
 from graspdb.grippers.gripper_record import Gripper, read_only
+from graspdb.grippers.lowest import LowestOfAll
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 _KINDS = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
@@ -248,6 +249,13 @@ class LinkageGripper(Gripper):
         """(n, L, 4, 4) every finger link's frame in the hand frame at joint values q (n,)."""
         return np.stack([k.poses(q) for k in self.links], axis=1)
 
+    def link_poses_each(self, q: np.ndarray) -> list[np.ndarray]:
+        """[(n, 4, 4)] each finger link's frame in the hand frame at joint values q (n,),
+        computed once per distinct value (grasps share their openings)."""
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        u, inv = _unique(q)
+        return [k.poses(u)[inv] for k in self.links]
+
     def pad_faces(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(centres (n, 2, 3), inward unit normals (n, 2, 3)) of the two pads' contact
         faces in the hand frame at joint values q (n,)."""
@@ -313,7 +321,12 @@ class LinkageGripper(Gripper):
         return hit
 
     def _joint_value(self, f: np.ndarray):
-        want = 2.0 * f.reshape(-1)
+        q = by_unique(f.reshape(-1), self._solve_joint)
+        return float(q[0]) if f.ndim == 0 else q.reshape(f.shape)
+
+    def _solve_joint(self, f: np.ndarray) -> np.ndarray:
+        """(n,) joint values for finger values f (n,) (see :meth:`joint_value`)."""
+        want = 2.0 * f
         qt, gt = self._table()
         order = np.argsort(gt)
         gs, qs = gt[order], qt[order]
@@ -322,7 +335,7 @@ class LinkageGripper(Gripper):
         slope = (gs[k] - gs[k - 1]) / (qs[k] - qs[k - 1])  # d gap / dq
         for _ in range(2):
             q = np.clip(q - (self.gap(q) - want) / slope, self.lower, self.upper)
-        return float(q[0]) if f.ndim == 0 else q.reshape(f.shape)
+        return q
 
     def finger_of(self, value):
         v = np.asarray(value, dtype=np.float64)
@@ -331,7 +344,7 @@ class LinkageGripper(Gripper):
         return self._finger_of(v)
 
     def _finger_of(self, v: np.ndarray):
-        out = self.gap(v.reshape(-1)) / 2.0
+        out = by_unique(v.reshape(-1), self.gap) / 2.0
         return float(out[0]) if v.ndim == 0 else out.reshape(v.shape)
 
     def _motion_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -439,16 +452,35 @@ class LinkageGripper(Gripper):
             kept = [k for k in self._cache if k[0] == "links at"]  # oldest first
             for old in kept[: max(0, len(kept) - _LINKS_AT_KEPT + 1)]:
                 del self._cache[old]
-            q = np.atleast_1d(self.joint_value(f))
-            self._cache[key] = [k.poses(q) for k in self.links]
-        P = np.vstack(self.palm)
-        z = _lowest(poses[:, 2, :], P)
-        for k, T in zip(self.links, self._cache[key], strict=True):
-            row = np.einsum("ni,nij->nj", poses[:, 2, :], T)  # the link's z row
-            z = np.minimum(z, _lowest(row, k.vertices))
-        return z
+            self._cache[key] = np.stack(
+                self.link_poses_each(np.atleast_1d(self.joint_value(f))), axis=1
+            )  # (n, L, 4, 4)
+        # each link's z row is z @ T (T its frame in the hand frame): the palm's first
+        return self._lowest()(poses[:, 2, :], self._cache[key])
+
+    def _lowest(self) -> LowestOfAll:
+        """The palm's vertices (all its pieces) and each link's, one point set each."""
+        if "lowest" not in self._cache:
+            sets = [np.vstack(self.palm)] + [k.vertices for k in self.links]
+            self._cache["lowest"] = LowestOfAll(sets)
+        return self._cache["lowest"]
 
 
-def _lowest(rows: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """(n,) min over the vertices V (k, 3) of ``rows[:, :3] . v + rows[:, 3]`` (rows (n, 4))."""
-    return (V @ rows[:, :3].T).min(axis=0) + rows[:, 3]
+_UNIQUE_MIN = 16  # below this many values, computed as they are (np.unique costs more)
+
+
+def _unique(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | slice]:
+    """(the distinct values of x (n,), indices that give x back from them); x itself
+    and a full slice when short. Elementwise functions of them give x's results bit for
+    bit (every computation of a joint value is elementwise)."""
+    if len(x) < _UNIQUE_MIN:
+        return x, slice(None)
+    u, inv = np.unique(x, return_inverse=True)
+    return u, inv.reshape(-1)
+
+
+def by_unique(x: np.ndarray, fn):
+    """``fn(x)`` for an elementwise fn of x (n,) -> (n, ...), computed once per distinct
+    value of x."""
+    u, inv = _unique(x)
+    return fn(u)[inv]
