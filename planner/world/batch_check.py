@@ -37,7 +37,14 @@ from graspdb.tolerances import BATCH_EPS, BATCH_MIN
 from planner.world.batch_fk import TreeFK
 from planner.world.spheres import robot_spheres
 
+try:  # the compiled pass (setup.py); without it the numpy pass gives the same answers
+    from planner.world import _sphere_pass
+except ImportError:  # a source tree where `python setup.py build_ext --inplace` was not run
+    _sphere_pass = None
+
 _SPH, _BOX, _PLANE = 0, 1, 2
+_FAMILIES = (_SPH, _BOX, _PLANE)  # the compiled pass's order
+_KIND = {"F": 0, "R": 1, "P": 2}  # joint kinds, as sphere_pass.c numbers them
 _STATES_KEPT = 8  # first-pass states kept per world, by its parts and their placements
 
 
@@ -150,6 +157,31 @@ class _State:
             self.span[k] = (np.cumsum(count) - count, count)
         self.const = np.array(L["const"], dtype=np.float64).reshape(-1, 2)
         self._limits: dict[float, dict] = {}
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def packed(self, fk: TreeFK, robot) -> tuple[np.ndarray, np.ndarray]:
+        """(ints int64, reals float64): the kinematic chain, the spheres, the boxes and
+        planes and the pair entries, in sphere_pass.c's layout (its header comment)."""
+        if self._packed is None:
+            J = fk.J
+            fams = [self.fam[k] for k in _FAMILIES]
+            head = [J, len(fk.iq), robot.n, len(robot.finger_idx_q), len(self.o_r)]
+            head += [len(self.s_r), len(self.box_h), len(self.pl_d)]
+            head += [len(l1) for l1, _ in fams] + [len(l2) for _, l2 in fams]
+            ints = [head, fk.parent, [_KIND[k] for k in fk.kind], [max(i, 0) for i in fk.iq]]
+            ints += [robot.arm_idx_q, robot.finger_idx_q, self.o_joint, self.s_joint]
+            for k, (l1, l2) in zip(_FAMILIES, fams, strict=True):
+                start, count = self.span[k]
+                ints += [l1[:, :2].ravel(), start, count, l2[:, :2].ravel()]
+            reals = [fk.M0[:, :3, :].ravel(), fk.axis.ravel(), robot.finger_mult]
+            reals += [robot.finger_offset, self.o_c.ravel(), self.s_c.ravel()]
+            reals += [self.box_R.ravel(), self.box_t.ravel(), self.box_h.ravel()]
+            reals += [self.pl_n.ravel(), self.pl_d.ravel()]
+            self._packed = (
+                np.concatenate([np.asarray(v, dtype=np.int64).ravel() for v in ints]),
+                np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in reals]),
+            )
+        return self._packed
 
     def limits(self, margin: float, tol: float) -> dict:
         """Per family: the level-1 and level-2 clearance limits [m] at this margin."""
@@ -165,6 +197,7 @@ class _State:
             lim["const"] = bool(
                 (c[:, 0] > BATCH_EPS + np.maximum(margin * c[:, 1] - tol, 0.0)).all()
             )
+            lim["packed"] = np.concatenate([v for k in _FAMILIES for v in lim[k]])
             self._limits[margin] = lim
         return lim
 
@@ -231,6 +264,9 @@ class BatchChecker:
         self._states: dict[tuple, tuple] = {}  # the last few part states (see _current)
         self._version = -1
         self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
+        self._one_key: tuple | None = None  # `valid`'s packed data, for this key
+        self._one: tuple | None = None
+        self._out = np.zeros(1, dtype=np.uint8)
 
     def _current(self) -> _State:
         w = self.world
@@ -259,7 +295,25 @@ class BatchChecker:
 
     def clear(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
         """(B,) bool: configurations Q (B, 7) [rad] the sphere pass proves free at `margin`
-        [m] (False: not proven, coal decides)."""
+        [m] (False: not proven, coal decides). The compiled pass (sphere_pass.c) when
+        built, else `clear_numpy`: the same answers."""
+        if _sphere_pass is None:
+            return self.clear_numpy(Q, finger, margin)
+        st = self._current()
+        Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, self.world.robot.n)
+        B = len(Q)
+        lim = st.limits(float(margin), self.world.contact_tol)
+        if not st.supported or not lim["const"]:
+            self.stats["declined"] += B  # a pair the spheres cannot clear at any q
+            return np.zeros(B, dtype=bool)
+        ints, reals = st.packed(self.fk, self.world.robot)
+        ok = np.empty(B, dtype=np.uint8)
+        _sphere_pass.clear(ints, reals, lim["packed"], Q, float(finger), ok)
+        return ok.view(bool)
+
+    def clear_numpy(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
+        """`clear` in numpy: the reference of the compiled pass (tests/test_batch_check.py)
+        and the pass where it is not built."""
         st = self._current()
         Q = np.asarray(Q, dtype=np.float64).reshape(-1, self.world.robot.n)
         B = len(Q)
@@ -299,6 +353,45 @@ class BatchChecker:
             ok[rb[~_ok(k, st, Pa, Pb, b2, lim2[e2])]] = False
         return ok
 
+    def valid(self, q: np.ndarray, finger: float, margin: float) -> bool:
+        """`World.is_valid(q, finger, margin)` for one configuration q (7,) [rad] (C
+        contiguous float64): the compiled sphere pass first, coal where it proves
+        nothing. Per call overhead kept small: OMPL calls it for every state it samples."""
+        w = self.world
+        key = (w.version, margin)
+        if key != self._one_key:
+            self._one_key, self._one = key, None
+            st = self._current()
+            lim = st.limits(float(margin), w.contact_tol)
+            if _sphere_pass is not None and st.supported and lim["const"]:
+                self._one = (*st.packed(self.fk, w.robot), lim["packed"])
+        self.stats["configs"] += 1
+        one = self._one
+        if one is not None:
+            _sphere_pass.clear(one[0], one[1], one[2], q, finger, self._out)
+            if self._out[0]:
+                self.stats["cleared"] += 1
+                w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
+                return True
+        self.stats["exact"] += 1
+        return w.is_valid(q, finger, margin)
+
+    def _free(self, Q: np.ndarray, finger: float, m: np.ndarray) -> np.ndarray:
+        """(B,) bool: rows of Q (B, 7) the sphere pass proves free at their margins m (B,)."""
+        B = len(Q)
+        self.stats["configs"] += B
+        free = np.zeros(B, dtype=bool)
+        if _sphere_pass is not None or B >= BATCH_MIN:  # BATCH_MIN: numpy's overhead
+            m0 = m[0]
+            if (m == m0).all():
+                free = self.clear(Q, finger, float(m0))
+            else:
+                for mv in np.unique(m):
+                    rows = m == mv
+                    free[rows] = self.clear(Q[rows], finger, float(mv))
+        self.stats["cleared"] += int(free.sum())
+        return free
+
     def first_invalid(
         self, Q: np.ndarray, finger: float, margin: float | np.ndarray | None = None
     ) -> int | None:
@@ -307,19 +400,34 @@ class BatchChecker:
         world's), or None if all are free. Leaves ``world.last_q`` as checking them in
         order would."""
         w = self.world
-        Q = np.asarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
+        Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
         B = len(Q)
         m = np.broadcast_to(np.asarray(w.margin if margin is None else margin, float), (B,))
-        self.stats["configs"] += B
-        free = np.zeros(B, dtype=bool)
-        if B >= BATCH_MIN:
-            for mv in np.unique(m):
-                rows = m == mv
-                free[rows] = self.clear(Q[rows], finger, float(mv))
-        self.stats["cleared"] += int(free.sum())
+        free = self._free(Q, finger, m)
         for b in np.flatnonzero(~free):
             self.stats["exact"] += 1
             if not w.is_valid(Q[b], finger, float(m[b])):
                 return int(b)
         w._last_q = Q[-1].copy()
         return None
+
+    def all_valid(self, Q: np.ndarray, finger: float, m: np.ndarray, order) -> bool:
+        """True if every configuration of Q (B, 7) [rad] is valid at its margin m (B,)
+        [m]; coal checks the ones the sphere pass does not clear in `order` (indices
+        into Q, each once: a motion's colliding state is found sooner in OMPL's order)."""
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
+        free = self._free(Q, finger, m)
+        w = self.world
+        for b in order:
+            if not free[b]:
+                self.stats["exact"] += 1
+                if not w.is_valid(Q[b], finger, float(m[b])):
+                    return False
+        return True
+
+
+def checker_of(world) -> BatchChecker:
+    """The world's batched checker (made on first use, kept by the world)."""
+    if world._batch is None:
+        world._batch = BatchChecker(world)
+    return world._batch

@@ -43,6 +43,7 @@ from graspdb.tolerances import (
     SIMPLIFY_ROUNDS,
     SUBDIVIDE,
 )
+from planner.world.batch_check import checker_of
 from planner.world.collision import World
 from planner.world.ik import IK
 
@@ -154,16 +155,19 @@ class JointPlanner:
         q = np.empty(n)
         counter = [0]
 
+        # batched: the compiled sphere pass first, coal where it proves nothing
+        check = checker_of(world).valid if world.batched else world.is_valid
+
         def valid(s: ob.State) -> bool:
             for i in range(n):
                 q[i] = s[i]
             counter[0] += 1
-            return world.is_valid(q, finger, _margin_at(q, margin, tight))
+            return check(q, finger, _margin_at(q, margin, tight))
 
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(self.resolution / space.getMaximumExtent())
-        self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter)
+        self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter, check)
         ss.setPlanner(og.RRTConnect(si))
         self._counter = counter
         return ss, space
@@ -339,11 +343,13 @@ class _BatchMotion(ob.MotionValidator):
     a motion of at least MOTION_BATCH_MIN states that passes them is checked as a batch
     (`World.first_invalid`); a shorter one goes on in OMPL's order."""
 
-    def __init__(self, si, space, world, finger, margin, tight, counter) -> None:
+    def __init__(self, si, space, world, finger, margin, tight, counter, check) -> None:
         super().__init__(si)
         self.space, self.world, self.finger = space, world, finger
         self.margin, self.tight, self.counter = margin, tight, counter
         self.n = world.robot.n
+        self.check = check  # one state: the validity checker's
+        self.batch = checker_of(world)
 
     def _states(self, s1, s2) -> np.ndarray:
         n = self.n
@@ -357,7 +363,7 @@ class _BatchMotion(ob.MotionValidator):
 
     def _valid(self, q: np.ndarray) -> bool:
         self.counter[0] += 1
-        return self.world.is_valid(q, self.finger, _margin_at(q, self.margin, self.tight))
+        return self.check(q, self.finger, _margin_at(q, self.margin, self.tight))
 
     def checkMotion(self, s1, s2, *last) -> bool:  # noqa: N802 (OMPL's name)
         if last:  # the overload reporting the last valid state: states in order
@@ -375,7 +381,9 @@ class _BatchMotion(ob.MotionValidator):
             return True
         self.counter[0] += nd
         m = _margins_at(Q, self.margin, self.tight)
-        return self.world.first_invalid(Q, self.finger, m) is None
+        done = {nd, *probes}  # states 1 .. nd, checked already
+        rest = [k - 1 for k in (*order, nd) if k not in done]
+        return self.batch.all_valid(Q, self.finger, m, rest)
 
     def _check_last(self, s1, s2, lv) -> bool:
         Q = self._states(s1, s2)

@@ -1,0 +1,225 @@
+/* The batched collision check's sphere first pass (planner/world/batch_check.py), compiled.
+
+   clear(ints, reals, lims, Q, finger, out): for each configuration Q[b] (B, n) [rad]
+   with the fingers at `finger` [m], out[b] = 1 if every pair of the world's sphere model
+   clears its limit (the configuration is proven free), else 0 (coal decides). The same
+   answer as batch_check.py's numpy pass (`BatchChecker.clear_numpy`), which
+   tests/test_batch_check.py compares it with on random configurations.
+
+   The robot and world are data, packed by batch_check.py `_State.packed` into flat
+   buffers (little-endian int64 and float64, C order), in this order:
+
+   ints:  J nq n nf n_obj n_sph n_box n_pl  n1[3] n2[3]        (header: 14)
+          parent[J] kind[J] (0 fixed, 1 revolute, 2 prismatic) iq[J]
+          arm_iq[n] finger_iq[nf] o_joint[n_obj] s_joint[n_sph]
+          per family k = sphere, box, plane:
+            l1[n1, 2] (object a, other b), start[n1], count[n1], l2[n2, 2] (sphere a, other b)
+   reals: M0[J, 3, 4] axis[J, 3] finger_mult[nf] finger_offset[nf]
+          o_c[n_obj, 3] s_c[n_sph, 3] (in their joints' frames)
+          box_R[n_box, 3, 3] box_t[n_box, 3] box_h[n_box, 3] pl_n[n_pl, 3] pl_d[n_pl]
+   lims:  per family: lim1[n1] lim2[n2] [m] (centre distances that prove clearance)
+
+   A level-1 entry compares two objects' bounding spheres (or one with a box / plane);
+   where it fails, its level-2 entries (start, count) compare their spheres; any level-2
+   failure makes the configuration unproven. Joint frames are computed as pinocchio's
+   oMi: parent frame x placement x motion (Rodrigues about the axis, or a translation). */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    const int64_t *l1, *start, *count, *l2;
+    const double *lim1, *lim2;
+    int64_t n1, n2;
+} Family;
+
+/* C = A B for 3x4 rigid transforms (implicit last row 0 0 0 1). */
+static void compose(const double *A, const double *B, double *C)
+{
+    for (int r = 0; r < 3; r++) {
+        const double a0 = A[4 * r], a1 = A[4 * r + 1], a2 = A[4 * r + 2];
+        for (int c = 0; c < 4; c++)
+            C[4 * r + c] = a0 * B[c] + a1 * B[4 + c] + a2 * B[8 + c];
+        C[4 * r + 3] += A[4 * r + 3];
+    }
+}
+
+static void apply(const double *H, const double *p, double *o)
+{
+    for (int r = 0; r < 3; r++)
+        o[r] = H[4 * r] * p[0] + H[4 * r + 1] * p[1] + H[4 * r + 2] * p[2] + H[4 * r + 3];
+}
+
+/* distance test of a point (a sphere's centre) against family k's other side */
+static int pair_ok(int k, const double *pa, int64_t b, const double *cb_all, const double *box_R,
+                   const double *box_t, const double *box_h, const double *pl_n,
+                   const double *pl_d, double lim)
+{
+    if (k == 0) {
+        const double *pb = cb_all + 3 * b;
+        const double dx = pa[0] - pb[0], dy = pa[1] - pb[1], dz = pa[2] - pb[2];
+        return dx * dx + dy * dy + dz * dz > lim * lim;
+    }
+    if (k == 1) {
+        const double *R = box_R + 9 * b, *t = box_t + 3 * b, *h = box_h + 3 * b;
+        const double x = pa[0] - t[0], y = pa[1] - t[1], z = pa[2] - t[2];
+        double out = 0.0;
+        for (int j = 0; j < 3; j++) {
+            double u = fabs(x * R[j] + y * R[3 + j] + z * R[6 + j]) - h[j];
+            if (u > 0.0)
+                out += u * u;
+        }
+        return out > lim * lim;
+    }
+    const double *nv = pl_n + 3 * b;
+    return pa[0] * nv[0] + pa[1] * nv[1] + pa[2] * nv[2] - pl_d[b] > lim;
+}
+
+static PyObject *clear(PyObject *self, PyObject *args)
+{
+    Py_buffer bi, br, bl, bq, bo;
+    double finger;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*dw*", &bi, &br, &bl, &bq, &finger, &bo))
+        return NULL;
+    PyObject *ret = NULL;
+    const int64_t *I = bi.buf;
+    const double *R = br.buf, *L = bl.buf, *Q = bq.buf;
+    uint8_t *out = bo.buf;
+    double *H = NULL, *oc = NULL, *sc = NULL, *x = NULL;
+    if (bi.len < 14 * 8) {
+        PyErr_SetString(PyExc_ValueError, "sphere pass: packed ints too short");
+        goto done;
+    }
+    const int64_t J = I[0], nq = I[1], n = I[2], nf = I[3], n_obj = I[4], n_sph = I[5];
+    const int64_t n_box = I[6], n_pl = I[7];
+    const int64_t *n1 = I + 8, *n2 = I + 11;
+    int64_t ni = 14 + 3 * J + n + nf + n_obj + n_sph, nr = 12 * J + 3 * J + 2 * nf, nl = 0;
+    nr += 3 * n_obj + 3 * n_sph + 15 * n_box + 4 * n_pl;
+    for (int k = 0; k < 3; k++) {
+        ni += 4 * n1[k] + 2 * n2[k];
+        nl += n1[k] + n2[k];
+    }
+    const Py_ssize_t B = bq.len / (Py_ssize_t)(8 * (n > 0 ? n : 1));
+    if (bi.len != ni * 8 || br.len != nr * 8 || bl.len != nl * 8 || bq.len != B * n * 8 ||
+        bo.len != B) {
+        PyErr_SetString(PyExc_ValueError, "sphere pass: buffer sizes do not match the header");
+        goto done;
+    }
+    const int64_t *parent = I + 14, *kind = parent + J, *iq = kind + J, *arm_iq = iq + J;
+    const int64_t *fin_iq = arm_iq + n, *o_joint = fin_iq + nf, *s_joint = o_joint + n_obj;
+    const int64_t *p = s_joint + n_sph;
+    const double *M0 = R, *axis = M0 + 12 * J, *fmult = axis + 3 * J, *foff = fmult + nf;
+    const double *o_c = foff + nf, *s_c = o_c + 3 * n_obj, *box_R = s_c + 3 * n_sph;
+    const double *box_t = box_R + 9 * n_box, *box_h = box_t + 3 * n_box;
+    const double *pl_n = box_h + 3 * n_box, *pl_d = pl_n + 3 * n_pl;
+    Family fam[3];
+    const double *lp = L;
+    for (int k = 0; k < 3; k++) {
+        fam[k].n1 = n1[k];
+        fam[k].n2 = n2[k];
+        fam[k].l1 = p;
+        fam[k].start = p + 2 * n1[k];
+        fam[k].count = fam[k].start + n1[k];
+        fam[k].l2 = fam[k].count + n1[k];
+        p = fam[k].l2 + 2 * n2[k];
+        fam[k].lim1 = lp;
+        fam[k].lim2 = lp + n1[k];
+        lp += n1[k] + n2[k];
+    }
+    H = malloc(sizeof(double) * (12 * J + 3 * n_obj + 3 * n_sph + nq + 1));
+    if (!H) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    oc = H + 12 * J;
+    sc = oc + 3 * n_obj;
+    x = sc + 3 * n_sph;
+    for (Py_ssize_t b = 0; b < B; b++) {
+        const double *q = Q + b * n;
+        for (int64_t i = 0; i < nq; i++)
+            x[i] = 0.0;
+        for (int64_t i = 0; i < n; i++)
+            x[arm_iq[i]] = q[i];
+        for (int64_t i = 0; i < nf; i++)
+            x[fin_iq[i]] = fmult[i] * finger + foff[i];
+        memset(H, 0, sizeof(double) * 12);
+        H[0] = H[5] = H[10] = 1.0;
+        for (int64_t j = 1; j < J; j++) {
+            double A[12], Mq[12];
+            compose(H + 12 * parent[j], M0 + 12 * j, A);
+            const double v = kind[j] ? x[iq[j]] : 0.0, *a = axis + 3 * j;
+            if (kind[j] == 1) { /* Rodrigues: I + s K + (1 - c) K^2 */
+                const double s = sin(v), c = cos(v), t = 1.0 - c;
+                memset(Mq, 0, sizeof Mq);
+                Mq[0] = c + t * a[0] * a[0];
+                Mq[1] = t * a[0] * a[1] - s * a[2];
+                Mq[2] = t * a[0] * a[2] + s * a[1];
+                Mq[4] = t * a[0] * a[1] + s * a[2];
+                Mq[5] = c + t * a[1] * a[1];
+                Mq[6] = t * a[1] * a[2] - s * a[0];
+                Mq[8] = t * a[0] * a[2] - s * a[1];
+                Mq[9] = t * a[1] * a[2] + s * a[0];
+                Mq[10] = c + t * a[2] * a[2];
+                compose(A, Mq, H + 12 * j);
+            } else {
+                memcpy(H + 12 * j, A, sizeof A);
+                if (kind[j] == 2)
+                    for (int r = 0; r < 3; r++)
+                        H[12 * j + 4 * r + 3] +=
+                            (A[4 * r] * a[0] + A[4 * r + 1] * a[1] + A[4 * r + 2] * a[2]) * v;
+            }
+        }
+        for (int64_t o = 0; o < n_obj; o++)
+            apply(H + 12 * o_joint[o], o_c + 3 * o, oc + 3 * o);
+        int ok = 1, spheres = 0;
+        for (int k = 0; k < 3 && ok; k++) {
+            const Family *f = fam + k;
+            for (int64_t e = 0; e < f->n1 && ok; e++) {
+                const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
+                if (pair_ok(k, oc + 3 * a, o, oc, box_R, box_t, box_h, pl_n, pl_d, f->lim1[e]))
+                    continue;
+                if (!spheres) {
+                    for (int64_t s = 0; s < n_sph; s++)
+                        apply(H + 12 * s_joint[s], s_c + 3 * s, sc + 3 * s);
+                    spheres = 1;
+                }
+                const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
+                for (int64_t e2 = e0; e2 < e1; e2++) {
+                    if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, box_R, box_t,
+                                 box_h, pl_n, pl_d, f->lim2[e2])) {
+                        ok = 0;
+                        break;
+                    }
+                }
+            }
+        }
+        out[b] = (uint8_t)ok;
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    free(H);
+    PyBuffer_Release(&bi);
+    PyBuffer_Release(&br);
+    PyBuffer_Release(&bl);
+    PyBuffer_Release(&bq);
+    PyBuffer_Release(&bo);
+    return ret;
+}
+
+static PyMethodDef methods[] = {
+    {"clear", clear, METH_VARARGS,
+     "clear(ints, reals, lims, Q, finger, out): the sphere first pass (see the source)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_sphere_pass", "The batched collision check's sphere pass.", -1,
+    methods,
+};
+
+PyMODINIT_FUNC PyInit__sphere_pass(void) { return PyModule_Create(&module); }
