@@ -264,8 +264,8 @@ class BatchChecker:
         self._states: dict[tuple, tuple] = {}  # the last few part states (see _current)
         self._version = -1
         self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
-        self._one_key: tuple | None = None  # `valid`'s packed data, for this key
-        self._one: tuple | None = None
+        self._packed_version = -1  # the compiled pass's buffers, per margin (`_compiled`)
+        self._packed: dict[float, tuple | None] = {}
         self._out = np.zeros(1, dtype=np.uint8)
 
     def _current(self) -> _State:
@@ -353,22 +353,32 @@ class BatchChecker:
             ok[rb[~_ok(k, st, Pa, Pb, b2, lim2[e2])]] = False
         return ok
 
+    def _compiled(self, margin: float) -> tuple | None:
+        """(ints, reals, lims) of the compiled pass at `margin` [m] for the world as it
+        is, or None: not built, or a pair the spheres cannot clear at any q."""
+        w = self.world
+        if _sphere_pass is None:
+            return None
+        if self._packed_version != w.version:
+            self._packed_version, self._packed = w.version, {}
+        out = self._packed.get(margin, False)
+        if out is False:
+            st = self._current()
+            lim = st.limits(float(margin), w.contact_tol)
+            out = (*st.packed(self.fk, w.robot), lim["packed"])
+            out = out if st.supported and lim["const"] else None
+            self._packed[margin] = out
+        return out
+
     def valid(self, q: np.ndarray, finger: float, margin: float) -> bool:
         """`World.is_valid(q, finger, margin)` for one configuration q (7,) [rad] (C
         contiguous float64): the compiled sphere pass first, coal where it proves
         nothing. Per call overhead kept small: OMPL calls it for every state it samples."""
         w = self.world
-        key = (w.version, margin)
-        if key != self._one_key:
-            self._one_key, self._one = key, None
-            st = self._current()
-            lim = st.limits(float(margin), w.contact_tol)
-            if _sphere_pass is not None and st.supported and lim["const"]:
-                self._one = (*st.packed(self.fk, w.robot), lim["packed"])
+        c = self._compiled(margin)
         self.stats["configs"] += 1
-        one = self._one
-        if one is not None:
-            _sphere_pass.clear(one[0], one[1], one[2], q, finger, self._out)
+        if c is not None:
+            _sphere_pass.clear(c[0], c[1], c[2], q, finger, self._out)
             if self._out[0]:
                 self.stats["cleared"] += 1
                 w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
@@ -376,19 +386,42 @@ class BatchChecker:
         self.stats["exact"] += 1
         return w.is_valid(q, finger, margin)
 
+    def _first_bad(self, Q: np.ndarray, finger: float, m: np.ndarray, order: np.ndarray):
+        """The first position p of `order` (int64 indices into Q (B, 7) [rad]) whose
+        configuration is invalid at its margin m (B,) [m], or None. Lazily: the compiled
+        pass scans in order up to a configuration it cannot prove free, coal checks that
+        one, the scan goes on after it (one margin); else a mask of the whole batch."""
+        w = self.world
+        c = self._compiled(float(m[0])) if len(m) and (m == m[0]).all() else None
+        if c is not None:
+            p, n = 0, len(order)
+            while True:
+                p0, p = p, _sphere_pass.scan(c[0], c[1], c[2], Q, finger, order, p)
+                self.stats["configs"] += p - p0 + (p < n)
+                self.stats["cleared"] += p - p0
+                if p >= n:
+                    return None
+                self.stats["exact"] += 1
+                if not w.is_valid(Q[order[p]], finger, float(m[0])):
+                    return p
+                p += 1
+        free = self._free(Q, finger, m)
+        for p, b in enumerate(order):
+            if not free[b]:
+                self.stats["exact"] += 1
+                if not w.is_valid(Q[b], finger, float(m[b])):
+                    return p
+        return None
+
     def _free(self, Q: np.ndarray, finger: float, m: np.ndarray) -> np.ndarray:
         """(B,) bool: rows of Q (B, 7) the sphere pass proves free at their margins m (B,)."""
         B = len(Q)
         self.stats["configs"] += B
         free = np.zeros(B, dtype=bool)
         if _sphere_pass is not None or B >= BATCH_MIN:  # BATCH_MIN: numpy's overhead
-            m0 = m[0]
-            if (m == m0).all():
-                free = self.clear(Q, finger, float(m0))
-            else:
-                for mv in np.unique(m):
-                    rows = m == mv
-                    free[rows] = self.clear(Q[rows], finger, float(mv))
+            for mv in np.unique(m):
+                rows = m == mv
+                free[rows] = self.clear(Q[rows], finger, float(mv))
         self.stats["cleared"] += int(free.sum())
         return free
 
@@ -403,27 +436,17 @@ class BatchChecker:
         Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
         B = len(Q)
         m = np.broadcast_to(np.asarray(w.margin if margin is None else margin, float), (B,))
-        free = self._free(Q, finger, m)
-        for b in np.flatnonzero(~free):
-            self.stats["exact"] += 1
-            if not w.is_valid(Q[b], finger, float(m[b])):
-                return int(b)
-        w._last_q = Q[-1].copy()
-        return None
+        bad = self._first_bad(Q, finger, m, np.arange(B, dtype=np.int64))
+        if bad is None:
+            w._last_q = Q[-1].copy()
+        return bad
 
     def all_valid(self, Q: np.ndarray, finger: float, m: np.ndarray, order) -> bool:
         """True if every configuration of Q (B, 7) [rad] is valid at its margin m (B,)
-        [m]; coal checks the ones the sphere pass does not clear in `order` (indices
-        into Q, each once: a motion's colliding state is found sooner in OMPL's order)."""
+        [m], checked in `order` (indices into Q, each once: a motion's colliding state is
+        found sooner in OMPL's order than in sequence)."""
         Q = np.ascontiguousarray(Q, dtype=np.float64)
-        free = self._free(Q, finger, m)
-        w = self.world
-        for b in order:
-            if not free[b]:
-                self.stats["exact"] += 1
-                if not w.is_valid(Q[b], finger, float(m[b])):
-                    return False
-        return True
+        return self._first_bad(Q, finger, m, np.asarray(order, dtype=np.int64)) is None
 
 
 def checker_of(world) -> BatchChecker:

@@ -35,8 +35,6 @@ from graspdb.tolerances import (
     END_MARGIN_RADIUS,
     LINE_TOL,
     MAX_JOINT_JUMP,
-    MOTION_BATCH_MIN,
-    MOTION_PROBES,
     OMPL_RESOLUTION,
     PLANNING_MARGIN,
     REPLANS,
@@ -167,7 +165,7 @@ class JointPlanner:
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(self.resolution / space.getMaximumExtent())
-        self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter, check)
+        self._motion = _BatchMotion(si, space, world, finger, margin, tight, counter)
         ss.setPlanner(og.RRTConnect(si))
         self._counter = counter
         return ss, space
@@ -251,7 +249,7 @@ class JointPlanner:
         ou.RNG.setSeed(int(seed) + 1)  # OMPL treats seed 0 as "pick one"
         ou.setLogLevel(level)
         ss, space = self._setup(finger, margin, tight)
-        if self.world.batched and _motion_states(ss, space, self.resolution) >= MOTION_BATCH_MIN:
+        if self.world.batched:
             ss.getSpaceInformation().setMotionValidator(self._motion)
         ss.setStartAndGoalStates(self._state(space, qs), self._state(space, qg))
         self.stats["attempts"] += 1
@@ -295,17 +293,6 @@ def _margin_at(q: np.ndarray, margin: float, tight: list[np.ndarray]) -> float:
     return margin
 
 
-def _motion_states(ss: og.SimpleSetup, space: ob.StateSpace, resolution: float) -> float:
-    """How many states the planner's longest extension is checked at: its range (OMPL's
-    automatic one, 0.2 x the space's extent, when unset) over the check resolution. The
-    batched motion check pays only when motions are long (`_BatchMotion`)."""
-    p = ss.getPlanner()
-    r = float(p.getRange()) if hasattr(p, "getRange") else 0.0
-    if r <= 0.0:
-        r = 0.2 * float(space.getMaximumExtent())
-    return r / resolution
-
-
 def _margins_at(Q: np.ndarray, margin: float, tight: list[np.ndarray]) -> np.ndarray:
     """(B,) `_margin_at` of each row of Q (B, 7) [rad]."""
     m = np.full(len(Q), margin)
@@ -315,40 +302,39 @@ def _margins_at(Q: np.ndarray, margin: float, tight: list[np.ndarray]) -> np.nda
 
 
 @functools.cache
-def _bisection(nd: int) -> tuple[int, ...]:
-    """The order OMPL's DiscreteMotionValidator checks states 1 .. nd-1 of a motion in
-    (the middle first, then the middles of the halves, breadth first)."""
-    out, queue = [], collections.deque([(1, nd - 1)] if nd > 1 else [])
+def _motion_order(nd: int) -> np.ndarray:
+    """(nd,) int64: the order OMPL's DiscreteMotionValidator checks a motion's states
+    1 .. nd in, as indices 0 .. nd-1: state nd (the motion's end) first, then the middle
+    of 1 .. nd-1, then the middles of the halves, breadth first."""
+    out, queue = [nd - 1], collections.deque([(1, nd - 1)] if nd > 1 else [])
     while queue:
         a, b = queue.popleft()
         mid = (a + b) // 2
-        out.append(mid)
+        out.append(mid - 1)
         if a < mid:
             queue.append((a, mid - 1))
         if b > mid:
             queue.append((mid + 1, b))
-    return tuple(out)
+    return np.array(out, dtype=np.int64)
 
 
 class _BatchMotion(ob.MotionValidator):
-    """OMPL's discrete motion check, a long motion's states checked as one batch.
+    """OMPL's discrete motion check, a motion's states checked as one batch.
 
     The same states and answer as OMPL's DiscreteMotionValidator: the motion s1 -> s2 is
     cut into ``space.validSegmentCount(s1, s2)`` segments, its states interpolated as
     RealVectorStateSpace does (a + (b - a) t), s2 itself checked (s1 is valid by OMPL's
-    contract); each state at the planner's margin (`_margin_at`). Installed only when the
-    planner's extensions are long enough to batch (`_motion_states`). Most motions an RRT
-    tries collide, and OMPL's order (s2, then bisection) finds that in a few checks: s2
-    and the first MOTION_PROBES states of that order are checked one at a time, and only
-    a motion of at least MOTION_BATCH_MIN states that passes them is checked as a batch
-    (`World.first_invalid`); a shorter one goes on in OMPL's order."""
+    contract); each state at the planner's margin (`_margin_at`). They go to the
+    batched check in OMPL's order (`_motion_order`: most motions an RRT tries collide,
+    and that order finds it in a few states), which proves states free with the compiled
+    sphere pass until one it cannot prove, checks that one with coal, and goes on
+    (`BatchChecker.all_valid`)."""
 
-    def __init__(self, si, space, world, finger, margin, tight, counter, check) -> None:
+    def __init__(self, si, space, world, finger, margin, tight, counter) -> None:
         super().__init__(si)
         self.space, self.world, self.finger = space, world, finger
         self.margin, self.tight, self.counter = margin, tight, counter
         self.n = world.robot.n
-        self.check = check  # one state: the validity checker's
         self.batch = checker_of(world)
 
     def _states(self, s1, s2) -> np.ndarray:
@@ -361,29 +347,13 @@ class _BatchMotion(ob.MotionValidator):
         Q[-1] = b
         return Q
 
-    def _valid(self, q: np.ndarray) -> bool:
-        self.counter[0] += 1
-        return self.check(q, self.finger, _margin_at(q, self.margin, self.tight))
-
     def checkMotion(self, s1, s2, *last) -> bool:  # noqa: N802 (OMPL's name)
         if last:  # the overload reporting the last valid state: states in order
             return self._check_last(s1, s2, last[0])
         Q = self._states(s1, s2)
-        nd = len(Q)
-        if not self._valid(Q[-1]):
-            return False
-        order = _bisection(nd)
-        probes = order if nd < MOTION_BATCH_MIN else order[:MOTION_PROBES]
-        for k in probes:
-            if not self._valid(Q[k - 1]):
-                return False
-        if nd < MOTION_BATCH_MIN:
-            return True
-        self.counter[0] += nd
+        self.counter[0] += len(Q)
         m = _margins_at(Q, self.margin, self.tight)
-        done = {nd, *probes}  # states 1 .. nd, checked already
-        rest = [k - 1 for k in (*order, nd) if k not in done]
-        return self.batch.all_valid(Q, self.finger, m, rest)
+        return self.batch.all_valid(Q, self.finger, m, _motion_order(len(Q)))
 
     def _check_last(self, s1, s2, lv) -> bool:
         Q = self._states(s1, s2)

@@ -79,20 +79,24 @@ static int pair_ok(int k, const double *pa, int64_t b, const double *cb_all, con
     return pa[0] * nv[0] + pa[1] * nv[1] + pa[2] * nv[2] - pl_d[b] > lim;
 }
 
-static PyObject *clear(PyObject *self, PyObject *args)
+typedef struct {
+    int64_t J, nq, n, nf, n_obj, n_sph;
+    const int64_t *parent, *kind, *iq, *arm_iq, *fin_iq, *o_joint, *s_joint;
+    const double *M0, *axis, *fmult, *foff, *o_c, *s_c, *box_R, *box_t, *box_h, *pl_n, *pl_d;
+    Family fam[3];
+    double *H, *oc, *sc, *x; /* work: frames (J, 3, 4), centres, the full configuration */
+} Pass;
+
+/* Unpack the buffers (their layout: the header comment); 0 and an exception if their
+   sizes disagree with the header or memory runs out. */
+static int unpack(Pass *P, const Py_buffer *bi, const Py_buffer *br, const Py_buffer *bl)
 {
-    Py_buffer bi, br, bl, bq, bo;
-    double finger;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*dw*", &bi, &br, &bl, &bq, &finger, &bo))
-        return NULL;
-    PyObject *ret = NULL;
-    const int64_t *I = bi.buf;
-    const double *R = br.buf, *L = bl.buf, *Q = bq.buf;
-    uint8_t *out = bo.buf;
-    double *H = NULL, *oc = NULL, *sc = NULL, *x = NULL;
-    if (bi.len < 14 * 8) {
+    const int64_t *I = bi->buf;
+    const double *R = br->buf, *L = bl->buf;
+    P->H = NULL;
+    if (bi->len < 14 * 8) {
         PyErr_SetString(PyExc_ValueError, "sphere pass: packed ints too short");
-        goto done;
+        return 0;
     }
     const int64_t J = I[0], nq = I[1], n = I[2], nf = I[3], n_obj = I[4], n_sph = I[5];
     const int64_t n_box = I[6], n_pl = I[7];
@@ -103,106 +107,157 @@ static PyObject *clear(PyObject *self, PyObject *args)
         ni += 4 * n1[k] + 2 * n2[k];
         nl += n1[k] + n2[k];
     }
-    const Py_ssize_t B = bq.len / (Py_ssize_t)(8 * (n > 0 ? n : 1));
-    if (bi.len != ni * 8 || br.len != nr * 8 || bl.len != nl * 8 || bq.len != B * n * 8 ||
-        bo.len != B) {
+    if (n <= 0 || bi->len != ni * 8 || br->len != nr * 8 || bl->len != nl * 8) {
         PyErr_SetString(PyExc_ValueError, "sphere pass: buffer sizes do not match the header");
-        goto done;
+        return 0;
     }
-    const int64_t *parent = I + 14, *kind = parent + J, *iq = kind + J, *arm_iq = iq + J;
-    const int64_t *fin_iq = arm_iq + n, *o_joint = fin_iq + nf, *s_joint = o_joint + n_obj;
-    const int64_t *p = s_joint + n_sph;
-    const double *M0 = R, *axis = M0 + 12 * J, *fmult = axis + 3 * J, *foff = fmult + nf;
-    const double *o_c = foff + nf, *s_c = o_c + 3 * n_obj, *box_R = s_c + 3 * n_sph;
-    const double *box_t = box_R + 9 * n_box, *box_h = box_t + 3 * n_box;
-    const double *pl_n = box_h + 3 * n_box, *pl_d = pl_n + 3 * n_pl;
-    Family fam[3];
+    P->J = J, P->nq = nq, P->n = n, P->nf = nf, P->n_obj = n_obj, P->n_sph = n_sph;
+    P->parent = I + 14, P->kind = P->parent + J, P->iq = P->kind + J, P->arm_iq = P->iq + J;
+    P->fin_iq = P->arm_iq + n, P->o_joint = P->fin_iq + nf, P->s_joint = P->o_joint + n_obj;
+    const int64_t *p = P->s_joint + n_sph;
+    P->M0 = R, P->axis = R + 12 * J, P->fmult = P->axis + 3 * J, P->foff = P->fmult + nf;
+    P->o_c = P->foff + nf, P->s_c = P->o_c + 3 * n_obj, P->box_R = P->s_c + 3 * n_sph;
+    P->box_t = P->box_R + 9 * n_box, P->box_h = P->box_t + 3 * n_box;
+    P->pl_n = P->box_h + 3 * n_box, P->pl_d = P->pl_n + 3 * n_pl;
     const double *lp = L;
     for (int k = 0; k < 3; k++) {
-        fam[k].n1 = n1[k];
-        fam[k].n2 = n2[k];
-        fam[k].l1 = p;
-        fam[k].start = p + 2 * n1[k];
-        fam[k].count = fam[k].start + n1[k];
-        fam[k].l2 = fam[k].count + n1[k];
-        p = fam[k].l2 + 2 * n2[k];
-        fam[k].lim1 = lp;
-        fam[k].lim2 = lp + n1[k];
+        Family *f = P->fam + k;
+        f->n1 = n1[k], f->n2 = n2[k];
+        f->l1 = p, f->start = p + 2 * n1[k], f->count = f->start + n1[k];
+        f->l2 = f->count + n1[k];
+        p = f->l2 + 2 * n2[k];
+        f->lim1 = lp, f->lim2 = lp + n1[k];
         lp += n1[k] + n2[k];
     }
-    H = malloc(sizeof(double) * (12 * J + 3 * n_obj + 3 * n_sph + nq + 1));
-    if (!H) {
+    P->H = malloc(sizeof(double) * (12 * J + 3 * n_obj + 3 * n_sph + nq + 1));
+    if (!P->H) {
         PyErr_NoMemory();
-        goto done;
+        return 0;
     }
-    oc = H + 12 * J;
-    sc = oc + 3 * n_obj;
-    x = sc + 3 * n_sph;
-    for (Py_ssize_t b = 0; b < B; b++) {
-        const double *q = Q + b * n;
-        for (int64_t i = 0; i < nq; i++)
-            x[i] = 0.0;
-        for (int64_t i = 0; i < n; i++)
-            x[arm_iq[i]] = q[i];
-        for (int64_t i = 0; i < nf; i++)
-            x[fin_iq[i]] = fmult[i] * finger + foff[i];
-        memset(H, 0, sizeof(double) * 12);
-        H[0] = H[5] = H[10] = 1.0;
-        for (int64_t j = 1; j < J; j++) {
-            double A[12], Mq[12];
-            compose(H + 12 * parent[j], M0 + 12 * j, A);
-            const double v = kind[j] ? x[iq[j]] : 0.0, *a = axis + 3 * j;
-            if (kind[j] == 1) { /* Rodrigues: I + s K + (1 - c) K^2 */
-                const double s = sin(v), c = cos(v), t = 1.0 - c;
-                memset(Mq, 0, sizeof Mq);
-                Mq[0] = c + t * a[0] * a[0];
-                Mq[1] = t * a[0] * a[1] - s * a[2];
-                Mq[2] = t * a[0] * a[2] + s * a[1];
-                Mq[4] = t * a[0] * a[1] + s * a[2];
-                Mq[5] = c + t * a[1] * a[1];
-                Mq[6] = t * a[1] * a[2] - s * a[0];
-                Mq[8] = t * a[0] * a[2] - s * a[1];
-                Mq[9] = t * a[1] * a[2] + s * a[0];
-                Mq[10] = c + t * a[2] * a[2];
-                compose(A, Mq, H + 12 * j);
-            } else {
-                memcpy(H + 12 * j, A, sizeof A);
-                if (kind[j] == 2)
-                    for (int r = 0; r < 3; r++)
-                        H[12 * j + 4 * r + 3] +=
-                            (A[4 * r] * a[0] + A[4 * r + 1] * a[1] + A[4 * r + 2] * a[2]) * v;
-            }
+    P->oc = P->H + 12 * J, P->sc = P->oc + 3 * n_obj, P->x = P->sc + 3 * n_sph;
+    return 1;
+}
+
+/* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`. */
+static int proven(const Pass *P, const double *q, double finger)
+{
+    double *H = P->H, *x = P->x, *oc = P->oc, *sc = P->sc;
+    for (int64_t i = 0; i < P->nq; i++)
+        x[i] = 0.0;
+    for (int64_t i = 0; i < P->n; i++)
+        x[P->arm_iq[i]] = q[i];
+    for (int64_t i = 0; i < P->nf; i++)
+        x[P->fin_iq[i]] = P->fmult[i] * finger + P->foff[i];
+    memset(H, 0, sizeof(double) * 12);
+    H[0] = H[5] = H[10] = 1.0;
+    for (int64_t j = 1; j < P->J; j++) {
+        double A[12], Mq[12];
+        const int64_t kind = P->kind[j];
+        compose(H + 12 * P->parent[j], P->M0 + 12 * j, A);
+        const double v = kind ? x[P->iq[j]] : 0.0, *a = P->axis + 3 * j;
+        if (kind == 1) { /* Rodrigues: I + s K + (1 - c) K^2 */
+            const double s = sin(v), c = cos(v), t = 1.0 - c;
+            memset(Mq, 0, sizeof Mq);
+            Mq[0] = c + t * a[0] * a[0];
+            Mq[1] = t * a[0] * a[1] - s * a[2];
+            Mq[2] = t * a[0] * a[2] + s * a[1];
+            Mq[4] = t * a[0] * a[1] + s * a[2];
+            Mq[5] = c + t * a[1] * a[1];
+            Mq[6] = t * a[1] * a[2] - s * a[0];
+            Mq[8] = t * a[0] * a[2] - s * a[1];
+            Mq[9] = t * a[1] * a[2] + s * a[0];
+            Mq[10] = c + t * a[2] * a[2];
+            compose(A, Mq, H + 12 * j);
+        } else {
+            memcpy(H + 12 * j, A, sizeof A);
+            if (kind == 2)
+                for (int r = 0; r < 3; r++)
+                    H[12 * j + 4 * r + 3] +=
+                        (A[4 * r] * a[0] + A[4 * r + 1] * a[1] + A[4 * r + 2] * a[2]) * v;
         }
-        for (int64_t o = 0; o < n_obj; o++)
-            apply(H + 12 * o_joint[o], o_c + 3 * o, oc + 3 * o);
-        int ok = 1, spheres = 0;
-        for (int k = 0; k < 3 && ok; k++) {
-            const Family *f = fam + k;
-            for (int64_t e = 0; e < f->n1 && ok; e++) {
-                const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
-                if (pair_ok(k, oc + 3 * a, o, oc, box_R, box_t, box_h, pl_n, pl_d, f->lim1[e]))
-                    continue;
-                if (!spheres) {
-                    for (int64_t s = 0; s < n_sph; s++)
-                        apply(H + 12 * s_joint[s], s_c + 3 * s, sc + 3 * s);
-                    spheres = 1;
-                }
-                const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
-                for (int64_t e2 = e0; e2 < e1; e2++) {
-                    if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, box_R, box_t,
-                                 box_h, pl_n, pl_d, f->lim2[e2])) {
-                        ok = 0;
-                        break;
-                    }
-                }
-            }
-        }
-        out[b] = (uint8_t)ok;
     }
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    free(H);
+    for (int64_t o = 0; o < P->n_obj; o++)
+        apply(H + 12 * P->o_joint[o], P->o_c + 3 * o, oc + 3 * o);
+    int spheres = 0;
+    for (int k = 0; k < 3; k++) {
+        const Family *f = P->fam + k;
+        for (int64_t e = 0; e < f->n1; e++) {
+            const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
+            if (pair_ok(k, oc + 3 * a, o, oc, P->box_R, P->box_t, P->box_h, P->pl_n, P->pl_d,
+                        f->lim1[e]))
+                continue;
+            if (!spheres) { /* the spheres' centres, once level 1 fails somewhere */
+                for (int64_t s = 0; s < P->n_sph; s++)
+                    apply(H + 12 * P->s_joint[s], P->s_c + 3 * s, sc + 3 * s);
+                spheres = 1;
+            }
+            const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
+            for (int64_t e2 = e0; e2 < e1; e2++)
+                if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, P->box_R,
+                             P->box_t, P->box_h, P->pl_n, P->pl_d, f->lim2[e2]))
+                    return 0;
+        }
+    }
+    return 1;
+}
+
+static PyObject *clear(PyObject *self, PyObject *args)
+{
+    Py_buffer bi, br, bl, bq, bo;
+    double finger;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*dw*", &bi, &br, &bl, &bq, &finger, &bo))
+        return NULL;
+    PyObject *ret = NULL;
+    Pass P;
+    if (unpack(&P, &bi, &br, &bl)) {
+        const Py_ssize_t B = bq.len / (Py_ssize_t)(8 * P.n);
+        if (bq.len != B * P.n * 8 || bo.len != B) {
+            PyErr_SetString(PyExc_ValueError, "sphere pass: Q (B, n) float64, out (B,) uint8");
+        } else {
+            uint8_t *out = bo.buf;
+            for (Py_ssize_t b = 0; b < B; b++)
+                out[b] = (uint8_t)proven(&P, (const double *)bq.buf + b * P.n, finger);
+            ret = Py_None;
+            Py_INCREF(ret);
+        }
+    }
+    free(P.H);
+    PyBuffer_Release(&bi);
+    PyBuffer_Release(&br);
+    PyBuffer_Release(&bl);
+    PyBuffer_Release(&bq);
+    PyBuffer_Release(&bo);
+    return ret;
+}
+
+/* scan(ints, reals, lims, Q, finger, order, start) -> p: the first position p >= start
+   of order (int64 indices into Q's rows) whose configuration the pass does not prove
+   free, or len(order): lazily, so that coal can check that one before the rest. */
+static PyObject *scan(PyObject *self, PyObject *args)
+{
+    Py_buffer bi, br, bl, bq, bo;
+    double finger;
+    Py_ssize_t start;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*dy*n", &bi, &br, &bl, &bq, &finger, &bo, &start))
+        return NULL;
+    PyObject *ret = NULL;
+    Pass P;
+    if (unpack(&P, &bi, &br, &bl)) {
+        const Py_ssize_t B = bq.len / (Py_ssize_t)(8 * P.n), m = bo.len / 8;
+        const int64_t *order = bo.buf;
+        Py_ssize_t p = start < 0 ? 0 : start;
+        int bad = bq.len != B * P.n * 8 || bo.len != m * 8;
+        for (Py_ssize_t i = 0; i < m && !bad; i++)
+            bad = order[i] < 0 || order[i] >= B;
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError, "sphere pass: Q (B, n) float64, order int64 < B");
+        } else {
+            while (p < m && proven(&P, (const double *)bq.buf + order[p] * P.n, finger))
+                p++;
+            ret = PyLong_FromSsize_t(p < m ? p : m);
+        }
+    }
+    free(P.H);
     PyBuffer_Release(&bi);
     PyBuffer_Release(&br);
     PyBuffer_Release(&bl);
@@ -214,6 +269,8 @@ done:
 static PyMethodDef methods[] = {
     {"clear", clear, METH_VARARGS,
      "clear(ints, reals, lims, Q, finger, out): the sphere first pass (see the source)."},
+    {"scan", scan, METH_VARARGS,
+     "scan(ints, reals, lims, Q, finger, order, start) -> the first unproven position."},
     {NULL, NULL, 0, NULL},
 };
 
