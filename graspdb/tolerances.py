@@ -405,15 +405,10 @@ SPHERE_MAX = 8
 # [m] a sphere must clear what it is checked against by this much more than the pair's
 # threshold before the first pass calls the pair free (coal's distance accuracy)
 BATCH_EPS = 1e-5
-# configurations checked one at a time (coal) below this batch size: numpy's per-call
-# overhead makes smaller batches slower than the exact check alone (bench/bench_batch.py:
-# the sphere pass costs about what coal does per configuration at 30-50 a batch)
+# without the compiled sphere pass (planner/world/sphere_pass.c not built): configurations
+# checked one at a time (coal) below this batch size, where numpy's per-call overhead makes
+# the numpy pass slower than the exact check alone (about 14 us a configuration)
 BATCH_MIN = 32
-# OMPL's motion checks (planner/world/motion.py _BatchMotion): a motion of at least this
-# many states that passes its first MOTION_PROBES states of OMPL's order (one at a time:
-# most motions an RRT tries collide, and that order finds it in a few) is checked as a batch
-MOTION_BATCH_MIN = 24
-MOTION_PROBES = 3
 # --- screw steps in plans (issue 26: planner/assembly/screw_steps.py)
 # [m], [rad] on its helix this closely, a held threaded part may overlap the parts its
 # helix was certified against offline (by at most its depth): far inside check-plan's test

@@ -10,6 +10,7 @@ import trimesh
 
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_names, robot_spec
+from planner.world import batch_check as bc
 from planner.world.batch_fk import TreeFK
 from planner.world.collision import World
 from planner.world.ik import IK
@@ -162,3 +163,87 @@ def test_moved_and_reattached_parts_are_checked_where_they_are(robot):
             assert not (clear & ~ref).any()
             seen += int(clear.sum())
     assert seen > 0 and len(w._batch._states) >= 2  # cleared some; states were cached
+
+
+def _reference_clear(w: World, st, lim: dict, x: np.ndarray) -> bool:
+    """The sphere pass for one full configuration x (nq,), written plainly: pinocchio's
+    joint frames, every level-1 entry, and its level-2 entries where it fails."""
+    m, d = w.model, w.model.createData()
+    pin.forwardKinematics(m, d, x)
+    H = [d.oMi[j].homogeneous for j in range(m.njoints)]
+    OC = np.array([H[j][:3, :3] @ c + H[j][:3, 3] for j, c in zip(st.o_joint, st.o_c, strict=True)])
+    SC = np.array([H[j][:3, :3] @ c + H[j][:3, 3] for j, c in zip(st.s_joint, st.s_c, strict=True)])
+
+    def gap(k, p, b, pts):
+        if k == bc._SPH:
+            return np.linalg.norm(p - pts[b])
+        if k == bc._BOX:
+            u = np.abs(st.box_R[b].T @ (p - st.box_t[b])) - st.box_h[b]
+            return np.linalg.norm(np.maximum(u, 0.0))
+        return st.pl_n[b] @ p - st.pl_d[b]
+
+    for k, (l1, l2) in st.fam.items():
+        lim1, lim2 = lim[k]
+        start, count = st.span[k]
+        for e, (a, b, _) in enumerate(l1):
+            if gap(k, OC[a], b, OC) > lim1[e]:
+                continue
+            for e2 in range(start[e], start[e] + count[e]):
+                if not gap(k, SC[l2[e2, 0]], l2[e2, 1], SC) > lim2[e2]:
+                    return False
+    return True
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_compiled_pass_matches_numpy_and_a_plain_reference(robot, held):
+    """sphere_pass.c (built by setup.py) gives the numpy pass's answer on every
+    configuration, both margins, and a plain per-configuration reference's on a sample;
+    its scan stops at the first configuration of the order it cannot prove."""
+    assert bc._sphere_pass is not None, "build it: python setup.py build_ext --inplace"
+    w = _world(robot, held)
+    rng = np.random.default_rng(11 if held else 12)
+    finger = robot.finger_open
+    ch = bc.checker_of(w)
+    for margin in (0.0, 0.01):
+        Q = np.vstack([_near_boundary(w, rng, 200, finger, margin), robot.random_q(rng, 600)])
+        c = ch.clear(Q, finger, margin)
+        assert np.array_equal(c, ch.clear_numpy(Q, finger, margin))
+        assert 0.2 < c.mean() < 0.95  # both answers occur
+        st = ch._current()
+        lim = st.limits(margin, w.contact_tol)
+        for b in rng.choice(len(Q), 60, replace=False):
+            x = np.zeros(w.model.nq)
+            x[robot.arm_idx_q] = Q[b]
+            x[robot.finger_idx_q] = robot.finger_mult * finger + robot.finger_offset
+            assert _reference_clear(w, st, lim, x) == c[b]
+        packed = ch._compiled(margin)
+        order = rng.permutation(len(Q)).astype(np.int64)
+        for start in (0, 5, 100):
+            p = bc._sphere_pass.scan(*packed, Q, finger, order, start)
+            first = next((i for i in range(start, len(Q)) if not c[order[i]]), len(Q))
+            assert p == first
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_single_and_ordered_checks_are_coal_answers(robot, held):
+    """`valid` (one state) is `World.is_valid`; `all_valid` in any order, and
+    `first_invalid` with one margin a configuration, are the one-at-a-time answers."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(13 if held else 14)
+    finger = robot.finger_open
+    ch = bc.checker_of(w)
+    Q = np.vstack([_near_boundary(w, rng, 150, finger, 0.01), robot.random_q(rng, 300)])
+    M = rng.choice([0.0, 0.01], len(Q))
+    ref = np.array([w.is_valid(q, finger, m) for q, m in zip(Q, M, strict=True)])
+    assert all(
+        ch.valid(np.ascontiguousarray(q), finger, m) == v for q, m, v in zip(Q, M, ref, strict=True)
+    )
+    assert np.array_equal(w._last_q, Q[-1])
+    assert ref.any() and not ref.all() and ch.stats["cleared"] > 0  # every path is taken
+    ref1 = np.array([w.is_valid(q, finger, 0.01) for q in Q])  # one margin
+    for k in range(0, len(Q), 30):
+        sl = slice(k, k + 30)
+        for m, r in ((M[sl], ref[sl]), (np.full(len(Q[sl]), 0.01), ref1[sl])):
+            assert ch.all_valid(Q[sl], finger, m, rng.permutation(len(m))) == bool(r.all())
+            first = next((i for i, v in enumerate(r) if not v), None)
+            assert w.first_invalid(Q[sl], finger, m) == first

@@ -19,6 +19,7 @@ from planner.world.collision import World
 from planner.world.ik import IK
 from planner.world.motion import (
     JointPlanner,
+    _motion_order,
     check_path,
     densify,
     first_invalid_segment,
@@ -66,6 +67,16 @@ def ends(robot, wall_world):
     qb = ik.solve(_T([0.5, 0.25, 0.15], DOWN), world=wall_world, finger=0.04, margin=0.01)
     assert qa is not None and qb is not None
     return qa, qb
+
+
+def test_motion_order_is_every_state_once_end_first():
+    """The batched motion check's order covers states 1 .. nd of a motion exactly once,
+    the end first, then the middle (OMPL's), so an exact answer however it stops."""
+    for nd in (1, 2, 3, 7, 64):
+        order = _motion_order(nd)
+        assert sorted(order.tolist()) == list(range(nd)) and order[0] == nd - 1
+        if nd > 2:
+            assert order[1] == nd // 2 - 1  # the middle of 1 .. nd-1, as 0-based index
 
 
 def test_densify_steps_like_the_checker():
