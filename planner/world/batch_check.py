@@ -386,13 +386,18 @@ class BatchChecker:
         self.stats["exact"] += 1
         return w.is_valid(q, finger, margin)
 
-    def _first_bad(self, Q: np.ndarray, finger: float, m: np.ndarray, order: np.ndarray):
+    def _first_bad(self, Q: np.ndarray, finger: float, m, order: np.ndarray) -> int | None:
         """The first position p of `order` (int64 indices into Q (B, 7) [rad]) whose
-        configuration is invalid at its margin m (B,) [m], or None. Lazily: the compiled
-        pass scans in order up to a configuration it cannot prove free, coal checks that
-        one, the scan goes on after it (one margin); else a mask of the whole batch."""
+        configuration is invalid at its margin m [m] (a float, or (B,) one per row), or
+        None. Lazily: the compiled pass scans in order up to a configuration it cannot
+        prove free, coal checks that one, the scan goes on after it (one margin); else
+        a mask of the whole batch (several margins, or no compiled pass)."""
         w = self.world
-        c = self._compiled(float(m[0])) if len(m) and (m == m[0]).all() else None
+        if isinstance(m, float):
+            one = m
+        else:
+            one = float(m[0]) if len(m) and (m == m[0]).all() else None
+        c = None if one is None else self._compiled(one)
         if c is not None:
             p, n = 0, len(order)
             while True:
@@ -402,9 +407,10 @@ class BatchChecker:
                 if p >= n:
                     return None
                 self.stats["exact"] += 1
-                if not w.is_valid(Q[order[p]], finger, float(m[0])):
+                if not w.is_valid(Q[order[p]], finger, one):
                     return p
                 p += 1
+        m = np.broadcast_to(np.asarray(m, dtype=np.float64), (len(Q),))
         free = self._free(Q, finger, m)
         for p, b in enumerate(order):
             if not free[b]:
@@ -435,16 +441,17 @@ class BatchChecker:
         w = self.world
         Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
         B = len(Q)
-        m = np.broadcast_to(np.asarray(w.margin if margin is None else margin, float), (B,))
+        m = w.margin if margin is None else margin
+        m = float(m) if np.ndim(m) == 0 else np.broadcast_to(np.asarray(m, float), (B,))
         bad = self._first_bad(Q, finger, m, np.arange(B, dtype=np.int64))
         if bad is None:
             w._last_q = Q[-1].copy()
         return bad
 
-    def all_valid(self, Q: np.ndarray, finger: float, m: np.ndarray, order) -> bool:
-        """True if every configuration of Q (B, 7) [rad] is valid at its margin m (B,)
-        [m], checked in `order` (indices into Q, each once: a motion's colliding state is
-        found sooner in OMPL's order than in sequence)."""
+    def all_valid(self, Q: np.ndarray, finger: float, m, order) -> bool:
+        """True if every configuration of Q (B, 7) [rad] is valid at its margin m [m] (a
+        float, or (B,) one per row), checked in `order` (indices into Q, each once: a
+        motion's colliding state is found sooner in OMPL's order than in sequence)."""
         Q = np.ascontiguousarray(Q, dtype=np.float64)
         return self._first_bad(Q, finger, m, np.asarray(order, dtype=np.int64)) is None
 

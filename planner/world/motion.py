@@ -352,7 +352,7 @@ class _BatchMotion(ob.MotionValidator):
             return self._check_last(s1, s2, last[0])
         Q = self._states(s1, s2)
         self.counter[0] += len(Q)
-        m = _margins_at(Q, self.margin, self.tight)
+        m = _margins_at(Q, self.margin, self.tight) if self.tight else self.margin
         return self.batch.all_valid(Q, self.finger, m, _motion_order(len(Q)))
 
     def _check_last(self, s1, s2, lv) -> bool:
