@@ -4,8 +4,10 @@
 
 "before" is every configuration checked one at a time by coal (``World.batched`` False:
 OMPL's own motion checks, the segment checks in order); "after" is the shipped batched
-check (planner/world/batch_check.py). Both run interleaved, seed by seed, so the shared
-machine's load falls on both alike; the load average is printed. Figures:
+check (planner/world/batch_check.py: the compiled sphere pass, sphere_pass.c, proving
+states free, coal for the rest; the numpy pass if the extension is not built, which the
+header line says). Both run interleaved, seed by seed, so the shared machine's load falls
+on both alike; the load average is printed. Figures:
 
 - the bench_robot queries: RRTConnect + simplify + the 0.01 rad check, median wall ms
   and CPU ms per query, and whether the paths are identical (they must be: the check is
@@ -35,6 +37,7 @@ from graspdb.store import Database
 from planner import Options
 from planner.robot.arm import Robot
 from planner.robot.robots import robot_spec
+from planner.world import batch_check
 from planner.world.collision import World
 from planner.world.motion import JointPlanner
 
@@ -125,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mplib", action="store_true", help="also run MPlib (its own venv)")
     args = ap.parse_args(argv)
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores)")
+    built = batch_check._sphere_pass is not None
+    print(f"sphere pass: {'compiled (sphere_pass.c)' if built else 'numpy (extension not built)'}")
     robot = Robot(robot_spec("panda"))
     queries = br.query_configs(robot)
     auto = bench_queries(robot, queries, args.repeats)

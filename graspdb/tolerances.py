@@ -402,9 +402,15 @@ SCREW_MAX_JOINT_STEP = 0.05  # [rad] between two waypoints of a screw move (each
 SPHERE_GRID = 0.003
 SPHERE_BULGE = 0.012
 SPHERE_MAX = 8
+# [m] inner spheres (inside a link's hull) smaller than this are not kept: too small to
+# reach deep into an obstacle
+SPHERE_INNER_MIN = 0.005
 # [m] a sphere must clear what it is checked against by this much more than the pair's
 # threshold before the first pass calls the pair free (coal's distance accuracy)
 BATCH_EPS = 1e-5
+# [m] an inner sphere must be this much deeper than a pair's threshold in a box (table,
+# obstacle) before the first pass calls the configuration colliding without coal
+BATCH_HIT_EPS = 1e-3
 # without the compiled sphere pass (planner/world/sphere_pass.c not built): configurations
 # checked one at a time (coal) below this batch size, where numpy's per-call overhead makes
 # the numpy pass slower than the exact check alone (about 14 us a configuration)

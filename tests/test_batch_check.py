@@ -217,11 +217,33 @@ def test_compiled_pass_matches_numpy_and_a_plain_reference(robot, held):
             x[robot.finger_idx_q] = robot.finger_mult * finger + robot.finger_offset
             assert _reference_clear(w, st, lim, x) == c[b]
         packed = ch._compiled(margin)
+        code = np.empty(len(Q), dtype=np.uint8)
+        bc._sphere_pass.clear(*packed, Q, finger, code)
+        assert np.array_equal(code == 1, c)
         order = rng.permutation(len(Q)).astype(np.int64)
         for start in (0, 5, 100):
-            p = bc._sphere_pass.scan(*packed, Q, finger, order, start)
+            p, hit = bc._sphere_pass.scan(*packed, Q, finger, order, start)
             first = next((i for i in range(start, len(Q)) if not c[order[i]]), len(Q))
-            assert p == first
+            assert p == first and hit == (p < len(Q) and code[order[p]] == 2)
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_inner_spheres_prove_only_real_collisions(robot, held):
+    """A configuration the pass calls colliding (an inner sphere deep in a box) is one
+    coal refuses, at both margins; and the proof does occur on random configurations."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(15 if held else 16)
+    finger = robot.finger_open
+    ch = bc.checker_of(w)
+    hits = 0
+    for margin in (0.0, 0.01):
+        Q = np.vstack([_near_boundary(w, rng, 200, finger, margin), robot.random_q(rng, 1500)])
+        code = np.empty(len(Q), dtype=np.uint8)
+        bc._sphere_pass.clear(*ch._compiled(margin), Q, finger, code)
+        for q in Q[code == 2]:
+            assert not w.is_valid(q, finger, margin)
+        hits += int((code == 2).sum())
+    assert hits > 20
 
 
 @pytest.mark.parametrize("held", [False, True])

@@ -16,6 +16,7 @@ from planner.world.spheres import (
     digest,
     hull_points,
     object_spheres,
+    robot_inner_spheres,
     robot_spheres,
     sphere_path,
 )
@@ -86,6 +87,30 @@ def test_spheres_contain_each_link_and_gripper_hull(robot):
             assert d > 0.0, (g.name, p)
         outside_checked += len(P)
     assert outside_checked > 1000  # the coal test did test something
+
+
+def test_inner_spheres_lie_inside_each_hull(robot):
+    """Every stored inner sphere is inside its object's geometry: coal puts points on its
+    surface (slightly inside it) in the geometry, and most links have some."""
+    rng = np.random.default_rng(4)
+    inner = robot_inner_spheres(robot)
+    probe = coal.Sphere(1e-7)
+    req = coal.CollisionRequest()
+    checked, with_inner = 0, 0
+    for g in robot.full_collision_model.geometryObjects:
+        c, r = inner[g.name]
+        with_inner += len(r) > 0
+        geom = _geometry(g)
+        I = coal.Transform3s()
+        for ci, ri in zip(c, r, strict=True):
+            u = rng.normal(size=(40, 3))
+            P = ci + (ri * (1 - 1e-6)) * u / np.linalg.norm(u, axis=1, keepdims=True)
+            for p in P:
+                res = coal.CollisionResult()
+                coal.collide(geom, I, probe, coal.Transform3s(np.eye(3), p), req, res)
+                assert res.isCollision(), (g.name, ci, ri, p)
+            checked += len(P)
+    assert checked > 1000 and with_inner >= 9
 
 
 def test_cover_contains_random_polytopes():

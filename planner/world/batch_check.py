@@ -33,9 +33,9 @@ from __future__ import annotations
 import coal
 import numpy as np
 
-from graspdb.tolerances import BATCH_EPS, BATCH_MIN
+from graspdb.tolerances import BATCH_EPS, BATCH_HIT_EPS, BATCH_MIN
 from planner.world.batch_fk import TreeFK
-from planner.world.spheres import robot_spheres
+from planner.world.spheres import robot_inner_spheres, robot_spheres
 
 try:  # the compiled pass (setup.py); without it the numpy pass gives the same answers
     from planner.world import _sphere_pass
@@ -61,11 +61,12 @@ class _State:
         n_static = len(world._static)
         if prefix is None:
             spheres = robot_spheres(world.robot)
+            inner = robot_inner_spheres(world.robot)
             lists = dict(sj=[], sc=[], sr=[], shape=[], oj=[], oc=[], orad=[], first=[])
-            lists.update(boxes=[], planes=[], const=[])
+            lists.update(boxes=[], planes=[], const=[], ij=[], ic=[], ir=[], ispan=[], hit=[])
             span, arrays, supported = range(n_static), None, True
         else:
-            spheres = {}
+            spheres, inner = {}, {}
             lists = {k: list(v) for k, v in prefix._lists.items()}
             span, arrays, supported = range(n_static, len(objs)), prefix.fam, prefix.supported
         L = lists
@@ -83,6 +84,11 @@ class _State:
                 L["planes"].append((n, float(g.d) + float(n @ tp)))
                 L["shape"].append((_PLANE, len(L["planes"]) - 1))
                 continue
+            ic, ir = inner.get(o.name, (np.zeros((0, 3)), np.zeros(0)))
+            L["ispan"].append((len(L["ir"]), len(L["ir"]) + len(ir)))
+            L["ij"] += [o.joint] * len(ir)
+            L["ic"] += list(ic @ Rp.T + tp)
+            L["ir"] += list(ir)
             if o.kind == "robot":
                 c, r = spheres[o.name]
             else:  # a part's piece or mesh: the sphere around its box
@@ -123,6 +129,8 @@ class _State:
             lvl1, lvl2 = fam[kj]
             e1 = base1[kj] + len(lvl1)
             lvl1.append((ai, aj, bool(env_pair[k])))
+            if kj == _BOX:  # inner spheres in the box: the pair collides (see `limits`)
+                L["hit"] += [(t, aj, int(env_pair[k])) for t in range(*L["ispan"][ai])]
             for s in range(first[ai], first[ai + 1]):
                 if kj == _SPH:
                     lvl2 += [(s, t, e1) for t in range(first[aj], first[aj + 1])]
@@ -156,6 +164,9 @@ class _State:
             count = np.bincount(l2[:, 2], minlength=len(l1)) if len(l2) else np.zeros(len(l1), int)
             self.span[k] = (np.cumsum(count) - count, count)
         self.const = np.array(L["const"], dtype=np.float64).reshape(-1, 2)
+        self.i_joint, self.i_r = np.array(L["ij"], int), np.array(L["ir"], dtype=np.float64)
+        self.i_c = np.array(L["ic"], dtype=np.float64).reshape(-1, 3)
+        self.hit = np.array(L["hit"], dtype=int).reshape(-1, 3)  # (inner sphere, box, env)
         self._limits: dict[float, dict] = {}
         self._packed: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -168,15 +179,17 @@ class _State:
             head = [J, len(fk.iq), robot.n, len(robot.finger_idx_q), len(self.o_r)]
             head += [len(self.s_r), len(self.box_h), len(self.pl_d)]
             head += [len(l1) for l1, _ in fams] + [len(l2) for _, l2 in fams]
+            head += [len(self.i_r), len(self.hit)]
             ints = [head, fk.parent, [_KIND[k] for k in fk.kind], [max(i, 0) for i in fk.iq]]
             ints += [robot.arm_idx_q, robot.finger_idx_q, self.o_joint, self.s_joint]
             for k, (l1, l2) in zip(_FAMILIES, fams, strict=True):
                 start, count = self.span[k]
                 ints += [l1[:, :2].ravel(), start, count, l2[:, :2].ravel()]
+            ints += [self.i_joint, self.hit[:, :2].ravel()]
             reals = [fk.M0[:, :3, :].ravel(), fk.axis.ravel(), robot.finger_mult]
             reals += [robot.finger_offset, self.o_c.ravel(), self.s_c.ravel()]
             reals += [self.box_R.ravel(), self.box_t.ravel(), self.box_h.ravel()]
-            reals += [self.pl_n.ravel(), self.pl_d.ravel()]
+            reals += [self.pl_n.ravel(), self.pl_d.ravel(), self.i_c.ravel()]
             self._packed = (
                 np.concatenate([np.asarray(v, dtype=np.int64).ravel() for v in ints]),
                 np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in reals]),
@@ -197,7 +210,11 @@ class _State:
             lim["const"] = bool(
                 (c[:, 0] > BATCH_EPS + np.maximum(margin * c[:, 1] - tol, 0.0)).all()
             )
-            lim["packed"] = np.concatenate([v for k in _FAMILIES for v in lim[k]])
+            # an inner sphere whose centre is closer to (deeper in) a box than its radius
+            # plus the pair's threshold (coal's: margin - tol, or -tol) minus BATCH_HIT_EPS
+            h = self.hit
+            lim["hit"] = self.i_r[h[:, 0]] + margin * h[:, 2] - tol - BATCH_HIT_EPS
+            lim["packed"] = np.concatenate([*(v for k in _FAMILIES for v in lim[k]), lim["hit"]])
             self._limits[margin] = lim
         return lim
 
@@ -263,7 +280,7 @@ class BatchChecker:
         self._prefix: _State | None = None  # robot, table, obstacles: built once
         self._states: dict[tuple, tuple] = {}  # the last few part states (see _current)
         self._version = -1
-        self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
+        self.stats = dict(configs=0, cleared=0, hit=0, exact=0, declined=0)
         self._packed_version = -1  # the compiled pass's buffers, per margin (`_compiled`)
         self._packed: dict[float, tuple | None] = {}
         self._out = np.zeros(1, dtype=np.uint8)
@@ -307,9 +324,9 @@ class BatchChecker:
             self.stats["declined"] += B  # a pair the spheres cannot clear at any q
             return np.zeros(B, dtype=bool)
         ints, reals = st.packed(self.fk, self.world.robot)
-        ok = np.empty(B, dtype=np.uint8)
-        _sphere_pass.clear(ints, reals, lim["packed"], Q, float(finger), ok)
-        return ok.view(bool)
+        code = np.empty(B, dtype=np.uint8)  # 1 proven free, 2 proven colliding, 0 neither
+        _sphere_pass.clear(ints, reals, lim["packed"], Q, float(finger), code)
+        return code == 1
 
     def clear_numpy(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
         """`clear` in numpy: the reference of the compiled pass (tests/test_batch_check.py)
@@ -379,10 +396,11 @@ class BatchChecker:
         self.stats["configs"] += 1
         if c is not None:
             _sphere_pass.clear(c[0], c[1], c[2], q, finger, self._out)
-            if self._out[0]:
-                self.stats["cleared"] += 1
+            code = self._out[0]
+            if code:  # 1: proven free, 2: proven colliding
+                self.stats["cleared" if code == 1 else "hit"] += 1
                 w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
-                return True
+                return bool(code == 1)  # a Python bool: OMPL refuses numpy's
         self.stats["exact"] += 1
         return w.is_valid(q, finger, margin)
 
@@ -401,11 +419,15 @@ class BatchChecker:
         if c is not None:
             p, n = 0, len(order)
             while True:
-                p0, p = p, _sphere_pass.scan(c[0], c[1], c[2], Q, finger, order, p)
+                p0, (p, hit) = p, _sphere_pass.scan(c[0], c[1], c[2], Q, finger, order, p)
                 self.stats["configs"] += p - p0 + (p < n)
                 self.stats["cleared"] += p - p0
                 if p >= n:
                     return None
+                if hit:  # an inner sphere deep in a box: coal would say so too
+                    self.stats["hit"] += 1
+                    w._last_q = Q[order[p]].copy()
+                    return p
                 self.stats["exact"] += 1
                 if not w.is_valid(Q[order[p]], finger, one):
                     return p

@@ -2,22 +2,29 @@
 
    clear(ints, reals, lims, Q, finger, out): for each configuration Q[b] (B, n) [rad]
    with the fingers at `finger` [m], out[b] = 1 if every pair of the world's sphere model
-   clears its limit (the configuration is proven free), else 0 (coal decides). The same
-   answer as batch_check.py's numpy pass (`BatchChecker.clear_numpy`), which
-   tests/test_batch_check.py compares it with on random configurations.
+   clears its limit (the configuration is proven free), 2 if an inner sphere of a link
+   (inside its hull) is deeper in a box than its limit (proven colliding), else 0 (coal
+   decides). Free where batch_check.py's numpy pass (`BatchChecker.clear_numpy`) says so,
+   which tests/test_batch_check.py checks on random configurations.
+   scan(ints, reals, lims, Q, finger, order, start) -> (p, hit): the first position
+   p >= start of `order` whose configuration is not proven free (len(order) if none),
+   and whether it is proven colliding.
 
    The robot and world are data, packed by batch_check.py `_State.packed` into flat
    buffers (little-endian int64 and float64, C order), in this order:
 
-   ints:  J nq n nf n_obj n_sph n_box n_pl  n1[3] n2[3]        (header: 14)
+   ints:  J nq n nf n_obj n_sph n_box n_pl  n1[3] n2[3]  n_in n3   (header: 16)
           parent[J] kind[J] (0 fixed, 1 revolute, 2 prismatic) iq[J]
           arm_iq[n] finger_iq[nf] o_joint[n_obj] s_joint[n_sph]
           per family k = sphere, box, plane:
             l1[n1, 2] (object a, other b), start[n1], count[n1], l2[n2, 2] (sphere a, other b)
+          in_joint[n_in] hit[n3, 2] (inner sphere, box)
    reals: M0[J, 3, 4] axis[J, 3] finger_mult[nf] finger_offset[nf]
           o_c[n_obj, 3] s_c[n_sph, 3] (in their joints' frames)
           box_R[n_box, 3, 3] box_t[n_box, 3] box_h[n_box, 3] pl_n[n_pl, 3] pl_d[n_pl]
-   lims:  per family: lim1[n1] lim2[n2] [m] (centre distances that prove clearance)
+          in_c[n_in, 3] (inner spheres' centres in their joints' frames)
+   lims:  per family: lim1[n1] lim2[n2] [m] (centre distances that prove clearance),
+          then lim3[n3] [m] (a signed centre-box distance below it proves a collision)
 
    A level-1 entry compares two objects' bounding spheres (or one with a box / plane);
    where it fails, its level-2 entries (start, count) compare their spheres; any level-2
@@ -80,9 +87,10 @@ static int pair_ok(int k, const double *pa, int64_t b, const double *cb_all, con
 }
 
 typedef struct {
-    int64_t J, nq, n, nf, n_obj, n_sph;
-    const int64_t *parent, *kind, *iq, *arm_iq, *fin_iq, *o_joint, *s_joint;
+    int64_t J, nq, n, nf, n_obj, n_sph, n3;
+    const int64_t *parent, *kind, *iq, *arm_iq, *fin_iq, *o_joint, *s_joint, *in_joint, *hit;
     const double *M0, *axis, *fmult, *foff, *o_c, *s_c, *box_R, *box_t, *box_h, *pl_n, *pl_d;
+    const double *in_c, *lim3;
     Family fam[3];
     double *H, *oc, *sc, *x; /* work: frames (J, 3, 4), centres, the full configuration */
 } Pass;
@@ -94,15 +102,17 @@ static int unpack(Pass *P, const Py_buffer *bi, const Py_buffer *br, const Py_bu
     const int64_t *I = bi->buf;
     const double *R = br->buf, *L = bl->buf;
     P->H = NULL;
-    if (bi->len < 14 * 8) {
+    if (bi->len < 16 * 8) {
         PyErr_SetString(PyExc_ValueError, "sphere pass: packed ints too short");
         return 0;
     }
     const int64_t J = I[0], nq = I[1], n = I[2], nf = I[3], n_obj = I[4], n_sph = I[5];
     const int64_t n_box = I[6], n_pl = I[7];
-    const int64_t *n1 = I + 8, *n2 = I + 11;
-    int64_t ni = 14 + 3 * J + n + nf + n_obj + n_sph, nr = 12 * J + 3 * J + 2 * nf, nl = 0;
-    nr += 3 * n_obj + 3 * n_sph + 15 * n_box + 4 * n_pl;
+    const int64_t *n1 = I + 8, *n2 = I + 11, n_in = I[14], n3 = I[15];
+    int64_t ni = 16 + 3 * J + n + nf + n_obj + n_sph + n_in + 2 * n3;
+    int64_t nr = 12 * J + 3 * J + 2 * nf + 3 * n_obj + 3 * n_sph + 15 * n_box + 4 * n_pl;
+    int64_t nl = n3;
+    nr += 3 * n_in;
     for (int k = 0; k < 3; k++) {
         ni += 4 * n1[k] + 2 * n2[k];
         nl += n1[k] + n2[k];
@@ -112,7 +122,8 @@ static int unpack(Pass *P, const Py_buffer *bi, const Py_buffer *br, const Py_bu
         return 0;
     }
     P->J = J, P->nq = nq, P->n = n, P->nf = nf, P->n_obj = n_obj, P->n_sph = n_sph;
-    P->parent = I + 14, P->kind = P->parent + J, P->iq = P->kind + J, P->arm_iq = P->iq + J;
+    P->n3 = n3;
+    P->parent = I + 16, P->kind = P->parent + J, P->iq = P->kind + J, P->arm_iq = P->iq + J;
     P->fin_iq = P->arm_iq + n, P->o_joint = P->fin_iq + nf, P->s_joint = P->o_joint + n_obj;
     const int64_t *p = P->s_joint + n_sph;
     P->M0 = R, P->axis = R + 12 * J, P->fmult = P->axis + 3 * J, P->foff = P->fmult + nf;
@@ -129,6 +140,7 @@ static int unpack(Pass *P, const Py_buffer *bi, const Py_buffer *br, const Py_bu
         f->lim1 = lp, f->lim2 = lp + n1[k];
         lp += n1[k] + n2[k];
     }
+    P->in_joint = p, P->hit = p + n_in, P->in_c = P->pl_d + n_pl, P->lim3 = lp;
     P->H = malloc(sizeof(double) * (12 * J + 3 * n_obj + 3 * n_sph + nq + 1));
     if (!P->H) {
         PyErr_NoMemory();
@@ -138,7 +150,32 @@ static int unpack(Pass *P, const Py_buffer *bi, const Py_buffer *br, const Py_bu
     return 1;
 }
 
-/* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`. */
+/* 1 if an inner sphere (its centre at frames H) is deeper in its box than its limit. */
+static int collides(const Pass *P)
+{
+    for (int64_t e = 0; e < P->n3; e++) {
+        const int64_t t = P->hit[2 * e], b = P->hit[2 * e + 1];
+        double c[3];
+        apply(P->H + 12 * P->in_joint[t], P->in_c + 3 * t, c);
+        const double *R = P->box_R + 9 * b, *bt = P->box_t + 3 * b, *h = P->box_h + 3 * b;
+        const double x = c[0] - bt[0], y = c[1] - bt[1], z = c[2] - bt[2];
+        double out = 0.0, in = -INFINITY;
+        for (int j = 0; j < 3; j++) { /* signed distance of the centre to the box */
+            const double u = fabs(x * R[j] + y * R[3 + j] + z * R[6 + j]) - h[j];
+            if (u > 0.0)
+                out += u * u;
+            if (u > in)
+                in = u;
+        }
+        const double sd = out > 0.0 ? sqrt(out) : in;
+        if (sd < P->lim3[e])
+            return 1;
+    }
+    return 0;
+}
+
+/* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`;
+   2 if it proves it colliding (`collides`); else 0. */
 static int proven(const Pass *P, const double *q, double finger)
 {
     double *H = P->H, *x = P->x, *oc = P->oc, *sc = P->sc;
@@ -195,7 +232,7 @@ static int proven(const Pass *P, const double *q, double finger)
             for (int64_t e2 = e0; e2 < e1; e2++)
                 if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, P->box_R,
                              P->box_t, P->box_h, P->pl_n, P->pl_d, f->lim2[e2]))
-                    return 0;
+                    return collides(P) ? 2 : 0;
         }
     }
     return 1;
@@ -230,9 +267,10 @@ static PyObject *clear(PyObject *self, PyObject *args)
     return ret;
 }
 
-/* scan(ints, reals, lims, Q, finger, order, start) -> p: the first position p >= start
-   of order (int64 indices into Q's rows) whose configuration the pass does not prove
-   free, or len(order): lazily, so that coal can check that one before the rest. */
+/* scan(ints, reals, lims, Q, finger, order, start) -> (p, hit): the first position
+   p >= start of order (int64 indices into Q's rows) whose configuration the pass does
+   not prove free, or len(order), and 1 if it proves that one colliding: lazily, so that
+   coal can check that one before the rest. */
 static PyObject *scan(PyObject *self, PyObject *args)
 {
     Py_buffer bi, br, bl, bq, bo;
@@ -252,9 +290,11 @@ static PyObject *scan(PyObject *self, PyObject *args)
         if (bad) {
             PyErr_SetString(PyExc_ValueError, "sphere pass: Q (B, n) float64, order int64 < B");
         } else {
-            while (p < m && proven(&P, (const double *)bq.buf + order[p] * P.n, finger))
+            int code = 1;
+            while (p < m && (code = proven(&P, (const double *)bq.buf + order[p] * P.n,
+                                           finger)) == 1)
                 p++;
-            ret = PyLong_FromSsize_t(p < m ? p : m);
+            ret = Py_BuildValue("(ni)", p < m ? p : m, p < m && code == 2);
         }
     }
     free(P.H);
@@ -270,7 +310,7 @@ static PyMethodDef methods[] = {
     {"clear", clear, METH_VARARGS,
      "clear(ints, reals, lims, Q, finger, out): the sphere first pass (see the source)."},
     {"scan", scan, METH_VARARGS,
-     "scan(ints, reals, lims, Q, finger, order, start) -> the first unproven position."},
+     "scan(ints, reals, lims, Q, finger, order, start) -> (first unproven position, hit)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -20,6 +20,10 @@ k grows from 1 until no sphere reaches farther than SPHERE_BULGE past the hull's
 planes (or k = SPHERE_MAX).
 tests/test_spheres.py checks the stored spheres against the geometry with coal.
 
+Inner spheres (`inner`): spheres CONTAINED in the hull (each cover centre inside it, its
+radius the distance to the nearest facet plane), so an inner sphere deep in an obstacle
+proves the link collides (batch_check.py: a state in collision without coal).
+
 The spheres are data: ``planner/robot/robot_data/spheres/NAME.json`` (`write_spheres`
 makes it: ``python -m planner.world.spheres NAME``), keyed by collision object name, each
 with a digest of the hull it covers; an object whose digest differs (another mesh) is
@@ -38,7 +42,7 @@ import coal
 import numpy as np
 
 from graspdb.errors import PlanningError
-from graspdb.tolerances import SPHERE_BULGE, SPHERE_GRID, SPHERE_MAX
+from graspdb.tolerances import SPHERE_BULGE, SPHERE_GRID, SPHERE_INNER_MIN, SPHERE_MAX
 from planner.robot.arm import Robot
 from planner.world.geometry import link_convex
 
@@ -135,6 +139,20 @@ def cover(
         near = np.minimum(near, ((P - P[nxt]) ** 2).sum(axis=1))
 
 
+def inner(points: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres inside the convex hull of `points` (n, 3) [m]: at each of `centres`
+    (k, 3) that lies inside it, the largest radius [m] that stays within every facet
+    plane; (m, 3), (m,) with m <= k, those of radius at least SPHERE_INNER_MIN."""
+    # scipy only here: offline, as `cover` (the data file)
+    from scipy.spatial import ConvexHull
+
+    eq = ConvexHull(np.asarray(points, dtype=np.float64)).equations
+    C = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    r = -(C @ eq[:, :3].T + eq[:, 3]).max(axis=1)  # distance to the nearest facet plane
+    keep = r >= SPHERE_INNER_MIN
+    return C[keep], r[keep]
+
+
 def sphere_path(robot: Robot) -> Path:
     return SPHERE_DIR / f"{robot.spec.name}.json"
 
@@ -144,11 +162,23 @@ def _params() -> dict:
 
 
 def build_spheres(robot: Robot) -> dict[str, dict]:
-    """Collision object name -> {digest, centres, radii} for every robot geometry."""
+    """Collision object name -> {digest, centres, radii, inner_centres, inner_radii} for
+    every robot geometry (the covers as `robot_spheres` has them: stored ones reused)."""
     out = {}
+    covers = robot_spheres(robot)
     for g in robot.full_collision_model.geometryObjects:
-        c, r = object_spheres(g.geometry)
-        out[g.name] = dict(digest=_digest_of(g.geometry), centres=c.tolist(), radii=r.tolist())
+        c, r = covers[g.name]
+        try:
+            ic, ir = inner(hull_points(g.geometry), c)
+        except PlanningError:  # no hull (a bounding sphere): no inner spheres
+            ic, ir = np.zeros((0, 3)), np.zeros(0)
+        out[g.name] = dict(
+            digest=_digest_of(g.geometry),
+            centres=c.tolist(),
+            radii=r.tolist(),
+            inner_centres=ic.tolist(),
+            inner_radii=ir.tolist(),
+        )
     return out
 
 
@@ -176,16 +206,28 @@ def robot_spheres(robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         doc = json.loads(path.read_text())
         if doc.get("params") == _params():
             stored = doc.get("objects", {})
-    out = {}
+    out, ins = {}, {}
     for g in robot.full_collision_model.geometryObjects:
         s = stored.get(g.name)
+        ic, ir = np.zeros((0, 3)), np.zeros(0)  # no inner spheres unless stored for this hull
         if s is not None and s.get("digest") == _digest_of(g.geometry):
             c, r = np.array(s["centres"], dtype=np.float64), np.array(s["radii"], np.float64)
+            ic = np.array(s.get("inner_centres", []), dtype=np.float64).reshape(-1, 3)
+            ir = np.array(s.get("inner_radii", []), dtype=np.float64).reshape(-1)
         else:
             c, r = object_spheres(g.geometry)
         out[g.name] = (c.reshape(-1, 3), r.reshape(-1))
+        ins[g.name] = (ic, ir)
     robot._spheres = out  # the robot model lives for the process (robots.robot_for)
+    robot._inner_spheres = ins
     return out
+
+
+def robot_inner_spheres(robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Collision object name -> the inner spheres (centres (k, 3) [m] in the geometry's
+    frame, radii (k,) [m]) stored for its hull; none (k = 0) where the file has none."""
+    robot_spheres(robot)
+    return robot._inner_spheres
 
 
 if __name__ == "__main__":  # python -m planner.world.spheres NAME ...: (re)write the data
