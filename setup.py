@@ -9,7 +9,7 @@ setup(
         Extension(
             "planner.world._sphere_pass",
             ["planner/world/sphere_pass.c"],
-            extra_compile_args=["-O2"],
+            extra_compile_args=["-O3", "-fno-math-errno"],
         ),
     ]
 )

@@ -45,7 +45,7 @@ typedef struct {
 } Family;
 
 /* C = A B for 3x4 rigid transforms (implicit last row 0 0 0 1). */
-static void compose(const double *A, const double *B, double *C)
+static inline void compose(const double *A, const double *B, double *C)
 {
     for (int r = 0; r < 3; r++) {
         const double a0 = A[4 * r], a1 = A[4 * r + 1], a2 = A[4 * r + 2];
@@ -55,14 +55,15 @@ static void compose(const double *A, const double *B, double *C)
     }
 }
 
-static void apply(const double *H, const double *p, double *o)
+static inline void apply(const double *H, const double *p, double *o)
 {
     for (int r = 0; r < 3; r++)
         o[r] = H[4 * r] * p[0] + H[4 * r + 1] * p[1] + H[4 * r + 2] * p[2] + H[4 * r + 3];
 }
 
-/* distance test of a point (a sphere's centre) against family k's other side */
-static int pair_ok(int k, const double *pa, int64_t b, const double *cb_all, const double *box_R,
+/* distance test of a point (a sphere's centre) against family k's other side (inlined:
+   k is a constant at each call, `family`) */
+static inline __attribute__((always_inline)) int pair_ok(int k, const double *pa, int64_t b, const double *cb_all, const double *box_R,
                    const double *box_t, const double *box_h, const double *pl_n,
                    const double *pl_d, double lim)
 {
@@ -174,11 +175,37 @@ static int collides(const Pass *P)
     return 0;
 }
 
+/* 0 if a level-2 entry of family k fails (its level-1 entry failed first), else 1;
+   *spheres: whether the spheres' centres are computed yet (once per configuration). */
+static inline __attribute__((always_inline)) int family(const Pass *P, int k, int *spheres)
+{
+    const Family *f = P->fam + k;
+    const double *oc = P->oc;
+    double *sc = P->sc;
+    for (int64_t e = 0; e < f->n1; e++) {
+        const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
+        if (pair_ok(k, oc + 3 * a, o, oc, P->box_R, P->box_t, P->box_h, P->pl_n, P->pl_d,
+                    f->lim1[e]))
+            continue;
+        if (!*spheres) { /* the spheres' centres, once level 1 fails somewhere */
+            for (int64_t s = 0; s < P->n_sph; s++)
+                apply(P->H + 12 * P->s_joint[s], P->s_c + 3 * s, sc + 3 * s);
+            *spheres = 1;
+        }
+        const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
+        for (int64_t e2 = e0; e2 < e1; e2++)
+            if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, P->box_R, P->box_t,
+                         P->box_h, P->pl_n, P->pl_d, f->lim2[e2]))
+                return 0;
+    }
+    return 1;
+}
+
 /* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`;
    2 if it proves it colliding (`collides`); else 0. */
 static int proven(const Pass *P, const double *q, double finger)
 {
-    double *H = P->H, *x = P->x, *oc = P->oc, *sc = P->sc;
+    double *H = P->H, *x = P->x, *oc = P->oc;
     for (int64_t i = 0; i < P->nq; i++)
         x[i] = 0.0;
     for (int64_t i = 0; i < P->n; i++)
@@ -192,7 +219,17 @@ static int proven(const Pass *P, const double *q, double finger)
         const int64_t kind = P->kind[j];
         compose(H + 12 * P->parent[j], P->M0 + 12 * j, A);
         const double v = kind ? x[P->iq[j]] : 0.0, *a = P->axis + 3 * j;
-        if (kind == 1) { /* Rodrigues: I + s K + (1 - c) K^2 */
+        if (kind == 1 && a[0] == 0.0 && a[1] == 0.0 && a[2] == 1.0) { /* about z */
+            const double s = sin(v), c = cos(v);
+            double *O = H + 12 * j;
+            for (int r = 0; r < 3; r++) {
+                const double x0 = A[4 * r], x1 = A[4 * r + 1];
+                O[4 * r] = x0 * c + x1 * s;
+                O[4 * r + 1] = x1 * c - x0 * s;
+                O[4 * r + 2] = A[4 * r + 2];
+                O[4 * r + 3] = A[4 * r + 3];
+            }
+        } else if (kind == 1) { /* Rodrigues: I + s K + (1 - c) K^2 */
             const double s = sin(v), c = cos(v), t = 1.0 - c;
             memset(Mq, 0, sizeof Mq);
             Mq[0] = c + t * a[0] * a[0];
@@ -216,25 +253,8 @@ static int proven(const Pass *P, const double *q, double finger)
     for (int64_t o = 0; o < P->n_obj; o++)
         apply(H + 12 * P->o_joint[o], P->o_c + 3 * o, oc + 3 * o);
     int spheres = 0;
-    for (int k = 0; k < 3; k++) {
-        const Family *f = P->fam + k;
-        for (int64_t e = 0; e < f->n1; e++) {
-            const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
-            if (pair_ok(k, oc + 3 * a, o, oc, P->box_R, P->box_t, P->box_h, P->pl_n, P->pl_d,
-                        f->lim1[e]))
-                continue;
-            if (!spheres) { /* the spheres' centres, once level 1 fails somewhere */
-                for (int64_t s = 0; s < P->n_sph; s++)
-                    apply(H + 12 * P->s_joint[s], P->s_c + 3 * s, sc + 3 * s);
-                spheres = 1;
-            }
-            const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
-            for (int64_t e2 = e0; e2 < e1; e2++)
-                if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, P->box_R,
-                             P->box_t, P->box_h, P->pl_n, P->pl_d, f->lim2[e2]))
-                    return collides(P) ? 2 : 0;
-        }
-    }
+    if (!family(P, 0, &spheres) || !family(P, 1, &spheres) || !family(P, 2, &spheres))
+        return collides(P) ? 2 : 0;
     return 1;
 }
 
