@@ -1,17 +1,20 @@
-"""Batched collision checks: a vectorised sphere first pass, then coal for the rest.
+"""Batched collision checks: a compiled sphere first pass, then coal for the rest.
 
 `BatchChecker(world).first_invalid(Q, finger, margin)` answers for a batch of arm
 configurations Q (B, 7) what checking them one at a time with `World.is_valid` would,
-in order: the index of the first colliding one, or None. It is exact: a configuration
-is called free without coal only when every checked pair of the world is clear in a
-conservative model of it by more than the pair's coal threshold, and every other
-configuration goes to `World.is_valid`.
+in order: the index of the first colliding one, or None; `all_valid` the same for any
+order (an OMPL motion's), `valid` for one configuration (an OMPL state). It is exact: a
+configuration is called free without coal only when every checked pair of the world is
+clear in a conservative model of it by more than the pair's coal threshold, colliding
+without coal only when an inner sphere of a link (inside its hull) is deeper in a box
+than the pair's threshold by BATCH_HIT_EPS, and every other configuration goes to
+`World.is_valid`.
 
 The conservative model, per world object:
 
 - robot links and the gripper: their spheres (planner/world/spheres.py), which contain
-  the convex hulls coal checks; moved by the batched FK of the full model
-  (planner/world/batch_fk.py);
+  the convex hulls coal checks, and their inner spheres, which the hulls contain; moved
+  by the full model's kinematics (planner/world/batch_fk.py, and sphere_pass.c's);
 - parts (held or not) and their meshes: each convex piece (or mesh) by the bounding
   sphere of its box (coal's ``aabb_center``, ``aabb_radius``);
 - the table and the obstacles: their boxes, exactly (point-box distance);
@@ -25,7 +28,14 @@ the spheres, so its distance is at least the gap. Two levels: each object's boun
 sphere first, then its spheres for the pairs the first level did not clear. A pair
 whose two objects move together (the held part and the hand, the base link and a part
 on the table) has one distance whatever the arm does: coal measures it once per world
-state.
+state. A robot link against a box is never a mesh pair, so a proven collision there
+is `World.is_valid`'s False.
+
+The pass runs in C (sphere_pass.c, built by setup.py; `clear_numpy` is the same
+clearance test in numpy, used where the extension is not built): `_sphere_pass.scan`
+goes through a batch in the order asked up to the first configuration it cannot prove
+free, coal checks that one, the scan resumes after it, so a colliding motion costs a
+few states, not its whole batch.
 """
 
 from __future__ import annotations
