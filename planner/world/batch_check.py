@@ -457,7 +457,7 @@ class BatchChecker:
         self.stats["configs"] += B
         free = np.zeros(B, dtype=bool)
         if _sphere_pass is not None or B >= BATCH_MIN:  # BATCH_MIN: numpy's overhead
-            for mv in np.unique(m):
+            for mv in sorted(set(m.tolist())):  # not np.unique: it loads numpy.ma
                 rows = m == mv
                 free[rows] = self.clear(Q[rows], finger, float(mv))
         self.stats["cleared"] += int(free.sum())
