@@ -1,8 +1,9 @@
 """``graspdb plan`` as a process loads only what the online path uses (issue 25): its
 installed packages are the floor's (numpy, pinocchio, coal), OMPL, ruckig and click;
 no SQLAlchemy (the store's reads go through sqlite3), FastAPI, Dask, trimesh or
-importlib.metadata. The import set is asserted, not the time (bench/bench_floor.py
-measures that)."""
+importlib.metadata; nor numpy.ma (np.unique loads it), the store's write-side records
+(graspdb.store.rows) or the linkage kind of gripper (the Panda's hand is the parallel
+kind). The import set is asserted, not the time (bench/bench_floor.py measures that)."""
 
 from __future__ import annotations
 
@@ -49,7 +50,13 @@ NEVER = (
     "matplotlib",
     "httpx",
     "importlib.metadata",
+    "numpy.ma",  # np.unique loads it; the online path's uniques are sort-based
     "graspdb.store.models",  # the ORM's mapped classes
+    "graspdb.store.rows",  # what the builder writes
+    # the linkage kind of gripper (the Gen3's 2F-85): not for the Panda's Franka Hand
+    "graspdb.grippers.linkage",
+    "graspdb.grippers.linkage_sweep",
+    "graspdb.grippers.linkage_urdf",
     # the other commands' modules and what they load (cli.main imports a command's
     # module only when the command is asked for)
     "cli.build",
@@ -103,8 +110,12 @@ def test_store_names_resolve_lazily():
         "import graspdb.store.db as d, graspdb.store.records as r\n"
         "assert Database is d.Database and CandidateRow is r.CandidateRow\n"
         "assert 'sqlalchemy' not in sys.modules, 'sqlalchemy'\n"
+        "assert 'graspdb.store.rows' not in sys.modules, 'rows'\n"
         "from graspdb.store import write_part, __all__\n"
         "assert 'sqlalchemy' in sys.modules and 'write_part' in __all__\n"
+        "from graspdb.store import PartRows\n"
+        "import graspdb.store.rows as w\n"
+        "assert PartRows is w.PartRows\n"
         "import graspdb.store as s\n"
         "try:\n"
         "    s.no_such_name\n"
@@ -148,9 +159,40 @@ def test_plan_json_text_is_the_same_document():
         [1, {"a": [1, 2]}],
         [[1, "], ["], [2]],  # a string that looks like a row break: not a row of numbers
         [[True, 1.0], [False, -0.0]],
+        [[None, 1], [], [2.5]],
+        [[[1]], 2],  # a row of a list and a scalar: one "[" a row on average, not rows
+        [[1, 2], [[3]]],
+        [[1, {"a": 1}], [2]],
+        [[1, "a"], [2]],
         {"m": [[1e-300, -2.0, 3], [4, 5, 6]], "s": 'q\n"', "t": [[[1, 2]], [[3]]]},
     ]
     for doc in cases:
         assert json.loads(json_text(doc)) == doc, doc
     text = json_text({"path": [[0.1, 0.2], [0.3, 0.4]]})
     assert text.splitlines() == ["{", ' "path": [', "  [0.1, 0.2],", "  [0.3, 0.4]", " ]", "}"]
+
+
+def test_a_gripper_kind_is_imported_when_a_record_of_it_is_read():
+    """The linkage kind's modules are not imported until a linkage record is read; then
+    ``Gripper.from_dict`` imports them and gives the same gripper."""
+    from graspdb.grippers.gripper import load_gripper
+
+    record = load_gripper("robotiq_2f85").to_dict()
+    code = (
+        "import json, sys\n"
+        "from graspdb.grippers.gripper_record import Gripper\n"
+        "from planner.query import problem\n"  # the online path's modules
+        "assert 'graspdb.grippers.linkage' not in sys.modules\n"
+        "g = Gripper.from_dict(json.load(sys.stdin))\n"
+        "assert 'graspdb.grippers.linkage' in sys.modules\n"
+        "print(type(g).__name__, g.digest())\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        input=json.dumps(record),
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["LinkageGripper", load_gripper("robotiq_2f85").digest()]
