@@ -1,17 +1,20 @@
-"""Batched collision checks: a vectorised sphere first pass, then coal for the rest.
+"""Batched collision checks: a compiled sphere first pass, then coal for the rest.
 
 `BatchChecker(world).first_invalid(Q, finger, margin)` answers for a batch of arm
 configurations Q (B, 7) what checking them one at a time with `World.is_valid` would,
-in order: the index of the first colliding one, or None. It is exact: a configuration
-is called free without coal only when every checked pair of the world is clear in a
-conservative model of it by more than the pair's coal threshold, and every other
-configuration goes to `World.is_valid`.
+in order: the index of the first colliding one, or None; `all_valid` the same for any
+order (an OMPL motion's), `valid` for one configuration (an OMPL state). It is exact: a
+configuration is called free without coal only when every checked pair of the world is
+clear in a conservative model of it by more than the pair's coal threshold, colliding
+without coal only when an inner sphere of a link (inside its hull) is deeper in a box
+than the pair's threshold by BATCH_HIT_EPS, and every other configuration goes to
+`World.is_valid`.
 
 The conservative model, per world object:
 
 - robot links and the gripper: their spheres (planner/world/spheres.py), which contain
-  the convex hulls coal checks; moved by the batched FK of the full model
-  (planner/world/batch_fk.py);
+  the convex hulls coal checks, and their inner spheres, which the hulls contain; moved
+  by the full model's kinematics (planner/world/batch_fk.py, and sphere_pass.c's);
 - parts (held or not) and their meshes: each convex piece (or mesh) by the bounding
   sphere of its box (coal's ``aabb_center``, ``aabb_radius``);
 - the table and the obstacles: their boxes, exactly (point-box distance);
@@ -25,7 +28,14 @@ the spheres, so its distance is at least the gap. Two levels: each object's boun
 sphere first, then its spheres for the pairs the first level did not clear. A pair
 whose two objects move together (the held part and the hand, the base link and a part
 on the table) has one distance whatever the arm does: coal measures it once per world
-state.
+state. A robot link against a box is never a mesh pair, so a proven collision there
+is `World.is_valid`'s False.
+
+The pass runs in C (sphere_pass.c, built by setup.py; `clear_numpy` is the same
+clearance test in numpy, used where the extension is not built): `_sphere_pass.scan`
+goes through a batch in the order asked up to the first configuration it cannot prove
+free, coal checks that one, the scan resumes after it, so a colliding motion costs a
+few states, not its whole batch.
 """
 
 from __future__ import annotations
@@ -33,11 +43,18 @@ from __future__ import annotations
 import coal
 import numpy as np
 
-from graspdb.tolerances import BATCH_EPS, BATCH_MIN
+from graspdb.tolerances import BATCH_EPS, BATCH_HIT_EPS, BATCH_MIN
 from planner.world.batch_fk import TreeFK
-from planner.world.spheres import robot_spheres
+from planner.world.spheres import robot_inner_spheres, robot_spheres
+
+try:  # the compiled pass (setup.py); without it the numpy pass gives the same answers
+    from planner.world import _sphere_pass
+except ImportError:  # a source tree where `python setup.py build_ext --inplace` was not run
+    _sphere_pass = None
 
 _SPH, _BOX, _PLANE = 0, 1, 2
+_FAMILIES = (_SPH, _BOX, _PLANE)  # the compiled pass's order
+_KIND = {"F": 0, "R": 1, "P": 2}  # joint kinds, as sphere_pass.c numbers them
 _STATES_KEPT = 8  # first-pass states kept per world, by its parts and their placements
 
 
@@ -54,11 +71,12 @@ class _State:
         n_static = len(world._static)
         if prefix is None:
             spheres = robot_spheres(world.robot)
+            inner = robot_inner_spheres(world.robot)
             lists = dict(sj=[], sc=[], sr=[], shape=[], oj=[], oc=[], orad=[], first=[])
-            lists.update(boxes=[], planes=[], const=[])
+            lists.update(boxes=[], planes=[], const=[], ij=[], ic=[], ir=[], ispan=[], hit=[])
             span, arrays, supported = range(n_static), None, True
         else:
-            spheres = {}
+            spheres, inner = {}, {}
             lists = {k: list(v) for k, v in prefix._lists.items()}
             span, arrays, supported = range(n_static, len(objs)), prefix.fam, prefix.supported
         L = lists
@@ -76,6 +94,11 @@ class _State:
                 L["planes"].append((n, float(g.d) + float(n @ tp)))
                 L["shape"].append((_PLANE, len(L["planes"]) - 1))
                 continue
+            ic, ir = inner.get(o.name, (np.zeros((0, 3)), np.zeros(0)))
+            L["ispan"].append((len(L["ir"]), len(L["ir"]) + len(ir)))
+            L["ij"] += [o.joint] * len(ir)
+            L["ic"] += list(ic @ Rp.T + tp)
+            L["ir"] += list(ir)
             if o.kind == "robot":
                 c, r = spheres[o.name]
             else:  # a part's piece or mesh: the sphere around its box
@@ -116,6 +139,8 @@ class _State:
             lvl1, lvl2 = fam[kj]
             e1 = base1[kj] + len(lvl1)
             lvl1.append((ai, aj, bool(env_pair[k])))
+            if kj == _BOX:  # inner spheres in the box: the pair collides (see `limits`)
+                L["hit"] += [(t, aj, int(env_pair[k])) for t in range(*L["ispan"][ai])]
             for s in range(first[ai], first[ai + 1]):
                 if kj == _SPH:
                     lvl2 += [(s, t, e1) for t in range(first[aj], first[aj + 1])]
@@ -149,7 +174,37 @@ class _State:
             count = np.bincount(l2[:, 2], minlength=len(l1)) if len(l2) else np.zeros(len(l1), int)
             self.span[k] = (np.cumsum(count) - count, count)
         self.const = np.array(L["const"], dtype=np.float64).reshape(-1, 2)
+        self.i_joint, self.i_r = np.array(L["ij"], int), np.array(L["ir"], dtype=np.float64)
+        self.i_c = np.array(L["ic"], dtype=np.float64).reshape(-1, 3)
+        self.hit = np.array(L["hit"], dtype=int).reshape(-1, 3)  # (inner sphere, box, env)
         self._limits: dict[float, dict] = {}
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def packed(self, fk: TreeFK, robot) -> tuple[np.ndarray, np.ndarray]:
+        """(ints int64, reals float64): the kinematic chain, the spheres, the boxes and
+        planes and the pair entries, in sphere_pass.c's layout (its header comment)."""
+        if self._packed is None:
+            J = fk.J
+            fams = [self.fam[k] for k in _FAMILIES]
+            head = [J, len(fk.iq), robot.n, len(robot.finger_idx_q), len(self.o_r)]
+            head += [len(self.s_r), len(self.box_h), len(self.pl_d)]
+            head += [len(l1) for l1, _ in fams] + [len(l2) for _, l2 in fams]
+            head += [len(self.i_r), len(self.hit)]
+            ints = [head, fk.parent, [_KIND[k] for k in fk.kind], [max(i, 0) for i in fk.iq]]
+            ints += [robot.arm_idx_q, robot.finger_idx_q, self.o_joint, self.s_joint]
+            for k, (l1, l2) in zip(_FAMILIES, fams, strict=True):
+                start, count = self.span[k]
+                ints += [l1[:, :2].ravel(), start, count, l2[:, :2].ravel()]
+            ints += [self.i_joint, self.hit[:, :2].ravel()]
+            reals = [fk.M0[:, :3, :].ravel(), fk.axis.ravel(), robot.finger_mult]
+            reals += [robot.finger_offset, self.o_c.ravel(), self.s_c.ravel()]
+            reals += [self.box_R.ravel(), self.box_t.ravel(), self.box_h.ravel()]
+            reals += [self.pl_n.ravel(), self.pl_d.ravel(), self.i_c.ravel()]
+            self._packed = (
+                np.concatenate([np.asarray(v, dtype=np.int64).ravel() for v in ints]),
+                np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in reals]),
+            )
+        return self._packed
 
     def limits(self, margin: float, tol: float) -> dict:
         """Per family: the level-1 and level-2 clearance limits [m] at this margin."""
@@ -165,6 +220,11 @@ class _State:
             lim["const"] = bool(
                 (c[:, 0] > BATCH_EPS + np.maximum(margin * c[:, 1] - tol, 0.0)).all()
             )
+            # an inner sphere whose centre is closer to (deeper in) a box than its radius
+            # plus the pair's threshold (coal's: margin - tol, or -tol) minus BATCH_HIT_EPS
+            h = self.hit
+            lim["hit"] = self.i_r[h[:, 0]] + margin * h[:, 2] - tol - BATCH_HIT_EPS
+            lim["packed"] = np.concatenate([*(v for k in _FAMILIES for v in lim[k]), lim["hit"]])
             self._limits[margin] = lim
         return lim
 
@@ -230,7 +290,10 @@ class BatchChecker:
         self._prefix: _State | None = None  # robot, table, obstacles: built once
         self._states: dict[tuple, tuple] = {}  # the last few part states (see _current)
         self._version = -1
-        self.stats = dict(configs=0, cleared=0, exact=0, declined=0)
+        self.stats = dict(configs=0, cleared=0, hit=0, exact=0, declined=0)
+        self._packed_version = -1  # the compiled pass's buffers, per margin (`_compiled`)
+        self._packed: dict[float, tuple | None] = {}
+        self._out = np.zeros(1, dtype=np.uint8)
 
     def _current(self) -> _State:
         w = self.world
@@ -259,7 +322,25 @@ class BatchChecker:
 
     def clear(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
         """(B,) bool: configurations Q (B, 7) [rad] the sphere pass proves free at `margin`
-        [m] (False: not proven, coal decides)."""
+        [m] (False: not proven, coal decides). The compiled pass (sphere_pass.c) when
+        built, else `clear_numpy`: the same answers."""
+        if _sphere_pass is None:
+            return self.clear_numpy(Q, finger, margin)
+        st = self._current()
+        Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, self.world.robot.n)
+        B = len(Q)
+        lim = st.limits(float(margin), self.world.contact_tol)
+        if not st.supported or not lim["const"]:
+            self.stats["declined"] += B  # a pair the spheres cannot clear at any q
+            return np.zeros(B, dtype=bool)
+        ints, reals = st.packed(self.fk, self.world.robot)
+        code = np.empty(B, dtype=np.uint8)  # 1 proven free, 2 proven colliding, 0 neither
+        _sphere_pass.clear(ints, reals, lim["packed"], Q, float(finger), code)
+        return code == 1
+
+    def clear_numpy(self, Q: np.ndarray, finger: float, margin: float) -> np.ndarray:
+        """`clear` in numpy: the reference of the compiled pass (tests/test_batch_check.py)
+        and the pass where it is not built."""
         st = self._current()
         Q = np.asarray(Q, dtype=np.float64).reshape(-1, self.world.robot.n)
         B = len(Q)
@@ -299,6 +380,89 @@ class BatchChecker:
             ok[rb[~_ok(k, st, Pa, Pb, b2, lim2[e2])]] = False
         return ok
 
+    def _compiled(self, margin: float) -> tuple | None:
+        """(ints, reals, lims) of the compiled pass at `margin` [m] for the world as it
+        is, or None: not built, or a pair the spheres cannot clear at any q."""
+        w = self.world
+        if _sphere_pass is None:
+            return None
+        if self._packed_version != w.version:
+            self._packed_version, self._packed = w.version, {}
+        out = self._packed.get(margin, False)
+        if out is False:
+            st = self._current()
+            lim = st.limits(float(margin), w.contact_tol)
+            out = (*st.packed(self.fk, w.robot), lim["packed"])
+            out = out if st.supported and lim["const"] else None
+            self._packed[margin] = out
+        return out
+
+    def valid(self, q: np.ndarray, finger: float, margin: float) -> bool:
+        """`World.is_valid(q, finger, margin)` for one configuration q (7,) [rad] (C
+        contiguous float64): the compiled sphere pass first, coal where it proves
+        nothing. Per call overhead kept small: OMPL calls it for every state it samples."""
+        w = self.world
+        c = self._compiled(margin)
+        self.stats["configs"] += 1
+        if c is not None:
+            _sphere_pass.clear(c[0], c[1], c[2], q, finger, self._out)
+            code = self._out[0]
+            if code:  # 1: proven free, 2: proven colliding
+                self.stats["cleared" if code == 1 else "hit"] += 1
+                w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
+                return bool(code == 1)  # a Python bool: OMPL refuses numpy's
+        self.stats["exact"] += 1
+        return w.is_valid(q, finger, margin)
+
+    def _first_bad(self, Q: np.ndarray, finger: float, m, order: np.ndarray) -> int | None:
+        """The first position p of `order` (int64 indices into Q (B, 7) [rad]) whose
+        configuration is invalid at its margin m [m] (a float, or (B,) one per row), or
+        None. Lazily: the compiled pass scans in order up to a configuration it cannot
+        prove free, coal checks that one, the scan goes on after it (one margin); else
+        a mask of the whole batch (several margins, or no compiled pass)."""
+        w = self.world
+        if isinstance(m, float):
+            one = m
+        else:
+            one = float(m[0]) if len(m) and (m == m[0]).all() else None
+        c = None if one is None else self._compiled(one)
+        if c is not None:
+            p, n = 0, len(order)
+            while True:
+                p0, (p, hit) = p, _sphere_pass.scan(c[0], c[1], c[2], Q, finger, order, p)
+                self.stats["configs"] += p - p0 + (p < n)
+                self.stats["cleared"] += p - p0
+                if p >= n:
+                    return None
+                if hit:  # an inner sphere deep in a box: coal would say so too
+                    self.stats["hit"] += 1
+                    w._last_q = Q[order[p]].copy()
+                    return p
+                self.stats["exact"] += 1
+                if not w.is_valid(Q[order[p]], finger, one):
+                    return p
+                p += 1
+        m = np.broadcast_to(np.asarray(m, dtype=np.float64), (len(Q),))
+        free = self._free(Q, finger, m)
+        for p, b in enumerate(order):
+            if not free[b]:
+                self.stats["exact"] += 1
+                if not w.is_valid(Q[b], finger, float(m[b])):
+                    return p
+        return None
+
+    def _free(self, Q: np.ndarray, finger: float, m: np.ndarray) -> np.ndarray:
+        """(B,) bool: rows of Q (B, 7) the sphere pass proves free at their margins m (B,)."""
+        B = len(Q)
+        self.stats["configs"] += B
+        free = np.zeros(B, dtype=bool)
+        if _sphere_pass is not None or B >= BATCH_MIN:  # BATCH_MIN: numpy's overhead
+            for mv in sorted(set(m.tolist())):  # not np.unique: it loads numpy.ma
+                rows = m == mv
+                free[rows] = self.clear(Q[rows], finger, float(mv))
+        self.stats["cleared"] += int(free.sum())
+        return free
+
     def first_invalid(
         self, Q: np.ndarray, finger: float, margin: float | np.ndarray | None = None
     ) -> int | None:
@@ -307,19 +471,25 @@ class BatchChecker:
         world's), or None if all are free. Leaves ``world.last_q`` as checking them in
         order would."""
         w = self.world
-        Q = np.asarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
+        Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, w.robot.n)
         B = len(Q)
-        m = np.broadcast_to(np.asarray(w.margin if margin is None else margin, float), (B,))
-        self.stats["configs"] += B
-        free = np.zeros(B, dtype=bool)
-        if B >= BATCH_MIN:
-            for mv in sorted(set(m.tolist())):  # not np.unique: it loads numpy.ma
-                rows = m == mv
-                free[rows] = self.clear(Q[rows], finger, float(mv))
-        self.stats["cleared"] += int(free.sum())
-        for b in np.flatnonzero(~free):
-            self.stats["exact"] += 1
-            if not w.is_valid(Q[b], finger, float(m[b])):
-                return int(b)
-        w._last_q = Q[-1].copy()
-        return None
+        m = w.margin if margin is None else margin
+        m = float(m) if np.ndim(m) == 0 else np.broadcast_to(np.asarray(m, float), (B,))
+        bad = self._first_bad(Q, finger, m, np.arange(B, dtype=np.int64))
+        if bad is None:
+            w._last_q = Q[-1].copy()
+        return bad
+
+    def all_valid(self, Q: np.ndarray, finger: float, m, order) -> bool:
+        """True if every configuration of Q (B, 7) [rad] is valid at its margin m [m] (a
+        float, or (B,) one per row), checked in `order` (indices into Q, each once: a
+        motion's colliding state is found sooner in OMPL's order than in sequence)."""
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
+        return self._first_bad(Q, finger, m, np.asarray(order, dtype=np.int64)) is None
+
+
+def checker_of(world) -> BatchChecker:
+    """The world's batched checker (made on first use, kept by the world)."""
+    if world._batch is None:
+        world._batch = BatchChecker(world)
+    return world._batch
