@@ -13,6 +13,8 @@ Modules:
   (:class:`graspdb.grippers.linkage.LinkageGripper`).
 - ``linkage_urdf``: Reading a linkage gripper (:class:`graspdb.grippers.linkage.LinkageGripper`)
   from a URDF.
+- ``lowest``: A hand's lowest point above a plane, exact, from per-direction candidate vertices
+  (compiled in ``_lowest.c``, the numpy version when it is not built).
 - ``parallel``: The Franka Hand kind of gripper: two fingers sliding straight along the hand's y
   axis.
 - ``urdf``: Reading robot and gripper descriptions: installed packages, URDF elements, meshes.
