@@ -34,14 +34,18 @@ from graspdb.tolerances import (
     IK_STALL_ITERS,
     IK_STEP_CAP,
 )
+from planner.robot.arm import Robot
 from planner.robot.kinematics import Chain, jlog6, log6
+from planner.world.collision import World
 
 try:  # the gufunc behind np.linalg.solve, without its wrapper (4 of its 7 us on a 6 x 6)
     from numpy.linalg._umath_linalg import solve1 as _solve
 except ImportError:  # pragma: no cover - a numpy without it
     _solve = np.linalg.solve
-from planner.robot.arm import Robot
-from planner.world.collision import World
+try:  # the compiled descent (setup.py builds it); without it, the pinocchio/numpy one
+    from planner.world import _ik_dls
+except ImportError:  # pragma: no cover - a source tree without build_ext
+    _ik_dls = None
 
 
 class IK:
@@ -64,6 +68,27 @@ class IK:
         self.rot_tol = rot_tol
         self._eye = IK_DAMPING * np.eye(6)
         self.iterations = 0  # total target-iterations run (for benchmarks)
+        c = self.chain
+        self._packed = np.concatenate(  # the chain as _ik_dls reads it (see its header)
+            [
+                np.concatenate([c.R0.reshape(-1, 9), c.p0, c.axis], axis=1).ravel(),
+                c.tip_R.ravel(),
+                c.tip_p,
+            ]
+        )
+        self._limits = np.ascontiguousarray(np.concatenate([robot.lower, robot.upper]))
+        self.compiled = _ik_dls is not None  # False: the pinocchio / numpy descents
+
+    def _descend(self, Tb: np.ndarray, Q: np.ndarray, max_iters: int) -> np.ndarray:
+        """The compiled descents of base-frame targets Tb (N, 4, 4) or (4, 4) from Q (N, n) [rad],
+        Q updated in place: converged (N,) bool."""
+        ok = np.zeros(Tb.size // 16, dtype=np.uint8)
+        self.iterations += _ik_dls.descend(
+            self._packed, self.chain.n, self.chain.last, self._limits, Tb, Q, ok,
+            max_iters, IK_STALL_ITERS, self.pos_tol, self.rot_tol, IK_DAMPING,
+            IK_STALL_GAIN, IK_STEP_CAP,
+        )  # fmt: skip
+        return ok.view(bool)
 
     def _targets(self, targets: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """World poses (N, 4, 4) or (4, 4) -> poses in the robot base frame (N, 4, 4)."""
@@ -93,6 +118,8 @@ class IK:
         lo, hi = self.robot.lower, self.robot.upper
         N = len(Tb)
         Q = np.clip(np.broadcast_to(np.asarray(Q0, dtype=np.float64), (N, len(lo))), lo, hi)
+        if self.compiled:
+            return Q, self._descend(np.ascontiguousarray(Tb), Q, max_iters)
         ok = np.zeros(N, dtype=bool)
         best = np.full(N, np.inf)
         best_it = np.zeros(N, dtype=np.int64)
@@ -145,6 +172,15 @@ class IK:
         One target at a time (a Cartesian line, seeded by its previous waypoint) is
         cheapest through pinocchio: the numpy of `local_many` costs more per iteration.
         """
+        if self.compiled:
+            Tb = (
+                np.ascontiguousarray(target.homogeneous)
+                if isinstance(target, pin.SE3)
+                else self._targets(target)
+            )
+            q = np.array(q0, dtype=np.float64)  # a copy: the kernel writes it
+            ok = self._descend(Tb, q, max_iters)
+            return q, bool(ok[0])
         if isinstance(target, pin.SE3):
             Tt = target
         else:
