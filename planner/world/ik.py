@@ -79,16 +79,14 @@ class IK:
         self._limits = np.ascontiguousarray(np.concatenate([robot.lower, robot.upper]))
         self.compiled = _ik_dls is not None  # False: the pinocchio / numpy descents
 
-    def _descend(self, Tb: np.ndarray, Q: np.ndarray, max_iters: int) -> np.ndarray:
-        """The compiled descents of base-frame targets Tb (N, 4, 4) or (4, 4) from Q (N, n) [rad],
-        Q updated in place: converged (N,) bool."""
-        ok = np.zeros(Tb.size // 16, dtype=np.uint8)
+    def _descend(self, Tb: np.ndarray, Q: np.ndarray, max_iters: int, ok) -> None:
+        """The compiled descents of base-frame targets Tb (N, 4, 4) or (4, 4) from Q (N, n)
+        [rad]: Q updated in place, ok (N,) uint8 buffer set to 1 where converged."""
         self.iterations += _ik_dls.descend(
             self._packed, self.chain.n, self.chain.last, self._limits, Tb, Q, ok,
             max_iters, IK_STALL_ITERS, self.pos_tol, self.rot_tol, IK_DAMPING,
             IK_STALL_GAIN, IK_STEP_CAP,
         )  # fmt: skip
-        return ok.view(bool)
 
     def _targets(self, targets: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """World poses (N, 4, 4) or (4, 4) -> poses in the robot base frame (N, 4, 4)."""
@@ -119,7 +117,9 @@ class IK:
         N = len(Tb)
         Q = np.clip(np.broadcast_to(np.asarray(Q0, dtype=np.float64), (N, len(lo))), lo, hi)
         if self.compiled:
-            return Q, self._descend(np.ascontiguousarray(Tb), Q, max_iters)
+            ok = np.zeros(N, dtype=np.uint8)
+            self._descend(np.ascontiguousarray(Tb), Q, max_iters, ok)
+            return Q, ok.view(bool)
         ok = np.zeros(N, dtype=bool)
         best = np.full(N, np.inf)
         best_it = np.zeros(N, dtype=np.int64)
@@ -169,18 +169,21 @@ class IK:
         """One DLS descent from q0 (n,) [rad]: (q (n,), converged).
 
         target : (4, 4) world pose, or a pin.SE3 already in the base frame.
-        One target at a time (a Cartesian line, seeded by its previous waypoint) is
-        cheapest through pinocchio: the numpy of `local_many` costs more per iteration.
+        Compiled (planner/world/_ik_dls.c) when built: ~1.5 us an iteration and ~10 us a
+        call, against ~30 us an iteration through pinocchio (below, the fallback).
         """
         if self.compiled:
-            Tb = (
-                np.ascontiguousarray(target.homogeneous)
-                if isinstance(target, pin.SE3)
-                else self._targets(target)
-            )
+            if isinstance(target, pin.SE3):
+                Tb = np.ascontiguousarray(target.homogeneous)
+            else:
+                Tb = np.asarray(target, dtype=np.float64)
+                if Tb.shape != (4, 4) or not np.isfinite(Tb).all():
+                    raise PlanningError(f"IK target must be a finite (4, 4) pose, got {Tb.shape}")
+                Tb = self.robot.base_inv @ Tb
             q = np.array(q0, dtype=np.float64)  # a copy: the kernel writes it
-            ok = self._descend(Tb, q, max_iters)
-            return q, bool(ok[0])
+            ok = bytearray(1)
+            self._descend(Tb, q, max_iters, ok)
+            return q, ok[0] == 1
         if isinstance(target, pin.SE3):
             Tt = target
         else:
