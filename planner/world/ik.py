@@ -7,9 +7,12 @@ step cap, joints at a limit that the step pushes outwards dropped from the step
 restarts (a seeded numpy Generator) when an attempt stalls. Optionally every solution
 must be collision-free in a `World` (given the finger value).
 
-`IK.local` runs one descent through pinocchio; `IK.local_many` runs the same descent
-for N targets in lockstep on (N, ...) arrays (``planner/robot/kinematics.py``), which pays off
-from a few dozen targets (ranking goal yaws probes 128 at once).
+Both `IK.local` (one target) and `IK.local_many` (N targets) run the descent in C
+(``_ik_dls.c``, built by setup.py: ~1.5 us an iteration, where Python around pinocchio
+spends ~30 us), on the chain that ``planner/robot/kinematics.py`` reads from the model.
+Without the built extension (``IK.compiled`` False) they fall back to the same descent
+through pinocchio (`local`) and on (N, ...) numpy arrays in lockstep (`local_many`);
+tests/test_ik_dls.py holds the three to the same answers.
 
 "No solution" is an ordinary outcome (the target is unreachable or blocked), so
 `IK.solve` returns None for it rather than raising.
@@ -110,7 +113,7 @@ class IK:
         targets : (N, 4, 4) world poses (base-frame poses if ``based``).
         Q0 : (N, n) or (n,) start configurations [rad].
         Each row follows the very iteration `local` runs for it alone (same error, same
-        Jacobian, same stopping rules); only the arithmetic is shared.
+        Jacobian, same stopping rules); compiled, a row is exactly that call of `local`.
         """
         Tb = np.asarray(targets, dtype=np.float64) if based else self._targets(targets)
         lo, hi = self.robot.lower, self.robot.upper
