@@ -91,13 +91,15 @@ def test_matches_the_numpy_reference(case):
 def test_matches_the_pinocchio_descent(case):
     ik, Tb, S = case
     Q, ok = ik.local_many(Tb, S)
-    ik.compiled = False
+    ik.compiled = False  # the fallbacks: pinocchio one by one, numpy in lockstep
     try:
         ref = [ik.local(ik.robot.base @ T, s) for T, s in zip(Tb, S, strict=True)]
+        Qn, okn = ik.local_many(Tb, S, based=True)
     finally:
         ik.compiled = True
-    assert [r[1] for r in ref] == ok.tolist()
+    assert [r[1] for r in ref] == ok.tolist() == okn.tolist()
     assert max(np.abs(r[0] - q).max() for r, q in zip(ref, Q, strict=True)) < 1e-6
+    assert np.abs(Qn - Q).max() < 1e-6
 
 
 def test_one_target_is_a_row_of_the_batch_and_deterministic(case):
