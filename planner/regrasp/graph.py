@@ -339,7 +339,8 @@ def prioritise(
     groups = [preferred] if isinstance(preferred, set) else list(preferred)
     # vectorised (a circle offers thousands of grasps): the turns are the entries ordered
     # by (rank in its list, list), each grasp kept where it first comes
-    lists = [by_q[np.isin(by_q, np.fromiter(grp, np.int64, len(grp)))] for grp in groups if grp]
+    # (membership by a mask over the grasp indices: np.isin sorts, and this runs per circle)
+    lists = [by_q[_member(grp, len(quality))[by_q]] for grp in groups if grp]
     first = np.zeros(0, dtype=np.int64)
     if lists:
         turns = np.concatenate(lists)[
@@ -352,7 +353,16 @@ def prioritise(
         ]
         _, at = np.unique(turns, return_index=True)
         first = turns[np.sort(at)]
-    return np.concatenate([first, by_q[~np.isin(by_q, first)]])
+    return np.concatenate([first, by_q[~_member(first, len(quality))[by_q]]])
+
+
+def _member(grasps: set[int] | np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool: which of the grasp indices 0..n-1 are in ``grasps``."""
+    mask = np.zeros(n, dtype=bool)
+    if isinstance(grasps, set):
+        grasps = np.fromiter(grasps, np.int64, len(grasps))
+    mask[grasps] = True
+    return mask
 
 
 def chain_costs(
