@@ -357,11 +357,11 @@ def prioritise(
 
 
 def _member(grasps: set[int] | np.ndarray, n: int) -> np.ndarray:
-    """(n,) bool: which of the grasp indices 0..n-1 are in ``grasps``."""
+    """(n,) bool: which of the grasp indices 0..n-1 are in ``grasps`` (others ignored)."""
     mask = np.zeros(n, dtype=bool)
     if isinstance(grasps, set):
         grasps = np.fromiter(grasps, np.int64, len(grasps))
-    mask[grasps] = True
+    mask[grasps[(grasps >= 0) & (grasps < n)]] = True
     return mask
 
 
