@@ -13,6 +13,12 @@ setup(
             ["graspdb/grippers/_lowest.c"],
             extra_compile_args=["-O2", "-ffp-contract=off"],
         ),
+        # the damped-least-squares IK descent of a revolute chain (planner/world/ik.py)
+        Extension(
+            "planner.world._ik_dls",
+            ["planner/world/_ik_dls.c"],
+            extra_compile_args=["-O2", "-ffp-contract=off"],
+        ),
         # the sphere first pass of batched collision checks (planner/world/batch_check.py)
         Extension(
             "planner.world._sphere_pass",

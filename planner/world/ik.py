@@ -7,9 +7,12 @@ step cap, joints at a limit that the step pushes outwards dropped from the step
 restarts (a seeded numpy Generator) when an attempt stalls. Optionally every solution
 must be collision-free in a `World` (given the finger value).
 
-`IK.local` runs one descent through pinocchio; `IK.local_many` runs the same descent
-for N targets in lockstep on (N, ...) arrays (``planner/robot/kinematics.py``), which pays off
-from a few dozen targets (ranking goal yaws probes 128 at once).
+Both `IK.local` (one target) and `IK.local_many` (N targets) run the descent in C
+(``_ik_dls.c``, built by setup.py: ~1.5 us an iteration, where Python around pinocchio
+spends ~30 us), on the chain that ``planner/robot/kinematics.py`` reads from the model.
+Without the built extension (``IK.compiled`` False) they fall back to the same descent
+through pinocchio (`local`) and on (N, ...) numpy arrays in lockstep (`local_many`);
+tests/test_ik_dls.py holds the three to the same answers.
 
 "No solution" is an ordinary outcome (the target is unreachable or blocked), so
 `IK.solve` returns None for it rather than raising.
@@ -34,14 +37,18 @@ from graspdb.tolerances import (
     IK_STALL_ITERS,
     IK_STEP_CAP,
 )
+from planner.robot.arm import Robot
 from planner.robot.kinematics import Chain, jlog6, log6
+from planner.world.collision import World
 
 try:  # the gufunc behind np.linalg.solve, without its wrapper (4 of its 7 us on a 6 x 6)
     from numpy.linalg._umath_linalg import solve1 as _solve
 except ImportError:  # pragma: no cover - a numpy without it
     _solve = np.linalg.solve
-from planner.robot.arm import Robot
-from planner.world.collision import World
+try:  # the compiled descent (setup.py builds it); without it, the pinocchio/numpy one
+    from planner.world import _ik_dls
+except ImportError:  # pragma: no cover - a source tree without build_ext
+    _ik_dls = None
 
 
 class IK:
@@ -64,6 +71,25 @@ class IK:
         self.rot_tol = rot_tol
         self._eye = IK_DAMPING * np.eye(6)
         self.iterations = 0  # total target-iterations run (for benchmarks)
+        c = self.chain
+        self._packed = np.concatenate(  # the chain as _ik_dls reads it (see its header)
+            [
+                np.concatenate([c.R0.reshape(-1, 9), c.p0, c.axis], axis=1).ravel(),
+                c.tip_R.ravel(),
+                c.tip_p,
+            ]
+        )
+        self._limits = np.ascontiguousarray(np.concatenate([robot.lower, robot.upper]))
+        self.compiled = _ik_dls is not None  # False: the pinocchio / numpy descents
+
+    def _descend(self, Tb: np.ndarray, Q: np.ndarray, max_iters: int, ok) -> None:
+        """The compiled descents of base-frame targets Tb (N, 4, 4) or (4, 4) from Q (N, n)
+        [rad]: Q updated in place, ok (N,) uint8 buffer set to 1 where converged."""
+        self.iterations += _ik_dls.descend(
+            self._packed, self.chain.n, self.chain.last, self._limits, Tb, Q, ok,
+            max_iters, IK_STALL_ITERS, self.pos_tol, self.rot_tol, IK_DAMPING,
+            IK_STALL_GAIN, IK_STEP_CAP,
+        )  # fmt: skip
 
     def _targets(self, targets: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """World poses (N, 4, 4) or (4, 4) -> poses in the robot base frame (N, 4, 4)."""
@@ -87,12 +113,16 @@ class IK:
         targets : (N, 4, 4) world poses (base-frame poses if ``based``).
         Q0 : (N, n) or (n,) start configurations [rad].
         Each row follows the very iteration `local` runs for it alone (same error, same
-        Jacobian, same stopping rules); only the arithmetic is shared.
+        Jacobian, same stopping rules); compiled, a row is exactly that call of `local`.
         """
         Tb = np.asarray(targets, dtype=np.float64) if based else self._targets(targets)
         lo, hi = self.robot.lower, self.robot.upper
         N = len(Tb)
         Q = np.clip(np.broadcast_to(np.asarray(Q0, dtype=np.float64), (N, len(lo))), lo, hi)
+        if self.compiled:
+            ok = np.zeros(N, dtype=np.uint8)
+            self._descend(np.ascontiguousarray(Tb), Q, max_iters, ok)
+            return Q, ok.view(bool)
         ok = np.zeros(N, dtype=bool)
         best = np.full(N, np.inf)
         best_it = np.zeros(N, dtype=np.int64)
@@ -142,9 +172,21 @@ class IK:
         """One DLS descent from q0 (n,) [rad]: (q (n,), converged).
 
         target : (4, 4) world pose, or a pin.SE3 already in the base frame.
-        One target at a time (a Cartesian line, seeded by its previous waypoint) is
-        cheapest through pinocchio: the numpy of `local_many` costs more per iteration.
+        Compiled (planner/world/_ik_dls.c) when built: ~1.5 us an iteration and ~10 us a
+        call, against ~30 us an iteration through pinocchio (below, the fallback).
         """
+        if self.compiled:
+            if isinstance(target, pin.SE3):
+                Tb = np.ascontiguousarray(target.homogeneous)
+            else:
+                Tb = np.asarray(target, dtype=np.float64)
+                if Tb.shape != (4, 4) or not np.isfinite(Tb).all():
+                    raise PlanningError(f"IK target must be a finite (4, 4) pose, got {Tb.shape}")
+                Tb = self.robot.base_inv @ Tb
+            q = np.array(q0, dtype=np.float64)  # a copy: the kernel writes it
+            ok = bytearray(1)
+            self._descend(Tb, q, max_iters, ok)
+            return q, ok[0] == 1
         if isinstance(target, pin.SE3):
             Tt = target
         else:
