@@ -3,8 +3,12 @@
     python -m bench.bench_scale [--max-n 16] [--quick] [--repeat 2] [--no-service]
                                 [--clients 1,2,4,8] [--requests 24] [--png docs/scale.png]
 
-- N parts: plates with 2..``--max-n`` pegs (N = pegs + 1 parts) and stacks of
-  3..min(12, max-n) blocks (bench/scale_tasks.py), in one fresh database. For each: the
+- N parts (bench/scale_tasks.py), in one fresh database: fixture plates with 2..``--max-n``
+  pegs in a grid (N = pegs + 1 parts; the plate lies in place, the pegs go in: the family
+  check-plan can verify at every size, its holes' clearance above the checker's convex
+  pieces' error), long plates with 2..8 pegs in a row (the plate moved too; check-plan
+  rejects 6 or more, see docs/limitations.md) and stacks of 3..min(12, max-n) blocks.
+  For each: the
   offline build (parts, then the disassembly graph: ``graspdb build`` in process, its
   graph seconds apart), the warm plan (``planner.plan`` with the database open, one
   warm-up query of that task first, median over ``--repeat``), and whether the plan found
@@ -34,7 +38,7 @@ from pathlib import Path
 import planner
 from bench import bench_service as svc
 from bench.plotkit import Panel, chart
-from bench.scale_tasks import MAX_BLOCKS, plate_task, stack_task
+from bench.scale_tasks import MAX_BLOCKS, grid_task, plate_task, stack_task
 from graspdb.build.builder import build_sequence_task
 from graspdb.parts.task import load_task
 from graspdb.store import Database
@@ -131,7 +135,8 @@ def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked:
 
 
 def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path) -> list[Row]:
-    pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 10, 12, 14, 16) if p <= max_n]
+    pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 10, 12, 14, 15, 16) if p <= max_n]
+    row = [2, 4] if quick else [p for p in (2, 4, 6, 8) if p <= max_n]
     top = min(MAX_BLOCKS, max_n)
     blocks = [3, 4] if quick else [b for b in (3, 4, 6, 8, 10, 12) if b <= top]
     rows = []
@@ -140,7 +145,8 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
         tmp = Path(tmpdir)
         db = Database(tmp / "scale.sqlite", create=True)
         try:
-            jobs = [("plate", plate_task(tmp, p)) for p in pegs]
+            jobs = [("grid", grid_task(tmp, p)) for p in pegs]
+            jobs += [("row", plate_task(tmp, p)) for p in row]
             jobs += [("stack", stack_task(tmp, b)) for b in blocks]
             for family, path in jobs:
                 r = one(db, keep, family, path, repeat, checked)
@@ -166,12 +172,18 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
             + "  ".join(f"{ph.get(k, 0.0):9.2f}" for k in names)
             + f"  {ph.get('total', 0.0):8.2f}"
         )
-    big = [r for r in rows if r.n >= 16]
-    for r in big:
+    for r in (r for r in rows if r.n >= 16):
         print(
-            f"{r.family} of {r.n} parts: plan {r.plan_s:.2f} s, {r.status} "
-            f"(target <= {PLAN_TARGET:g} s warm), graph {r.graph_s:.1f} s "
+            f"{r.family} of {r.n} parts: plan {r.plan_s:.2f} s, {r.status}, check-plan "
+            f"{r.valid} (target <= {PLAN_TARGET:g} s warm), graph {r.graph_s:.1f} s "
             f"(target <= {GRAPH_TARGET:g} s)"
+        )
+    for fam in dict.fromkeys(r.family for r in rows):
+        rs = [r for r in rows if r.family == fam]
+        found = [r for r in rs if r.status == "found"]
+        valid = [r for r in found if r.valid == "valid"]
+        print(
+            f"{fam}: {len(found)} of {len(rs)} found, {len(valid)} of {len(found)} check-plan valid"
         )
     return rows
 
@@ -211,7 +223,7 @@ def found_s(r: Row, valid: bool = True) -> float | None:
 
 
 def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: str) -> None:
-    fam = {f: [r for r in rows if r.family == f] for f in ("plate", "stack")}
+    fam = {f: [r for r in rows if r.family == f] for f in dict.fromkeys(r.family for r in rows)}
     panels = [
         Panel(
             "DISASSEMBLY GRAPH BUILD",
@@ -268,7 +280,9 @@ def plot(rows: list[Row], service: list[tuple[int, float]], png: Path, stamp: st
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-n", type=int, default=16, help="most pegs (and blocks, up to 12)")
-    ap.add_argument("--quick", action="store_true", help="plates of 2, 4 pegs, stacks of 3, 4")
+    ap.add_argument(
+        "--quick", action="store_true", help="plates of 2, 4 pegs (both kinds), stacks of 3, 4"
+    )
     ap.add_argument("--repeat", type=int, default=2, help="warm plans per task (median)")
     ap.add_argument("--no-check", action="store_true", help="skip check-plan on the plans")
     ap.add_argument("--no-service", action="store_true")

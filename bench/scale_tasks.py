@@ -17,6 +17,7 @@ from bench.bench_sequence import HEAD, ROOT, _part
 MAX_PEGS = 16
 MAX_BLOCKS = 12
 SPOT_PITCH = 0.09  # [m] between initial spots: a 20 mm peg or 40 mm block and a hand's room
+AT = (0.5, 0.0)  # [m] the assembly's spot on the table
 
 
 def peg_spots(n: int) -> list[tuple[float, float]]:
@@ -49,6 +50,51 @@ def plate_task(tmp: Path, n: int) -> Path:
     path = tmp / f"plate_{n}.toml"
     path.write_text(text + "[assembly]\nat = [0.5, 0.0]\n")
     return path
+
+
+def grid_spots(n: int) -> list[tuple[float, float]]:
+    """n initial (x, y) [m] around a grid plate lying at (0.5, 0): rows of 4 at
+    y = +-0.20 and +-0.29, taking turns between the sides, nearest the robot first."""
+    out = []
+    for k in range(n):
+        side, j = (1.0, -1.0)[k % 2], k // 2
+        out.append((0.30 + SPOT_PITCH * (j % 4), side * (0.20 + SPOT_PITCH * (j // 4))))
+    return out
+
+
+def grid_task(tmp: Path, n: int) -> Path:
+    """A fixture plate with n pegs in a grid (n + 1 parts) as a format-2 task file in tmp:
+    the plate lies in place at the assembly's spot (it is wider than the jaw and never
+    moves), the pegs stand around it (``grid_spots``)."""
+    from assets.parts.make_parts import (
+        PLATE_HOLE_DEPTH,
+        PLATE_THICKNESS,
+        grid_hole,
+        grid_plate,
+    )
+
+    if not 1 <= n <= MAX_PEGS:
+        raise ValueError(f"pegs must be in [1, {MAX_PEGS}], got {n}")
+    grid_plate(n).export(tmp / f"grid_plate_{n}.stl")
+    shutil.copy(ROOT / "assets" / "parts" / "peg.stl", tmp / "peg.stl")
+    floor = PLATE_THICKNESS - PLATE_HOLE_DEPTH
+    text = HEAD + _placed("plate", f"grid_plate_{n}.stl", AT, (0.0, 0.0, 0.0))
+    for k, xy in enumerate(grid_spots(n)):
+        x, y = grid_hole(n, k)
+        text += _placed(f"peg{k + 1}", "peg.stl", xy, (x, y, floor))
+    path = tmp / f"grid_{n}.toml"
+    path.write_text(text + f"[assembly]\nat = [{AT[0]}, {AT[1]}]\n")
+    return path
+
+
+def _placed(name: str, mesh: str, xy, assembled) -> str:
+    """A part's table: upright at ``xy`` [m] on the table, at ``assembled`` (x, y, z) [m]."""
+    a = ", ".join(f"{v:.4f}" for v in assembled)
+    return (
+        f'[parts.{name}]\nmesh = "{mesh}"\n'
+        f"initial = {{ xyz = [{xy[0]:.3f}, {xy[1]:.3f}, 0.0], rpy = [0.0, 0.0, 0.0] }}\n"
+        f"assembled = {{ xyz = [{a}], rpy = [0.0, 0.0, 0.0] }}\n"
+    )
 
 
 def stack_task(tmp: Path, n: int) -> Path:

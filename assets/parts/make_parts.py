@@ -142,6 +142,45 @@ def peg_plate(n: int) -> trimesh.Trimesh:
     return _mesh(plate)
 
 
+GRID_COLS = 4  # holes per row of a grid plate
+GRID_PITCH = 0.05  # [m] between a grid plate's holes, both ways: room for a finger between pegs
+GRID_MARGIN = 0.02  # [m] from the outer holes' centres to the plate's edges, past the hole
+GRID_CLEARANCE = 0.0015  # [m] per side around the 20 mm peg: above the checker's convex
+# pieces' error on a plate of this size (about 1 mm; see grid_plate)
+
+
+def grid_plate(n: int, clearance: float = GRID_CLEARANCE) -> trimesh.Trimesh:
+    """A fixture plate for ``n`` 20 mm square pegs in rows of GRID_COLS (the last row
+    shorter), GRID_PITCH apart both ways, blind square holes PLATE_HOLE_DEPTH deep with
+    ``clearance`` [m] per side, PLATE_THICKNESS thick; its footprint centred on the origin,
+    resting on z = 0. Hole k is at ``grid_hole(n, k)``. Wider than the jaw: it is planned
+    lying in place (``bench/scale_tasks.py``). Compact where ``peg_plate(n)`` is long, so
+    that a convex decomposition's error (relative to the part's size) stays below the
+    clearance: 15 holes make a 220 x 220 mm plate, not a 620 mm one."""
+    cols = min(n, GRID_COLS)
+    rows = -(-n // GRID_COLS)
+    hx = (cols - 1) * GRID_PITCH / 2 + GRID_MARGIN + 0.01
+    hy = (rows - 1) * GRID_PITCH / 2 + GRID_MARGIN + 0.01
+    plate = _box([-hx, -hy, 0.0], [hx, hy, PLATE_THICKNESS])
+    h = 0.01 + clearance
+    z0 = PLATE_THICKNESS - PLATE_HOLE_DEPTH
+    for k in range(n):
+        x, y = grid_hole(n, k)
+        plate = plate - _box([x - h, y - h, z0], [x + h, y + h, PLATE_THICKNESS + 0.01])
+    return _mesh(plate)
+
+
+def grid_hole(n: int, k: int) -> tuple[float, float]:
+    """(x, y) [m] of hole k of ``grid_plate(n)`` in the plate's frame: row-major, rows of
+    GRID_COLS centred on the origin."""
+    cols = min(n, GRID_COLS)
+    rows = -(-n // GRID_COLS)
+    return (
+        (k % GRID_COLS - (cols - 1) / 2) * GRID_PITCH,
+        (k // GRID_COLS - (rows - 1) / 2) * GRID_PITCH,
+    )
+
+
 def square_ring(size: float = 0.06, bar: float = 0.01) -> trimesh.Trimesh:
     """A square ring in the xz plane, standing on z = 0: ``size`` across, bars ``bar``
     square [m]. Two of them, the second turned 90 degrees about z and raised by
