@@ -251,6 +251,11 @@ UNCAPPED = 1 << 30  # a per-circle cap that no stored grasp set reaches
 # whose many candidates all fail (a lying pin's 8 yaws x bases) leaves the wider levels
 # time; the last level runs to the time limit.
 WIDEN_LEVEL_SHARE = (1 / 3, 1 / 2)  # per level but the last
+# --- N parts (issue 25 item 5): the N-part search's levels but the last stop after this
+# many part plans per part of the assembly (planner/assembly/sequence.py), not after a time
+# share: a level whose sequence is going well is not cut by a loaded machine, so the
+# answer under the time limit is the same on any machine that reaches it
+SEQUENCE_LEVEL_PLANS = (4, 8)  # per level but the last, per part
 # --- grasp depth along the pads (graspdb/offers/grasps.py, issue 21 item 3)
 # Depths at which a grasp's contacts sit on the pads: GRASP_DEPTH_LEVELS evenly spaced
 # offsets of the contact midpoint from the pads' centres (0) towards the fingertips, the

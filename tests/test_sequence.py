@@ -8,17 +8,22 @@ from __future__ import annotations
 import json
 import random
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 import planner
+from bench.scale_tasks import grid_task
 from cli.main import cli
+from graspdb import tolerances as tol
 from graspdb.errors import NotFoundError
 from graspdb.parts.task import load_task, parse_task
 from graspdb.store import Database
+from planner.assembly.sequence import capped, level_budget
 from planner.query.context import Options
+from planner.robot.build import build_for_task
 from planner.sim.replay import simulate_plan
 from tests.conftest import ASSEMBLY_TASKS, PARTS, TASKS, run_check_plan
 
@@ -127,6 +132,41 @@ def test_bundled_assemblies_work_in_simulation(db, plans, name):
 def test_same_task_and_seed_same_plan(db, plans):
     again = planner.plan(db, load_task(TASKS / "box.toml"), Options(seed=0)).document
     assert again["steps"] == plans["box"][0]["steps"]
+
+
+def test_a_grid_fixture_of_pegs_is_planned_around_the_plate_in_place(assembly_db, tmp_path):
+    """bench/scale_tasks.grid_task (the scale bench's family that check-plan verifies):
+    a fixture plate wider than the jaw lies at the assembly's spot, three pegs go into
+    its holes; the plate never moves, the plan passes check-plan, and the same query
+    gives the same plan."""
+    task = load_task(grid_task(tmp_path, 3))
+    build_for_task(assembly_db, task)
+    plan = planner.plan(assembly_db, task, Options(seed=0)).document
+    assert plan["status"] == "found", plan["search"]["causes"]
+    assert plan["search"]["chosen"]["in_place"] == ["plate"]
+    assert sorted(_sequence(plan)) == ["peg1", "peg2", "peg3"]  # what moves
+    assert all(s.get("part") != "plate" for s in plan["steps"])  # never grasped
+    released = [s["part"] for s in plan["steps"] if s["type"] == "release"]
+    assert sorted(set(released)) == ["peg1", "peg2", "peg3"]
+    rep = run_check_plan(plan, tmp_path, require_timed=True)
+    assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
+    again = planner.plan(assembly_db, task, Options(seed=0)).document
+    assert again["steps"] == plan["steps"]
+
+
+def test_the_levels_but_the_last_have_a_budget_of_part_plans():
+    """planner.assembly.sequence.level_budget: SEQUENCE_LEVEL_PLANS per part at the levels
+    before the last, none at the last or without widening; ``capped`` also honours
+    Options.max_candidates."""
+    problem = SimpleNamespace(order=["a", "b", "c"])
+    for level, per in enumerate(tol.SEQUENCE_LEVEL_PLANS):
+        ctx = SimpleNamespace(options=Options(level=level))
+        assert level_budget(ctx, problem) == per * 3
+        assert not capped(ctx, [per * 3 - 1], per * 3) and capped(ctx, [per * 3], per * 3)
+    last = SimpleNamespace(options=Options(level=tol.WIDEN_LEVELS - 1))
+    assert level_budget(last, problem) is None and not capped(last, [10**6], None)
+    assert level_budget(SimpleNamespace(options=Options(widen=False)), problem) is None
+    assert capped(SimpleNamespace(options=Options(max_candidates=2)), [2], None)
 
 
 def test_an_unreachable_assembly_is_infeasible_with_reasons(db):

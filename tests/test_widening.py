@@ -175,6 +175,27 @@ def test_a_level_whose_time_share_runs_out_widens():
     assert ["time share ran out" in w["outcome"] for w in result.widening] == [1, 1, 0]
 
 
+def test_by_count_levels_run_on_the_query_clock_and_widen_when_their_budget_is_spent():
+    """The N-part search's levels (``by_count``) are given no time share: each runs on
+    the query's clock and ends by its own count (``stopped`` set while the query's time
+    is left), then the next level runs."""
+    seen = []
+
+    def once(ctx):
+        last = ctx.options.level == tol.WIDEN_LEVELS - 1
+        seen.append((ctx.options.level, ctx.clock.limit))
+        stop = None if last else "the level's budget of 8 part plans was reached"
+        return SearchResult([_failed(Proof.LEVEL if last else None)], stop, 0.0)
+
+    ctx = _fake_ctx(Options())
+    result = widened(ctx, once, by_count=True)
+    assert [lv for lv, _ in seen] == [0, 1, 2]
+    assert all(limit == 60.0 for _, limit in seen)
+    assert result.complete is True and result.stopped is None
+    spent = ["budget of part plans ran out" in w["outcome"] for w in result.widening]
+    assert spent == [1, 1, 0]
+
+
 def test_a_level_tries_the_yaws_the_levels_before_it_did_not_first():
     """Level 0 tried yaw 0 of a candidate without a plan (every goal grasp's retreat
     failed, slowly): level 1, with twice the yaws, tries the new ones first, then yaw 0;

@@ -18,6 +18,12 @@ reversed: put the base down, then add one part at a time. The search:
   entered again: the search backtracks over sequences, directions, yaws, bases and
   stances until a plan is found, the time runs out, or every option has failed.
 
+The widening levels (``planner.assembly.widening``) but the last end after a number of
+part plans (``level_budget``: SEQUENCE_LEVEL_PLANS per part), not after a share of the
+time: a long sequence that goes well at level 0 on a loaded machine is not cut and
+started again wider, so the answer is the machine's only when the query's time limit
+itself is reached.
+
 Before all that, a base that already lies at its goal (``planner.assembly.in_place``) stays where
 it is, and so do the parts already assembled on it: the search starts from their
 sub-assembly (``Build.run_in_place``), then goes on as above if that finds nothing.
@@ -149,7 +155,8 @@ class Build:
         self, ctx, problem: SequenceProblem, stance, base: int, placement: int, yaw, tries=None
     ):
         self.ctx, self.problem, self.stance = ctx, problem, stance
-        self.tries = tries if tries is not None else [0]  # part plans tried, in the query
+        self.tries = tries if tries is not None else [0]  # part plans tried, in the level
+        self.budget = level_budget(ctx, problem)
         self.base, self.placement, self.yaw = base, placement, yaw
         self.F = base_frame(problem, stance, base, yaw)
         self.finals = [self.F @ T for T in problem.poses]
@@ -238,8 +245,7 @@ class Build:
         return self._next(start.placed, StepRecorder(self.ctx.start.copy(), self.ctx.f_open))
 
     def _expired(self) -> bool:
-        m = self.ctx.options.max_candidates
-        return self.ctx.clock.expired() or (m is not None and self.tries[0] >= m)
+        return self.ctx.clock.expired() or capped(self.ctx, self.tries, self.budget)
 
     def _next(self, placed: int, rec: StepRecorder) -> StepRecorder | None:
         problem, g = self.problem, self.problem.graph
@@ -355,8 +361,34 @@ def graph_cut(problem: SequenceProblem) -> str | None:
 
 def search(ctx: Context, problem: SequenceProblem) -> SearchResult:
     """``search_level`` at each widening level until a plan is found or "no plan" is
-    shown (planner.assembly.widening)."""
-    return widened(ctx, lambda c: search_level(c, problem))
+    shown (planner.assembly.widening), each level but the last up to its budget of part
+    plans (``level_budget``)."""
+    return widened(ctx, lambda c: search_level(c, problem), by_count=True)
+
+
+def level_budget(ctx: Context, problem: SequenceProblem) -> int | None:
+    """The part plans the query's widening level may try: SEQUENCE_LEVEL_PLANS[level] per
+    part; None at the last level (and without widening), which runs to the time limit."""
+    level = ctx.options.level
+    if not ctx.options.widen or level >= len(tol.SEQUENCE_LEVEL_PLANS):
+        return None
+    return tol.SEQUENCE_LEVEL_PLANS[level] * len(problem.order)
+
+
+def capped(ctx: Context, tries: list[int], budget: int | None) -> bool:
+    """Whether the part plans tried reach Options.max_candidates or the level's budget."""
+    m = ctx.options.max_candidates
+    return (m is not None and tries[0] >= m) or (budget is not None and tries[0] >= budget)
+
+
+def _stopped(ctx, attempts: list[Attempt], tries: list[int], budget: int | None) -> str | None:
+    """Why the level stopped without a plan: the time limit, or its budget of part plans
+    (then ``widened`` widens)."""
+    why = stopped(ctx, attempts)
+    if why is None and budget is not None and tries[0] >= budget:
+        if not any(a.found for a in attempts):
+            why = f"the level's budget of {budget} part plans was reached"
+    return why
 
 
 def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
@@ -365,13 +397,14 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
     attempts = offline_attempts(problem)
     stuck = ungraspable_parts(ctx, problem)
     best = ctx.options.best
-    tries = [0]  # part plans tried (Options.max_candidates caps them)
+    tries = [0]  # part plans tried (Options.max_candidates and the level's budget cap them)
+    budget = level_budget(ctx, problem)
     placed = _in_place(ctx, problem, stuck, tries)
     attempts += placed
     if stuck:
         # stuck parts are a proof only if the starts that leave them in place all ran:
         # the clock can run out before the first one is tried (then nothing is shown)
-        return SearchResult(attempts + stuck, stopped(ctx, attempts), t_setup)
+        return SearchResult(attempts + stuck, _stopped(ctx, attempts, tries, budget), t_setup)
     if not best and any(a.found for a in attempts):
         return SearchResult(attempts, None, t_setup)
     for st in problem.graph.rows.stances:
@@ -379,6 +412,8 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
             continue
         for b, k in problem.graph.bases(st):
             if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
+                break
+            if capped(ctx, tries, budget):
                 break
             yaws, why = yaw_order(ctx, problem, st, b, k)
             yaws = untried_first(ctx, ("stance", st.idx, b, k), yaws)
@@ -391,16 +426,14 @@ def search_level(ctx: Context, problem: SequenceProblem) -> SearchResult:
             for yaw in yaws:
                 if ctx.clock.expired() or (not best and any(a.found for a in attempts)):
                     break
-                if (
-                    ctx.options.max_candidates is not None
-                    and tries[0] >= ctx.options.max_candidates
-                ):
+                if capped(ctx, tries, budget):
                     break
                 out = _one(ctx, problem, st, b, k, yaw, tries)
                 if not any(a.found for a in out):
                     note_tried(ctx, ("stance", st.idx, b, k), yaw)
                 attempts.extend(out)
-    return SearchResult(attempts, stopped(ctx, attempts), t_setup, cut=_cut(ctx, attempts, tries))
+    stop = _stopped(ctx, attempts, tries, budget)
+    return SearchResult(attempts, stop, t_setup, cut=_cut(ctx, attempts, tries))
 
 
 def _cut(ctx, attempts: list[Attempt], tries) -> str | None:
@@ -420,8 +453,7 @@ def _in_place(ctx, problem, stuck: list[Attempt], tries) -> list[Attempt]:
     for start in in_place_starts(problem):
         if ctx.clock.expired() or (not ctx.options.best and any(a.found for a in out)):
             break
-        m = ctx.options.max_candidates
-        if m is not None and tries[0] >= m:
+        if capped(ctx, tries, level_budget(ctx, problem)):
             break
         if stuck_names <= set(start.in_place(problem)):
             out.extend(

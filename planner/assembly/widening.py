@@ -11,7 +11,9 @@ level's circles differ), until a plan is found, "no plan" is shown, the time lim
 reached, or the levels are done. A level tries the goal yaws the levels before it did
 not try first (``untried_first``). Each level but the last runs on its share of the time
 left (``tol.WIDEN_LEVEL_SHARE``): a level whose candidates all fail slowly does not
-spend the whole limit before the wider ones run.
+spend the whole limit before the wider ones run. With ``by_count`` (the N-part search)
+the levels run on the query's clock and ``once`` ends a level by a count of its own
+work (``tol.SEQUENCE_LEVEL_PLANS``), setting ``stopped``: the same on every machine.
 
 Complete ("no plan" holds over the stored model: every stored grasp and placement,
 the last level's yaw grid) means every failed attempt carries a proof (``Proof``):
@@ -89,9 +91,12 @@ def complete(result: SearchResult, last: bool) -> bool:
     return all(a.proof in ok for a in result.attempts if not a.found)
 
 
-def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResult:
+def widened(
+    ctx: Context, once: Callable[[Context], SearchResult], by_count: bool = False
+) -> SearchResult:
     """Run ``once`` (one search at ``ctx.options``) level after level (module doc); the
-    last result, with ``complete``, the levels run and, when not complete, what cut it."""
+    last result, with ``complete``, the levels run and, when not complete, what cut it.
+    by_count : the levels are not given time shares; ``once`` stops a level itself."""
     base, clock = ctx.options, ctx.clock
     n = tol.WIDEN_LEVELS if base.widen else 1
     runs = []
@@ -102,7 +107,7 @@ def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResu
                 ctx.shared_circles, ctx.free_circles = {}, {}
             t0 = ctx.clock.elapsed()
             last = level == n - 1
-            ctx.clock = clock if last else _level_clock(clock, level)
+            ctx.clock = clock if last or by_count else _level_clock(clock, level)
             try:
                 result = once(ctx)
             finally:
@@ -117,7 +122,8 @@ def widened(ctx: Context, once: Callable[[Context], SearchResult]) -> SearchResu
                 if result.best is not None
                 else ("shown" if result.complete else "not found")
             )
-            outcome += " (the level's time share ran out)" if spent else ""
+            share = "budget of part plans" if by_count else "time share"
+            outcome += f" (the level's {share} ran out)" if spent else ""
             runs.append(
                 dict(describe(ctx.options), outcome=outcome,
                      attempts=len(result.attempts),
