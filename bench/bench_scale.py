@@ -87,23 +87,44 @@ def machine() -> str:
     )
 
 
-def check(doc: dict, keep: Path, name: str) -> str:
-    """check-plan --require-timed on a found plan; an invalid one is kept in ``keep`` and
-    the checker's first lines are printed."""
-    keep.mkdir(parents=True, exist_ok=True)
-    path = keep / f"{name}.plan.json"
-    path.write_text(json.dumps(doc))
-    proc = subprocess.run(
-        [str(CHECK_PLAN), str(path), "--require-timed"], capture_output=True, text=True
-    )
-    if proc.returncode == 0:
-        path.unlink()
-        return "valid"
-    print(f"  check-plan on {path}:\n    " + "\n    ".join(proc.stdout.splitlines()[:3]))
-    return "INVALID"
+class Checks:
+    """check-plan --require-timed on the found plans, after the timed runs (so that the
+    checker does not share the CPU with a timed plan), ``jobs`` at a time: ``start``
+    keeps a plan, ``wait`` checks them all. An invalid plan is kept in ``keep`` and the
+    checker's first lines are printed."""
+
+    def __init__(self, keep: Path, jobs: int = 2):
+        self.keep, self.jobs, self.queue = keep, jobs, []
+
+    def start(self, doc: dict, name: str) -> None:
+        self.keep.mkdir(parents=True, exist_ok=True)
+        path = self.keep / f"{name}.plan.json"
+        path.write_text(json.dumps(doc))
+        self.queue.append((name, path))
+
+    def wait(self) -> dict[str, str]:
+        verdicts: dict[str, str] = {}
+        running: list[tuple[str, Path, subprocess.Popen]] = []
+        todo = list(self.queue)
+        while todo or running:
+            while todo and len(running) < self.jobs:
+                name, path = todo.pop(0)
+                cmd = [str(CHECK_PLAN), str(path), "--require-timed"]
+                out = subprocess.PIPE
+                running.append((name, path, subprocess.Popen(cmd, stdout=out, text=True)))
+            name, path, proc = running.pop(0)
+            text = proc.communicate()[0]
+            if proc.returncode == 0:
+                path.unlink()
+                verdicts[name] = "valid"
+            else:
+                verdicts[name] = "INVALID"
+                lines = "\n    ".join(text.splitlines()[:3])
+                print(f"  check-plan on {path}:\n    {lines}", flush=True)
+        return verdicts
 
 
-def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked: bool) -> Row:
+def one(db: Database, checks: Checks | None, family: str, path: Path, repeat: int) -> Row:
     task = load_task(path)
     t0 = time.perf_counter()
     rep = build_sequence_task(db, task, gripper=task_gripper(task))
@@ -116,7 +137,9 @@ def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked:
         doc = planner.plan(db, task, Options(seed=0)).document
         secs.append(time.perf_counter() - t0)
     found = doc.get("status") == "found"
-    valid = check(doc, keep, path.stem) if found and checked else "-"
+    if found and checks is not None:
+        checks.start(doc, path.stem)
+    valid = "?" if found and checks is not None else "-"  # set when the checks are done
     search = doc.get("search", {})
     cut = search.get("disassembly", {}).get("stats", {}).get("stances", [])
     return Row(
@@ -135,12 +158,13 @@ def one(db: Database, keep: Path, family: str, path: Path, repeat: int, checked:
 
 
 def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path) -> list[Row]:
-    pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 10, 12, 14, 15, 16) if p <= max_n]
+    pegs = [2, 4] if quick else [p for p in (2, 4, 6, 8, 12, 15, 16) if p <= max_n]
     row = [2, 4] if quick else [p for p in (2, 4, 6, 8) if p <= max_n]
     top = min(MAX_BLOCKS, max_n)
     blocks = [3, 4] if quick else [b for b in (3, 4, 6, 8, 10, 12) if b <= top]
     rows = []
-    print("family   N  build s  graph s  nodes  removals  plan s (warm median)  status  check-plan")
+    checks = Checks(keep) if checked else None
+    print("family   N  build s  graph s  nodes  removals  plan s (warm median)  status")
     with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmpdir:
         tmp = Path(tmpdir)
         db = Database(tmp / "scale.sqlite", create=True)
@@ -149,17 +173,25 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
             jobs += [("row", plate_task(tmp, p)) for p in row]
             jobs += [("stack", stack_task(tmp, b)) for b in blocks]
             for family, path in jobs:
-                r = one(db, keep, family, path, repeat, checked)
+                r = one(db, checks, family, path, repeat)
                 rows.append(r)
                 plan = f"{r.plan_s:8.2f}"
                 print(
                     f"{r.family:6s} {r.n:3d}  {r.build_s:7.2f}  {r.graph_s:7.2f}  {r.nodes:5d}"
-                    f"  {r.edges:8d}  {plan}              {r.status:7s} {r.valid}"
+                    f"  {r.edges:8d}  {plan}              {r.status:7s}"
                     f"{'  (graph cut at its budget)' if r.truncated else ''}",
                     flush=True,
                 )
         finally:
             db.close()
+        if checks is not None:  # before the task files go
+            print("check-plan --require-timed on the found plans (the last ones) ...", flush=True)
+            verdicts = checks.wait()
+            for r, (_, path) in zip(rows, jobs, strict=True):
+                r.valid = verdicts.get(path.stem, r.valid)
+    print("family   N  status   check-plan")
+    for r in rows:
+        print(f"{r.family:6s} {r.n:3d}  {r.status:8s} {r.valid}")
     names = ("setup", "ik", "cartesian", "rrt", "graph")
     # the planner's timers nest (its IK runs inside the regrasp-graph search), so the
     # phases do not add up to the total
