@@ -41,6 +41,10 @@ Assemblies of more than two parts (``graspdb-task/2``, ``assets/tasks/``):
   deep, 40 mm apart: four ``peg``s stand on the holes' floors at 0.5 mm clearance per
   side (``plate.toml``); ``peg_plate(n)`` makes the plate for n pegs (the benchmark's
   family: 2, 4, 6, 8);
+- grid_plate(n): a fixture plate for n pegs in rows of 4, 50 mm apart both ways, 1.5 mm
+  clearance per side (above check-plan's convex pieces' error on a plate that size,
+  about 1 mm), wider than the jaw: it lies in place while the pegs go in (the scale
+  bench's family, ``bench/scale_tasks.grid_task``; not a bundled file);
 - box: 80 x 56 x 40 mm, open at the top, 5 mm walls and floor; box_block: 30 x 20 x
   60 mm, standing on the box's floor and sticking out of it by 25 mm (the hand holds it
   above the rim); lid: a cap 80 x 56 x 35 mm, open below, that rests on the box's rim
