@@ -160,7 +160,8 @@ def grid_plate(n: int, clearance: float = GRID_CLEARANCE) -> trimesh.Trimesh:
     resting on z = 0. Hole k is at ``grid_hole(n, k)``. Wider than the jaw: it is planned
     lying in place (``bench/scale_tasks.py``). Compact where ``peg_plate(n)`` is long, so
     that a convex decomposition's error (relative to the part's size) stays below the
-    clearance: 15 holes make a 220 x 220 mm plate, not a 620 mm one."""
+    clearance: 15 holes make a 210 x 210 mm plate, not a 620 mm one (its pieces stick out
+    by 0.4-1.3 mm at 2-16 holes, measured by check-plan; the clearance is 1.5 mm)."""
     cols = min(n, GRID_COLS)
     rows = -(-n // GRID_COLS)
     hx = (cols - 1) * GRID_PITCH / 2 + GRID_MARGIN + 0.01
