@@ -41,6 +41,10 @@ Assemblies of more than two parts (``graspdb-task/2``, ``assets/tasks/``):
   deep, 40 mm apart: four ``peg``s stand on the holes' floors at 0.5 mm clearance per
   side (``plate.toml``); ``peg_plate(n)`` makes the plate for n pegs (the benchmark's
   family: 2, 4, 6, 8);
+- grid_plate(n): a fixture plate for n pegs in rows of 4, 50 mm apart both ways, 1.5 mm
+  clearance per side (above check-plan's convex pieces' error on a plate that size,
+  about 1 mm), wider than the jaw: it lies in place while the pegs go in (the scale
+  bench's family, ``bench/scale_tasks.grid_task``; not a bundled file);
 - box: 80 x 56 x 40 mm, open at the top, 5 mm walls and floor; box_block: 30 x 20 x
   60 mm, standing on the box's floor and sticking out of it by 25 mm (the hand holds it
   above the rim); lid: a cap 80 x 56 x 35 mm, open below, that rests on the box's rim
@@ -140,6 +144,46 @@ def peg_plate(n: int) -> trimesh.Trimesh:
         z0 = PLATE_THICKNESS - PLATE_HOLE_DEPTH
         plate = plate - _box([x - h, -h, z0], [x + h, h, PLATE_THICKNESS + 0.01])
     return _mesh(plate)
+
+
+GRID_COLS = 4  # holes per row of a grid plate
+GRID_PITCH = 0.05  # [m] between a grid plate's holes, both ways: room for a finger between pegs
+GRID_MARGIN = 0.02  # [m] from the outer holes' centres to the plate's edges, past the hole
+GRID_CLEARANCE = 0.0015  # [m] per side around the 20 mm peg: above the checker's convex
+# pieces' error on a plate of this size (about 1 mm; see grid_plate)
+
+
+def grid_plate(n: int, clearance: float = GRID_CLEARANCE) -> trimesh.Trimesh:
+    """A fixture plate for ``n`` 20 mm square pegs in rows of GRID_COLS (the last row
+    shorter), GRID_PITCH apart both ways, blind square holes PLATE_HOLE_DEPTH deep with
+    ``clearance`` [m] per side, PLATE_THICKNESS thick; its footprint centred on the origin,
+    resting on z = 0. Hole k is at ``grid_hole(n, k)``. Wider than the jaw: it is planned
+    lying in place (``bench/scale_tasks.py``). Compact where ``peg_plate(n)`` is long, so
+    that a convex decomposition's error (relative to the part's size) stays below the
+    clearance: 15 holes make a 210 x 210 mm plate, not a 620 mm one (its pieces stick out
+    by 0.4-1.3 mm at 2-16 holes, measured by check-plan; the clearance is 1.5 mm)."""
+    cols = min(n, GRID_COLS)
+    rows = -(-n // GRID_COLS)
+    hx = (cols - 1) * GRID_PITCH / 2 + GRID_MARGIN + 0.01
+    hy = (rows - 1) * GRID_PITCH / 2 + GRID_MARGIN + 0.01
+    plate = _box([-hx, -hy, 0.0], [hx, hy, PLATE_THICKNESS])
+    h = 0.01 + clearance
+    z0 = PLATE_THICKNESS - PLATE_HOLE_DEPTH
+    for k in range(n):
+        x, y = grid_hole(n, k)
+        plate = plate - _box([x - h, y - h, z0], [x + h, y + h, PLATE_THICKNESS + 0.01])
+    return _mesh(plate)
+
+
+def grid_hole(n: int, k: int) -> tuple[float, float]:
+    """(x, y) [m] of hole k of ``grid_plate(n)`` in the plate's frame: row-major, rows of
+    GRID_COLS centred on the origin."""
+    cols = min(n, GRID_COLS)
+    rows = -(-n // GRID_COLS)
+    return (
+        (k % GRID_COLS - (cols - 1) / 2) * GRID_PITCH,
+        (k // GRID_COLS - (rows - 1) / 2) * GRID_PITCH,
+    )
 
 
 def square_ring(size: float = 0.06, bar: float = 0.01) -> trimesh.Trimesh:
