@@ -136,18 +136,19 @@ def test_same_task_and_seed_same_plan(db, plans):
 
 def test_a_grid_fixture_of_pegs_is_planned_around_the_plate_in_place(assembly_db, tmp_path):
     """bench/scale_tasks.grid_task (the scale bench's family that check-plan verifies):
-    a fixture plate wider than the jaw lies at the assembly's spot, three pegs go into
+    a fixture plate wider than the jaw lies at the assembly's spot, two pegs go into
     its holes; the plate never moves, the plan passes check-plan, and the same query
-    gives the same plan."""
-    task = load_task(grid_task(tmp_path, 3))
+    gives the same plan. (Two pegs: check-plan's decomposition of a wider plate takes
+    minutes the first time.)"""
+    task = load_task(grid_task(tmp_path, 2))
     build_for_task(assembly_db, task)
     plan = planner.plan(assembly_db, task, Options(seed=0)).document
     assert plan["status"] == "found", plan["search"]["causes"]
     assert plan["search"]["chosen"]["in_place"] == ["plate"]
-    assert sorted(_sequence(plan)) == ["peg1", "peg2", "peg3"]  # what moves
+    assert sorted(_sequence(plan)) == ["peg1", "peg2"]  # what moves
     assert all(s.get("part") != "plate" for s in plan["steps"])  # never grasped
     released = [s["part"] for s in plan["steps"] if s["type"] == "release"]
-    assert sorted(set(released)) == ["peg1", "peg2", "peg3"]
+    assert sorted(set(released)) == ["peg1", "peg2"]
     rep = run_check_plan(plan, tmp_path, require_timed=True)
     assert rep["exit"] == 0 and rep["valid"], json.dumps(rep.get("violations", rep))[:3000]
     again = planner.plan(assembly_db, task, Options(seed=0)).document
