@@ -5,10 +5,12 @@ line on stderr and exit status 2."""
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 
 import click
 
-from cli.options import error_line
+from cli.options import QUICK_EXIT, error_line
 from graspdb.errors import GraspdbError
 
 
@@ -66,4 +68,21 @@ COMMAND_MODULES = {
 
 
 def main() -> None:
-    cli(prog_name="graspdb")
+    """The process entry (the ``graspdb`` script, ``python -m cli``). A command that set
+    ``QUICK_EXIT`` (``graspdb plan`` of a query) ends the process once its output is
+    flushed (``os._exit``), without the interpreter's teardown: its last garbage
+    collections over every object the planner's libraries made, and the freeing of
+    them all, cost about 40 ms of CPU, more than the floor's whole teardown
+    (bench/bench_floor.py). Tests call ``cli`` (click's runner), never this."""
+    session: dict = {}
+    try:
+        cli(prog_name="graspdb", obj=session)
+    except SystemExit as exc:
+        if session.get(QUICK_EXIT) and (exc.code is None or isinstance(exc.code, int)):
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            except OSError:  # a closed pipe: the interpreter's own exit reports it
+                raise exc from None
+            os._exit(exc.code or 0)
+        raise

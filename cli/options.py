@@ -17,6 +17,10 @@ from graspdb.errors import GraspdbError, NotFoundError
 # that do not open a database should not pay for; tests/test_cli.py checks they agree)
 ENV_VAR = "GRASPDB_DB"
 
+# ctx.obj's key a command sets when its process may end as soon as it has answered
+# (cli.main.main): all it wrote is written and closed, nothing is left to finalise.
+QUICK_EXIT = "quick_exit"
+
 
 def _remember_db(ctx: click.Context, _param, value):
     # The group words a NotFoundError's advice with the database the user gave.

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from cli.options import db_option, seed_option
+from cli.options import QUICK_EXIT, db_option, seed_option
 from cli.output import json_text
 from graspdb import tolerances as tol
 
@@ -87,6 +87,8 @@ def plan_cmd(
 
     A graspdb-task/1 task (two parts) gives a graspdb-plan/1 plan; a graspdb-task/2
     task (two or more) a graspdb-plan/2 plan with its assembly sequence."""
+    if not (build_first or simulate):  # a query alone: nothing left to finalise at exit
+        click.get_current_context().ensure_object(dict)[QUICK_EXIT] = True
     with _collector_spared():
         # Imported here so that other commands do not load pinocchio, coal and OMPL.
         from graspdb.parts.task import load_task

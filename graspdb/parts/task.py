@@ -19,15 +19,18 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspdb.errors import PoseError, TaskError
 from graspdb.geometry.support import resting_error as _resting
 from graspdb.parts.inputs import read_capped
-from graspdb.parts.screw import Screw, parse_screw
 from graspdb.tolerances import QUAT_NORM_TOL, TASK_MAX_BYTES, TASK_MAX_PARTS
 from graspdb.transforms import quat_matrix, rpy_matrix
+
+if TYPE_CHECKING:
+    from graspdb.parts.screw import Screw
 
 TASK_FORMAT = "graspdb-task/1"
 DEFAULT_ROBOT = "panda"  # robot.model when a task does not say (its data names its gripper)
@@ -188,9 +191,10 @@ def load_task(path: str | Path) -> Task:
     return parse_task(data, base_dir=path.resolve().parent, source=str(path))
 
 
-_HEADER = re.compile(r"^\s*\[\s*parts\s*\.\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*\]")
-_SECTION = re.compile(r"^\s*\[")
-_KEY = re.compile(r"^\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*[=.]")
+# Patterns, compiled (and cached by re) on a TOML error only: not by every task read.
+_HEADER = r"^\s*\[\s*parts\s*\.\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*\]"
+_SECTION = r"^\s*\["
+_KEY = r"^\s*(\"([^\"]*)\"|'([^']*)'|[A-Za-z0-9_-]+)\s*[=.]"
 
 
 def _name(m: re.Match) -> str:
@@ -210,13 +214,13 @@ def _duplicate_part(text: str, error: str) -> str | None:
     in_parts = False
     for no, line in enumerate(lines[:bad], start=1):
         name = None
-        h = _HEADER.match(line)
+        h = re.match(_HEADER, line)
         if h:
             name, in_parts = _name(h), False
-        elif _SECTION.match(line):
+        elif re.match(_SECTION, line):
             in_parts = re.match(r"^\s*\[\s*parts\s*\]", line) is not None
         elif in_parts:
-            k = _KEY.match(line)
+            k = re.match(_KEY, line)
             name = _name(k) if k else None
         if name is None:
             continue
@@ -315,6 +319,9 @@ def parse_task(data: dict, base_dir: Path | None = None, source: str = "<task>")
                 raise TaskError(
                     f"{source}: parts.{name}.screw: screw joints need format 2 ({TASK_FORMAT_2})"
                 )
+            # optional: only a threaded part's task loads the screw joints' module
+            from graspdb.parts.screw import parse_screw
+
             screws[name] = parse_screw(spec["screw"], f"{source}: parts.{name}.screw")
         mesh = stored = None
         if base_dir is not None:

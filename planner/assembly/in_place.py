@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from graspdb import tolerances as tol
-from graspdb.pairs.pairparams import AssemblyParams
 from graspdb.parts.task import resting_error
 from graspdb.store import CandidateRow, CandidateStatus
 from graspdb.transforms import inverse, translation
@@ -76,8 +75,10 @@ def _with_other_grasps(problem: Problem, cand: CandidateRow) -> CandidateRow | N
     """A candidate rejected for its base's grasps only, with its other part's grasps
     valid along the insertion (as the build computes them, default pair parameters);
     None when none is."""
-    # heavy (scipy), and needed only here: the online path imports no mesh or scipy stack
+    # heavy (scipy), and needed only here: the online path imports no mesh or scipy stack,
+    # nor the build's pair parameters
     from graspdb.pairs.insertion_grasps import GraspCheck, placed_pieces
+    from graspdb.pairs.pairparams import AssemblyParams
 
     base, other = (problem.parts[n] for n in _roles(problem, cand))
     check = GraspCheck(other.grasps, problem.gripper, AssemblyParams())
