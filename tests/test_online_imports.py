@@ -2,8 +2,9 @@
 installed packages are the floor's (numpy, pinocchio, coal), OMPL, ruckig and click;
 no SQLAlchemy (the store's reads go through sqlite3), FastAPI, Dask, trimesh or
 importlib.metadata; nor numpy.ma (np.unique loads it), the store's write-side records
-(graspdb.store.rows) or the linkage kind of gripper (the Panda's hand is the parallel
-kind). The import set is asserted, not the time (bench/bench_floor.py measures that)."""
+(graspdb.store.rows), the linkage kind of gripper (the Panda's hand is the parallel
+kind), the N-part sequence planner, screw joints and their moves, or the build's pair
+parameters. The import set is asserted, not the time (bench/bench_floor.py measures that)."""
 
 from __future__ import annotations
 
@@ -53,6 +54,16 @@ NEVER = (
     "numpy.ma",  # np.unique loads it; the online path's uniques are sort-based
     "graspdb.store.models",  # the ORM's mapped classes
     "graspdb.store.rows",  # what the builder writes
+    # what only a format-2 task, a threaded part or the in-place rescue needs
+    "planner.assembly.sequence",
+    "planner.assembly.sequence_plan",
+    "planner.query.sequence_problem",
+    "graspdb.sequences",
+    "planner.assembly.screw_steps",
+    "planner.world.screw_moves",
+    "planner.timing.dense",
+    "graspdb.parts.screw",
+    "graspdb.pairs",  # the build's pair parameters (AssemblyParams)
     # the linkage kind of gripper (the Gen3's 2F-85): not for the Panda's Franka Hand
     "graspdb.grippers.linkage",
     "graspdb.grippers.linkage_sweep",
@@ -196,3 +207,45 @@ def test_a_gripper_kind_is_imported_when_a_record_of_it_is_read():
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["LinkageGripper", load_gripper("robotiq_2f85").digest()]
+
+
+def test_a_threaded_task_loads_the_screw_module_when_read():
+    """The screw joints' module is imported by a task that has a threaded part, and only
+    then: the paper task's read does not load it, the bolt task's gives its screw."""
+    code = (
+        "import sys\n"
+        "from graspdb.parts.task import load_task\n"
+        "assert load_task('assets/tasks/paper.toml').screws == {}\n"
+        "assert 'graspdb.parts.screw' not in sys.modules\n"
+        "task = load_task('assets/tasks/bolt.toml')\n"
+        "assert 'graspdb.parts.screw' in sys.modules\n"
+        "print(sorted(task.screws), type(task.screws['bolt']).__name__)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["['bolt']", "Screw"]
+
+
+def test_the_plan_process_answers_in_full_before_it_ends(tmp_path, check_plan):
+    """``python -m cli plan`` (cli.main.main, which ends a query's process without the
+    interpreter's teardown) writes the whole plan, to --out and to stdout, and exits
+    with the plan's status; a bad task is one line on stderr and exit 2 as before."""
+    db = tmp_path / "demo.sqlite"
+    shutil.copy(TEST_DB, db)
+    out = tmp_path / "paper.json"
+    cmd = [sys.executable, "-m", "cli", "plan", str(TASKS / "paper.toml"), "--db", str(db)]
+    done = subprocess.run(
+        [*cmd, "--out", str(out), "--json"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout) == json.loads(out.read_text())
+    assert out.read_text() == done.stdout  # the file as printed, to the last byte
+    assert check_plan(out)["exit"] == 0
+    bad = subprocess.run(
+        [*cmd[:4], str(tmp_path / "missing.toml"), *cmd[5:]],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert bad.stderr.count("\n") == 1 and "missing.toml" in bad.stderr
