@@ -16,7 +16,9 @@ Then where our time goes, beyond the floor: ``-X importtime`` of one run (the im
 beyond the floor's, own time by package), and one run of the same steps as
 ``graspdb plan`` with each step's CPU time (median of 3 runs, each a new process): the
 imports, reading the task and the database, setting up the robot and world, the search,
-the plan document (timing the trajectories) and its JSON.
+the plan document (timing the trajectories) and its JSON; and the rest of the process's
+CPU time (the interpreter's start, and its exit, which ``graspdb plan`` makes as soon as
+the plan is written: cli.main.main).
 """
 
 from __future__ import annotations
@@ -78,15 +80,21 @@ with Database(sys.argv[2]) as db:
     T.append(time.process_time())
 json_text(doc)
 T.append(time.process_time())
-print(" ".join(f"{b - a:.6f}" for a, b in zip(T, T[1:])))
+print(" ".join(f"{b - a:.6f}" for a, b in zip(T, T[1:])), flush=True)
+import os
+os._exit(0)  # as cli.main.main ends a query's process: no interpreter teardown
 """
 STEP_NAMES = ("floor's imports", "our imports", "reads", "setup", "search", "document", "JSON")
+# and what the process spent outside them: the interpreter's start and the exit
+OUTSIDE = "start and exit"
 
 
 def _steps(task: Path, db: Path, env: dict, runs: int = 3) -> list[float]:
-    """Median CPU seconds of each of STEP_NAMES over ``runs`` new processes."""
+    """Median CPU seconds of each of STEP_NAMES, then OUTSIDE (the process's CPU time
+    less its steps'), over ``runs`` new processes."""
     rows = []
     for _ in range(runs):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(
             [sys.executable, "-c", STEPS, str(task), str(db)],
             cwd=ROOT,
@@ -94,9 +102,12 @@ def _steps(task: Path, db: Path, env: dict, runs: int = 3) -> list[float]:
             capture_output=True,
             text=True,
         )
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:
             raise SystemExit(f"bench_floor: the steps failed: {done.stderr.strip()[-300:]}")
-        rows.append([float(x) for x in done.stdout.split()])
+        steps = [float(x) for x in done.stdout.split()]
+        total = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        rows.append([*steps, total - sum(steps)])
     return [statistics.median(col) for col in zip(*rows, strict=True)]
 
 
@@ -153,7 +164,9 @@ def main(argv: list[str] | None = None) -> None:
         steps = _steps(ROOT / "assets" / "tasks" / "paper.toml", db, env)
         print(
             "our CPU by step (ms, median of 3 processes): "
-            + ", ".join(f"{n} {1e3 * v:.0f}" for n, v in zip(STEP_NAMES, steps, strict=True))
+            + ", ".join(
+                f"{n} {1e3 * v:.0f}" for n, v in zip((*STEP_NAMES, OUTSIDE), steps, strict=True)
+            )
         )
 
 
