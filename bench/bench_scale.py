@@ -62,7 +62,8 @@ class Row:
     graph_s: float
     nodes: int
     edges: int
-    plan_s: float  # warm median, found or not
+    plan_s: float  # warm median, found or not (wall)
+    plan_cpu: float  # the same plans' CPU median (this process: wall inflates under load)
     status: str
     valid: str  # "valid", "INVALID", "-"
     phases: dict  # the plan's search.seconds: setup, ik, rrt, cartesian, graph, total [s]
@@ -131,11 +132,12 @@ def one(db: Database, checks: Checks | None, family: str, path: Path, repeat: in
     build_s = time.perf_counter() - t0
     d = rep.disassembly
     planner.plan(db, task, Options(seed=0))  # warm-up: this task's first query
-    secs, doc = [], {}
+    secs, cpus, doc = [], [], {}
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         doc = planner.plan(db, task, Options(seed=0)).document
         secs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     found = doc.get("status") == "found"
     if found and checks is not None:
         checks.start(doc, path.stem)
@@ -150,6 +152,7 @@ def one(db: Database, checks: Checks | None, family: str, path: Path, repeat: in
         d.nodes,
         d.edges,
         statistics.median(secs),
+        statistics.median(cpus),
         doc.get("status", "?"),
         valid,
         dict(search.get("seconds", {})),
@@ -164,7 +167,7 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
     blocks = [3, 4] if quick else [b for b in (3, 4, 6, 8, 10, 12) if b <= top]
     rows = []
     checks = Checks(keep) if checked else None
-    print("family   N  build s  graph s  nodes  removals  plan s (warm median)  status")
+    print("family   N  build s  graph s  nodes  removals  plan s (warm median)  CPU s  status")
     with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmpdir:
         tmp = Path(tmpdir)
         db = Database(tmp / "scale.sqlite", create=True)
@@ -178,7 +181,7 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
                 plan = f"{r.plan_s:8.2f}"
                 print(
                     f"{r.family:6s} {r.n:3d}  {r.build_s:7.2f}  {r.graph_s:7.2f}  {r.nodes:5d}"
-                    f"  {r.edges:8d}  {plan}              {r.status:7s}"
+                    f"  {r.edges:8d}  {plan}              {r.plan_cpu:6.2f}  {r.status:7s}"
                     f"{'  (graph cut at its budget)' if r.truncated else ''}",
                     flush=True,
                 )
@@ -206,7 +209,8 @@ def parts_curve(max_n: int, repeat: int, quick: bool, checked: bool, keep: Path)
         )
     for r in (r for r in rows if r.n >= 16):
         print(
-            f"{r.family} of {r.n} parts: plan {r.plan_s:.2f} s, {r.status}, check-plan "
+            f"{r.family} of {r.n} parts: plan {r.plan_s:.2f} s ({r.plan_cpu:.2f} s CPU), "
+            f"{r.status}, check-plan "
             f"{r.valid} (target <= {PLAN_TARGET:g} s warm), graph {r.graph_s:.1f} s "
             f"(target <= {GRAPH_TARGET:g} s)"
         )
