@@ -62,12 +62,12 @@ def _near_boundary(w: World, rng, n: int, finger: float, margin: float) -> np.nd
     r, out = w.robot, []
     while len(out) < 2 * n:
         a, b = r.random_q(rng), r.random_q(rng)
-        va = w.is_valid(a, finger, margin)
-        if va == w.is_valid(b, finger, margin):
+        va = w.exact_valid(a, finger, margin)
+        if va == w.exact_valid(b, finger, margin):
             continue
         while np.abs(b - a).max() > 1e-3:
             m = (a + b) / 2
-            a, b = (m, b) if w.is_valid(m, finger, margin) == va else (a, m)
+            a, b = (m, b) if w.exact_valid(m, finger, margin) == va else (a, m)
         out += [a, b]
     return np.array(out)
 
@@ -102,7 +102,7 @@ def test_batch_never_frees_what_coal_refuses(robot, held):
     finger = robot.finger_open
     for margin in (0.0, 0.01):
         Q = np.vstack([_near_boundary(w, rng, 400, finger, margin), robot.random_q(rng, 700)])
-        ref = np.array([w.is_valid(q, finger, margin) for q in Q])
+        ref = np.array([w.exact_valid(q, finger, margin) for q in Q])
         w.first_invalid(Q[:10], finger, margin)  # makes the checker
         clear = w._batch.clear(Q, finger, margin)
         assert not (clear & ~ref).any(), np.flatnonzero(clear & ~ref)
@@ -156,7 +156,7 @@ def test_moved_and_reattached_parts_are_checked_where_they_are(robot):
             elif w.held:
                 w.detach("A", robot.home)
                 w.set_part_pose("A", _T([0.5, -0.05, 0.0], 0.4))
-            ref = np.array([w.is_valid(q, finger, 0.0) for q in Q])
+            ref = np.array([w.exact_valid(q, finger, 0.0) for q in Q])
             bad = w.first_invalid(Q, finger, 0.0)
             assert bad == next((i for i, v in enumerate(ref) if not v), None)
             clear = w._batch.clear(Q, finger, 0.0)
@@ -241,14 +241,14 @@ def test_inner_spheres_prove_only_real_collisions(robot, held):
         code = np.empty(len(Q), dtype=np.uint8)
         bc._sphere_pass.clear(*ch._compiled(margin), Q, finger, code)
         for q in Q[code == 2]:
-            assert not w.is_valid(q, finger, margin)
+            assert not w.exact_valid(q, finger, margin)
         hits += int((code == 2).sum())
     assert hits > 20
 
 
 @pytest.mark.parametrize("held", [False, True])
 def test_single_and_ordered_checks_are_coal_answers(robot, held):
-    """`valid` (one state) is `World.is_valid`; `all_valid` in any order, and
+    """`valid` (one state) is `World.exact_valid`; `all_valid` in any order, and
     `first_invalid` with one margin a configuration, are the one-at-a-time answers."""
     w = _world(robot, held)
     rng = np.random.default_rng(13 if held else 14)
@@ -256,16 +256,38 @@ def test_single_and_ordered_checks_are_coal_answers(robot, held):
     ch = bc.checker_of(w)
     Q = np.vstack([_near_boundary(w, rng, 150, finger, 0.01), robot.random_q(rng, 300)])
     M = rng.choice([0.0, 0.01], len(Q))
-    ref = np.array([w.is_valid(q, finger, m) for q, m in zip(Q, M, strict=True)])
+    ref = np.array([w.exact_valid(q, finger, m) for q, m in zip(Q, M, strict=True)])
     assert all(
         ch.valid(np.ascontiguousarray(q), finger, m) == v for q, m, v in zip(Q, M, ref, strict=True)
     )
     assert np.array_equal(w._last_q, Q[-1])
     assert ref.any() and not ref.all() and ch.stats["cleared"] > 0  # every path is taken
-    ref1 = np.array([w.is_valid(q, finger, 0.01) for q in Q])  # one margin
+    ref1 = np.array([w.exact_valid(q, finger, 0.01) for q in Q])  # one margin
     for k in range(0, len(Q), 30):
         sl = slice(k, k + 30)
         for m, r in ((M[sl], ref[sl]), (np.full(len(Q[sl]), 0.01), ref1[sl])):
             assert ch.all_valid(Q[sl], finger, m, rng.permutation(len(m))) == bool(r.all())
             first = next((i for i, v in enumerate(r) if not v), None)
             assert w.first_invalid(Q[sl], finger, m) == first
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_is_valid_is_coal_answer_before_and_after_a_batch(robot, held):
+    """`World.is_valid` of a batched world: coal alone in a world state no batch has met
+    (the sphere pass's state is not built for one check), the sphere pass first once a
+    batch has built it; the answers and ``last_q`` are coal's every time."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(17 if held else 18)
+    finger = robot.finger_open
+    Q = np.vstack([_near_boundary(w, rng, 60, finger, 0.01), robot.random_q(rng, 200)])
+    ref = [w.exact_valid(q, finger, 0.01) for q in Q]
+    assert any(ref) and not all(ref)
+    before = [w.is_valid(q, finger, 0.01) for q in Q]
+    ch = bc.checker_of(w)
+    assert before == ref and ch.stats["cleared"] == 0 and ch.stats["exact"] == len(Q)
+    w.first_invalid(Q[:1], finger, 0.01)  # a batch: the pass's state of this world is made
+    after = []
+    for q in Q:
+        after.append(w.is_valid(q, finger, 0.01))
+        assert np.array_equal(w._last_q, q)
+    assert after == ref and ch.stats["cleared"] > len(Q) // 4

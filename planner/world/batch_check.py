@@ -56,6 +56,7 @@ _SPH, _BOX, _PLANE = 0, 1, 2
 _FAMILIES = (_SPH, _BOX, _PLANE)  # the compiled pass's order
 _KIND = {"F": 0, "R": 1, "P": 2}  # joint kinds, as sphere_pass.c numbers them
 _STATES_KEPT = 8  # first-pass states kept per world, by its parts and their placements
+_UNBUILT = object()  # `_compiled`: this world state has no first-pass state yet (not built)
 
 
 class _State:
@@ -295,10 +296,14 @@ class BatchChecker:
         self._packed: dict[float, tuple | None] = {}
         self._out = np.zeros(1, dtype=np.uint8)
 
-    def _current(self) -> _State:
+    def _current(self, build: bool = True) -> _State | None:
+        """The first pass's state of the world as it is; None if it is not kept and not
+        `build` (making one costs milliseconds: worth it for a batch, not one check)."""
         w = self.world
         if self._state is None or self._version != w.version:
             if self._prefix is None:
+                if not build:
+                    return None
                 self._prefix = _State(w)
             # a search returns to the same parts at the same placements again and again
             parts = w._objs[len(w._static) :]
@@ -311,6 +316,8 @@ class BatchChecker:
             )
             kept = self._states.get(key)
             if kept is None:
+                if not build:
+                    return None
                 if len(self._states) >= _STATES_KEPT:
                     self._states.pop(next(iter(self._states)))
                 # the geometries are kept with it: their ids in the key cannot be reused
@@ -380,29 +387,37 @@ class BatchChecker:
             ok[rb[~_ok(k, st, Pa, Pb, b2, lim2[e2])]] = False
         return ok
 
-    def _compiled(self, margin: float) -> tuple | None:
+    def _compiled(self, margin: float, build: bool = True) -> tuple | None:
         """(ints, reals, lims) of the compiled pass at `margin` [m] for the world as it
-        is, or None: not built, or a pair the spheres cannot clear at any q."""
+        is, or None: not built, a pair the spheres cannot clear at any q, or (not
+        `build`) a world state the pass has not met yet."""
         w = self.world
         if _sphere_pass is None:
             return None
         if self._packed_version != w.version:
             self._packed_version, self._packed = w.version, {}
         out = self._packed.get(margin, False)
-        if out is False:
-            st = self._current()
+        if out is _UNBUILT and not build:
+            return None
+        if out is False or out is _UNBUILT:
+            st = self._current(build)
+            if st is None:  # not kept: a later batch may still build it
+                self._packed[margin] = _UNBUILT  # (asked again until the world changes)
+                return None
             lim = st.limits(float(margin), w.contact_tol)
             out = (*st.packed(self.fk, w.robot), lim["packed"])
             out = out if st.supported and lim["const"] else None
             self._packed[margin] = out
         return out
 
-    def valid(self, q: np.ndarray, finger: float, margin: float) -> bool:
-        """`World.is_valid(q, finger, margin)` for one configuration q (7,) [rad] (C
+    def valid(self, q: np.ndarray, finger: float, margin: float, build: bool = True) -> bool:
+        """`World.exact_valid(q, finger, margin)` for one configuration q (7,) [rad] (C
         contiguous float64): the compiled sphere pass first, coal where it proves
-        nothing. Per call overhead kept small: OMPL calls it for every state it samples."""
+        nothing (`World.is_valid` of a batched world). Per call overhead kept small: OMPL
+        calls it for every state it samples. Not `build`: coal alone in a world state
+        the pass has not met (`World.is_valid`'s single checks)."""
         w = self.world
-        c = self._compiled(margin)
+        c = self._compiled(margin, build)
         self.stats["configs"] += 1
         if c is not None:
             _sphere_pass.clear(c[0], c[1], c[2], q, finger, self._out)
@@ -412,7 +427,7 @@ class BatchChecker:
                 w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
                 return bool(code == 1)  # a Python bool: OMPL refuses numpy's
         self.stats["exact"] += 1
-        return w.is_valid(q, finger, margin)
+        return w.exact_valid(q, finger, margin)
 
     def _first_bad(self, Q: np.ndarray, finger: float, m, order: np.ndarray) -> int | None:
         """The first position p of `order` (int64 indices into Q (B, 7) [rad]) whose
@@ -439,7 +454,7 @@ class BatchChecker:
                     w._last_q = Q[order[p]].copy()
                     return p
                 self.stats["exact"] += 1
-                if not w.is_valid(Q[order[p]], finger, one):
+                if not w.exact_valid(Q[order[p]], finger, one):
                     return p
                 p += 1
         m = np.broadcast_to(np.asarray(m, dtype=np.float64), (len(Q),))
@@ -447,7 +462,7 @@ class BatchChecker:
         for p, b in enumerate(order):
             if not free[b]:
                 self.stats["exact"] += 1
-                if not w.is_valid(Q[b], finger, float(m[b])):
+                if not w.exact_valid(Q[b], finger, float(m[b])):
                     return p
         return None
 

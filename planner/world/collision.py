@@ -435,8 +435,21 @@ class World:
         """True if configuration q (7,) [rad] with fingers at `finger` [m] is collision-free.
 
         margin : safety distance [m] to the environment (None: the world's default).
-        Joint limits are not checked here (see motion.check_path).
+        Joint limits are not checked here (see motion.check_path). Batched worlds (the
+        default) try the compiled sphere pass first (planner/world/batch_check.py), a few
+        microseconds, where its state of the world is already made (by a batch), and ask
+        coal only where it proves nothing: `exact_valid`'s answer.
         """
+        m = self.margin if margin is None else float(margin)
+        if self.batched:
+            b = self._batch
+            if b is None:
+                b = self._batch = BatchChecker(self)
+            return b.valid(np.ascontiguousarray(q, dtype=np.float64), float(finger), m, False)
+        return self.exact_valid(q, finger, m)
+
+    def exact_valid(self, q: np.ndarray, finger: float, margin: float | None = None) -> bool:
+        """`is_valid` from coal alone (the reference of the sphere pass, and its fallback)."""
         m = self.margin if margin is None else float(margin)
         c = self._checkers.get(m) or self._checker(m)
         x = self._set_q(q, finger)
