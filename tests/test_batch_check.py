@@ -291,3 +291,58 @@ def test_is_valid_is_coal_answer_before_and_after_a_batch(robot, held):
         after.append(w.is_valid(q, finger, 0.01))
         assert np.array_equal(w._last_q, q)
     assert after == ref and ch.stats["cleared"] > len(Q) // 4
+
+
+def _unproven_numpy(ch, q, finger, margin) -> list[int]:
+    """The level-1 entries (families in order, numbered on) with a failing level-2 entry
+    at q: sphere_pass.c `unproven` in plain numpy, from the state's arrays."""
+    w, st = ch.world, ch._current()
+    lim, r = st.limits(margin, w.contact_tol), w.robot
+    X = np.zeros((1, w.model.nq))
+    X[:, r.arm_idx_q] = q
+    X[:, r.finger_idx_q] = r.finger_mult * finger + r.finger_offset
+    S = ch.fk(X)[0]  # (J, 3, 4)
+    sc = np.einsum("sij,sj->si", S[st.s_joint, :, :3], st.s_c) + S[st.s_joint, :, 3]
+    out, off = [], 0
+    for k in bc._FAMILIES:
+        l1, l2 = st.fam[k]
+        b = l2[:, 1]
+        if k == bc._SPH:
+            ok = np.linalg.norm(sc[l2[:, 0]] - sc[b], axis=1) > lim[k][1]
+        elif k == bc._BOX:
+            p = np.einsum("eji,ej->ei", st.box_R[b], sc[l2[:, 0]] - st.box_t[b])
+            ok = np.linalg.norm(np.maximum(np.abs(p) - st.box_h[b], 0.0), axis=1) > lim[k][1]
+        else:
+            ok = (sc[l2[:, 0]] * st.pl_n[b]).sum(axis=1) - st.pl_d[b] > lim[k][1]
+        out += (off + np.unique(l2[~ok, 2])).tolist()  # level 1 failed wherever level 2 did
+        off += len(l1)
+    return out
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_unproven_pairs_and_coal_on_them_only(robot, held):
+    """A configuration the pass does not prove: `unproven` lists the pairs numpy finds
+    not clear, and coal on those pairs only (`World.pairs_valid`, or the broadphase
+    check when a plane pair is among them) says what the whole check says."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(19 if held else 20)
+    finger = robot.finger_open
+    ch = bc.checker_of(w)
+    paired = 0
+    for margin in (0.0, 0.01):
+        Q = np.vstack([_near_boundary(w, rng, 150, finger, margin), robot.random_q(rng, 150)])
+        c = ch._compiled(margin)
+        code = np.empty(len(Q), dtype=np.uint8)
+        bc._sphere_pass.clear(*c, Q, finger, code)
+        st = ch._current()
+        for q in Q[code == 0]:
+            n = bc._sphere_pass.unproven(*c, q, finger, ch._entries)
+            assert n > 0 and sorted(ch._entries[:n].tolist()) == _unproven_numpy(
+                ch, q, finger, margin
+            )
+            assert ch._exact(c, q, finger, margin) == w.exact_valid(q, finger, margin)
+            paired += int(ch._entries[n - 1] < st.n1_plane)
+        for q in Q[code != 0]:
+            n = bc._sphere_pass.unproven(*c, q, finger, ch._entries)
+            assert n == (0 if code[list(map(tuple, Q)).index(tuple(q))] == 1 else -1)
+    assert paired > 50

@@ -121,6 +121,7 @@ class _State:
         shape = L["shape"]
         # entries: level 1 (object a, other b, env flag), level 2 (sphere a, other b, level-1 id)
         fam = {k: ([], []) for k in (_SPH, _BOX, _PLANE)}
+        objpair = {k: [] for k in fam}  # each level-1 entry's world objects (i, j), i < j
         base1 = {k: 0 if arrays is None else len(arrays[k][0]) for k in fam}
         env_pair = world._env_pair
         for k, cp in enumerate(world._gmodel.collisionPairs):
@@ -140,6 +141,7 @@ class _State:
             lvl1, lvl2 = fam[kj]
             e1 = base1[kj] + len(lvl1)
             lvl1.append((ai, aj, bool(env_pair[k])))
+            objpair[kj].append((min(i, j), max(i, j)))
             if kj == _BOX:  # inner spheres in the box: the pair collides (see `limits`)
                 L["hit"] += [(t, aj, int(env_pair[k])) for t in range(*L["ispan"][ai])]
             for s in range(first[ai], first[ai + 1]):
@@ -180,6 +182,26 @@ class _State:
         self.hit = np.array(L["hit"], dtype=int).reshape(-1, 3)  # (inner sphere, box, env)
         self._limits: dict[float, dict] = {}
         self._packed: tuple[np.ndarray, np.ndarray] | None = None
+        self._objpair = {k: list(v) for k, v in objpair.items()}
+        if prefix is not None:
+            self._objpair = {k: prefix._objpair[k] + objpair[k] for k in fam}
+        self._pair_index: np.ndarray | None = None
+        # level-1 entries at or past this number are plane pairs (the compiled numbering)
+        self.n1_plane = len(self.fam[_SPH][0]) + len(self.fam[_BOX][0])
+
+    def pair_index(self, world) -> np.ndarray:
+        """(n1,) int64: the world's coal pair index of each level-1 entry, in the compiled
+        pass's numbering (families in order). The world's pairs are ordered by its
+        objects, the same for the same parts and held part: made once."""
+        if self._pair_index is None:
+            at = {
+                (int(cp.first), int(cp.second)): k
+                for k, cp in enumerate(world._gmodel.collisionPairs)
+            }
+            self._pair_index = np.array(
+                [at[ij] for k in _FAMILIES for ij in self._objpair[k]], dtype=np.int64
+            )
+        return self._pair_index
 
     def packed(self, fk: TreeFK, robot) -> tuple[np.ndarray, np.ndarray]:
         """(ints int64, reals float64): the kinematic chain, the spheres, the boxes and
@@ -295,6 +317,7 @@ class BatchChecker:
         self._packed_version = -1  # the compiled pass's buffers, per margin (`_compiled`)
         self._packed: dict[float, tuple | None] = {}
         self._out = np.zeros(1, dtype=np.uint8)
+        self._entries = np.zeros(0, dtype=np.int64)  # `_exact`'s unproven pairs (grown)
 
     def _current(self, build: bool = True) -> _State | None:
         """The first pass's state of the world as it is; None if it is not kept and not
@@ -406,6 +429,9 @@ class BatchChecker:
                 return None
             lim = st.limits(float(margin), w.contact_tol)
             out = (*st.packed(self.fk, w.robot), lim["packed"])
+            n1 = sum(len(st.fam[k][0]) for k in _FAMILIES)
+            if len(self._entries) < n1:
+                self._entries = np.zeros(n1, dtype=np.int64)
             out = out if st.supported and lim["const"] else None
             self._packed[margin] = out
         return out
@@ -426,8 +452,25 @@ class BatchChecker:
                 self.stats["cleared" if code == 1 else "hit"] += 1
                 w._last_q = q.copy()  # as is_valid leaves it (World.detach's default)
                 return bool(code == 1)  # a Python bool: OMPL refuses numpy's
+            self.stats["exact"] += 1
+            return self._exact(c, q, finger, margin)
         self.stats["exact"] += 1
         return w.exact_valid(q, finger, margin)
+
+    def _exact(self, c: tuple, q: np.ndarray, finger: float, margin: float) -> bool:
+        """`World.exact_valid` of a configuration q (7,) the compiled pass `c` did not
+        prove: coal on the pairs it did not prove clear only (`World.pairs_valid`), the
+        others being clear by more than their threshold. Plane pairs (the held part and
+        the table's half-space) go to the broadphase check: it has its own rule there
+        (its infinite box), which these answers must stay."""
+        n = _sphere_pass.unproven(c[0], c[1], c[2], q, finger, self._entries)
+        st = self._state
+        if n < 0 or st is None:  # not met: the scan proves such a q before
+            return self.world.exact_valid(q, finger, margin)
+        e = self._entries[:n]
+        if n and e[-1] >= st.n1_plane:  # entries come in the families' order
+            return self.world.exact_valid(q, finger, margin)
+        return self.world.pairs_valid(q, finger, margin, st.pair_index(self.world)[e].tolist())
 
     def _first_bad(self, Q: np.ndarray, finger: float, m, order: np.ndarray) -> int | None:
         """The first position p of `order` (int64 indices into Q (B, 7) [rad]) whose
@@ -454,7 +497,7 @@ class BatchChecker:
                     w._last_q = Q[order[p]].copy()
                     return p
                 self.stats["exact"] += 1
-                if not w.exact_valid(Q[order[p]], finger, one):
+                if not self._exact(c, Q[order[p]], finger, one):
                     return p
                 p += 1
         m = np.broadcast_to(np.asarray(m, dtype=np.float64), (len(Q),))

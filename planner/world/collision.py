@@ -459,6 +459,28 @@ class World:
         # a Python bool: OMPL's nanobind callback refuses numpy's (std::bad_cast)
         return bool(self._mesh_pair.any()) and self._mesh_ok(c, x, m)
 
+    def pairs_valid(self, q: np.ndarray, finger: float, margin: float, pairs: list[int]) -> bool:
+        """`exact_valid` where every coal pair but `pairs` (indices into the geometry
+        model's pairs) is known clear (the sphere pass proved them): coal's narrow phase
+        on those pairs only, with the same requests and the same mesh-depth rule."""
+        m = float(margin)
+        c = self._checkers.get(m) or self._checker(m)
+        x = self._set_q(q, finger)
+        self._last_q = x[self.robot.arm_idx_q]  # a copy (fancy indexing), for detach()
+        if not pairs:
+            return True
+        pin.updateGeometryPlacements(self.model, self.data, self._gmodel, c.data, x)
+        allowed = self.contact_tol - m
+        for k in pairs:
+            if not pin.computeCollision(self._gmodel, c.data, k):
+                continue
+            if not self._mesh_pair[k] or allowed <= 0.0:
+                return False
+            res = c.data.collisionResults[k]
+            if max((abs(ct.penetration_depth) for ct in res.getContacts()), default=1.0) > allowed:
+                return False
+        return True
+
     def first_invalid(
         self, Q: np.ndarray, finger: float, margin: float | np.ndarray | None = None
     ) -> int | None:

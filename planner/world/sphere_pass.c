@@ -9,6 +9,9 @@
    scan(ints, reals, lims, Q, finger, order, start) -> (p, hit): the first position
    p >= start of `order` whose configuration is not proven free (len(order) if none),
    and whether it is proven colliding.
+   unproven(ints, reals, lims, q, finger, out) -> count: the level-1 entries (pairs) one
+   configuration does not prove clear, so that coal checks only those (-1: proven
+   colliding).
 
    The robot and world are data, packed by batch_check.py `_State.packed` into flat
    buffers (little-endian int64 and float64, C order), in this order:
@@ -201,9 +204,9 @@ static inline __attribute__((always_inline)) int family(const Pass *P, int k, in
     return 1;
 }
 
-/* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`;
-   2 if it proves it colliding (`collides`); else 0. */
-static int proven(const Pass *P, const double *q, double finger)
+/* The joint frames H and the objects' bounding-sphere centres at configuration q. */
+static inline __attribute__((always_inline)) void frames(const Pass *P, const double *q,
+                                                         double finger)
 {
     double *H = P->H, *x = P->x, *oc = P->oc;
     for (int64_t i = 0; i < P->nq; i++)
@@ -252,10 +255,79 @@ static int proven(const Pass *P, const double *q, double finger)
     }
     for (int64_t o = 0; o < P->n_obj; o++)
         apply(H + 12 * P->o_joint[o], P->o_c + 3 * o, oc + 3 * o);
+}
+
+/* 1 if the sphere model proves configuration q (n,) [rad] free, fingers at `finger`;
+   2 if it proves it colliding (`collides`); else 0. */
+static int proven(const Pass *P, const double *q, double finger)
+{
+    frames(P, q, finger);
     int spheres = 0;
     if (!family(P, 0, &spheres) || !family(P, 1, &spheres) || !family(P, 2, &spheres))
         return collides(P) ? 2 : 0;
     return 1;
+}
+
+/* The level-1 entries of family k (numbered from `off`) that have a failing level-2
+   entry, appended to out at *cnt: the pairs the model does not prove clear. */
+static void family_list(const Pass *P, int k, int *spheres, int64_t off, int64_t *out,
+                        int64_t *cnt)
+{
+    const Family *f = P->fam + k;
+    double *sc = P->sc;
+    for (int64_t e = 0; e < f->n1; e++) {
+        const int64_t a = f->l1[2 * e], o = f->l1[2 * e + 1];
+        if (pair_ok(k, P->oc + 3 * a, o, P->oc, P->box_R, P->box_t, P->box_h, P->pl_n,
+                    P->pl_d, f->lim1[e]))
+            continue;
+        if (!*spheres) {
+            for (int64_t s = 0; s < P->n_sph; s++)
+                apply(P->H + 12 * P->s_joint[s], P->s_c + 3 * s, sc + 3 * s);
+            *spheres = 1;
+        }
+        const int64_t e0 = f->start[e], e1 = e0 + f->count[e];
+        for (int64_t e2 = e0; e2 < e1; e2++)
+            if (!pair_ok(k, sc + 3 * f->l2[2 * e2], f->l2[2 * e2 + 1], sc, P->box_R, P->box_t,
+                         P->box_h, P->pl_n, P->pl_d, f->lim2[e2])) {
+                out[(*cnt)++] = off + e;
+                break;
+            }
+    }
+}
+
+/* unproven(ints, reals, lims, q, finger, out) -> count: for one configuration q (n,),
+   the level-1 entries (families in order, numbered on) it does not prove clear, written
+   to out (int64, at least n1 total); -1 if it proves q colliding (as `proven`'s 2). */
+static PyObject *unproven(PyObject *self, PyObject *args)
+{
+    Py_buffer bi, br, bl, bq, bo;
+    double finger;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*dw*", &bi, &br, &bl, &bq, &finger, &bo))
+        return NULL;
+    PyObject *ret = NULL;
+    Pass P;
+    if (unpack(&P, &bi, &br, &bl)) {
+        const int64_t n1 = P.fam[0].n1 + P.fam[1].n1 + P.fam[2].n1;
+        if (bq.len != P.n * 8 || bo.len < n1 * 8) {
+            PyErr_SetString(PyExc_ValueError, "sphere pass: q (n,) float64, out (n1,) int64");
+        } else {
+            int64_t cnt = 0, off = 0;
+            int spheres = 0;
+            frames(&P, (const double *)bq.buf, finger);
+            for (int k = 0; k < 3; k++) {
+                family_list(&P, k, &spheres, off, (int64_t *)bo.buf, &cnt);
+                off += P.fam[k].n1;
+            }
+            ret = PyLong_FromLongLong(cnt && collides(&P) ? -1 : (long long)cnt);
+        }
+    }
+    free(P.H);
+    PyBuffer_Release(&bi);
+    PyBuffer_Release(&br);
+    PyBuffer_Release(&bl);
+    PyBuffer_Release(&bq);
+    PyBuffer_Release(&bo);
+    return ret;
 }
 
 static PyObject *clear(PyObject *self, PyObject *args)
@@ -331,6 +403,8 @@ static PyMethodDef methods[] = {
      "clear(ints, reals, lims, Q, finger, out): the sphere first pass (see the source)."},
     {"scan", scan, METH_VARARGS,
      "scan(ints, reals, lims, Q, finger, order, start) -> (first unproven position, hit)."},
+    {"unproven", unproven, METH_VARARGS,
+     "unproven(ints, reals, lims, q, finger, out) -> count of pairs not proven clear."},
     {NULL, NULL, 0, NULL},
 };
 
