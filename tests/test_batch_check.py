@@ -62,12 +62,12 @@ def _near_boundary(w: World, rng, n: int, finger: float, margin: float) -> np.nd
     r, out = w.robot, []
     while len(out) < 2 * n:
         a, b = r.random_q(rng), r.random_q(rng)
-        va = w.is_valid(a, finger, margin)
-        if va == w.is_valid(b, finger, margin):
+        va = w.exact_valid(a, finger, margin)
+        if va == w.exact_valid(b, finger, margin):
             continue
         while np.abs(b - a).max() > 1e-3:
             m = (a + b) / 2
-            a, b = (m, b) if w.is_valid(m, finger, margin) == va else (a, m)
+            a, b = (m, b) if w.exact_valid(m, finger, margin) == va else (a, m)
         out += [a, b]
     return np.array(out)
 
@@ -102,7 +102,7 @@ def test_batch_never_frees_what_coal_refuses(robot, held):
     finger = robot.finger_open
     for margin in (0.0, 0.01):
         Q = np.vstack([_near_boundary(w, rng, 400, finger, margin), robot.random_q(rng, 700)])
-        ref = np.array([w.is_valid(q, finger, margin) for q in Q])
+        ref = np.array([w.exact_valid(q, finger, margin) for q in Q])
         w.first_invalid(Q[:10], finger, margin)  # makes the checker
         clear = w._batch.clear(Q, finger, margin)
         assert not (clear & ~ref).any(), np.flatnonzero(clear & ~ref)
@@ -156,7 +156,7 @@ def test_moved_and_reattached_parts_are_checked_where_they_are(robot):
             elif w.held:
                 w.detach("A", robot.home)
                 w.set_part_pose("A", _T([0.5, -0.05, 0.0], 0.4))
-            ref = np.array([w.is_valid(q, finger, 0.0) for q in Q])
+            ref = np.array([w.exact_valid(q, finger, 0.0) for q in Q])
             bad = w.first_invalid(Q, finger, 0.0)
             assert bad == next((i for i, v in enumerate(ref) if not v), None)
             clear = w._batch.clear(Q, finger, 0.0)
@@ -241,14 +241,14 @@ def test_inner_spheres_prove_only_real_collisions(robot, held):
         code = np.empty(len(Q), dtype=np.uint8)
         bc._sphere_pass.clear(*ch._compiled(margin), Q, finger, code)
         for q in Q[code == 2]:
-            assert not w.is_valid(q, finger, margin)
+            assert not w.exact_valid(q, finger, margin)
         hits += int((code == 2).sum())
     assert hits > 20
 
 
 @pytest.mark.parametrize("held", [False, True])
 def test_single_and_ordered_checks_are_coal_answers(robot, held):
-    """`valid` (one state) is `World.is_valid`; `all_valid` in any order, and
+    """`valid` (one state) is `World.exact_valid`; `all_valid` in any order, and
     `first_invalid` with one margin a configuration, are the one-at-a-time answers."""
     w = _world(robot, held)
     rng = np.random.default_rng(13 if held else 14)
@@ -256,16 +256,93 @@ def test_single_and_ordered_checks_are_coal_answers(robot, held):
     ch = bc.checker_of(w)
     Q = np.vstack([_near_boundary(w, rng, 150, finger, 0.01), robot.random_q(rng, 300)])
     M = rng.choice([0.0, 0.01], len(Q))
-    ref = np.array([w.is_valid(q, finger, m) for q, m in zip(Q, M, strict=True)])
+    ref = np.array([w.exact_valid(q, finger, m) for q, m in zip(Q, M, strict=True)])
     assert all(
         ch.valid(np.ascontiguousarray(q), finger, m) == v for q, m, v in zip(Q, M, ref, strict=True)
     )
     assert np.array_equal(w._last_q, Q[-1])
     assert ref.any() and not ref.all() and ch.stats["cleared"] > 0  # every path is taken
-    ref1 = np.array([w.is_valid(q, finger, 0.01) for q in Q])  # one margin
+    ref1 = np.array([w.exact_valid(q, finger, 0.01) for q in Q])  # one margin
     for k in range(0, len(Q), 30):
         sl = slice(k, k + 30)
         for m, r in ((M[sl], ref[sl]), (np.full(len(Q[sl]), 0.01), ref1[sl])):
             assert ch.all_valid(Q[sl], finger, m, rng.permutation(len(m))) == bool(r.all())
             first = next((i for i, v in enumerate(r) if not v), None)
             assert w.first_invalid(Q[sl], finger, m) == first
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_is_valid_is_coal_answer_before_and_after_a_batch(robot, held):
+    """`World.is_valid` of a batched world: coal alone in a world state no batch has met
+    (the sphere pass's state is not built for one check), the sphere pass first once a
+    batch has built it; the answers and ``last_q`` are coal's every time."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(17 if held else 18)
+    finger = robot.finger_open
+    Q = np.vstack([_near_boundary(w, rng, 60, finger, 0.01), robot.random_q(rng, 200)])
+    ref = [w.exact_valid(q, finger, 0.01) for q in Q]
+    assert any(ref) and not all(ref)
+    before = [w.is_valid(q, finger, 0.01) for q in Q]
+    ch = bc.checker_of(w)
+    assert before == ref and ch.stats["cleared"] == 0 and ch.stats["exact"] == len(Q)
+    w.first_invalid(Q[:1], finger, 0.01)  # a batch: the pass's state of this world is made
+    after = []
+    for q in Q:
+        after.append(w.is_valid(q, finger, 0.01))
+        assert np.array_equal(w._last_q, q)
+    assert after == ref and ch.stats["cleared"] > len(Q) // 4
+
+
+def _unproven_numpy(ch, q, finger, margin) -> list[int]:
+    """The level-1 entries (families in order, numbered on) with a failing level-2 entry
+    at q: sphere_pass.c `unproven` in plain numpy, from the state's arrays."""
+    w, st = ch.world, ch._current()
+    lim, r = st.limits(margin, w.contact_tol), w.robot
+    X = np.zeros((1, w.model.nq))
+    X[:, r.arm_idx_q] = q
+    X[:, r.finger_idx_q] = r.finger_mult * finger + r.finger_offset
+    S = ch.fk(X)[0]  # (J, 3, 4)
+    sc = np.einsum("sij,sj->si", S[st.s_joint, :, :3], st.s_c) + S[st.s_joint, :, 3]
+    out, off = [], 0
+    for k in bc._FAMILIES:
+        l1, l2 = st.fam[k]
+        b = l2[:, 1]
+        if k == bc._SPH:
+            ok = np.linalg.norm(sc[l2[:, 0]] - sc[b], axis=1) > lim[k][1]
+        elif k == bc._BOX:
+            p = np.einsum("eji,ej->ei", st.box_R[b], sc[l2[:, 0]] - st.box_t[b])
+            ok = np.linalg.norm(np.maximum(np.abs(p) - st.box_h[b], 0.0), axis=1) > lim[k][1]
+        else:
+            ok = (sc[l2[:, 0]] * st.pl_n[b]).sum(axis=1) - st.pl_d[b] > lim[k][1]
+        out += (off + np.unique(l2[~ok, 2])).tolist()  # level 1 failed wherever level 2 did
+        off += len(l1)
+    return out
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_unproven_pairs_and_coal_on_them_only(robot, held):
+    """A configuration the pass does not prove: `unproven` lists the pairs numpy finds
+    not clear, and coal on those pairs only (`World.pairs_valid`, or the broadphase
+    check when a plane pair is among them) says what the whole check says."""
+    w = _world(robot, held)
+    rng = np.random.default_rng(19 if held else 20)
+    finger = robot.finger_open
+    ch = bc.checker_of(w)
+    paired = 0
+    for margin in (0.0, 0.01):
+        Q = np.vstack([_near_boundary(w, rng, 150, finger, margin), robot.random_q(rng, 150)])
+        c = ch._compiled(margin)
+        code = np.empty(len(Q), dtype=np.uint8)
+        bc._sphere_pass.clear(*c, Q, finger, code)
+        st = ch._current()
+        for q in Q[code == 0]:
+            n = bc._sphere_pass.unproven(*c, q, finger, ch._entries)
+            assert n > 0 and sorted(ch._entries[:n].tolist()) == _unproven_numpy(
+                ch, q, finger, margin
+            )
+            assert ch._exact(c, q, finger, margin) == w.exact_valid(q, finger, margin)
+            paired += int(ch._entries[n - 1] < st.n1_plane)
+        for q in Q[code != 0]:
+            n = bc._sphere_pass.unproven(*c, q, finger, ch._entries)
+            assert n == (0 if code[list(map(tuple, Q)).index(tuple(q))] == 1 else -1)
+    assert paired > 50
