@@ -28,7 +28,10 @@ Collision threshold. A pair collides when coal's signed distance is below its
 
 - ``margin - contact_tol`` for pairs whose relative pose the planner controls
   (robot vs environment, held part vs environment): `margin` is the planning safety
-  distance (coal also inflates the broadphase AABBs by it, so no pair is missed);
+  distance (coal also inflates the broadphase AABBs by it, so no pair is missed;
+  except the held part against the table's half-space, where the broadphase lets
+  states within the margin above the plane through: only penetration counts there,
+  kept so that plans stay as they were);
 - ``-contact_tol`` for robot self-collision and the held part vs the arm: the margin
   is a clearance from the world, and these pairs sit closer than a centimetre at
   ordinary configurations (the held part is almost touching the palm);
