@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-check", action="store_true", help="skip check-plan")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="graspdb-random-"))
-    rows, all_times, found_times, causes = [], [], [], {}
+    rows, all_times, found_times, found_cpu, causes = [], [], [], [], {}
     with Database(tmp / "db.sqlite", create=True) as db:
         for name in PAIRS:
             build_for_task(db, load_task(TASKS / f"{name}.toml"))
@@ -60,13 +61,14 @@ def main(argv: list[str] | None = None) -> int:
             found = infeasible = invalid = 0
             for i, data in enumerate(random_tasks(db, name, args.per_pair, args.seed)):
                 task = parse_task(data, base_dir=TASKS, source=f"{name}_{i:02d}")
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 plan = planner.plan(db, task, Options(seed=args.seed)).document
-                dt = time.perf_counter() - t0
+                dt, cpu = time.perf_counter() - t0, time.process_time() - c0
                 times.append(dt)
                 if plan["status"] == "found":
                     found += 1
                     found_times.append(dt)
+                    found_cpu.append(cpu)
                     if not args.no_check and not _check(plan, tmp):
                         invalid += 1
                 else:
@@ -94,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     if found_times:  # issue 25's target (p95 <= 1.0 s warm) is over the found plans
         print(
             f"  found plans: median {statistics.median(found_times):.2f} s, p95 "
-            f"{_p95(found_times):.2f} s (target <= 1.0 s)"
+            f"{_p95(found_times):.2f} s (target <= 1.0 s); CPU median "
+            f"{statistics.median(found_cpu):.2f} s, p95 {_p95(found_cpu):.2f} s (load "
+            f"{os.getloadavg()[0]:.1f})"
         )
     for k, v in sorted(causes.items(), key=lambda kv: -kv[1]):
         print(f"  infeasible: {v} x {k}")
