@@ -9,12 +9,13 @@ KERNELS := $(VENV)/.kernels
 
 $(STAMP): pyproject.toml setup.py
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet --upgrade pip 'setuptools>=77'
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 # The compiled kernels (setup.py), rebuilt in place whenever a C source changes: an
-# editable install builds them once, not after a pull.
+# editable install builds them once, not after a pull. (setuptools >= 77 in the venv,
+# above: pyproject's licence is an SPDX expression, which older ones refuse.)
 $(KERNELS): $(STAMP) setup.py $(wildcard graspdb/*/*.c planner/*/*.c)
 	$(BIN)/python setup.py --quiet build_ext --inplace
 	touch $(KERNELS)
