@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import manifold3d as m3d  # a required dependency: a missing one fails, never skips
 import numpy as np
 import pytest
 import trimesh
@@ -140,7 +141,6 @@ def test_piece_excess_agrees_with_trimesh_signed_distance(parts):
 def _plate(size, thick, bores, sides):
     """A square plate (size x size x thick [m], centred) with through-bores (x, y, r) of
     ``sides`` facets, exact (manifold3d, float64)."""
-    m3d = pytest.importorskip("manifold3d")
     solid = m3d.Manifold.cube((size, size, thick), center=True)
     for x, y, r in bores:
         solid = solid - m3d.Manifold.cylinder(2 * thick, r, r, sides, center=True).translate(
